@@ -1,0 +1,47 @@
+"""specutils-colorcal: wavelength calibration of spectrographs by colour.
+
+A colour (Bayer) sensor sees, at each position along the dispersion, pixels whose
+signal ratio - the colour fraction - depends only on the wavelength falling there.
+Characterise the sensor's colour fractions once; afterwards any broadband lamp gives
+the wavelength solution with a predictable uncertainty.
+
+The public names below are loaded on first use, so ``import specutils_colorcal``
+stays light (the command line starts quickly).
+"""
+
+from importlib import import_module
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("specutils-colorcal")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0+unknown"
+
+_EXPORTS = {
+    "SensorResponse": "sensor",
+    "available_sensors": "sensor",
+    "Detector": "detector",
+    "error_budget": "precision",
+    "ColorFractionCalibrator": "calibrator",
+    "ColorWavelengthSolution": "solution",
+    "read_bayer_frame": "io",
+    "write_bayer_frame": "io",
+    "get_calibrator": "registry",
+    "available_calibrators": "registry",
+    "ColorCalWarning": "exceptions",
+    "ColorCalError": "exceptions",
+}
+
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        value = getattr(import_module(f".{_EXPORTS[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(__all__)

@@ -1,0 +1,92 @@
+"""Built-in sensor responses, by name.
+
+``kai11002-like``
+    An approximate parametric model of the ON Semiconductor (Kodak) KAI-11002 colour
+    CCD's red, green and blue QE curves (pixel plus filter), sampled every 5 nm from
+    350 to 1000 nm. It is **an approximation, not the datasheet**: the manufacturer's
+    tables are not available offline, so the peaks (blue ~0.33 near 460 nm, green
+    ~0.37 near 535 nm, red ~0.30 near 615 nm), widths and the filters' near-infrared
+    leak were modelled to resemble the published curves. It reproduces the relations
+    of the paper (the error budget, its scaling with signal) but not its exact figures.
+``nikon-d5100``, ``sigma-sd-merrill``
+    Measured camera sensitivities (NPL) from the colour-science package
+    (``MSDS_CAMERA_SENSITIVITIES``), available when ``colour-science`` is installed
+    (extra ``colour``). Each curve is normalised to its own peak there, so these are
+    relative responses; colour fractions from them are what a calibration of that
+    camera would use after characterisation.
+"""
+
+from __future__ import annotations
+
+import astropy.units as u
+import numpy as np
+
+from .exceptions import SensorFileError
+
+__all__ = ["names", "load", "kai11002_like"]
+
+_COLOUR_SCIENCE = {"nikon-d5100": "Nikon 5100 (NPL)", "sigma-sd-merrill": "Sigma SDMerill (NPL)"}
+
+
+def _band(lam_nm, peak, centre, width_blue, width_red, floor):
+    """An asymmetric Gaussian band with a floor, in QE units."""
+    width = np.where(lam_nm < centre, width_blue, width_red)
+    return floor + (peak - floor) * np.exp(-0.5 * ((lam_nm - centre) / width) ** 2)
+
+
+def _silicon_cutoff(lam_nm):
+    """The fall of silicon QE beyond ~700 nm (interline CCD)."""
+    return 1.0 / (1.0 + np.exp((lam_nm - 820.0) / 60.0))
+
+
+def kai11002_like():
+    """The ``kai11002-like`` response (see the module docstring: an approximation)."""
+    from .sensor import SensorResponse
+
+    lam = np.arange(350.0, 1000.0 + 1e-9, 5.0)
+    cut = _silicon_cutoff(lam)
+    # The dye filters of all three colours transmit again in the near infrared.
+    leak = 0.12 / (1.0 + np.exp(-(lam - 760.0) / 25.0)) * cut
+    qe = {
+        "R": _band(lam, 0.30, 615.0, 28.0, 90.0, 0.004) * cut + 0.0 * leak,
+        "G": _band(lam, 0.37, 535.0, 38.0, 42.0, 0.006) + leak,
+        "B": _band(lam, 0.33, 460.0, 45.0, 38.0, 0.005) + leak,
+    }
+    return SensorResponse(lam * u.nm, qe, name="kai11002-like",
+                          meta={"description": "approximate parametric model of the "
+                                "KAI-11002 colour CCD (not the datasheet)"})
+
+
+def _colour_science(name: str):
+    from .sensor import SensorResponse
+
+    try:
+        from colour import MSDS_CAMERA_SENSITIVITIES
+    except ImportError:
+        raise SensorFileError(
+            f"built-in sensor {name!r} needs colour-science: "
+            "pip install 'specutils-colorcal[colour]'"
+        ) from None
+    msds = MSDS_CAMERA_SENSITIVITIES[_COLOUR_SCIENCE[name]]
+    values = np.asarray(msds.values, dtype=float)
+    labels = [str(label).lower() for label in msds.labels]
+    letters = {"red": "R", "green": "G", "blue": "B"}
+    qe = {letters[label]: np.clip(values[:, i], 0.0, None) for i, label in enumerate(labels)}
+    qe = {c: qe[c] for c in ("R", "G", "B")}
+    return SensorResponse(np.asarray(msds.wavelengths, dtype=float) * u.nm, qe, name=name,
+                          meta={"source": f"colour-science MSDS_CAMERA_SENSITIVITIES"
+                                f"['{_COLOUR_SCIENCE[name]}']"})
+
+
+def names() -> list[str]:
+    """All built-in names (the colour-science ones need that package to load)."""
+    return ["kai11002-like", *_COLOUR_SCIENCE]
+
+
+def load(name: str):
+    """Load the built-in sensor ``name``."""
+    if name == "kai11002-like":
+        return kai11002_like()
+    if name in _COLOUR_SCIENCE:
+        return _colour_science(name)
+    raise SensorFileError(f"unknown built-in sensor {name!r}; choose one of {names()}")

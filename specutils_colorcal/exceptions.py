@@ -1,0 +1,57 @@
+"""Exception and warning classes of specutils-colorcal.
+
+Every error the package raises on purpose derives from :class:`ColorCalError`, and
+also from the builtin class that describes it (``ValueError`` for bad values,
+``RuntimeError`` for a calibration that cannot be completed), so callers may catch
+either. The command line turns any of them into a one-line message and exit status 2.
+"""
+
+from astropy.utils.exceptions import AstropyUserWarning
+
+__all__ = [
+    "ColorCalWarning",
+    "ColorCalError",
+    "SensorFileError",
+    "PatternError",
+    "FrameError",
+    "CalibrationError",
+    "ConvergenceError",
+    "SolutionFileError",
+    "OutputExistsError",
+]
+
+
+class ColorCalWarning(AstropyUserWarning):
+    """A result was computed but something about it is suspicious; the text says what."""
+
+
+class ColorCalError(Exception):
+    """Base class of the errors raised by specutils-colorcal."""
+
+
+class SensorFileError(ColorCalError, ValueError):
+    """A sensor response (file or table) is malformed; the message names it and the fix."""
+
+
+class PatternError(ColorCalError, ValueError):
+    """A colour-filter-array pattern is unknown, unsupported or inconsistent."""
+
+
+class FrameError(ColorCalError, ValueError):
+    """An image frame cannot be used: wrong layout, type, keywords or content."""
+
+
+class CalibrationError(ColorCalError, RuntimeError):
+    """A wavelength solution cannot be computed from the data given."""
+
+
+class ConvergenceError(CalibrationError):
+    """The wavelength-solution fit did not converge."""
+
+
+class SolutionFileError(ColorCalError, ValueError):
+    """A file is not a specutils-colorcal solution, or one of an incompatible version."""
+
+
+class OutputExistsError(ColorCalError, FileExistsError):
+    """An output file exists and overwriting was not requested."""

@@ -1,0 +1,274 @@
+"""Seeded simulators: the paper's Section 3 and raw Bayer frames with true geometry.
+
+Everything here is deterministic given ``rng`` (a `numpy.random.Generator`) or ``seed``.
+
+* `linear_reference` - the reference solution, linear from ``start`` to ``end``;
+* `distorted_solutions` - the paper's random distortion: each end moved by up to
+  ±1 Å, a crossover pixel in the middle 2000 keeping the reference wavelength, a
+  quadratic through the three points;
+* `lamp_photons` - photons per pixel from a blackbody lamp (astropy's
+  `~astropy.modeling.physical_models.BlackBody`, converted from energy to photon
+  counts), scaled so the brightest pixel of one exposure fills ``fill_fraction`` of
+  the well;
+* `simulate_paper_observation` - the paper's idealisation, one pixel of each colour
+  at every location, all at that location's wavelength;
+* `simulate_bayer_frame` - a raw colour-filter-array mosaic with a Gaussian
+  cross-dispersion profile, every pixel sampling the wavelength of its own column
+  (or row), returned as `~astropy.nddata.CCDData` with the FITS keywords that colour
+  cameras write.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import astropy.units as u
+import numpy as np
+from astropy.modeling.physical_models import BlackBody
+
+from ._validation import as_quantity, as_wavelength_angstrom, positive_float, positive_int
+from .detector import Detector
+
+__all__ = [
+    "linear_reference",
+    "distorted_solutions",
+    "lamp_photons",
+    "PaperObservation",
+    "simulate_paper_observation",
+    "SimulatedFrame",
+    "simulate_bayer_frame",
+]
+
+_PHOTON_UNIT = u.photon / (u.s * u.cm**2 * u.AA * u.sr)
+
+
+def _rng(rng=None, seed=None) -> np.random.Generator:
+    if rng is not None and seed is not None:
+        raise TypeError("give rng or seed, not both")
+    if rng is None:
+        return np.random.default_rng(seed)
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    return rng
+
+
+def linear_reference(n_pixels: int = 4008, start=4700 * u.AA, end=7000 * u.AA) -> u.Quantity:
+    """Wavelength of each pixel for a solution linear from ``start`` to ``end``.
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal.simulate import linear_reference
+    >>> linear_reference(3, 4700 * u.AA, 7000 * u.AA)
+    <Quantity [4700., 5850., 7000.] Angstrom>
+    """
+    n = positive_int(n_pixels, "n_pixels", minimum=2)
+    lo = as_quantity(start, u.AA, "start").value
+    hi = as_quantity(end, u.AA, "end").value
+    return np.linspace(lo, hi, n) * u.AA
+
+
+def distorted_solutions(n_runs: int = 1, n_pixels: int = 4008, start=4700 * u.AA,
+                        end=7000 * u.AA, *, max_shift=1 * u.AA, crossover_width: int = 2000,
+                        rng=None, seed=None) -> u.Quantity:
+    """Random distortions of the linear reference, exactly as in the paper's Section 3.
+
+    For each run, the wavelengths at the first and last pixel are moved independently
+    by a uniform random amount of at most ``max_shift``; a crossover pixel drawn
+    uniformly from the middle ``crossover_width`` pixels keeps the reference
+    wavelength; the distorted solution is the quadratic through the three points.
+
+    Returns
+    -------
+    `~astropy.units.Quantity`, shape (n_runs, n_pixels)
+        Wavelength of every pixel in every run.
+
+    Examples
+    --------
+    >>> from specutils_colorcal.simulate import distorted_solutions, linear_reference
+    >>> lam = distorted_solutions(2, seed=1)
+    >>> lam.shape
+    (2, 4008)
+    >>> bool(abs(lam - linear_reference()).max() <= 1 * u.AA)
+    True
+    """
+    gen = _rng(rng, seed)
+    n_runs = positive_int(n_runs, "n_runs")
+    n = positive_int(n_pixels, "n_pixels", minimum=3)
+    ref = linear_reference(n, start, end).value
+    shift = as_quantity(max_shift, u.AA, "max_shift").value
+    width = min(positive_int(crossover_width, "crossover_width"), n - 2)
+    x = np.arange(n, dtype=float)
+    d0 = gen.uniform(-shift, shift, n_runs)
+    d1 = gen.uniform(-shift, shift, n_runs)
+    first = (n - width) // 2
+    xc = gen.integers(first, first + width, n_runs).astype(float)
+    # Deviation from the reference: quadratic through (0, d0), (xc, 0), (n-1, d1).
+    x1 = float(n - 1)
+    # Lagrange form on the three nodes, evaluated on the grid.
+    xx = x[None, :]
+    l0 = (xx - xc[:, None]) * (xx - x1) / ((0.0 - xc[:, None]) * (0.0 - x1))
+    l2 = (xx - 0.0) * (xx - xc[:, None]) / ((x1 - 0.0) * (x1 - xc[:, None]))
+    dev = d0[:, None] * l0 + d1[:, None] * l2
+    return (ref[None, :] + dev) * u.AA
+
+
+def blackbody_photons(wavelength, temperature) -> np.ndarray:
+    """Relative photon spectral radiance of a blackbody at ``wavelength``.
+
+    Astropy's `~astropy.modeling.physical_models.BlackBody` gives energy radiance;
+    dividing by the photon energy hc/λ gives photons per second per Å.
+    """
+    temp = as_quantity(temperature, u.K, "temperature", equivalencies=u.temperature())
+    if not np.all(temp.value > 0):
+        raise ValueError(f"temperature must be > 0 K, got {temperature}")
+    model = BlackBody(temperature=temp)
+    lam = as_quantity(wavelength, u.AA, "wavelength")
+    radiance = model(lam).to(_PHOTON_UNIT, u.spectral_density(lam) + u.spectral())
+    # astropy's photon equivalency divides by the photon energy for us.
+    return np.asarray(radiance.value, dtype=float)
+
+
+def _source_photons(lam_aa, temperature, lamp_spectrum):
+    if lamp_spectrum is not None:
+        return np.asarray(lamp_spectrum(lam_aa * u.AA), dtype=float)
+    return blackbody_photons(lam_aa * u.AA, temperature)
+
+
+def lamp_photons(wavelength, sensor, detector: Detector | None = None, *,
+                 temperature=6000 * u.K, fill_fraction: float = 0.9,
+                 lamp_spectrum=None, peak_profile: float = 1.0) -> np.ndarray:
+    """Photons per pixel reaching the filters, for a lamp seen along a solution.
+
+    The lamp's photon spectrum times the dispersion |dλ/dx| (photons per pixel),
+    scaled so that the brightest pixel of any colour collects ``fill_fraction`` of
+    the full well (the paper: "approximately 90 %").
+
+    Parameters
+    ----------
+    wavelength : `~astropy.units.Quantity`, shape (..., n)
+        Wavelength of each pixel along the dispersion (last axis).
+    sensor : `~specutils_colorcal.SensorResponse`
+    detector : `~specutils_colorcal.detector.Detector`, optional
+    temperature : `~astropy.units.Quantity`
+        Blackbody temperature (ignored when ``lamp_spectrum`` is given).
+    fill_fraction : float
+        Brightest pixel / full well.
+    lamp_spectrum : callable, optional
+        Relative photon spectrum ``f(wavelength Quantity) -> array``.
+    peak_profile : float
+        Largest value of the cross-dispersion profile (pixels receive
+        ``photons * profile``; 1 for the paper's one-pixel case).
+    """
+    detector = Detector() if detector is None else detector
+    lam = as_wavelength_angstrom(wavelength, "wavelength")
+    spec = _source_photons(lam, temperature, lamp_spectrum)
+    dispersion = np.abs(np.gradient(lam, axis=-1))
+    raw = spec * dispersion
+    qe, _ = sensor.evaluate_angstrom(lam)
+    peak = np.nanmax(qe * raw[None, ...], axis=(0, -1), keepdims=False) * peak_profile
+    scale = positive_float(fill_fraction, "fill_fraction") * detector.well_depth / peak
+    return raw * np.expand_dims(scale, -1) if np.ndim(scale) else raw * scale
+
+
+@dataclasses.dataclass(frozen=True)
+class PaperObservation:
+    """One or many simulated observations in the paper's idealisation.
+
+    Attributes
+    ----------
+    adu : numpy.ndarray, shape (K, ..., n)
+        Summed ADU of each colour at each location.
+    electrons_expected : numpy.ndarray, shape (K, ..., n)
+        Expected photo-electrons (noise-free).
+    wavelength : `~astropy.units.Quantity`, shape (..., n)
+        True wavelength at each location.
+    photons : numpy.ndarray, shape (..., n)
+        Photons per location reaching the filters (summed over readings).
+    n_readings : int
+        Pixel readings summed per colour and location (exposures x pixels).
+    colors : tuple of str
+    """
+
+    adu: np.ndarray
+    electrons_expected: np.ndarray
+    wavelength: u.Quantity
+    photons: np.ndarray
+    n_readings: int
+    colors: tuple
+
+
+def simulate_paper_observation(sensor, wavelength, detector: Detector | None = None, *,
+                               temperature=6000 * u.K, exposures: int = 1,
+                               pixels_per_colour: int = 1, fill_fraction: float = 0.9,
+                               scale_wavelength=None, lamp_spectrum=None, rng=None,
+                               seed=None, noise: bool = True) -> PaperObservation:
+    """Simulate the paper's observation: one pixel of each colour per location.
+
+    Each colour's pixel at location x receives S(x) photons at the true wavelength
+    λ(x) and records ``round((QE_c S ± shot ± read) / g)`` ADU (Eqs. 3, 7).
+    With several exposures or pixels per colour the readings are summed: the shot
+    noise of the sum is drawn exactly (Poisson), read noise and rounding as the sum
+    of that many independent readings (Gaussian, variance n RN² and n g²/12).
+
+    Parameters
+    ----------
+    sensor : `~specutils_colorcal.SensorResponse`
+    wavelength : `~astropy.units.Quantity`, shape (..., n)
+        True wavelength of each location (e.g. from `distorted_solutions`).
+    detector : `~specutils_colorcal.detector.Detector`, optional
+    temperature : `~astropy.units.Quantity`
+    exposures, pixels_per_colour : int
+    fill_fraction : float
+        Brightest single pixel of one exposure / full well.
+    scale_wavelength : `~astropy.units.Quantity`, optional
+        Solution used to set the flux scale (default: ``wavelength`` itself); pass
+        the reference so that every run has the same lamp brightness.
+    lamp_spectrum : callable, optional
+        Relative photon spectrum instead of a blackbody.
+    rng, seed :
+        Randomness (give one).
+    noise : bool
+        False returns the expected ADU (no noise, no rounding).
+
+    Examples
+    --------
+    >>> from specutils_colorcal import SensorResponse
+    >>> from specutils_colorcal.simulate import linear_reference, simulate_paper_observation
+    >>> sensor = SensorResponse.builtin("kai11002-like")
+    >>> obs = simulate_paper_observation(sensor, linear_reference(), seed=0)
+    >>> obs.adu.shape
+    (3, 4008)
+    >>> bool(obs.electrons_expected.max() <= 0.9 * 60000 + 1e-6)
+    True
+    """
+    gen = _rng(rng, seed)
+    detector = Detector() if detector is None else detector
+    lam = as_wavelength_angstrom(wavelength, "wavelength")
+    ref = lam if scale_wavelength is None else as_wavelength_angstrom(scale_wavelength,
+                                                                        "scale_wavelength")
+    n_read = positive_int(exposures, "exposures") * positive_int(pixels_per_colour,
+                                                                 "pixels_per_colour")
+    spec = _source_photons(lam, temperature, lamp_spectrum) * np.abs(np.gradient(lam, axis=-1))
+    ref_photons = lamp_photons(ref * u.AA, sensor, detector, temperature=temperature,
+                               fill_fraction=fill_fraction, lamp_spectrum=lamp_spectrum)
+    ref_raw = _source_photons(ref, temperature, lamp_spectrum) * np.abs(np.gradient(ref,
+                                                                                     axis=-1))
+    scale = np.nanmax(ref_photons) / np.nanmax(ref_raw)
+    photons = spec * scale * n_read
+    qe, _ = sensor.evaluate_angstrom(lam)
+    expected = qe * photons[None, ...]
+    if not noise:
+        adu = expected / detector.gain
+    else:
+        electrons = gen.poisson(expected).astype(float)
+        sigma = np.sqrt(n_read * (detector.read_noise**2 + (detector.gain**2 / 12.0
+                                                              if n_read > 1 else 0.0)))
+        electrons += gen.normal(0.0, 1.0, size=electrons.shape) * sigma
+        electrons = np.minimum(electrons, n_read * detector.well_depth)
+        adu = electrons / detector.gain
+        if n_read == 1:
+            adu = np.rint(adu)
+        adu = np.clip(adu, 0.0, n_read * detector.max_adu)
+    return PaperObservation(adu=adu, electrons_expected=expected, wavelength=lam * u.AA,
+                            photons=photons, n_readings=n_read, colors=sensor.colors)
