@@ -45,12 +45,12 @@ def kai11002_like():
 
     lam = np.arange(350.0, 1000.0 + 1e-9, 5.0)
     cut = _silicon_cutoff(lam)
-    # The dye filters of all three colours transmit again in the near infrared.
-    leak = 0.12 / (1.0 + np.exp(-(lam - 760.0) / 25.0)) * cut
+    # The dye filters of green and blue transmit again in the near infrared.
+    leak = 0.12 / (1.0 + np.exp(-(lam - 720.0) / 25.0)) * cut
     qe = {
-        "R": _band(lam, 0.30, 615.0, 28.0, 90.0, 0.004) * cut + 0.0 * leak,
-        "G": _band(lam, 0.37, 535.0, 38.0, 42.0, 0.006) + leak,
-        "B": _band(lam, 0.33, 460.0, 45.0, 38.0, 0.005) + leak,
+        "R": _band(lam, 0.30, 615.0, 24.0, 90.0, 0.004) * cut,
+        "G": _band(lam, 0.37, 535.0, 32.0, 45.0, 0.006) + leak,
+        "B": _band(lam, 0.33, 460.0, 45.0, 32.0, 0.005) + leak,
     }
     return SensorResponse(lam * u.nm, qe, name="kai11002-like",
                           meta={"description": "approximate parametric model of the "

@@ -35,8 +35,8 @@ class Detector:
     >>> det = Detector(well_depth=60000, read_noise=30, bits=14)
     >>> round(det.gain, 4)
     3.6621
-    >>> float(det.noise(10000.0))   # Eq. 5: sqrt(10000 + 30**2)
-    104.40306508910551
+    >>> round(float(det.noise(10000.0)), 6)   # Eq. 5: sqrt(10000 + 30**2)
+    104.403065
     """
 
     well_depth: float = 60000.0
@@ -65,6 +65,10 @@ class Detector:
         """ADU at which a pixel is saturated: the full well or the ADC's top."""
         return float(min(self.max_adu, np.floor(self.well_depth / self.gain)))
 
+    def saturation_after_bias(self, pedestal: float) -> float:
+        """Saturation level of a frame whose ``pedestal`` ADU bias was subtracted."""
+        return float(min(self.max_adu - pedestal, np.floor(self.well_depth / self.gain)))
+
     def noise(self, electrons, exptime: float = 0.0):
         """Total noise in electrons of a reading (Eq. 5): sqrt(TE + RN² + DC·t)."""
         electrons = np.asarray(electrons, dtype=float)
@@ -80,11 +84,14 @@ class Detector:
         return np.maximum(adu, 0.0) / self.gain + n * (self.read_noise**2 / self.gain**2
                                                         + 1.0 / 12.0)
 
-    def expose(self, electrons, rng, *, exptime: float = 0.0, quantize: bool = True):
+    def expose(self, electrons, rng, *, exptime: float = 0.0, quantize: bool = True,
+               pedestal: float = 0.0):
         """Simulated ADU for expected electron counts (Eqs. 3 and 7).
 
         Poisson shot noise on the signal (and dark current), Gaussian read noise,
-        clipping at the full well and ADC, rounding to integers.
+        clipping at the full well, rounding to integers, then the ADC's range
+        ``[0, 2**bits - 1]`` after adding ``pedestal`` ADU (the bias level that real
+        cameras add so that read noise around zero signal is not clipped).
 
         Parameters
         ----------
@@ -102,7 +109,7 @@ class Detector:
         if self.read_noise > 0:
             signal += rng.normal(0.0, self.read_noise, size=signal.shape)
         signal = np.minimum(signal, self.well_depth)
-        adu = signal / self.gain
+        adu = signal / self.gain + pedestal
         if quantize:
             adu = np.rint(adu)
         return np.clip(adu, 0.0, self.max_adu)

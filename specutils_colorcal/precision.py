@@ -194,9 +194,9 @@ def error_budget(sensor, detector: Detector | None = None, *, start=4700 * u.AA,
     --------
     >>> from specutils_colorcal.precision import error_budget
     >>> budget = error_budget("kai11002-like")
-    >>> 500 < budget.rv_predicted.to_value("m/s") < 3000
+    >>> bool(500 < budget.rv_predicted.to_value("m/s") < 3000)
     True
-    >>> budget.rv_crlb < budget.rv_predicted
+    >>> bool(budget.rv_crlb < budget.rv_predicted)
     True
     """
     from .sensor import resolve_sensor

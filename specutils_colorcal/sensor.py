@@ -57,8 +57,8 @@ class SensorResponse:
     --------
     >>> import astropy.units as u
     >>> from specutils_colorcal import SensorResponse
-    >>> sensor = SensorResponse([500, 550, 600] * u.nm,
-    ...                         {"G": [0.2, 0.4, 0.2], "R": [0.1, 0.2, 0.4]})
+    >>> sensor = SensorResponse([500, 550, 600, 650] * u.nm,
+    ...                         {"G": [0.2, 0.4, 0.2, 0.1], "R": [0.1, 0.2, 0.4, 0.5]})
     >>> sensor.colors
     ('G', 'R')
     >>> print(round(float(sensor.color_fraction(550 * u.nm, "G")), 4))

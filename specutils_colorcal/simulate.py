@@ -272,3 +272,145 @@ def simulate_paper_observation(sensor, wavelength, detector: Detector | None = N
         adu = np.clip(adu, 0.0, n_read * detector.max_adu)
     return PaperObservation(adu=adu, electrons_expected=expected, wavelength=lam * u.AA,
                             photons=photons, n_readings=n_read, colors=sensor.colors)
+
+
+@dataclasses.dataclass(frozen=True)
+class SimulatedFrame:
+    """A simulated raw colour-filter-array frame and its truth.
+
+    Attributes
+    ----------
+    ccd : `~astropy.nddata.CCDData`
+        The raw mosaic in ADU, with ``BAYERPAT``, ``XBAYROFF``, ``YBAYROFF``,
+        ``ROWORDER``, ``GAIN``, ``RDNOISE``, ``SATURATE``, ``EXPTIME``, ``BUNIT`` in meta.
+    wavelength : `~astropy.units.Quantity`
+        True wavelength of every index along the dispersion axis.
+    profile : numpy.ndarray
+        Cross-dispersion profile (peak 1) over the cross-dispersion index.
+    photons : numpy.ndarray
+        Photons reaching the filter of a pixel at the profile's peak, per index along
+        the dispersion.
+    trace_rows : slice
+        Cross-dispersion indices holding the trace (``center ± 4 sigma``).
+    pattern : str
+    dispersion_axis : int
+    """
+
+    ccd: object
+    wavelength: u.Quantity
+    profile: np.ndarray
+    photons: np.ndarray
+    trace_rows: slice
+    pattern: str
+    dispersion_axis: int
+
+
+def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *,
+                         pattern: str = "RGGB", n_rows: int = 64, trace_center=None,
+                         trace_sigma=None, temperature=6000 * u.K, fill_fraction: float = 0.9,
+                         lamp_spectrum=None, dispersion_axis: int = 1, exptime=1.0 * u.s,
+                         pixel_response=None, pedestal: float = 100.0, rng=None,
+                         seed=None, noise: bool = True) -> SimulatedFrame:
+    """Simulate a raw Bayer frame of a broadband lamp with true pixel geometry.
+
+    Every pixel samples the wavelength of its own position along the dispersion (a
+    row of an RGGB mosaic alternates red and green at *different* wavelengths),
+    scaled by a Gaussian cross-dispersion profile and its own colour's QE, then
+    recorded with shot noise, read noise, full-well clipping and ADC rounding.
+
+    Parameters
+    ----------
+    sensor : `~specutils_colorcal.SensorResponse`
+        Needs R, G (or G1/G2) and B columns.
+    wavelength : `~astropy.units.Quantity`, shape (n,)
+        True wavelength at each index along the dispersion (increasing or decreasing).
+    detector : `~specutils_colorcal.detector.Detector`, optional
+    pattern : str
+        CFA pattern of ``data[0:2, 0:2]``.
+    n_rows : int
+        Size of the cross-dispersion axis.
+    trace_center, trace_sigma : float, optional
+        Profile centre (default the middle) and Gaussian sigma in pixels
+        (default ``n_rows / 8``, capped at 8).
+    temperature : `~astropy.units.Quantity`
+        Blackbody lamp temperature (ignored with ``lamp_spectrum``).
+    fill_fraction : float
+        Brightest pixel / full well.
+    lamp_spectrum : callable, optional
+        Relative photon spectrum ``f(wavelength) -> array`` instead of a blackbody.
+    dispersion_axis : int
+        1: dispersion along columns (``data[row, x]``), 0: along rows.
+    exptime : `~astropy.units.Quantity`
+        Written as ``EXPTIME``.
+    pixel_response : array-like, optional
+        Pixel-to-pixel response (PRNU) multiplying the signal, of the frame's shape.
+    pedestal : float
+        Bias level (ADU) the camera adds before the ADC; the frame returned has it
+        subtracted again (a perfectly bias-corrected frame, which may hold negative
+        values where the signal is below the read noise).
+    rng, seed :
+        Randomness (give one).
+    noise : bool
+        False: expected ADU, no noise, no rounding.
+
+    Examples
+    --------
+    >>> from specutils_colorcal import SensorResponse
+    >>> from specutils_colorcal.simulate import linear_reference, simulate_bayer_frame
+    >>> sensor = SensorResponse.builtin("kai11002-like")
+    >>> sim = simulate_bayer_frame(sensor, linear_reference(400), pattern="GBRG", seed=3)
+    >>> sim.ccd.shape, sim.ccd.meta["BAYERPAT"]
+    ((64, 400), 'GBRG')
+    """
+    from astropy.nddata import CCDData
+
+    from .bayer import cfa_labels, validate_pattern
+
+    gen = _rng(rng, seed) if noise else None
+    detector = Detector() if detector is None else detector
+    pattern = validate_pattern(pattern)
+    if dispersion_axis not in (0, 1):
+        raise ValueError(f"dispersion_axis must be 0 or 1, got {dispersion_axis!r}")
+    lam = as_wavelength_angstrom(wavelength, "wavelength")
+    if lam.ndim != 1 or lam.size < 4:
+        raise ValueError("wavelength must be a 1-D Quantity of at least 4 pixels")
+    sensor.check_covers(lam.min() * u.AA, lam.max() * u.AA, what="simulated solution")
+    n_rows = positive_int(n_rows, "n_rows", minimum=2)
+    centre = (n_rows - 1) / 2.0 if trace_center is None else float(trace_center)
+    sigma = min(n_rows / 8.0, 8.0) if trace_sigma is None else positive_float(trace_sigma,
+                                                                               "trace_sigma")
+    rows = np.arange(n_rows, dtype=float)
+    profile = np.exp(-0.5 * ((rows - centre) / sigma) ** 2)
+    photons = lamp_photons(lam * u.AA, sensor, detector, temperature=temperature,
+                           fill_fraction=fill_fraction, lamp_spectrum=lamp_spectrum)
+    shape = (n_rows, lam.size) if dispersion_axis == 1 else (lam.size, n_rows)
+    labels = cfa_labels(pattern, shape)
+    columns = sensor.bayer_qe_colors()
+    qe = {letter: sensor.evaluate_angstrom(lam, [col])[0][0] for letter, col in columns.items()}
+    # Expected electrons: photons(x) * profile(r) * QE_{label(r, x)}(λ(x)).
+    expected = np.zeros(shape)
+    across = profile[:, None] if dispersion_axis == 1 else profile[None, :]
+    for letter, curve in qe.items():
+        field = curve * photons if dispersion_axis == 1 else (curve * photons)[:, None]
+        expected = np.where(labels == letter, field * across, expected)
+    if pixel_response is not None:
+        response = np.asarray(pixel_response, dtype=float)
+        if response.shape != shape:
+            raise ValueError(f"pixel_response has shape {response.shape}, the frame {shape}")
+        expected = expected * response
+    if noise:
+        data = detector.expose(expected, gen, pedestal=pedestal) - pedestal
+    else:
+        data = expected / detector.gain
+    exptime_s = as_quantity(exptime, u.s, "exptime").value
+    meta = {
+        "BAYERPAT": pattern, "XBAYROFF": 0, "YBAYROFF": 0, "ROWORDER": "TOP-DOWN",
+        "GAIN": detector.gain, "RDNOISE": detector.read_noise,
+        "SATURATE": detector.saturation_after_bias(pedestal), "EXPTIME": exptime_s, "BUNIT": "adu",
+        "IMAGETYP": "LIGHT", "OBJECT": "simulated broadband lamp",
+    }
+    half = int(np.ceil(4 * sigma))
+    trace = slice(max(0, int(np.floor(centre)) - half), min(n_rows, int(np.ceil(centre)) + half + 1))
+    ccd = CCDData(data, unit="adu", meta=meta)
+    return SimulatedFrame(ccd=ccd, wavelength=lam * u.AA, profile=profile, photons=photons,
+                          trace_rows=trace, pattern=pattern, dispersion_axis=dispersion_axis)

@@ -1,0 +1,115 @@
+"""Quality-assessment figures.
+
+The figures are built with matplotlib's object API (`matplotlib.figure.Figure`), never
+the pyplot state machine, so they work without a display and in parallel workers; save
+them with ``figure.savefig(path)``.
+"""
+
+from __future__ import annotations
+
+import astropy.units as u
+import numpy as np
+
+__all__ = ["plot_solution_qa"]
+
+
+def plot_solution_qa(solution, *, figure=None):
+    """QA figure of a wavelength solution, like the paper's Figs. 4 and 7.
+
+    Four panels sharing the pixel axis:
+
+    1. observed (points) and model (lines) colour fractions of each colour pair along x;
+    2. normalized residuals of those fractions;
+    3. the 1-sigma wavelength uncertainty of the solution along x (log scale);
+    4. the deviation of the solution from its reference, λ_fit − λ_ref, with the ±1σ band
+       and the per-column estimates (``wavelength_estimate`` − λ_ref) with their errors.
+
+    Panels whose data the solution lacks (no samples, no reference model) say so.
+
+    Parameters
+    ----------
+    solution : `~specutils_colorcal.solution.ColorWavelengthSolution`
+        The solution to show.
+    figure : `matplotlib.figure.Figure`, optional
+        An empty figure to draw into; a new 8 x 10 inch figure by default.
+
+    Returns
+    -------
+    `matplotlib.figure.Figure`
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from astropy.modeling import models
+    >>> from specutils_colorcal.solution import ColorWavelengthSolution
+    >>> from specutils_colorcal.plotting import plot_solution_qa
+    >>> sol = ColorWavelengthSolution(models.Polynomial1D(1, c0=4700.0, c1=0.5),
+    ...                               np.diag([1e-4, 1e-9]), n_pixels=100,
+    ...                               reference_model=models.Polynomial1D(1, c0=4700.0, c1=0.5))
+    >>> fig = plot_solution_qa(sol)
+    >>> len(fig.axes)
+    4
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 10), layout="constrained") if figure is None else figure
+    ax_frac, ax_res, ax_sig, ax_dev = fig.subplots(4, 1, sharex=True)
+    x = np.arange(solution.n_pixels, dtype=float)
+    samples = solution.samples
+
+    if samples is None or len(samples) == 0:
+        for ax in (ax_frac, ax_res):
+            ax.text(0.5, 0.5, "no per-column samples in this solution", ha="center",
+                    va="center", transform=ax.transAxes)
+    else:
+        sx = np.asarray(samples["x"], dtype=float)
+        colors = np.asarray(samples["colors"]).astype(str)
+        for i, name in enumerate(dict.fromkeys(colors)):
+            sel = colors == name
+            order = np.argsort(sx[sel])
+            col = f"C{i}"
+            ax_frac.plot(sx[sel], np.asarray(samples["fraction_observed"])[sel], ".",
+                         ms=2, color=col, alpha=0.5, label=f"{name} observed")
+            ax_frac.plot(sx[sel][order], np.asarray(samples["fraction_model"])[sel][order],
+                         "-", lw=1, color=col, label=f"{name} model")
+            ax_res.plot(sx[sel], np.asarray(samples["normalized_residual"])[sel], ".",
+                        ms=2, color=col, label=name)
+        ax_frac.legend(fontsize="small", ncols=2)
+        ax_res.axhline(0.0, color="k", lw=0.8)
+        for level in (-1.0, 1.0):
+            ax_res.axhline(level, color="k", lw=0.5, ls=":")
+    ax_frac.set_ylabel("colour fraction")
+    ax_res.set_ylabel("normalized residual")
+
+    sigma = solution.wavelength_uncertainty(x).to_value(u.AA)
+    ax_sig.plot(x, sigma, "k-", lw=1)
+    if np.any(sigma > 0):
+        ax_sig.set_yscale("log")
+    ax_sig.set_ylabel("σ(λ) [Å]")
+    ax_sig.set_title(f"RV precision of the solution: {solution.rv_precision.to_value('m/s'):.4g}"
+                     " m/s", fontsize="small")
+
+    reference = solution.reference_model
+    if reference is None:
+        ax_dev.text(0.5, 0.5, "no reference model in this solution", ha="center",
+                    va="center", transform=ax_dev.transAxes)
+    else:
+        lam_ref = np.asarray(reference(x), dtype=float)
+        dev = solution.wavelength(x).to_value(u.AA) - lam_ref
+        ax_dev.fill_between(x, dev - sigma, dev + sigma, color="0.8", label="fit ±1σ")
+        ax_dev.plot(x, dev, "k-", lw=1, label="fit − reference")
+        if samples is not None and len(samples) > 0:
+            sx = np.asarray(samples["x"], dtype=float)
+            est = u.Quantity(samples["wavelength_estimate"]).to_value(u.AA, u.spectral())
+            err = u.Quantity(samples["wavelength_estimate_err"]).to_value(u.AA,
+                                                                          u.spectral())
+            ax_dev.errorbar(sx, est - np.asarray(reference(sx), dtype=float), yerr=err,
+                            fmt=".", ms=2, lw=0.3, alpha=0.4, color="C3",
+                            label="column estimates")
+        ax_dev.legend(fontsize="small")
+        zp = solution.zero_point().to_value("m/s")
+        ax_dev.set_title(f"zero point vs reference: {zp:.4g} m/s", fontsize="small")
+    ax_dev.set_ylabel("λ − λ_ref [Å]")
+    ax_dev.set_xlabel("pixel x")
+    ax_dev.set_xlim(-0.5, solution.n_pixels - 0.5)
+    return fig

@@ -1,0 +1,164 @@
+"""Wavelength calibrators by name, from the ``specreduce.wavelength_calibrators`` entry points.
+
+Any installed distribution can offer a calibrator by declaring an entry point in the
+group ``specreduce.wavelength_calibrators``; this package declares
+``color-fraction = specutils_colorcal:ColorFractionCalibrator``. specreduce's arc-lamp
+calibrator, `specreduce.wavecal1d.WavelengthCalibration1D`, is always offered under the
+name ``arc-lines``, so a pipeline switches method by changing one name::
+
+    Calibrator = get_calibrator("arc-lines")        # or "color-fraction"
+
+Nothing is imported until a calibrator is requested: `available_calibrators` reads only
+the entry-point metadata (unless asked to load), and `get_calibrator` imports just the
+one requested. A plugin whose metadata is malformed, or that fails to import, gives a
+`~specutils_colorcal.exceptions.ColorCalWarning` naming it instead of breaking the
+listing.
+"""
+
+from __future__ import annotations
+
+import warnings
+from importlib import import_module, metadata
+from typing import Any
+
+from .exceptions import ColorCalWarning
+
+__all__ = ["ENTRY_POINT_GROUP", "available_calibrators", "get_calibrator"]
+
+#: Entry-point group holding the wavelength calibrators.
+ENTRY_POINT_GROUP = "specreduce.wavelength_calibrators"
+
+# Always available, whatever is installed: name -> "module:attribute".
+_BUILTIN = {"arc-lines": "specreduce.wavecal1d:WavelengthCalibration1D"}
+
+
+def _entry_points():
+    """The installed entry points of the group (separate so tests can substitute it)."""
+    return metadata.entry_points(group=ENTRY_POINT_GROUP)
+
+
+def _target(entry_point) -> str:
+    """``module:attribute`` of an entry point; ValueError if it is malformed."""
+    module, attr = entry_point.module, entry_point.attr
+    if not module or not attr:
+        raise ValueError(f"value {entry_point.value!r} is not of the form 'module:attribute'")
+    return f"{module}:{attr}"
+
+
+def _plugins() -> dict[str, tuple[str, Any]]:
+    """name -> (target, entry point or None) for the built-ins and valid plugins."""
+    found: dict[str, tuple[str, Any]] = {name: (target, None)
+                                         for name, target in _BUILTIN.items()}
+    try:
+        entry_points = list(_entry_points())
+    except Exception as exc:  # broken distribution metadata must not break the listing
+        warnings.warn(f"could not read the {ENTRY_POINT_GROUP!r} entry points ({exc}); only "
+                      f"the built-in calibrators {sorted(_BUILTIN)} are offered",
+                      ColorCalWarning, stacklevel=3)
+        return found
+    for ep in entry_points:
+        try:
+            target = _target(ep)
+        except Exception as exc:
+            warnings.warn(f"ignoring the wavelength-calibrator plugin {ep.name!r}: {exc}",
+                          ColorCalWarning, stacklevel=3)
+            continue
+        if ep.name in found:
+            if found[ep.name][0] != target:
+                warnings.warn(f"ignoring the wavelength-calibrator plugin {ep.name!r} -> "
+                              f"{target}: the name is already taken by {found[ep.name][0]}",
+                              ColorCalWarning, stacklevel=3)
+            continue
+        found[ep.name] = (target, ep)
+    return found
+
+
+def _load(name: str, target: str, entry_point) -> Any:
+    if entry_point is not None:
+        return entry_point.load()
+    module, attr = target.split(":")
+    obj = import_module(module)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def available_calibrators(*, load: bool = False) -> dict[str, str]:
+    """The wavelength calibrators that can be requested by name.
+
+    Parameters
+    ----------
+    load : bool, optional
+        Import every calibrator to check that it works; those that fail are dropped
+        with a `~specutils_colorcal.exceptions.ColorCalWarning`. By default only the
+        entry-point metadata is read (nothing is imported).
+
+    Returns
+    -------
+    dict
+        Calibrator name -> ``"module:attribute"`` it loads, sorted by name. Always holds
+        ``"arc-lines"`` (specreduce's arc-lamp calibrator).
+
+    Examples
+    --------
+    >>> from specutils_colorcal.registry import available_calibrators
+    >>> available_calibrators()["arc-lines"]
+    'specreduce.wavecal1d:WavelengthCalibration1D'
+    """
+    out = {}
+    for name, (target, ep) in sorted(_plugins().items()):
+        if load:
+            try:
+                _load(name, target, ep)
+            except Exception as exc:
+                warnings.warn(f"the wavelength-calibrator plugin {name!r} ({target}) fails to "
+                              f"load and is not offered: {type(exc).__name__}: {exc}",
+                              ColorCalWarning, stacklevel=2)
+                continue
+        out[name] = target
+    return out
+
+
+def get_calibrator(name: str) -> Any:
+    """The calibrator class registered under ``name``, imported on this call.
+
+    Parameters
+    ----------
+    name : str
+        A name from `available_calibrators`, e.g. ``"color-fraction"`` or
+        ``"arc-lines"``.
+
+    Returns
+    -------
+    type
+        The calibrator class (for example `specreduce.wavecal1d.WavelengthCalibration1D`).
+
+    Raises
+    ------
+    TypeError
+        If ``name`` is not a string.
+    ValueError
+        If no calibrator has that name, or its plugin fails to import (the message
+        gives the reason); the message lists the available names. A broken plugin of
+        another name never affects this call.
+
+    Examples
+    --------
+    >>> from specutils_colorcal.registry import get_calibrator
+    >>> get_calibrator("arc-lines")
+    <class 'specreduce.wavecal1d.WavelengthCalibration1D'>
+    """
+    if not isinstance(name, str):
+        raise TypeError(f"calibrator name must be a string, got {type(name).__name__}")
+    plugins = _plugins()
+    if name not in plugins:
+        raise ValueError(f"no wavelength calibrator named {name!r}; available: "
+                         f"{', '.join(sorted(plugins))}")
+    target, ep = plugins[name]
+    try:
+        return _load(name, target, ep)
+    except Exception as exc:
+        others = ", ".join(n for n in sorted(plugins) if n != name)
+        raise ValueError(f"the wavelength calibrator {name!r} ({target}) cannot be loaded "
+                         f"({type(exc).__name__}: {exc}); reinstall the package that "
+                         f"provides it, or use one of: {others}") from exc
