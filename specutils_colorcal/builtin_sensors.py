@@ -73,7 +73,15 @@ def _colour_science(name: str):
     letters = {"red": "R", "green": "G", "blue": "B"}
     qe = {letters[label]: np.clip(values[:, i], 0.0, None) for i, label in enumerate(labels)}
     qe = {c: qe[c] for c in ("R", "G", "B")}
-    return SensorResponse(np.asarray(msds.wavelengths, dtype=float) * u.nm, qe, name=name,
+    lam = np.asarray(msds.wavelengths, dtype=float)
+    # Keep the longest contiguous range where the camera detects light at all.
+    lit = np.concatenate([[0], (np.sum(list(qe.values()), axis=0) > 0).astype(int), [0]])
+    edges = np.flatnonzero(np.diff(lit))
+    starts, stops = edges[::2], edges[1::2]
+    longest = int(np.argmax(stops - starts))
+    keep = slice(starts[longest], stops[longest])
+    qe = {c: v[keep] for c, v in qe.items()}
+    return SensorResponse(lam[keep] * u.nm, qe, name=name,
                           meta={"source": f"colour-science MSDS_CAMERA_SENSITIVITIES"
                                 f"['{_COLOUR_SCIENCE[name]}']"})
 

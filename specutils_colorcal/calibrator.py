@@ -290,8 +290,9 @@ class ColorFractionCalibrator:
                                                          names[ex.label[1, valid]])]
         samples["wavelength_estimate"] = result.local_wavelength[valid] * u.AA
         samples["wavelength_estimate_err"] = result.local_sigma[valid] * u.AA
-        samples["fraction_observed"] = c0 / (c0 + c1)
-        samples["fraction_model"] = m0 / (m0 + m1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            samples["fraction_observed"] = c0 / (c0 + c1)
+            samples["fraction_model"] = m0 / (m0 + m1)
         samples["normalized_residual"] = np.sign(res[0]) * np.sqrt(np.sum(res**2, axis=0))
         red_chi2 = result.chi2 / result.dof
         quality = {
@@ -345,14 +346,21 @@ class ColorFractionCalibrator:
             raise CalibrationError("method='paper' needs a sensor with R, G and B columns")
         n_cells = ex.n_dispersion // 2
         k = len(fdata.colors)
-        cell_counts = np.zeros((k, n_cells))
+        # One location per 2x2 cell: the counts of each colour in the cell, the two
+        # greens averaged (the paper's one pixel of each colour per location).
+        cell_sum = np.zeros((k, n_cells))
+        cell_n = np.zeros((k, n_cells))
+        cells = np.arange(n_cells)
         for slot in (0, 1):
             for parity in (0, 1):
-                cols = np.arange(n_cells) * 2 + parity
+                cols = cells * 2 + parity
                 ci = fdata.color_index[slot, cols]
-                vals = np.nan_to_num(ex.counts[slot, cols] / np.where(
-                    ex.weight[slot, cols] > 0, ex.weight[slot, cols], np.nan))
-                np.add.at(cell_counts, (ci, np.arange(n_cells)), vals)
+                w = ex.weight[slot, cols]
+                vals = np.where(w > 0, ex.counts[slot, cols] / np.where(w > 0, w, 1.0), np.nan)
+                np.add.at(cell_sum, (ci, cells), np.nan_to_num(vals))
+                np.add.at(cell_n, (ci, cells), np.isfinite(vals))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cell_counts = cell_sum / cell_n
         xc = np.arange(n_cells) * 2 + 0.5
         lam_c = _model_wavelengths(ref_model, xc)
         est = paper_estimate(sensor, cell_counts, lam_c * u.AA, gain=gain,

@@ -1,0 +1,48 @@
+"""Shared, seeded fixtures: sensors, detectors and simulated frames."""
+
+import astropy.units as u
+import matplotlib
+import numpy as np
+import pytest
+
+matplotlib.use("Agg")
+
+from specutils_colorcal.detector import Detector  # noqa: E402
+from specutils_colorcal.sensor import SensorResponse  # noqa: E402
+from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def kai_sensor():
+    """The built-in kai11002-like response."""
+    return SensorResponse.builtin("kai11002-like")
+
+
+@pytest.fixture(scope="session")
+def kai_detector():
+    """The paper's KAI-11002 detector: 60,000 e-, 30 e-, 14 bit."""
+    return Detector(well_depth=60000.0, read_noise=30.0, bits=14)
+
+
+@pytest.fixture(scope="session")
+def reference():
+    """The paper's reference: 4700 Å at the first pixel, 7000 Å at the last."""
+    return [4700.0, 7000.0] * u.AA
+
+
+@pytest.fixture(scope="session")
+def small_truth():
+    """A distorted solution over 1000 pixels (seeded)."""
+    return distorted_solutions(1, 1000, seed=11)[0]
+
+
+@pytest.fixture(scope="session")
+def small_frame(kai_sensor, kai_detector, small_truth):
+    """A 32 x 1000 simulated RGGB frame of a 6000 K lamp (seeded)."""
+    return simulate_bayer_frame(kai_sensor, small_truth, kai_detector, n_rows=32, seed=12)
+
+
+@pytest.fixture
+def rng():
+    """A fresh seeded generator for each test."""
+    return np.random.default_rng(20261213)
