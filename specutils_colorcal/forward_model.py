@@ -298,13 +298,20 @@ def fit_forward(data: ForwardData, sensor, model0, *, fit_groups: bool = False,
         moved = float(np.max(np.abs(lam_try - lam)))
         theta, log_gain, lam, m, dm = theta_try, log_gain_try, lam_try, m_try, dm_try
         flux = flux_new
-        mu = max(mu / 10.0, 1e-12)
-        if moved < tolerance:
+        # A tiny step counts as convergence only if it was not forced tiny by damping.
+        if moved < tolerance and mu <= 1e-2:
             converged = True
             break
+        mu = max(mu / 10.0, 1e-12)
+    far = (reference_wavelength is not None and np.max(np.abs(lam - reference_wavelength))
+           > 0.95 * search_range)
+    if far:
+        raise ConvergenceError(
+            f"the wavelength fit did not converge: after {iterations} iterations the "
+            f"solution sits at the edge of the search range (±{search_range:g} Angstrom "
+            "around the reference); widen search_range or give a closer reference"
+        )
     if not converged:
-        far = (reference_wavelength is not None and np.max(np.abs(lam - reference_wavelength))
-               > 0.9 * search_range)
         hint = (" the solution reached the edge of the search range: widen search_range "
                 "or give a closer reference" if far else
                 " try a lower degree or a closer reference")

@@ -103,9 +103,18 @@ def plot_solution_qa(solution, *, figure=None):
             est = u.Quantity(samples["wavelength_estimate"]).to_value(u.AA, u.spectral())
             err = u.Quantity(samples["wavelength_estimate_err"]).to_value(u.AA,
                                                                           u.spectral())
-            ax_dev.errorbar(sx, est - np.asarray(reference(sx), dtype=float), yerr=err,
-                            fmt=".", ms=2, lw=0.3, alpha=0.4, color="C3",
-                            label="column estimates")
+            # Single columns carry little information each: show precision-weighted
+            # means over bins of about 1/80 of the dispersion axis instead.
+            bx, bdev, berr = _binned_estimates(sx, est - np.asarray(reference(sx), dtype=float),
+                                               err, max(solution.n_pixels // 80, 1))
+            ax_dev.errorbar(bx, bdev, yerr=berr, fmt="o", ms=2.5, lw=0.8, color="C3",
+                            label="column estimates (binned)")
+            good = np.isfinite(bdev) & np.isfinite(berr)
+            if good.any():
+                lo = min(np.nanmin(dev - sigma), np.min(bdev[good] - berr[good]))
+                hi = max(np.nanmax(dev + sigma), np.max(bdev[good] + berr[good]))
+                pad = 0.1 * (hi - lo) if hi > lo else 1.0
+                ax_dev.set_ylim(lo - pad, hi + pad)
         ax_dev.legend(fontsize="small")
         zp = solution.zero_point().to_value("m/s")
         ax_dev.set_title(f"zero point vs reference: {zp:.4g} m/s", fontsize="small")
@@ -113,3 +122,21 @@ def plot_solution_qa(solution, *, figure=None):
     ax_dev.set_xlabel("pixel x")
     ax_dev.set_xlim(-0.5, solution.n_pixels - 0.5)
     return fig
+
+
+def _binned_estimates(x, value, err, width):
+    """Inverse-variance weighted means of ``value`` in bins of ``width`` along ``x``."""
+    ok = np.isfinite(value) & np.isfinite(err) & (err > 0)
+    x, value, err = x[ok], value[ok], err[ok]
+    if x.size == 0:
+        return np.array([]), np.array([]), np.array([])
+    index = np.floor((x - x.min()) / width).astype(int)
+    w = 1.0 / err**2
+    n = index.max() + 1
+    sw = np.bincount(index, w, n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_x = np.bincount(index, w * x, n) / sw
+        mean_v = np.bincount(index, w * value, n) / sw
+        sigma = 1.0 / np.sqrt(sw)
+    keep = sw > 0
+    return mean_x[keep], mean_v[keep], sigma[keep]

@@ -273,10 +273,10 @@ class ColorWavelengthSolution:
             raise ValueError(f"samples lacks the columns {missing}; it needs {_SAMPLE_COLUMNS}")
         for name in ("wavelength_estimate", "wavelength_estimate_err"):
             col = samples[name]
-            if not isinstance(col, u.Quantity) or not col.unit.is_equivalent(u.AA):
-                raise u.UnitsError(f"samples column {name!r} must be a Quantity with a "
-                                   f"spectral length unit, got unit "
-                                   f"{getattr(col, 'unit', None)}")
+            unit = getattr(col, "unit", None)
+            if unit is None or not u.Unit(unit).is_equivalent(u.AA, u.spectral()):
+                raise u.UnitsError(f"samples column {name!r} must have a spectral length "
+                                   f"unit (convertible to {u.AA}), got {unit}")
         return samples.copy(copy_data=True)
 
     @staticmethod
@@ -287,8 +287,12 @@ class ColorWavelengthSolution:
             raise TypeError(f"drift must be a dict or None, got {type(drift).__name__}")
         out = {}
         for name, value in drift.items():
-            factor, sigma = value
-            out[str(name)] = (float(factor), float(sigma))
+            try:
+                factor, sigma = value
+                out[str(name)] = (float(factor), float(sigma))
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"drift[{name!r}] must be a (factor, sigma) pair of numbers, "
+                                 f"got {value!r}") from exc
         return out
 
     # ------------------------------------------------------------------ accessors
@@ -530,7 +534,8 @@ class ColorWavelengthSolution:
 
         The input frame is a 1-D pixel `~gwcs.coordinate_frames.CoordinateFrame` named
         ``"detector"``, the output a `~gwcs.coordinate_frames.SpectralFrame` named
-        ``"world"`` in Å. The forward transform is the model; the inverse is a linear
+        ``"world"`` in Å. The forward transform is the model (a spline behind an
+        ``Identity(1)``, so that copies keep the inverse); the inverse is a linear
         interpolation table on a half-pixel grid followed by one Newton step with the
         model and its derivative, so ``world_to_pixel(pixel_to_world(x))`` recovers
         ``x`` to far better than 1e-6 pixel; it serialises to ASDF with standard models.
@@ -566,6 +571,10 @@ class ColorWavelengthSolution:
         inverse = Mapping((0, 0)) | (table & Identity(1)) | newton
         inverse.name = "wavelength_to_pixel"
         forward = self._model.copy()
+        if isinstance(forward, Spline1D):
+            # astropy's Spline1D drops a user inverse when copied (and Spectrum copies
+            # its wcs); a compound keeps it.
+            forward = Identity(1) | forward
         forward.inverse = inverse
         forward.bounding_box = (-0.5, self._n_pixels - 0.5)
         detector = cf.CoordinateFrame(naxes=1, axes_type=("PIXEL",), axes_order=(0,),
@@ -638,7 +647,7 @@ class ColorWavelengthSolution:
         return Spectrum(
             flux=spectrum.flux.copy(),
             wcs=copy.deepcopy(self.gwcs),
-            uncertainty=copy.deepcopy(spectrum.uncertainty),
+            uncertainty=_copy_uncertainty(spectrum.uncertainty),
             mask=None if spectrum.mask is None else np.array(spectrum.mask, copy=True),
             meta=copy.deepcopy(spectrum.meta),
         )
@@ -935,6 +944,13 @@ class ColorWavelengthSolution:
         return _tables_equal(self._samples, other._samples)
 
     __hash__ = None  # mutable-looking value object: equal objects need not share a hash
+
+
+def _copy_uncertainty(uncertainty):
+    """A copy of an NDUncertainty that is not tied to its parent spectrum."""
+    if uncertainty is None:
+        return None
+    return type(uncertainty)(np.array(uncertainty.array, copy=True), unit=uncertainty.unit)
 
 
 def _models_equal(a: Model | None, b: Model | None) -> bool:
