@@ -239,11 +239,11 @@ def _read_spectrum_fits(path: str):
                     continue
                 if isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU)) and hdu.data.ndim == 1:
                     unit = u.Unit(hdu.header.get("BUNIT", "adu"), parse_strict="silent")
-                    return np.array(hdu.data, dtype=float) * unit, dict(hdu.header)
+                    return np.array(hdu.data, dtype=float) * unit, hdu.header.copy()
                 if isinstance(hdu, fits.BinTableHDU) and "flux" in hdu.columns.names:
                     col = hdu.columns["flux"]
                     unit = u.Unit(col.unit or "adu", parse_strict="silent")
-                    return np.array(hdu.data["flux"], dtype=float) * unit, dict(hdu.header)
+                    return np.array(hdu.data["flux"], dtype=float) * unit, hdu.header.copy()
     except OSError as exc:
         raise _UsageError(f"{path}: not a readable FITS file ({exc})") from None
     raise _UsageError(f"{path}: no 1-D spectrum (a 1-D image HDU or a table with a 'flux' "
@@ -295,8 +295,10 @@ def _cmd_demo(args) -> int:
     truth = distorted_solutions(1, seed=args.seed)[0]
     sim = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=64, seed=args.seed)
     write_bayer_frame(sim.ccd, frame_path, overwrite=args.overwrite)
-    print(f"simulated a KAI-11002-like raw Bayer frame ({sim.pattern}, {sim.ccd.shape[1]} x "
-          f"{sim.ccd.shape[0]} pixels) lit by a 6000 K lamp -> {frame_path}")
+    if not args.json:
+        print(f"simulated a KAI-11002-like raw Bayer frame ({sim.pattern}, "
+              f"{sim.ccd.shape[1]} x {sim.ccd.shape[0]} pixels) lit by a 6000 K lamp "
+              f"-> {frame_path}")
     from .io import read_bayer_frame
 
     ccd = read_bayer_frame(frame_path)
