@@ -1,0 +1,521 @@
+"""Reading and writing raw colour-camera frames as `~astropy.nddata.CCDData`.
+
+`read_bayer_frame` reads
+
+* FITS frames as colour astro cameras write them (N.I.N.A., SharpCap, INDI, ASCOM,
+  Siril): a 2-D image in the primary or first image HDU with ``BAYERPAT`` and
+  optionally ``XBAYROFF``, ``YBAYROFF``, ``ROWORDER``, ``GAIN``, ``RDNOISE``,
+  ``SATURATE``, ``EXPTIME``, ``BUNIT``;
+* DSLR raw files (CR2, NEF, ARW, DNG, ...) through rawpy (the optional ``raw`` extra).
+
+and always returns a float64 frame in top-down row order whose ``BAYERPAT`` names
+``data[0:2, 0:2]`` (offsets applied and reset to 0, ``ROWORDER = 'TOP-DOWN'``), the
+convention of `specutils_colorcal.bayer`. `write_bayer_frame` writes such a frame
+back, top-down or bottom-up, so crops and flips survive a round trip.
+"""
+
+from __future__ import annotations
+
+import numbers
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+from astropy import units as u
+from astropy.io import fits
+from astropy.nddata import CCDData
+
+from ._fileio import atomic_output
+from .bayer import (_check_ccd, _keyword, _normalised_meta, _row_order, _set_key, cfa_labels,
+                    frame_pattern, resolve_pattern, validate_pattern)
+from .exceptions import ColorCalWarning, FrameError, PatternError
+
+__all__ = ["read_bayer_frame", "write_bayer_frame", "detector_keywords", "RAW_SUFFIXES"]
+
+#: File name suffixes read through rawpy (anything else is read as FITS).
+RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2",
+                ".raf", ".orf", ".rw2", ".pef", ".srw", ".3fr", ".erf", ".kdc", ".dcr",
+                ".mrw", ".mef", ".mos", ".iiq", ".x3f", ".raw", ".rwl")
+
+# keyword -> (result key, smallest allowed value, whether that value is allowed)
+_DETECTOR_KEYS = {
+    "GAIN": ("gain", 0.0, False),
+    "RDNOISE": ("read_noise", 0.0, True),
+    "SATURATE": ("saturate", 0.0, False),
+    "EXPTIME": ("exptime", 0.0, True),
+}
+_STRUCTURAL = ("SIMPLE", "BITPIX", "NAXIS", "NAXIS1", "NAXIS2", "NAXIS3", "EXTEND",
+               "BZERO", "BSCALE", "BLANK", "XTENSION", "PCOUNT", "GCOUNT", "EXTNAME",
+               "EXTVER", "CHECKSUM", "DATASUM", "ZIMAGE", "ZBITPIX", "ZNAXIS")
+
+
+# --------------------------------------------------------------------------------------
+# detector keywords
+# --------------------------------------------------------------------------------------
+def _detector_value(key: str, value, minimum: float, inclusive: bool) -> float:
+    bound = f">= {minimum:g}" if inclusive else f"> {minimum:g}"
+    problem = (f"keyword {key} = {value!r} must be a finite number {bound}; "
+               f"fix the header or give the value on the command line")
+    if isinstance(value, str):
+        try:
+            value = float(value.strip())
+        except ValueError:
+            raise FrameError(problem) from None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise FrameError(problem)
+    value = float(value)
+    if not np.isfinite(value) or value < minimum or (value == minimum and not inclusive):
+        raise FrameError(problem)
+    return value
+
+
+def detector_keywords(meta) -> dict[str, float | None]:
+    """Detector values from a frame's meta: gain, read noise, saturation, exposure time.
+
+    Parameters
+    ----------
+    meta : `~astropy.io.fits.Header` or dict-like
+        Holds ``GAIN`` (e-/ADU), ``RDNOISE`` (e-), ``SATURATE`` (ADU) and ``EXPTIME``
+        (s), each optional.
+
+    Returns
+    -------
+    dict
+        ``{'gain', 'read_noise', 'saturate', 'exptime'}`` -> float, or None where the
+        keyword is absent (or blank).
+
+    Raises
+    ------
+    FrameError
+        A value that is not a finite number, or is out of range (gain and saturation
+        must be positive, read noise and exposure time not negative); the message
+        names the keyword.
+
+    Examples
+    --------
+    >>> from specutils_colorcal.io import detector_keywords
+    >>> detector_keywords({"GAIN": 3.66, "EXPTIME": 10})
+    {'gain': 3.66, 'read_noise': None, 'saturate': None, 'exptime': 10.0}
+    """
+    if meta is None:
+        meta = {}
+    if not isinstance(meta, (dict, fits.Header)) and not hasattr(meta, "keys"):
+        raise TypeError(f"meta must be a FITS Header or dict-like, got {type(meta).__name__}")
+    result = {}
+    for key, (name, minimum, inclusive) in _DETECTOR_KEYS.items():
+        value = _keyword(meta, key)
+        if value is None or isinstance(value, fits.card.Undefined):
+            result[name] = None
+        else:
+            result[name] = _detector_value(key, value, minimum, inclusive)
+    return result
+
+
+# --------------------------------------------------------------------------------------
+# reading (warnings use the stacklevel of read_bayer_frame's caller: the public
+# function's stacklevel=2 plus the private frames in between)
+# --------------------------------------------------------------------------------------
+def _as_path(path) -> Path:
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file; check the path")
+    return path
+
+
+def _is_raw(path: Path) -> bool:
+    if path.suffix.lower() in RAW_SUFFIXES:
+        return True
+    with open(path, "rb") as stream:
+        head = stream.read(6)
+    # FITS starts with 'SIMPLE'; TIFF-based raw formats with 'II*' or 'MM*'
+    return head[:4] in (b"II*\x00", b"MM\x00*")
+
+
+def _unit(unit, header, source: str, *, stacklevel: int = 4):
+    if unit is not None:
+        if not isinstance(unit, (str, u.UnitBase)):
+            raise TypeError(f"unit must be a str or astropy unit, got {type(unit).__name__}")
+        try:
+            return u.Unit(unit)
+        except ValueError:
+            raise ValueError(f"unit={unit!r} is not a unit astropy knows") from None
+    bunit = header.get("BUNIT") if header is not None else None
+    if bunit is None or (isinstance(bunit, str) and not bunit.strip()):
+        warnings.warn(f"{source}: no BUNIT keyword; assuming the data are in adu "
+                      "(pass unit= to say otherwise)", ColorCalWarning, stacklevel=stacklevel)
+        return u.adu
+    try:
+        return u.Unit(str(bunit).strip(), parse_strict="raise")
+    except ValueError:
+        raise FrameError(f"{source}: keyword BUNIT = {bunit!r} is not a unit astropy knows; "
+                         "fix the header or pass unit=") from None
+
+
+def _open_fits(path: Path):
+    """HDUList of ``path`` with its data loaded; corrupt or truncated files raise."""
+    hdul = None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            hdul = fits.open(path, memmap=False, lazy_load_hdus=False)
+            for hdu in hdul:
+                _ = hdu.data
+        except Exception as exc:  # astropy raises OSError, ValueError, TypeError, ...
+            if hdul is not None:
+                hdul.close()
+            truncated = any("truncated" in str(item.message) for item in caught)
+            what = "the FITS file is truncated" if truncated else "not a readable FITS file"
+            raise FrameError(f"{path}: {what} ({exc}); the file is incomplete or corrupt, "
+                             "copy it again from the camera") from None
+    for item in caught:
+        if "truncated" in str(item.message):
+            hdul.close()
+            raise FrameError(f"{path}: the FITS file is truncated ({item.message}); copy it "
+                             "again from the camera")
+    for item in caught:
+        warnings.warn(f"{path}: {item.message}", ColorCalWarning, stacklevel=4)
+    return hdul
+
+
+def _is_image(hdu) -> bool:
+    return isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU, fits.CompImageHDU))
+
+
+def _pick_hdu(hdul, hdu, path: Path):
+    """The image HDU to read and its index."""
+    if hdu is not None:
+        if isinstance(hdu, bool) or not isinstance(hdu, (numbers.Integral, str)):
+            raise TypeError(f"hdu must be an HDU index or EXTNAME, got {hdu!r}")
+        try:
+            index = hdul.index_of(hdu)
+        except (KeyError, IndexError):
+            raise FrameError(f"{path}: has no HDU {hdu!r} ({len(hdul)} HDUs)") from None
+        if not _is_image(hdul[index]) or hdul[index].data is None:
+            raise FrameError(f"{path}: HDU {hdu!r} is not an image with data")
+        return hdul[index], index
+    for index, item in enumerate(hdul):
+        if _is_image(item) and item.data is not None and item.data.ndim >= 1:
+            return item, index
+    raise FrameError(f"{path}: no 2-D image HDU (HDUs: "
+                     f"{', '.join(type(h).__name__ for h in hdul)}); pass a raw CFA frame")
+
+
+def _check_image_array(data: np.ndarray, source: str) -> None:
+    if data.ndim == 3 and 3 in (data.shape[0], data.shape[-1]):
+        raise FrameError(f"{source}: shape {data.shape} is an already-demosaiced RGB image; "
+                         "save the raw CFA mosaic instead (turn debayering off)")
+    if data.ndim != 2:
+        raise FrameError(f"{source}: the image has shape {data.shape} ({data.ndim}-D); a CFA "
+                         "frame is one 2-D mosaic - extract a single frame of the cube")
+    kind = data.dtype.kind
+    if kind == "b" or kind == "c" or kind not in "uif":
+        raise FrameError(f"{source}: {data.dtype} data cannot be a CFA frame of counts")
+    if min(data.shape) < 2:
+        raise FrameError(f"{source}: shape {data.shape} is smaller than one 2x2 CFA cell")
+
+
+def _clean_header(header: fits.Header) -> fits.Header:
+    out = header.copy()
+    for key in _STRUCTURAL:
+        out.remove(key, ignore_missing=True, remove_all=True)
+    return out
+
+
+def _mask_nonfinite(data: np.ndarray, mask, source: str, *, stacklevel: int = 4):
+    bad = ~np.isfinite(data)
+    count = int(bad.sum())
+    if count == data.size:
+        raise FrameError(f"{source}: every pixel is NaN or infinite")
+    if count:
+        warnings.warn(f"{source}: {count} NaN or infinite pixel{'s' if count > 1 else ''} "
+                      "masked", ColorCalWarning, stacklevel=stacklevel)
+        mask = bad if mask is None else (mask | bad)
+    return mask
+
+
+def _extension(hdul, name: str, shape, flip: bool):
+    if name not in hdul or hdul[name].data is None or hdul[name].data.shape != shape:
+        return None
+    values = np.array(hdul[name].data)
+    return values[::-1] if flip else values
+
+
+def _uncertainty(hdul, shape, flip: bool):
+    values = _extension(hdul, "UNCERT", shape, flip)
+    if values is None:
+        return None
+    from astropy import nddata
+    kind = hdul["UNCERT"].header.get("UTYPE", "StdDevUncertainty")
+    cls = getattr(nddata, str(kind), nddata.StdDevUncertainty)
+    return cls(values.astype(np.float64))
+
+
+def _read_fits(path: Path, hdu, pattern, unit) -> CCDData:
+    hdul = _open_fits(path)
+    with hdul:
+        item, index = _pick_hdu(hdul, hdu, path)
+        source = f"{path} HDU {index}"
+        _check_image_array(item.data, source)
+        header = item.header
+        if index > 0 and isinstance(hdul[0], fits.PrimaryHDU):
+            merged = _clean_header(hdul[0].header)
+            merged.update(_clean_header(header))
+            header = merged
+        header = _clean_header(header)
+        shape = item.data.shape
+        try:
+            top_pattern = resolve_pattern(header, shape=shape, pattern=pattern)
+            order = header.get("ROWORDER")
+            flip = order is not None and _row_order(order) == "BOTTOM-UP"
+        except PatternError as exc:
+            raise PatternError(f"{source}: {exc}") from None
+        except FrameError as exc:
+            raise FrameError(f"{source}: {exc}") from None
+        data = np.array(item.data, dtype=np.float64)  # float before any arithmetic
+        if flip:
+            data = data[::-1].copy()
+        mask = _extension(hdul, "MASK", shape, flip)
+        mask = None if mask is None else mask.astype(bool)
+        the_unit = _unit(unit, header, source)
+        uncertainty = _uncertainty(hdul, shape, flip)
+    try:
+        detector_keywords(header)
+    except FrameError as exc:
+        raise FrameError(f"{source}: {exc}") from None
+    mask = _mask_nonfinite(data, mask, source)
+    meta = _normalised_meta(header, top_pattern)
+    meta["HISTORY"] = (f"read_bayer_frame: {path.name} HDU {index}, BAYERPAT "
+                       f"{top_pattern} at data[0,0] top-down"
+                       + (", rows flipped from BOTTOM-UP" if flip else ""))
+    if "FILENAME" not in meta:
+        meta["FILENAME"] = path.name
+    return CCDData(data, unit=the_unit, mask=mask, uncertainty=uncertainty, meta=meta)
+
+
+# --------------------------------------------------------------------------------------
+# DSLR raw
+# --------------------------------------------------------------------------------------
+def _raw_pattern(raw, source: str) -> tuple[str, np.ndarray]:
+    """CFA pattern of ``raw_image_visible[0, 0]`` and the 2x2 colour-index cell."""
+    cell = raw.raw_pattern
+    if cell is None:
+        raise FrameError(f"{source}: the raw file has no colour filter array "
+                         "(a monochrome camera); colour calibration needs a Bayer sensor")
+    cell = np.asarray(cell)
+    if cell.shape != (2, 2):
+        raise PatternError(f"{source}: a {cell.shape[0]}x{cell.shape[1]} colour filter array "
+                           "(e.g. Fuji X-Trans) is not supported: only 2x2 Bayer patterns are")
+    desc = raw.color_desc
+    desc = desc.decode("ascii") if isinstance(desc, bytes) else str(desc)
+    try:
+        letters = "".join(desc[int(i)] for i in cell.ravel())
+    except IndexError:
+        raise PatternError(f"{source}: raw_pattern {cell.tolist()} does not index "
+                           f"color_desc {desc!r}") from None
+    try:
+        return validate_pattern(letters), cell
+    except PatternError as exc:
+        raise PatternError(f"{source}: colours {desc!r} at {cell.tolist()} give {exc}") \
+            from None
+
+
+def _check_raw_colors(raw, cell: np.ndarray, shape, source: str) -> None:
+    colors = getattr(raw, "raw_colors_visible", None)
+    if colors is None:
+        return
+    colors = np.asarray(colors)
+    expected = np.tile(cell, ((shape[0] + 1) // 2, (shape[1] + 1) // 2))[:shape[0], :shape[1]]
+    if colors.shape != tuple(shape) or not np.array_equal(colors, expected):
+        raise PatternError(f"{source}: the colour of the visible pixels does not repeat with "
+                           "a 2x2 period; this mosaic is not supported")
+
+
+def _frame_from_raw(raw, source: str, pattern, unit) -> CCDData:
+    """CCDData from an open rawpy object (or anything with its attributes)."""
+    visible = np.asarray(raw.raw_image_visible)
+    _check_image_array(visible, source)
+    file_pattern, cell = _raw_pattern(raw, source)
+    _check_raw_colors(raw, cell, visible.shape, source)
+    black = np.asarray(raw.black_level_per_channel, dtype=np.float64)
+    white = float(raw.white_level)
+    index = np.tile(cell, ((visible.shape[0] + 1) // 2,
+                           (visible.shape[1] + 1) // 2))[:visible.shape[0], :visible.shape[1]]
+    data = np.array(visible, dtype=np.float64) - black[index]  # copies out of the file
+    use = file_pattern
+    if pattern is not None:
+        use = validate_pattern(pattern)
+        if use != file_pattern:
+            warnings.warn(f"{source}: pattern={use!r} overrides the file's {file_pattern}",
+                          ColorCalWarning, stacklevel=4)
+    meta = fits.Header()
+    labels = cfa_labels(file_pattern, (2, 2))
+    cell_black = black[cell]
+    for label, value in zip(labels.ravel(), cell_black.ravel()):
+        meta[f"BLACK{label}"] = (float(value), f"black level of {label} subtracted (ADU)")
+    meta["WHITELVL"] = (white, "raw white level (ADU, before black subtraction)")
+    meta["SATURATE"] = (white - float(black.max()), "saturation after black subtraction")
+    sizes = getattr(raw, "sizes", None)
+    if sizes is not None:
+        meta["RAWYOFF"] = (int(sizes.top_margin), "first visible row in the raw image")
+        meta["RAWXOFF"] = (int(sizes.left_margin), "first visible column in the raw image")
+    meta = _normalised_meta(meta, use)
+    meta["FILENAME"] = Path(source).name
+    meta["HISTORY"] = (f"read_bayer_frame: raw {Path(source).name}, raw_image_visible, "
+                       f"black level subtracted per channel, BAYERPAT {use}")
+    the_unit = u.adu if unit is None else _unit(unit, None, source)
+    mask = _mask_nonfinite(data, None, source, stacklevel=5)
+    return CCDData(data, unit=the_unit, mask=mask, meta=meta)
+
+
+def _read_raw(path: Path, pattern, unit) -> CCDData:
+    try:
+        import rawpy
+    except ImportError:
+        raise ImportError(f"{path}: reading DSLR raw files needs rawpy; install it with "
+                          "pip install 'specutils-colorcal[raw]'") from None
+    try:
+        raw = rawpy.imread(str(path))
+    except (rawpy.LibRawError, OSError, ValueError) as exc:
+        raise FrameError(f"{path}: rawpy cannot read this raw file ({exc}); it is corrupt "
+                         "or of an unsupported camera") from None
+    with raw:
+        return _frame_from_raw(raw, str(path), pattern, unit)
+
+
+def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
+                     pattern: str | None = None,
+                     unit: str | u.UnitBase | None = None) -> CCDData:
+    """Read a raw colour-camera frame (FITS or DSLR raw) as a float64 `CCDData`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A FITS file, or a DSLR raw file (suffix in `RAW_SUFFIXES`, read with rawpy).
+    hdu : int or str, optional
+        FITS HDU index or EXTNAME; default the primary HDU if it holds an image, else
+        the first image extension.
+    pattern : str, optional
+        CFA pattern replacing the header's ``BAYERPAT`` (the header's offsets and
+        ``ROWORDER`` still apply). For raw files it replaces the file's pattern (with
+        a warning when they differ).
+    unit : str or `~astropy.units.UnitBase`, optional
+        Unit of the data; default ``BUNIT``, or ``adu`` with a
+        `~specutils_colorcal.exceptions.ColorCalWarning` if there is none (raw files:
+        ``adu``, no warning).
+
+    Returns
+    -------
+    `~astropy.nddata.CCDData`
+        float64 data in top-down row order (a ``ROWORDER = 'BOTTOM-UP'`` file's rows
+        are flipped); NaN and infinite pixels masked (with a warning that counts
+        them); ``MASK``/``UNCERT`` extensions as written by `write_bayer_frame` or
+        `~astropy.nddata.CCDData.write` are read back. ``meta`` is the header (less
+        structural keywords) with ``BAYERPAT`` naming ``data[0:2, 0:2]``,
+        ``XBAYROFF = YBAYROFF = 0``, ``ROWORDER = 'TOP-DOWN'``, the detector keywords
+        (see `detector_keywords`), ``FILENAME`` and a ``HISTORY`` line. Raw files add
+        ``SATURATE`` (white level less black), ``WHITELVL``, ``BLACKR``, ``BLACKG1``,
+        ``BLACKG2``, ``BLACKB`` (subtracted) and ``RAWYOFF``/``RAWXOFF`` (position of the
+        visible area in the full raw image).
+
+    Raises
+    ------
+    FrameError
+        Truncated or corrupt file, no 2-D image, a cube or demosaiced RGB image, a
+        monochrome frame, no ``BAYERPAT`` and no ``pattern``, malformed keywords.
+    PatternError
+        Unknown pattern, or a non-2x2 mosaic (X-Trans).
+    FileNotFoundError
+        No such file.
+
+    Examples
+    --------
+    >>> import numpy as np, warnings
+    >>> from astropy.io import fits
+    >>> from specutils_colorcal.io import read_bayer_frame
+    >>> hdr = fits.Header({"BAYERPAT": "RGGB", "ROWORDER": "BOTTOM-UP", "BUNIT": "adu"})
+    >>> path = getfixture("tmp_path") / "frame.fits"
+    >>> fits.PrimaryHDU(np.arange(12, dtype=np.uint16).reshape(4, 3), hdr).writeto(path)
+    >>> ccd = read_bayer_frame(path)
+    >>> ccd.data[0], ccd.data.dtype, ccd.meta["BAYERPAT"], ccd.meta["ROWORDER"]
+    (array([ 9., 10., 11.]), dtype('float64'), 'RGGB', 'TOP-DOWN')
+    """
+    path = _as_path(path)
+    if _is_raw(path):
+        if hdu is not None:
+            raise ValueError(f"{path}: hdu= applies to FITS files only, not raw files")
+        return _read_raw(path, pattern, unit)
+    return _read_fits(path, hdu, pattern, unit)
+
+
+# --------------------------------------------------------------------------------------
+# writing
+# --------------------------------------------------------------------------------------
+def write_bayer_frame(ccd: CCDData, path: str | os.PathLike, *, overwrite: bool = False,
+                      row_order: str = "TOP-DOWN") -> Path:
+    """Write a CFA frame to FITS with the colour-camera keyword conventions.
+
+    Parameters
+    ----------
+    ccd : `~astropy.nddata.CCDData`
+        The mosaic; its pattern comes from ``meta`` (see
+        `~specutils_colorcal.bayer.frame_pattern`). The array is taken as top-down
+        (its first row at the top).
+    path : str or os.PathLike
+        Output FITS file, written to a temporary file and renamed, so an interrupted
+        write leaves nothing half-written.
+    overwrite : bool, optional
+        Replace an existing file; otherwise
+        `~specutils_colorcal.exceptions.OutputExistsError`.
+    row_order : {'TOP-DOWN', 'BOTTOM-UP'}, optional
+        Row order on disk. ``'BOTTOM-UP'`` stores the rows bottom first (the FITS
+        display convention); ``BAYERPAT`` always names the top-down image, so
+        `read_bayer_frame` returns the same array and pattern either way.
+
+    Returns
+    -------
+    pathlib.Path
+        The written file. Data are float64 in the primary HDU with ``BUNIT``; a mask
+        and uncertainty go to ``MASK`` and ``UNCERT`` extensions (the layout of
+        `~astropy.nddata.CCDData.write`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from astropy.nddata import CCDData
+    >>> from specutils_colorcal.io import read_bayer_frame, write_bayer_frame
+    >>> ccd = CCDData(np.arange(12.).reshape(3, 4), unit="adu",
+    ...               meta={"BAYERPAT": "GBRG", "GAIN": 1.5})
+    >>> path = write_bayer_frame(ccd, getfixture("tmp_path") / "out.fits",
+    ...                          row_order="BOTTOM-UP")
+    >>> back = read_bayer_frame(path)
+    >>> np.array_equal(back.data, ccd.data), back.meta["BAYERPAT"], back.meta["GAIN"]
+    (True, 'GBRG', 1.5)
+    """
+    _check_ccd(ccd)
+    if not isinstance(overwrite, (bool, np.bool_)):
+        raise TypeError(f"overwrite must be True or False, got {overwrite!r}")
+    order = _row_order(row_order, "row_order")
+    pattern = frame_pattern(ccd)
+    flip = order == "BOTTOM-UP"
+    unc = ccd.uncertainty
+    stored = CCDData(
+        np.array(ccd.data[::-1] if flip else ccd.data, dtype=np.float64),
+        unit=ccd.unit, wcs=None,
+        mask=None if ccd.mask is None
+        else np.array(ccd.mask[::-1] if flip else ccd.mask, dtype=bool),
+        uncertainty=None if unc is None
+        else unc.__class__(np.array(unc.array[::-1] if flip else unc.array, dtype=float),
+                           unit=unc.unit),
+        meta=_normalised_meta(ccd.meta, pattern))
+    hdul = stored.to_hdu(hdu_mask="MASK", hdu_uncertainty="UNCERT", hdu_flags=None)
+    header = hdul[0].header
+    _set_key(header, "ROWORDER", order, "order of the rows on disk")
+    header["HISTORY"] = (f"write_bayer_frame: ROWORDER {order}, BAYERPAT {pattern} names "
+                         "the top-down image")
+    with atomic_output(path, overwrite=overwrite) as tmp:
+        hdul.writeto(tmp)
+    return Path(path)
+
