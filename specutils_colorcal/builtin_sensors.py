@@ -60,6 +60,9 @@ def kai11002_like():
 def _colour_science(name: str):
     from .sensor import SensorResponse
 
+    # colour-science switches numpy to its legacy print format on import; keep the
+    # user's (and our doctests') print options as they were.
+    printoptions = np.get_printoptions()
     try:
         from colour import MSDS_CAMERA_SENSITIVITIES
     except ImportError:
@@ -67,6 +70,8 @@ def _colour_science(name: str):
             f"built-in sensor {name!r} needs colour-science: "
             "pip install 'specutils-colorcal[colour]'"
         ) from None
+    finally:
+        np.set_printoptions(**printoptions)
     msds = MSDS_CAMERA_SENSITIVITIES[_COLOUR_SCIENCE[name]]
     values = np.asarray(msds.values, dtype=float)
     labels = [str(label).lower() for label in msds.labels]

@@ -162,22 +162,29 @@ def figure_signal_sweep(sensor: SensorResponse, *, improved_exposures: int = 4,
     return fig
 
 
+_FIGURE_NAMES = ("fig3_color_fractions.png", "fig4_observation.png", "fig6_distortions.png",
+                 "fig7_wavelength_errors.png", "fig8_signal_sweep.png")
+
+
 def write_paper_figures(directory: str | os.PathLike, sensor: SensorResponse,
                         result: MonteCarloResult, detector: Detector | None = None, *,
                         overwrite: bool = False, temperature=6000 * u.K) -> list[Path]:
     """Write fig3.png, fig4.png, fig6.png, fig7.png and fig8.png into ``directory``."""
-    from ._fileio import atomic_output
+    from ._fileio import atomic_output, check_output
 
     directory = Path(directory)
     if not directory.is_dir():
         raise FileNotFoundError(f"plot directory {directory} does not exist; create it first")
-    figures = {
-        "fig3_color_fractions.png": figure_color_fractions(sensor),
-        "fig4_observation.png": figure_observation(sensor, detector, temperature=temperature),
-        "fig6_distortions.png": figure_distortions(result),
-        "fig7_wavelength_errors.png": figure_wavelength_errors(result, sensor.colors),
-        "fig8_signal_sweep.png": figure_signal_sweep(sensor),
-    }
+    # Refuse before writing anything, so an existing file never leaves a partial set.
+    for name in _FIGURE_NAMES:
+        check_output(directory / name, overwrite=overwrite)
+    figures = dict(zip(_FIGURE_NAMES, (
+        figure_color_fractions(sensor),
+        figure_observation(sensor, detector, temperature=temperature),
+        figure_distortions(result),
+        figure_wavelength_errors(result, sensor.colors),
+        figure_signal_sweep(sensor),
+    )))
     written = []
     for name, fig in figures.items():
         path = directory / name

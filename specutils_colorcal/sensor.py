@@ -139,6 +139,8 @@ class SensorResponse:
                 self._unc[color] = arr
         self.name = name
         self.meta = dict(meta) if meta is not None else {}
+        #: The file the response was read from (set by `read`), named in error messages.
+        self.source: str | None = None
         self._interp = PchipInterpolator(lam, np.vstack(list(curves.values())), axis=1,
                                          extrapolate=False)
         self._dinterp = self._interp.derivative()
@@ -174,6 +176,12 @@ class SensorResponse:
         name = f"{self.name!r}, " if self.name is not None else ""
         return (f"<SensorResponse {name}colors={list(self.colors)}, "
                 f"{lo:g}-{hi:g} Angstrom, {self._lam.size} samples>")
+
+    def _label(self) -> str:
+        """How messages name this response: its file if read from one, else its name."""
+        if self.source is not None:
+            return self.source
+        return self.name if self.name is not None else "sensor response"
 
     def _check_color(self, color: str) -> str:
         if color not in self._qe:
@@ -247,7 +255,7 @@ class SensorResponse:
         step : `~astropy.units.Quantity`
             Sampling step used to find the turning points.
         min_slope : `~astropy.units.Quantity`
-            |dF/dλ| below this counts as flat (no wavelength information).
+            ``|dF/dλ|`` below this counts as flat (no wavelength information).
 
         Returns
         -------
@@ -276,7 +284,7 @@ class SensorResponse:
         lo = float(np.min(as_wavelength_angstrom(u.Quantity([low, high]), what)))
         hi = float(np.max(as_wavelength_angstrom(u.Quantity([low, high]), what)))
         if lo < self._lam[0] or hi > self._lam[-1]:
-            label = self.name if self.name is not None else "sensor response"
+            label = self._label()
             raise SensorFileError(
                 f"{label} covers {self._lam[0]:g}-{self._lam[-1]:g} Angstrom but the {what} "
                 f"spans {lo:g}-{hi:g} Angstrom; use a sensor table covering it or a "
@@ -287,8 +295,10 @@ class SensorResponse:
         """A new response with only ``colors`` (in that order)."""
         cols = [self._check_color(c) for c in colors]
         unc = None if self._unc is None else {c: self._unc[c] for c in cols if c in self._unc}
-        return SensorResponse(self.wavelength, {c: self._qe[c] for c in cols}, name=self.name,
-                              uncertainty=unc or None, meta=self.meta)
+        new = SensorResponse(self.wavelength, {c: self._qe[c] for c in cols}, name=self.name,
+                             uncertainty=unc or None, meta=self.meta)
+        new.source = self.source
+        return new
 
     def bayer_qe_colors(self) -> dict[str, str]:
         """Map each CFA letter R, G1, G2, B to the column holding its QE.
@@ -298,7 +308,7 @@ class SensorResponse:
         missing = [c for c in ("R", "B") if c not in self._qe]
         has_g = "G" in self._qe or ("G1" in self._qe and "G2" in self._qe)
         if missing or not has_g:
-            label = self.name if self.name is not None else "sensor response"
+            label = self._label()
             need = missing + ([] if has_g else ["G (or G1 and G2)"])
             raise SensorFileError(
                 f"{label} lacks the colour column(s) {', '.join(need)} needed for a Bayer "
@@ -368,7 +378,9 @@ class SensorResponse:
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise SensorFileError(f"{path}: not a readable ECSV sensor table ({reason})") from None
         table.meta.setdefault("name", path.stem)
-        return cls.from_table(table, source=str(path))
+        response = cls.from_table(table, source=str(path))
+        response.source = str(path)
+        return response
 
     def write(self, path: str | os.PathLike, *, overwrite: bool = False) -> None:
         """Write the response as ECSV, atomically (temporary file, then rename)."""

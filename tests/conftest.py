@@ -7,6 +7,12 @@ import pytest
 
 matplotlib.use("Agg")
 
+try:  # colour-science switches numpy to legacy printing when imported: import it once
+    import colour  # noqa: F401
+except ImportError:
+    pass
+np.set_printoptions(legacy=False)  # ... and keep numpy's own format for the doctests
+
 from specutils_colorcal.detector import Detector  # noqa: E402
 from specutils_colorcal.sensor import SensorResponse  # noqa: E402
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame  # noqa: E402
