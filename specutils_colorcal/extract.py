@@ -51,6 +51,9 @@ class ExtractedColors:
         Frame size along the dispersion.
     profile_sigma : float
         RMS width of the cross-dispersion profile (pixels), estimated from the data.
+        For profiles wider than 2 pixels, ``weight`` also holds each colour row's share
+        of a Gaussian of that width, so that a window cutting the profile's tails does
+        not bias the colour ratio; narrower profiles need the row balance fitted.
     n_excluded : dict
         Pixels excluded in the trace: ``{"masked": .., "saturated": .., "nonfinite": ..}``.
     window : str
@@ -225,7 +228,15 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         weight = _profile_weights(good, bad, parity, counts)
     counts = np.where(npix > 0, counts, np.nan)
     label = np.stack([cell[0, cols % 2], cell[1, cols % 2]])
-    sigma = _profile_sigma(np.where(bad, np.nan, block))
+    centre, sigma = _profile_moments(np.where(bad, np.nan, block))
+    if sigma >= 2.0:
+        # A window that cuts the profile's tails cuts the two colour rows unequally;
+        # their share of a Gaussian of the measured centre and width corrects that.
+        offsets = (row_index - row_index[:1]).astype(float)
+        share = np.exp(-0.5 * ((offsets - centre) / sigma) ** 2)
+        slot_share = np.stack([np.sum(np.where(parity == s, share, 0.0), axis=0)
+                               for s in (0, 1)])
+        weight = weight * slot_share / slot_share.mean(axis=0, keepdims=True)
     return ExtractedColors(x=cols.astype(float), counts=counts, n_pixels=npix, weight=weight,
                            label=label, pattern=pattern, dispersion_axis=dispersion_axis,
                            n_dispersion=n_disp, profile_sigma=sigma,
@@ -254,22 +265,22 @@ def _profile_weights(good, bad, parity, counts):
     return weight
 
 
-def _profile_sigma(block) -> float:
-    """RMS width of the cross-dispersion profile, colour modulation averaged out."""
+def _profile_moments(block) -> tuple[float, float]:
+    """Centre (window offset) and RMS width of the cross-dispersion profile, with the
+    colour modulation between alternate rows averaged out (pairwise sums)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         prof = np.nansum(block, axis=1)
     if prof.size < 3:
-        return 0.0
+        return 0.0, 0.0
     smooth = 0.5 * (prof[:-1] + prof[1:])
     pos = np.arange(smooth.size) + 0.5
-    base = np.min(smooth)
-    w = np.clip(smooth - base, 0.0, None)
+    w = np.clip(smooth - np.min(smooth), 0.0, None)
     if w.sum() <= 0:
-        return 0.0
+        return 0.0, 0.0
     mean = np.sum(w * pos) / w.sum()
     var = np.sum(w * (pos - mean) ** 2) / w.sum() - 0.25  # pairwise smoothing adds 1/4
-    return float(np.sqrt(max(var, 0.0)))
+    return float(mean), float(np.sqrt(max(var, 0.0)))
 
 
 def _warn_excluded(ex: ExtractedColors):

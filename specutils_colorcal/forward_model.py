@@ -266,6 +266,11 @@ def fit_forward(data: ForwardData, sensor, model0, *, fit_groups: bool = False,
         if iterations == 1:
             _check_information(jtj[:p, :p])
         accepted = False
+        try:
+            gn_step = -np.linalg.solve(jtj, jtr)
+            gn_move = float(np.max(np.abs(B @ gn_step[:p])))
+        except np.linalg.LinAlgError:
+            gn_move = np.inf
         for _ in range(30):
             damped = jtj + mu * np.diag(np.diag(jtj))
             try:
@@ -294,6 +299,9 @@ def fit_forward(data: ForwardData, sensor, model0, *, fit_groups: bool = False,
                 break
             mu *= 10.0
         if not accepted:
+            # No step lowers chi-square: at the minimum if the full Gauss-Newton step
+            # is negligible (noise-free data end here), otherwise stuck.
+            converged = gn_move < 10 * tolerance
             break
         moved = float(np.max(np.abs(lam_try - lam)))
         theta, log_gain, lam, m, dm = theta_try, log_gain_try, lam_try, m_try, dm_try
