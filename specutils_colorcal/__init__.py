@@ -23,6 +23,8 @@ _EXPORTS = {
     "Detector": "detector",
     "error_budget": "precision",
     "ColorFractionCalibrator": "calibrator",
+    "FilterSet": "sequential",
+    "SequentialFilterObservation": "sequential",
     "ColorWavelengthSolution": "solution",
     "read_bayer_frame": "io",
     "write_bayer_frame": "io",

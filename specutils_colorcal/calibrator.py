@@ -138,7 +138,6 @@ class ColorFractionCalibrator:
         self.row_balance = row_balance
         self.min_snr = positive_float(min_snr, "min_snr", allow_zero=True)
         self.max_iterations = positive_int(max_iterations, "max_iterations")
-        self.sensor.bayer_qe_colors()
 
     def __repr__(self) -> str:
         return (f"<ColorFractionCalibrator sensor={self.sensor.name!r} method={self.method!r} "
@@ -208,13 +207,19 @@ class ColorFractionCalibrator:
 
     # ------------------------------------------------------------------ fitting
     def fit(self, data, *, pattern: str | None = None, rows=None, trace=None,
-            trace_width: int = 32, dispersion_axis: int = 1, source: str | None = None):
+            trace_width: int = 32, dispersion_axis: int = 1, source: str | None = None,
+            fit_drift: bool = True):
         """Fit the wavelength solution of a broadband exposure.
 
         Parameters
         ----------
-        data : `~astropy.nddata.CCDData` or `~specutils_colorcal.extract.ExtractedColors`
-            The raw mosaic (after bias, dark and flat) or samples already extracted.
+        data : `~astropy.nddata.CCDData`, `~specutils_colorcal.extract.ExtractedColors` \
+or `~specutils_colorcal.sequential.SequentialFilterObservation`
+            The raw mosaic (after bias, dark and flat) or samples already extracted;
+            or monochrome frames through filters inserted in turn (sequential-filter
+            mode, `~specutils_colorcal.sequential.fit_sequential`; the sensor is then
+            the filter set and only ``rows``, ``dispersion_axis``, ``source`` and
+            ``fit_drift`` apply).
         pattern : str, optional
             CFA pattern; default the frame's ``BAYERPAT``.
         rows, trace, trace_width :
@@ -223,6 +228,9 @@ class ColorFractionCalibrator:
             1 (columns, default) or 0.
         source : str, optional
             Name of the input (file) recorded in the solution's meta.
+        fit_drift : bool
+            Sequential-filter mode only: fit one lamp-drift factor per exposure
+            jointly with λ(x) (default); False fixes them at 1.
 
         Returns
         -------
@@ -234,6 +242,12 @@ class ColorFractionCalibrator:
             Frame too faint (the SNR found is reported), no usable pixels, no
             wavelength information, or no convergence (`ConvergenceError`).
         """
+        from .sequential import SequentialFilterObservation, fit_sequential
+
+        if isinstance(data, SequentialFilterObservation):
+            return fit_sequential(self, data, rows=rows, dispersion_axis=dispersion_axis,
+                                  fit_drift=fit_drift, source=source)
+        self.sensor.bayer_qe_colors()
         gain, read_noise, saturation = (self._detector_values(data) if hasattr(data, "data")
                                         else self._detector_values(None))
         ex = self._extract(data, pattern, rows, trace, trace_width, dispersion_axis, saturation)
@@ -397,8 +411,12 @@ class ColorFractionCalibrator:
 
         Parameters
         ----------
-        expected : `~astropy.nddata.CCDData`
-            The frame's *expected* counts (e.g. ``simulate_bayer_frame(noise=False)``).
+        expected : `~astropy.nddata.CCDData` or \
+`~specutils_colorcal.sequential.SequentialFilterObservation`
+            The frame's *expected* counts (e.g. ``simulate_bayer_frame(noise=False)``),
+            or noise-free filter frames (then
+            `~specutils_colorcal.precision.sequential_cramer_rao_bound` with the drift
+            nuisances).
         true_wavelength : `~astropy.units.Quantity`
             The true λ at every pixel along the dispersion.
         rows, trace, trace_width, dispersion_axis, pattern :
@@ -411,6 +429,13 @@ class ColorFractionCalibrator:
             `ColorWavelengthSolution.rv_precision` estimates), ``wavelength``: bound on
             λ at every pixel (Å), ``covariance``: of the model parameters.
         """
+        from .sequential import SequentialFilterObservation
+
+        if isinstance(expected, SequentialFilterObservation):
+            from .precision import sequential_cramer_rao_bound
+
+            return sequential_cramer_rao_bound(self, expected, true_wavelength, rows=rows,
+                                               dispersion_axis=dispersion_axis)
         gain, read_noise, saturation = self._detector_values(expected)
         ex = self._extract(expected, pattern, rows, trace, trace_width, dispersion_axis,
                            saturation)

@@ -37,6 +37,7 @@ __all__ = [
     "crlb_wavelength_sigma",
     "ErrorBudget",
     "error_budget",
+    "sequential_cramer_rao_bound",
 ]
 
 C_M_S = _c.to_value(u.m / u.s)
@@ -66,7 +67,7 @@ def color_fraction_sigma(qe_color, qe_total, photons):
 
 
 def wavelength_sigma(sigma_f, dfraction_dlambda):
-    """σ_λ = σ_F / |dF/dλ| (Eq. 11); ``dfraction_dlambda`` a Quantity (per length)."""
+    """σ_λ = σ_F / ``|dF/dλ|`` (Eq. 11); ``dfraction_dlambda`` a Quantity (per length)."""
     slope = as_quantity(dfraction_dlambda, 1 / u.AA, "dfraction_dlambda")
     with np.errstate(divide="ignore"):
         return np.asarray(sigma_f, dtype=float) / np.abs(slope.value) * u.AA
@@ -228,3 +229,86 @@ def error_budget(sensor, detector: Detector | None = None, *, start=4700 * u.AA,
                        sigma_fraction=sig_f, sigma_wavelength=sig_l, sigma_rv=sig_rv,
                        rv_predicted=rv_pred, crlb_wavelength=crlb, rv_crlb=rv_crlb,
                        colors=sensor.colors)
+
+
+def sequential_cramer_rao_bound(calibrator, observation, true_wavelength, *, rows=None,
+                                dispersion_axis: int = 1, fit_drift: bool = True,
+                                drift=None) -> dict:
+    """Cramér-Rao bound of sequential-filter calibration, lamp drift a nuisance.
+
+    The Fisher information of the forward model (`~specutils_colorcal.forward_model.
+    fisher_information`) for noise-free filter frames, with the flux at every
+    position profiled out and - with ``fit_drift`` - one multiplicative factor per
+    exposure (all but the first) marginalised, exactly as `ColorFractionCalibrator.fit`
+    estimates them.
+
+    Parameters
+    ----------
+    calibrator : `~specutils_colorcal.ColorFractionCalibrator`
+        Its sensor is the filter set; its model family and degree define λ(x).
+    observation : `~specutils_colorcal.sequential.SequentialFilterObservation`
+        Frames holding the *expected* counts
+        (``simulate_sequential_frames(..., noise=False)``).
+    true_wavelength : `~astropy.units.Quantity`
+        True λ at every pixel along the dispersion.
+    rows, dispersion_axis :
+        Cross-dispersion window and axis, as for the fit.
+    fit_drift : bool
+        Include the drift nuisances (default) or treat the factors as known.
+    drift : mapping or sequence of float, optional
+        The true drift factors of the expected frames (default 1).
+
+    Returns
+    -------
+    dict
+        ``rv_zero_point`` (m/s), ``wavelength`` (Å per pixel), ``covariance`` (of the
+        model parameters), ``drift_sigma`` (filter -> bound on the relative factor).
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal import ColorFractionCalibrator
+    >>> from specutils_colorcal.sequential import FilterSet
+    >>> from specutils_colorcal.simulate import linear_reference, simulate_sequential_frames
+    >>> filters = FilterSet.broadband()
+    >>> truth = linear_reference(500)
+    >>> sim = simulate_sequential_frames(filters, truth, n_rows=16, noise=False)
+    >>> cal = ColorFractionCalibrator(filters, [4700, 7000] * u.AA)
+    >>> bound = sequential_cramer_rao_bound(cal, sim.observation(), truth)
+    >>> bound["rv_zero_point"].unit, sorted(bound["drift_sigma"])
+    (Unit("m / s"), ['B', 'G', 'I', 'R'])
+    """
+    from . import _models
+    from .forward_model import fisher_information
+    from .sequential import SequentialFilterObservation, _drift_factors
+
+    if not isinstance(observation, SequentialFilterObservation):
+        raise TypeError(f"observation must be a SequentialFilterObservation, got "
+                        f"{type(observation).__name__}")
+    fdata, info = observation._extract(rows, dispersion_axis, calibrator.detector)
+    n = info["n_dispersion"]
+    model0, _, _ = calibrator._initial_model(n)
+    lam_true = as_quantity(true_wavelength, u.AA, "true_wavelength").value
+    if lam_true.shape != (n,):
+        raise ValueError(f"true_wavelength has shape {lam_true.shape}; the frames have {n} "
+                         "pixels along the dispersion")
+    x = np.arange(n, dtype=float)
+    B = _models.design_matrix(model0, x)
+    theta, *_ = np.linalg.lstsq(B, lam_true, rcond=None)
+    truth = _models.with_parameters(model0, theta)
+    factors = _drift_factors(drift, observation.filter_names)
+    log_gain = np.log(factors / factors[0])
+    info_matrix = fisher_information(fdata, calibrator.sensor, truth, fit_groups=fit_drift,
+                                     log_gain=log_gain)
+    full = np.linalg.inv(info_matrix)
+    p = theta.size
+    cov = full[:p, :p]
+    lam = B @ theta
+    g = C_M_S * np.mean(B / lam[:, None], axis=0)
+    sigma_lam = np.sqrt(np.einsum("ij,jk,ik->i", B, cov, B))
+    drift_sigma = {name: 0.0 for name in observation.filter_names}
+    if fit_drift:
+        for i, name in enumerate(observation.filter_names[1:]):
+            drift_sigma[name] = float(np.sqrt(full[p + i, p + i]))
+    return {"rv_zero_point": float(np.sqrt(g @ cov @ g)) * (u.m / u.s),
+            "wavelength": sigma_lam * u.AA, "covariance": cov, "drift_sigma": drift_sigma}
