@@ -1,6 +1,7 @@
 """The ``colorcal`` command line.
 
-Subcommands: ``demo``, ``simulate``, ``calibrate``, ``apply``. Exit status 0 on
+Subcommands: ``demo``, ``simulate``, ``calibrate``, ``apply``, ``batch``,
+``drift`` (the last two in `specutils_colorcal.cli_batch`). Exit status 0 on
 success, 1 when some frames of a batch failed, 2 for bad input or usage. Errors are
 one line on stderr (``colorcal: error: ...``); ``--debug`` shows the traceback.
 """
@@ -182,6 +183,11 @@ def _cmd_calibrate(args) -> int:
 
     reference = _reference(args.reference)
     rows = _rows(args.rows)
+    if args.filters is not None:
+        return _cmd_calibrate_sequential(args, reference, rows)
+    if args.sensor is None:
+        raise _UsageError("calibrate needs --sensor (a Bayer frame) or --filters "
+                          "(monochrome frames through filters in turn)")
     if len(args.frames) != 1:
         raise _UsageError("calibrate takes one Bayer frame (several frames need --filters "
                           "for sequential-filter mode, or use 'colorcal batch')")
@@ -193,6 +199,34 @@ def _cmd_calibrate(args) -> int:
     ccd = _read_frame(frame, args.pattern, args.flat)
     solution = calibrator.fit(ccd, rows=rows, dispersion_axis=args.dispersion_axis,
                               source=os.path.abspath(frame))
+    return _report_solution(args, solution, reference, u)
+
+
+def _cmd_calibrate_sequential(args, reference, rows) -> int:
+    """Sequential-filter mode: several monochrome frames, each FILTER a --filters column."""
+    import astropy.units as u
+
+    from ._fileio import check_output
+    from .calibrator import ColorFractionCalibrator
+    from .sequential import FilterSet, SequentialFilterObservation, read_filter_frame
+
+    if len(args.frames) < 2:
+        raise _UsageError("--filters (sequential-filter mode) needs at least two frames, "
+                          "one per filter")
+    for option in ("sensor", "pattern", "flat"):
+        if getattr(args, option) is not None:
+            raise _UsageError(f"--{option} does not apply with --filters (sequential-filter "
+                              "mode); drop it")
+    for out in (args.output, args.plot):
+        if out is not None:
+            check_output(out, overwrite=args.overwrite)
+    filters = FilterSet.read(args.filters)
+    observation = SequentialFilterObservation([read_filter_frame(f) for f in args.frames],
+                                              filters=filters)
+    calibrator = ColorFractionCalibrator(filters, reference, method=args.method,
+                                         degree=args.degree, model=args.model)
+    solution = calibrator.fit(observation, rows=rows, dispersion_axis=args.dispersion_axis,
+                              source=", ".join(os.path.abspath(f) for f in args.frames))
     return _report_solution(args, solution, reference, u)
 
 
@@ -208,10 +242,13 @@ def _report_solution(args, solution, reference, u) -> int:
     rv = float(solution.rv_precision.to_value(u.m / u.s))
     zp = float(solution.zero_point().to_value(u.m / u.s))
     if args.json:
-        _print_json({"output": args.output, "rv_precision_m_s": rv, "zero_point_m_s": zp,
-                     "method": solution.quality.get("method"),
-                     "reduced_chi2": solution.quality.get("reduced_chi2"),
-                     "plot": args.plot})
+        obj = {"output": args.output, "rv_precision_m_s": rv, "zero_point_m_s": zp,
+               "method": solution.quality.get("method"),
+               "reduced_chi2": solution.quality.get("reduced_chi2"), "plot": args.plot}
+        if solution.drift is not None:
+            obj["mode"] = "sequential"
+            obj["drift"] = {k: {"factor": f, "sigma": s} for k, (f, s) in solution.drift.items()}
+        _print_json(obj)
         return EXIT_OK
     lam = solution.wavelength()
     print(f"wavelength solution ({solution.meta.get('estimator')}): "
@@ -219,6 +256,8 @@ def _report_solution(args, solution, reference, u) -> int:
     print(f"  RV precision (zero point, 1 sigma)  {rv:.1f} m/s")
     print(f"  zero point vs reference             {zp:.1f} m/s")
     print(f"  reduced chi-square                  {solution.quality.get('reduced_chi2'):.3f}")
+    for name, (factor, sigma) in (solution.drift or {}).items():
+        print(f"  drift {name:<29} {factor:.5f} +- {sigma:.5f}")
     if args.output is not None:
         print(f"  wrote {args.output}")
     if args.plot is not None:
@@ -369,7 +408,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("calibrate", help="wavelength solution of a broadband exposure")
     p.add_argument("frames", nargs="+", metavar="FRAME")
-    p.add_argument("--sensor", required=True, help="built-in name or ECSV file")
+    p.add_argument("--sensor", default=None, help="built-in name or ECSV file (Bayer frame)")
+    p.add_argument("--filters", default=None, metavar="FILTERS.ecsv",
+                   help="filter-set ECSV: sequential-filter mode, one monochrome FRAME per "
+                   "filter (its FILTER keyword names the column)")
     p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
                    "last pixel")
     p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
@@ -393,6 +435,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_apply)
+
+    from .cli_batch import add_parsers as _add_batch_parsers  # batch, drift
+
+    _add_batch_parsers(sub)
     return parser
 
 
@@ -407,7 +453,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_OK
     if args.command is None:
         parser.print_usage(sys.stderr)
-        print("colorcal: error: give a subcommand (demo, simulate, calibrate, apply)",
+        print("colorcal: error: give a subcommand (demo, simulate, calibrate, apply, "
+              "batch, drift)",
               file=sys.stderr)
         return EXIT_USAGE
     try:

@@ -1,0 +1,123 @@
+"""Benchmark of `specutils_colorcal.batch.calibrate_files`: serial vs a local cluster.
+
+Writes 64 full-size (4008 x 2672, uint16) Bayer FITS frames into a temporary
+directory, calibrates them serially and on an embedded `distributed.LocalCluster`
+of 2 worker processes, and prints the times (with and without the cluster start-up),
+their ratio and the peak resident memory of each worker. The data are deleted
+afterwards.
+
+Run from a checkout::
+
+    python benchmarks/batch.py [--frames 64] [--workers 2] [--keep DIR]
+
+Targets: parallel >= 1.5 x faster than serial excluding start-up; < 2 GiB per worker.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import astropy.units as u
+import numpy as np
+from astropy.io import fits
+
+N_COLUMNS, N_ROWS, TRACE_ROWS = 4008, 2672, 64
+
+
+def write_frames(directory: Path, n_frames: int, seed: int = 1) -> tuple[list[str], slice]:
+    """Simulate one noiseless frame and write ``n_frames`` noisy uint16 copies.
+
+    Each copy gets its own shot and read noise (a Gaussian approximation drawn per
+    frame), so every file is a valid, independent calibration input.
+    """
+    from specutils_colorcal import SensorResponse
+    from specutils_colorcal.detector import KAI11002
+    from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
+
+    sensor = SensorResponse.builtin("kai11002-like")
+    truth = distorted_solutions(1, N_COLUMNS, seed=seed)[0]
+    sim = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=N_ROWS,
+                               trace_sigma=TRACE_ROWS / 8.0, seed=seed, noise=False)
+    expected = np.asarray(sim.ccd.data, dtype=np.float32)  # ADU
+    gain, read_noise = KAI11002.gain, KAI11002.read_noise
+    sigma = np.sqrt(expected / gain + (read_noise / gain) ** 2).astype(np.float32)
+    header = fits.Header({k: v for k, v in sim.ccd.meta.items()})
+    rng = np.random.default_rng(seed)
+    paths = []
+    for i in range(n_frames):
+        noisy = expected + sigma * rng.standard_normal(expected.shape, dtype=np.float32)
+        data = np.clip(np.rint(noisy), 0, KAI11002.max_adu).astype(np.uint16)
+        header["DATE-OBS"] = f"2026-03-01T{i // 60:02d}:{i % 60:02d}:00"
+        path = directory / f"frame{i:03d}.fits"
+        fits.PrimaryHDU(data, header).writeto(path)
+        paths.append(str(path))
+    return paths, sim.trace_rows
+
+
+def main(argv=None) -> None:
+    from specutils_colorcal.batch import calibrate_files
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=64)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--keep", default=None, help="write the frames here and keep them")
+    args = parser.parse_args(argv)
+
+    tmp = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="colorcal-bench-"))
+    tmp.mkdir(parents=True, exist_ok=True)
+    try:
+        start = time.perf_counter()
+        paths, rows = write_frames(tmp, args.frames)
+        size = sum(Path(p).stat().st_size for p in paths) / 2**30
+        print(f"wrote {len(paths)} frames {N_COLUMNS} x {N_ROWS} uint16 ({size:.2f} GiB) in "
+              f"{time.perf_counter() - start:.1f} s; trace rows {rows.start}:{rows.stop}")
+        reference = [4700, 7000] * u.AA
+        common = dict(sensor="kai11002-like", reference=reference, rows=rows)
+
+        start = time.perf_counter()
+        serial = calibrate_files(paths, output_dir=tmp / "serial", serial=True, **common)
+        t_serial = time.perf_counter() - start
+
+        start = time.perf_counter()
+        parallel = calibrate_files(paths, output_dir=tmp / "cluster", n_workers=args.workers,
+                                   **common)
+        t_total = time.perf_counter() - start
+        t_startup = parallel.meta["startup"]
+        t_parallel = t_total - t_startup
+
+        for name, table in (("serial", serial), ("cluster", parallel)):
+            bad = [r["file"] for r in table if r["status"] != "ok"]
+            if bad:
+                raise SystemExit(f"{name}: {len(bad)} frames failed, e.g. {bad[0]}")
+        diff = np.abs(np.asarray(serial["zero_point"]) - np.asarray(parallel["zero_point"]))
+        ratio = t_serial / t_parallel
+        print(f"serial                                {t_serial:7.2f} s "
+              f"({t_serial / len(paths) * 1e3:.0f} ms/frame)")
+        print(f"local cluster, {args.workers} workers, excl. start-up {t_parallel:7.2f} s")
+        print(f"local cluster, {args.workers} workers, incl. start-up {t_total:7.2f} s "
+              f"(start-up {t_startup:.2f} s)")
+        print(f"speed-up excl. start-up               {ratio:7.2f} x  (target >= 1.5: "
+              f"{'met' if ratio >= 1.5 else 'NOT met'})")
+        print(f"speed-up incl. start-up               {t_serial / t_total:7.2f} x")
+        peaks = {}
+        for r in parallel:
+            peaks[int(r["pid"])] = max(peaks.get(int(r["pid"]), 0.0), float(r["peak_rss"]))
+        for pid, peak in sorted(peaks.items()):
+            n = int(np.sum(np.asarray(parallel["pid"]) == pid))
+            print(f"worker pid {pid}: {n} frames, peak RSS {peak:.0f} MiB "
+                  f"(target < 2048: {'met' if peak < 2048 else 'NOT met'})")
+        print(f"serial process peak RSS               {float(np.max(serial['peak_rss'])):.0f} MiB")
+        print(f"max |zero point serial - cluster|     {diff.max():.3g} m/s")
+        print(f"median RV precision                   "
+              f"{float(np.median(parallel['rv_precision'])):.0f} m/s")
+    finally:
+        if not args.keep:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,364 @@
+"""Batch calibration (serial, local cluster, external scheduler), faults, resume, drift."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import astropy.units as u
+import numpy as np
+import pytest
+from astropy.io import fits
+
+from specutils_colorcal import ColorWavelengthSolution
+from specutils_colorcal.batch import (SUMMARY_NAME, calibrate_files, drift_series, plot_drift,
+                                      read_summary)
+from specutils_colorcal.cli import EXIT_OK, EXIT_PARTIAL, EXIT_USAGE, main
+from specutils_colorcal.detector import Detector
+from specutils_colorcal.io import write_bayer_frame
+from specutils_colorcal.simulate import linear_reference, simulate_bayer_frame
+
+C_M_S = 299792458.0
+N_COLUMNS, N_ROWS = 400, 16
+REFERENCE = "4700,7000"
+
+# Known, harmless messages of distributed when clusters stop (narrowly allowed).
+DASK_SHUTDOWN_WARNINGS = [
+    "ignore:.*[Cc]losing.*:UserWarning",
+    "ignore:.*Port .* is already in use.*:UserWarning",
+]
+
+
+def _write_frames(directory, sensor, n, *, seed=0, columns=N_COLUMNS, rows=N_ROWS,
+                  detector=None, velocities=None):
+    directory.mkdir(parents=True, exist_ok=True)
+    ref = linear_reference(columns)
+    paths = []
+    for i in range(n):
+        v = 0.0 if velocities is None else velocities[i]
+        sim = simulate_bayer_frame(sensor, ref * (1 + v / C_M_S), detector, n_rows=rows,
+                                   seed=seed + i)
+        sim.ccd.meta["DATE-OBS"] = f"2026-02-01T{i // 60:02d}:{i % 60:02d}:00"
+        paths.append(str(write_bayer_frame(sim.ccd, directory / f"frame{i:02d}.fits")))
+    return paths
+
+
+def _no_partial_files(directory):
+    return [p.name for p in Path(directory).iterdir() if p.name.endswith(".part")]
+
+
+@pytest.fixture
+def frames(tmp_path, kai_sensor):
+    return _write_frames(tmp_path / "frames", kai_sensor, 3)
+
+
+def _check_solutions(summary, out):
+    assert list(summary["status"]) == ["ok"] * len(summary)
+    for row in summary:
+        sol = ColorWavelengthSolution.read(row["solution"])
+        assert Path(row["solution"]) == out / (Path(row["file"]).stem + ".asdf")
+        assert sol.n_pixels == N_COLUMNS
+        assert sol.meta["input"] == row["file"]
+        np.testing.assert_allclose(sol.rv_precision.to_value(u.m / u.s), row["rv_precision"],
+                                   rtol=1e-9)
+        # the truth is the reference: the zero point is consistent with zero
+        assert abs(row["zero_point"]) < 5 * row["rv_precision"]
+        assert row["degree"] == 3 and row["converged"]
+        assert row["date_obs"].startswith("2026-02-01T")
+
+
+# ---------------------------------------------------------------------- serial, cluster
+def test_serial(frames, tmp_path, kai_sensor):
+    out = tmp_path / "out"
+    summary = calibrate_files(frames, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+                              output_dir=out, serial=True)
+    _check_solutions(summary, out)
+    on_disk = read_summary(out / SUMMARY_NAME)
+    assert list(on_disk["file"]) == [os.path.abspath(f) for f in frames]
+    assert on_disk["zero_point"].unit == u.m / u.s
+    assert summary.meta["startup"] == 0.0
+
+
+def test_relative_paths_are_resolved(frames, tmp_path, kai_sensor, monkeypatch):
+    monkeypatch.chdir(Path(frames[0]).parent)
+    summary = calibrate_files([Path(f).name for f in frames[:1]], sensor=kai_sensor,
+                              reference=[4700, 7000] * u.AA, output_dir="../rel",
+                              serial=True)
+    assert summary["file"][0] == frames[0]
+    assert (tmp_path / "rel" / "frame00.asdf").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings(*DASK_SHUTDOWN_WARNINGS)
+def test_local_cluster(frames, tmp_path, kai_sensor):
+    out = tmp_path / "out"
+    summary = calibrate_files(frames, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+                              output_dir=out, n_workers=1)
+    _check_solutions(summary, out)
+    assert len(set(summary["pid"])) == 1 and summary["pid"][0] != os.getpid()
+    assert summary.meta["startup"] > 0
+
+
+def test_existing_outputs_need_overwrite(frames, tmp_path, kai_sensor, capsys):
+    out = tmp_path / "out"
+    args = ["batch", *frames, "--sensor", "kai11002-like", "--reference", REFERENCE,
+            "--output-dir", str(out), "--serial"]
+    assert main(args) == EXIT_OK
+    capsys.readouterr()
+    assert main(args) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err.startswith("colorcal: error: ") and "exists" in err and err.count("\n") == 1
+    assert main(args + ["--overwrite"]) == EXIT_OK
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--scheduler", "tcp://127.0.0.1:1", "--scheduler-file", "s.json"], "not both"),
+    (["--serial", "--scheduler", "tcp://127.0.0.1:1"], "--serial"),
+    (["--n-workers", "0"], "--n-workers"),
+    (["--rows", "x"], "--rows"),
+])
+def test_usage_errors(frames, tmp_path, capsys, extra, message):
+    args = ["batch", *frames, "--sensor", "kai11002-like", "--reference", REFERENCE,
+            "--output-dir", str(tmp_path / "out"), *extra]
+    assert main(args) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err.startswith("colorcal: error: ") and message in err and err.count("\n") == 1
+
+
+# ---------------------------------------------------------------------- faults, resume
+@pytest.fixture
+def faulty_batch(tmp_path, kai_sensor):
+    paths = _write_frames(tmp_path / "frames", kai_sensor, 10)
+    truncated, all_nan = paths[3], paths[7]
+    size = os.path.getsize(truncated)
+    with open(truncated, "r+b") as fh:
+        fh.truncate(size // 2)
+    data = np.full((N_ROWS, N_COLUMNS), np.nan)
+    fits.PrimaryHDU(data, fits.Header({"BAYERPAT": "RGGB", "BUNIT": "adu", "GAIN": 3.66,
+                                       "DATE-OBS": "2026-02-01T00:07:00"})).writeto(
+        all_nan, overwrite=True)
+    return paths, truncated, all_nan
+
+
+def test_faults(faulty_batch, tmp_path, capsys):
+    paths, truncated, all_nan = faulty_batch
+    out = tmp_path / "out"
+    status = main(["batch", *paths, "--sensor", "kai11002-like", "--reference", REFERENCE,
+                   "--output-dir", str(out), "--serial", "--json"])
+    assert status == EXIT_PARTIAL
+    report = json.loads(capsys.readouterr().out)
+    assert report["n_ok"] == 8 and report["n_failed"] == 2
+    solutions = sorted(p.name for p in out.glob("*.asdf"))
+    assert len(solutions) == 8
+    assert "frame03.asdf" not in solutions and "frame07.asdf" not in solutions
+    assert _no_partial_files(out) == []
+    summary = read_summary(out / SUMMARY_NAME)
+    failed = summary[summary["status"] == "failed"]
+    assert sorted(failed["file"]) == sorted([truncated, all_nan])
+    reasons = {r["file"]: r["error"] for r in failed}
+    assert "FrameError" in reasons[truncated] and "truncated" in reasons[truncated].lower()
+    assert "NaN" in reasons[all_nan]
+    assert all(r["solution"] == "" for r in failed)
+
+
+def test_resume_redoes_only_missing(tmp_path, kai_sensor):
+    paths = _write_frames(tmp_path / "frames", kai_sensor, 6)
+    out = tmp_path / "out"
+    common = dict(sensor=kai_sensor, reference=[4700, 7000] * u.AA, output_dir=out,
+                  serial=True)
+    calibrate_files(paths, **common)
+    kept = out / "frame00.asdf"
+    mtime = kept.stat().st_mtime_ns
+    for name in ("frame02.asdf", "frame04.asdf"):
+        (out / name).unlink()
+    redone = []
+    summary = calibrate_files(paths, resume=True, **common,
+                              progress=lambda done, total, row: redone.append(row["file"]))
+    assert sorted(Path(f).name for f in redone) == ["frame02.fits", "frame04.fits"]
+    assert list(summary["status"]) == ["ok"] * 6
+    assert kept.stat().st_mtime_ns == mtime
+    assert all(Path(s).is_file() for s in summary["solution"])
+
+
+def test_interrupted_batch_leaves_no_partial_output_and_resumes(tmp_path, kai_sensor):
+    paths = _write_frames(tmp_path / "frames", kai_sensor, 6)
+    out = tmp_path / "out"
+    common = dict(sensor=kai_sensor, reference=[4700, 7000] * u.AA, output_dir=out,
+                  serial=True)
+
+    def interrupt(done, total, row):
+        if done == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        calibrate_files(paths, progress=interrupt, **common)
+    assert _no_partial_files(out) == []
+    assert len(read_summary(out / SUMMARY_NAME)) == 3
+    assert len(list(out.glob("*.asdf"))) == 3
+    redone = []
+    summary = calibrate_files(paths, resume=True, **common,
+                              progress=lambda done, total, row: redone.append(row["file"]))
+    assert len(redone) == 3 and list(summary["status"]) == ["ok"] * 6
+
+
+def test_failure_while_writing_leaves_nothing(frames, tmp_path, kai_sensor, monkeypatch):
+    import asdf
+
+    def broken_write(self, path, *args, **kwargs):
+        Path(path).write_bytes(b"#ASDF half")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(asdf.AsdfFile, "write_to", broken_write)
+    out = tmp_path / "out"
+    summary = calibrate_files(frames, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+                              output_dir=out, serial=True)
+    assert set(summary["status"]) == {"failed"}
+    assert all("disk full" in e for e in summary["error"])
+    assert sorted(p.name for p in out.iterdir()) == [SUMMARY_NAME]
+
+
+# ---------------------------------------------------------------------- external cluster
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_port(port, proc, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"dask scheduler exited with status {proc.returncode}")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.1)
+    raise TimeoutError(f"no dask scheduler on port {port} after {timeout} s")
+
+
+@pytest.fixture(scope="module")
+def dask_cluster(tmp_path_factory):
+    """A `dask scheduler` and one `dask worker` (with its nanny) as subprocesses."""
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    log = tmp_path_factory.mktemp("dask-logs")
+    env = dict(os.environ, PYTHONWARNINGS="ignore")
+    procs = []
+    try:
+        with open(log / "scheduler.log", "w") as fh:
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host",
+                 "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                stdout=fh, stderr=subprocess.STDOUT, env=env))
+        _wait_port(port, procs[0])
+        with open(log / "worker.log", "w") as fh:
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "distributed.cli.dask_worker", address, "--host",
+                 "127.0.0.1", "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+                stdout=fh, stderr=subprocess.STDOUT, env=env))
+        from distributed import Client
+
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(1, timeout=60)
+        yield address
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+        for proc in reversed(procs):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings(*DASK_SHUTDOWN_WARNINGS)
+def test_external_scheduler(dask_cluster, frames, tmp_path, capsys):
+    out = tmp_path / "out"
+    status = main(["batch", *frames, "--sensor", "kai11002-like", "--reference", REFERENCE,
+                   "--output-dir", str(out), "--scheduler", dask_cluster, "--json"])
+    assert status == EXIT_OK, capsys.readouterr().err
+    report = json.loads(capsys.readouterr().out)
+    assert report["n_ok"] == 3
+    summary = read_summary(out / SUMMARY_NAME)
+    _check_solutions(summary, out)
+    assert os.getpid() not in set(summary["pid"])
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings(*DASK_SHUTDOWN_WARNINGS)
+def test_killed_worker_still_completes(dask_cluster, tmp_path, kai_sensor):
+    """SIGKILL the worker process mid-batch: its nanny restarts it, Dask reruns."""
+    from distributed import Client
+
+    paths = _write_frames(tmp_path / "frames", kai_sensor, 10, columns=2000, rows=48)
+    with Client(dask_cluster, timeout=60) as client:
+        client.wait_for_workers(1, timeout=60)
+        victim = next(iter(client.run(os.getpid).values()))
+
+        def kill_once(done, total, row):
+            if done == 1:
+                os.kill(victim, signal.SIGKILL)
+
+        summary = calibrate_files(paths, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+                                  output_dir=tmp_path / "out", client=client,
+                                  progress=kill_once)
+    assert list(summary["status"]) == ["ok"] * 10, list(summary["error"])
+    assert len(list((tmp_path / "out").glob("*.asdf"))) == 10
+    assert any(pid != victim for pid in summary["pid"])
+
+
+# ---------------------------------------------------------------------- drift
+def test_drift_recovered(tmp_path, kai_sensor, capsys):
+    n = 30
+    truth = np.linspace(0.0, 300.0, n)  # m/s, one frame per hour
+    detector = Detector(well_depth=3e7, read_noise=30.0, bits=16)  # bright lamp, stacked
+    paths = _write_frames(tmp_path / "frames", kai_sensor, n, seed=100, rows=32,
+                          detector=detector, velocities=truth)
+    for i, p in enumerate(paths):  # one frame an hour
+        fits.setval(p, "DATE-OBS", value=f"2026-02-{1 + i // 24:02d}T{i % 24:02d}:00:00")
+    out = tmp_path / "out"
+    summary = calibrate_files(paths, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+                              output_dir=out, serial=True)
+    assert list(summary["status"]) == ["ok"] * n, list(summary["error"])
+    series = drift_series(out / SUMMARY_NAME)
+    assert len(series) == n
+    np.testing.assert_allclose(series["hours"].to_value(u.h), np.arange(n))
+    slope, err = series.meta["zero_point_slope"], series.meta["zero_point_slope_err"]
+    true_slope = 300.0 / (n - 1)
+    assert abs(slope - true_slope) < 3 * err
+    assert slope > 2 * err  # the drift is detected, not only consistent
+    # per-frame errors are honest: the scatter about the true drift matches them
+    offset = np.average(series["zero_point"].value - truth,
+                        weights=1 / series["zero_point_err"].value ** 2)
+    pull = (series["zero_point"].value - truth - offset) / series["zero_point_err"].value
+    assert 0.3 < np.std(pull) < 1.5
+    # a velocity shift scales the dispersion by v/c: at most 1 ppm here
+    assert np.all(np.abs(series["dispersion_change_ppm"]) <
+                  5 * series["dispersion_change_ppm_err"] + 1.0)
+
+    plot = tmp_path / "drift.png"
+    assert main(["drift", str(out / SUMMARY_NAME), "--plot", str(plot), "--json"]) == EXIT_OK
+    report = json.loads(capsys.readouterr().out)
+    assert report["n_frames"] == n and report["plot"] == str(plot)
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["drift", str(out / SUMMARY_NAME), "--plot", str(plot)]) == EXIT_USAGE
+    assert "exists" in capsys.readouterr().err
+    fig = plot_drift(summary)
+    assert len(fig.axes) == 2 and len(fig.axes[0].lines) >= 1
+
+
+def test_drift_needs_dates(tmp_path, capsys):
+    from astropy.table import Table
+
+    path = tmp_path / SUMMARY_NAME
+    Table({"file": ["a"], "status": ["failed"], "date_obs": [""], "zero_point": [np.nan],
+           "rv_precision": [np.nan]}).write(path, format="ascii.ecsv")
+    assert main(["drift", str(path)]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err.startswith("colorcal: error: ") and "DATE-OBS" in err
