@@ -61,6 +61,47 @@ def _reference_model(reference, n_pixels: int):
     )
 
 
+#: `line_fraction` above which a lamp is reported as a line source.
+LINE_FRACTION_LIMIT = 0.01
+
+
+def line_fraction(flux) -> float:
+    """Fraction of positions whose flux is a narrow peak above the continuum.
+
+    ``flux`` is the flux at each position along the dispersion (the forward model's
+    profiled flux, `~specutils_colorcal.forward_model.ForwardFit.flux`). Its
+    continuum is a running median over 1/20 of the positions (at least 9); a
+    position counts as a line when its flux exceeds twice that continuum *and* the
+    continuum by more than 5 robust standard deviations of the flux about it
+    (1.4826 x MAD, so noise alone does not count). A smooth continuum -- a
+    blackbody, a halogen lamp, vignetting, even a sharp step (the median keeps
+    edges) -- scores ~0; a fluorescent or arc lamp, whose light is concentrated in
+    emission lines on a weak continuum, scores the fraction of positions in its
+    lines (a few per cent or more). NaN for fewer than 9 usable positions.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal.calibrator import line_fraction
+    >>> x = np.arange(1000.)
+    >>> line_fraction(1000 + x)
+    0.0
+    >>> lines = 10 + 1000 * np.exp(-0.5 * ((x[:, None] - [200, 500, 800]) / 3) ** 2).sum(1)
+    >>> 0.01 < line_fraction(lines) < 0.05
+    True
+    """
+    from scipy.ndimage import median_filter
+
+    values = np.asarray(flux, dtype=float).ravel()
+    values = values[np.isfinite(values)]
+    if values.size < 9:
+        return float("nan")
+    base = median_filter(values, size=max(9, (values.size // 20) | 1), mode="nearest")
+    excess = values - base
+    sigma = 1.4826 * float(np.median(np.abs(excess - np.median(excess))))
+    return float(np.mean(excess > np.maximum(base, 5.0 * sigma)))
+
+
 def _model_wavelengths(model, x) -> np.ndarray:
     values = model(x)
     if isinstance(values, u.Quantity):
@@ -146,23 +187,9 @@ class ColorFractionCalibrator:
     # ------------------------------------------------------------------ helpers
     def _detector_values(self, ccd):
         """(gain e-/ADU, read noise e-, saturation ADU or None) for ``ccd``."""
-        if self.detector is not None:
-            det = self.detector
-            return det.gain, det.read_noise, det.saturation_adu
-        meta = getattr(ccd, "meta", {}) or {}
-        from .io import detector_keywords
+        from .io import frame_noise_model
 
-        values = detector_keywords(meta)
-        gain, rdnoise, sat = values.get("gain"), values.get("read_noise"), values.get("saturate")
-        unit = getattr(ccd, "unit", None)
-        if unit is not None and unit.is_equivalent(u.electron):
-            gain = 1.0
-        if gain is None:
-            warnings.warn("the frame has no GAIN keyword and no detector was given; "
-                          "assuming 1 electron/ADU for the noise model", ColorCalWarning,
-                          stacklevel=3)
-            gain = 1.0
-        return float(gain), float(rdnoise or 0.0), sat
+        return frame_noise_model(ccd, self.detector, stacklevel=4)
 
     def _initial_model(self, n_pixels: int):
         ref = _reference_model(self.reference, n_pixels)
@@ -318,6 +345,7 @@ or `~specutils_colorcal.sequential.SequentialFilterObservation`
             "snr": float(self._last_snr),
             "method": self.method,
             "row_balance": float(np.exp(result.log_gain[1])) if fit_groups else 1.0,
+            "line_fraction": line_fraction(result.flux[valid]),
         }
         self._warn_quality(quality)
         meta = {
@@ -345,9 +373,21 @@ or `~specutils_colorcal.sequential.SequentialFilterObservation`
                 "(a fluorescent or line lamp?), the sensor response may not match, or the "
                 "frame was not bias/flat corrected; the uncertainties are unreliable",
                 ColorCalWarning, stacklevel=4)
+        ColorFractionCalibrator._warn_line_source(quality, stacklevel=5)
         if quality["masked_fraction"] > 0.2:
             warnings.warn(f"{quality['masked_fraction']:.0%} of the trace pixels were "
                           "excluded (saturated, NaN or masked)", ColorCalWarning, stacklevel=4)
+
+    @staticmethod
+    def _warn_line_source(quality: dict, *, stacklevel: int = 4) -> None:
+        fraction = quality.get("line_fraction")
+        if fraction is not None and fraction > LINE_FRACTION_LIMIT:
+            warnings.warn(
+                f"the lamp looks like a line source (fluorescent or arc), not a continuum: "
+                f"line_fraction = {fraction:.3g} of the positions are narrow flux peaks above "
+                f"the continuum (limit {LINE_FRACTION_LIMIT:g}); the solution is unreliable "
+                "where the light is in lines - use an incandescent or halogen lamp",
+                ColorCalWarning, stacklevel=stacklevel)
 
     def _fit_paper(self, ex, fdata, model0, ref_model, lam_ref, gain, source):
         """The paper's estimator on 2x2 cells, then a weighted smooth fit."""
@@ -394,7 +434,10 @@ or `~specutils_colorcal.sequential.SequentialFilterObservation`
         quality = {"converged": True, "iterations": 1, "reduced_chi2": red_chi2,
                    "masked_fraction": float(ex.masked_fraction),
                    "misfit": float(np.sqrt(red_chi2)), "snr": float(self._last_snr),
-                   "method": "paper", "row_balance": 1.0}
+                   "method": "paper", "row_balance": 1.0,
+                   "line_fraction": line_fraction(np.nansum(ex.counts, axis=0)[
+                       np.isfinite(ex.counts).all(axis=0)])}
+        self._warn_line_source(quality)
         meta = {"sensor": str(self.sensor.name), "reference": repr(ref_model),
                 "estimator": f"paper ({self.model_kind}, degree {self.degree})",
                 "package_version": __version__, "input": "" if source is None else str(source),

@@ -112,6 +112,38 @@ def detector_keywords(meta) -> dict[str, float | None]:
     return result
 
 
+def frame_noise_model(frame, detector=None, *, what: str = "the frame",
+                      stacklevel: int = 3) -> tuple[float, float, float | None]:
+    """(gain e-/ADU, read noise e-, saturation ADU or None) for calibrating ``frame``.
+
+    From ``detector`` when given, else from the frame's ``GAIN``, ``RDNOISE`` and
+    ``SATURATE`` keywords; a frame in electrons has gain 1. A frame without ``GAIN``
+    is taken as 1 electron/ADU with a `ColorCalWarning` (the uncertainties then
+    assume it).
+
+    Examples
+    --------
+    >>> from astropy.nddata import CCDData
+    >>> from specutils_colorcal.io import frame_noise_model
+    >>> frame = CCDData([[1.0]], unit="adu", meta={"GAIN": 2.5, "RDNOISE": 7})
+    >>> frame_noise_model(frame)
+    (2.5, 7.0, None)
+    """
+    if detector is not None:
+        return detector.gain, detector.read_noise, detector.saturation_adu
+    values = detector_keywords(getattr(frame, "meta", None) or {})
+    gain = values["gain"]
+    unit = getattr(frame, "unit", None)
+    if unit is not None and unit.is_equivalent(u.electron):
+        gain = 1.0
+    if gain is None:
+        warnings.warn(f"{what} has no GAIN keyword and no detector was given; "
+                      "assuming 1 electron/ADU for the noise model", ColorCalWarning,
+                      stacklevel=stacklevel)
+        gain = 1.0
+    return float(gain), float(values["read_noise"] or 0.0), values["saturate"]
+
+
 # --------------------------------------------------------------------------------------
 # reading (warnings use the stacklevel of read_bayer_frame's caller: the public
 # function's stacklevel=2 plus the private frames in between)

@@ -393,21 +393,9 @@ class SequentialFilterObservation:
 
     # ------------------------------------------------------------------ extraction
     def _detector(self, frame, detector):
-        from .io import detector_keywords
+        from .io import frame_noise_model
 
-        if detector is not None:
-            return detector.gain, detector.read_noise, detector.saturation_adu
-        values = detector_keywords(frame.meta)
-        gain = values["gain"]
-        unit = getattr(frame, "unit", None)
-        if unit is not None and unit.is_equivalent(u.electron):
-            gain = 1.0
-        if gain is None:
-            warnings.warn("a filter frame has no GAIN keyword and no detector was given; "
-                          "assuming 1 electron/ADU for the noise model", ColorCalWarning,
-                          stacklevel=4)
-            gain = 1.0
-        return float(gain), float(values["read_noise"] or 0.0), values["saturate"]
+        return frame_noise_model(frame, detector, what="a filter frame", stacklevel=5)
 
     def extract(self, *, rows: slice | None = None, dispersion_axis: int = 1,
                 detector=None) -> ForwardData:
@@ -537,6 +525,7 @@ def fit_sequential(calibrator, observation: SequentialFilterObservation, *,
         ``meta["mode"]`` are ``"sequential"``.
     """
     from . import __version__
+    from .calibrator import line_fraction
     from .solution import ColorWavelengthSolution
 
     if not isinstance(observation, SequentialFilterObservation):
@@ -572,7 +561,7 @@ def fit_sequential(calibrator, observation: SequentialFilterObservation, *,
                "reduced_chi2": float(red_chi2), "masked_fraction": info["masked_fraction"],
                "misfit": float(np.sqrt(max(red_chi2, 0.0))), "snr": snr, "method": "forward",
                "mode": "sequential", "drift_fitted": fit_drift,
-               "n_frames": observation.n_frames}
+               "n_frames": observation.n_frames, "line_fraction": line_fraction(result.flux)}
     calibrator._warn_quality(quality)
     meta = {"sensor": str(sensor.name), "reference": repr(ref_model),
             "estimator": (f"sequential forward ({calibrator.model_kind}, degree "

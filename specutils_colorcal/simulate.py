@@ -17,7 +17,9 @@ Everything here is deterministic given ``rng`` (a `numpy.random.Generator`) or `
   (or row), returned as `~astropy.nddata.CCDData` with the FITS keywords that colour
   cameras write;
 * `simulate_sequential_frames` - monochrome frames through filters inserted in turn
-  (sequential-filter mode), with exposure times and lamp drift between exposures.
+  (sequential-filter mode), with exposure times and lamp drift between exposures;
+* `simulate_arc_frame` - a raw mosaic of an emission-line lamp, each pixel integrating
+  the lines' PSF at its own position (for sensor characterisation).
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ __all__ = [
     "simulate_bayer_frame",
     "SimulatedSequence",
     "simulate_sequential_frames",
+    "line_positions",
+    "simulate_arc_frame",
 ]
 
 _PHOTON_UNIT = u.photon / (u.s * u.cm**2 * u.AA * u.sr)
@@ -564,7 +568,6 @@ def simulate_sequential_frames(filters, wavelength, detector: Detector | None = 
         t = np.atleast_1d(as_quantity(exptimes, u.s, "exptimes").value).astype(float)
         if t.shape != (len(names),) or not np.all(t > 0):
             raise ValueError(f"exptimes must give one positive time per filter ({len(names)})")
-    shape = (n_rows, lam.size) if dispersion_axis == 1 else (lam.size, n_rows)
     frames = []
     for k, name in enumerate(names):
         line = rate * t[k] * factors[k] * qe[k]
@@ -587,3 +590,165 @@ def simulate_sequential_frames(filters, wavelength, detector: Detector | None = 
                              drift={n: float(f) for n, f in zip(names, factors)},
                              exptimes=t * u.s, profile=profile, photons=rate,
                              trace_rows=trace, dispersion_axis=dispersion_axis)
+
+
+# ---------------------------------------------------------------------- arc frames
+def _pixel_integrated_psf(x, centre, sigma):
+    """Fraction of a Gaussian line (centre, sigma in pixels) falling in pixel ``x``
+    (pixel centres at integers, each pixel spanning ``x ± 0.5``)."""
+    from scipy.special import ndtr
+
+    return ndtr((x + 0.5 - centre) / sigma) - ndtr((x - 0.5 - centre) / sigma)
+
+
+def line_positions(lines, wavelength) -> np.ndarray:
+    """Pixel position of each line on a solution sampled at every pixel.
+
+    Parameters
+    ----------
+    lines : `~astropy.units.Quantity`
+        Line wavelengths.
+    wavelength : `~astropy.units.Quantity`, shape (n,)
+        Wavelength at each pixel index (monotonic, increasing or decreasing).
+
+    Returns
+    -------
+    numpy.ndarray
+        Fractional pixel index of each line (NaN outside the solution's range).
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal.simulate import line_positions, linear_reference
+    >>> line_positions([5000, 6000] * u.AA, linear_reference(11, 5000 * u.AA, 6000 * u.AA))
+    array([ 0., 10.])
+    """
+    lam = as_wavelength_angstrom(wavelength, "wavelength")
+    wl = np.atleast_1d(as_wavelength_angstrom(lines, "lines"))
+    x = np.arange(lam.size, dtype=float)
+    if lam[-1] < lam[0]:
+        lam, x = lam[::-1], x[::-1]
+    return np.interp(wl, lam, x, left=np.nan, right=np.nan)
+
+
+def simulate_arc_frame(sensor, wavelength, detector: Detector | None = None, *, lines,
+                       intensities=None, psf_sigma: float = 1.5, pattern: str = "RGGB",
+                       n_rows: int = 64, trace_center=None, trace_sigma=None,
+                       fill_fraction: float = 0.9, dispersion_axis: int = 1,
+                       exptime=1.0 * u.s, pedestal: float = 100.0, rng=None, seed=None,
+                       noise: bool = True) -> SimulatedFrame:
+    """Simulate a raw Bayer frame of an emission-line (arc) lamp with true pixel geometry.
+
+    Each line of wavelength λ_l sits at the position x_l where the solution
+    ``wavelength`` reaches λ_l and is spread along the dispersion by a Gaussian PSF of
+    ``psf_sigma`` pixels; every pixel integrates that PSF over its own extent
+    (``x ± 0.5``) at its own position. All photons of a line have the line's
+    wavelength, so a pixel of colour c records ``I_l · QE_c(λ_l)`` times its share of
+    the PSF and of the cross-dispersion profile. Noise as in `simulate_bayer_frame`.
+
+    Parameters
+    ----------
+    sensor : `~specutils_colorcal.SensorResponse`
+        Needs R, G (or G1/G2) and B columns.
+    wavelength : `~astropy.units.Quantity`, shape (n,)
+        True wavelength at each index along the dispersion (increasing or decreasing).
+    detector : `~specutils_colorcal.detector.Detector`, optional
+    lines : `~astropy.units.Quantity`
+        Line wavelengths; lines outside the solution's range are ignored.
+    intensities : array-like, optional
+        Relative photon intensity of each line (default: all equal).
+    psf_sigma : float
+        Gaussian sigma of the line profile along the dispersion, in pixels.
+    pattern, n_rows, trace_center, trace_sigma, dispersion_axis, exptime, pedestal :
+        As in `simulate_bayer_frame`.
+    fill_fraction : float
+        Brightest pixel / full well.
+    rng, seed :
+        Randomness (give one).
+    noise : bool
+        False: expected ADU, no noise, no rounding.
+
+    Returns
+    -------
+    SimulatedFrame
+        ``photons`` holds the photons per pixel (all lines, PSF-integrated, at the
+        profile's peak) along the dispersion.
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal import SensorResponse
+    >>> from specutils_colorcal.simulate import linear_reference, simulate_arc_frame
+    >>> sensor = SensorResponse.builtin("kai11002-like")
+    >>> sim = simulate_arc_frame(sensor, linear_reference(400, 5000 * u.AA, 6000 * u.AA),
+    ...                          lines=[5400, 5852.49] * u.AA, psf_sigma=1.2, seed=1)
+    >>> sim.ccd.shape, int(sim.photons.argmax())
+    ((64, 400), 340)
+    """
+    from astropy.nddata import CCDData
+
+    from .bayer import cfa_labels, validate_pattern
+
+    gen = _rng(rng, seed) if noise else None
+    detector = Detector() if detector is None else detector
+    pattern = validate_pattern(pattern)
+    if dispersion_axis not in (0, 1):
+        raise ValueError(f"dispersion_axis must be 0 or 1, got {dispersion_axis!r}")
+    lam = as_wavelength_angstrom(wavelength, "wavelength")
+    if lam.ndim != 1 or lam.size < 4:
+        raise ValueError("wavelength must be a 1-D Quantity of at least 4 pixels")
+    if not (np.all(np.diff(lam) > 0) or np.all(np.diff(lam) < 0)):
+        raise ValueError("wavelength must be strictly monotonic along the dispersion")
+    wl = np.atleast_1d(as_wavelength_angstrom(lines, "lines")).astype(float)
+    if intensities is None:
+        inten = np.ones_like(wl)
+    else:
+        inten = np.atleast_1d(np.asarray(intensities, dtype=float))
+        if inten.shape != wl.shape or np.any(inten < 0) or not np.all(np.isfinite(inten)):
+            raise ValueError(f"intensities must give one finite value >= 0 per line "
+                             f"({wl.size}), got shape {inten.shape}")
+    sigma_psf = positive_float(psf_sigma, "psf_sigma")
+    xl = line_positions(wl * u.AA, lam * u.AA)
+    keep = np.isfinite(xl)
+    if not keep.any():
+        raise ValueError(f"no line falls inside {lam.min():g}-{lam.max():g} Angstrom")
+    wl, inten, xl = wl[keep], inten[keep], xl[keep]
+    sensor.check_covers(wl.min() * u.AA, wl.max() * u.AA, what="line list")
+    n_rows = positive_int(n_rows, "n_rows", minimum=2)
+    centre = (n_rows - 1) / 2.0 if trace_center is None else float(trace_center)
+    sigma = min(n_rows / 8.0, 8.0) if trace_sigma is None else positive_float(trace_sigma,
+                                                                               "trace_sigma")
+    rows = np.arange(n_rows, dtype=float)
+    profile = np.exp(-0.5 * ((rows - centre) / sigma) ** 2)
+    x = np.arange(lam.size, dtype=float)
+    share = _pixel_integrated_psf(x[None, :], xl[:, None], sigma_psf)  # (n_lines, n)
+    columns = sensor.bayer_qe_colors()
+    qe_lines = {letter: sensor.evaluate_angstrom(wl, [col])[0][0]
+                for letter, col in columns.items()}
+    per_colour = {letter: (inten * q) @ share for letter, q in qe_lines.items()}
+    peak = max(float(np.max(v)) for v in per_colour.values()) * float(profile.max())
+    scale = positive_float(fill_fraction, "fill_fraction") * detector.well_depth / peak
+    shape = (n_rows, lam.size) if dispersion_axis == 1 else (lam.size, n_rows)
+    labels = cfa_labels(pattern, shape)
+    across = profile[:, None] if dispersion_axis == 1 else profile[None, :]
+    expected = np.zeros(shape)
+    for letter, line in per_colour.items():
+        field = line * scale if dispersion_axis == 1 else (line * scale)[:, None]
+        expected = np.where(labels == letter, field * across, expected)
+    if noise:
+        data = detector.expose(expected, gen, pedestal=pedestal) - pedestal
+    else:
+        data = expected / detector.gain
+    meta = {
+        "BAYERPAT": pattern, "XBAYROFF": 0, "YBAYROFF": 0, "ROWORDER": "TOP-DOWN",
+        "GAIN": detector.gain, "RDNOISE": detector.read_noise,
+        "SATURATE": detector.saturation_after_bias(pedestal),
+        "EXPTIME": as_quantity(exptime, u.s, "exptime").value, "BUNIT": "adu",
+        "IMAGETYP": "ARC", "OBJECT": "simulated arc lamp",
+    }
+    half = int(np.ceil(4 * sigma))
+    trace = slice(max(0, int(np.floor(centre)) - half),
+                  min(n_rows, int(np.ceil(centre)) + half + 1))
+    return SimulatedFrame(ccd=CCDData(data, unit="adu", meta=meta), wavelength=lam * u.AA,
+                          profile=profile, photons=(inten @ share) * scale, trace_rows=trace,
+                          pattern=pattern, dispersion_axis=dispersion_axis)

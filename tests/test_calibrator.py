@@ -8,7 +8,7 @@ from astropy.nddata import CCDData
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.bayer import PATTERNS
 from specutils_colorcal.calibrator import velocity_zero_point
-from specutils_colorcal.exceptions import (CalibrationError, ColorCalWarning, ConvergenceError,
+from specutils_colorcal.exceptions import (CalibrationError, ConvergenceError,
                                            SensorFileError)
 from specutils_colorcal.extract import extract_colors
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame

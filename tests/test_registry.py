@@ -1,6 +1,5 @@
 """Tests of the wavelength-calibrator registry (entry points + specreduce's arc lines)."""
 
-import importlib.util
 import sys
 from importlib import metadata
 
