@@ -78,6 +78,9 @@ def main(argv=None) -> None:
         reference = [4700, 7000] * u.AA
         common = dict(sensor="kai11002-like", reference=reference, rows=rows)
 
+        from specutils_colorcal.batch import _warm_up
+
+        _warm_up()  # the serial process is warmed up like every cluster worker
         start = time.perf_counter()
         serial = calibrate_files(paths, output_dir=tmp / "serial", serial=True, **common)
         t_serial = time.perf_counter() - start

@@ -49,6 +49,10 @@ SUMMARY_COLUMNS: dict[str, tuple[str, str | None, str]] = {
     "reduced_chi2": ("f8", None, "reduced chi-square of the fit"),
     "masked_fraction": ("f8", None, "fraction of trace pixels excluded"),
     "converged": ("bool", None, "whether the fit converged"),
+    "misfit": ("f8", None, "colour-fraction model misfit, sqrt(reduced chi-square)"),
+    "snr": ("f8", None, "median signal-to-noise ratio per position along the trace"),
+    "line_fraction": ("f8", None, "fraction of positions in emission lines (> 0.01: the "
+                      "lamp looks like a line source, not a continuum)"),
     "elapsed": ("f8", "s", "time spent on the frame"),
     "peak_rss": ("f8", "MiB", "peak resident memory of the process that ran the task"),
     "pid": ("i8", None, "process id that ran the task"),
@@ -90,7 +94,8 @@ def _empty_row(path: str, solution: str) -> dict[str, Any]:
             "date_obs": "", "zero_point": math.nan, "rv_precision": math.nan,
             "dispersion": math.nan, "dispersion_err": math.nan,
             "dispersion_change_ppm": math.nan, "warnings": "", "degree": -1, "reduced_chi2": math.nan,
-            "masked_fraction": math.nan, "converged": False, "elapsed": math.nan,
+            "masked_fraction": math.nan, "converged": False, "misfit": math.nan,
+            "snr": math.nan, "line_fraction": math.nan, "elapsed": math.nan,
             "peak_rss": math.nan, "pid": os.getpid()}
 
 
@@ -177,6 +182,9 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
             reduced_chi2=float(quality.get("reduced_chi2", math.nan)),
             masked_fraction=float(quality.get("masked_fraction", math.nan)),
             converged=bool(quality.get("converged", False)),
+            misfit=float(quality.get("misfit", math.nan)),
+            snr=float(quality.get("snr", math.nan)),
+            line_fraction=float(quality.get("line_fraction", math.nan)),
             warnings="; ".join(dict.fromkeys(" ".join(str(w.message).split())
                                           for w in caught))[:500],
         )
@@ -266,11 +274,27 @@ def _default_workers() -> int:
 
 
 def _warm_up() -> bool:
-    """Import what `calibrate_frame` needs (run on each worker at start-up)."""
-    from . import calibrator, io, solution  # noqa: F401
+    """Calibrate and write one small simulated frame (run on each worker at start-up).
 
-    import asdf  # noqa: F401
+    The first calibration in a process pays for imports, the ASDF extension and
+    schema loading and other caches (about a second here); paying it at start-up
+    keeps it out of the first frame of every worker.
+    """
+    import tempfile
 
+    import astropy.units as u
+
+    from .calibrator import ColorFractionCalibrator
+    from .simulate import distorted_solutions, simulate_bayer_frame
+
+    sensor = "kai11002-like"
+    truth = distorted_solutions(1, 64, seed=0)[0]
+    from .sensor import resolve_sensor
+
+    sim = simulate_bayer_frame(resolve_sensor(sensor), truth, n_rows=8, noise=False)
+    solution = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, degree=1).fit(sim.ccd)
+    with tempfile.TemporaryDirectory() as tmp:
+        solution.write(os.path.join(tmp, "warm-up.asdf"))
     return True
 
 
@@ -294,11 +318,15 @@ class _Cluster:
                 self.client = Client(scheduler)
             self._owned = [self.client]
         else:
+            import dask
             from distributed import LocalCluster
 
-            cluster = LocalCluster(n_workers=_default_workers() if n_workers is None
-                                   else int(n_workers), threads_per_worker=1,
-                                   processes=True, dashboard_address=None)
+            # The workers' statistical profiler samples every task's stack every 10 ms;
+            # on a small machine that costs a third of each frame's time.
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                cluster = LocalCluster(n_workers=_default_workers() if n_workers is None
+                                       else int(n_workers), threads_per_worker=1,
+                                       processes=True, dashboard_address=None)
             self.client = Client(cluster)
             self._owned = [self.client, cluster]
         try:  # import the task's modules on every worker now, not in the first task
