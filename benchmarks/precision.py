@@ -10,6 +10,7 @@ seed per frame) are calibrated. Printed per configuration:
 * RMS of λ_fit - λ_true over all pixels vs the RMS predicted by the fit's covariance
   (target <= 1.3), and the predicted RMS vs the per-pixel scatter over the frames
   (target: within 20 %)
+* the same frames with the smooth flux model (flux="smooth"), against its own bound;
 * the same frames through the paper's estimator (method="paper"): bias, std, RMS.
 
 Run: python benchmarks/precision.py [--frames 20] [--seed 2026]
@@ -38,9 +39,10 @@ def run(sensor, temperature, n_frames, seed, n_rows=64):
     truths = distorted_solutions(n_frames, 4008, rng=rng)
     forward = ColorFractionCalibrator(sensor, REFERENCE)
     paper = ColorFractionCalibrator(sensor, REFERENCE, method="paper")
-    out = {"zp": [], "zp_paper": [], "err": [], "err_paper": [], "pred_rms": [],
-           "rv_precision": [], "fit_s": []}
-    bound = None
+    smooth = ColorFractionCalibrator(sensor, REFERENCE, flux="smooth")
+    out = {"zp": [], "zp_paper": [], "zp_smooth": [], "err": [], "err_paper": [],
+           "err_smooth": [], "pred_rms": [], "rv_precision": [], "fit_s": []}
+    bound = bound_smooth = None
     for i in range(n_frames):
         sim = simulate_bayer_frame(sensor, truths[i], KAI11002, n_rows=n_rows,
                                    temperature=temperature, rng=rng)
@@ -48,6 +50,8 @@ def run(sensor, temperature, n_frames, seed, n_rows=64):
             expected = simulate_bayer_frame(sensor, truths[i], KAI11002, n_rows=n_rows,
                                             temperature=temperature, noise=False)
             bound = forward.cramer_rao_bound(expected.ccd, truths[i], rows=sim.trace_rows)
+            bound_smooth = smooth.cramer_rao_bound(expected.ccd, truths[i],
+                                                   rows=sim.trace_rows)
         t0 = time.perf_counter()
         sol = forward.fit(sim.ccd, rows=sim.trace_rows)
         out["fit_s"].append(time.perf_counter() - t0)
@@ -55,6 +59,9 @@ def run(sensor, temperature, n_frames, seed, n_rows=64):
             warnings.simplefilter("ignore", ColorCalWarning)  # the paper's misfit is expected
             sol_p = paper.fit(sim.ccd, rows=sim.trace_rows)
         lam, lam_p = sol.wavelength(), sol_p.wavelength()
+        lam_s = smooth.fit(sim.ccd, rows=sim.trace_rows).wavelength()
+        out["zp_smooth"].append(velocity_zero_point(lam_s, truths[i]).to_value(u.m / u.s))
+        out["err_smooth"].append((lam_s - truths[i]).to_value(u.AA))
         out["zp"].append(velocity_zero_point(lam, truths[i]).to_value(u.m / u.s))
         out["zp_paper"].append(velocity_zero_point(lam_p, truths[i]).to_value(u.m / u.s))
         out["err"].append((lam - truths[i]).to_value(u.AA))
@@ -63,6 +70,7 @@ def run(sensor, temperature, n_frames, seed, n_rows=64):
         out["rv_precision"].append(sol.rv_precision.to_value(u.m / u.s))
     out = {k: np.asarray(v) for k, v in out.items()}
     out["bound"] = bound["rv_zero_point"].to_value(u.m / u.s)
+    out["bound_smooth"] = bound_smooth["rv_zero_point"].to_value(u.m / u.s)
     return out
 
 
@@ -84,6 +92,11 @@ def report(name, r, n):
           f"{rms / pred:.3f} (target <= 1.3)")
     print(f"           per-pixel scatter over frames {scatter:.4f} A  vs predicted: "
           f"{scatter / pred - 1:+.1%} (target within 20 %)")
+    zps = r["zp_smooth"]
+    print(f"  smooth flux: zero point mean {zps.mean():8.1f} m/s  std {zps.std(ddof=1):8.1f} m/s"
+          f"  bound {r['bound_smooth']:8.1f} m/s  std / bound = "
+          f"{zps.std(ddof=1) / r['bound_smooth']:.3f}  RMS(fit - true) "
+          f"{np.sqrt(np.mean(r['err_smooth'] ** 2)):.4f} A")
     print(f"  paper  : zero point mean {zpp.mean():8.1f} m/s  std {stdp:8.1f} m/s  "
           f"RMS(fit - true) {rms_p:.4f} A   (bias {zpp.mean() / (stdp / np.sqrt(n)):+.1f} "
           "sigma of the mean)")

@@ -1,7 +1,8 @@
 """The ``colorcal`` command line.
 
 Subcommands: ``demo``, ``simulate``, ``calibrate``, ``apply``, ``batch``,
-``drift`` (the last two in `specutils_colorcal.cli_batch`). Exit status 0 on
+``drift`` (the last two in `specutils_colorcal.cli_batch`), ``characterize``
+(in `specutils_colorcal.cli_characterize`). Exit status 0 on
 success, 1 when some frames of a batch failed, 2 for bad input or usage. Errors are
 one line on stderr (``colorcal: error: ...``); ``--debug`` shows the traceback.
 """
@@ -26,8 +27,11 @@ class _UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit status 2
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+    def error(self, message):  # one line, exit status 2, always "colorcal: error: ..."
+        command = self.prog.partition(" ")[2]
+        where = f"{command}: " if command else ""
+        self.exit(EXIT_USAGE, f"colorcal: error: {where}{' '.join(message.split())}; see "
+                              f"'{self.prog} --help'\n")
 
 
 # ---------------------------------------------------------------------- option parsing
@@ -162,7 +166,7 @@ def _calibrator_from_args(args, reference):
     from .calibrator import ColorFractionCalibrator
 
     return ColorFractionCalibrator(args.sensor, reference, method=args.method,
-                                   degree=args.degree, model=args.model)
+                                   degree=args.degree, model=args.model, flux=args.flux)
 
 
 def _read_frame(path: str, pattern: str | None, flat: str | None):
@@ -422,6 +426,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="chebyshev",
                    choices=("chebyshev", "legendre", "polynomial", "spline"))
     p.add_argument("--method", default="forward", choices=("forward", "paper"))
+    p.add_argument("--flux", default="per-position", choices=("per-position", "smooth"),
+                   help="lamp flux along the dispersion: free at every position "
+                   "(robust, default) or a smooth spline (continuum lamps: ~30%% lower "
+                   "error)")
     p.add_argument("--output", default=None, metavar="SOLUTION.asdf")
     p.add_argument("--plot", default=None, metavar="QA.png")
     p.add_argument("--overwrite", action="store_true")
@@ -439,6 +447,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .cli_batch import add_parsers as _add_batch_parsers  # batch, drift
 
     _add_batch_parsers(sub)
+    from .cli_characterize import add_parsers as _add_characterize_parsers  # characterize
+
+    _add_characterize_parsers(sub)
     return parser
 
 
@@ -454,7 +465,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_usage(sys.stderr)
         print("colorcal: error: give a subcommand (demo, simulate, calibrate, apply, "
-              "batch, drift)",
+              "batch, drift, characterize)",
               file=sys.stderr)
         return EXIT_USAGE
     try:
