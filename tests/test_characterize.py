@@ -1,0 +1,360 @@
+"""Sensor characterisation from arc + continuum frames (issue 5)."""
+
+import json
+import warnings
+
+import astropy.units as u
+import numpy as np
+import pytest
+from astropy.table import Table
+from astropy.tests.helper import assert_quantity_allclose
+
+from specutils_colorcal.characterize import CharacterizationResult, characterize_sensor
+from specutils_colorcal.cli import main
+from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning, FrameError
+from specutils_colorcal.io import write_bayer_frame
+from specutils_colorcal.linelists import (air_to_vacuum, available_line_lists, line_list,
+                                          vacuum_to_air)
+from specutils_colorcal.sensor import SensorResponse
+from specutils_colorcal.simulate import (line_positions, linear_reference, simulate_arc_frame,
+                                         simulate_bayer_frame)
+
+LAMP = 3200 * u.K
+REF_A = [4500, 7200] * u.AA
+
+
+@pytest.fixture(scope="module")
+def neon():
+    return line_list("neon")
+
+
+@pytest.fixture(scope="module")
+def spectrograph_a():
+    """Spectrograph A: 4500-7200 Angstrom over 3000 pixels."""
+    return linear_reference(3000, 4500 * u.AA, 7200 * u.AA)
+
+
+@pytest.fixture(scope="module")
+def frames_a(kai_sensor, kai_detector, spectrograph_a, neon):
+    rng = np.random.default_rng(5)
+    intensities = rng.uniform(0.3, 1.0, len(neon))
+    arc = simulate_arc_frame(kai_sensor, spectrograph_a, kai_detector,
+                             lines=neon["wavelength"].quantity, intensities=intensities,
+                             psf_sigma=1.3, n_rows=32, seed=1)
+    cont = simulate_bayer_frame(kai_sensor, spectrograph_a, kai_detector, n_rows=32,
+                                temperature=LAMP, fill_fraction=0.9, seed=2)
+    return arc, cont
+
+
+@pytest.fixture(scope="module")
+def result_a(frames_a, neon):
+    arc, cont = frames_a
+    return characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp_temperature=LAMP,
+                               reference=REF_A)
+
+
+@pytest.fixture(scope="module")
+def small_frames(kai_sensor, kai_detector, neon):
+    lam = linear_reference(1200, 4500 * u.AA, 7200 * u.AA)
+    arc = simulate_arc_frame(kai_sensor, lam, kai_detector, lines=neon["wavelength"].quantity,
+                             psf_sigma=1.1, n_rows=16, seed=3)
+    cont = simulate_bayer_frame(kai_sensor, lam, kai_detector, n_rows=16, temperature=LAMP,
+                                seed=4)
+    return lam, arc, cont
+
+
+def _band(result, lo=4800.0, hi=6900.0):
+    lam = result.wavelength.to_value(u.AA)
+    return (lam >= lo) & (lam <= hi)
+
+
+# ---------------------------------------------------------------------- acceptance
+def test_continuum_matches_truth_within_0p2_percent(result_a, kai_sensor):
+    sel = _band(result_a)
+    truth = kai_sensor.color_fraction(result_a.wavelength)
+    err = np.abs(result_a.fraction - truth)[:, sel]
+    assert err.max() < 0.002
+    # ... and the SensorResponse written out says the same.
+    got = result_a.sensor.color_fraction(result_a.wavelength[sel])
+    assert np.abs(got - truth[:, sel]).max() < 0.002
+
+
+def test_uncertainty_band_covers_truth(result_a, kai_sensor):
+    sel = _band(result_a)
+    truth = kai_sensor.color_fraction(result_a.wavelength)
+    z = np.abs(result_a.fraction - truth)[:, sel] / result_a.fraction_uncertainty[:, sel]
+    # Neighbouring grid points are correlated: loose bounds around 68 % and 95 %.
+    assert 0.45 < np.mean(z < 1) < 0.9
+    assert np.mean(z < 2) > 0.85
+
+
+def test_arc_solution_and_rms(result_a, spectrograph_a):
+    arc = result_a.arc_solution
+    assert arc.n_lines >= 30
+    assert 0 < arc.rms.to_value(u.AA) < 0.02
+    err = arc.wavelength() - spectrograph_a
+    assert np.abs(err).max() < 5 * arc.wavelength_uncertainty().max() + 0.002 * u.AA
+    assert result_a.summary()["arc"]["rms_angstrom"] == pytest.approx(arc.rms.value)
+
+
+def test_absolute_qe_and_metadata(result_a, kai_sensor):
+    sensor = result_a.sensor
+    assert result_a.absolute and sensor.meta["quantity"] == "relative_qe"
+    assert sensor.colors == ("R", "G", "B")
+    assert max(sensor.qe_table(c).max() for c in sensor.colors) == pytest.approx(1.0, abs=1e-3)
+    # Relative QE: the ratio to the true QE is one common scale.
+    lam = [5000, 5500, 6000, 6500] * u.AA
+    true = kai_sensor.qe(lam)
+    scale = np.max(kai_sensor.qe(result_a.wavelength))
+    assert np.abs(sensor.qe(lam) * scale - true).max() < 0.003 * scale
+    assert all(sensor.qe_uncertainty(c) is not None for c in sensor.colors)
+    assert result_a.smoothing["criterion"] == "GCV"
+    assert result_a.smoothing["knot_spacing"].unit == u.AA
+
+
+def test_fractions_only_without_lamp(small_frames, neon, kai_sensor):
+    lam, arc, cont = small_frames
+    res = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, reference=REF_A, degree=2)
+    assert not res.absolute and res.sensor.meta["quantity"] == "color_fraction"
+    total = sum(res.sensor.qe_table(c) for c in res.sensor.colors)
+    np.testing.assert_allclose(total, 1.0, atol=1e-9)
+    sel = _band(res)
+    assert np.abs(res.fraction - kai_sensor.color_fraction(res.wavelength))[:, sel].max() < 0.004
+
+
+def test_arc_lines_only_fallback(frames_a, neon, kai_sensor, result_a):
+    arc, _ = frames_a
+    res = characterize_sensor(arc.ccd, line_list=neon, reference=REF_A)
+    assert res.method == "arc-lines" and not res.absolute
+    assert len(res.measurements) >= 25
+    # At the lines themselves the fractions are precise ...
+    meas = res.measurements
+    for c in ("R", "G", "B"):
+        true = kai_sensor.color_fraction(meas["wavelength"].quantity, c)
+        z = (meas[f"F_{c}"] - true) / meas[f"F_{c}_err"]
+        assert np.mean(np.abs(z) < 3) > 0.9
+    # ... between them the interpolation is coarser than the continuum's model.
+    sel = _band(res)
+    err = np.abs(res.fraction - kai_sensor.color_fraction(res.wavelength))[:, sel]
+    assert err.max() < 0.03
+    assert np.median(res.fraction_uncertainty) > np.median(result_a.fraction_uncertainty)
+
+
+def test_two_exposures_combined(small_frames, kai_sensor, kai_detector, neon):
+    lam, arc, cont = small_frames
+    cont2 = simulate_bayer_frame(kai_sensor, lam, kai_detector, n_rows=16, temperature=LAMP,
+                                 seed=14)
+    one = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp_temperature=LAMP,
+                              reference=REF_A, degree=2, smoothing=80 * u.AA)
+    two = characterize_sensor(arc.ccd, [cont.ccd, cont2.ccd], line_list=neon,
+                              lamp_temperature=LAMP, reference=REF_A, degree=2,
+                              smoothing=80 * u.AA)
+    assert two.n_exposures == 2 and one.n_exposures == 1
+    ratio = np.median(two.fraction_uncertainty / one.fraction_uncertainty)
+    assert 0.6 < ratio < 0.8  # 1/sqrt(2), plus the shared arc term
+    assert two.smoothing["criterion"] == "user"
+
+
+def test_sample_responses_and_plot(result_a):
+    draws = result_a.sample_responses(3, seed=1)
+    assert len(draws) == 3 and all(isinstance(d, SensorResponse) for d in draws)
+    lam = 6000 * u.AA
+    spread = np.std([d.color_fraction(lam, "G") for d in draws])
+    assert 0 < spread < 10 * np.interp(6000, result_a.wavelength.value,
+                                       result_a.fraction_uncertainty[1])
+    from matplotlib.figure import Figure
+
+    fig = result_a.plot()
+    assert isinstance(fig, Figure) and len(fig.axes) == 3
+
+
+def test_inputs_not_modified(small_frames, neon):
+    lam, arc, cont = small_frames
+    before_arc, before_cont = arc.ccd.data.copy(), cont.ccd.data.copy()
+    meta_before = dict(cont.ccd.meta)
+    table = Table(neon, copy=True)
+    characterize_sensor(arc.ccd, cont.ccd, line_list=table, reference=REF_A, degree=2,
+                        smoothing=80 * u.AA)
+    np.testing.assert_array_equal(arc.ccd.data, before_arc)
+    np.testing.assert_array_equal(cont.ccd.data, before_cont)
+    assert dict(cont.ccd.meta) == meta_before
+    np.testing.assert_array_equal(table["wavelength"], neon["wavelength"])
+
+
+# ---------------------------------------------------------------------- bad input
+def test_too_few_lines_for_degree(kai_sensor, kai_detector, neon):
+    lam = linear_reference(800, 5000 * u.AA, 6000 * u.AA)
+    arc = simulate_arc_frame(kai_sensor, lam, kai_detector,
+                             lines=neon["wavelength"].quantity[[9, 17, 25]], n_rows=8, seed=5)
+    with pytest.raises(CalibrationError, match="degree-3 solution needs at least 5"):
+        characterize_sensor(arc.ccd, line_list=neon, reference=[5000, 6000] * u.AA, degree=3)
+
+
+def test_line_list_outside_arc(small_frames):
+    lam, arc, cont = small_frames
+    far = Table({"wavelength": [8000.0, 8100.0, 8300.0, 8500.0, 8800.0, 9000.0] * u.AA})
+    with pytest.raises(CalibrationError, match="line list covers"):
+        characterize_sensor(arc.ccd, cont.ccd, line_list=far, reference=REF_A)
+    with pytest.raises(CalibrationError, match="line list .*needs at least"):
+        characterize_sensor(arc.ccd, cont.ccd, line_list=far)
+
+
+@pytest.mark.parametrize("kind", ["saturated", "nan"])
+def test_continuum_bad_columns_masked(small_frames, neon, kai_sensor, kind):
+    lam, arc, cont = small_frames
+    bad = cont.ccd.copy()
+    value = bad.meta["SATURATE"] if kind == "saturated" else np.nan
+    bad.data[:, 300:320] = value
+    with pytest.warns(ColorCalWarning, match="dropped"):
+        res = characterize_sensor(arc.ccd, bad, line_list=neon, reference=REF_A, degree=2)
+    assert res.n_masked == 40  # 20 columns x 2 colour samples
+    sel = _band(res)
+    assert np.abs(res.fraction - kai_sensor.color_fraction(res.wavelength))[:, sel].max() < 0.005
+
+
+def test_continuum_mostly_saturated_is_an_error(small_frames, neon):
+    lam, arc, cont = small_frames
+    bad = cont.ccd.copy()
+    bad.data[:] = bad.meta["SATURATE"]
+    with pytest.raises(FrameError, match="saturated or non-finite"):
+        characterize_sensor(arc.ccd, bad, line_list=neon, reference=REF_A)
+
+
+def test_shape_and_pattern_mismatch(small_frames, neon, kai_sensor, kai_detector):
+    lam, arc, cont = small_frames
+    other = simulate_bayer_frame(kai_sensor, lam[:1000], kai_detector, n_rows=16, seed=6)
+    with pytest.raises(FrameError, match="shape"):
+        characterize_sensor(arc.ccd, other.ccd, line_list=neon, reference=REF_A)
+    flipped = simulate_bayer_frame(kai_sensor, lam, kai_detector, n_rows=16, pattern="GRBG",
+                                   seed=7)
+    with pytest.raises(FrameError, match="pattern"):
+        characterize_sensor(arc.ccd, flipped.ccd, line_list=neon, reference=REF_A)
+
+
+def test_argument_errors(small_frames, neon):
+    lam, arc, cont = small_frames
+    with pytest.raises(TypeError, match="not both"):
+        characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp_temperature=LAMP,
+                            lamp_spectrum=lambda w: np.ones(w.shape))
+    with pytest.raises(TypeError, match="continuum"):
+        characterize_sensor(arc.ccd, line_list=neon, lamp_temperature=LAMP)
+    with pytest.raises(TypeError, match="Quantity"):
+        characterize_sensor(arc.ccd, cont.ccd, line_list=neon, grid_step=5)
+    with pytest.raises(TypeError, match="CCDData"):
+        characterize_sensor(np.zeros((4, 4)), line_list=neon)
+
+
+# ---------------------------------------------------------------------- line lists
+def test_builtin_line_list_provenance():
+    assert "neon" in available_line_lists()
+    raw = Table.read(str(__import__("importlib.resources").resources.files(
+        "specutils_colorcal") / "data" / "neon.ecsv"), format="ascii.ecsv")
+    assert raw.meta["medium"] == "air"
+    assert "NIST Atomic Spectra Database" in raw.meta["source"]
+    assert "licence" in raw.meta
+    vac = line_list("neon")
+    assert_quantity_allclose(vac["wavelength"].quantity, air_to_vacuum(
+        raw["wavelength"].quantity), rtol=0, atol=1e-9 * u.AA)
+    assert vac["wavelength"].quantity.min() > 4500 * u.AA
+    assert vac["wavelength"].quantity.max() < 7500 * u.AA
+
+
+def test_air_vacuum_round_trip():
+    lam = np.linspace(3000, 10000, 50) * u.AA
+    assert_quantity_allclose(vacuum_to_air(air_to_vacuum(lam)), lam, atol=2e-4 * u.AA)
+    # Standard values: the Na D2 line, 5889.950 air = 5891.583 vacuum.
+    assert_quantity_allclose(air_to_vacuum(5889.950 * u.AA), 5891.583 * u.AA, atol=2e-3 * u.AA)
+    assert_quantity_allclose(air_to_vacuum(589.0 * u.nm), air_to_vacuum(5890 * u.AA))
+
+
+def test_line_list_media_units_and_errors():
+    t = Table({"wavelength": [6000.0, 5000.0]})
+    with pytest.warns(ColorCalWarning, match="no unit"):
+        out = line_list(t)
+    assert out["wavelength"].unit == u.AA and list(out["wavelength"]) == [5000.0, 6000.0]
+    t2 = Table({"wavelength": [500.0, 600.0] * u.nm}, meta={"medium": "air"})
+    out = line_list(t2)
+    assert out.meta["original_medium"] == "air"
+    assert out["wavelength"][0] > 5001.0
+    out = line_list(t2, medium="vacuum")
+    assert out["wavelength"][0] == pytest.approx(5000.0)
+    assert t2["wavelength"].unit == u.nm  # input untouched
+    with pytest.raises(ValueError, match="no 'wavelength' column"):
+        line_list(Table({"lam": [1.0]}))
+    with pytest.raises(u.UnitsError, match="spectral length"):
+        line_list(Table({"wavelength": [1.0] * u.s}))
+    with pytest.raises(ValueError, match="medium"):
+        line_list(t2, medium="water")
+    with pytest.raises(FileNotFoundError, match="not a built-in"):
+        line_list("argonium")
+
+
+# ---------------------------------------------------------------------- simulator
+def test_simulate_arc_frame_geometry(kai_sensor, kai_detector):
+    lam = linear_reference(200, 5000 * u.AA, 5199 * u.AA)
+    sim = simulate_arc_frame(kai_sensor, lam, kai_detector, lines=[5050.3, 5150.0] * u.AA,
+                             psf_sigma=1.5, noise=False, n_rows=4)
+    x = np.arange(200)
+    prof = sim.photons
+    near = np.abs(x - 50.3) < 8
+    centroid = np.sum(x[near] * prof[near]) / np.sum(prof[near])
+    assert centroid == pytest.approx(50.3, abs=1e-3)
+    assert line_positions([5050.3] * u.AA, lam)[0] == pytest.approx(50.3)
+    # Each pixel records its own colour's QE at the line wavelength (RGGB row 0: R G R G).
+    data = sim.ccd.data
+    qe = kai_sensor.qe(5050.3 * u.AA)  # R, G, B in table order
+    red = data[0, 50] / sim.photons[50]
+    green = data[0, 51] / sim.photons[51]
+    assert red / green == pytest.approx(qe[0] / qe[1], rel=1e-9)
+    assert sim.ccd.meta["IMAGETYP"] == "ARC"
+    with pytest.raises(ValueError, match="no line"):
+        simulate_arc_frame(kai_sensor, lam, lines=[8000] * u.AA)
+
+
+# ---------------------------------------------------------------------- command line
+def test_cli_end_to_end(tmp_path, small_frames, capsys):
+    lam, arc, cont = small_frames
+    arc_file = write_bayer_frame(arc.ccd, tmp_path / "arc.fits")
+    cont_file = write_bayer_frame(cont.ccd, tmp_path / "cont.fits")
+    out, qa = tmp_path / "sensor.ecsv", tmp_path / "qa.png"
+    argv = ["characterize", "--arc", str(arc_file), "--continuum", str(cont_file),
+            "--lines", "neon", "--lamp-temperature", "3200K", "--reference", "4500,7200",
+            "--degree", "2", "--output", str(out), "--plot", str(qa), "--json"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["method"] == "continuum" and summary["absolute"]
+    assert summary["arc"]["rms_angstrom"] < 0.05
+    sensor = SensorResponse.read(out)
+    assert sensor.qe_uncertainty("G") is not None
+    assert qa.stat().st_size > 10000
+    # An existing output is not overwritten without --overwrite.
+    stamp = out.read_bytes()
+    assert main(argv) == 2
+    assert "exists" in capsys.readouterr().err
+    assert out.read_bytes() == stamp
+    assert main(argv + ["--overwrite"]) == 0
+    capsys.readouterr()
+
+
+def test_cli_failure_writes_nothing(tmp_path, small_frames, capsys):
+    lam, arc, cont = small_frames
+    arc_file = write_bayer_frame(arc.ccd, tmp_path / "arc.fits")
+    far = tmp_path / "far.ecsv"
+    Table({"wavelength": [8000.0, 8200.0, 8400.0, 8600.0, 8800.0] * u.AA}).write(far)
+    out, qa = tmp_path / "sensor.ecsv", tmp_path / "qa.png"
+    code = main(["characterize", "--arc", str(arc_file), "--lines", str(far), "--reference",
+                 "4500,7200", "--output", str(out), "--plot", str(qa)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("colorcal: error:") and len(err.strip().splitlines()) == 1
+    assert sorted(tmp_path.iterdir()) == sorted([arc_file, far])
+    assert main(["characterize", "--arc", str(arc_file), "--lines", "neon",
+                 "--lamp-temperature", "3200K", "--output", str(out)]) == 2
+    assert "--continuum" in capsys.readouterr().err
+
+
+def test_result_type(result_a):
+    assert isinstance(result_a, CharacterizationResult)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        json.dumps(result_a.summary())
