@@ -17,7 +17,7 @@ traditional calibration. `characterize_sensor` does this in four steps.
    ``fit_lines`` to these centres with 3-sigma clipping. Its RMS is reported.
 2. **Colour counts of the continuum** (several exposures combined with ccdproc's
    `~ccdproc.Combiner`): every sample keeps its own column, mapped to wavelength
-   through the arc solution and divided by the dispersion |dλ/dx|.
+   through the arc solution and divided by the dispersion ``|dλ/dx|``.
 3. **Smooth per-colour models**. Each column holds only two colours, so a colour
    fraction needs the third from neighbouring columns. Rather than interpolate
    counts between columns (which correlates neighbouring fractions and biases them
