@@ -34,7 +34,7 @@ from .precision import C_M_S
 from .sensor import resolve_sensor
 from .smooth_flux import fisher_information_smooth, fit_smooth_flux
 
-__all__ = ["ColorFractionCalibrator"]
+__all__ = ["ColorFractionCalibrator", "line_fraction"]
 
 METHODS = ("forward", "paper")
 FLUX_MODELS = ("per-position", "smooth")

@@ -157,7 +157,8 @@ class _Evaluator:
 
     def project(self, m, dm, var):
         """Whitened residuals r, dλ-derivatives d, group-derivatives e, flux, weights."""
-        s = np.where(self.valid, 1.0 / np.sqrt(var), 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):  # excluded samples: var 0
+            s = np.where(self.valid, 1.0 / np.sqrt(var), 0.0)
         a = m * s
         da = dm * s
         y = self.y_counts * s

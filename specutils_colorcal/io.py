@@ -256,6 +256,30 @@ def _clean_header(header: fits.Header) -> fits.Header:
     return out
 
 
+#: Keywords the reader interprets: an unparsable value of one of them is an error.
+_READ_KEYS = ("BAYERPAT", "XBAYROFF", "YBAYROFF", "ROWORDER", "BUNIT") + tuple(_DETECTOR_KEYS)
+
+
+def _parsable_header(header: fits.Header, source: str, *, stacklevel: int = 4) -> fits.Header:
+    """``header`` without unparsable cards (a FrameError if one is a keyword we read)."""
+    dropped = []
+    for index in reversed(range(len(header))):
+        card = header.cards[index]
+        try:
+            card.value
+        except (fits.VerifyError, ValueError) as exc:
+            if card.keyword in _READ_KEYS:
+                raise FrameError(f"{source}: keyword {card.keyword} has an unparsable value "
+                                 f"({exc}); fix the header or give the value on the "
+                                 "command line") from None
+            dropped.append(card.keyword)
+            del header[index]
+    if dropped:
+        warnings.warn(f"{source}: dropped unparsable header card(s) "
+                      f"{', '.join(reversed(dropped))}", ColorCalWarning, stacklevel=stacklevel)
+    return header
+
+
 def _mask_nonfinite(data: np.ndarray, mask, source: str, *, stacklevel: int = 4):
     bad = ~np.isfinite(data)
     count = int(bad.sum())
@@ -291,12 +315,11 @@ def _read_fits(path: Path, hdu, pattern, unit) -> CCDData:
         item, index = _pick_hdu(hdul, hdu, path)
         source = f"{path} HDU {index}"
         _check_image_array(item.data, source)
-        header = item.header
+        header = _parsable_header(_clean_header(item.header), source)
         if index > 0 and isinstance(hdul[0], fits.PrimaryHDU):
-            merged = _clean_header(hdul[0].header)
-            merged.update(_clean_header(header))
+            merged = _parsable_header(_clean_header(hdul[0].header), f"{path} HDU 0")
+            merged.update(header)
             header = merged
-        header = _clean_header(header)
         shape = item.data.shape
         try:
             top_pattern = resolve_pattern(header, shape=shape, pattern=pattern)

@@ -84,7 +84,8 @@ class SensorResponse:
                 f"{label}: wavelength unit {wavelength.unit!s} is not a spectral length "
                 "(use Angstrom, nm or um)"
             )
-        lam = np.asarray(wavelength.to_value(u.AA), dtype=float)
+        # copies (np.array), never views: the caller may change its arrays later
+        lam = np.array(wavelength.to_value(u.AA), dtype=float)
         if lam.ndim != 1 or lam.size < 4:
             raise SensorFileError(f"{label}: need a 1-D wavelength grid of at least 4 samples")
         if not np.all(np.isfinite(lam)):
@@ -106,7 +107,7 @@ class SensorResponse:
             )
         curves = {}
         for color, values in qe.items():
-            arr = np.asarray(values, dtype=float)
+            arr = np.array(values, dtype=float)
             if arr.shape != lam.shape:
                 raise SensorFileError(
                     f"{label}: column {color!r} has {arr.size} values for {lam.size} wavelengths"
@@ -133,7 +134,7 @@ class SensorResponse:
         if uncertainty is not None:
             self._unc = {}
             for color, values in uncertainty.items():
-                arr = np.asarray(values, dtype=float)
+                arr = np.array(values, dtype=float)
                 if color not in curves or arr.shape != lam.shape:
                     raise SensorFileError(f"{label}: uncertainty column {color!r} does not match")
                 self._unc[color] = arr

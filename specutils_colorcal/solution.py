@@ -536,7 +536,7 @@ class ColorWavelengthSolution:
         ``"detector"``, the output a `~gwcs.coordinate_frames.SpectralFrame` named
         ``"world"`` in Å. The forward transform is the model (a spline behind an
         ``Identity(1)``, so that copies keep the inverse); the inverse is a linear
-        interpolation table on a half-pixel grid followed by one Newton step with the
+        interpolation table on a half-pixel grid followed by two Newton steps with the
         model and its derivative, so ``world_to_pixel(pixel_to_world(x))`` recovers
         ``x`` to far better than 1e-6 pixel; it serialises to ASDF with standard models.
         The bounding box is ``(-0.5, n_pixels - 0.5)``; outside it both directions give
@@ -568,7 +568,10 @@ class ColorWavelengthSolution:
         pick_lam = Mapping((1,), n_inputs=2)
         newton = pick_x - ((pick_x | self._model.copy()) - pick_lam) \
             / (pick_x | self._derivative.copy())
-        inverse = Mapping((0, 0)) | (table & Identity(1)) | newton
+        # two Newton steps: one leaves ~1e-6 pixel where the curvature per pixel is large
+        # (few pixels, strong distortion); the second squares that error away
+        keep_lam = Mapping((0, 1, 1)) | (newton & Identity(1))
+        inverse = Mapping((0, 0)) | (table & Identity(1)) | keep_lam | newton.copy()
         inverse.name = "wavelength_to_pixel"
         forward = self._model.copy()
         if isinstance(forward, Spline1D):
@@ -808,6 +811,11 @@ class ColorWavelengthSolution:
                 raise SolutionFileError(f"{path} has no valid meta.format_version "
                                         f"(found {version!r}); the file is damaged, "
                                         "write it again")
+            if version < 1:
+                raise SolutionFileError(
+                    f"{path} claims solution format version {version}, which no "
+                    "specutils-colorcal release wrote (versions start at 1); the file is "
+                    "damaged or not ours, write it again")
             if version > FORMAT_VERSION:
                 raise SolutionFileError(
                     f"{path} uses solution format version {version}, newer than version "
