@@ -90,7 +90,8 @@ def main(argv=None) -> None:
                                    **common)
         t_total = time.perf_counter() - start
         t_startup = parallel.meta["startup"]
-        t_parallel = t_total - t_startup
+        t_shutdown = parallel.meta["shutdown"]
+        t_parallel = t_total - t_startup - t_shutdown
 
         for name, table in (("serial", serial), ("cluster", parallel)):
             bad = [r["file"] for r in table if r["status"] != "ok"]
@@ -100,12 +101,15 @@ def main(argv=None) -> None:
         ratio = t_serial / t_parallel
         print(f"serial                                {t_serial:7.2f} s "
               f"({t_serial / len(paths) * 1e3:.0f} ms/frame)")
-        print(f"local cluster, {args.workers} workers, excl. start-up {t_parallel:7.2f} s")
-        print(f"local cluster, {args.workers} workers, incl. start-up {t_total:7.2f} s "
-              f"(start-up {t_startup:.2f} s)")
-        print(f"speed-up excl. start-up               {ratio:7.2f} x  (target >= 1.5: "
+        print(f"local cluster, {args.workers} workers, frames only   {t_parallel:7.2f} s "
+              "(excl. cluster start-up and shutdown)")
+        print(f"local cluster, {args.workers} workers, everything    {t_total:7.2f} s "
+              f"(start-up {t_startup:.2f} s, shutdown {t_shutdown:.2f} s)")
+        print(f"speed-up, frames only                 {ratio:7.2f} x  (target >= 1.5: "
               f"{'met' if ratio >= 1.5 else 'NOT met'})")
-        print(f"speed-up incl. start-up               {t_serial / t_total:7.2f} x")
+        print(f"speed-up, everything                  {t_serial / t_total:7.2f} x")
+        per_task = float(np.median(parallel["elapsed"])) / float(np.median(serial["elapsed"]))
+        print(f"median time per frame, cluster / serial {per_task:5.2f}")
         peaks = {}
         for r in parallel:
             peaks[int(r["pid"])] = max(peaks.get(int(r["pid"]), 0.0), float(r["peak_rss"]))

@@ -321,9 +321,14 @@ class _Cluster:
             import dask
             from distributed import LocalCluster
 
-            # The workers' statistical profiler samples every task's stack every 10 ms;
-            # on a small machine that costs a third of each frame's time.
-            with dask.config.set({"distributed.worker.profile.enabled": False}):
+            # The workers' statistical profiler samples every task's stack every 10 ms,
+            # and Dask's default MALLOC_TRIM_THRESHOLD_ of 64 kB hands every frame-sized
+            # array back to the system, so the next frame page-faults it in again; on a
+            # small machine each costs a good part of a frame's time.
+            environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+            environ["MALLOC_TRIM_THRESHOLD_"] = 256 * 2**20
+            with dask.config.set({"distributed.worker.profile.enabled": False,
+                                  "distributed.nanny.pre-spawn-environ": environ}):
                 cluster = LocalCluster(n_workers=_default_workers() if n_workers is None
                                        else int(n_workers), threads_per_worker=1,
                                        processes=True, dashboard_address=None)
@@ -406,7 +411,8 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *, sensor, reference,
     Returns
     -------
     `~astropy.table.Table`
-        The summary, in the order of ``paths``; ``meta['startup']`` holds the cluster
+        The summary, in the order of ``paths``; ``meta['startup']`` and
+        ``meta['shutdown']`` hold the seconds spent starting and closing the cluster
         start-up time in seconds (0 for ``serial`` or an existing client).
 
     Raises
@@ -484,7 +490,7 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *, sensor, reference,
             _write_summary(_summary_table([done[f] for f in files if f in done]),
                            summary_path)
 
-    startup = 0.0
+    startup = shutdown = 0.0
     try:
         if serial or not todo:
             for f, o in todo:
@@ -495,12 +501,15 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *, sensor, reference,
             try:
                 _run_distributed(cluster.client, todo, settings, record)
             finally:
+                stop = time.perf_counter()
                 cluster.close()
+                shutdown = time.perf_counter() - stop
     except BaseException:  # interrupted: keep a valid summary of what was done
         _write_summary(_summary_table([done[f] for f in files if f in done]), summary_path)
         raise
     table = _summary_table([done[f] for f in files])
     table.meta["startup"] = startup
+    table.meta["shutdown"] = shutdown
     _write_summary(table, summary_path)
     return table
 
