@@ -374,7 +374,7 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
     """
     from astropy.nddata import CCDData
 
-    from .bayer import cfa_labels, validate_pattern
+    from .bayer import validate_pattern
 
     gen = _rng(rng, seed) if noise else None
     detector = Detector() if detector is None else detector
@@ -385,48 +385,78 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
     if lam.ndim != 1 or lam.size < 4:
         raise ValueError("wavelength must be a 1-D Quantity of at least 4 pixels")
     sensor.check_covers(lam.min() * u.AA, lam.max() * u.AA, what="simulated solution")
-    n_rows = positive_int(n_rows, "n_rows", minimum=2)
-    centre = (n_rows - 1) / 2.0 if trace_center is None else float(trace_center)
-    sigma = min(n_rows / 8.0, 8.0) if trace_sigma is None else positive_float(trace_sigma,
-                                                                               "trace_sigma")
-    rows = np.arange(n_rows, dtype=float)
-    profile = np.exp(-0.5 * ((rows - centre) / sigma) ** 2)
+    n_rows, profile, centre, sigma = _trace_profile(n_rows, trace_center, trace_sigma)
     # The brightest pixel sits at the profile's largest sampled value, which is below 1
     # when the centre falls between rows (e.g. an even number of rows).
     photons = lamp_photons(lam * u.AA, sensor, detector, temperature=temperature,
                            fill_fraction=fill_fraction, lamp_spectrum=lamp_spectrum,
                            peak_profile=float(profile.max()))
-    shape = (n_rows, lam.size) if dispersion_axis == 1 else (lam.size, n_rows)
-    labels = cfa_labels(pattern, shape)
     columns = sensor.bayer_qe_colors()
-    qe = {letter: sensor.evaluate_angstrom(lam, [col])[0][0] for letter, col in columns.items()}
     # Expected electrons: photons(x) * profile(r) * QE_{label(r, x)}(λ(x)).
-    expected = np.zeros(shape)
-    across = profile[:, None] if dispersion_axis == 1 else profile[None, :]
-    for letter, curve in qe.items():
-        field = curve * photons if dispersion_axis == 1 else (curve * photons)[:, None]
-        expected = np.where(labels == letter, field * across, expected)
+    expected = _mosaic({letter: sensor.evaluate_angstrom(lam, [col])[0][0] * photons
+                        for letter, col in columns.items()}, profile, pattern, dispersion_axis)
+    shape = expected.shape
     if pixel_response is not None:
         response = np.asarray(pixel_response, dtype=float)
         if response.shape != shape:
             raise ValueError(f"pixel_response has shape {response.shape}, the frame {shape}")
         expected = expected * response
-    if noise:
-        data = detector.expose(expected, gen, pedestal=pedestal) - pedestal
-    else:
-        data = expected / detector.gain
-    exptime_s = as_quantity(exptime, u.s, "exptime").value
-    meta = {
+    data = _record(expected, detector, gen, pedestal)
+    meta = _frame_meta(pattern, detector, pedestal, exptime, "LIGHT", "simulated broadband lamp")
+    return SimulatedFrame(ccd=CCDData(data, unit="adu", meta=meta), wavelength=lam * u.AA,
+                          profile=profile, photons=photons,
+                          trace_rows=_trace_slice(centre, sigma, n_rows), pattern=pattern,
+                          dispersion_axis=dispersion_axis)
+
+
+def _trace_profile(n_rows, trace_center, trace_sigma):
+    """(n_rows, Gaussian profile with peak 1, centre, sigma) of a simulated trace."""
+    n_rows = positive_int(n_rows, "n_rows", minimum=2)
+    centre = (n_rows - 1) / 2.0 if trace_center is None else float(trace_center)
+    sigma = (min(n_rows / 8.0, 8.0) if trace_sigma is None
+             else positive_float(trace_sigma, "trace_sigma"))
+    rows = np.arange(n_rows, dtype=float)
+    return n_rows, np.exp(-0.5 * ((rows - centre) / sigma) ** 2), centre, sigma
+
+
+def _trace_slice(centre, sigma, n_rows) -> slice:
+    """Cross-dispersion indices within 4 sigma of the trace centre."""
+    half = int(np.ceil(4 * sigma))
+    return slice(max(0, int(np.floor(centre)) - half),
+                 min(n_rows, int(np.ceil(centre)) + half + 1))
+
+
+def _mosaic(along, profile, pattern, dispersion_axis):
+    """Expected electrons of a CFA mosaic: ``along[label](x) * profile(r)`` per pixel."""
+    from .bayer import cfa_labels
+
+    n = next(iter(along.values())).size
+    shape = (profile.size, n) if dispersion_axis == 1 else (n, profile.size)
+    labels = cfa_labels(pattern, shape)
+    across = profile[:, None] if dispersion_axis == 1 else profile[None, :]
+    expected = np.zeros(shape)
+    for letter, values in along.items():
+        field = values if dispersion_axis == 1 else values[:, None]
+        expected = np.where(labels == letter, field * across, expected)
+    return expected
+
+
+def _record(expected, detector, gen, pedestal):
+    """ADU after the detector (noise when ``gen`` is a generator), pedestal removed."""
+    if gen is None:
+        return expected / detector.gain
+    return detector.expose(expected, gen, pedestal=pedestal) - pedestal
+
+
+def _frame_meta(pattern, detector, pedestal, exptime, imagetyp, obj) -> dict:
+    """The FITS keywords colour cameras write, for a simulated frame."""
+    return {
         "BAYERPAT": pattern, "XBAYROFF": 0, "YBAYROFF": 0, "ROWORDER": "TOP-DOWN",
         "GAIN": detector.gain, "RDNOISE": detector.read_noise,
-        "SATURATE": detector.saturation_after_bias(pedestal), "EXPTIME": exptime_s, "BUNIT": "adu",
-        "IMAGETYP": "LIGHT", "OBJECT": "simulated broadband lamp",
+        "SATURATE": detector.saturation_after_bias(pedestal),
+        "EXPTIME": as_quantity(exptime, u.s, "exptime").value, "BUNIT": "adu",
+        "IMAGETYP": imagetyp, "OBJECT": obj,
     }
-    half = int(np.ceil(4 * sigma))
-    trace = slice(max(0, int(np.floor(centre)) - half), min(n_rows, int(np.ceil(centre)) + half + 1))
-    ccd = CCDData(data, unit="adu", meta=meta)
-    return SimulatedFrame(ccd=ccd, wavelength=lam * u.AA, profile=profile, photons=photons,
-                          trace_rows=trace, pattern=pattern, dispersion_axis=dispersion_axis)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -687,7 +717,7 @@ def simulate_arc_frame(sensor, wavelength, detector: Detector | None = None, *, 
     """
     from astropy.nddata import CCDData
 
-    from .bayer import cfa_labels, validate_pattern
+    from .bayer import validate_pattern
 
     gen = _rng(rng, seed) if noise else None
     detector = Detector() if detector is None else detector
@@ -714,12 +744,7 @@ def simulate_arc_frame(sensor, wavelength, detector: Detector | None = None, *, 
         raise ValueError(f"no line falls inside {lam.min():g}-{lam.max():g} Angstrom")
     wl, inten, xl = wl[keep], inten[keep], xl[keep]
     sensor.check_covers(wl.min() * u.AA, wl.max() * u.AA, what="line list")
-    n_rows = positive_int(n_rows, "n_rows", minimum=2)
-    centre = (n_rows - 1) / 2.0 if trace_center is None else float(trace_center)
-    sigma = min(n_rows / 8.0, 8.0) if trace_sigma is None else positive_float(trace_sigma,
-                                                                               "trace_sigma")
-    rows = np.arange(n_rows, dtype=float)
-    profile = np.exp(-0.5 * ((rows - centre) / sigma) ** 2)
+    n_rows, profile, centre, sigma = _trace_profile(n_rows, trace_center, trace_sigma)
     x = np.arange(lam.size, dtype=float)
     share = _pixel_integrated_psf(x[None, :], xl[:, None], sigma_psf)  # (n_lines, n)
     columns = sensor.bayer_qe_colors()
@@ -728,27 +753,11 @@ def simulate_arc_frame(sensor, wavelength, detector: Detector | None = None, *, 
     per_colour = {letter: (inten * q) @ share for letter, q in qe_lines.items()}
     peak = max(float(np.max(v)) for v in per_colour.values()) * float(profile.max())
     scale = positive_float(fill_fraction, "fill_fraction") * detector.well_depth / peak
-    shape = (n_rows, lam.size) if dispersion_axis == 1 else (lam.size, n_rows)
-    labels = cfa_labels(pattern, shape)
-    across = profile[:, None] if dispersion_axis == 1 else profile[None, :]
-    expected = np.zeros(shape)
-    for letter, line in per_colour.items():
-        field = line * scale if dispersion_axis == 1 else (line * scale)[:, None]
-        expected = np.where(labels == letter, field * across, expected)
-    if noise:
-        data = detector.expose(expected, gen, pedestal=pedestal) - pedestal
-    else:
-        data = expected / detector.gain
-    meta = {
-        "BAYERPAT": pattern, "XBAYROFF": 0, "YBAYROFF": 0, "ROWORDER": "TOP-DOWN",
-        "GAIN": detector.gain, "RDNOISE": detector.read_noise,
-        "SATURATE": detector.saturation_after_bias(pedestal),
-        "EXPTIME": as_quantity(exptime, u.s, "exptime").value, "BUNIT": "adu",
-        "IMAGETYP": "ARC", "OBJECT": "simulated arc lamp",
-    }
-    half = int(np.ceil(4 * sigma))
-    trace = slice(max(0, int(np.floor(centre)) - half),
-                  min(n_rows, int(np.ceil(centre)) + half + 1))
+    expected = _mosaic({letter: line * scale for letter, line in per_colour.items()}, profile,
+                       pattern, dispersion_axis)
+    data = _record(expected, detector, gen, pedestal)
+    meta = _frame_meta(pattern, detector, pedestal, exptime, "ARC", "simulated arc lamp")
     return SimulatedFrame(ccd=CCDData(data, unit="adu", meta=meta), wavelength=lam * u.AA,
-                          profile=profile, photons=(inten @ share) * scale, trace_rows=trace,
-                          pattern=pattern, dispersion_axis=dispersion_axis)
+                          profile=profile, photons=(inten @ share) * scale,
+                          trace_rows=_trace_slice(centre, sigma, n_rows), pattern=pattern,
+                          dispersion_axis=dispersion_axis)
