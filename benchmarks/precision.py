@@ -24,6 +24,7 @@ import warnings
 
 import astropy.units as u
 import numpy as np
+from scipy.stats import chi2
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.calibrator import velocity_zero_point
@@ -85,8 +86,10 @@ def report(name, r, n):
     print(f"\n{name}  ({n} frames; fit {1e3 * np.median(r['fit_s']):.1f} ms per frame)")
     print(f"  forward: zero point mean {zp.mean():8.1f} m/s  std {std:8.1f} m/s  "
           f"|mean| < 3 std/sqrt(N): {'yes' if consistent else 'NO'}")
+    lo, hi = np.sqrt(chi2.ppf([0.025, 0.975], n - 1) / (n - 1))
     print(f"           Cramer-Rao bound {r['bound']:8.1f} m/s   std / bound = "
-          f"{std / r['bound']:.3f}  (target <= 1.15)")
+          f"{std / r['bound']:.3f}  (target <= 1.15; an estimator exactly at the bound "
+          f"gives {lo:.2f}-{hi:.2f} with {n} frames, 95 %)")
     print(f"           rv_precision from fit covariance (mean) {r['rv_precision'].mean():8.1f} m/s")
     print(f"           RMS(fit - true) {rms:.4f} A  predicted {pred:.4f} A  ratio "
           f"{rms / pred:.3f} (target <= 1.3)")
