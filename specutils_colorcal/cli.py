@@ -346,7 +346,8 @@ def _cmd_demo(args) -> int:
 
     ccd = read_bayer_frame(frame_path)
     reference = [4700, 7000] * u.AA
-    calibrator = ColorFractionCalibrator(sensor, reference)
+    # The demo's lamp is a smooth continuum: the smooth-flux model is the best estimator.
+    calibrator = ColorFractionCalibrator(sensor, reference, flux="smooth")
     solution = calibrator.fit(ccd, source=str(frame_path.resolve()))
     solution.write(sol_path, overwrite=args.overwrite)
     from ._fileio import atomic_output
@@ -367,8 +368,7 @@ def _cmd_demo(args) -> int:
     if args.json:
         _print_json(summary)
         return EXIT_OK
-    print(f"calibrated with the forward colour-fraction model "
-          f"({solution.meta['estimator']}):")
+    print(f"calibrated with the colour-fraction {solution.meta['estimator']} model:")
     print(f"  RV precision (zero point, 1 sigma, from the fit)  "
           f"{summary['rv_precision_m_s']:.0f} m/s")
     print(f"  actual zero-point error against the truth         "
