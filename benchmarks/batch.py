@@ -8,7 +8,7 @@ afterwards.
 
 Run from a checkout::
 
-    python benchmarks/batch.py [--frames 64] [--workers 2] [--keep DIR]
+    python benchmarks/batch.py [--frames 64] [--workers 2] [--repeats 3] [--keep DIR]
 
 Targets: parallel >= 1.5 x faster than serial excluding start-up; < 2 GiB per worker.
 """
@@ -64,6 +64,8 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=64)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="alternating serial and cluster passes")
     parser.add_argument("--keep", default=None, help="write the frames here and keep them")
     args = parser.parse_args(argv)
 
@@ -76,46 +78,60 @@ def main(argv=None) -> None:
         print(f"wrote {len(paths)} frames {N_COLUMNS} x {N_ROWS} uint16 ({size:.2f} GiB) in "
               f"{time.perf_counter() - start:.1f} s; trace rows {rows.start}:{rows.stop}")
         reference = [4700, 7000] * u.AA
-        common = dict(sensor="kai11002-like", reference=reference, rows=rows)
+        common = dict(sensor="kai11002-like", reference=reference, rows=rows,
+                      overwrite=True)
+        from specutils_colorcal.batch import _Cluster, _warm_up
 
-        from specutils_colorcal.batch import _warm_up
-
-        _warm_up()  # the serial process is warmed up like every cluster worker
+        # The machine is shared and noisy: alternate serial and cluster passes over the
+        # same frames and compare medians. The cluster is started once (its start-up
+        # and shutdown are timed apart); the serial process is warmed up like every
+        # worker.
+        _warm_up()
         start = time.perf_counter()
-        serial = calibrate_files(paths, output_dir=tmp / "serial", serial=True, **common)
-        t_serial = time.perf_counter() - start
-
-        start = time.perf_counter()
-        parallel = calibrate_files(paths, output_dir=tmp / "cluster", n_workers=args.workers,
-                                   **common)
-        t_total = time.perf_counter() - start
-        t_startup = parallel.meta["startup"]
-        t_shutdown = parallel.meta["shutdown"]
-        t_parallel = t_total - t_startup - t_shutdown
-
+        cluster = _Cluster(n_workers=args.workers)
+        t_total_start = time.perf_counter() - start
+        t_serial, t_cluster = [], []
+        try:
+            for r in range(args.repeats):
+                start = time.perf_counter()
+                serial = calibrate_files(paths, output_dir=tmp / "serial", serial=True,
+                                         **common)
+                t_serial.append(time.perf_counter() - start)
+                start = time.perf_counter()
+                parallel = calibrate_files(paths, output_dir=tmp / "cluster",
+                                           client=cluster.client, **common)
+                t_cluster.append(time.perf_counter() - start)
+        finally:
+            start = time.perf_counter()
+            cluster.close()
+            t_shutdown = time.perf_counter() - start
         for name, table in (("serial", serial), ("cluster", parallel)):
             bad = [r["file"] for r in table if r["status"] != "ok"]
             if bad:
                 raise SystemExit(f"{name}: {len(bad)} frames failed, e.g. {bad[0]}")
         diff = np.abs(np.asarray(serial["zero_point"]) - np.asarray(parallel["zero_point"]))
-        ratio = t_serial / t_parallel
-        print(f"serial                                {t_serial:7.2f} s "
-              f"({t_serial / len(paths) * 1e3:.0f} ms/frame)")
-        print(f"local cluster, {args.workers} workers, frames only   {t_parallel:7.2f} s "
-              "(excl. cluster start-up and shutdown)")
-        print(f"local cluster, {args.workers} workers, everything    {t_total:7.2f} s "
-              f"(start-up {t_startup:.2f} s, shutdown {t_shutdown:.2f} s)")
-        print(f"speed-up, frames only                 {ratio:7.2f} x  (target >= 1.5: "
+        med_s, med_c = float(np.median(t_serial)), float(np.median(t_cluster))
+        ratio = med_s / med_c
+        n = len(paths)
+        print(f"passes (serial, cluster alternating): {args.repeats}")
+        print("serial   " + "  ".join(f"{t:6.2f} s" for t in t_serial)
+              + f"   median {med_s:6.2f} s ({med_s / n * 1e3:.0f} ms/frame)")
+        print("cluster  " + "  ".join(f"{t:6.2f} s" for t in t_cluster)
+              + f"   median {med_c:6.2f} s  ({args.workers} workers, frames only)")
+        print("ratio    " + "  ".join(f"{a / b:6.2f} x" for a, b in zip(t_serial, t_cluster)))
+        print(f"speed-up (median serial / median cluster)  {ratio:5.2f} x  (target >= 1.5: "
               f"{'met' if ratio >= 1.5 else 'NOT met'})")
-        print(f"speed-up, everything                  {t_serial / t_total:7.2f} x")
+        print(f"cluster start-up {t_total_start:.2f} s, shutdown {t_shutdown:.2f} s; one batch "
+              f"including both: {med_c + t_total_start + t_shutdown:.2f} s "
+              f"({med_s / (med_c + t_total_start + t_shutdown):.2f} x serial)")
         per_task = float(np.median(parallel["elapsed"])) / float(np.median(serial["elapsed"]))
-        print(f"median time per frame, cluster / serial {per_task:5.2f}")
+        print(f"median time per frame, cluster / serial  {per_task:5.2f}")
         peaks = {}
         for r in parallel:
             peaks[int(r["pid"])] = max(peaks.get(int(r["pid"]), 0.0), float(r["peak_rss"]))
         for pid, peak in sorted(peaks.items()):
-            n = int(np.sum(np.asarray(parallel["pid"]) == pid))
-            print(f"worker pid {pid}: {n} frames, peak RSS {peak:.0f} MiB "
+            k = int(np.sum(np.asarray(parallel["pid"]) == pid))
+            print(f"worker pid {pid}: {k} frames, peak RSS {peak:.0f} MiB "
                   f"(target < 2048: {'met' if peak < 2048 else 'NOT met'})")
         print(f"serial process peak RSS               {float(np.max(serial['peak_rss'])):.0f} MiB")
         print(f"max |zero point serial - cluster|     {diff.max():.3g} m/s")
