@@ -217,6 +217,20 @@ def _check_information(jtj, what="the wavelength solution"):
         )
 
 
+def _check_convergence(lam, reference_wavelength, search_range: float, iterations: int,
+                       converged: bool, *, advice: str, what: str = "the wavelength fit"):
+    """Raise `ConvergenceError` for a fit stuck at the search range's edge or unconverged."""
+    if reference_wavelength is not None and np.max(
+            np.abs(lam - reference_wavelength)) > 0.95 * search_range:
+        raise ConvergenceError(
+            f"{what} did not converge: after {iterations} iterations the solution sits at "
+            f"the edge of the search range (±{search_range:g} Angstrom around the "
+            "reference); widen search_range or give a closer reference")
+    if not converged:
+        raise ConvergenceError(f"{what} did not converge after {iterations} iterations; "
+                               f"{advice}")
+
+
 def fit_forward(data: ForwardData, sensor, model0, *, fit_groups: bool = False,
                 reference_wavelength=None, search_range: float = 50.0,
                 max_iterations: int = 50, tolerance: float = 1e-7) -> ForwardFit:
@@ -312,21 +326,8 @@ def fit_forward(data: ForwardData, sensor, model0, *, fit_groups: bool = False,
             converged = True
             break
         mu = max(mu / 10.0, 1e-12)
-    far = (reference_wavelength is not None and np.max(np.abs(lam - reference_wavelength))
-           > 0.95 * search_range)
-    if far:
-        raise ConvergenceError(
-            f"the wavelength fit did not converge: after {iterations} iterations the "
-            f"solution sits at the edge of the search range (±{search_range:g} Angstrom "
-            "around the reference); widen search_range or give a closer reference"
-        )
-    if not converged:
-        hint = (" the solution reached the edge of the search range: widen search_range "
-                "or give a closer reference" if far else
-                " try a lower degree or a closer reference")
-        raise ConvergenceError(
-            f"the wavelength fit did not converge after {iterations} iterations;{hint}"
-        )
+    _check_convergence(lam, reference_wavelength, search_range, iterations, converged,
+                       advice="try a lower degree or a closer reference")
     # Final quantities at the solution.
     var = ev.variance(m, flux)
     r, d, a, aa, flux = ev.project(m, dm, var)

@@ -374,16 +374,9 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
     """
     from astropy.nddata import CCDData
 
-    from .bayer import validate_pattern
-
     gen = _rng(rng, seed) if noise else None
     detector = Detector() if detector is None else detector
-    pattern = validate_pattern(pattern)
-    if dispersion_axis not in (0, 1):
-        raise ValueError(f"dispersion_axis must be 0 or 1, got {dispersion_axis!r}")
-    lam = as_wavelength_angstrom(wavelength, "wavelength")
-    if lam.ndim != 1 or lam.size < 4:
-        raise ValueError("wavelength must be a 1-D Quantity of at least 4 pixels")
+    pattern, lam = _mosaic_geometry(pattern, dispersion_axis, wavelength)
     sensor.check_covers(lam.min() * u.AA, lam.max() * u.AA, what="simulated solution")
     n_rows, profile, centre, sigma = _trace_profile(n_rows, trace_center, trace_sigma)
     # The brightest pixel sits at the profile's largest sampled value, which is below 1
@@ -407,6 +400,19 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
                           profile=profile, photons=photons,
                           trace_rows=_trace_slice(centre, sigma, n_rows), pattern=pattern,
                           dispersion_axis=dispersion_axis)
+
+
+def _mosaic_geometry(pattern, dispersion_axis, wavelength):
+    """Validated CFA pattern and the true wavelength (Å) along the dispersion."""
+    from .bayer import validate_pattern
+
+    pattern = validate_pattern(pattern)
+    if dispersion_axis not in (0, 1):
+        raise ValueError(f"dispersion_axis must be 0 or 1, got {dispersion_axis!r}")
+    lam = as_wavelength_angstrom(wavelength, "wavelength")
+    if lam.ndim != 1 or lam.size < 4:
+        raise ValueError("wavelength must be a 1-D Quantity of at least 4 pixels")
+    return pattern, lam
 
 
 def _trace_profile(n_rows, trace_center, trace_sigma):
@@ -717,16 +723,9 @@ def simulate_arc_frame(sensor, wavelength, detector: Detector | None = None, *, 
     """
     from astropy.nddata import CCDData
 
-    from .bayer import validate_pattern
-
     gen = _rng(rng, seed) if noise else None
     detector = Detector() if detector is None else detector
-    pattern = validate_pattern(pattern)
-    if dispersion_axis not in (0, 1):
-        raise ValueError(f"dispersion_axis must be 0 or 1, got {dispersion_axis!r}")
-    lam = as_wavelength_angstrom(wavelength, "wavelength")
-    if lam.ndim != 1 or lam.size < 4:
-        raise ValueError("wavelength must be a 1-D Quantity of at least 4 pixels")
+    pattern, lam = _mosaic_geometry(pattern, dispersion_axis, wavelength)
     if not (np.all(np.diff(lam) > 0) or np.all(np.diff(lam) < 0)):
         raise ValueError("wavelength must be strictly monotonic along the dispersion")
     wl = np.atleast_1d(as_wavelength_angstrom(lines, "lines")).astype(float)

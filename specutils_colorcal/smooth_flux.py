@@ -24,8 +24,9 @@ from scipy.interpolate import BSpline
 from scipy.linalg import solveh_banded
 
 from ._models import design_matrix, free_parameters, with_parameters
-from .exceptions import CalibrationError, ConvergenceError
-from .forward_model import ForwardData, ForwardFit, _check_information, _Evaluator
+from .exceptions import CalibrationError
+from .forward_model import (ForwardData, ForwardFit, _check_convergence, _check_information,
+                            _Evaluator)
 
 __all__ = ["flux_basis", "fit_smooth_flux", "fisher_information_smooth"]
 
@@ -210,16 +211,9 @@ def fit_smooth_flux(data: ForwardData, sensor, model0, *, knot_spacing: float = 
             converged = True
             break
         mu_damp = max(mu_damp / 10.0, 1e-12)
-    if reference_wavelength is not None and np.max(
-            np.abs(lam - reference_wavelength)) > 0.95 * search_range:
-        raise ConvergenceError(
-            f"the wavelength fit did not converge: after {iterations} iterations the "
-            f"solution sits at the edge of the search range (±{search_range:g} Angstrom "
-            "around the reference); widen search_range or give a closer reference")
-    if not converged:
-        raise ConvergenceError(
-            f"the wavelength fit (smooth flux) did not converge after {iterations} "
-            "iterations; try flux='per-position', a lower degree or a closer reference")
+    _check_convergence(lam, reference_wavelength, search_range, iterations, converged,
+                       what="the wavelength fit (smooth flux)",
+                       advice="try flux='per-position', a lower degree or a closer reference")
     var = model.variance(flux, m)
     r, s = model.residuals(flux, m, var)
     blocks = model.normal_equations(flux, m, dm, r, s)
