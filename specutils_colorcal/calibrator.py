@@ -104,6 +104,18 @@ def line_fraction(flux) -> float:
     return float(np.mean(excess > np.maximum(base, 5.0 * sigma)))
 
 
+def _column_line_fraction(ex: ExtractedColors) -> float:
+    """`line_fraction` of the raw column sums, taken per column parity.
+
+    Neighbouring columns of a mosaic hold different colours (red and green, then green
+    and blue), so their sums alternate in level; each parity alone follows the lamp.
+    """
+    total = np.nansum(ex.counts, axis=0)
+    usable = np.isfinite(ex.counts).all(axis=0)
+    parts = [line_fraction(total[p::2][usable[p::2]]) for p in (0, 1)]
+    return float(np.nanmean(parts)) if np.any(np.isfinite(parts)) else float("nan")
+
+
 def _model_wavelengths(model, x) -> np.ndarray:
     values = model(x)
     if isinstance(values, u.Quantity):
@@ -494,8 +506,7 @@ or `~specutils_colorcal.sequential.SequentialFilterObservation`
                    "masked_fraction": float(ex.masked_fraction),
                    "misfit": float(np.sqrt(red_chi2)), "snr": float(self._last_snr),
                    "method": "paper", "row_balance": 1.0,
-                   "line_fraction": line_fraction(np.nansum(ex.counts, axis=0)[
-                       np.isfinite(ex.counts).all(axis=0)])}
+                   "line_fraction": _column_line_fraction(ex)}
         self._warn_line_source(quality)
         meta = {"sensor": str(self.sensor.name), "reference": repr(ref_model),
                 "estimator": f"paper ({self.model_kind}, degree {self.degree})",

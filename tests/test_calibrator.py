@@ -233,3 +233,12 @@ def test_extraction_counts_excluded_pixels(small_frame):
     mask[8, 13] = True
     ex = extract_colors(CCDData(data, unit="adu", mask=mask, meta=ccd.meta))
     assert ex.n_excluded == {"masked": 1, "saturated": 1, "nonfinite": 2}
+
+
+def test_paper_method_does_not_call_a_continuum_a_line_lamp(kai_sensor, reference):
+    # Neighbouring columns hold different colours, so their raw sums alternate in level;
+    # that alternation must not read as emission lines.
+    truth = distorted_solutions(1, 4008, seed=2)[0]
+    sim = simulate_bayer_frame(kai_sensor, truth, n_rows=64, seed=3)
+    sol = ColorFractionCalibrator(kai_sensor, reference, method="paper").fit(sim.ccd)
+    assert sol.quality["line_fraction"] < 0.005
