@@ -57,6 +57,7 @@ of the samples of a colour dropped is an error.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import warnings
 from collections.abc import Callable
@@ -572,7 +573,7 @@ def _arc_solution(ex_arc, flux, err, catalog, *, degree, reference, fwhm, noise_
         # NaN for a wavelength decreasing with x: give them explicitly (same formula on |d|).
         scale = np.log10(abs(float(np.mean(disp_b))))
         limits = [10 ** (scale - 2 * i) for i in range(2, search_degree + 1)]
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _global_numpy_seed(20261213):
             warnings.simplefilter("ignore")
             sol = wc.fit_dispersion(wav_b, disp_b, degree=search_degree, popsize=20,
                                     higher_order_limits=limits or None,
@@ -591,6 +592,22 @@ def _arc_solution(ex_arc, flux, err, catalog, *, degree, reference, fwhm, noise_
             f"({cat_lo:.1f}-{cat_hi:.1f} Angstrom vacuum); a degree-{degree} solution needs "
             f"at least {need}; check the list belongs to this lamp and covers the arc (reference=)")
     return wc, found, model, disp_abs, n_found
+
+
+@contextlib.contextmanager
+def _global_numpy_seed(seed: int):
+    """Seed numpy's global random state for a block, then restore it.
+
+    specreduce's line search (`scipy.optimize.differential_evolution`) draws from the
+    global state and takes no seed; this makes the arc solution reproducible without
+    changing the caller's random state.
+    """
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
 
 
 def _refine_centres(ex_arc, found, gain, rn, fwhm):
