@@ -162,14 +162,17 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
 
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            ccd = read_bayer_frame(path, pattern=settings.get("pattern"))
+            rows = settings.get("rows")
+            axis = settings.get("dispersion_axis", 1)
+            # With the trace's rows known, read only those: a full frame is 20x larger.
+            read_rows = rows if isinstance(rows, slice) and axis == 1 else None
+            ccd = read_bayer_frame(path, pattern=settings.get("pattern"), rows=read_rows)
             row["date_obs"] = _date_obs(ccd.meta)
             calibrator = ColorFractionCalibrator(
                 settings["sensor"], settings["reference"],
                 method=settings.get("method", "forward"), degree=settings.get("degree", 3))
-            solution = calibrator.fit(ccd, rows=settings.get("rows"),
-                                      dispersion_axis=settings.get("dispersion_axis", 1),
-                                      source=path)
+            solution = calibrator.fit(ccd, rows=None if read_rows is not None else rows,
+                                      dispersion_axis=axis, source=path)
             solution.write(output, overwrite=bool(settings.get("overwrite", False)))
         quality = solution.quality
         mean, err, change = _dispersion(solution)

@@ -192,6 +192,12 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     if saturation is None and meta.get("SATURATE") is not None:
         saturation = float(meta["SATURATE"])
     idx, window = _window_rows(n_cross, rows, trace, trace_width, n_disp)
+    offset = meta.get("CROPY0")
+    if dispersion_axis == 1 and isinstance(offset, (int, np.integer)) and offset:
+        # A frame read with rows= (read_bayer_frame): name the rows of the whole frame.
+        window = f"rows {int(offset) + int(idx.min())}:{int(offset) + int(idx.max()) + 1}"
+        if trace is not None:
+            window += " (trace)"
     cols = np.arange(n_disp)
     if idx.shape[1] == 1:
         block = np.asarray(data[idx[:, 0], :], dtype=float)

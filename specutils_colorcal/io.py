@@ -28,7 +28,7 @@ from astropy.nddata import CCDData
 
 from ._fileio import atomic_output
 from .bayer import (_check_ccd, _keyword, _normalised_meta, _row_order, _set_key, cfa_labels,
-                    frame_pattern, resolve_pattern, validate_pattern)
+                    frame_pattern, pattern_after_crop, resolve_pattern, validate_pattern)
 from .exceptions import ColorCalWarning, FrameError, PatternError
 
 __all__ = ["read_bayer_frame", "write_bayer_frame", "detector_keywords", "RAW_SUFFIXES"]
@@ -299,17 +299,31 @@ def _extension(hdul, name: str, shape, flip: bool):
     return values[::-1] if flip else values
 
 
-def _uncertainty(hdul, shape, flip: bool):
+def _uncertainty(hdul, shape, flip: bool, rows: slice = slice(None)):
     values = _extension(hdul, "UNCERT", shape, flip)
     if values is None:
         return None
+    values = values[rows]
     from astropy import nddata
     kind = hdul["UNCERT"].header.get("UTYPE", "StdDevUncertainty")
     cls = getattr(nddata, str(kind), nddata.StdDevUncertainty)
     return cls(values.astype(np.float64))
 
 
-def _read_fits(path: Path, hdu, pattern, unit) -> CCDData:
+def _row_range(rows, ny: int, source: str) -> tuple[int, int] | None:
+    """(first, stop) top-down rows selected by ``rows``, or None for all."""
+    if rows is None:
+        return None
+    if not isinstance(rows, slice):
+        raise TypeError(f"rows must be a slice of top-down rows, got {rows!r}")
+    selected = range(ny)[rows]
+    if selected.step != 1 or len(selected) < 2:
+        raise ValueError(f"{source}: rows={rows!r} must select at least 2 consecutive rows "
+                         f"of the {ny} in the frame, with step 1")
+    return selected.start, selected.stop
+
+
+def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
     hdul = _open_fits(path)
     with hdul:
         item, index = _pick_hdu(hdul, hdu, path)
@@ -329,13 +343,19 @@ def _read_fits(path: Path, hdu, pattern, unit) -> CCDData:
             raise PatternError(f"{source}: {exc}") from None
         except FrameError as exc:
             raise FrameError(f"{source}: {exc}") from None
-        data = np.array(item.data, dtype=np.float64)  # float before any arithmetic
+        ny = shape[0]
+        window = _row_range(rows, ny, source)
+        y0, y1 = (0, ny) if window is None else window
+        stored = slice(ny - y1, ny - y0) if flip else slice(y0, y1)
+        data = np.array(item.data[stored], dtype=np.float64)  # float before any arithmetic
         if flip:
             data = data[::-1].copy()
         mask = _extension(hdul, "MASK", shape, flip)
-        mask = None if mask is None else mask.astype(bool)
+        mask = None if mask is None else mask[y0:y1].astype(bool)
         the_unit = _unit(unit, header, source)
-        uncertainty = _uncertainty(hdul, shape, flip)
+        uncertainty = _uncertainty(hdul, shape, flip, rows=slice(y0, y1))
+        if window is not None:
+            top_pattern = pattern_after_crop(top_pattern, y0, 0)
     try:
         detector_keywords(header)
     except FrameError as exc:
@@ -344,7 +364,10 @@ def _read_fits(path: Path, hdu, pattern, unit) -> CCDData:
     meta = _normalised_meta(header, top_pattern)
     meta["HISTORY"] = (f"read_bayer_frame: {path.name} HDU {index}, BAYERPAT "
                        f"{top_pattern} at data[0,0] top-down"
-                       + (", rows flipped from BOTTOM-UP" if flip else ""))
+                       + (", rows flipped from BOTTOM-UP" if flip else "")
+                       + (f", rows {y0}:{y1} of {ny}" if window is not None else ""))
+    if window is not None:
+        meta["CROPY0"] = y0
     if "FILENAME" not in meta:
         meta["FILENAME"] = path.name
     return CCDData(data, unit=the_unit, mask=mask, uncertainty=uncertainty, meta=meta)
@@ -442,7 +465,7 @@ def _read_raw(path: Path, pattern, unit) -> CCDData:
 
 def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
                      pattern: str | None = None,
-                     unit: str | u.UnitBase | None = None) -> CCDData:
+                     unit: str | u.UnitBase | None = None, rows: slice | None = None) -> CCDData:
     """Read a raw colour-camera frame (FITS or DSLR raw) as a float64 `CCDData`.
 
     Parameters
@@ -460,6 +483,11 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
         Unit of the data; default ``BUNIT``, or ``adu`` with a
         `~specutils_colorcal.exceptions.ColorCalWarning` if there is none (raw files:
         ``adu``, no warning).
+    rows : slice, optional
+        Read only these rows (top-down, of the whole frame): e.g. the trace, when the
+        rest of a large frame is not needed. The pattern is that of the first row read
+        and ``meta["CROPY0"]`` records its index in the whole frame; pixel columns keep
+        their positions.
 
     Returns
     -------
@@ -501,8 +529,16 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
     if _is_raw(path):
         if hdu is not None:
             raise ValueError(f"{path}: hdu= applies to FITS files only, not raw files")
-        return _read_raw(path, pattern, unit)
-    return _read_fits(path, hdu, pattern, unit)
+        ccd = _read_raw(path, pattern, unit)
+        window = _row_range(rows, ccd.shape[0], str(path))
+        if window is None:
+            return ccd
+        from .bayer import crop_bayer
+
+        cropped = crop_bayer(ccd, window[0], window[1], 0, ccd.shape[1])
+        cropped.meta["CROPY0"] = window[0]
+        return cropped
+    return _read_fits(path, hdu, pattern, unit, rows=rows)
 
 
 # --------------------------------------------------------------------------------------

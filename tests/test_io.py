@@ -399,3 +399,33 @@ def test_fake_raw_object_paths():
     with pytest.raises(PatternError, match="2x2 period"):
         _frame_from_raw(FakeRaw(visible, np.array([[0, 1], [3, 2]]), colors=irregular),
                         "odd.arw", None, None)
+
+
+@pytest.mark.parametrize("row_order", ["TOP-DOWN", "BOTTOM-UP"])
+@pytest.mark.parametrize("rows", [slice(3, 11), slice(0, 2), slice(5, None)])
+def test_reading_rows_equals_cropping_the_whole_frame(tmp_path, row_order, rows):
+    rng = np.random.default_rng(7)
+    data = rng.integers(0, 1000, (13, 10)).astype(float)
+    mask = rng.random((13, 10)) < 0.1
+    ccd = CCDData(data, unit="adu", mask=mask, uncertainty=StdDevUncertainty(np.sqrt(data)),
+                  meta={"BAYERPAT": "GBRG", "GAIN": 2.0})
+    path = tmp_path / "frame.fits"
+    write_bayer_frame(ccd, path, row_order=row_order)
+    whole = read_bayer_frame(path)
+    part = read_bayer_frame(path, rows=rows)
+    y0, y1, _ = rows.indices(13)
+    expected = crop_bayer(whole, y0, y1, 0, 10)
+    np.testing.assert_array_equal(part.data, expected.data)
+    np.testing.assert_array_equal(part.mask, expected.mask)
+    np.testing.assert_array_equal(part.uncertainty.array, expected.uncertainty.array)
+    assert part.meta["BAYERPAT"] == expected.meta["BAYERPAT"]
+    assert part.meta["CROPY0"] == y0
+
+
+def test_reading_rows_rejects_bad_selections(tmp_path):
+    path = tmp_path / "frame.fits"
+    write_bayer_frame(CCDData(np.ones((6, 6)), unit="adu", meta={"BAYERPAT": "RGGB"}), path)
+    with pytest.raises(ValueError, match="at least 2 consecutive rows"):
+        read_bayer_frame(path, rows=slice(0, 6, 2))
+    with pytest.raises(TypeError, match="slice"):
+        read_bayer_frame(path, rows=[1, 2])
