@@ -321,8 +321,9 @@ def fit_forward(data: ForwardData, sensor, model0, *, fit_groups: bool = False,
         moved = float(np.max(np.abs(lam_try - lam)))
         theta, log_gain, lam, m, dm = theta_try, log_gain_try, lam_try, m_try, dm_try
         flux = flux_new
-        # A tiny step counts as convergence only if it was not forced tiny by damping.
-        if moved < tolerance and mu <= 1e-2:
+        # A tiny step counts as convergence only if it was not forced tiny by damping,
+        # or if even the undamped Gauss-Newton step is negligible (at the minimum).
+        if moved < tolerance and (mu <= 1e-2 or gn_move < 10 * tolerance):
             converged = True
             break
         mu = max(mu / 10.0, 1e-12)

@@ -207,7 +207,7 @@ def fit_smooth_flux(data: ForwardData, sensor, model0, *, knot_spacing: float = 
             break
         moved = float(np.max(np.abs(lam_t - lam)))
         params, lam, flux, m, dm = trial, lam_t, flux_t, m_t, dm_t
-        if moved < tolerance and mu_damp <= 1e-2:
+        if moved < tolerance and (mu_damp <= 1e-2 or gn_move < 10 * tolerance):
             converged = True
             break
         mu_damp = max(mu_damp / 10.0, 1e-12)

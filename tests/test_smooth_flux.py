@@ -69,3 +69,19 @@ def test_structure_narrower_than_the_knots_biases_only_the_smooth_model(
 def test_bad_flux_option(kai_sensor, reference):
     with pytest.raises(ValueError, match="flux must be one of"):
         ColorFractionCalibrator(kai_sensor, reference, flux="spline")
+
+
+@pytest.mark.parametrize("decreasing", [False, True])
+@pytest.mark.parametrize("axis", [1, 0])
+def test_both_axes_and_directions_with_the_row_balance(kai_sensor, kai_detector, small_truth,
+                                                       decreasing, axis):
+    # 12 rows give a profile narrower than 2 pixels RMS, so the row balance is fitted too;
+    # at the minimum the fit must stop even while damped steps still shave chi-square.
+    truth = small_truth[::-1] if decreasing else small_truth
+    reference = [7000, 4700] * u.AA if decreasing else [4700, 7000] * u.AA
+    sim = simulate_bayer_frame(kai_sensor, truth, kai_detector, n_rows=12, noise=False,
+                               dispersion_axis=axis)
+    cal = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector, flux="smooth")
+    sol = cal.fit(sim.ccd, dispersion_axis=axis)
+    np.testing.assert_allclose(sol.wavelength().value, truth.value, atol=1e-5)
+    assert sol.quality["iterations"] < 20
