@@ -403,7 +403,12 @@ or `~specutils_colorcal.sequential.SequentialFilterObservation`
         with np.errstate(invalid="ignore", divide="ignore"):
             samples["fraction_observed"] = c0 / (c0 + c1)
             samples["fraction_model"] = m0 / (m0 + m1)
-        samples["normalized_residual"] = np.sign(res[0]) * np.sqrt(np.sum(res**2, axis=0))
+        if self.flux == "smooth":
+            # Two independent residuals per column: their normalised sum is N(0, 1).
+            samples["normalized_residual"] = np.sum(res, axis=0) / np.sqrt(res.shape[0])
+        else:
+            # With the column's flux profiled out its two residuals are one number.
+            samples["normalized_residual"] = np.sign(res[0]) * np.sqrt(np.sum(res**2, axis=0))
         red_chi2 = result.chi2 / result.dof
         quality = {
             "converged": bool(result.converged),

@@ -85,3 +85,13 @@ def test_both_axes_and_directions_with_the_row_balance(kai_sensor, kai_detector,
     sol = cal.fit(sim.ccd, dispersion_axis=axis)
     np.testing.assert_allclose(sol.wavelength().value, truth.value, atol=1e-5)
     assert sol.quality["iterations"] < 20
+
+
+def test_qa_residuals_are_standard_normal(kai_sensor, small_frame, reference):
+    for flux in ("per-position", "smooth"):
+        sol = ColorFractionCalibrator(kai_sensor, reference, flux=flux).fit(
+            small_frame.ccd, rows=small_frame.trace_rows)
+        res = np.asarray(sol.samples["normalized_residual"])
+        assert abs(np.mean(res)) < 0.1
+        assert 0.85 < np.std(res) < 1.15
+        assert np.mean(np.abs(res) < 0.5) > 0.3  # not pushed away from zero
