@@ -34,7 +34,7 @@ from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.calibrator import velocity_zero_point
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.exceptions import ColorCalWarning
-from specutils_colorcal.precision import sequential_cramer_rao_bound
+from specutils_colorcal.sequential import sequential_cramer_rao_bound
 from specutils_colorcal.sequential import FilterSet
 from specutils_colorcal.simulate import (distorted_solutions, simulate_bayer_frame,
                                          simulate_sequential_frames)

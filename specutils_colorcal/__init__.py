@@ -10,18 +10,14 @@ stays light (the command line starts quickly).
 """
 
 from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version
 
-try:
-    __version__ = version("specutils-colorcal")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0+unknown"
+from ._version import __version__
 
 _EXPORTS = {
     "SensorResponse": "sensor",
     "available_sensors": "sensor",
     "Detector": "detector",
-    "error_budget": "precision",
+    "error_budget": "paper.budget",
     "ColorFractionCalibrator": "calibrator",
     "FilterSet": "sequential",
     "SequentialFilterObservation": "sequential",

@@ -1,14 +1,25 @@
-"""The detector: well depth, read noise, gain, ADC (the paper's Eqs. 3, 5 and 7)."""
+"""The detector and the noise model: well, read noise, gain, ADC (the paper's Eqs. 3, 5, 7).
+
+`Detector` describes a sensor's electronics and simulates its readings;
+`detector_keywords` and `frame_noise_model` read the same quantities from a frame's
+header (``GAIN``, ``RDNOISE``, ``SATURATE``, ``EXPTIME``) for calibrating it.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import numbers
 
+import astropy.units as u
 import numpy as np
+from astropy.io import fits
 
+from ._meta import keyword
 from ._validation import positive_float, positive_int
+from ._warn import warn
+from .exceptions import FrameError
 
-__all__ = ["Detector", "KAI11002"]
+__all__ = ["Detector", "KAI11002", "detector_keywords", "frame_noise_model", "DETECTOR_KEYS"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,3 +128,101 @@ class Detector:
 
 KAI11002 = Detector(well_depth=60000.0, read_noise=30.0, bits=14)
 """The paper's KAI-11002: 60,000 e- well, 30 e- read noise, 14-bit ADC."""
+
+
+# keyword -> (result key, smallest allowed value, whether that value is allowed)
+DETECTOR_KEYS = {
+    "GAIN": ("gain", 0.0, False),
+    "RDNOISE": ("read_noise", 0.0, True),
+    "SATURATE": ("saturate", 0.0, False),
+    "EXPTIME": ("exptime", 0.0, True),
+}
+
+
+def _detector_value(key: str, value, minimum: float, inclusive: bool) -> float:
+    bound = f">= {minimum:g}" if inclusive else f"> {minimum:g}"
+    problem = (f"keyword {key} = {value!r} must be a finite number {bound}; "
+               f"fix the header or give the value on the command line")
+    if isinstance(value, str):
+        try:
+            value = float(value.strip())
+        except ValueError:
+            raise FrameError(problem) from None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise FrameError(problem)
+    value = float(value)
+    if not np.isfinite(value) or value < minimum or (value == minimum and not inclusive):
+        raise FrameError(problem)
+    return value
+
+
+def detector_keywords(meta) -> dict[str, float | None]:
+    """Detector values from a frame's meta: gain, read noise, saturation, exposure time.
+
+    Parameters
+    ----------
+    meta : `~astropy.io.fits.Header` or dict-like
+        Holds ``GAIN`` (e-/ADU), ``RDNOISE`` (e-), ``SATURATE`` (ADU) and ``EXPTIME``
+        (s), each optional.
+
+    Returns
+    -------
+    dict
+        ``{'gain', 'read_noise', 'saturate', 'exptime'}`` -> float, or None where the
+        keyword is absent (or blank).
+
+    Raises
+    ------
+    FrameError
+        A value that is not a finite number, or is out of range (gain and saturation
+        must be positive, read noise and exposure time not negative); the message
+        names the keyword.
+
+    Examples
+    --------
+    >>> from specutils_colorcal.io import detector_keywords
+    >>> detector_keywords({"GAIN": 3.66, "EXPTIME": 10})
+    {'gain': 3.66, 'read_noise': None, 'saturate': None, 'exptime': 10.0}
+    """
+    if meta is None:
+        meta = {}
+    if not isinstance(meta, (dict, fits.Header)) and not hasattr(meta, "keys"):
+        raise TypeError(f"meta must be a FITS Header or dict-like, got {type(meta).__name__}")
+    result = {}
+    for key, (name, minimum, inclusive) in DETECTOR_KEYS.items():
+        value = keyword(meta, key)
+        if value is None or isinstance(value, fits.card.Undefined):
+            result[name] = None
+        else:
+            result[name] = _detector_value(key, value, minimum, inclusive)
+    return result
+
+
+def frame_noise_model(frame, detector=None, *, what: str = "the frame") -> tuple[float, float, float | None]:
+    """(gain e-/ADU, read noise e-, saturation ADU or None) for calibrating ``frame``.
+
+    From ``detector`` when given, else from the frame's ``GAIN``, ``RDNOISE`` and
+    ``SATURATE`` keywords; a frame in electrons has gain 1. A frame without ``GAIN``
+    is taken as 1 electron/ADU with a `ColorCalWarning` (the uncertainties then
+    assume it).
+
+    Examples
+    --------
+    >>> from astropy.nddata import CCDData
+    >>> from specutils_colorcal.detector import frame_noise_model
+    >>> frame = CCDData([[1.0]], unit="adu", meta={"GAIN": 2.5, "RDNOISE": 7})
+    >>> frame_noise_model(frame)
+    (2.5, 7.0, None)
+    """
+    if detector is not None:
+        return detector.gain, detector.read_noise, detector.saturation_adu
+    values = detector_keywords(getattr(frame, "meta", None) or {})
+    gain = values["gain"]
+    unit = getattr(frame, "unit", None)
+    if unit is not None and unit.is_equivalent(u.electron):
+        gain = 1.0
+    if gain is None:
+        warn(f"{what} has no GAIN keyword and no detector was given; "
+                      "assuming 1 electron/ADU for the noise model")
+        gain = 1.0
+    return float(gain), float(values["read_noise"] or 0.0), values["saturate"]

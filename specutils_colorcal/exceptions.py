@@ -6,6 +6,8 @@ also from the builtin class that describes it (``ValueError`` for bad values,
 either. The command line turns any of them into a one-line message and exit status 2.
 """
 
+from __future__ import annotations
+
 from astropy.utils.exceptions import AstropyUserWarning
 
 __all__ = [
@@ -46,7 +48,22 @@ class CalibrationError(ColorCalError, RuntimeError):
 
 
 class ConvergenceError(CalibrationError):
-    """The wavelength-solution fit did not converge."""
+    """The wavelength-solution fit did not converge.
+
+    Like gwcs' ``NoConvergence``, it carries what was reached: ``params`` (the fit's
+    parameter vector at the end), ``model`` (the λ(x) model there, when the fit knows
+    it) and ``iterations``.
+    """
+
+    def __init__(self, message: str = "", *, params=None, model=None,
+                 iterations: int | None = None) -> None:
+        super().__init__(message)
+        self.params = params
+        self.model = model
+        self.iterations = iterations
+
+    def __reduce__(self):  # picklable (Dask sends errors between processes)
+        return (type(self), (str(self),), dict(self.__dict__))
 
 
 class SolutionFileError(ColorCalError, ValueError):

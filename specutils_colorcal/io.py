@@ -27,126 +27,30 @@ from astropy.io import fits
 from astropy.nddata import CCDData
 
 from ._fileio import atomic_output
-from .bayer import (_check_ccd, _keyword, _normalised_meta, _row_order, _set_key, cfa_labels,
-                    frame_pattern, pattern_after_crop, resolve_pattern, validate_pattern)
-from .exceptions import ColorCalWarning, FrameError, PatternError
+from ._meta import set_keyword
+from ._warn import warn
+from .bayer.pattern import (cfa_labels, check_ccd, check_row_order, frame_pattern,
+                            normalised_meta, pattern_after_crop, resolve_pattern,
+                            validate_pattern)
+from .bayer.steps import crop_bayer
+from .detector import DETECTOR_KEYS, detector_keywords
+from .exceptions import FrameError, PatternError
 
-__all__ = ["read_bayer_frame", "write_bayer_frame", "detector_keywords", "RAW_SUFFIXES"]
+__all__ = ["read_bayer_frame", "write_bayer_frame", "read_filter_frame", "detector_keywords",
+           "RAW_SUFFIXES"]
 
 #: File name suffixes read through rawpy (anything else is read as FITS).
 RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2",
                 ".raf", ".orf", ".rw2", ".pef", ".srw", ".3fr", ".erf", ".kdc", ".dcr",
                 ".mrw", ".mef", ".mos", ".iiq", ".x3f", ".raw", ".rwl")
 
-# keyword -> (result key, smallest allowed value, whether that value is allowed)
-_DETECTOR_KEYS = {
-    "GAIN": ("gain", 0.0, False),
-    "RDNOISE": ("read_noise", 0.0, True),
-    "SATURATE": ("saturate", 0.0, False),
-    "EXPTIME": ("exptime", 0.0, True),
-}
 _STRUCTURAL = ("SIMPLE", "BITPIX", "NAXIS", "NAXIS1", "NAXIS2", "NAXIS3", "EXTEND",
                "BZERO", "BSCALE", "BLANK", "XTENSION", "PCOUNT", "GCOUNT", "EXTNAME",
                "EXTVER", "CHECKSUM", "DATASUM", "ZIMAGE", "ZBITPIX", "ZNAXIS")
 
 
 # --------------------------------------------------------------------------------------
-# detector keywords
-# --------------------------------------------------------------------------------------
-def _detector_value(key: str, value, minimum: float, inclusive: bool) -> float:
-    bound = f">= {minimum:g}" if inclusive else f"> {minimum:g}"
-    problem = (f"keyword {key} = {value!r} must be a finite number {bound}; "
-               f"fix the header or give the value on the command line")
-    if isinstance(value, str):
-        try:
-            value = float(value.strip())
-        except ValueError:
-            raise FrameError(problem) from None
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise FrameError(problem)
-    value = float(value)
-    if not np.isfinite(value) or value < minimum or (value == minimum and not inclusive):
-        raise FrameError(problem)
-    return value
-
-
-def detector_keywords(meta) -> dict[str, float | None]:
-    """Detector values from a frame's meta: gain, read noise, saturation, exposure time.
-
-    Parameters
-    ----------
-    meta : `~astropy.io.fits.Header` or dict-like
-        Holds ``GAIN`` (e-/ADU), ``RDNOISE`` (e-), ``SATURATE`` (ADU) and ``EXPTIME``
-        (s), each optional.
-
-    Returns
-    -------
-    dict
-        ``{'gain', 'read_noise', 'saturate', 'exptime'}`` -> float, or None where the
-        keyword is absent (or blank).
-
-    Raises
-    ------
-    FrameError
-        A value that is not a finite number, or is out of range (gain and saturation
-        must be positive, read noise and exposure time not negative); the message
-        names the keyword.
-
-    Examples
-    --------
-    >>> from specutils_colorcal.io import detector_keywords
-    >>> detector_keywords({"GAIN": 3.66, "EXPTIME": 10})
-    {'gain': 3.66, 'read_noise': None, 'saturate': None, 'exptime': 10.0}
-    """
-    if meta is None:
-        meta = {}
-    if not isinstance(meta, (dict, fits.Header)) and not hasattr(meta, "keys"):
-        raise TypeError(f"meta must be a FITS Header or dict-like, got {type(meta).__name__}")
-    result = {}
-    for key, (name, minimum, inclusive) in _DETECTOR_KEYS.items():
-        value = _keyword(meta, key)
-        if value is None or isinstance(value, fits.card.Undefined):
-            result[name] = None
-        else:
-            result[name] = _detector_value(key, value, minimum, inclusive)
-    return result
-
-
-def frame_noise_model(frame, detector=None, *, what: str = "the frame",
-                      stacklevel: int = 3) -> tuple[float, float, float | None]:
-    """(gain e-/ADU, read noise e-, saturation ADU or None) for calibrating ``frame``.
-
-    From ``detector`` when given, else from the frame's ``GAIN``, ``RDNOISE`` and
-    ``SATURATE`` keywords; a frame in electrons has gain 1. A frame without ``GAIN``
-    is taken as 1 electron/ADU with a `ColorCalWarning` (the uncertainties then
-    assume it).
-
-    Examples
-    --------
-    >>> from astropy.nddata import CCDData
-    >>> from specutils_colorcal.io import frame_noise_model
-    >>> frame = CCDData([[1.0]], unit="adu", meta={"GAIN": 2.5, "RDNOISE": 7})
-    >>> frame_noise_model(frame)
-    (2.5, 7.0, None)
-    """
-    if detector is not None:
-        return detector.gain, detector.read_noise, detector.saturation_adu
-    values = detector_keywords(getattr(frame, "meta", None) or {})
-    gain = values["gain"]
-    unit = getattr(frame, "unit", None)
-    if unit is not None and unit.is_equivalent(u.electron):
-        gain = 1.0
-    if gain is None:
-        warnings.warn(f"{what} has no GAIN keyword and no detector was given; "
-                      "assuming 1 electron/ADU for the noise model", ColorCalWarning,
-                      stacklevel=stacklevel)
-        gain = 1.0
-    return float(gain), float(values["read_noise"] or 0.0), values["saturate"]
-
-
-# --------------------------------------------------------------------------------------
-# reading (warnings use the stacklevel of read_bayer_frame's caller: the public
-# function's stacklevel=2 plus the private frames in between)
+# reading
 # --------------------------------------------------------------------------------------
 def _as_path(path) -> Path:
     if not isinstance(path, (str, os.PathLike)):
@@ -166,7 +70,7 @@ def _is_raw(path: Path) -> bool:
     return head[:4] in (b"II*\x00", b"MM\x00*")
 
 
-def _unit(unit, header, source: str, *, stacklevel: int = 4):
+def _unit(unit, header, source: str):
     if unit is not None:
         if not isinstance(unit, (str, u.UnitBase)):
             raise TypeError(f"unit must be a str or astropy unit, got {type(unit).__name__}")
@@ -176,8 +80,8 @@ def _unit(unit, header, source: str, *, stacklevel: int = 4):
             raise ValueError(f"unit={unit!r} is not a unit astropy knows") from None
     bunit = header.get("BUNIT") if header is not None else None
     if bunit is None or (isinstance(bunit, str) and not bunit.strip()):
-        warnings.warn(f"{source}: no BUNIT keyword; assuming the data are in adu "
-                      "(pass unit= to say otherwise)", ColorCalWarning, stacklevel=stacklevel)
+        warn(f"{source}: no BUNIT keyword; assuming the data are in adu "
+                      "(pass unit= to say otherwise)")
         return u.adu
     try:
         return u.Unit(str(bunit).strip(), parse_strict="raise")
@@ -208,7 +112,7 @@ def _open_fits(path: Path):
             raise FrameError(f"{path}: the FITS file is truncated ({item.message}); copy it "
                              "again from the camera")
     for item in caught:
-        warnings.warn(f"{path}: {item.message}", ColorCalWarning, stacklevel=4)
+        warn(f"{path}: {item.message}")
     return hdul
 
 
@@ -257,10 +161,10 @@ def _clean_header(header: fits.Header) -> fits.Header:
 
 
 #: Keywords the reader interprets: an unparsable value of one of them is an error.
-_READ_KEYS = ("BAYERPAT", "XBAYROFF", "YBAYROFF", "ROWORDER", "BUNIT") + tuple(_DETECTOR_KEYS)
+_READ_KEYS = ("BAYERPAT", "XBAYROFF", "YBAYROFF", "ROWORDER", "BUNIT") + tuple(DETECTOR_KEYS)
 
 
-def _parsable_header(header: fits.Header, source: str, *, stacklevel: int = 4) -> fits.Header:
+def _parsable_header(header: fits.Header, source: str) -> fits.Header:
     """``header`` without unparsable cards (a FrameError if one is a keyword we read)."""
     dropped = []
     for index in reversed(range(len(header))):
@@ -275,19 +179,19 @@ def _parsable_header(header: fits.Header, source: str, *, stacklevel: int = 4) -
             dropped.append(card.keyword)
             del header[index]
     if dropped:
-        warnings.warn(f"{source}: dropped unparsable header card(s) "
-                      f"{', '.join(reversed(dropped))}", ColorCalWarning, stacklevel=stacklevel)
+        warn(f"{source}: dropped unparsable header card(s) "
+                      f"{', '.join(reversed(dropped))}")
     return header
 
 
-def _mask_nonfinite(data: np.ndarray, mask, source: str, *, stacklevel: int = 4):
+def _mask_nonfinite(data: np.ndarray, mask, source: str):
     bad = ~np.isfinite(data)
     count = int(bad.sum())
     if count == data.size:
         raise FrameError(f"{source}: every pixel is NaN or infinite")
     if count:
-        warnings.warn(f"{source}: {count} NaN or infinite pixel{'s' if count > 1 else ''} "
-                      "masked", ColorCalWarning, stacklevel=stacklevel)
+        warn(f"{source}: {count} NaN or infinite pixel{'s' if count > 1 else ''} "
+                      "masked")
         mask = bad if mask is None else (mask | bad)
     return mask
 
@@ -338,7 +242,7 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
         try:
             top_pattern = resolve_pattern(header, shape=shape, pattern=pattern)
             order = header.get("ROWORDER")
-            flip = order is not None and _row_order(order) == "BOTTOM-UP"
+            flip = order is not None and check_row_order(order) == "BOTTOM-UP"
         except PatternError as exc:
             raise PatternError(f"{source}: {exc}") from None
         except FrameError as exc:
@@ -361,7 +265,7 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
     except FrameError as exc:
         raise FrameError(f"{source}: {exc}") from None
     mask = _mask_nonfinite(data, mask, source)
-    meta = _normalised_meta(header, top_pattern)
+    meta = normalised_meta(header, top_pattern)
     meta["HISTORY"] = (f"read_bayer_frame: {path.name} HDU {index}, BAYERPAT "
                        f"{top_pattern} at data[0,0] top-down"
                        + (", rows flipped from BOTTOM-UP" if flip else "")
@@ -426,8 +330,7 @@ def _frame_from_raw(raw, source: str, pattern, unit) -> CCDData:
     if pattern is not None:
         use = validate_pattern(pattern)
         if use != file_pattern:
-            warnings.warn(f"{source}: pattern={use!r} overrides the file's {file_pattern}",
-                          ColorCalWarning, stacklevel=4)
+            warn(f"{source}: pattern={use!r} overrides the file's {file_pattern}")
     meta = fits.Header()
     labels = cfa_labels(file_pattern, (2, 2))
     cell_black = black[cell]
@@ -439,12 +342,12 @@ def _frame_from_raw(raw, source: str, pattern, unit) -> CCDData:
     if sizes is not None:
         meta["RAWYOFF"] = (int(sizes.top_margin), "first visible row in the raw image")
         meta["RAWXOFF"] = (int(sizes.left_margin), "first visible column in the raw image")
-    meta = _normalised_meta(meta, use)
+    meta = normalised_meta(meta, use)
     meta["FILENAME"] = Path(source).name
     meta["HISTORY"] = (f"read_bayer_frame: raw {Path(source).name}, raw_image_visible, "
                        f"black level subtracted per channel, BAYERPAT {use}")
     the_unit = u.adu if unit is None else _unit(unit, None, source)
-    mask = _mask_nonfinite(data, None, source, stacklevel=5)
+    mask = _mask_nonfinite(data, None, source)
     return CCDData(data, unit=the_unit, mask=mask, meta=meta)
 
 
@@ -533,8 +436,6 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
         window = _row_range(rows, ccd.shape[0], str(path))
         if window is None:
             return ccd
-        from .bayer import crop_bayer
-
         cropped = crop_bayer(ccd, window[0], window[1], 0, ccd.shape[1])
         cropped.meta["CROPY0"] = window[0]
         return cropped
@@ -585,10 +486,10 @@ def write_bayer_frame(ccd: CCDData, path: str | os.PathLike, *, overwrite: bool 
     >>> np.array_equal(back.data, ccd.data), back.meta["BAYERPAT"], back.meta["GAIN"]
     (True, 'GBRG', 1.5)
     """
-    _check_ccd(ccd)
+    check_ccd(ccd)
     if not isinstance(overwrite, (bool, np.bool_)):
         raise TypeError(f"overwrite must be True or False, got {overwrite!r}")
-    order = _row_order(row_order, "row_order")
+    order = check_row_order(row_order, "row_order")
     pattern = frame_pattern(ccd)
     flip = order == "BOTTOM-UP"
     unc = ccd.uncertainty
@@ -600,13 +501,57 @@ def write_bayer_frame(ccd: CCDData, path: str | os.PathLike, *, overwrite: bool 
         uncertainty=None if unc is None
         else unc.__class__(np.array(unc.array[::-1] if flip else unc.array, dtype=float),
                            unit=unc.unit),
-        meta=_normalised_meta(ccd.meta, pattern))
+        meta=normalised_meta(ccd.meta, pattern))
     hdul = stored.to_hdu(hdu_mask="MASK", hdu_uncertainty="UNCERT", hdu_flags=None)
     header = hdul[0].header
-    _set_key(header, "ROWORDER", order, "order of the rows on disk")
+    set_keyword(header, "ROWORDER", order, "order of the rows on disk")
     header["HISTORY"] = (f"write_bayer_frame: ROWORDER {order}, BAYERPAT {pattern} names "
                          "the top-down image")
     with atomic_output(path, overwrite=overwrite) as tmp:
         hdul.writeto(tmp)
     return Path(path)
 
+
+# --------------------------------------------------------------------------------------
+# monochrome frames (sequential-filter mode)
+# --------------------------------------------------------------------------------------
+def read_filter_frame(path: str | os.PathLike, *, hdu: int | None = None):
+    """Read a monochrome FITS frame as a float `~astropy.nddata.CCDData`.
+
+    The image is the primary HDU, or the first image HDU with data; its header becomes
+    the meta (``FILTER``, ``EXPTIME``, ``GAIN``, ``RDNOISE``, ``SATURATE``); the unit is
+    ``BUNIT`` (default ADU). Non-finite pixels are masked.
+
+    Raises
+    ------
+    FrameError
+        Missing file, no 2-D image, or an unreadable file (the message names it).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FrameError(f"{path}: no such frame file")
+    try:
+        with fits.open(path, memmap=False) as hdul:
+            if hdu is None:
+                found = [h for h in hdul if getattr(h, "data", None) is not None
+                         and getattr(h, "is_image", False)]
+                if not found:
+                    raise FrameError(f"{path}: no image HDU with data")
+                image = found[0]
+            else:
+                image = hdul[hdu]
+            data = np.array(image.data, dtype=float)
+            header = image.header.copy()
+    except OSError as exc:
+        raise FrameError(f"{path}: not a readable FITS file ({exc})") from None
+    if data.ndim != 2:
+        raise FrameError(f"{path}: the image has {data.ndim} dimensions; a 2-D frame is needed")
+    bunit = str(header.get("BUNIT", "adu")).strip() or "adu"
+    try:
+        unit = u.Unit(bunit)
+    except ValueError:
+        raise FrameError(f"{path}: BUNIT {bunit!r} is not a unit") from None
+    for key in ("BUNIT", "BZERO", "BSCALE"):
+        header.remove(key, ignore_missing=True)
+    mask = ~np.isfinite(data)
+    return CCDData(data, unit=unit, meta=header, mask=mask if mask.any() else None)

@@ -29,7 +29,6 @@ web pages), accurate to ~1e-8 relative in the visible, i.e. 0.1 mÅ.
 from __future__ import annotations
 
 import os
-import warnings
 from importlib.resources import files
 from pathlib import Path
 
@@ -37,7 +36,8 @@ import astropy.units as u
 import numpy as np
 from astropy.table import Table
 
-from .exceptions import ColorCalWarning
+from ._warn import warn
+
 
 __all__ = ["air_to_vacuum", "vacuum_to_air", "line_list", "available_line_lists"]
 
@@ -162,8 +162,7 @@ def line_list(source, *, medium: str | None = None) -> Table:
         raise ValueError(f"{label}: medium must be 'vacuum' or 'air', got {medium!r}")
     col = table["wavelength"]
     if col.unit is None:
-        warnings.warn(f"{label}: the 'wavelength' column has no unit; taking Angstrom",
-                      ColorCalWarning, stacklevel=2)
+        warn(f"{label}: the 'wavelength' column has no unit; taking Angstrom")
         lam = np.asarray(col, dtype=float) * u.AA
     else:
         try:

@@ -20,14 +20,12 @@ unbiased per-location estimator can reach; the ratio of the two shows how far Eq
 
 from __future__ import annotations
 
-import dataclasses
-
 import astropy.units as u
 import numpy as np
 from astropy.constants import c as _c
 
-from ._validation import as_quantity, as_wavelength_angstrom, positive_float, positive_int
-from .detector import Detector
+from ._validation import as_quantity, as_wavelength_angstrom
+from .exceptions import FrameError
 
 __all__ = [
     "color_fraction_sigma",
@@ -35,9 +33,11 @@ __all__ = [
     "rv_sigma",
     "combined_rv_sigma",
     "crlb_wavelength_sigma",
-    "ErrorBudget",
-    "error_budget",
-    "sequential_cramer_rao_bound",
+    "velocity_gradient",
+    "zero_point_sigma",
+    "gradient_sigma",
+    "velocity_zero_point",
+    "C_M_S",
 ]
 
 C_M_S = _c.to_value(u.m / u.s)
@@ -124,191 +124,62 @@ def crlb_wavelength_sigma(qe, dqe, photons, *, read_variance=0.0):
         return 1.0 / np.sqrt(np.maximum(info, 0.0))
 
 
-@dataclasses.dataclass(frozen=True)
-class ErrorBudget:
-    """Predicted calibration error of one configuration (see `error_budget`).
+def velocity_gradient(design, wavelength) -> np.ndarray:
+    """Gradient ``g = (c / N) Σ_x B(x) / λ(x)`` of the velocity zero point.
 
-    Attributes
-    ----------
-    pixel : numpy.ndarray
-        Pixel index of each location.
-    wavelength : `~astropy.units.Quantity`
-        Wavelength at each location (the reference solution).
-    photons : numpy.ndarray
-        Photons per pixel reaching the filters, combined over pixels and exposures.
-    sigma_fraction : numpy.ndarray, shape (K, n)
-        Eq. 10 per colour.
-    sigma_wavelength : `~astropy.units.Quantity`, shape (K, n)
-        Eq. 11 per colour.
-    sigma_rv : `~astropy.units.Quantity`, shape (K, n)
-        Eq. 13 per colour.
-    rv_predicted : `~astropy.units.Quantity`
-        Eq. 14 over all colour pixels.
-    crlb_wavelength : `~astropy.units.Quantity`, shape (n,)
-        Cramér-Rao bound on λ at each location (all colours jointly).
-    rv_crlb : `~astropy.units.Quantity`
-        The bound combined over locations as Eq. 14 combines.
-    colors : tuple of str
-    """
-
-    pixel: np.ndarray
-    wavelength: u.Quantity
-    photons: np.ndarray
-    sigma_fraction: np.ndarray
-    sigma_wavelength: u.Quantity
-    sigma_rv: u.Quantity
-    rv_predicted: u.Quantity
-    crlb_wavelength: u.Quantity
-    rv_crlb: u.Quantity
-    colors: tuple
-
-    @property
-    def ratio_crlb_to_predicted(self) -> float:
-        """How far below Eq. 14 the exact bound lies (1 = Eq. 14 is exact)."""
-        return float(self.rv_crlb / self.rv_predicted)
-
-
-def error_budget(sensor, detector: Detector | None = None, *, start=4700 * u.AA,
-                 end=7000 * u.AA, n_pixels: int = 4008, temperature=6000 * u.K,
-                 exposures: int = 1, pixels_per_colour: int = 1,
-                 fill_fraction: float = 0.9) -> ErrorBudget:
-    """Predict the calibration error of an instrument (Eqs. 10-14 and the CRLB).
+    The zero point ``c · mean(δλ(x) / λ(x))`` of a solution ``λ = B θ`` is linear in the
+    parameter errors δθ with this gradient (m/s per unit parameter).
 
     Parameters
     ----------
-    sensor : `~specutils_colorcal.SensorResponse` or str
-        The sensor (or a built-in name).
-    detector : `~specutils_colorcal.detector.Detector`, optional
-        Default: the paper's KAI-11002 (60,000 e-, 30 e-, 14 bit).
-    start, end : `~astropy.units.Quantity`
-        Reference wavelengths at the first and last pixel.
-    n_pixels : int
-        Pixels along the dispersion.
-    temperature : `~astropy.units.Quantity`
-        Blackbody temperature of the lamp.
-    exposures, pixels_per_colour : int
-        Exposures combined, and pixels of each colour per location.
-    fill_fraction : float
-        Brightest pixel of one exposure as a fraction of the full well.
+    design : numpy.ndarray, shape (N, p)
+        Design matrix ``B`` at the N pixels.
+    wavelength : numpy.ndarray, shape (N,)
+        λ at the pixels (Å).
+    """
+    design = np.asarray(design, dtype=float)
+    lam = np.asarray(wavelength, dtype=float)
+    return C_M_S * np.mean(design / lam[:, None], axis=0)
+
+
+def zero_point_sigma(design, wavelength, covariance) -> u.Quantity:
+    """1-sigma error of the velocity zero point, ``sqrt(gᵀ C g)`` (m/s).
+
+    The one formula behind `ColorWavelengthSolution.rv_precision
+    <specutils_colorcal.solution.ColorWavelengthSolution.rv_precision>`, the
+    calibrator's Cramér-Rao bound and the instrument predictions.
 
     Examples
     --------
-    >>> from specutils_colorcal.precision import error_budget
-    >>> budget = error_budget("kai11002-like")
-    >>> bool(500 < budget.rv_predicted.to_value("m/s") < 3000)
-    True
-    >>> bool(budget.rv_crlb < budget.rv_predicted)
-    True
+    >>> import numpy as np
+    >>> from specutils_colorcal.precision import zero_point_sigma
+    >>> B = np.ones((10, 1))                      # a constant offset model
+    >>> print(f"{zero_point_sigma(B, np.full(10, 5000.0), [[0.01]]):.1f}")
+    5995.8 m / s
     """
-    from .sensor import resolve_sensor
-    from .simulate import lamp_photons, linear_reference
-
-    sensor = resolve_sensor(sensor)
-    detector = Detector() if detector is None else detector
-    exposures = positive_int(exposures, "exposures")
-    pixels_per_colour = positive_int(pixels_per_colour, "pixels_per_colour")
-    fill_fraction = positive_float(fill_fraction, "fill_fraction")
-    lam = linear_reference(n_pixels, start, end)
-    sensor.check_covers(lam.min(), lam.max())
-    lam_aa = lam.to_value(u.AA)
-    qe, dqe = sensor.evaluate_angstrom(lam_aa)
-    photons = lamp_photons(lam, sensor, detector, temperature=temperature,
-                           fill_fraction=fill_fraction)
-    n_read = exposures * pixels_per_colour
-    s = photons * n_read
-    total = qe.sum(axis=0)
-    sig_f = color_fraction_sigma(qe, total, s)
-    _, dfrac = sensor.color_fraction_angstrom(lam_aa)
-    sig_l = wavelength_sigma(sig_f, dfrac / u.AA)
-    sig_rv = rv_sigma(sig_l, lam)
-    rv_pred = combined_rv_sigma(sig_rv)
-    read_var = n_read * (detector.read_noise**2 + detector.gain**2 / 12.0)
-    crlb = crlb_wavelength_sigma(qe, dqe, s, read_variance=read_var) * u.AA
-    rv_crlb = combined_rv_sigma(rv_sigma(crlb, lam))
-    return ErrorBudget(pixel=np.arange(n_pixels), wavelength=lam, photons=s,
-                       sigma_fraction=sig_f, sigma_wavelength=sig_l, sigma_rv=sig_rv,
-                       rv_predicted=rv_pred, crlb_wavelength=crlb, rv_crlb=rv_crlb,
-                       colors=sensor.colors)
+    return gradient_sigma(velocity_gradient(design, wavelength), covariance)
 
 
-def sequential_cramer_rao_bound(calibrator, observation, true_wavelength, *, rows=None,
-                                dispersion_axis: int = 1, fit_drift: bool = True,
-                                drift=None) -> dict:
-    """Cramér-Rao bound of sequential-filter calibration, lamp drift a nuisance.
+def gradient_sigma(gradient, covariance) -> u.Quantity:
+    """``sqrt(gᵀ C g)`` in m/s for a velocity gradient ``g`` (m/s per parameter)."""
+    g = np.asarray(gradient, dtype=float)
+    cov = np.asarray(covariance, dtype=float)
+    return float(np.sqrt(max(g @ cov @ g, 0.0))) * (u.m / u.s)
 
-    The Fisher information of the forward model (`~specutils_colorcal.forward_model.
-    fisher_information`) for noise-free filter frames, with the flux at every
-    position profiled out and - with ``fit_drift`` - one multiplicative factor per
-    exposure (all but the first) marginalised, exactly as `ColorFractionCalibrator.fit`
-    estimates them.
 
-    Parameters
-    ----------
-    calibrator : `~specutils_colorcal.ColorFractionCalibrator`
-        Its sensor is the filter set; its model family and degree define λ(x).
-    observation : `~specutils_colorcal.sequential.SequentialFilterObservation`
-        Frames holding the *expected* counts
-        (``simulate_sequential_frames(..., noise=False)``).
-    true_wavelength : `~astropy.units.Quantity`
-        True λ at every pixel along the dispersion.
-    rows, dispersion_axis :
-        Cross-dispersion window and axis, as for the fit.
-    fit_drift : bool
-        Include the drift nuisances (default) or treat the factors as known.
-    drift : mapping or sequence of float, optional
-        The true drift factors of the expected frames (default 1).
-
-    Returns
-    -------
-    dict
-        ``rv_zero_point`` (m/s), ``wavelength`` (Å per pixel), ``covariance`` (of the
-        model parameters), ``drift_sigma`` (filter -> bound on the relative factor).
+def velocity_zero_point(wavelength, true_wavelength) -> u.Quantity:
+    """c · mean((λ - λ_true)/λ_true): the velocity zero-point error of a solution.
 
     Examples
     --------
     >>> import astropy.units as u
-    >>> from specutils_colorcal import ColorFractionCalibrator
-    >>> from specutils_colorcal.sequential import FilterSet
-    >>> from specutils_colorcal.simulate import linear_reference, simulate_sequential_frames
-    >>> filters = FilterSet.broadband()
-    >>> truth = linear_reference(500)
-    >>> sim = simulate_sequential_frames(filters, truth, n_rows=16, noise=False)
-    >>> cal = ColorFractionCalibrator(filters, [4700, 7000] * u.AA)
-    >>> bound = sequential_cramer_rao_bound(cal, sim.observation(), truth)
-    >>> bound["rv_zero_point"].unit, sorted(bound["drift_sigma"])
-    (Unit("m / s"), ['B', 'G', 'I', 'R'])
+    >>> from specutils_colorcal.precision import velocity_zero_point
+    >>> print(f"{velocity_zero_point([5000.1] * u.AA, [5000.0] * u.AA):.1f}")
+    5995.8 m / s
     """
-    from . import _models
-    from .forward_model import fisher_information
-    from .sequential import SequentialFilterObservation, _drift_factors
+    lam = as_quantity(wavelength, u.AA, "wavelength").value
+    true = as_quantity(true_wavelength, u.AA, "true_wavelength").value
+    if lam.shape != true.shape:
+        raise FrameError(f"shapes differ: {lam.shape} and {true.shape}")
+    return C_M_S * np.mean((lam - true) / true) * (u.m / u.s)
 
-    if not isinstance(observation, SequentialFilterObservation):
-        raise TypeError(f"observation must be a SequentialFilterObservation, got "
-                        f"{type(observation).__name__}")
-    fdata, info = observation._extract(rows, dispersion_axis, calibrator.detector)
-    n = info["n_dispersion"]
-    model0, _, _ = calibrator._initial_model(n)
-    lam_true = as_quantity(true_wavelength, u.AA, "true_wavelength").value
-    if lam_true.shape != (n,):
-        raise ValueError(f"true_wavelength has shape {lam_true.shape}; the frames have {n} "
-                         "pixels along the dispersion")
-    x = np.arange(n, dtype=float)
-    B = _models.design_matrix(model0, x)
-    theta, *_ = np.linalg.lstsq(B, lam_true, rcond=None)
-    truth = _models.with_parameters(model0, theta)
-    factors = _drift_factors(drift, observation.filter_names)
-    log_gain = np.log(factors / factors[0])
-    info_matrix = fisher_information(fdata, calibrator.sensor, truth, fit_groups=fit_drift,
-                                     log_gain=log_gain)
-    full = np.linalg.inv(info_matrix)
-    p = theta.size
-    cov = full[:p, :p]
-    lam = B @ theta
-    g = C_M_S * np.mean(B / lam[:, None], axis=0)
-    sigma_lam = np.sqrt(np.einsum("ij,jk,ik->i", B, cov, B))
-    drift_sigma = {name: 0.0 for name in observation.filter_names}
-    if fit_drift:
-        for i, name in enumerate(observation.filter_names[1:]):
-            drift_sigma[name] = float(np.sqrt(full[p + i, p + i]))
-    return {"rv_zero_point": float(np.sqrt(g @ cov @ g)) * (u.m / u.s),
-            "wavelength": sigma_lam * u.AA, "covariance": cov, "drift_sigma": drift_sigma}

@@ -17,11 +17,11 @@ listing.
 
 from __future__ import annotations
 
-import warnings
 from importlib import import_module, metadata
 from typing import Any
 
-from .exceptions import ColorCalWarning
+from ._warn import warn
+
 
 __all__ = ["ENTRY_POINT_GROUP", "available_calibrators", "get_calibrator"]
 
@@ -52,22 +52,19 @@ def _plugins() -> dict[str, tuple[str, Any]]:
     try:
         entry_points = list(_entry_points())
     except Exception as exc:  # broken distribution metadata must not break the listing
-        warnings.warn(f"could not read the {ENTRY_POINT_GROUP!r} entry points ({exc}); only "
-                      f"the built-in calibrators {sorted(_BUILTIN)} are offered",
-                      ColorCalWarning, stacklevel=3)
+        warn(f"could not read the {ENTRY_POINT_GROUP!r} entry points ({exc}); only "
+                      f"the built-in calibrators {sorted(_BUILTIN)} are offered")
         return found
     for ep in entry_points:
         try:
             target = _target(ep)
         except Exception as exc:
-            warnings.warn(f"ignoring the wavelength-calibrator plugin {ep.name!r}: {exc}",
-                          ColorCalWarning, stacklevel=3)
+            warn(f"ignoring the wavelength-calibrator plugin {ep.name!r}: {exc}")
             continue
         if ep.name in found:
             if found[ep.name][0] != target:
-                warnings.warn(f"ignoring the wavelength-calibrator plugin {ep.name!r} -> "
-                              f"{target}: the name is already taken by {found[ep.name][0]}",
-                              ColorCalWarning, stacklevel=3)
+                warn(f"ignoring the wavelength-calibrator plugin {ep.name!r} -> "
+                              f"{target}: the name is already taken by {found[ep.name][0]}")
             continue
         found[ep.name] = (target, ep)
     return found
@@ -111,9 +108,8 @@ def available_calibrators(*, load: bool = False) -> dict[str, str]:
             try:
                 _load(name, target, ep)
             except Exception as exc:
-                warnings.warn(f"the wavelength-calibrator plugin {name!r} ({target}) fails to "
-                              f"load and is not offered: {type(exc).__name__}: {exc}",
-                              ColorCalWarning, stacklevel=2)
+                warn(f"the wavelength-calibrator plugin {name!r} ({target}) fails to "
+                              f"load and is not offered: {type(exc).__name__}: {exc}")
                 continue
         out[name] = target
     return out

@@ -7,7 +7,7 @@ from astropy.modeling import models
 from astropy.modeling.spline import Spline1D
 from numpy.testing import assert_allclose
 
-from specutils_colorcal._models import (
+from specutils_colorcal.fit.models import (
     KINDS,
     design_matrix,
     free_parameters,

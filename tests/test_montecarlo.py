@@ -7,9 +7,9 @@ from astropy.tests.helper import assert_quantity_allclose
 from numpy.testing import assert_allclose, assert_array_equal
 
 from specutils_colorcal.detector import Detector
-from specutils_colorcal.montecarlo import run_paper_monte_carlo, signal_sweep
-from specutils_colorcal.paper_figures import rv_improvement_factor
-from specutils_colorcal.precision import error_budget
+from specutils_colorcal.paper.montecarlo import run_paper_monte_carlo, signal_sweep
+from specutils_colorcal.paper.figures import rv_improvement_factor
+from specutils_colorcal.paper.budget import error_budget
 
 
 @pytest.fixture(scope="module")

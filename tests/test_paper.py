@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from specutils_colorcal.exceptions import SensorFileError
 from specutils_colorcal.paper import PaperEstimate, paper_estimate
-from specutils_colorcal.precision import error_budget
+from specutils_colorcal.paper.budget import error_budget
 from specutils_colorcal.simulate import (
     distorted_solutions,
     linear_reference,

@@ -5,8 +5,8 @@ import pytest
 from matplotlib.figure import Figure
 
 from specutils_colorcal.exceptions import OutputExistsError
-from specutils_colorcal.montecarlo import run_paper_monte_carlo
-from specutils_colorcal.paper_figures import (
+from specutils_colorcal.paper.montecarlo import run_paper_monte_carlo
+from specutils_colorcal.paper.figures import (
     FIG8_SENSORS,
     figure_color_fractions,
     figure_signal_sweep,

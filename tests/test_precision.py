@@ -10,11 +10,11 @@ from numpy.testing import assert_allclose
 
 from specutils_colorcal.detector import Detector
 from specutils_colorcal.exceptions import SensorFileError
+from specutils_colorcal.paper.budget import error_budget
 from specutils_colorcal.precision import (
     color_fraction_sigma,
     combined_rv_sigma,
     crlb_wavelength_sigma,
-    error_budget,
     rv_sigma,
     wavelength_sigma,
 )

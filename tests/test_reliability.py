@@ -40,7 +40,7 @@ from specutils_colorcal import ColorFractionCalibrator, ColorWavelengthSolution,
 from specutils_colorcal.batch import SUMMARY_NAME, calibrate_files, read_summary
 from specutils_colorcal.bayer import (bayer_plane, crop_bayer, flat_correct_bayer, flip_bayer,
                                       merge_bayer, split_bayer)
-from specutils_colorcal.calibrator import LINE_FRACTION_LIMIT, line_fraction
+from specutils_colorcal.diagnostics import LINE_FRACTION_LIMIT, line_fraction
 from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import (ColorCalError, ColorCalWarning, ConvergenceError,
                                            FrameError, SolutionFileError)
@@ -846,12 +846,12 @@ def test_cli_debug_shows_the_traceback_of_a_bad_frame(files, bad, capsys):
 
 
 def test_cli_unexpected_failure_is_one_line_asking_for_a_report(monkeypatch, capsys):
-    import specutils_colorcal.cli as cli
+    import specutils_colorcal.cli.simulate as cli_simulate
 
     def broken(args):
         raise ZeroDivisionError("division by zero")
 
-    monkeypatch.setattr(cli, "_cmd_demo", broken)
+    monkeypatch.setattr(cli_simulate, "_cmd_demo", broken)
     assert main(["demo"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err

@@ -13,7 +13,7 @@ from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.calibrator import velocity_zero_point
 from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import FrameError, SensorFileError
-from specutils_colorcal.precision import sequential_cramer_rao_bound
+from specutils_colorcal.sequential import sequential_cramer_rao_bound
 from specutils_colorcal.sequential import FilterSet, SequentialFilterObservation
 from specutils_colorcal.simulate import distorted_solutions, simulate_sequential_frames
 from specutils_colorcal.solution import ColorWavelengthSolution

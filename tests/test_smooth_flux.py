@@ -8,7 +8,7 @@ from specutils_colorcal import ColorFractionCalibrator
 from specutils_colorcal.calibrator import velocity_zero_point
 from specutils_colorcal.exceptions import ColorCalWarning
 from specutils_colorcal.simulate import simulate_bayer_frame
-from specutils_colorcal.smooth_flux import flux_basis
+from specutils_colorcal.fit.smooth_flux import flux_basis
 
 
 def test_flux_basis_partition_of_unity():

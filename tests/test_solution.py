@@ -17,7 +17,7 @@ from astropy.wcs import WCS
 from matplotlib.figure import Figure
 from specutils import Spectrum, Spectrum1D
 
-from specutils_colorcal._models import design_matrix, free_parameters, with_parameters
+from specutils_colorcal.fit.models import design_matrix, free_parameters, with_parameters
 from specutils_colorcal.exceptions import (ColorCalWarning, OutputExistsError,
                                            SolutionFileError)
 from specutils_colorcal.precision import C_M_S

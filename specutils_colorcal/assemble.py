@@ -1,0 +1,106 @@
+"""Assemble: a fit's result turned into a `ColorWavelengthSolution`, for every path.
+
+The one place that builds the per-column QA samples table, the quality numbers, the
+provenance meta and the warnings, whatever the input (Bayer frame, sequential-filter
+observation) and the estimator (forward model, the paper's).
+"""
+
+from __future__ import annotations
+
+import astropy.units as u
+import numpy as np
+from astropy.table import Table
+
+from ._version import __version__
+from .diagnostics import column_line_fraction, line_fraction, quality_warnings
+from .solution import ColorWavelengthSolution
+
+__all__ = ["assemble_solution", "assemble_paper_solution", "samples_table"]
+
+
+def samples_table(prepared, result) -> Table:
+    """Per-column QA rows of a forward fit (the columns `ColorWavelengthSolution` needs).
+
+    ``fraction_observed``/``fraction_model`` are the first sample's share of the column,
+    each sample divided by its profile share and gain factor (so they compare with the
+    sensor's colour fractions); ``normalized_residual`` is one N(0, 1) number per column
+    (`~specutils_colorcal.fit.result.FitResult.column_residual`).
+    """
+    samples = prepared.samples
+    valid = np.isfinite(result.local_wavelength)
+    scale = samples.weight * np.exp(result.log_gain)[samples.group]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        obs = samples.counts[:, valid] / scale[:, valid]
+        mod = result.model_counts[:, valid] / scale[:, valid]
+        frac_obs = obs[0] / np.nansum(obs, axis=0)
+        frac_mod = mod[0] / np.nansum(mod, axis=0)
+    table = Table()
+    table["x"] = samples.x[valid]
+    table["colors"] = [label for label, ok in zip(prepared.labels, valid) if ok]
+    table["wavelength_estimate"] = result.local_wavelength[valid] * u.AA
+    table["wavelength_estimate_err"] = result.local_sigma[valid] * u.AA
+    table["fraction_observed"] = frac_obs
+    table["fraction_model"] = frac_mod
+    table["normalized_residual"] = result.column_residual()[valid]
+    if samples.n_segments > 1:
+        table["frame"] = samples.segment[valid]
+    return table
+
+
+def _meta(calibrator, prepared, ref_model, source, estimator: str) -> dict:
+    meta = {"sensor": str(calibrator.sensor.name), "reference": repr(ref_model),
+            "estimator": estimator, "package_version": __version__,
+            "input": "" if source is None else str(source)}
+    meta.update(prepared.samples.meta)
+    return meta
+
+
+def assemble_solution(calibrator, prepared, result, ref_model, source, *,
+                      flux_model: str) -> ColorWavelengthSolution:
+    """The solution of a forward fit (samples table, quality, meta; warnings given)."""
+    table = samples_table(prepared, result)
+    valid = np.isfinite(result.local_wavelength)
+    red_chi2 = result.reduced_chi2
+    quality = {"converged": True, "iterations": int(result.iterations),
+               "reduced_chi2": float(red_chi2),
+               "masked_fraction": float(prepared.samples.masked_fraction),
+               "misfit": float(np.sqrt(max(red_chi2, 0.0))), "snr": float(prepared.snr),
+               "method": "forward", "flux": flux_model,
+               "line_fraction": line_fraction(result.flux[valid])}
+    drift = None
+    kind, degree = calibrator.model_kind, calibrator.degree
+    if prepared.mode == "sequential":
+        quality.update(mode="sequential", drift_fitted=bool(prepared.fit_groups),
+                       n_frames=int(prepared.samples.n_groups))
+        factors = np.exp(result.log_gain)
+        drift = {name: (float(factors[i]), float(factors[i] * result.log_gain_sigma[i]))
+                 for i, name in enumerate(prepared.group_names)}
+        estimator = f"sequential forward ({kind}, degree {degree})"
+    else:
+        quality["row_balance"] = (float(np.exp(result.log_gain[1])) if prepared.fit_groups
+                                  else 1.0)
+        estimator = f"forward ({kind}, degree {degree}, {flux_model} flux)"
+    quality_warnings(quality)
+    return ColorWavelengthSolution(
+        result.model, result.covariance, n_pixels=prepared.n_dispersion,
+        dispersion_axis=prepared.dispersion_axis, samples=table, quality=quality,
+        meta=_meta(calibrator, prepared, ref_model, source, estimator),
+        reference_model=ref_model, drift=drift)
+
+
+def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,
+                            source) -> ColorWavelengthSolution:
+    """The solution of the paper's estimator (no per-column samples)."""
+    red_chi2 = cell_fit.reduced_chi2
+    quality = {"converged": True, "iterations": 1, "reduced_chi2": red_chi2,
+               "masked_fraction": float(prepared.samples.masked_fraction),
+               "misfit": float(np.sqrt(red_chi2)), "snr": float(prepared.snr),
+               "method": "paper", "flux": "per-position", "row_balance": 1.0,
+               "line_fraction": column_line_fraction(prepared.samples.counts)}
+    quality_warnings(quality)
+    estimator = f"paper ({calibrator.model_kind}, degree {calibrator.degree})"
+    return ColorWavelengthSolution(
+        cell_fit.model, cell_fit.covariance, n_pixels=prepared.n_dispersion,
+        dispersion_axis=prepared.dispersion_axis, quality=quality,
+        meta=_meta(calibrator, prepared, ref_model, source, estimator),
+        reference_model=ref_model)

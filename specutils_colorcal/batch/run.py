@@ -1,0 +1,403 @@
+"""Batch calibration of many frames on Dask: one task per frame, a summary table.
+
+`calibrate_files` runs one task per frame: read it, calibrate it with a configured
+`~specutils_colorcal.ColorFractionCalibrator` (every option of which reaches the
+workers), write ``DIR/<stem>.asdf`` atomically and return a small summary row (never
+arrays). The tasks run on an embedded `distributed.LocalCluster` by default
+(processes, one thread each, no dashboard), on an existing cluster given by a
+`distributed.Client`, a scheduler address, a scheduler file or
+``DASK_SCHEDULER_ADDRESS``, or in-process with ``serial=True``. A frame that fails is
+recorded with its reason and the batch goes on; the summary table is written
+atomically to ``DIR/summary.ecsv`` while the batch runs, so an interrupted run can be
+finished with ``resume=True``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+import warnings
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import astropy.units as u
+
+from .._fileio import check_output
+from ..calibrator import ColorFractionCalibrator
+from ..io import read_bayer_frame
+from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
+                      read_summary, summary_table, write_summary)
+
+__all__ = ["calibrate_files", "calibrate_frame"]
+
+
+def _peak_rss_mib() -> float:
+    try:
+        import resource
+
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        return peak / (1024.0 * 1024.0) if sys.platform == "darwin" else peak / 1024.0
+    except (ImportError, OSError):  # pragma: no cover - Windows
+        try:
+            import psutil
+
+            return psutil.Process().memory_info().rss / 2**20
+        except ImportError:
+            return math.nan
+
+
+def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """Calibrate one frame and write its solution: the task of `calibrate_files`.
+
+    It never raises for a bad frame: the failure is returned as ``status='failed'``
+    with a one-line ``error``. It returns a dict of plain scalars (the keys of
+    `SUMMARY_COLUMNS`), small enough to travel back from a Dask worker.
+
+    Parameters
+    ----------
+    path : str
+        Absolute path of the frame (FITS or DSLR raw).
+    output : str
+        Absolute path of the solution file (ASDF) to write atomically.
+    settings : dict
+        ``calibrator`` (a configured `~specutils_colorcal.ColorFractionCalibrator`; or
+        ``sensor`` and ``reference`` to build a default one), ``rows``,
+        ``dispersion_axis``, ``pattern``, ``overwrite``.
+
+    Returns
+    -------
+    dict
+        One summary row.
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal.batch import calibrate_frame
+    >>> out = getfixture("tmp_path") / "frame.asdf"
+    >>> row = calibrate_frame("/nonexistent/frame.fits", str(out),
+    ...                       {"sensor": "kai11002-like", "reference": [4700, 7000] * u.AA})
+    >>> row["status"], row["error"].split(":")[0], out.exists()
+    ('failed', 'FileNotFoundError', False)
+    """
+    start = time.perf_counter()
+    row = empty_row(path, "")
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            rows = settings.get("rows")
+            axis = settings.get("dispersion_axis", 1)
+            # With the trace's rows known, read only those: a full frame is 20x larger.
+            read_rows = rows if isinstance(rows, slice) and axis == 1 else None
+            ccd = read_bayer_frame(path, pattern=settings.get("pattern"), rows=read_rows)
+            row["date_obs"] = date_obs(ccd.meta)
+            calibrator = settings.get("calibrator")
+            if calibrator is None:
+                calibrator = ColorFractionCalibrator(settings["sensor"], settings["reference"])
+            solution = calibrator.fit(ccd, rows=None if read_rows is not None else rows,
+                                      dispersion_axis=axis, source=path)
+            solution.write(output, overwrite=bool(settings.get("overwrite", False)))
+        quality = solution.quality
+        mean, err, change = dispersion_stats(solution)
+        row.update(
+            solution=output, status="ok",
+            zero_point=float(solution.zero_point().to_value(u.m / u.s)),
+            rv_precision=float(solution.rv_precision.to_value(u.m / u.s)),
+            dispersion=mean, dispersion_err=err, dispersion_change_ppm=change,
+            degree=int(getattr(solution.model, "degree", -1)),
+            reduced_chi2=float(quality.get("reduced_chi2", math.nan)),
+            masked_fraction=float(quality.get("masked_fraction", math.nan)),
+            converged=bool(quality.get("converged", False)),
+            misfit=float(quality.get("misfit", math.nan)),
+            snr=float(quality.get("snr", math.nan)),
+            line_fraction=float(quality.get("line_fraction", math.nan)),
+            warnings="; ".join(dict.fromkeys(" ".join(str(w.message).split())
+                                          for w in caught))[:500],
+        )
+    except Exception as exc:  # noqa: BLE001 - a bad frame is reported, the batch goes on
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        row.update(status="failed", solution="",
+                   error=f"{type(exc).__name__}: {text}"[:500])
+    row["elapsed"] = time.perf_counter() - start
+    row["peak_rss"] = _peak_rss_mib()
+    row["pid"] = os.getpid()
+    return row
+
+
+def _default_workers() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - macOS, Windows
+        return max(1, os.cpu_count() or 1)
+
+
+def _warm_up() -> bool:
+    """Calibrate and write one small simulated frame (run on each worker at start-up).
+
+    The first calibration in a process pays for imports, the ASDF extension and
+    schema loading and other caches (about a second here); paying it at start-up
+    keeps it out of the first frame of every worker.
+    """
+    import tempfile
+
+    from ..sensor import SensorResponse
+    from ..simulate import distorted_solutions, simulate_bayer_frame
+
+    sensor = SensorResponse.builtin("kai11002-like")
+    truth = distorted_solutions(1, 64, seed=0)[0]
+    sim = simulate_bayer_frame(sensor, truth, n_rows=8, noise=False)
+    solution = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, degree=1).fit(sim.ccd)
+    with tempfile.TemporaryDirectory() as tmp:
+        solution.write(os.path.join(tmp, "warm-up.asdf"))
+    return True
+
+
+class _Cluster:
+    """The client to use and what to close afterwards."""
+
+    def __init__(self, client=None, scheduler=None, n_workers=None):
+        self.client, self._owned, self.startup = client, [], 0.0
+        if client is not None:
+            return
+        from distributed import Client
+
+        start = time.perf_counter()
+        if scheduler is None:
+            scheduler = os.environ.get("DASK_SCHEDULER_ADDRESS") or None
+        if scheduler is not None:
+            scheduler = str(scheduler)
+            if os.path.isfile(scheduler) or scheduler.endswith(".json"):
+                self.client = Client(scheduler_file=scheduler)
+            else:
+                self.client = Client(scheduler)
+            self._owned = [self.client]
+        else:
+            import dask
+            from distributed import LocalCluster
+
+            # The workers' statistical profiler samples every task's stack every 10 ms,
+            # and Dask's default MALLOC_TRIM_THRESHOLD_ of 64 kB hands every frame-sized
+            # array back to the system, so the next frame page-faults it in again; on a
+            # small machine each costs a good part of a frame's time.
+            environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+            environ["MALLOC_TRIM_THRESHOLD_"] = 256 * 2**20
+            with dask.config.set({"distributed.worker.profile.enabled": False,
+                                  "distributed.nanny.pre-spawn-environ": environ}):
+                cluster = LocalCluster(n_workers=_default_workers() if n_workers is None
+                                       else int(n_workers), threads_per_worker=1,
+                                       processes=True, dashboard_address=None)
+            self.client = Client(cluster)
+            self._owned = [self.client, cluster]
+        try:  # import the task's modules on every worker now, not in the first task
+            self.client.run(_warm_up)
+        except Exception:  # noqa: BLE001 - a worker that cannot import fails its tasks
+            pass
+        self.startup = time.perf_counter() - start
+
+    def close(self):
+        for item in self._owned:
+            item.close()
+
+
+def calibrate_files(paths: Iterable[str | os.PathLike], *,
+                    output_dir: str | os.PathLike,
+                    calibrator: ColorFractionCalibrator | None = None, sensor=None,
+                    reference=None, client=None, scheduler: str | None = None,
+                    n_workers: int | None = None, serial: bool = False,
+                    overwrite: bool = False, resume: bool = False, rows=None,
+                    dispersion_axis: int = 1, pattern: str | None = None,
+                    degree: int | None = None, method: str | None = None,
+                    progress: Callable[[int, int, dict], None] | None = None):
+    """Calibrate many frames, one Dask task each, and write a summary table.
+
+    Each frame's solution is written atomically to ``output_dir/<stem>.asdf``; the
+    summary (one row per frame, see `SUMMARY_COLUMNS`) to
+    ``output_dir/summary.ecsv``, rewritten atomically as frames complete (at most
+    every 2 s) and at the end, so an interrupted batch leaves a valid summary of
+    what was done and no half-written file.
+
+    Parameters
+    ----------
+    paths : iterable of str or path-like
+        Frames (FITS or DSLR raw); resolved to absolute paths before submission.
+        Their file stems must be distinct.
+    output_dir : str or path-like
+        Directory for the solutions and the summary (created if missing).
+    calibrator : `~specutils_colorcal.ColorFractionCalibrator`, optional
+        The configured calibrator every frame is fitted with: all its options (model
+        family, degree, flux model, row balance, detector, search range, ...) reach
+        the workers.
+    sensor, reference : optional
+        Instead of ``calibrator``: a default `~specutils_colorcal.ColorFractionCalibrator`
+        of this sensor (instance, built-in name or ECSV file) and reference, with
+        ``degree`` and ``method`` when given.
+    client : `distributed.Client`, optional
+        Use this client (not closed afterwards).
+    scheduler : str, optional
+        A scheduler address (``tcp://host:port``) or a scheduler file (JSON) of an
+        existing cluster. Default ``DASK_SCHEDULER_ADDRESS`` if set, else an
+        embedded `distributed.LocalCluster` of ``n_workers`` processes with one
+        thread each and no dashboard.
+    n_workers : int, optional
+        Workers of the embedded cluster (default: the usable cores).
+    serial : bool
+        Run in this process, one frame after the other (debugging, tiny batches).
+    overwrite : bool
+        Replace existing solutions; otherwise an existing one is an error before
+        anything runs (`~specutils_colorcal.exceptions.OutputExistsError`).
+    resume : bool
+        Skip frames that are ``ok`` in the existing summary and whose solution file
+        exists; redo the others (replacing their outputs).
+    rows : slice, optional
+        Cross-dispersion rows of the trace.
+    dispersion_axis : int
+        1 (columns, default) or 0.
+    pattern : str, optional
+        CFA pattern replacing the frames' ``BAYERPAT``.
+    degree : int, optional
+        With ``sensor``/``reference``: degree of the fitted model (default 3).
+    method : {"forward", "paper"}, optional
+        With ``sensor``/``reference``: the estimator (default ``"forward"``).
+    progress : callable, optional
+        Called as ``progress(done, total, row)`` after each frame.
+
+    Returns
+    -------
+    `~astropy.table.Table`
+        The summary, in the order of ``paths``; ``meta['startup']`` and
+        ``meta['shutdown']`` hold the seconds spent starting and closing the cluster
+        start-up time in seconds (0 for ``serial`` or an existing client).
+
+    Raises
+    ------
+    ValueError
+        Duplicate stems, no frames, or bad settings.
+    TypeError
+        Both ``calibrator`` and ``sensor``/``reference``, or neither.
+    OutputExistsError
+        A solution exists and neither ``overwrite`` nor ``resume`` was given.
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal import SensorResponse, write_bayer_frame
+    >>> from specutils_colorcal.batch import calibrate_files
+    >>> from specutils_colorcal.simulate import linear_reference, simulate_bayer_frame
+    >>> sensor = SensorResponse.builtin("kai11002-like")
+    >>> tmp = getfixture("tmp_path")
+    >>> paths = [write_bayer_frame(simulate_bayer_frame(sensor, linear_reference(400),
+    ...                                                 n_rows=16, seed=i).ccd,
+    ...                            tmp / f"frame{i}.fits") for i in range(2)]
+    >>> summary = calibrate_files(paths, sensor=sensor, reference=[4700, 7000] * u.AA,
+    ...                           output_dir=tmp / "out", serial=True)
+    >>> summary["status"].tolist(), sorted(p.name for p in (tmp / "out").iterdir())
+    (['ok', 'ok'], ['frame0.asdf', 'frame1.asdf', 'summary.ecsv'])
+    """
+    calibrator = _calibrator(calibrator, sensor, reference, degree, method)
+    files = [os.path.abspath(os.fspath(p)) for p in paths]
+    if not files:
+        raise ValueError("no frames given")
+    out = Path(output_dir).absolute()
+    stems: dict[str, str] = {}
+    for f in files:
+        stem = Path(f).stem
+        if stem in stems:
+            raise ValueError(f"frames {stems[stem]} and {f} have the same stem {stem!r}: "
+                             "their solutions would collide; rename one")
+        stems[stem] = f
+    outputs = [str(out / f"{Path(f).stem}.asdf") for f in files]
+    out.mkdir(parents=True, exist_ok=True)
+    summary_path = out / SUMMARY_NAME
+
+    done: dict[str, dict[str, Any]] = {}
+    if resume and summary_path.exists():
+        old = read_summary(summary_path)
+        for r in old:
+            row = {name: r[name] for name in old.colnames if name in SUMMARY_COLUMNS}
+            row = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
+            if row["status"] == "ok" and row["file"] in stems.values() \
+                    and os.path.isfile(str(row.get("solution", ""))):
+                done[row["file"]] = row
+    if not (overwrite or resume):
+        for o in outputs + [str(summary_path)]:
+            check_output(o, overwrite=False)
+    settings = {"calibrator": calibrator, "rows": rows, "dispersion_axis": dispersion_axis,
+                "pattern": pattern, "overwrite": True if (overwrite or resume) else False}
+    todo = [(f, o) for f, o in zip(files, outputs) if f not in done]
+    total, count = len(files), len(done)
+    state = {"last": 0.0}
+
+    def record(row):
+        nonlocal count
+        done[row["file"]] = row
+        count += 1
+        if progress is not None:
+            progress(count, total, row)
+        now = time.monotonic()
+        if now - state["last"] > 2.0:
+            state["last"] = now
+            write_summary(summary_table([done[f] for f in files if f in done]),
+                           summary_path)
+
+    startup = shutdown = 0.0
+    try:
+        if serial or not todo:
+            for f, o in todo:
+                record(calibrate_frame(f, o, settings))
+        else:
+            cluster = _Cluster(client=client, scheduler=scheduler, n_workers=n_workers)
+            startup = cluster.startup
+            try:
+                _run_distributed(cluster.client, todo, settings, record)
+            finally:
+                stop = time.perf_counter()
+                cluster.close()
+                shutdown = time.perf_counter() - stop
+    except BaseException:  # interrupted: keep a valid summary of what was done
+        write_summary(summary_table([done[f] for f in files if f in done]), summary_path)
+        raise
+    table = summary_table([done[f] for f in files])
+    table.meta["startup"] = startup
+    table.meta["shutdown"] = shutdown
+    write_summary(table, summary_path)
+    return table
+
+
+def _calibrator(calibrator, sensor, reference, degree, method) -> ColorFractionCalibrator:
+    """The calibrator of a batch: the one given, or a default one of sensor and reference."""
+    if calibrator is not None:
+        if sensor is not None or reference is not None or degree is not None \
+                or method is not None:
+            raise TypeError("give calibrator= or sensor=/reference= (with degree=, method=), "
+                            "not both")
+        if not isinstance(calibrator, ColorFractionCalibrator):
+            raise TypeError(f"calibrator must be a ColorFractionCalibrator, got "
+                            f"{type(calibrator).__name__}")
+        return calibrator
+    if sensor is None or reference is None:
+        raise TypeError("give calibrator= (a configured ColorFractionCalibrator) or both "
+                        "sensor= and reference=")
+    return ColorFractionCalibrator(sensor, reference,
+                                   degree=3 if degree is None else degree,
+                                   method="forward" if method is None else method)
+
+
+def _run_distributed(client, todo, settings, record) -> None:
+    from distributed import as_completed
+
+    futures = {}
+    for f, o in todo:
+        future = client.submit(calibrate_frame, f, o, settings, retries=2,
+                               pure=False, key=f"colorcal-{Path(f).stem}-{os.urandom(4).hex()}")
+        futures[future] = (f, o)
+    for future in as_completed(futures):
+        f, o = futures[future]
+        try:
+            row = future.result()
+        except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker after retries
+            row = empty_row(f, "")
+            row["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:500]
+        record(row)
+        future.release()

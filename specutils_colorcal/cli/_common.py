@@ -1,0 +1,129 @@
+"""Shared parts of the ``colorcal`` subcommands: option parsing, output, exit codes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+__all__ = ["EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "UsageError", "Parser", "parse_reference",
+           "parse_rows", "parse_quantity", "print_json", "progress_bar", "is_user_error",
+           "one_line", "show_warning", "write_figure"]
+
+EXIT_OK, EXIT_PARTIAL, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad command-line values (exit status 2)."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit status 2, always "colorcal: error: ..."
+        command = self.prog.partition(" ")[2]
+        where = f"{command}: " if command else ""
+        self.exit(EXIT_USAGE, f"colorcal: error: {where}{' '.join(message.split())}; see "
+                              f"'{self.prog} --help'\n")
+
+
+# ---------------------------------------------------------------------- option parsing
+def parse_reference(text: str):
+    import astropy.units as u
+
+    try:
+        parts = [float(p) for p in text.replace(" ", "").split(",")]
+    except ValueError:
+        raise UsageError(f"--reference {text!r}: give two wavelengths in Angstrom, "
+                          "e.g. --reference 4700,7000") from None
+    if len(parts) != 2 or parts[0] == parts[1] or min(parts) <= 0:
+        raise UsageError(f"--reference {text!r}: give two different positive wavelengths "
+                          "in Angstrom (first and last pixel), e.g. 4700,7000")
+    return parts * u.AA
+
+
+def parse_rows(text: str | None):
+    if text is None:
+        return None
+    try:
+        start, stop = text.split(":")
+        return slice(int(start) if start else None, int(stop) if stop else None)
+    except ValueError:
+        raise UsageError(f"--rows {text!r}: give a range A:B of cross-dispersion "
+                          "indices, e.g. --rows 100:164") from None
+
+
+def parse_quantity(text, unit, option):
+    import astropy.units as u
+
+    try:
+        q = u.Quantity(text)
+    except (TypeError, ValueError):
+        raise UsageError(f"{option} {text!r} is not a number with a unit") from None
+    if q.unit == u.dimensionless_unscaled:
+        q = q.value * unit
+    try:
+        return q.to(unit, equivalencies=u.temperature())
+    except u.UnitConversionError:
+        raise UsageError(f"{option} {text!r}: unit {q.unit} is not convertible "
+                          f"to {unit}") from None
+
+
+def print_json(obj) -> None:
+    print(json.dumps(obj, indent=None, sort_keys=False, default=float))
+
+
+class NoProgress:
+    def update_to(self, done):
+        pass
+
+    def close(self):
+        pass
+
+
+class Progress:
+    """tqdm on a terminal, else nothing (quiet for pipes and --json)."""
+
+    def __init__(self, total, desc):
+        from tqdm import tqdm
+
+        self._bar = tqdm(total=total, desc=desc, unit="run", leave=False, file=sys.stderr)
+
+    def update_to(self, done):
+        self._bar.update(done - self._bar.n)
+
+    def close(self):
+        self._bar.close()
+
+
+def progress_bar(total, desc, *, quiet=False):
+    if quiet or not sys.stderr.isatty():
+        return NoProgress()
+    try:
+        return Progress(total, desc)
+    except ImportError:
+        return NoProgress()
+
+
+def is_user_error(exc) -> bool:
+    import astropy.units as u
+
+    from ..exceptions import ColorCalError
+
+    return isinstance(exc, (UsageError, ColorCalError, ValueError, TypeError, OSError,
+                            KeyError, u.UnitsError))
+
+
+def one_line(exc) -> str:
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+    return " ".join(text.split()) or type(exc).__name__
+
+
+def show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"colorcal: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
+def write_figure(figure, path: str, *, overwrite: bool) -> None:
+    """Save a matplotlib figure as PNG to ``path``, atomically."""
+    from .._fileio import atomic_output
+
+    with atomic_output(path, overwrite=overwrite) as tmp:
+        figure.savefig(tmp, dpi=110, format="png")

@@ -1,0 +1,159 @@
+"""The ``colorcal batch`` and ``colorcal drift`` subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, parse_reference, parse_rows,
+                      print_json, write_figure)
+
+__all__ = ["add_parsers"]
+
+
+class _BatchProgress:
+    """tqdm bar on a terminal; otherwise one log line per frame on stderr."""
+
+    def __init__(self, total_hint: int, *, bar: bool):
+        self._bar = None
+        self._start = time.perf_counter()
+        if bar:
+            try:
+                from tqdm import tqdm
+
+                self._bar = tqdm(total=total_hint, desc="frames", unit="frame",
+                                 leave=False, file=sys.stderr)
+            except ImportError:
+                self._bar = None
+
+    def __call__(self, done: int, total: int, row: dict) -> None:
+        if self._bar is not None:
+            self._bar.total = total
+            self._bar.update(done - self._bar.n)
+            return
+        name = row["file"].rsplit("/", 1)[-1]
+        what = (f"zero point {row['zero_point']:.1f} +- {row['rv_precision']:.1f} m/s"
+                if row["status"] == "ok" else row["error"])
+        print(f"colorcal: [{done}/{total}] {time.perf_counter() - self._start:7.1f} s "
+              f"{name} {row['status']}: {what}", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def _cmd_batch(args) -> int:
+    from ..batch import SUMMARY_NAME, calibrate_files
+    from ..calibrator import ColorFractionCalibrator
+
+    reference = parse_reference(args.reference)
+    rows = parse_rows(args.rows)
+    if args.scheduler is not None and args.scheduler_file is not None:
+        raise UsageError("give --scheduler or --scheduler-file, not both")
+    if args.serial and (args.scheduler is not None or args.scheduler_file is not None):
+        raise UsageError("--serial runs in this process; drop --scheduler/--scheduler-file")
+    if args.n_workers is not None and args.n_workers < 1:
+        raise UsageError(f"--n-workers {args.n_workers}: give a positive number of workers")
+    scheduler = args.scheduler if args.scheduler is not None else args.scheduler_file
+    calibrator = ColorFractionCalibrator(args.sensor, reference, method=args.method,
+                                         degree=args.degree)
+    progress = _BatchProgress(len(args.frames), bar=sys.stderr.isatty() and not args.json)
+    start = time.perf_counter()
+    try:
+        summary = calibrate_files(
+            args.frames, calibrator=calibrator, output_dir=args.output_dir,
+            scheduler=scheduler, n_workers=args.n_workers, serial=args.serial,
+            overwrite=args.overwrite, resume=args.resume, rows=rows,
+            dispersion_axis=args.dispersion_axis, pattern=args.pattern, progress=progress)
+    finally:
+        progress.close()
+    elapsed = time.perf_counter() - start
+    failed = [(str(r["file"]), str(r["error"])) for r in summary if r["status"] != "ok"]
+    n_ok = len(summary) - len(failed)
+    summary_path = f"{args.output_dir.rstrip('/')}/{SUMMARY_NAME}"
+    if args.json:
+        print_json({"summary": summary_path, "n_frames": len(summary), "n_ok": n_ok,
+                     "n_failed": len(failed),
+                     "failed": [{"file": f, "error": e} for f, e in failed],
+                     "elapsed_s": elapsed, "startup_s": summary.meta.get("startup", 0.0)})
+    else:
+        print(f"calibrated {n_ok} of {len(summary)} frames in {elapsed:.1f} s "
+              f"-> {args.output_dir}")
+        for f, e in failed:
+            print(f"  failed {f}: {e}")
+        print(f"  wrote {summary_path}")
+    return EXIT_PARTIAL if failed else EXIT_OK
+
+
+def _cmd_drift(args) -> int:
+    import math
+
+    from .._fileio import check_output
+    from ..batch import drift_series, plot_drift
+
+    if args.plot is not None:
+        check_output(args.plot, overwrite=args.overwrite)
+    series = drift_series(args.summary)
+    slope = series.meta["zero_point_slope"]
+    slope_err = series.meta["zero_point_slope_err"]
+    zp = series["zero_point"].value
+    hours = float(series["hours"][-1].value)
+    result = {"summary": args.summary, "n_frames": len(series),
+              "n_skipped": series.meta["n_skipped"],
+              "first": series["time"][0].isot, "last": series["time"][-1].isot,
+              "zero_point_first_m_s": float(zp[0]), "zero_point_last_m_s": float(zp[-1]),
+              "zero_point_slope_m_s_per_h": slope,
+              "zero_point_slope_err_m_s_per_h": slope_err,
+              "zero_point_drift_m_s": slope * hours if math.isfinite(slope) else slope,
+              "plot": args.plot}
+    if args.plot is not None:
+        fig = plot_drift(series)
+        write_figure(fig, args.plot, overwrite=args.overwrite)
+    if args.json:
+        print_json(result)
+        return EXIT_OK
+    print(f"drift over {len(series)} frames ({result['first'][:19]} .. "
+          f"{result['last'][:19]}, {hours:.2f} h; {result['n_skipped']} skipped)")
+    print(f"  zero point: {zp[0]:.1f} -> {zp[-1]:.1f} m/s; linear drift "
+          f"{slope:.3g} +- {slope_err:.2g} m/s per hour "
+          f"({result['zero_point_drift_m_s']:.1f} m/s over the series)")
+    if args.plot is not None:
+        print(f"  wrote {args.plot}")
+    return EXIT_OK
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Register ``batch`` and ``drift`` on the ``colorcal`` subparsers ``sub``."""
+    p = sub.add_parser("batch", help="calibrate many frames (on Dask) and summarise them")
+    p.add_argument("frames", nargs="+", metavar="FRAME")
+    p.add_argument("--sensor", required=True, help="built-in name or ECSV file")
+    p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
+                   "last pixel")
+    p.add_argument("--output-dir", required=True, metavar="DIR",
+                   help="where to write <frame stem>.asdf and summary.ecsv")
+    p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
+    p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
+    p.add_argument("--pattern", default=None, help="CFA pattern (default: BAYERPAT)")
+    p.add_argument("--degree", type=int, default=3)
+    p.add_argument("--method", default="forward", choices=("forward", "paper"))
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="address of a running Dask scheduler, e.g. tcp://host:8786 "
+                   "(default: DASK_SCHEDULER_ADDRESS, else a local cluster)")
+    p.add_argument("--scheduler-file", default=None, metavar="FILE",
+                   help="scheduler file written by 'dask scheduler --scheduler-file'")
+    p.add_argument("--n-workers", type=int, default=None, metavar="N",
+                   help="worker processes of the local cluster (default: the cores)")
+    p.add_argument("--serial", action="store_true", help="run in this process, no Dask")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--resume", action="store_true",
+                   help="skip frames already calibrated ('ok' in DIR/summary.ecsv)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_batch)
+
+    p = sub.add_parser("drift", help="zero point and dispersion of a batch against time")
+    p.add_argument("summary", metavar="SUMMARY.ecsv")
+    p.add_argument("--plot", default=None, metavar="DRIFT.png")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_drift)

@@ -1,0 +1,195 @@
+"""The ``colorcal calibrate`` and ``colorcal apply`` subcommands."""
+
+from __future__ import annotations
+
+import os
+
+from ._common import EXIT_OK, UsageError, parse_reference, parse_rows, print_json, write_figure
+
+__all__ = ["add_parsers"]
+
+
+def _calibrator_from_args(args, reference):
+    from ..calibrator import ColorFractionCalibrator
+
+    return ColorFractionCalibrator(args.sensor, reference, method=args.method,
+                                   degree=args.degree, model=args.model, flux=args.flux)
+
+
+def _read_frame(path: str, pattern: str | None, flat: str | None):
+    from ..io import read_bayer_frame
+
+    ccd = read_bayer_frame(path, pattern=pattern)
+    if flat is not None:
+        from ..bayer import flat_correct_bayer
+
+        ccd = flat_correct_bayer(ccd, read_bayer_frame(flat, pattern=pattern))
+    return ccd
+
+
+def _cmd_calibrate(args) -> int:
+    import astropy.units as u
+
+    from .._fileio import check_output
+
+    reference = parse_reference(args.reference)
+    rows = parse_rows(args.rows)
+    if args.filters is not None:
+        return _cmd_calibrate_sequential(args, reference, rows)
+    if args.sensor is None:
+        raise UsageError("calibrate needs --sensor (a Bayer frame) or --filters "
+                          "(monochrome frames through filters in turn)")
+    if len(args.frames) != 1:
+        raise UsageError("calibrate takes one Bayer frame (several frames need --filters "
+                          "for sequential-filter mode, or use 'colorcal batch')")
+    for out in (args.output, args.plot):
+        if out is not None:
+            check_output(out, overwrite=args.overwrite)
+    calibrator = _calibrator_from_args(args, reference)
+    frame = args.frames[0]
+    ccd = _read_frame(frame, args.pattern, args.flat)
+    solution = calibrator.fit(ccd, rows=rows, dispersion_axis=args.dispersion_axis,
+                              source=os.path.abspath(frame))
+    return _report_solution(args, solution, reference, u)
+
+
+def _cmd_calibrate_sequential(args, reference, rows) -> int:
+    """Sequential-filter mode: several monochrome frames, each FILTER a --filters column."""
+    import astropy.units as u
+
+    from .._fileio import check_output
+    from ..calibrator import ColorFractionCalibrator
+    from ..sequential import FilterSet, SequentialFilterObservation, read_filter_frame
+
+    if len(args.frames) < 2:
+        raise UsageError("--filters (sequential-filter mode) needs at least two frames, "
+                          "one per filter")
+    for option in ("sensor", "pattern", "flat"):
+        if getattr(args, option) is not None:
+            raise UsageError(f"--{option} does not apply with --filters (sequential-filter "
+                              "mode); drop it")
+    for out in (args.output, args.plot):
+        if out is not None:
+            check_output(out, overwrite=args.overwrite)
+    filters = FilterSet.read(args.filters)
+    observation = SequentialFilterObservation([read_filter_frame(f) for f in args.frames],
+                                              filters=filters)
+    calibrator = ColorFractionCalibrator(filters, reference, method=args.method,
+                                         degree=args.degree, model=args.model)
+    solution = calibrator.fit(observation, rows=rows, dispersion_axis=args.dispersion_axis,
+                              source=", ".join(os.path.abspath(f) for f in args.frames))
+    return _report_solution(args, solution, reference, u)
+
+
+def _report_solution(args, solution, reference, u) -> int:
+    if args.output is not None:
+        solution.write(args.output, overwrite=args.overwrite)
+    if args.plot is not None:
+        write_figure(solution.plot(), args.plot, overwrite=args.overwrite)
+    rv = float(solution.rv_precision.to_value(u.m / u.s))
+    zp = float(solution.zero_point().to_value(u.m / u.s))
+    if args.json:
+        obj = {"output": args.output, "rv_precision_m_s": rv, "zero_point_m_s": zp,
+               "method": solution.quality.get("method"),
+               "reduced_chi2": solution.quality.get("reduced_chi2"), "plot": args.plot}
+        if solution.drift is not None:
+            obj["mode"] = "sequential"
+            obj["drift"] = {k: {"factor": f, "sigma": s} for k, (f, s) in solution.drift.items()}
+        print_json(obj)
+        return EXIT_OK
+    lam = solution.wavelength()
+    print(f"wavelength solution ({solution.meta.get('estimator')}): "
+          f"{lam[0].value:.3f} .. {lam[-1].value:.3f} Angstrom over {solution.n_pixels} pixels")
+    print(f"  RV precision (zero point, 1 sigma)  {rv:.1f} m/s")
+    print(f"  zero point vs reference             {zp:.1f} m/s")
+    print(f"  reduced chi-square                  {solution.quality.get('reduced_chi2'):.3f}")
+    for name, (factor, sigma) in (solution.drift or {}).items():
+        print(f"  drift {name:<29} {factor:.5f} +- {sigma:.5f}")
+    if args.output is not None:
+        print(f"  wrote {args.output}")
+    if args.plot is not None:
+        print(f"  wrote {args.plot}")
+    return EXIT_OK
+
+
+def _read_spectrum_fits(path: str):
+    import astropy.units as u
+    import numpy as np
+    from astropy.io import fits
+
+    try:
+        with fits.open(path) as hdul:
+            for hdu in hdul:
+                if hdu.data is None:
+                    continue
+                if isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU)) and hdu.data.ndim == 1:
+                    unit = u.Unit(hdu.header.get("BUNIT", "adu"), parse_strict="silent")
+                    return np.array(hdu.data, dtype=float) * unit, hdu.header.copy()
+                if isinstance(hdu, fits.BinTableHDU) and "flux" in hdu.columns.names:
+                    col = hdu.columns["flux"]
+                    unit = u.Unit(col.unit or "adu", parse_strict="silent")
+                    return np.array(hdu.data["flux"], dtype=float) * unit, hdu.header.copy()
+    except OSError as exc:
+        raise UsageError(f"{path}: not a readable FITS file ({exc})") from None
+    raise UsageError(f"{path}: no 1-D spectrum (a 1-D image HDU or a table with a 'flux' "
+                      "column) found")
+
+
+def _cmd_apply(args) -> int:
+    from specutils import Spectrum
+
+    from .._fileio import atomic_output, check_output
+    from ..solution import ColorWavelengthSolution
+
+    check_output(args.output, overwrite=args.overwrite)
+    solution = ColorWavelengthSolution.read(args.solution)
+    flux, header = _read_spectrum_fits(args.spectrum)
+    if flux.size != solution.n_pixels:
+        raise UsageError(f"{args.spectrum}: the spectrum has {flux.size} pixels, the "
+                          f"solution {solution.n_pixels}; extract it from the same frame")
+    spectrum = solution.apply_to_spectrum(Spectrum(flux=flux, meta={"header": header}))
+    with atomic_output(args.output, overwrite=args.overwrite) as tmp:
+        spectrum.write(tmp, format="tabular-fits")
+    if args.json:
+        print_json({"output": args.output, "n_pixels": int(flux.size)})
+    else:
+        print(f"wrote {args.output}: {flux.size} pixels, "
+              f"{spectrum.spectral_axis[0]:.3f} .. {spectrum.spectral_axis[-1]:.3f}")
+    return EXIT_OK
+
+
+def add_parsers(sub) -> None:
+    """Register ``calibrate`` and ``apply`` on the ``colorcal`` subparsers ``sub``."""
+    p = sub.add_parser("calibrate", help="wavelength solution of a broadband exposure")
+    p.add_argument("frames", nargs="+", metavar="FRAME")
+    p.add_argument("--sensor", default=None, help="built-in name or ECSV file (Bayer frame)")
+    p.add_argument("--filters", default=None, metavar="FILTERS.ecsv",
+                   help="filter-set ECSV: sequential-filter mode, one monochrome FRAME per "
+                   "filter (its FILTER keyword names the column)")
+    p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
+                   "last pixel")
+    p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
+    p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
+    p.add_argument("--pattern", default=None, help="CFA pattern (default: BAYERPAT)")
+    p.add_argument("--flat", default=None, help="flat-field frame (per-colour normalised)")
+    p.add_argument("--degree", type=int, default=3)
+    p.add_argument("--model", default="chebyshev",
+                   choices=("chebyshev", "legendre", "polynomial", "spline"))
+    p.add_argument("--method", default="forward", choices=("forward", "paper"))
+    p.add_argument("--flux", default="per-position", choices=("per-position", "smooth"),
+                   help="lamp flux along the dispersion: free at every position "
+                   "(robust, default) or a smooth spline (continuum lamps: ~30%% lower "
+                   "error)")
+    p.add_argument("--output", default=None, metavar="SOLUTION.asdf")
+    p.add_argument("--plot", default=None, metavar="QA.png")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_calibrate)
+
+    p = sub.add_parser("apply", help="attach a solution to a 1-D spectrum file")
+    p.add_argument("solution", metavar="SOLUTION.asdf")
+    p.add_argument("spectrum", metavar="SPECTRUM.fits")
+    p.add_argument("--output", required=True, metavar="OUT.fits")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_apply)

@@ -1,0 +1,68 @@
+"""The ``colorcal`` command line: the parser and ``main``.
+
+Each subcommand lives in a module of its own (`specutils_colorcal.cli.simulate`:
+``demo``, ``simulate``; `specutils_colorcal.cli.calibrate`: ``calibrate``, ``apply``;
+`specutils_colorcal.cli.batch`: ``batch``, ``drift``;
+`specutils_colorcal.cli.characterize`: ``characterize``) and registers itself with
+``add_parsers``. Exit status 0 on success, 1 when some frames of a batch failed, 2 for
+bad input or usage. Errors are one line on stderr (``colorcal: error: ...``);
+``--debug`` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+import warnings
+
+from .._version import __version__
+from . import batch, calibrate, characterize, simulate
+from ._common import EXIT_OK, EXIT_USAGE, Parser, is_user_error, one_line, show_warning
+
+__all__ = ["main", "build_parser"]
+
+_COMMAND_MODULES = (simulate, calibrate, batch, characterize)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argparse parser of ``colorcal`` (for documentation and tests)."""
+    parser = Parser(prog="colorcal", description="Wavelength calibration by colour.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", parser_class=Parser)
+    for module in _COMMAND_MODULES:
+        module.add_parsers(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``colorcal`` with ``argv`` (default ``sys.argv[1:]``); return the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.version:
+        print(f"colorcal {__version__}")
+        return EXIT_OK
+    if args.command is None:
+        parser.print_usage(sys.stderr)
+        names = ", ".join(sorted(parser._subparsers._group_actions[0].choices))
+        print(f"colorcal: error: give a subcommand ({names})", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            warnings.showwarning = show_warning
+            return args.func(args)
+    except Exception as exc:  # noqa: BLE001 - every failure becomes one line
+        if args.debug:
+            traceback.print_exc()
+        if not is_user_error(exc):
+            print(f"colorcal: error: internal error ({type(exc).__name__}: {exc}); rerun "
+                  "with --debug and report it", file=sys.stderr)
+            return EXIT_USAGE
+        print(f"colorcal: error: {one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,127 @@
+"""Checks of a calibration's inputs and results, and the warnings they give.
+
+* `line_fraction` - does the lamp look like a line source (fluorescent, arc)?
+* `quality_warnings` - the warnings every calibration path gives from its quality
+  numbers (poor fit, line lamp, many pixels excluded);
+* `reference_reversed` - do the colours say the wavelength runs the other way?
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._warn import warn
+
+__all__ = ["line_fraction", "LINE_FRACTION_LIMIT", "column_line_fraction",
+           "quality_warnings", "reference_reversed", "CHI2_LIMIT"]
+
+#: `line_fraction` above which a lamp is reported as a line source.
+LINE_FRACTION_LIMIT = 0.01
+
+#: Reduced chi-square above which the colour-fraction model is reported as a poor fit.
+CHI2_LIMIT = 4.0
+
+
+def line_fraction(flux) -> float:
+    """Fraction of positions whose flux is a narrow peak above the continuum.
+
+    ``flux`` is the flux at each position along the dispersion (the forward model's
+    profiled flux, `~specutils_colorcal.fit.result.FitResult.flux`). Its
+    continuum is a running median over 1/20 of the positions (at least 9); a
+    position counts as a line when its flux exceeds twice that continuum *and* the
+    continuum by more than 5 robust standard deviations of the flux about it
+    (1.4826 x MAD, so noise alone does not count). A smooth continuum -- a
+    blackbody, a halogen lamp, vignetting, even a sharp step (the median keeps
+    edges) -- scores ~0; a fluorescent or arc lamp, whose light is concentrated in
+    emission lines on a weak continuum, scores the fraction of positions in its
+    lines (a few per cent or more). NaN for fewer than 9 usable positions.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal.diagnostics import line_fraction
+    >>> x = np.arange(1000.)
+    >>> line_fraction(1000 + x)
+    0.0
+    >>> lines = 10 + 1000 * np.exp(-0.5 * ((x[:, None] - [200, 500, 800]) / 3) ** 2).sum(1)
+    >>> 0.01 < line_fraction(lines) < 0.1
+    True
+    """
+    from scipy.ndimage import median_filter
+
+    values = np.asarray(flux, dtype=float).ravel()
+    values = values[np.isfinite(values)]
+    if values.size < 9:
+        return float("nan")
+    base = median_filter(values, size=max(9, (values.size // 20) | 1), mode="nearest")
+    excess = values - base
+    sigma = 1.4826 * float(np.median(np.abs(excess - np.median(excess))))
+    return float(np.mean(excess > np.maximum(base, 5.0 * sigma)))
+
+
+def column_line_fraction(counts) -> float:
+    """`line_fraction` of the raw column sums of a mosaic's samples, per column parity.
+
+    Neighbouring columns of a mosaic hold different colours (red and green, then green
+    and blue), so their sums alternate in level; each parity alone follows the lamp.
+    """
+    counts = np.asarray(counts, dtype=float)
+    total = np.nansum(counts, axis=0)
+    usable = np.isfinite(counts).all(axis=0)
+    parts = [line_fraction(total[p::2][usable[p::2]]) for p in (0, 1)]
+    return float(np.nanmean(parts)) if np.any(np.isfinite(parts)) else float("nan")
+
+
+def quality_warnings(quality: dict) -> None:
+    """The warnings of a fit's quality numbers (one place for every calibration path).
+
+    * reduced chi-square above `CHI2_LIMIT` (forward fits): the model does not fit;
+    * `line_fraction` above `LINE_FRACTION_LIMIT`: a line lamp, not a continuum;
+    * more than 20 % of the trace pixels excluded.
+    """
+    if quality.get("method") == "forward" and quality["reduced_chi2"] > CHI2_LIMIT:
+        warn(f"the colour-fraction model fits the data poorly (reduced chi-square "
+             f"{quality['reduced_chi2']:.3g}): the lamp may not be a smooth continuum "
+             "(a fluorescent or line lamp?), the sensor response may not match, or the "
+             "frame was not bias/flat corrected; the uncertainties are unreliable")
+    fraction = quality.get("line_fraction")
+    if fraction is not None and fraction > LINE_FRACTION_LIMIT:
+        warn(f"the lamp looks like a line source (fluorescent or arc), not a continuum: "
+             f"line_fraction = {fraction:.3g} of the positions are narrow flux peaks above "
+             f"the continuum (limit {LINE_FRACTION_LIMIT:g}); the solution is unreliable "
+             "where the light is in lines - use an incandescent or halogen lamp")
+    if quality.get("masked_fraction", 0.0) > 0.2:
+        warn(f"{quality['masked_fraction']:.0%} of the trace pixels were "
+             "excluded (saturated, NaN or masked)")
+
+
+def reference_reversed(samples, sensor, reference_wavelength) -> bool:
+    """Whether the colour ratios match the mirrored reference far better than it.
+
+    Parameters
+    ----------
+    samples : `~specutils_colorcal.fit.samples.Samples`
+        At least two sample slots per column.
+    sensor : `~specutils_colorcal.SensorResponse`
+    reference_wavelength : numpy.ndarray
+        Reference λ at every pixel along the dispersion (Å).
+    """
+    lam_ref = np.asarray(reference_wavelength, dtype=float)
+    x = samples.x.astype(int)
+    ok = np.isfinite(samples.counts).all(axis=0) & (samples.weight > 0).all(axis=0)
+    if ok.sum() < 10:
+        return False
+    c = samples.counts[:, ok]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        observed = c[0] / (c[0] + c[1])
+    cols = np.arange(int(ok.sum()))
+
+    def misfit(lam):
+        qe, _ = sensor.evaluate_angstrom(lam[x[ok]], samples.colors)
+        q0 = qe[samples.color_index[0, ok], cols] * samples.weight[0, ok]
+        q1 = qe[samples.color_index[1, ok], cols] * samples.weight[1, ok]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return float(np.nanmedian(np.abs(observed - q0 / (q0 + q1))))
+
+    direct, mirrored = misfit(lam_ref), misfit(lam_ref[::-1])
+    return bool(np.isfinite(direct) and np.isfinite(mirrored) and mirrored < 0.25 * direct)

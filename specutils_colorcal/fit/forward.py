@@ -1,0 +1,291 @@
+"""The forward model with the flux free at every column, and its least-squares fit.
+
+Every sample k at column x has the expected count (`specutils_colorcal.fit.terms`)
+
+    μ_k(x) = A(x) · m_k(x; θ, ν) + o_k(x; ν),   λ(x; θ) = B(x) θ
+
+where ``A(x)`` is the unknown lamp flux reaching column x (one free number per column,
+*profiled out*), ``ν`` the nuisance parameters and ``λ(x; θ)`` the wavelength solution,
+linear in θ (`specutils_colorcal.fit.models`).
+
+The counts are fitted by weighted least squares with variances from the model itself
+(shot noise ``μ/g`` plus read noise and ADC rounding), i.e. a Gaussian approximation of
+the Poisson likelihood, iterated (IRLS) by the one driver of
+`specutils_colorcal.fit.lm`. The per-column flux is eliminated by variable projection:
+for fixed parameters its best value is linear, ``Â = Σ a ỹ / Σ a²`` in whitened units
+(``ỹ`` the counts less the offsets), and the residual left is the part of the data
+orthogonal to the model vector - which, with two colours at a column, is just their
+ratio. The Gauss-Newton Jacobian of the projected residual (Kaufman's form) is, for any
+parameter q, ``J_q = -P⊥(Â ∂a/∂q + ∂õ/∂q)`` with ``P⊥`` removing the component along
+``a`` in each column; for λ it is a per-column vector times ``B(x)``, so the normal
+matrix is a sum over columns of small outer products and the fit costs O(columns).
+
+Because the flux is free at every column, flux structure of any shape (lamp spectrum,
+vignetting, dust, a star's absorption lines) cannot bias λ; and every sample is at its
+true position - no 2x2 super-pixel is ever formed. The same matrices evaluated on
+noise-free counts give the Fisher information, hence the Cramér-Rao bound of this model
+(`fisher_information`).
+
+Written by hand: no library fits a per-column-profiled colour-ratio model; the linear
+algebra is numpy's and the interpolation of the sensor curves is scipy's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..exceptions import CalibrationError
+from .lm import check_information, run_fit
+from .models import design_matrix, free_parameters
+from .result import FitResult, assemble_result
+from .samples import Samples
+from .terms import SampleModel, default_terms
+
+__all__ = ["fit_forward", "fisher_information", "ForwardProblem"]
+
+
+@dataclasses.dataclass
+class _Linearisation:
+    """The per-column problem linearised at some parameters (weights frozen)."""
+
+    problem: ForwardProblem
+    var: np.ndarray
+    jtj: np.ndarray
+    jtr: np.ndarray
+    chi2: float
+    flux_new: np.ndarray
+
+    def step(self, damping: float) -> np.ndarray:
+        damped = self.jtj + damping * np.diag(np.diag(self.jtj)) if damping else self.jtj
+        return -np.linalg.solve(damped, self.jtr)
+
+    def trial_chi2(self, params) -> float:
+        return self.problem.chi2(params, self.var)
+
+
+class ForwardProblem:
+    """Residuals and Jacobian of the per-column forward model (for `minimise`).
+
+    Parameters
+    ----------
+    samples : Samples
+    sensor : `~specutils_colorcal.SensorResponse`
+    model0 : astropy model
+        λ(x) family and starting parameters.
+    terms : sequence of `~specutils_colorcal.fit.terms.NuisanceTerm`
+    """
+
+    def __init__(self, samples: Samples, sensor, model0, terms=()) -> None:
+        valid = samples.valid
+        valid = valid & (valid.sum(axis=0) >= 2)[None, :]
+        if not np.any(valid):
+            raise CalibrationError("no position along the dispersion has two usable "
+                                   "colour samples")
+        self.samples = samples
+        self.valid = valid
+        self.model0 = model0
+        self.B = design_matrix(model0, samples.x)
+        self.p = self.B.shape[1]
+        self.sample_model = SampleModel(samples, sensor, valid, terms)
+        self.y_counts = np.where(valid, samples.counts, 0.0)
+        self.flux = None
+
+    @property
+    def n_params(self) -> int:
+        return self.p + self.sample_model.n_params
+
+    def initial_parameters(self) -> np.ndarray:
+        return np.concatenate([free_parameters(self.model0), self.sample_model.initial])
+
+    def wavelength(self, params) -> np.ndarray:
+        return self.B @ params[: self.p]
+
+    def shapes(self, params):
+        return self.sample_model.shapes(self.wavelength(params), params[self.p:])
+
+    def variance(self, shapes, flux) -> np.ndarray:
+        mu = np.maximum(flux[None, :] * shapes.m + shapes.offset, 0.0)
+        return mu / self.samples.gain + self.samples.read_var
+
+    def project(self, shapes, var):
+        """Whitened residual r, λ-derivative d, nuisance Jacobian, a, aa, flux."""
+        with np.errstate(divide="ignore", invalid="ignore"):  # excluded samples: var 0
+            s = np.where(self.valid, 1.0 / np.sqrt(var), 0.0)
+        a = shapes.m * s
+        y = (self.y_counts - shapes.offset) * s
+        aa = np.sum(a * a, axis=0)
+        ok = aa > 0
+        aa_safe = np.where(ok, aa, 1.0)
+        flux = np.where(ok, np.sum(a * y, axis=0) / aa_safe, 0.0)
+        r = y - flux[None, :] * a
+        da = shapes.dm * s
+        ada = np.sum(a * da, axis=0)
+        d = -flux[None, :] * (da - a * (ada / aa_safe)[None, :])
+        jn = np.zeros_like(shapes.dm_nu)
+        for q in range(jn.shape[0]):
+            v = flux[None, :] * shapes.dm_nu[q] * s
+            if shapes.doffset_nu is not None:
+                v = v + shapes.doffset_nu[q] * s
+            jn[q] = -(v - a * (np.sum(a * v, axis=0) / aa_safe)[None, :])
+        return r, d, jn, a, aa_safe, flux
+
+    def normal_equations(self, params, r, d, jn):
+        """JᵀJ and Jᵀr (priors included) for (θ, ν)."""
+        B = self.B
+        jtj_tt = (B * np.sum(d * d, axis=0)[:, None]).T @ B
+        jtr_t = B.T @ np.sum(d * r, axis=0)
+        n_nu = jn.shape[0]
+        if n_nu == 0:
+            return jtj_tt, jtr_t
+        p = self.p
+        sm = self.sample_model
+        nu = params[p:]
+        jtj = np.zeros((p + n_nu, p + n_nu))
+        jtj[:p, :p] = jtj_tt
+        jtj[:p, p:] = B.T @ np.sum(d[None] * jn, axis=1).T
+        jtj[p:, :p] = jtj[:p, p:].T
+        jtj[p:, p:] = np.einsum("gkn,hkn->gh", jn, jn) + np.diag(sm.prior_weight)
+        jtr = np.concatenate([jtr_t, np.einsum("gkn,kn->g", jn, r) + sm.prior_gradient(nu)])
+        return jtj, jtr
+
+    def chi2(self, params, var) -> float:
+        shapes = self.shapes(params)
+        r = self.project(shapes, var)[0]
+        return float(np.sum(r * r)) + self.sample_model.prior_chi2(params[self.p:])
+
+    # ------------------------------------------------------------- the driver's hooks
+    def linearise(self, params) -> _Linearisation:
+        shapes = self.shapes(params)
+        if self.flux is None:  # first flux guess from data-based variances
+            guess = np.maximum(self.samples.counts, 1.0) / self.samples.gain \
+                + self.samples.read_var
+            self.flux = self.project(shapes, guess)[5]
+        var = self.variance(shapes, self.flux)
+        r, d, jn, _, _, flux_new = self.project(shapes, var)
+        jtj, jtr = self.normal_equations(params, r, d, jn)
+        chi2 = float(np.sum(r * r)) + self.sample_model.prior_chi2(params[self.p:])
+        return _Linearisation(self, var, jtj, jtr, chi2, flux_new)
+
+    def advance(self, lin: _Linearisation) -> None:
+        self.flux = lin.flux_new
+
+    def check_first(self, lin: _Linearisation) -> None:
+        check_information(lin.jtj[:self.p, :self.p])
+
+    # ------------------------------------------------------------- results
+    def information(self, params) -> np.ndarray:
+        """JᵀJ at ``params`` with the current flux (the Fisher information there)."""
+        shapes = self.shapes(params)
+        if self.flux is None:
+            guess = np.maximum(self.samples.counts, 1e-9) / self.samples.gain \
+                + self.samples.read_var
+            self.flux = self.project(shapes, guess)[5]
+        var = self.variance(shapes, self.flux)
+        r, d, jn, _, _, _ = self.project(shapes, var)
+        return self.normal_equations(params, r, d, jn)[0]
+
+    def result(self, params, iterations: int) -> FitResult:
+        """The fit's products at the solution ``params``."""
+        p = self.p
+        shapes = self.shapes(params)
+        var = self.variance(shapes, self.flux)
+        r, d, jn, a, aa, flux = self.project(shapes, var)
+        jtj, _ = self.normal_equations(params, r, d, jn)
+        cov_full = np.linalg.inv(jtj)
+        sm = self.sample_model
+        n_nu = sm.n_params
+        chi2 = float(np.sum(r * r)) + sm.prior_chi2(params[p:])
+        valid = self.valid
+        n_used = int(valid.sum())
+        n_cols = int(np.sum(valid.any(axis=0)))
+        dof = max(n_used - n_cols - p - n_nu, 1)
+        info = np.sum(d * d, axis=0)
+        lam = self.wavelength(params)
+        cols = valid.any(axis=0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            local = np.where(cols, lam - np.sum(d * r, axis=0) / info, np.nan)
+            local_sigma = np.where(cols, 1.0 / np.sqrt(info), np.nan)
+            flux_sigma = np.where(cols, 1.0 / np.sqrt(aa), np.nan)
+        return assemble_result(self, params, cov_full, chi2, dof, iterations, flux,
+                                flux_sigma, local, local_sigma, shapes, r, "per-position")
+
+
+def fit_forward(data: Samples, sensor, model0, *, fit_groups: bool = False,
+                reference_wavelength=None, search_range: float = 50.0,
+                max_iterations: int = 50, tolerance: float = 1e-7, terms=None) -> FitResult:
+    """Fit λ(x) (and the nuisances) to the samples, the flux free at every column.
+
+    Parameters
+    ----------
+    data : `~specutils_colorcal.fit.samples.Samples`
+    sensor : `~specutils_colorcal.SensorResponse`
+    model0 : astropy model
+        Starting solution (its parameters are the first guess).
+    fit_groups : bool
+        Fit the gains of groups 1.. (group 0 is the reference); ignored when ``terms``
+        is given.
+    reference_wavelength : numpy.ndarray, optional
+        Reference λ at ``data.x`` (Å); the solution must stay within ``search_range``
+        Å of it.
+    search_range : float
+        Å.
+    max_iterations : int
+    tolerance : float
+        Convergence when no pixel's wavelength moves by more than this (Å).
+    terms : sequence of `~specutils_colorcal.fit.terms.NuisanceTerm`, optional
+        Nuisance terms; default the group gains (fitted when ``fit_groups``).
+
+    Returns
+    -------
+    `~specutils_colorcal.fit.result.FitResult`
+
+    Raises
+    ------
+    CalibrationError
+        No usable column, or no information on λ(x).
+    ConvergenceError
+        No convergence (carries the best model and the iteration count).
+
+    Examples
+    --------
+    Noise-free samples of a known solution are recovered exactly:
+
+    >>> import numpy as np
+    >>> from astropy.modeling import models
+    >>> from specutils_colorcal import SensorResponse
+    >>> from specutils_colorcal.fit.forward import fit_forward
+    >>> from specutils_colorcal.fit.samples import Samples
+    >>> sensor = SensorResponse.builtin("kai11002-like")
+    >>> x = np.arange(200.0)
+    >>> lam = 5000.0 + 2.0 * x
+    >>> qe, _ = sensor.evaluate_angstrom(lam, ["R", "G", "B"])
+    >>> data = Samples(x=x, counts=1e5 * qe, read_var=np.full((3, 200), 10.0),
+    ...                weight=np.ones((3, 200)), color_index=np.array([[0], [1], [2]]) * np.ones((3, 200), int),
+    ...                group=np.zeros((3, 200), int), gain=1.0, colors=("R", "G", "B"))
+    >>> start = models.Polynomial1D(1, c0=5003.0, c1=1.99)
+    >>> fit = fit_forward(data, sensor, start)
+    >>> [round(float(v), 6) for v in fit.model.parameters]
+    [5000.0, 2.0]
+    """
+    terms = default_terms(data, fit_groups) if terms is None else tuple(terms)
+    problem = ForwardProblem(data, sensor, model0, terms)
+    return run_fit(problem, reference_wavelength=reference_wavelength,
+                   search_range=search_range, max_iterations=max_iterations,
+                   tolerance=tolerance)
+
+
+def fisher_information(data: Samples, sensor, model, *, fit_groups: bool = False,
+                       log_gain=None, terms=None) -> np.ndarray:
+    """Fisher information of (θ, nuisances) for noise-free ``data`` at ``model``.
+
+    ``data.counts`` must hold the *expected* counts. Returns the information matrix of
+    the free parameters (group gains included when ``fit_groups``; ``log_gain`` gives
+    the true group gains, fixed when not fitted); its inverse is the Cramér-Rao bound
+    of the forward model with the per-column flux as a nuisance.
+    """
+    terms = default_terms(data, fit_groups, log_gain) if terms is None else tuple(terms)
+    problem = ForwardProblem(data, sensor, model, terms)
+    params = problem.initial_parameters()
+    return problem.information(params)

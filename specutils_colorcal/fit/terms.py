@@ -1,0 +1,316 @@
+"""The expected counts of the samples, and the nuisance terms that plug into them.
+
+Every sample k at column x has the expected count
+
+    μ_k(x) = A(x) · m_k(x) + o_k(x),    m_k(x) = W_k(x) · Π γ · R_ch(k)(λ(x))
+
+where ``A(x)`` is the flux (free per column, or smooth), ``W_k`` the profile share,
+``R_ch`` the response of the sample's channel (the sensor column, seen through the
+response terms), ``γ`` sample-level gain factors and ``o_k`` additive offsets.
+
+A *nuisance term* is one object with a few free parameters, an optional Gaussian prior
+on them, and up to four hooks, each optional:
+
+``channel_shift(params)``
+    A wavelength shift (Å) per channel: channel c's response is evaluated at
+    ``λ - shift_c`` (a sensor curve that is off in wavelength).
+``transform(params, R)``
+    A change of the channel responses that is linear in ``R`` (a gain per channel,
+    crosstalk between neighbouring pixels), with its derivative.
+``sample_factor(params)``
+    A factor per sample (the row-parity balance of a narrow trace; the lamp drift
+    between the exposures of sequential-filter mode: `GroupGains`).
+``offset(params)``
+    An additive count per sample (a background level).
+
+`SampleModel` combines the terms and returns ``m``, ``dm/dλ``, ``dm/dν``, ``o`` and
+``do/dν`` for any λ and nuisance vector ν; the fits (`specutils_colorcal.fit.forward`,
+`specutils_colorcal.fit.smooth_flux`) take their Jacobians from it, so a new nuisance
+is one class here and nothing else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+
+import numpy as np
+
+from ..exceptions import CalibrationError
+from .samples import Samples
+
+__all__ = ["NuisanceTerm", "GroupGains", "SampleModel", "Shapes", "default_terms",
+           "group_factors"]
+
+
+class NuisanceTerm:
+    """Base class of the nuisance terms (see the module documentation).
+
+    Subclasses set ``name``, ``labels`` (one per free parameter), ``initial`` and
+    optionally ``prior_mean``/``prior_sigma`` (``inf`` means no prior), and override
+    the hooks they need. Hooks receive the term's own parameter vector.
+    """
+
+    name: str = "nuisance"
+
+    def __init__(self, labels, initial, *, prior_mean=None, prior_sigma=None) -> None:
+        self.labels = tuple(str(label) for label in labels)
+        n = len(self.labels)
+        self.initial = np.broadcast_to(np.asarray(initial, dtype=float), (n,)).copy()
+        self.prior_mean = (np.zeros(n) if prior_mean is None
+                           else np.broadcast_to(np.asarray(prior_mean, float), (n,)).copy())
+        self.prior_sigma = (np.full(n, np.inf) if prior_sigma is None
+                            else np.broadcast_to(np.asarray(prior_sigma, float), (n,)).copy())
+
+    @property
+    def n_params(self) -> int:
+        return len(self.labels)
+
+    def bind(self, samples: Samples) -> None:
+        """Called once with the samples before any hook (for index tables)."""
+
+    # Hooks: each returns None when the term does not act that way.
+    def channel_shift(self, params):
+        """(shift (Ch,) in Å, d shift / d params (P, Ch)) or None."""
+        return None
+
+    def transform(self, params, response):
+        """(response' (Ch, n), d response' / d params (P, Ch, n), linear map) or None.
+
+        ``linear map`` applies the same (linear in R) change to any array shaped like
+        ``response`` (derivatives with respect to λ and to earlier terms)."""
+        return None
+
+    def sample_factor(self, params):
+        """(factor (K, n), d factor / d params (P, K, n)) or None."""
+        return None
+
+    def offset(self, params):
+        """(offset (K, n) counts, d offset / d params (P, K, n)) or None."""
+        return None
+
+
+class GroupGains(NuisanceTerm):
+    """A gain per sample group, group 0 the reference: ``γ_g = exp(ν_g)``.
+
+    The row-parity balance of a narrow trace (two groups: the even and odd colour
+    rows), or the lamp drift between the exposures of sequential-filter mode (one group
+    per frame). With ``free=False`` the gains are fixed at ``log_gain`` and no parameter
+    is fitted.
+
+    Parameters
+    ----------
+    n_groups : int
+    log_gain : array-like, optional
+        Starting (or fixed) log gains of groups 0..n-1; group 0's is taken as 0.
+    free : bool
+    names : sequence of str, optional
+        Group names for the labels.
+    """
+
+    name = "group gains"
+
+    def __init__(self, n_groups: int, *, log_gain=None, free: bool = True, names=None):
+        self.n_groups = int(n_groups)
+        lg = np.zeros(self.n_groups) if log_gain is None else np.asarray(log_gain, float)
+        self.log_gain = lg - lg[0]
+        self.free = bool(free) and self.n_groups > 1
+        names = [f"group {g}" for g in range(self.n_groups)] if names is None else list(names)
+        labels = [f"log gain {n}" for n in names[1:]] if self.free else []
+        super().__init__(labels, self.log_gain[1:] if self.free else [])
+
+    def bind(self, samples: Samples) -> None:
+        self._group = samples.group
+        self._members = [samples.group == g for g in range(1, self.n_groups)]
+
+    def full_log_gain(self, params) -> np.ndarray:
+        """Log gain of every group (group 0 first, 0) for this term's ``params``."""
+        lg = self.log_gain.copy()
+        if self.free:
+            lg[1:] = params
+        return lg
+
+    def sample_factor(self, params):
+        lg = self.full_log_gain(params)
+        if not self.free and not np.any(lg):
+            return None
+        factor = np.exp(lg)[self._group]
+        if not self.free:
+            return factor, np.zeros((0,) + factor.shape)
+        d = np.stack([np.where(member, factor, 0.0) for member in self._members])
+        return factor, d
+
+
+@dataclasses.dataclass(frozen=True)
+class Shapes:
+    """The model per unit flux at given (λ, ν), for the valid samples.
+
+    ``m``, ``dm`` (dm/dλ) and ``offset`` have shape (K, n); ``dm_nu`` and ``doffset_nu``
+    (P, K, n), P the free nuisance parameters (zeros where a term does not act).
+    Without offset terms ``offset`` is the scalar 0 and ``doffset_nu`` None.
+    """
+
+    m: np.ndarray
+    dm: np.ndarray
+    dm_nu: np.ndarray
+    offset: np.ndarray
+    doffset_nu: np.ndarray
+
+
+class SampleModel:
+    """The expected counts per unit flux of some samples, with nuisance terms.
+
+    Parameters
+    ----------
+    samples : `~specutils_colorcal.fit.samples.Samples`
+    sensor : `~specutils_colorcal.SensorResponse`
+        Must hold the columns ``samples.colors``.
+    valid : numpy.ndarray of bool, shape (K, n)
+        Samples that enter the fit (the others get zero model and derivatives).
+    terms : sequence of `NuisanceTerm`
+    """
+
+    def __init__(self, samples: Samples, sensor, valid, terms=()) -> None:
+        self.samples = samples
+        self.sensor = sensor
+        self.valid = valid
+        self.terms = tuple(terms)
+        self._slices = []
+        start = 0
+        for term in self.terms:
+            term.bind(samples)
+            self._slices.append(slice(start, start + term.n_params))
+            start += term.n_params
+        self.n_params = start
+        self.labels = tuple(label for term in self.terms for label in term.labels)
+        self.initial = (np.concatenate([t.initial for t in self.terms]) if self.terms
+                        else np.zeros(0))
+        self.prior_mean = (np.concatenate([t.prior_mean for t in self.terms]) if self.terms
+                           else np.zeros(0))
+        sigma = (np.concatenate([t.prior_sigma for t in self.terms]) if self.terms
+                 else np.zeros(0))
+        with np.errstate(divide="ignore"):
+            self.prior_weight = np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
+        self._channel_of_sample = samples.color_index
+
+    # ---------------------------------------------------------------- priors
+    def prior_chi2(self, nu) -> float:
+        """Σ ((ν - ν₀)/σ)² over the nuisance parameters with a prior."""
+        if not self.n_params:
+            return 0.0
+        return float(np.sum(self.prior_weight * (nu - self.prior_mean) ** 2))
+
+    def prior_gradient(self, nu) -> np.ndarray:
+        """(ν - ν₀)/σ² (the gradient of half the prior chi-square)."""
+        return self.prior_weight * (nu - self.prior_mean)
+
+    def term_slice(self, term: NuisanceTerm) -> slice:
+        """Where ``term``'s parameters sit in the nuisance vector."""
+        return self._slices[self.terms.index(term)]
+
+    def term_params(self, nu, term: NuisanceTerm) -> np.ndarray:
+        """The part of ``nu`` belonging to ``term``."""
+        return nu[self.term_slice(term)]
+
+    # ---------------------------------------------------------------- the model
+    def _response(self, lam, nu):
+        """Channel responses (Ch, n), d/dλ, d/dν (P, Ch, n)."""
+        colors = self.samples.colors
+        n_ch = len(colors)
+        shift = np.zeros(n_ch)
+        dshift = []  # (slice, d shift / d params (P_t, Ch))
+        for term, sl in zip(self.terms, self._slices):
+            hook = term.channel_shift(nu[sl])
+            if hook is not None:
+                shift = shift + hook[0]
+                dshift.append((sl, hook[1]))
+        if np.any(shift):
+            qe = np.empty((n_ch, lam.size))
+            dqe = np.empty((n_ch, lam.size))
+            for c, column in enumerate(colors):
+                q, dq = self.sensor.evaluate_angstrom(lam - shift[c], [column])
+                qe[c], dqe[c] = q[0], dq[0]
+        else:
+            unique = tuple(dict.fromkeys(colors))
+            qe, dqe = self.sensor.evaluate_angstrom(lam, unique)
+            if len(unique) < n_ch:
+                rows = [unique.index(c) for c in colors]
+                qe, dqe = qe[rows], dqe[rows]
+        if not (np.all(np.isfinite(qe)) and np.all(np.isfinite(dqe))):
+            lo, hi = self.sensor.wavelength_range.value
+            raise CalibrationError(
+                f"the wavelength solution moved outside the sensor table ({lo:.1f} - {hi:.1f})")
+        dnu = np.zeros((self.n_params,) + qe.shape)
+        for sl, d in dshift:
+            dnu[sl] -= d[:, :, None] * dqe[None, :, :]
+        for term, sl in zip(self.terms, self._slices):
+            hook = term.transform(nu[sl], qe)
+            if hook is None:
+                continue
+            qe, dq_term, linear = hook
+            dqe = linear(dqe)
+            dnu = np.stack([linear(row) for row in dnu]) if self.n_params else dnu
+            dnu[sl] = dnu[sl] + dq_term
+        return qe, dqe, dnu
+
+    def shapes(self, lam, nu) -> Shapes:
+        """m, dm/dλ, dm/dν, o, do/dν at wavelengths ``lam`` (per column) and ``nu``."""
+        nu = np.asarray(nu, dtype=float)
+        qe, dqe, dqe_nu = self._response(lam, nu)
+        index = self._channel_of_sample
+        w = np.where(self.valid, self.samples.weight, 0.0)
+        factor = np.ones_like(w)
+        dfactor = []
+        for term, sl in zip(self.terms, self._slices):
+            hook = term.sample_factor(nu[sl])
+            if hook is not None:
+                factor = factor * hook[0]
+                dfactor.append((sl, hook[1] / np.where(hook[0] != 0, hook[0], 1.0)))
+        w = w * factor
+        r = np.take_along_axis(qe, index, axis=0)
+        m = w * r
+        dm = w * np.take_along_axis(dqe, index, axis=0)
+        dm_nu = np.zeros((self.n_params,) + m.shape)
+        for p in range(self.n_params):
+            if np.any(dqe_nu[p]):
+                dm_nu[p] = w * np.take_along_axis(dqe_nu[p], index, axis=0)
+        for sl, relative in dfactor:
+            dm_nu[sl] = dm_nu[sl] + relative * m[None]
+        offset, doffset = 0.0, None
+        for term, sl in zip(self.terms, self._slices):
+            hook = term.offset(nu[sl])
+            if hook is not None:
+                if doffset is None:
+                    offset, doffset = np.zeros_like(m), np.zeros_like(dm_nu)
+                offset = offset + np.where(self.valid, hook[0], 0.0)
+                doffset[sl] = doffset[sl] + np.where(self.valid[None], hook[1], 0.0)
+        return Shapes(m=m, dm=dm, dm_nu=dm_nu, offset=offset, doffset_nu=doffset)
+
+
+def default_terms(samples: Samples, fit_groups: bool, log_gain=None):
+    """The group-gain term every fit has (fitted or fixed), as a one-element tuple."""
+    if samples.n_groups <= 1 and log_gain is None:
+        return ()
+    return (GroupGains(samples.n_groups, log_gain=log_gain, free=fit_groups),)
+
+
+def group_factors(drift, names) -> np.ndarray:
+    """Gain factor per group from None (all 1), a mapping name -> factor, or a sequence.
+
+    Used for the true lamp drift of sequential-filter frames (one group per filter).
+    """
+    if drift is None:
+        return np.ones(len(names))
+    if isinstance(drift, Mapping):
+        unknown = [k for k in drift if k not in names]
+        if unknown:
+            raise ValueError(f"drift names filter(s) {unknown} not among {list(names)}")
+        values = np.array([float(drift.get(n, 1.0)) for n in names])
+    else:
+        values = np.asarray(drift, dtype=float)
+        if values.shape != (len(names),):
+            raise ValueError(f"drift must give one factor per filter ({len(names)}), "
+                             f"got {values.size}")
+    if not np.all(np.isfinite(values) & (values > 0)):
+        raise ValueError(f"drift factors must be finite and > 0, got {values.tolist()}")
+    return values

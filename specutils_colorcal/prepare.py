@@ -1,0 +1,150 @@
+"""Prepare: every accepted input of the calibrator, turned into the samples it fits.
+
+One normaliser per input form (as specreduce's ``core.py`` has one per image form):
+
+=================================================  ===================================
+a raw Bayer frame (`~astropy.nddata.CCDData`)      noise model from its header (or the
+                                                   detector), colour samples extracted
+                                                   (`specutils_colorcal.extract`)
+already extracted samples (`ExtractedColors`)      noise model from the detector
+anything with ``forward_data`` (the sequential-    its own samples
+filter observation)
+=================================================  ===================================
+
+Each returns a `PreparedInput`: the `~specutils_colorcal.fit.samples.Samples` and what
+the assembly needs to describe them (mode, labels, signal-to-noise, provenance).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .detector import frame_noise_model
+from .exceptions import CalibrationError
+from .extract import ExtractedColors, extract_colors
+from .fit.samples import Samples
+
+__all__ = ["PreparedInput", "prepare_input", "median_snr"]
+
+
+@dataclasses.dataclass(frozen=True)
+class PreparedInput:
+    """An input of the calibrator, ready for the fit.
+
+    Attributes
+    ----------
+    samples : `~specutils_colorcal.fit.samples.Samples`
+    n_dispersion : int
+        Pixels along the dispersion.
+    dispersion_axis : int
+    mode : str
+        ``"bayer"`` or ``"sequential"``.
+    snr : float
+        Median signal-to-noise ratio per position.
+    fit_groups : bool
+        Whether the group gains are fitted (row balance of a narrow trace; lamp drift).
+    group_names : tuple of str
+        The groups (colour rows; filters).
+    labels : list of str
+        Per column, the channels its samples hold (QA).
+    extracted : `~specutils_colorcal.extract.ExtractedColors` or None
+        The extraction (Bayer frames).
+    """
+
+    samples: Samples
+    n_dispersion: int
+    dispersion_axis: int
+    mode: str
+    snr: float
+    fit_groups: bool
+    group_names: tuple
+    labels: list
+    extracted: ExtractedColors | None = None
+
+
+def median_snr(samples: Samples) -> float:
+    """Median over the fully usable columns of the summed signal-to-noise ratio."""
+    valid = samples.valid
+    g = float(samples.gain)
+    signal = np.where(valid, samples.counts, 0.0) * g
+    var = np.maximum(signal, 0.0) + np.where(valid, samples.read_var, 0.0) * g * g
+    cols = valid.all(axis=0)
+    if not cols.any():
+        return 0.0
+    per = signal.sum(axis=0)[cols] / np.sqrt(np.maximum(var.sum(axis=0)[cols], 1e-30))
+    return float(np.median(per))
+
+
+def _check_snr(snr: float, min_snr: float, what: str) -> None:
+    if snr < min_snr:
+        raise CalibrationError(
+            f"{what} too faint for a solution: median SNR per position {snr:.3g} "
+            f"(need >= {min_snr:g}); expose longer or sum more rows")
+
+
+def _from_extracted(ex: ExtractedColors, calibrator, gain, read_noise, *, check: bool):
+    usable = np.isfinite(ex.counts) & (ex.weight > 0)
+    if not usable.all(axis=0).any():
+        parts = ", ".join(f"{v} {k}" for k, v in ex.n_excluded.items() if v) or "none usable"
+        raise CalibrationError(
+            f"no position along the dispersion has both colour rows usable "
+            f"({parts} of {ex.n_trace_pixels} trace pixels); check the trace rows, "
+            "the exposure level (saturation) and the frame's NaNs")
+    samples = ex.forward_data(calibrator.sensor, gain=gain, read_noise=read_noise)
+    snr = median_snr(samples)
+    if check:
+        _check_snr(snr, calibrator.min_snr, "frame")
+    if calibrator.row_balance == "auto":
+        fit_groups = ex.profile_sigma < 2.0
+    else:
+        fit_groups = calibrator.row_balance == "fit"
+    return PreparedInput(samples=samples, n_dispersion=ex.n_dispersion,
+                         dispersion_axis=ex.dispersion_axis, mode="bayer", snr=snr,
+                         fit_groups=fit_groups, group_names=("even rows", "odd rows"),
+                         labels=ex.sample_labels(), extracted=ex)
+
+
+def prepare_input(calibrator, data, *, pattern=None, rows=None, trace=None,
+                  trace_width: int = 32, dispersion_axis: int = 1, fit_drift: bool = True,
+                  check: bool = True) -> PreparedInput:
+    """The `PreparedInput` of any input the calibrator accepts (see the module table).
+
+    Parameters
+    ----------
+    calibrator : `~specutils_colorcal.ColorFractionCalibrator`
+        Its sensor, detector, row-balance rule and minimum SNR are used.
+    data : `~astropy.nddata.CCDData`, `~specutils_colorcal.extract.ExtractedColors` or \
+an object with ``forward_data`` (`~specutils_colorcal.sequential.SequentialFilterObservation`)
+    pattern, rows, trace, trace_width, dispersion_axis :
+        The extraction (Bayer frames; sequential observations take ``rows`` and
+        ``dispersion_axis``).
+    fit_drift : bool
+        Sequential-filter mode: fit the lamp drift between exposures.
+    check : bool
+        Refuse inputs below the calibrator's ``min_snr``.
+    """
+    if isinstance(data, ExtractedColors):
+        gain, read_noise, _ = frame_noise_model(data, calibrator.detector)
+        return _from_extracted(data, calibrator, gain, read_noise, check=check)
+    if hasattr(data, "forward_data"):
+        samples = data.forward_data(calibrator.sensor, rows=rows,
+                                    dispersion_axis=dispersion_axis,
+                                    detector=calibrator.detector)
+        snr = median_snr(samples)
+        if check:
+            _check_snr(snr, calibrator.min_snr, "frames")
+        names = tuple(samples.channels)
+        return PreparedInput(samples=samples, n_dispersion=samples.n_columns,
+                             dispersion_axis=dispersion_axis, mode="sequential", snr=snr,
+                             fit_groups=bool(fit_drift), group_names=names,
+                             labels=["/".join(names)] * samples.n_columns)
+    if not hasattr(data, "data"):
+        raise TypeError("fit() takes a CCDData frame, ExtractedColors or a "
+                        f"SequentialFilterObservation, got {type(data).__name__}")
+    gain, read_noise, saturation = frame_noise_model(data, calibrator.detector)
+    ex = extract_colors(data, pattern=pattern, rows=rows, trace=trace,
+                        trace_width=trace_width, dispersion_axis=dispersion_axis,
+                        saturation=saturation)
+    return _from_extracted(ex, calibrator, gain, read_noise, check=check)

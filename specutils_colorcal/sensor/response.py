@@ -1,0 +1,420 @@
+"""Spectral response of a colour sensor: QE per colour, colour fractions (Eq. 2).
+
+`SensorResponse` holds, on a wavelength grid, the quantum efficiency of each kind of
+filtered pixel (pixel plus filter, the paper's Section 2) and interpolates it with a
+shape-preserving piecewise-cubic Hermite interpolant (PCHIP, `scipy.interpolate`).
+PCHIP was chosen over a smoothing spline because a measured QE table is data to be
+honoured, not smoothed: PCHIP passes through every sample, never overshoots between
+samples (a QE curve sampled every 5 nm stays inside the range of its neighbours, so
+it stays >= 0 and a colour fraction stays inside [0, 1]), and it has a continuous
+first derivative, which the wavelength fit needs. Smoothing of noisy measurements is
+the job of sensor characterisation (`specutils_colorcal.characterize`), which chooses
+the smoothing from the data.
+
+The file format is ECSV (GUIDE §3): a ``wavelength`` column with a spectral length
+unit, then one float column per colour named by its CFA letter (``R``, ``G``, ``B``,
+optionally ``G1``/``G2``), or, for sequential-filter mode, by filter name.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import astropy.units as u
+import numpy as np
+from astropy.table import Table
+from scipy.interpolate import PchipInterpolator
+
+from .._fileio import atomic_output
+from .._validation import as_wavelength_angstrom
+from ..exceptions import SensorFileError
+from . import library
+
+__all__ = ["SensorResponse", "available_sensors", "resolve_sensor"]
+
+_BAYER_LETTERS = ("R", "G", "G1", "G2", "B")
+
+
+class SensorResponse:
+    """Quantum efficiency per colour of a sensor, and its colour fractions.
+
+    Parameters
+    ----------
+    wavelength : `~astropy.units.Quantity`
+        Strictly increasing wavelength grid (any spectral length unit).
+    qe : mapping of str to array-like
+        QE (pixel plus filter, 0-1, or a common relative scale) of each colour on
+        ``wavelength``, keyed by CFA letter (``R``, ``G``, ``B``, ``G1``, ``G2``) or by
+        filter name. At least two colours are needed.
+    name : str, optional
+        A name for messages and metadata.
+    uncertainty : mapping of str to array-like, optional
+        1-sigma uncertainty of each QE column (as measured by characterisation).
+    meta : dict, optional
+        Free metadata, written to the ECSV header.
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal import SensorResponse
+    >>> sensor = SensorResponse([500, 550, 600, 650] * u.nm,
+    ...                         {"G": [0.2, 0.4, 0.2, 0.1], "R": [0.1, 0.2, 0.4, 0.5]})
+    >>> sensor.colors
+    ('G', 'R')
+    >>> print(round(float(sensor.color_fraction(550 * u.nm, "G")), 4))
+    0.6667
+    """
+
+    def __init__(
+        self,
+        wavelength: u.Quantity,
+        qe: Mapping[str, Sequence[float]],
+        *,
+        name: str | None = None,
+        uncertainty: Mapping[str, Sequence[float]] | None = None,
+        meta: dict | None = None,
+    ) -> None:
+        label = name if name is not None else "sensor response"
+        if not isinstance(wavelength, u.Quantity):
+            raise SensorFileError(
+                f"{label}: wavelength has no unit; give it as a Quantity (e.g. nm or Angstrom)"
+            )
+        if not wavelength.unit.is_equivalent(u.AA):
+            raise SensorFileError(
+                f"{label}: wavelength unit {wavelength.unit!s} is not a spectral length "
+                "(use Angstrom, nm or um)"
+            )
+        # copies (np.array), never views: the caller may change its arrays later
+        lam = np.array(wavelength.to_value(u.AA), dtype=float)
+        if lam.ndim != 1 or lam.size < 4:
+            raise SensorFileError(f"{label}: need a 1-D wavelength grid of at least 4 samples")
+        if not np.all(np.isfinite(lam)):
+            raise SensorFileError(f"{label}: wavelength contains NaN or inf")
+        steps = np.diff(lam)
+        if np.any(steps == 0):
+            dup = lam[1:][steps == 0][0]
+            raise SensorFileError(f"{label}: duplicate wavelength {dup:g} Angstrom; remove it")
+        if np.any(steps < 0):
+            bad = lam[1:][steps < 0][0]
+            raise SensorFileError(
+                f"{label}: wavelengths must increase; {bad:g} Angstrom follows a larger value "
+                "(sort the table by wavelength)"
+            )
+        if not isinstance(qe, Mapping) or len(qe) < 2:
+            raise SensorFileError(
+                f"{label}: need QE columns for at least two colours (e.g. R, G, B), "
+                f"got {list(qe) if isinstance(qe, Mapping) else qe!r}"
+            )
+        curves = {}
+        for color, values in qe.items():
+            arr = np.array(values, dtype=float)
+            if arr.shape != lam.shape:
+                raise SensorFileError(
+                    f"{label}: column {color!r} has {arr.size} values for {lam.size} wavelengths"
+                )
+            if not np.all(np.isfinite(arr)):
+                raise SensorFileError(f"{label}: column {color!r} contains NaN or inf")
+            if np.any(arr < 0):
+                where = lam[arr < 0][0]
+                raise SensorFileError(
+                    f"{label}: column {color!r} has negative QE at {where:g} Angstrom; "
+                    "QE must be >= 0"
+                )
+            curves[str(color)] = arr
+        total = np.sum(list(curves.values()), axis=0)
+        if np.any(total <= 0):
+            where = lam[total <= 0][0]
+            raise SensorFileError(
+                f"{label}: all colours have zero QE at {where:g} Angstrom, so the colour "
+                "fractions are undefined there; trim the table to where light is detected"
+            )
+        self._lam = lam
+        self._qe = curves
+        self._unc = None
+        if uncertainty is not None:
+            self._unc = {}
+            for color, values in uncertainty.items():
+                arr = np.array(values, dtype=float)
+                if color not in curves or arr.shape != lam.shape:
+                    raise SensorFileError(f"{label}: uncertainty column {color!r} does not match")
+                self._unc[color] = arr
+        self.name = name
+        self.meta = dict(meta) if meta is not None else {}
+        #: The file the response was read from (set by `read`), named in error messages.
+        self.source: str | None = None
+        self._interp = PchipInterpolator(lam, np.vstack(list(curves.values())), axis=1,
+                                         extrapolate=False)
+        self._dinterp = self._interp.derivative()
+
+    # ------------------------------------------------------------------ basic properties
+    @property
+    def colors(self) -> tuple[str, ...]:
+        """Colour (or filter) names, in table order."""
+        return tuple(self._qe)
+
+    @property
+    def wavelength(self) -> u.Quantity:
+        """The tabulated wavelength grid (Å)."""
+        return self._lam.copy() * u.AA
+
+    @property
+    def wavelength_range(self) -> u.Quantity:
+        """First and last tabulated wavelength (Å)."""
+        return np.array([self._lam[0], self._lam[-1]]) * u.AA
+
+    def qe_table(self, color: str) -> np.ndarray:
+        """The tabulated QE of ``color`` (a copy)."""
+        return self._qe[self._check_color(color)].copy()
+
+    def qe_uncertainty(self, color: str) -> np.ndarray | None:
+        """The tabulated QE uncertainty of ``color``, or None if not known."""
+        if self._unc is None or color not in self._unc:
+            return None
+        return self._unc[color].copy()
+
+    def __repr__(self) -> str:
+        lo, hi = self._lam[0], self._lam[-1]
+        name = f"{self.name!r}, " if self.name is not None else ""
+        return (f"<SensorResponse {name}colors={list(self.colors)}, "
+                f"{lo:g}-{hi:g} Angstrom, {self._lam.size} samples>")
+
+    @property
+    def label(self) -> str:
+        """How messages name this response: its file if read from one, else its name."""
+        if self.source is not None:
+            return self.source
+        return self.name if self.name is not None else "sensor response"
+
+    def _check_color(self, color: str) -> str:
+        if color not in self._qe:
+            raise KeyError(f"colour {color!r} is not in this sensor; it has {list(self.colors)}")
+        return color
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate_angstrom(self, wavelength_aa, colors: Sequence[str] | None = None):
+        """QE and dQE/dλ (per Å) of ``colors`` at wavelengths given as floats in Å.
+
+        The fast path used inside fits; the public methods take Quantities.
+        Returns two arrays of shape ``(len(colors),) + wavelength_aa.shape``; NaN
+        outside the tabulated range.
+        """
+        lam = np.asarray(wavelength_aa, dtype=float)
+        qe = self._interp(lam)
+        dqe = self._dinterp(lam)
+        if colors is not None:
+            index = [self.colors.index(self._check_color(c)) for c in colors]
+            qe, dqe = qe[index], dqe[index]
+        return qe, dqe
+
+    def qe(self, wavelength: u.Quantity, color: str | None = None) -> np.ndarray:
+        """Interpolated QE at ``wavelength`` for one colour, or all (first axis)."""
+        lam = as_wavelength_angstrom(wavelength, "wavelength")
+        qe, _ = self.evaluate_angstrom(lam, None if color is None else [color])
+        return qe[0] if color is not None else qe
+
+    def color_fraction(self, wavelength: u.Quantity, color: str | None = None) -> np.ndarray:
+        """Colour fraction F_c(λ) = QE_c / Σ_n QE_n (the paper's Eq. 2).
+
+        Parameters
+        ----------
+        wavelength : `~astropy.units.Quantity`
+            Where to evaluate.
+        color : str, optional
+            One colour; if omitted, all colours along the first axis.
+        """
+        lam = as_wavelength_angstrom(wavelength, "wavelength")
+        frac, _ = self.color_fraction_angstrom(lam)
+        if color is None:
+            return frac
+        return frac[self.colors.index(self._check_color(color))]
+
+    def color_fraction_derivative(self, wavelength: u.Quantity,
+                                  color: str | None = None) -> u.Quantity:
+        """dF_c/dλ (per Å) at ``wavelength``, for one colour or all."""
+        lam = as_wavelength_angstrom(wavelength, "wavelength")
+        _, dfrac = self.color_fraction_angstrom(lam)
+        if color is not None:
+            dfrac = dfrac[self.colors.index(self._check_color(color))]
+        return dfrac / u.AA
+
+    def color_fraction_angstrom(self, wavelength_aa):
+        """F_c and dF_c/dλ (per Å) of all colours at float wavelengths in Å."""
+        qe, dqe = self.evaluate_angstrom(wavelength_aa)
+        total = qe.sum(axis=0)
+        dtotal = dqe.sum(axis=0)
+        frac = qe / total
+        dfrac = (dqe * total - qe * dtotal) / total**2
+        return frac, dfrac
+
+    def monotonic_intervals(self, color: str, *, step: u.Quantity = 1 * u.AA,
+                            min_slope: u.Quantity = 1e-7 / u.AA) -> list[u.Quantity]:
+        """Wavelength intervals where F_c is strictly monotonic.
+
+        Parameters
+        ----------
+        color : str
+            The colour.
+        step : `~astropy.units.Quantity`
+            Sampling step used to find the turning points.
+        min_slope : `~astropy.units.Quantity`
+            ``|dF/dλ|`` below this counts as flat (no wavelength information).
+
+        Returns
+        -------
+        list of `~astropy.units.Quantity`
+            ``[lo, hi]`` pairs (Å), in increasing order, each with a constant sign of
+            the slope.
+        """
+        self._check_color(color)
+        h = as_wavelength_angstrom(step, "step")
+        floor = float(min_slope.to_value(1 / u.AA))
+        grid = np.arange(self._lam[0], self._lam[-1] + 0.5 * h, h)
+        grid = grid[grid <= self._lam[-1]]
+        slope = self.color_fraction_derivative(grid * u.AA, color).value
+        sign = np.where(np.abs(slope) > floor, np.sign(slope), 0)
+        intervals = []
+        start = 0
+        for i in range(1, grid.size + 1):
+            if i == grid.size or sign[i] != sign[start]:
+                if sign[start] != 0 and i - 1 > start:
+                    intervals.append(np.array([grid[start], grid[i - 1]]) * u.AA)
+                start = i
+        return intervals
+
+    def check_covers(self, low: u.Quantity, high: u.Quantity, *, what: str = "reference") -> None:
+        """Raise `SensorFileError` unless [low, high] lies inside the tabulated range."""
+        lo = float(np.min(as_wavelength_angstrom(u.Quantity([low, high]), what)))
+        hi = float(np.max(as_wavelength_angstrom(u.Quantity([low, high]), what)))
+        if lo < self._lam[0] or hi > self._lam[-1]:
+            label = self.label
+            raise SensorFileError(
+                f"{label} covers {self._lam[0]:g}-{self._lam[-1]:g} Angstrom but the {what} "
+                f"spans {lo:g}-{hi:g} Angstrom; use a sensor table covering it or a "
+                f"{what} inside it"
+            )
+
+    def select(self, colors: Sequence[str]) -> SensorResponse:
+        """A new response with only ``colors`` (in that order)."""
+        cols = [self._check_color(c) for c in colors]
+        unc = None if self._unc is None else {c: self._unc[c] for c in cols if c in self._unc}
+        new = SensorResponse(self.wavelength, {c: self._qe[c] for c in cols}, name=self.name,
+                             uncertainty=unc or None, meta=self.meta)
+        new.source = self.source
+        return new
+
+    def bayer_qe_colors(self) -> dict[str, str]:
+        """Map each CFA letter R, G1, G2, B to the column holding its QE.
+
+        A sensor with a single ``G`` column serves both greens.
+        """
+        missing = [c for c in ("R", "B") if c not in self._qe]
+        has_g = "G" in self._qe or ("G1" in self._qe and "G2" in self._qe)
+        if missing or not has_g:
+            label = self.label
+            need = missing + ([] if has_g else ["G (or G1 and G2)"])
+            raise SensorFileError(
+                f"{label} lacks the colour column(s) {', '.join(need)} needed for a Bayer "
+                f"sensor; it has {list(self.colors)}"
+            )
+        g1 = "G1" if "G1" in self._qe else "G"
+        g2 = "G2" if "G2" in self._qe else "G"
+        return {"R": "R", "G1": g1, "G2": g2, "B": "B"}
+
+    # ------------------------------------------------------------------ I/O
+    def to_table(self) -> Table:
+        """The response as an `~astropy.table.Table` in the ECSV layout."""
+        table = Table()
+        table["wavelength"] = self._lam * u.AA
+        for color, values in self._qe.items():
+            table[color] = values
+            if self._unc is not None and color in self._unc:
+                table[f"{color}_err"] = self._unc[color]
+        table.meta.update(self.meta)
+        if self.name is not None:
+            table.meta["name"] = self.name
+        return table
+
+    @classmethod
+    def from_table(cls, table: Table, *, source: str = "table") -> SensorResponse:
+        """Build a response from a Table in the ECSV layout (``wavelength`` + colours)."""
+        if "wavelength" not in table.colnames:
+            raise SensorFileError(
+                f"{source}: no 'wavelength' column (columns: {table.colnames}); "
+                "the first column must be 'wavelength' with a unit"
+            )
+        col = table["wavelength"]
+        if col.unit is None:
+            raise SensorFileError(
+                f"{source}: the 'wavelength' column has no unit; give it one "
+                "(e.g. 'unit: nm' in the ECSV header)"
+            )
+        names = [c for c in table.colnames if c != "wavelength" and not c.endswith("_err")]
+        for c in names:
+            if table[c].dtype.kind not in "fiu":
+                raise SensorFileError(f"{source}: column {c!r} is not numeric")
+        qe = {c: np.asarray(table[c], dtype=float) for c in names}
+        unc = {c[:-4]: np.asarray(table[c], dtype=float) for c in table.colnames
+               if c.endswith("_err") and c[:-4] in qe}
+        meta = {k: v for k, v in table.meta.items() if k != "name"}
+        name = table.meta.get("name", source)
+        try:
+            return cls(u.Quantity(col), qe, name=str(name), uncertainty=unc or None, meta=meta)
+        except SensorFileError as exc:
+            msg = str(exc)
+            if not msg.startswith(source):
+                msg = f"{source}: {msg.split(': ', 1)[-1]}"
+            raise SensorFileError(msg) from None
+
+    @classmethod
+    def read(cls, path: str | os.PathLike) -> SensorResponse:
+        """Read a response from an ECSV file (GUIDE §3 layout).
+
+        Raises `SensorFileError` naming the file and the problem.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise SensorFileError(f"{path}: no such sensor file")
+        try:
+            table = Table.read(path, format="ascii.ecsv")
+        except Exception as exc:  # noqa: BLE001 - any parse failure is a bad file
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise SensorFileError(f"{path}: not a readable ECSV sensor table ({reason})") from None
+        table.meta.setdefault("name", path.stem)
+        response = cls.from_table(table, source=str(path))
+        response.source = str(path)
+        return response
+
+    def write(self, path: str | os.PathLike, *, overwrite: bool = False) -> None:
+        """Write the response as ECSV, atomically (temporary file, then rename)."""
+        with atomic_output(path, overwrite=overwrite) as tmp:
+            self.to_table().write(tmp, format="ascii.ecsv")
+
+    # ------------------------------------------------------------------ built-ins
+    @classmethod
+    def builtin(cls, name: str) -> SensorResponse:
+        """A built-in sensor by name (see `available_sensors`)."""
+        table = library.entry(name)
+        return cls(table.wavelength, table.qe, name=table.name, meta=table.meta)
+
+
+def available_sensors() -> list[str]:
+    """Names accepted by `SensorResponse.builtin` and the ``--sensor`` option."""
+    return library.names()
+
+
+def resolve_sensor(sensor) -> SensorResponse:
+    """A `SensorResponse` from an instance, a built-in name or an ECSV path."""
+    if isinstance(sensor, SensorResponse):
+        return sensor
+    if isinstance(sensor, (str, os.PathLike)):
+        text = os.fspath(sensor)
+        if text in available_sensors():
+            return SensorResponse.builtin(text)
+        if Path(text).exists() or text.endswith((".ecsv", ".txt", ".csv")):
+            return SensorResponse.read(text)
+        raise SensorFileError(
+            f"{text!r} is neither a built-in sensor ({', '.join(available_sensors())}) nor a file"
+        )
+    raise TypeError(f"sensor must be a SensorResponse, a built-in name or a path, got {sensor!r}")

@@ -1,0 +1,167 @@
+"""A solution's files: ASDF (the full solution) and FITS ``-TAB`` (the WCS only).
+
+The ASDF tree (GUIDE §3): ``wcs``, ``wavelength_uncertainty``, ``rv_precision``,
+``covariance``, ``meta`` (with ``format``, ``format_version``, ``package_version``), and
+``model``, ``n_pixels``, ``dispersion_axis``, ``quality``, ``samples``,
+``reference_model``, ``drift`` for reading back. Both writers are atomic (a temporary
+file renamed into place).
+"""
+
+from __future__ import annotations
+
+import copy
+import numbers
+import os
+import warnings
+from pathlib import Path
+
+import astropy.units as u
+import numpy as np
+from astropy.table import Table
+
+from .._fileio import atomic_output
+from .._version import __version__
+from ..exceptions import SolutionFileError
+
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "solution_tree", "write_asdf", "read_asdf",
+           "fits_hdulist", "write_fits"]
+
+#: Value of ``meta["format"]`` in every solution file this package writes.
+FORMAT_NAME = "specutils-colorcal solution"
+#: Version of the solution-file layout; readers refuse files with a larger number.
+FORMAT_VERSION = 1
+
+_FORMAT_KEYS = ("format", "format_version")
+
+
+def solution_tree(solution) -> dict:
+    """The ASDF tree of a `~specutils_colorcal.ColorWavelengthSolution`."""
+    meta = solution.meta
+    meta["format"] = FORMAT_NAME
+    meta["format_version"] = FORMAT_VERSION
+    drift = solution.drift
+    tree = {
+        "wcs": solution.gwcs,
+        "wavelength_uncertainty": solution.wavelength_uncertainty(),
+        "rv_precision": solution.rv_precision,
+        "covariance": solution.covariance,
+        "meta": meta,
+        "model": solution.model,
+        "n_pixels": solution.n_pixels,
+        "dispersion_axis": solution.dispersion_axis,
+        "quality": solution.quality,
+        "reference_model": solution.reference_model,
+        "drift": None if drift is None else {k: list(v) for k, v in drift.items()},
+    }
+    samples = solution.samples
+    if samples is not None:
+        tree["samples"] = samples
+    return tree
+
+
+def write_asdf(solution, path: str | os.PathLike, *, overwrite: bool = False) -> None:
+    """Write ``solution`` to an ASDF file, atomically."""
+    import asdf
+
+    tree = solution_tree(solution)
+    with atomic_output(path, overwrite=overwrite) as tmp:
+        asdf.AsdfFile(tree).write_to(tmp)
+
+
+def _check_format(path: Path, meta) -> None:
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
+        found = meta.get("format") if isinstance(meta, dict) else None
+        raise SolutionFileError(
+            f"{path} is not a specutils-colorcal solution (meta.format is {found!r}, "
+            f"expected {FORMAT_NAME!r}); create one with ColorWavelengthSolution.write "
+            "or 'colorcal calibrate --output'")
+    version = meta.get("format_version")
+    if isinstance(version, bool) or not isinstance(version, numbers.Integral):
+        raise SolutionFileError(f"{path} has no valid meta.format_version "
+                                f"(found {version!r}); the file is damaged, write it again")
+    if version < 1:
+        raise SolutionFileError(
+            f"{path} claims solution format version {version}, which no "
+            "specutils-colorcal release wrote (versions start at 1); the file is "
+            "damaged or not ours, write it again")
+    if version > FORMAT_VERSION:
+        raise SolutionFileError(
+            f"{path} uses solution format version {version}, newer than version "
+            f"{FORMAT_VERSION} read by specutils-colorcal {__version__} "
+            f"(file written by {meta.get('package_version', 'an unknown version')}); "
+            "upgrade specutils-colorcal to read it")
+
+
+def read_asdf(cls, path: str | os.PathLike):
+    """Read a solution of class ``cls`` from an ASDF file written by `write_asdf`."""
+    import asdf
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"solution file {path} does not exist")
+    try:
+        handle = asdf.open(path, lazy_load=False, memmap=False)
+    except Exception as exc:  # asdf raises several types for a non-ASDF file
+        raise SolutionFileError(
+            f"{path} is not an ASDF file ({exc}); a solution is written by "
+            "ColorWavelengthSolution.write or 'colorcal calibrate --output'") from exc
+    with handle as af:
+        tree = af.tree
+        meta = tree.get("meta")
+        _check_format(path, meta)
+        missing = [k for k in ("model", "covariance", "n_pixels") if k not in tree]
+        if missing:
+            raise SolutionFileError(f"{path} lacks the solution keys {missing}; the file "
+                                    "is damaged, write it again")
+        meta = {k: v for k, v in meta.items() if k not in _FORMAT_KEYS}
+        samples = tree.get("samples")
+        try:
+            return cls(
+                tree["model"], np.array(tree["covariance"], dtype=float),
+                n_pixels=int(tree["n_pixels"]),
+                dispersion_axis=int(tree.get("dispersion_axis", 1)),
+                samples=None if samples is None else Table(samples, copy=True),
+                quality=copy.deepcopy(dict(tree.get("quality") or {})),
+                meta=copy.deepcopy(meta),
+                reference_model=tree.get("reference_model"),
+                drift=tree.get("drift"),
+            )
+        except (TypeError, ValueError) as exc:
+            raise SolutionFileError(f"{path} holds an invalid solution ({exc}); "
+                                    "write it again") from exc
+
+
+def fits_hdulist(solution, *, sampling: float = 1.0):
+    """The FITS ``-TAB`` export of a solution (see ``ColorWavelengthSolution.to_fits``)."""
+    from astropy.io import fits
+
+    with warnings.catch_warnings():
+        # gwcs names the unit with the VOUnit formatter, which deprecates 'Angstrom';
+        # FITS itself accepts 'Angstrom'.
+        warnings.filterwarnings("ignore", message=".*Angstrom.*deprecated.*",
+                                category=u.UnitsWarning)
+        header, tables = solution.gwcs.to_fits(bounding_box=(0, solution.n_pixels - 1),
+                                               sampling=sampling)
+    primary = fits.PrimaryHDU(solution.wavelength_uncertainty().to_value(u.AA), header=header)
+    primary.header["BUNIT"] = ("Angstrom", "1-sigma wavelength uncertainty")
+    primary.header["RVPREC"] = (solution.rv_precision.to_value(u.m / u.s),
+                                "[m/s] velocity zero-point error of the solution")
+    primary.header["CCFORMAT"] = (FORMAT_NAME, "file layout")
+    primary.header["CCFMTVER"] = (FORMAT_VERSION, "file layout version")
+    primary.header["CCVERS"] = (str(solution.meta.get("package_version")),
+                                "specutils-colorcal version")
+    quality = solution.quality
+    for key, hdr_key in (("method", "CCMETHOD"), ("converged", "CCCONV")):
+        value = quality.get(key)
+        if isinstance(value, (str, bool, int, float)):
+            primary.header[hdr_key] = value
+    tables = tables if isinstance(tables, list) else [tables]
+    return fits.HDUList([primary, *tables])
+
+
+def write_fits(solution, path: str | os.PathLike, *, overwrite: bool = False,
+               sampling: float = 1.0) -> None:
+    """Write the FITS ``-TAB`` export of a solution, atomically."""
+    hdul = fits_hdulist(solution, sampling=sampling)
+    with atomic_output(path, overwrite=overwrite) as tmp:
+        hdul.writeto(tmp)
