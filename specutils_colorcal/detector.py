@@ -93,7 +93,7 @@ class Detector:
         adu = np.asarray(adu, dtype=float)
         n = np.asarray(n_pixels, dtype=float)
         return np.maximum(adu, 0.0) / self.gain + n * (self.read_noise**2 / self.gain**2
-                                                        + 1.0 / 12.0)
+                                                       + 1.0 / 12.0)
 
     def expose(self, electrons, rng, *, exptime: float = 0.0, quantize: bool = True,
                pedestal: float = 0.0):
@@ -198,7 +198,8 @@ def detector_keywords(meta) -> dict[str, float | None]:
     return result
 
 
-def frame_noise_model(frame, detector=None, *, what: str = "the frame") -> tuple[float, float, float | None]:
+def frame_noise_model(frame, detector=None, *,
+                      what: str = "the frame") -> tuple[float, float, float | None]:
     """(gain e-/ADU, read noise e-, saturation ADU or None) for calibrating ``frame``.
 
     From ``detector`` when given, else from the frame's ``GAIN``, ``RDNOISE`` and
@@ -223,6 +224,6 @@ def frame_noise_model(frame, detector=None, *, what: str = "the frame") -> tuple
         gain = 1.0
     if gain is None:
         warn(f"{what} has no GAIN keyword and no detector was given; "
-                      "assuming 1 electron/ADU for the noise model")
+             "assuming 1 electron/ADU for the noise model")
         gain = 1.0
     return float(gain), float(values["read_noise"] or 0.0), values["saturate"]

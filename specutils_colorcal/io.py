@@ -81,7 +81,7 @@ def _unit(unit, header, source: str):
     bunit = header.get("BUNIT") if header is not None else None
     if bunit is None or (isinstance(bunit, str) and not bunit.strip()):
         warn(f"{source}: no BUNIT keyword; assuming the data are in adu "
-                      "(pass unit= to say otherwise)")
+             "(pass unit= to say otherwise)")
         return u.adu
     try:
         return u.Unit(str(bunit).strip(), parse_strict="raise")
@@ -180,7 +180,7 @@ def _parsable_header(header: fits.Header, source: str) -> fits.Header:
             del header[index]
     if dropped:
         warn(f"{source}: dropped unparsable header card(s) "
-                      f"{', '.join(reversed(dropped))}")
+             f"{', '.join(reversed(dropped))}")
     return header
 
 
@@ -191,7 +191,7 @@ def _mask_nonfinite(data: np.ndarray, mask, source: str):
         raise FrameError(f"{source}: every pixel is NaN or infinite")
     if count:
         warn(f"{source}: {count} NaN or infinite pixel{'s' if count > 1 else ''} "
-                      "masked")
+             "masked")
         mask = bad if mask is None else (mask | bad)
     return mask
 

@@ -182,4 +182,3 @@ def velocity_zero_point(wavelength, true_wavelength) -> u.Quantity:
     if lam.shape != true.shape:
         raise FrameError(f"shapes differ: {lam.shape} and {true.shape}")
     return C_M_S * np.mean((lam - true) / true) * (u.m / u.s)
-

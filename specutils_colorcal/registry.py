@@ -1,12 +1,18 @@
-"""Wavelength calibrators by name, from the ``specreduce.wavelength_calibrators`` entry points.
+"""Wavelength calibrators by name: this package's registry.
 
-Any installed distribution can offer a calibrator by declaring an entry point in the
-group ``specreduce.wavelength_calibrators``; this package declares
+`get_calibrator` is the documented way to choose a calibrator by name. Any installed
+distribution can offer a calibrator by declaring an entry point in the group
+``specreduce.wavelength_calibrators``; this package declares
 ``color-fraction = specutils_colorcal:ColorFractionCalibrator``. specreduce's arc-lamp
 calibrator, `specreduce.wavecal1d.WavelengthCalibration1D`, is always offered under the
-name ``arc-lines``, so a pipeline switches method by changing one name::
+name ``arc-lines``, so a pipeline that asks this registry switches method by changing
+one name::
 
     Calibrator = get_calibrator("arc-lines")        # or "color-fraction"
+
+specreduce itself does not read the group (as of specreduce 1.9): the name is this
+package's convention, so the switch works through `get_calibrator`, not inside
+specreduce.
 
 Nothing is imported until a calibrator is requested: `available_calibrators` reads only
 the entry-point metadata (unless asked to load), and `get_calibrator` imports just the
@@ -53,7 +59,7 @@ def _plugins() -> dict[str, tuple[str, Any]]:
         entry_points = list(_entry_points())
     except Exception as exc:  # broken distribution metadata must not break the listing
         warn(f"could not read the {ENTRY_POINT_GROUP!r} entry points ({exc}); only "
-                      f"the built-in calibrators {sorted(_BUILTIN)} are offered")
+             f"the built-in calibrators {sorted(_BUILTIN)} are offered")
         return found
     for ep in entry_points:
         try:
@@ -64,7 +70,7 @@ def _plugins() -> dict[str, tuple[str, Any]]:
         if ep.name in found:
             if found[ep.name][0] != target:
                 warn(f"ignoring the wavelength-calibrator plugin {ep.name!r} -> "
-                              f"{target}: the name is already taken by {found[ep.name][0]}")
+                     f"{target}: the name is already taken by {found[ep.name][0]}")
             continue
         found[ep.name] = (target, ep)
     return found
@@ -109,7 +115,7 @@ def available_calibrators(*, load: bool = False) -> dict[str, str]:
                 _load(name, target, ep)
             except Exception as exc:
                 warn(f"the wavelength-calibrator plugin {name!r} ({target}) fails to "
-                              f"load and is not offered: {type(exc).__name__}: {exc}")
+                     f"load and is not offered: {type(exc).__name__}: {exc}")
                 continue
         out[name] = target
     return out

@@ -112,7 +112,7 @@ def test_every_pattern_gives_the_same_answer_on_the_same_scene(kai_sensor, kai_d
 
 def test_narrow_trace_needs_the_row_balance(kai_sensor, kai_detector, small_truth, reference):
     sim = noiseless(kai_sensor, small_truth, kai_detector, n_rows=8, trace_sigma=0.6,
-                   trace_center=3.0)
+                    trace_center=3.0)
     auto = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector).fit(sim.ccd)
     np.testing.assert_allclose(auto.wavelength().value, small_truth.value, atol=1e-5)
     assert auto.quality["row_balance"] != pytest.approx(1.0, abs=1e-3)

@@ -287,7 +287,7 @@ def test_write_resolves_bottom_up_meta(tmp_path):
 # ---------------------------------------------------------------- detector keywords
 def test_detector_keywords_values_and_errors():
     assert detector_keywords({}) == dict.fromkeys(("gain", "read_noise", "saturate",
-                                                    "exptime"))
+                                                   "exptime"))
     assert detector_keywords(None)["gain"] is None
     out = detector_keywords(fits.Header({"GAIN": "1.5", "RDNOISE": 0, "EXPTIME": 0}))
     assert out == {"gain": 1.5, "read_noise": 0.0, "saturate": None, "exptime": 0.0}

@@ -11,7 +11,6 @@ from specutils_colorcal.registry import (ENTRY_POINT_GROUP, available_calibrator
                                          get_calibrator)
 
 
-
 def _ep(name, value):
     return metadata.EntryPoint(name=name, value=value, group=ENTRY_POINT_GROUP)
 

@@ -114,7 +114,7 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
             snr=float(quality.get("snr", math.nan)),
             line_fraction=float(quality.get("line_fraction", math.nan)),
             warnings="; ".join(dict.fromkeys(" ".join(str(w.message).split())
-                                          for w in caught))[:500],
+                                             for w in caught))[:500],
         )
     except Exception as exc:  # noqa: BLE001 - a bad frame is reported, the batch goes on
         text = " ".join(str(exc).split()) or type(exc).__name__
@@ -339,7 +339,7 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
         if now - state["last"] > 2.0:
             state["last"] = now
             write_summary(summary_table([done[f] for f in files if f in done]),
-                           summary_path)
+                          summary_path)
 
     startup = shutdown = 0.0
     try:

@@ -63,7 +63,8 @@ def empty_row(path: str, solution: str) -> dict[str, Any]:
     return {"file": path, "solution": solution, "status": "failed", "error": "",
             "date_obs": "", "zero_point": math.nan, "rv_precision": math.nan,
             "dispersion": math.nan, "dispersion_err": math.nan,
-            "dispersion_change_ppm": math.nan, "warnings": "", "degree": -1, "reduced_chi2": math.nan,
+            "dispersion_change_ppm": math.nan, "warnings": "", "degree": -1,
+            "reduced_chi2": math.nan,
             "masked_fraction": math.nan, "converged": False, "misfit": math.nan,
             "snr": math.nan, "line_fraction": math.nan, "elapsed": math.nan,
             "peak_rss": math.nan, "pid": os.getpid()}

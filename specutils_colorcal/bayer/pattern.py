@@ -460,5 +460,3 @@ def normalised_meta(meta, pattern: str):
     set_keyword(out, "YBAYROFF", 0, "Bayer y offset (applied)")
     set_keyword(out, "ROWORDER", "TOP-DOWN", "BAYERPAT applies to the rows as held")
     return out
-
-

@@ -59,8 +59,6 @@ def parent_coordinates(plane: CCDData) -> tuple[np.ndarray, np.ndarray]:
     return r0 + step * rows, c0 + step * cols
 
 
-
-
 def _uncertainty_like(unc, array):
     """An uncertainty of ``unc``'s class holding ``array`` (None if ``unc`` is None)."""
     if unc is None:

@@ -179,7 +179,7 @@ def arc_spectrum(ex_arc, ex_cont, gain, rn):
 
 
 def solve_arc(ex_arc, flux, err, catalog, *, degree, reference, fwhm, noise_factor,
-                  gain, rn):
+              gain, rn):
     from astropy.nddata import StdDevUncertainty
     from specreduce.wavecal1d import WavelengthCalibration1D
     from specutils import Spectrum

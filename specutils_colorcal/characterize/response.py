@@ -121,7 +121,8 @@ class CharacterizationResult:
         rng = np.random.default_rng(seed)
         lam = self.wavelength.to_value(u.AA)
         arc = self.arc_solution
-        x_of_lam = np.interp(lam, *sorted_by_wavelength(arc.wavelength().value, np.arange(arc.n_pixels)))
+        x_of_lam = np.interp(lam, *sorted_by_wavelength(arc.wavelength().value,
+                                                        np.arange(arc.n_pixels)))
         A = np.vander(x_of_lam - arc.ref_pixel, arc.degree + 1, increasing=True)
         out = []
         for _ in range(n):
@@ -308,7 +309,7 @@ def continuum_samples(ex):
                              "saturated or non-finite pixels; expose it less (or mask fewer)")
     if n_masked:
         warn(f"{n_masked} continuum colour samples (of {counts.size}) hold saturated "
-                      "or non-finite pixels and were dropped")
+             "or non-finite pixels and were dropped")
     return x, colour, counts, npix, complete, n_masked
 
 
@@ -328,7 +329,7 @@ def from_continuum(ex, samples, arc, lamp, smoothing, step, gain, rn, n_exp, met
     splines = tuple(f[0] for f in fits)
     grid = wavelength_grid(lo, hi, step)
     x_grid = np.interp(grid, *sorted_by_wavelength(arc.wavelength().value,
-                                        np.arange(arc.n_pixels, dtype=float)))
+                                                   np.arange(arc.n_pixels, dtype=float)))
     arc_var = arc.wavelength_uncertainty(x_grid).value ** 2
     S, V, F, sF = fraction_from_splines(splines, grid, arc_var)
     norm = None
@@ -336,7 +337,7 @@ def from_continuum(ex, samples, arc, lamp, smoothing, step, gain, rn, n_exp, met
         shape = lamp(grid)
         peak = float(np.max(S / shape[None, :]))
 
-        def norm(lam_aa, _peak=peak):
+        def norm(lam_aa, _peak=peak):  # noqa: F811 - the lamp's QE normalisation, else None
             return lamp(lam_aa) * _peak
         qe = S / norm(grid)[None, :]
         qe_err = np.sqrt(V) / norm(grid)[None, :]
@@ -417,7 +418,7 @@ def from_lines(arc, refined, used, smoothing, step, meta, label):
     # range): the end polynomial pieces extrapolate there and their uncertainty grows.
     arc_lam = arc.wavelength().value
     grid = wavelength_grid(max(lo - spacing, float(arc_lam.min())), min(hi + spacing,
-                                                              float(arc_lam.max())), step)
+                                                                        float(arc_lam.max())), step)
     x_grid = np.interp(grid, *sorted_by_wavelength(arc_lam, np.arange(arc.n_pixels, dtype=float)))
     arc_var = arc.wavelength_uncertainty(x_grid).value ** 2
     _, _, Fg, sFg = fraction_from_splines(splines, grid, arc_var)

@@ -249,7 +249,7 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
         noise_factor=noise_factor, gain=gain, rn=rn)
     refined = refine_centres(ex_arc, found, gain, rn, fwhm)
     arc_sol, used = final_arc_fit(wc, model, found, refined, catalog, disp_abs, degree,
-                                   ex_arc.n_dispersion, n_found)
+                                  ex_arc.n_dispersion, n_found)
     meta = {"quantity": "relative_qe" if lamp is not None else "color_fraction",
             "medium": "vacuum", "characterized_from": "continuum" if frames else "arc-lines",
             "arc_rms_angstrom": float(arc_sol.rms.to_value(u.AA)),
@@ -261,5 +261,5 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
     label = name if name is not None else "characterized sensor"
     if frames:
         return from_continuum(ex_cont, samples, arc_sol, lamp, smoothing, step, cont_gain, cont_rn,
-                               n_exp, meta, label)
+                              n_exp, meta, label)
     return from_lines(arc_sol, refined, used, smoothing, step, meta, label)

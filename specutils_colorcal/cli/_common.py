@@ -8,7 +8,8 @@ import sys
 
 __all__ = ["EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "UsageError", "Parser", "parse_reference",
            "parse_rows", "parse_quantity", "print_json", "progress_bar", "is_user_error",
-           "one_line", "show_warning", "write_figure"]
+           "one_line", "show_warning", "write_figure", "add_calibrator_options",
+           "calibrator_from_args"]
 
 EXIT_OK, EXIT_PARTIAL, EXIT_USAGE = 0, 1, 2
 
@@ -33,10 +34,10 @@ def parse_reference(text: str):
         parts = [float(p) for p in text.replace(" ", "").split(",")]
     except ValueError:
         raise UsageError(f"--reference {text!r}: give two wavelengths in Angstrom, "
-                          "e.g. --reference 4700,7000") from None
+                         "e.g. --reference 4700,7000") from None
     if len(parts) != 2 or parts[0] == parts[1] or min(parts) <= 0:
         raise UsageError(f"--reference {text!r}: give two different positive wavelengths "
-                          "in Angstrom (first and last pixel), e.g. 4700,7000")
+                         "in Angstrom (first and last pixel), e.g. 4700,7000")
     return parts * u.AA
 
 
@@ -48,7 +49,7 @@ def parse_rows(text: str | None):
         return slice(int(start) if start else None, int(stop) if stop else None)
     except ValueError:
         raise UsageError(f"--rows {text!r}: give a range A:B of cross-dispersion "
-                          "indices, e.g. --rows 100:164") from None
+                         "indices, e.g. --rows 100:164") from None
 
 
 def parse_quantity(text, unit, option):
@@ -64,7 +65,7 @@ def parse_quantity(text, unit, option):
         return q.to(unit, equivalencies=u.temperature())
     except u.UnitConversionError:
         raise UsageError(f"{option} {text!r}: unit {q.unit} is not convertible "
-                          f"to {unit}") from None
+                         f"to {unit}") from None
 
 
 def print_json(obj) -> None:
@@ -127,3 +128,32 @@ def write_figure(figure, path: str, *, overwrite: bool) -> None:
 
     with atomic_output(path, overwrite=overwrite) as tmp:
         figure.savefig(tmp, dpi=110, format="png")
+
+
+def add_calibrator_options(parser) -> None:
+    """The options of a `~specutils_colorcal.ColorFractionCalibrator` (calibrate, batch)."""
+    parser.add_argument("--degree", type=int, default=3,
+                        help="degree of the λ(x) polynomial (default 3)")
+    parser.add_argument("--model", default="chebyshev",
+                        choices=("chebyshev", "legendre", "polynomial", "spline"),
+                        help="family of λ(x) (default chebyshev)")
+    parser.add_argument("--method", default="forward", choices=("forward", "paper"),
+                        help="estimator: the forward model (default) or the paper's")
+    parser.add_argument("--flux", default="per-position", choices=("per-position", "smooth"),
+                        help="lamp flux along the dispersion: free at every position "
+                        "(robust, default) or a smooth spline (continuum lamps: ~30%% lower "
+                        "error)")
+    parser.add_argument("--search-range", default="50", metavar="ANGSTROM",
+                        help="how far the solution may move from the reference, in "
+                        "Angstrom (default 50)")
+
+
+def calibrator_from_args(args, sensor, reference):
+    """The `~specutils_colorcal.ColorFractionCalibrator` the options describe."""
+    import astropy.units as u
+
+    from ..calibrator import ColorFractionCalibrator
+
+    search = parse_quantity(args.search_range, u.AA, "--search-range")
+    return ColorFractionCalibrator(sensor, reference, method=args.method, degree=args.degree,
+                                   model=args.model, flux=args.flux, search_range=search)

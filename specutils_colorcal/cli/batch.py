@@ -6,8 +6,9 @@ import argparse
 import sys
 import time
 
-from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, parse_reference, parse_rows,
-                      print_json, write_figure)
+from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
+                      calibrator_from_args, parse_reference, parse_rows, print_json,
+                      write_figure)
 
 __all__ = ["add_parsers"]
 
@@ -45,7 +46,6 @@ class _BatchProgress:
 
 def _cmd_batch(args) -> int:
     from ..batch import SUMMARY_NAME, calibrate_files
-    from ..calibrator import ColorFractionCalibrator
 
     reference = parse_reference(args.reference)
     rows = parse_rows(args.rows)
@@ -56,8 +56,7 @@ def _cmd_batch(args) -> int:
     if args.n_workers is not None and args.n_workers < 1:
         raise UsageError(f"--n-workers {args.n_workers}: give a positive number of workers")
     scheduler = args.scheduler if args.scheduler is not None else args.scheduler_file
-    calibrator = ColorFractionCalibrator(args.sensor, reference, method=args.method,
-                                         degree=args.degree)
+    calibrator = calibrator_from_args(args, args.sensor, reference)
     progress = _BatchProgress(len(args.frames), bar=sys.stderr.isatty() and not args.json)
     start = time.perf_counter()
     try:
@@ -74,9 +73,9 @@ def _cmd_batch(args) -> int:
     summary_path = f"{args.output_dir.rstrip('/')}/{SUMMARY_NAME}"
     if args.json:
         print_json({"summary": summary_path, "n_frames": len(summary), "n_ok": n_ok,
-                     "n_failed": len(failed),
-                     "failed": [{"file": f, "error": e} for f, e in failed],
-                     "elapsed_s": elapsed, "startup_s": summary.meta.get("startup", 0.0)})
+                    "n_failed": len(failed),
+                    "failed": [{"file": f, "error": e} for f, e in failed],
+                    "elapsed_s": elapsed, "startup_s": summary.meta.get("startup", 0.0)})
     else:
         print(f"calibrated {n_ok} of {len(summary)} frames in {elapsed:.1f} s "
               f"-> {args.output_dir}")
@@ -135,8 +134,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
     p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
     p.add_argument("--pattern", default=None, help="CFA pattern (default: BAYERPAT)")
-    p.add_argument("--degree", type=int, default=3)
-    p.add_argument("--method", default="forward", choices=("forward", "paper"))
+    add_calibrator_options(p)
     p.add_argument("--scheduler", default=None, metavar="ADDR",
                    help="address of a running Dask scheduler, e.g. tcp://host:8786 "
                    "(default: DASK_SCHEDULER_ADDRESS, else a local cluster)")

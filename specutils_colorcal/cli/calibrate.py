@@ -4,16 +4,10 @@ from __future__ import annotations
 
 import os
 
-from ._common import EXIT_OK, UsageError, parse_reference, parse_rows, print_json, write_figure
+from ._common import (EXIT_OK, UsageError, add_calibrator_options, calibrator_from_args,
+                      parse_reference, parse_rows, print_json, write_figure)
 
 __all__ = ["add_parsers"]
-
-
-def _calibrator_from_args(args, reference):
-    from ..calibrator import ColorFractionCalibrator
-
-    return ColorFractionCalibrator(args.sensor, reference, method=args.method,
-                                   degree=args.degree, model=args.model, flux=args.flux)
 
 
 def _read_frame(path: str, pattern: str | None, flat: str | None):
@@ -38,14 +32,14 @@ def _cmd_calibrate(args) -> int:
         return _cmd_calibrate_sequential(args, reference, rows)
     if args.sensor is None:
         raise UsageError("calibrate needs --sensor (a Bayer frame) or --filters "
-                          "(monochrome frames through filters in turn)")
+                         "(monochrome frames through filters in turn)")
     if len(args.frames) != 1:
         raise UsageError("calibrate takes one Bayer frame (several frames need --filters "
-                          "for sequential-filter mode, or use 'colorcal batch')")
+                         "for sequential-filter mode, or use 'colorcal batch')")
     for out in (args.output, args.plot):
         if out is not None:
             check_output(out, overwrite=args.overwrite)
-    calibrator = _calibrator_from_args(args, reference)
+    calibrator = calibrator_from_args(args, args.sensor, reference)
     frame = args.frames[0]
     ccd = _read_frame(frame, args.pattern, args.flat)
     solution = calibrator.fit(ccd, rows=rows, dispersion_axis=args.dispersion_axis,
@@ -58,24 +52,22 @@ def _cmd_calibrate_sequential(args, reference, rows) -> int:
     import astropy.units as u
 
     from .._fileio import check_output
-    from ..calibrator import ColorFractionCalibrator
     from ..sequential import FilterSet, SequentialFilterObservation, read_filter_frame
 
     if len(args.frames) < 2:
         raise UsageError("--filters (sequential-filter mode) needs at least two frames, "
-                          "one per filter")
+                         "one per filter")
     for option in ("sensor", "pattern", "flat"):
         if getattr(args, option) is not None:
             raise UsageError(f"--{option} does not apply with --filters (sequential-filter "
-                              "mode); drop it")
+                             "mode); drop it")
     for out in (args.output, args.plot):
         if out is not None:
             check_output(out, overwrite=args.overwrite)
     filters = FilterSet.read(args.filters)
     observation = SequentialFilterObservation([read_filter_frame(f) for f in args.frames],
                                               filters=filters)
-    calibrator = ColorFractionCalibrator(filters, reference, method=args.method,
-                                         degree=args.degree, model=args.model)
+    calibrator = calibrator_from_args(args, filters, reference)
     solution = calibrator.fit(observation, rows=rows, dispersion_axis=args.dispersion_axis,
                               source=", ".join(os.path.abspath(f) for f in args.frames))
     return _report_solution(args, solution, reference, u)
@@ -132,7 +124,7 @@ def _read_spectrum_fits(path: str):
     except OSError as exc:
         raise UsageError(f"{path}: not a readable FITS file ({exc})") from None
     raise UsageError(f"{path}: no 1-D spectrum (a 1-D image HDU or a table with a 'flux' "
-                      "column) found")
+                     "column) found")
 
 
 def _cmd_apply(args) -> int:
@@ -146,7 +138,7 @@ def _cmd_apply(args) -> int:
     flux, header = _read_spectrum_fits(args.spectrum)
     if flux.size != solution.n_pixels:
         raise UsageError(f"{args.spectrum}: the spectrum has {flux.size} pixels, the "
-                          f"solution {solution.n_pixels}; extract it from the same frame")
+                         f"solution {solution.n_pixels}; extract it from the same frame")
     spectrum = solution.apply_to_spectrum(Spectrum(flux=flux, meta={"header": header}))
     with atomic_output(args.output, overwrite=args.overwrite) as tmp:
         spectrum.write(tmp, format="tabular-fits")
@@ -172,14 +164,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
     p.add_argument("--pattern", default=None, help="CFA pattern (default: BAYERPAT)")
     p.add_argument("--flat", default=None, help="flat-field frame (per-colour normalised)")
-    p.add_argument("--degree", type=int, default=3)
-    p.add_argument("--model", default="chebyshev",
-                   choices=("chebyshev", "legendre", "polynomial", "spline"))
-    p.add_argument("--method", default="forward", choices=("forward", "paper"))
-    p.add_argument("--flux", default="per-position", choices=("per-position", "smooth"),
-                   help="lamp flux along the dispersion: free at every position "
-                   "(robust, default) or a smooth spline (continuum lamps: ~30%% lower "
-                   "error)")
+    add_calibrator_options(p)
     p.add_argument("--output", default=None, metavar="SOLUTION.asdf")
     p.add_argument("--plot", default=None, metavar="QA.png")
     p.add_argument("--overwrite", action="store_true")

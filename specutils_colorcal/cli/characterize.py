@@ -65,7 +65,7 @@ def _cmd_characterize(args) -> int:
     if (args.lamp_temperature is not None or args.lamp_spectrum is not None) \
             and not args.continuum:
         raise UsageError("--lamp-temperature/--lamp-spectrum describe the continuum lamp; "
-                          "give --continuum too")
+                         "give --continuum too")
     check_output(args.output, overwrite=args.overwrite)
     if args.plot is not None:
         check_output(args.plot, overwrite=args.overwrite)

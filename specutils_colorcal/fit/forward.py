@@ -209,7 +209,7 @@ class ForwardProblem:
             local_sigma = np.where(cols, 1.0 / np.sqrt(info), np.nan)
             flux_sigma = np.where(cols, 1.0 / np.sqrt(aa), np.nan)
         return assemble_result(self, params, cov_full, chi2, dof, iterations, flux,
-                                flux_sigma, local, local_sigma, shapes, r, "per-position")
+                               flux_sigma, local, local_sigma, shapes, r, "per-position")
 
 
 def fit_forward(data: Samples, sensor, model0, *, fit_groups: bool = False,
@@ -262,7 +262,8 @@ def fit_forward(data: Samples, sensor, model0, *, fit_groups: bool = False,
     >>> lam = 5000.0 + 2.0 * x
     >>> qe, _ = sensor.evaluate_angstrom(lam, ["R", "G", "B"])
     >>> data = Samples(x=x, counts=1e5 * qe, read_var=np.full((3, 200), 10.0),
-    ...                weight=np.ones((3, 200)), color_index=np.array([[0], [1], [2]]) * np.ones((3, 200), int),
+    ...                weight=np.ones((3, 200)),
+    ...                color_index=np.array([[0], [1], [2]]) * np.ones((3, 200), int),
     ...                group=np.zeros((3, 200), int), gain=1.0, colors=("R", "G", "B"))
     >>> start = models.Polynomial1D(1, c0=5003.0, c1=1.99)
     >>> fit = fit_forward(data, sensor, start)

@@ -97,7 +97,7 @@ ForwardFit = FitResult
 
 
 def assemble_result(problem, params, cov_full, chi2, dof, iterations, flux, flux_sigma,
-                     local, local_sigma, shapes, r, flux_model) -> FitResult:
+                    local, local_sigma, shapes, r, flux_model) -> FitResult:
     """A FitResult from a problem with λ parameters first and nuisances last."""
     p = problem.p
     sm = problem.sample_model

@@ -244,8 +244,8 @@ class SmoothFluxProblem:
         # Parameters in the (θ, ν) order of the dense block for the shared assembly.
         theta = self.split(params)[0]
         return assemble_result(self, np.concatenate([theta, nu]), cov_dense, chi2, dof,
-                                iterations, flux, flux_sigma, local, local_sigma, shapes,
-                                r, "smooth")
+                               iterations, flux, flux_sigma, local, local_sigma, shapes,
+                               r, "smooth")
 
     def information(self, params) -> np.ndarray:
         """The Fisher information of (θ, ν) with the flux marginalised (Schur complement)."""

@@ -222,4 +222,3 @@ def fit_paper_cells(samples, sensor, model0, reference, *, n_dispersion: int,
     resid = (lam_k[ok] - B @ theta) / sig_k[ok]
     red_chi2 = float(np.sum(resid**2) / max(resid.size - theta.size, 1))
     return PaperCellFit(with_parameters(model0, theta), np.linalg.inv(ata), red_chi2)
-

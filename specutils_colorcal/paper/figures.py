@@ -203,5 +203,3 @@ def rv_improvement_factor(sensor, *, base=(60000.0, 30.0, 14), improved_well=350
     b1 = error_budget(sensor, Detector(well_depth=improved_well, read_noise=rn, bits=bits),
                       exposures=exposures, pixels_per_colour=pixels_per_colour)
     return float(b0.rv_predicted / b1.rv_predicted)
-
-

@@ -40,6 +40,7 @@ class LibraryEntry:
     qe: dict
     meta: dict
 
+
 _COLOUR_SCIENCE = {"nikon-d5100": "Nikon 5100 (NPL)", "sigma-sd-merrill": "Sigma SDMerill (NPL)"}
 
 

@@ -237,7 +237,7 @@ class SequentialFilterObservation:
         for frame in self._frames:
             data = np.asarray(frame.data, dtype=float)
             mask = np.zeros(data.shape, bool) if frame.mask is None else np.asarray(frame.mask,
-                                                                                     bool)
+                                                                                    bool)
             if dispersion_axis == 0:
                 data, mask = data.T, mask.T
             data, mask = data[window], mask[window]
@@ -288,8 +288,8 @@ class SequentialFilterObservation:
         spread = max(centres) - min(centres)
         if spread > tolerance:
             warn(f"the filter frames are not aligned: the trace centre across the "
-                          f"dispersion differs by {spread:.2f} pixels between frames "
-                          f"({', '.join(f'{c:.2f}' for c in centres)}); register them first")
+                 f"dispersion differs by {spread:.2f} pixels between frames "
+                 f"({', '.join(f'{c:.2f}' for c in centres)}); register them first")
 
 
 def fit_sequential(calibrator, observation: SequentialFilterObservation, *,

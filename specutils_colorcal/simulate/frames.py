@@ -127,7 +127,7 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
     columns = sensor.bayer_qe_colors()
     # Expected electrons: photons(x) * profile(r) * QE_{label(r, x)}(λ(x)).
     expected = mosaic({letter: sensor.evaluate_angstrom(lam, [col])[0][0] * photons
-                        for letter, col in columns.items()}, profile, pattern, dispersion_axis)
+                       for letter, col in columns.items()}, profile, pattern, dispersion_axis)
     shape = expected.shape
     if pixel_response is not None:
         response = np.asarray(pixel_response, dtype=float)
@@ -267,7 +267,7 @@ def simulate_arc_frame(sensor, wavelength, detector: Detector | None = None, *, 
     peak = max(float(np.max(v)) for v in per_colour.values()) * float(profile.max())
     scale = positive_float(fill_fraction, "fill_fraction") * detector.well_depth / peak
     expected = mosaic({letter: line * scale for letter, line in per_colour.items()}, profile,
-                       pattern, dispersion_axis)
+                      pattern, dispersion_axis)
     data = record(expected, detector, gen, pedestal)
     meta = frame_meta(pattern, detector, pedestal, exptime, "ARC", "simulated arc lamp")
     return SimulatedFrame(ccd=CCDData(data, unit="adu", meta=meta), wavelength=lam * u.AA,

@@ -90,14 +90,14 @@ def simulate_paper_observation(sensor, wavelength, detector: Detector | None = N
     detector = Detector() if detector is None else detector
     lam = as_wavelength_angstrom(wavelength, "wavelength")
     ref = lam if scale_wavelength is None else as_wavelength_angstrom(scale_wavelength,
-                                                                        "scale_wavelength")
+                                                                      "scale_wavelength")
     n_read = positive_int(exposures, "exposures") * positive_int(pixels_per_colour,
                                                                  "pixels_per_colour")
     spec = source_photons(lam, temperature, lamp_spectrum) * np.abs(np.gradient(lam, axis=-1))
     ref_photons = lamp_photons(ref * u.AA, sensor, detector, temperature=temperature,
                                fill_fraction=fill_fraction, lamp_spectrum=lamp_spectrum)
     ref_raw = source_photons(ref, temperature, lamp_spectrum) * np.abs(np.gradient(ref,
-                                                                                     axis=-1))
+                                                                                   axis=-1))
     # One scale per run (lamp_photons scales each solution along the last axis).
     scale = (np.nanmax(ref_photons, axis=-1, keepdims=True)
              / np.nanmax(ref_raw, axis=-1, keepdims=True))
@@ -109,7 +109,7 @@ def simulate_paper_observation(sensor, wavelength, detector: Detector | None = N
     else:
         electrons = gen.poisson(expected).astype(float)
         sigma = np.sqrt(n_read * (detector.read_noise**2 + (detector.gain**2 / 12.0
-                                                              if n_read > 1 else 0.0)))
+                                                            if n_read > 1 else 0.0)))
         electrons += gen.normal(0.0, 1.0, size=electrons.shape) * sigma
         electrons = np.minimum(electrons, n_read * detector.well_depth)
         adu = electrons / detector.gain

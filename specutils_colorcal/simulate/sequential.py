@@ -130,7 +130,7 @@ def simulate_sequential_frames(filters, wavelength, detector: Detector | None = 
     n_rows = positive_int(n_rows, "n_rows", minimum=2)
     centre = (n_rows - 1) / 2.0 if trace_center is None else float(trace_center)
     sigma = min(n_rows / 8.0, 8.0) if trace_sigma is None else positive_float(trace_sigma,
-                                                                               "trace_sigma")
+                                                                              "trace_sigma")
     rows = np.arange(n_rows, dtype=float)
     profile = np.exp(-0.5 * ((rows - centre) / sigma) ** 2)
     qe, _ = filters.evaluate_angstrom(lam)

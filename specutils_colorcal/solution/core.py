@@ -43,6 +43,7 @@ from .values import (as_pixels, check_drift, check_model, check_samples, models_
 
 __all__ = ["ColorWavelengthSolution", "FORMAT_NAME", "FORMAT_VERSION"]
 
+
 class ColorWavelengthSolution:
     """A fitted wavelength solution λ(x) with its parameter covariance.
 
@@ -133,7 +134,7 @@ class ColorWavelengthSolution:
         self._meta.setdefault("package_version", __version__)
         self._reference_model = (None if reference_model is None
                                  else check_model(reference_model, "reference_model",
-                                                        supported=False))
+                                                  supported=False))
         self._drift = check_drift(drift)
 
     # ------------------------------------------------------------------ validation
@@ -576,7 +577,7 @@ class ColorWavelengthSolution:
         if not isinstance(other, ColorWavelengthSolution):
             return NotImplemented
         if (self._n_pixels, self._dispersion_axis) != (other._n_pixels,
-                                                        other._dispersion_axis):
+                                                       other._dispersion_axis):
             return False
         if not (models_equal(self._model, other._model)
                 and models_equal(self._reference_model, other._reference_model)):
@@ -590,5 +591,3 @@ class ColorWavelengthSolution:
         return tables_equal(self._samples, other._samples)
 
     __hash__ = None  # mutable-looking value object: equal objects need not share a hash
-
-

@@ -84,9 +84,6 @@ def check_samples(samples) -> Table | None:
     return samples.copy(copy_data=True)
 
 
-
-
-
 def models_equal(a: Model | None, b: Model | None) -> bool:
     if a is None or b is None:
         return a is None and b is None
