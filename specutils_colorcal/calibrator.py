@@ -48,7 +48,7 @@ from .fit.forward import fisher_information, fit_forward
 from .fit.models import (KINDS, design_matrix, initial_model, model_wavelengths, project_onto,
                          reference_model)
 from .fit.smooth_flux import fisher_information_smooth, fit_smooth_flux
-from .fit.terms import default_terms, group_factors
+from .fit.terms import BackgroundLevels, default_terms, group_factors
 from .paper.estimator import fit_paper_cells
 from .precision import velocity_zero_point, zero_point_sigma
 from .prepare import prepare_input
@@ -59,10 +59,12 @@ __all__ = ["ColorFractionCalibrator", "line_fraction", "velocity_zero_point"]
 Method = Literal["forward", "paper"]
 FluxModel = Literal["per-position", "smooth"]
 RowBalance = Literal["auto", "fit", "fixed"]
+BackgroundMode = Literal["auto", "sidebands", "fit", "none"]
 
 METHODS: tuple[str, ...] = ("forward", "paper")
 FLUX_MODELS: tuple[str, ...] = ("per-position", "smooth")
 ROW_BALANCES: tuple[str, ...] = ("auto", "fit", "fixed")
+BACKGROUND_MODES: tuple[str, ...] = ("auto", "sidebands", "fit", "none")
 
 
 def _choice(value, allowed, name: str) -> str:
@@ -115,6 +117,27 @@ class ColorFractionCalibrator:
         Knot spacing (pixels) of the smooth flux model. (Sequential-filter
         observations hold every filter at every position and always use
         ``per-position``.)
+    background : {"auto", "sidebands", "fit", "none"}
+        The background under the trace (a residual bias offset, scattered light):
+        ``sidebands`` measures it per colour in rows on both sides of the trace window
+        and subtracts it, its variance carried into the noise model
+        (`specutils_colorcal.extract.background`); ``fit`` fits an additive level per
+        colour, a polynomial of degree ``background_degree`` along the dispersion, with
+        the solution (for frames without room for sidebands); ``auto`` (default) uses
+        sidebands when the frame has the rows for them, else nothing.
+    background_gap, background_width : int, optional
+        Rows between the trace window and each sideband (default: the sidebands start
+        6 profile widths from the trace) and rows per sideband (default: as many as
+        there is room for, up to 64).
+    background_smooth : int
+        Knot spacing (columns) of the sideband background's spline along the dispersion.
+    background_degree : int
+        Degree of the fitted background's polynomial (``background="fit"``).
+    reject : bool
+        Reject outlying pixels (cosmic rays, hot pixels) against the local
+        cross-dispersion profile, per colour row (optimal-extraction style).
+    rejection_threshold : float
+        The rejection threshold in sigma.
 
     Examples
     --------
@@ -136,7 +159,10 @@ class ColorFractionCalibrator:
                  n_knots: int | None = None, search_range=50 * u.AA,
                  row_balance: RowBalance = "auto", min_snr: float = 10.0,
                  max_iterations: int = 50, flux: FluxModel = "per-position",
-                 flux_knot_spacing: float = 16.0) -> None:
+                 flux_knot_spacing: float = 16.0, background: BackgroundMode = "auto",
+                 background_gap: int | None = None, background_width: int | None = None,
+                 background_smooth: int = 1024, background_degree: int = 2,
+                 reject: bool = True, rejection_threshold: float = 5.0) -> None:
         self.sensor = resolve_sensor(sensor)
         self.reference = reference
         reference_model(reference, 2)  # validate the form early
@@ -153,6 +179,18 @@ class ColorFractionCalibrator:
         self.max_iterations = positive_int(max_iterations, "max_iterations")
         self.flux = _choice(flux, FLUX_MODELS, "flux")
         self.flux_knot_spacing = positive_float(flux_knot_spacing, "flux_knot_spacing")
+        self.background = _choice(background, BACKGROUND_MODES, "background")
+        self.background_gap = (None if background_gap is None
+                               else positive_int(background_gap, "background_gap", minimum=0))
+        self.background_width = (None if background_width is None else
+                                 positive_int(background_width, "background_width", minimum=4))
+        self.background_smooth = positive_int(background_smooth, "background_smooth")
+        self.background_degree = positive_int(background_degree, "background_degree",
+                                              minimum=0)
+        if not isinstance(reject, (bool, np.bool_)):
+            raise TypeError(f"reject must be True or False, got {reject!r}")
+        self.reject = bool(reject)
+        self.rejection_threshold = positive_float(rejection_threshold, "rejection_threshold")
 
     def __repr__(self) -> str:
         return (f"<ColorFractionCalibrator sensor={self.sensor.name!r} method={self.method!r} "
@@ -179,28 +217,41 @@ class ColorFractionCalibrator:
                                n_knots=self.n_knots)
         return project_onto(model0, x, lam_ref), ref, lam_ref
 
+    def _terms(self, prepared, log_gain=None) -> tuple:
+        """The nuisance terms of a fit: the group gains, and what the options add."""
+        samples = prepared.samples
+        terms = default_terms(samples, prepared.fit_groups, log_gain)
+        if self.background == "fit" and prepared.mode == "bayer":
+            terms = terms + (BackgroundLevels(len(samples.channels), self.background_degree,
+                                              names=samples.channels),)
+        return terms
+
     def _flux_model(self, prepared) -> str:
         # Sequential-filter observations hold every filter at every position.
         return "per-position" if prepared.mode == "sequential" else self.flux
 
     # ------------------------------------------------------------------ fitting
     def fit(self, data, *, pattern: str | None = None, rows=None, trace=None,
-            trace_width: int = 32, dispersion_axis: int = 1, source: str | None = None,
-            fit_drift: bool = True):
+            trace_width: int | None = None, dispersion_axis: int = 1,
+            source: str | None = None, fit_drift: bool = True):
         """Fit the wavelength solution of a broadband exposure.
 
         Parameters
         ----------
-        data : `~astropy.nddata.CCDData`, `~specutils_colorcal.extract.ExtractedColors` \
-or `~specutils_colorcal.sequential.SequentialFilterObservation`
+        data : `~astropy.nddata.CCDData`, `~specutils_colorcal.extract.ExtractedColors`, \
+a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservation`
             The raw mosaic (after bias, dark and flat) or samples already extracted;
-            or monochrome frames through filters inserted in turn (sequential-filter
-            mode; the sensor is then the filter set and only ``rows``,
-            ``dispersion_axis``, ``source`` and ``fit_drift`` apply).
+            several exposures of one set-up, fitted jointly into one solution (the
+            flux free per frame and position: lamp flicker; each frame's own noise
+            model); or monochrome frames through filters inserted in turn
+            (sequential-filter mode; the sensor is then the filter set and only
+            ``rows``, ``dispersion_axis``, ``source`` and ``fit_drift`` apply).
         pattern : str, optional
             CFA pattern; default the frame's ``BAYERPAT`` (with its offsets).
         rows, trace, trace_width :
-            Cross-dispersion window (see `~specutils_colorcal.extract.extract_colors`).
+            Cross-dispersion window (see `~specutils_colorcal.extract.extract_colors`):
+            fixed rows, a trace to follow, or - with neither - the trace is found and
+            followed.
         dispersion_axis : int
             1 (columns, default) or 0.
         source : str, optional
@@ -241,7 +292,7 @@ or `~specutils_colorcal.sequential.SequentialFilterObservation`
         kwargs = dict(reference_wavelength=lam_ref[samples.x.astype(int)],
                       search_range=self.search_range.value,
                       max_iterations=self.max_iterations,
-                      terms=default_terms(samples, prepared.fit_groups))
+                      terms=self._terms(prepared))
         try:
             if flux_model == "smooth":
                 return fit_smooth_flux(samples, self.sensor, model0,
@@ -260,7 +311,7 @@ or `~specutils_colorcal.sequential.SequentialFilterObservation`
 
     # ------------------------------------------------------------------ error budget
     def cramer_rao_bound(self, expected, true_wavelength, *, rows=None, trace=None,
-                         trace_width: int = 32, dispersion_axis: int = 1,
+                         trace_width: int | None = None, dispersion_axis: int = 1,
                          pattern: str | None = None, fit_drift: bool = True,
                          drift=None) -> dict:
         """The Cramér-Rao bound of this calibrator's model for a noise-free input.
@@ -305,7 +356,7 @@ or `~specutils_colorcal.sequential.SequentialFilterObservation`
         if prepared.mode == "sequential":
             factors = group_factors(drift, prepared.group_names)
             log_gain = np.log(factors / factors[0])
-        terms = default_terms(samples, prepared.fit_groups, log_gain)
+        terms = self._terms(prepared, log_gain)
         if self._flux_model(prepared) == "smooth":
             info = fisher_information_smooth(samples, self.sensor, truth, terms=terms,
                                              knot_spacing=self.flux_knot_spacing)

@@ -19,7 +19,8 @@ from ._validation import positive_float, positive_int
 from ._warn import warn
 from .exceptions import FrameError
 
-__all__ = ["Detector", "KAI11002", "detector_keywords", "frame_noise_model", "DETECTOR_KEYS"]
+__all__ = ["Detector", "KAI11002", "detector_keywords", "frame_noise_model", "DETECTOR_KEYS",
+           "COMBINE_TYPES"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +40,9 @@ class Detector:
         matches the well (the paper's choice).
     dark_current : float
         Electrons per second per pixel.
+    linearity_limit : float, optional
+        ADU above which the response is no longer linear (a frame's ``LINLIMIT``);
+        pixels above it are excluded like saturated ones.
 
     Examples
     --------
@@ -55,6 +59,7 @@ class Detector:
     bits: int = 14
     gain: float | None = None
     dark_current: float = 0.0
+    linearity_limit: float | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "well_depth", positive_float(self.well_depth, "well_depth"))
@@ -65,6 +70,9 @@ class Detector:
         object.__setattr__(self, "gain", positive_float(gain, "gain"))
         object.__setattr__(self, "dark_current",
                            positive_float(self.dark_current, "dark_current", allow_zero=True))
+        if self.linearity_limit is not None:
+            object.__setattr__(self, "linearity_limit",
+                               positive_float(self.linearity_limit, "linearity_limit"))
 
     @property
     def max_adu(self) -> int:
@@ -73,8 +81,12 @@ class Detector:
 
     @property
     def saturation_adu(self) -> float:
-        """ADU at which a pixel is saturated: the full well or the ADC's top."""
-        return float(min(self.max_adu, np.floor(self.well_depth / self.gain)))
+        """ADU from which a pixel is excluded: the full well, the ADC's top or the
+        linearity limit, whichever is lowest."""
+        limits = [self.max_adu, np.floor(self.well_depth / self.gain)]
+        if self.linearity_limit is not None:
+            limits.append(self.linearity_limit)
+        return float(min(limits))
 
     def saturation_after_bias(self, pedestal: float) -> float:
         """Saturation level of a frame whose ``pedestal`` ADU bias was subtracted."""
@@ -96,7 +108,7 @@ class Detector:
                                                        + 1.0 / 12.0)
 
     def expose(self, electrons, rng, *, exptime: float = 0.0, quantize: bool = True,
-               pedestal: float = 0.0):
+               pedestal: float = 0.0, response=None):
         """Simulated ADU for expected electron counts (Eqs. 3 and 7).
 
         Poisson shot noise on the signal (and dark current), Gaussian read noise,
@@ -114,9 +126,16 @@ class Detector:
             Exposure time in seconds (for dark current).
         quantize : bool
             Round to whole ADU (the ADC); False keeps floats (for studies).
+        pedestal : float
+            Bias level (ADU) added before the ADC.
+        response : callable, optional
+            Collected electrons -> electrons read out (a non-linear well), applied
+            after the shot noise and before the read noise.
         """
         mean = np.asarray(electrons, dtype=float) + self.dark_current * exptime
         signal = rng.poisson(mean).astype(float)
+        if response is not None:
+            signal = response(signal)
         if self.read_noise > 0:
             signal += rng.normal(0.0, self.read_noise, size=signal.shape)
         signal = np.minimum(signal, self.well_depth)
@@ -136,7 +155,13 @@ DETECTOR_KEYS = {
     "RDNOISE": ("read_noise", 0.0, True),
     "SATURATE": ("saturate", 0.0, False),
     "EXPTIME": ("exptime", 0.0, True),
+    "LINLIMIT": ("linearity_limit", 0.0, False),
+    "NCOMBINE": ("ncombine", 1.0, True),
 }
+
+#: Combination methods a ``COMBTYPE`` keyword may name, and the factor by which each
+#: multiplies the variance of one exposure's mean (a median's is pi/2 that of a mean).
+COMBINE_TYPES = {"average": 1.0, "mean": 1.0, "median": np.pi / 2, "sum": None}
 
 
 def _detector_value(key: str, value, minimum: float, inclusive: bool) -> float:
@@ -168,8 +193,8 @@ def detector_keywords(meta) -> dict[str, float | None]:
     Returns
     -------
     dict
-        ``{'gain', 'read_noise', 'saturate', 'exptime'}`` -> float, or None where the
-        keyword is absent (or blank).
+        ``{'gain', 'read_noise', 'saturate', 'exptime', 'linearity_limit', 'ncombine'}``
+        -> float, or None where the keyword is absent (or blank).
 
     Raises
     ------
@@ -180,9 +205,10 @@ def detector_keywords(meta) -> dict[str, float | None]:
 
     Examples
     --------
-    >>> from specutils_colorcal.io import detector_keywords
+    >>> from specutils_colorcal.detector import detector_keywords
     >>> detector_keywords({"GAIN": 3.66, "EXPTIME": 10})
-    {'gain': 3.66, 'read_noise': None, 'saturate': None, 'exptime': 10.0}
+    {'gain': 3.66, 'read_noise': None, 'saturate': None, 'exptime': 10.0, \
+'linearity_limit': None, 'ncombine': None}
     """
     if meta is None:
         meta = {}
@@ -200,12 +226,17 @@ def detector_keywords(meta) -> dict[str, float | None]:
 
 def frame_noise_model(frame, detector=None, *,
                       what: str = "the frame") -> tuple[float, float, float | None]:
-    """(gain e-/ADU, read noise e-, saturation ADU or None) for calibrating ``frame``.
+    """(gain e-/ADU, read noise e-, exclusion level ADU or None) for calibrating ``frame``.
 
-    From ``detector`` when given, else from the frame's ``GAIN``, ``RDNOISE`` and
-    ``SATURATE`` keywords; a frame in electrons has gain 1. A frame without ``GAIN``
-    is taken as 1 electron/ADU with a `ColorCalWarning` (the uncertainties then
-    assume it).
+    From ``detector`` when given, else from the frame's ``GAIN``, ``RDNOISE``,
+    ``SATURATE`` and ``LINLIMIT`` keywords (pixels at or above the lower of the last two
+    are excluded); a frame in electrons has gain 1. A frame without ``GAIN`` is taken as
+    1 electron/ADU with a `ColorCalWarning` (the uncertainties then assume it).
+
+    A frame that combines ``NCOMBINE`` > 1 exposures (as `ccdproc.combine` writes) must
+    say how in ``COMBTYPE``: ``average`` (or ``mean``) - the effective gain is N x GAIN and
+    the read noise sqrt(N) x RDNOISE; ``median`` - the same with the variance pi/2 larger;
+    ``sum`` - the gain stays, the read noise is sqrt(N) x RDNOISE.
 
     Examples
     --------
@@ -214,10 +245,15 @@ def frame_noise_model(frame, detector=None, *,
     >>> frame = CCDData([[1.0]], unit="adu", meta={"GAIN": 2.5, "RDNOISE": 7})
     >>> frame_noise_model(frame)
     (2.5, 7.0, None)
+    >>> combined = CCDData([[1.0]], unit="adu", meta={"GAIN": 2.5, "RDNOISE": 7,
+    ...                                               "NCOMBINE": 4, "COMBTYPE": "average"})
+    >>> frame_noise_model(combined)
+    (10.0, 14.0, None)
     """
     if detector is not None:
         return detector.gain, detector.read_noise, detector.saturation_adu
-    values = detector_keywords(getattr(frame, "meta", None) or {})
+    meta = getattr(frame, "meta", None) or {}
+    values = detector_keywords(meta)
     gain = values["gain"]
     unit = getattr(frame, "unit", None)
     if unit is not None and unit.is_equivalent(u.electron):
@@ -226,4 +262,21 @@ def frame_noise_model(frame, detector=None, *,
         warn(f"{what} has no GAIN keyword and no detector was given; "
              "assuming 1 electron/ADU for the noise model")
         gain = 1.0
-    return float(gain), float(values["read_noise"] or 0.0), values["saturate"]
+    read_noise = float(values["read_noise"] or 0.0)
+    n = values["ncombine"]
+    if n is not None and n > 1:
+        kind = keyword(meta, "COMBTYPE")
+        kind = None if kind is None else str(kind).strip().lower()
+        if kind not in COMBINE_TYPES:
+            raise FrameError(
+                f"{what} combines NCOMBINE = {n:g} exposures but does not say how: set "
+                f"COMBTYPE to {', '.join(COMBINE_TYPES)} (ccdproc.combine does not write "
+                "it), or give a Detector with the combined frame's gain and read noise")
+        factor = COMBINE_TYPES[kind]
+        if factor is None:  # a sum: n read noises, the gain as it was
+            read_noise *= np.sqrt(n)
+        else:  # a mean (or median) of n exposures, in ADU of one
+            gain *= n / factor
+            read_noise *= np.sqrt(n / factor)
+    limits = [v for v in (values["saturate"], values["linearity_limit"]) if v is not None]
+    return float(gain), float(read_noise), (min(limits) if limits else None)

@@ -7,6 +7,9 @@ a raw Bayer frame (`~astropy.nddata.CCDData`)      noise model from its header (
                                                    detector), colour samples extracted
                                                    (`specutils_colorcal.extract`)
 already extracted samples (`ExtractedColors`)      noise model from the detector
+a sequence of Bayer frames of one set-up           each prepared, the samples joined
+                                                   (`Samples.concatenate`: the flux
+                                                   free per frame and column)
 anything with ``forward_data`` (the sequential-    its own samples
 filter observation)
 =================================================  ===================================
@@ -50,7 +53,11 @@ class PreparedInput:
     labels : list of str
         Per column, the channels its samples hold (QA).
     extracted : `~specutils_colorcal.extract.ExtractedColors` or None
-        The extraction (Bayer frames).
+        The extraction (a single Bayer frame).
+    excluded : dict
+        Pixels excluded, by reason (Bayer frames; summed over a stack).
+    n_frames : int
+        Exposures in the samples (a stack of frames).
     """
 
     samples: Samples
@@ -62,6 +69,8 @@ class PreparedInput:
     group_names: tuple
     labels: list
     extracted: ExtractedColors | None = None
+    excluded: dict = dataclasses.field(default_factory=dict)
+    n_frames: int = 1
 
 
 def median_snr(samples: Samples) -> float:
@@ -103,20 +112,49 @@ def _from_extracted(ex: ExtractedColors, calibrator, gain, read_noise, *, check:
     return PreparedInput(samples=samples, n_dispersion=ex.n_dispersion,
                          dispersion_axis=ex.dispersion_axis, mode="bayer", snr=snr,
                          fit_groups=fit_groups, group_names=("even rows", "odd rows"),
-                         labels=ex.sample_labels(), extracted=ex)
+                         labels=ex.sample_labels(), extracted=ex,
+                         excluded=dict(ex.n_excluded))
+
+
+def _stack(parts: list[PreparedInput], check: bool, min_snr: float) -> PreparedInput:
+    """Several prepared exposures of one set-up as one input (flux free per frame)."""
+    first = parts[0]
+    for i, part in enumerate(parts[1:], start=1):
+        if (part.n_dispersion, part.dispersion_axis) != (first.n_dispersion,
+                                                         first.dispersion_axis):
+            raise CalibrationError(f"frame {i} has {part.n_dispersion} pixels along the "
+                                   f"dispersion, frame 0 {first.n_dispersion}: stack only "
+                                   "frames of one set-up")
+    samples = Samples.concatenate([p.samples for p in parts])
+    snr = median_snr(samples)
+    excluded = {}
+    for part in parts:
+        for key, value in part.excluded.items():
+            excluded[key] = excluded.get(key, 0) + int(value)
+    meta = dict(samples.meta)
+    meta["gain"] = [float(p.samples.meta.get("gain", p.samples.gain)) for p in parts]
+    meta["window"] = [str(p.samples.meta.get("window", "")) for p in parts]
+    return PreparedInput(samples=dataclasses.replace(samples, meta=meta),
+                         n_dispersion=first.n_dispersion,
+                         dispersion_axis=first.dispersion_axis, mode=first.mode, snr=snr,
+                         fit_groups=any(p.fit_groups for p in parts),
+                         group_names=first.group_names,
+                         labels=[label for p in parts for label in p.labels],
+                         excluded=excluded, n_frames=len(parts))
 
 
 def prepare_input(calibrator, data, *, pattern=None, rows=None, trace=None,
-                  trace_width: int = 32, dispersion_axis: int = 1, fit_drift: bool = True,
-                  check: bool = True) -> PreparedInput:
+                  trace_width: int | None = None, dispersion_axis: int = 1,
+                  fit_drift: bool = True, check: bool = True) -> PreparedInput:
     """The `PreparedInput` of any input the calibrator accepts (see the module table).
 
     Parameters
     ----------
     calibrator : `~specutils_colorcal.ColorFractionCalibrator`
         Its sensor, detector, row-balance rule and minimum SNR are used.
-    data : `~astropy.nddata.CCDData`, `~specutils_colorcal.extract.ExtractedColors` or \
-an object with ``forward_data`` (`~specutils_colorcal.sequential.SequentialFilterObservation`)
+    data : `~astropy.nddata.CCDData`, `~specutils_colorcal.extract.ExtractedColors`, a \
+sequence of them, or an object with ``forward_data`` \
+(`~specutils_colorcal.sequential.SequentialFilterObservation`)
     pattern, rows, trace, trace_width, dispersion_axis :
         The extraction (Bayer frames; sequential observations take ``rows`` and
         ``dispersion_axis``).
@@ -125,6 +163,16 @@ an object with ``forward_data`` (`~specutils_colorcal.sequential.SequentialFilte
     check : bool
         Refuse inputs below the calibrator's ``min_snr``.
     """
+    if isinstance(data, (list, tuple)):
+        if not data:
+            raise ValueError("an empty sequence of frames; give at least one")
+        parts = [prepare_input(calibrator, item, pattern=pattern, rows=rows, trace=trace,
+                               trace_width=trace_width, dispersion_axis=dispersion_axis,
+                               fit_drift=fit_drift, check=check) for item in data]
+        if any(p.mode != "bayer" for p in parts):
+            raise TypeError("a sequence of inputs must hold Bayer frames (CCDData or "
+                            "ExtractedColors); fit sequential-filter observations one by one")
+        return parts[0] if len(parts) == 1 else _stack(parts, check, calibrator.min_snr)
     if isinstance(data, ExtractedColors):
         gain, read_noise, _ = frame_noise_model(data, calibrator.detector)
         return _from_extracted(data, calibrator, gain, read_noise, check=check)
@@ -144,7 +192,15 @@ an object with ``forward_data`` (`~specutils_colorcal.sequential.SequentialFilte
         raise TypeError("fit() takes a CCDData frame, ExtractedColors or a "
                         f"SequentialFilterObservation, got {type(data).__name__}")
     gain, read_noise, saturation = frame_noise_model(data, calibrator.detector)
+    background = calibrator.background
     ex = extract_colors(data, pattern=pattern, rows=rows, trace=trace,
                         trace_width=trace_width, dispersion_axis=dispersion_axis,
-                        saturation=saturation)
+                        saturation=saturation,
+                        background="none" if background == "fit" else background,
+                        background_gap=calibrator.background_gap,
+                        background_width=calibrator.background_width,
+                        background_smooth=calibrator.background_smooth,
+                        reject=calibrator.reject,
+                        rejection_threshold=calibrator.rejection_threshold,
+                        gain=gain, read_noise=read_noise)
     return _from_extracted(ex, calibrator, gain, read_noise, check=check)

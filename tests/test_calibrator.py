@@ -133,16 +133,22 @@ def test_masked_pixels_are_excluded_without_bias(kai_sensor, kai_detector, small
     np.testing.assert_allclose(sol.wavelength().value, small_truth.value, atol=2e-3)
 
 
-def test_specreduce_trace_window_equals_rows(kai_sensor, small_frame, reference):
+def test_specreduce_trace_window_equals_rows(kai_sensor, kai_detector, small_frame, reference):
     from specreduce.tracing import FlatTrace
 
     ccd = small_frame.ccd
     trace = FlatTrace(ccd, (ccd.shape[0] - 1) / 2)
-    cal = ColorFractionCalibrator(kai_sensor, reference)
-    a = cal.fit(ccd, trace=trace, trace_width=20)
     centre = int(np.rint((ccd.shape[0] - 1) / 2))
-    b = cal.fit(ccd, rows=slice(centre - 10, centre + 11))
-    np.testing.assert_allclose(a.wavelength().value, b.wavelength().value, atol=1e-9)
+    a = extract_colors(ccd, trace=trace, trace_width=20)
+    b = extract_colors(ccd, rows=slice(centre - 10, centre + 11))
+    np.testing.assert_array_equal(a.counts, b.counts)  # the same pixels
+    np.testing.assert_array_equal(a.n_pixels, b.n_pixels)
+    # the profile's centre is given by the trace and measured in the rows window: the
+    # solutions agree to a small fraction of their uncertainty
+    cal = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector)
+    sa, sb = cal.fit(a), cal.fit(b)
+    diff = np.abs(sa.wavelength().value - sb.wavelength().value)
+    assert np.max(diff / sa.wavelength_uncertainty().value) < 0.1
 
 
 def test_fit_matches_its_cramer_rao_bound(kai_sensor, kai_detector, small_truth, reference):
@@ -232,7 +238,8 @@ def test_extraction_counts_excluded_pixels(small_frame):
     mask = np.zeros(ccd.shape, bool)
     mask[8, 13] = True
     ex = extract_colors(CCDData(data, unit="adu", mask=mask, meta=ccd.meta))
-    assert ex.n_excluded == {"masked": 1, "saturated": 1, "nonfinite": 2}
+    assert ex.n_excluded == {"masked": 1, "saturated": 1, "nonfinite": 2, "rejected": 0,
+                             "clipped": 0}
 
 
 def test_paper_method_does_not_call_a_continuum_a_line_lamp(kai_sensor, reference):

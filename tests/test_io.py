@@ -52,7 +52,8 @@ def test_write_read_round_trip(tmp_path, pattern, row_order, shape):
     for key, value in DETECTOR.items():
         assert back.meta[key] == value
     assert detector_keywords(back.meta) == {"gain": 3.66, "read_noise": 30.0,
-                                            "saturate": 16383.0, "exptime": 12.5}
+                                            "saturate": 16383.0, "exptime": 12.5,
+                                            "linearity_limit": None, "ncombine": None}
     # astropy's own reader agrees on the stored layout
     plain = CCDData.read(path)
     assert_array_equal(plain.mask, ccd.mask[::-1] if row_order == "BOTTOM-UP" else ccd.mask)
@@ -287,10 +288,12 @@ def test_write_resolves_bottom_up_meta(tmp_path):
 # ---------------------------------------------------------------- detector keywords
 def test_detector_keywords_values_and_errors():
     assert detector_keywords({}) == dict.fromkeys(("gain", "read_noise", "saturate",
+                                                   "linearity_limit", "ncombine",
                                                    "exptime"))
     assert detector_keywords(None)["gain"] is None
     out = detector_keywords(fits.Header({"GAIN": "1.5", "RDNOISE": 0, "EXPTIME": 0}))
-    assert out == {"gain": 1.5, "read_noise": 0.0, "saturate": None, "exptime": 0.0}
+    assert out == {"gain": 1.5, "read_noise": 0.0, "saturate": None, "exptime": 0.0,
+                   "linearity_limit": None, "ncombine": None}
     assert detector_keywords({"gain": 2})["gain"] == 2.0
     for meta, key in [({"GAIN": 0}, "GAIN"), ({"SATURATE": np.nan}, "SATURATE"),
                       ({"EXPTIME": -1}, "EXPTIME"), ({"RDNOISE": True}, "RDNOISE"),

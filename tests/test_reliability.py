@@ -137,13 +137,17 @@ def test_bool_and_complex_data_are_refused(small_frame, reference, dtype, words)
 
 def test_integer_frames_do_not_overflow(kai_sensor, kai_detector, small_truth, reference):
     # uint16 counts in a CCDData given directly (not through read_bayer_frame): the
-    # extraction sums in float, so the solution equals that of the float frame.
+    # extraction sums in float, so the solution equals that of the float frame. (Clipping
+    # the bias-subtracted frame at 0 clips its noise: both fits say so.)
     sim = simulate_bayer_frame(kai_sensor, small_truth, kai_detector, n_rows=16, seed=4)
     counts = np.clip(np.round(sim.ccd.data), 0, 65535)
     as_float = CCDData(counts, unit="adu", meta=dict(sim.ccd.meta))
     as_uint = CCDData(counts.astype(np.uint16), unit="adu", meta=dict(sim.ccd.meta))
     cal = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector)
-    a, b = cal.fit(as_float), cal.fit(as_uint)
+    with pytest.warns(ColorCalWarning, match="ADC's floor|trace pixels were excluded"):
+        a = cal.fit(as_float)
+    with pytest.warns(ColorCalWarning, match="ADC's floor|trace pixels were excluded"):
+        b = cal.fit(as_uint)
     np.testing.assert_allclose(b.wavelength().value, a.wavelength().value, rtol=0, atol=1e-9)
 
 

@@ -232,16 +232,18 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
                         "continuum= too (the arc-lines-only fallback yields fractions)")
     gain, rn, _ = frame_noise_model(arc, what="the arc frame")
     fwhm = positive_float(line_fwhm, "line_fwhm")
-    ex_arc = extract_colors(arc, pattern=arc_pattern, rows=rows,
-                            dispersion_axis=dispersion_axis)
+    # The characterisation's frames are summed over the given rows (default all), as
+    # they are: no trace search, background or rejection.
+    window = dict(rows=slice(None) if rows is None else rows, background="none",
+                  reject=False, dispersion_axis=dispersion_axis, window_drift_limit=None)
+    ex_arc = extract_colors(arc, pattern=arc_pattern, **window)
     ex_cont, n_exp = None, 0
     cont_gain, cont_rn = gain, rn
     if frames:
         cont_gain, cont_rn, _ = frame_noise_model(frames[0], what="the continuum frame")
         combined = _combine(frames)
         n_exp = len(frames)
-        ex_cont = extract_colors(combined, pattern=arc_pattern, rows=rows,
-                                 dispersion_axis=dispersion_axis)
+        ex_cont = extract_colors(combined, pattern=arc_pattern, **window)
         samples = continuum_samples(ex_cont)
     flux, err = arc_spectrum(ex_arc, ex_cont, gain, rn)
     wc, found, model, disp_abs, n_found = solve_arc(

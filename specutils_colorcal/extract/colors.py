@@ -7,24 +7,42 @@ they hold. A column of an RGGB mosaic holds red and green in one column and gree
 and blue in the next: these samples keep their own x, and the forward model fits
 them there - they are never merged into 2x2 super-pixels.
 
-Saturated (>= ``SATURATE``), NaN/inf and masked pixels are excluded and counted.
+The steps, each in a module of its own: the window (fixed rows, a trace given, or a
+trace found: `specutils_colorcal.extract.window`, `specutils_colorcal.extract.trace`);
+the pixels excluded (NaN/inf, saturated or above the linearity limit, masked); the
+per-colour background from sidebands (`specutils_colorcal.extract.background`); the
+local profile, outlier rejection and the pixels whose noise the ADC clips
+(`specutils_colorcal.extract.profile`); and the sums with each slot's profile share.
+Every excluded pixel is counted by its reason.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import warnings
+from typing import Literal
 
 import numpy as np
 
-from .._validation import positive_int
+from .._meta import keyword
+from .._validation import positive_float, positive_int
+from .._warn import warn
 from ..bayer.pattern import cell_labels, resolve_pattern, validate_pattern
 from ..exceptions import FrameError
 from ..fit.samples import Samples
+from .background import sideband_background
+from .profile import clipped_pixels, reject_outliers, slot_fractions, slot_weights
+from .trace import centroid_drift, find_trace, profile_width, refine_trace
+from .window import window_rows
 
-__all__ = ["ExtractedColors", "extract_colors", "LABELS"]
+__all__ = ["ExtractedColors", "extract_colors", "LABELS", "BACKGROUNDS"]
 
 LABELS = ("R", "G1", "G2", "B")
+
+BackgroundMethod = Literal["auto", "sidebands", "none"]
+BACKGROUNDS: tuple[str, ...] = ("auto", "sidebands", "none")
+
+#: Fraction of a window's pixels at the ADC floor above which clipping is handled.
+CLIP_FRACTION = 1e-3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,9 +74,21 @@ class ExtractedColors:
         of a Gaussian of that width, so that a window cutting the profile's tails does
         not bias the colour ratio; narrower profiles need the row balance fitted.
     n_excluded : dict
-        Pixels excluded in the trace: ``{"masked": .., "saturated": .., "nonfinite": ..}``.
+        Pixels excluded in the trace: ``{"masked": .., "saturated": .., "nonfinite": ..,
+        "rejected": .., "clipped": ..}`` (rejected: outliers such as cosmic rays and hot
+        pixels; clipped: pixels whose expected level lies at the ADC's floor).
     window : str
         Description of the cross-dispersion window used.
+    extra_var : numpy.ndarray, shape (2, n)
+        Variance (frame units²) the background adds to each sample: its photon noise
+        and the uncertainty of its estimate.
+    background : dict
+        ``method`` ("sidebands" or "none") and ``level``: the median background per
+        pixel of each colour (frame units).
+    trace_center : numpy.ndarray or None
+        The trace centre (rows) at every column, when the window followed a trace.
+    clipped_fraction : float
+        Fraction of the window's pixels at the ADC's floor.
     """
 
     x: np.ndarray
@@ -72,6 +102,10 @@ class ExtractedColors:
     profile_sigma: float
     n_excluded: dict
     window: str
+    extra_var: np.ndarray | None = None
+    background: dict = dataclasses.field(default_factory=lambda: {"method": "none"})
+    trace_center: np.ndarray | None = None
+    clipped_fraction: float = 0.0
 
     @property
     def n_trace_pixels(self) -> int:
@@ -107,13 +141,16 @@ class ExtractedColors:
         mapping = sensor.bayer_qe_colors()
         colors = tuple(mapping[label] for label in LABELS)
         read_var = self.n_pixels * (read_noise**2 / gain**2 + 1.0 / 12.0)
+        if self.extra_var is not None:
+            read_var = read_var + self.extra_var
         group = np.array([[0], [1]]) * np.ones_like(self.label)
         return Samples(x=self.x, counts=self.counts, read_var=read_var, weight=self.weight,
                        color_index=self.label.copy(), group=group, gain=gain, colors=colors,
                        channels=LABELS,
                        n_groups=2, n_pixels=self.n_pixels, masked_fraction=self.masked_fraction,
                        meta={"pattern": self.pattern, "window": self.window,
-                             "gain": float(gain), "read_noise": float(read_noise)})
+                             "gain": float(gain), "read_noise": float(read_noise),
+                             "background": dict(self.background)})
 
     def sample_labels(self) -> list[str]:
         """The colours of each column's two samples, e.g. ``"R/G1"``."""
@@ -121,42 +158,121 @@ class ExtractedColors:
         return [f"{a}/{b}" for a, b in zip(names[self.label[0]], names[self.label[1]])]
 
 
-def _window_rows(n_cross: int, rows, trace, trace_width: int, n_disp: int):
-    """(row index array of shape (h, n) or (h, 1), description)."""
-    if rows is not None and trace is not None:
-        raise TypeError("give rows= or trace=, not both")
+def _pattern_and_data(ccd, pattern, dispersion_axis):
+    if dispersion_axis not in (0, 1):
+        raise ValueError(f"dispersion_axis must be 0 or 1, got {dispersion_axis!r}")
+    meta = getattr(ccd, "meta", {}) or {}
+    data = np.asarray(ccd.data)
+    if data.ndim != 2:
+        raise FrameError(f"expected a 2-D raw mosaic, got an array of shape {data.shape}")
+    if data.dtype.kind not in "fiu":
+        raise FrameError(f"frame data of type {data.dtype} cannot be calibrated; "
+                         "it must be real numbers")
+    if pattern is None:
+        if meta.get("BAYERPAT") is None:
+            raise FrameError("the frame has no BAYERPAT keyword; give the CFA pattern "
+                             "(pattern='RGGB', or --pattern)")
+        # BAYERPAT with the Bayer offsets and ROWORDER applied: the pattern of data[0, 0]
+        pattern = resolve_pattern(meta, shape=data.shape, as_stored=True)
+    pattern = validate_pattern(pattern)
+    cell = np.zeros((2, 2), dtype=int)
+    names = cell_labels(pattern)
+    for r in range(2):
+        for c in range(2):
+            cell[r, c] = LABELS.index(str(names[r, c]))
+    mask = getattr(ccd, "mask", None)
+    if mask is not None and np.shape(mask) != data.shape:
+        raise FrameError(f"the frame's mask has shape {np.shape(mask)} but its data "
+                         f"{data.shape}; give a mask of the frame's shape")
+    data = np.asarray(data, dtype=float)
+    if dispersion_axis == 0:
+        data = data.T
+        mask = None if mask is None else np.asarray(mask).T
+        cell = cell.T
+    return meta, pattern, cell, data, None if mask is None else np.asarray(mask, bool)
+
+
+def _find_window(data, bad, rows, trace, trace_width):
+    """(window rows, trace centre or None, profile sigma, description)."""
+    n_cross, n_disp = data.shape
+    if rows is None and trace is None:
+        usable = data[~bad]
+        if n_cross < 16 or usable.size == 0 or np.ptp(usable) == 0:
+            idx, _, window = window_rows(n_cross, n_disp, rows=slice(None))
+            return idx, None, None, window
+        try:
+            found = find_trace(np.where(bad, np.nan, data))
+        except FrameError as exc:
+            warn(f"{exc}; all {n_cross} rows were used, which adds their noise and any "
+                 "background")
+            idx, _, window = window_rows(n_cross, n_disp, rows=slice(None))
+            return idx, None, None, window + " (no trace found)"
+        half = (positive_int(trace_width, "trace_width") // 2 if trace_width is not None
+                else int(np.ceil(4.0 * found.sigma)) + 1)
+        lo, hi = np.rint(found.centre).min() - half, np.rint(found.centre).max() + half
+        if lo < 0 or hi >= n_cross:  # the trace fills the frame: use every row
+            idx, _, window = window_rows(n_cross, n_disp, rows=slice(None))
+            return idx, None, found.sigma, window + " (the trace fills the frame)"
+        idx, centre, window = window_rows(n_cross, n_disp, trace=found.centre, half=half)
+        return idx, centre, found.sigma, window.replace("trace", "trace found")
     if trace is not None:
-        centre = getattr(trace, "trace", trace)
-        centre = np.ma.filled(np.ma.asarray(centre, dtype=float), np.nan)
-        if centre.shape != (n_disp,):
-            raise FrameError(f"the trace has {centre.size} positions; the frame has {n_disp} "
-                             "along the dispersion axis")
-        if not np.all(np.isfinite(centre)):
-            raise FrameError("the trace has NaN or masked positions; fit it first (FitTrace)")
-        half = positive_int(trace_width, "trace_width") // 2
-        base = np.rint(centre).astype(int)
-        idx = base[None, :] + np.arange(-half, half + 1)[:, None]
-        if idx.min() < 0 or idx.max() >= n_cross:
-            raise FrameError(f"the trace window (±{half} pixels) runs off the frame; "
-                             "use a smaller trace_width")
-        return idx, f"trace ±{half}"
-    if rows is None:
-        return np.arange(n_cross)[:, None], "all rows"
-    if isinstance(rows, slice):
-        idx = np.arange(n_cross)[rows]
-    else:
-        idx = np.asarray(rows)
-        if idx.dtype.kind not in "iu":
-            raise TypeError(f"rows must be a slice or integer indices, got {rows!r}")
-    if idx.size < 2:
-        raise FrameError(f"the rows {rows!r} select {idx.size} cross-dispersion pixel(s) of "
-                         f"{n_cross}; at least 2 (one of each colour row) are needed")
-    return idx[:, None], f"rows {int(idx.min())}:{int(idx.max()) + 1}"
+        width = 32 if trace_width is None else trace_width
+        idx, centre, window = window_rows(n_cross, n_disp, trace=trace,
+                                          half=positive_int(width, "trace_width") // 2)
+        return idx, centre, None, window
+    idx, centre, window = window_rows(n_cross, n_disp, rows=rows)
+    return idx, centre, None, window
+
+
+def _sideband_geometry(idx, n_cross, sigma, gap, width):
+    """(gap, width) of the sidebands: clear of the trace's wings, as wide as there is room."""
+    if gap is None:
+        half = 0.5 * (idx.max(axis=0) - idx.min(axis=0)).min()
+        wing = 6.0 * sigma if sigma is not None and np.isfinite(sigma) else half + 3
+        gap = int(max(3, np.ceil(wing - half)))
+    if width is None:
+        room = max(int(idx.min()) - gap, n_cross - 1 - int(idx.max()) - gap)
+        width = int(np.clip(room, 4, 64))
+    return int(gap), int(width)
+
+
+def _fixed_window_centre(block, bad, idx, data, data_bad):
+    """The profile's centre (rows) per column inside a fixed window, and its width.
+
+    The centre from the window's own pixels (refined per bin of columns when the window
+    is contiguous and wide enough); the width from the whole frame about it, so that a
+    window cutting the profile's tails does not shrink it.
+    """
+    rows = idx[:, 0]
+    start = _global_centre(block, bad)
+    centre = np.full(block.shape[1], rows[0] + start)
+    sigma = profile_width(np.where(data_bad, np.nan, data), centre)
+    if np.isfinite(sigma) and np.all(np.diff(rows) == 1) and block.shape[0] >= 8:
+        refined = refine_trace(np.where(bad, np.nan, block), centre - rows[0],
+                               max(sigma, 0.5), n_bins=8)
+        centre = rows[0] + refined
+    return centre, sigma
+
+
+def _global_centre(block, bad) -> float:
+    prof = np.sum(np.where(bad, 0.0, block), axis=1)
+    if prof.size < 3:
+        return 0.5 * (prof.size - 1)
+    pair = 0.5 * (prof[:-1] + prof[1:])
+    w = np.clip(pair - pair.min(), 0.0, None)
+    return float(np.sum(w * (np.arange(pair.size) + 0.5)) / w.sum()) if w.sum() > 0 else \
+        0.5 * (prof.size - 1)
 
 
 def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
-                   trace_width: int = 32, dispersion_axis: int = 1,
-                   saturation: float | None = None) -> ExtractedColors:
+                   trace_width: int | None = None, dispersion_axis: int = 1,
+                   saturation: float | None = None,
+                   background: BackgroundMethod = "auto",
+                   background_gap: int | None = None, background_width: int | None = None,
+                   background_smooth: int = 1024,
+                   reject: bool = True, rejection_threshold: float = 5.0,
+                   gain: float | None = None, read_noise: float | None = None,
+                   window_drift_limit: float | None = 0.5) -> ExtractedColors:
     """Sum the colour samples of a raw Bayer frame along the dispersion.
 
     Parameters
@@ -164,18 +280,41 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     ccd : `~astropy.nddata.CCDData`
         Raw mosaic (bias/dark subtracted and flat-fielded as wanted).
     pattern : str, optional
-        CFA pattern of ``data[0, 0]``; default ``ccd.meta["BAYERPAT"]``.
+        CFA pattern of ``data[0, 0]``; default ``BAYERPAT`` with the Bayer offsets.
     rows : slice or array of int, optional
-        Cross-dispersion indices of the trace (default: all).
-    trace : specreduce trace or array, optional
-        Trace centre at every position along the dispersion (``FlatTrace``,
-        ``FitTrace``, ...); pixels within ``trace_width / 2`` of it are used.
-    trace_width : int
-        Full width of the window around ``trace``.
+        Cross-dispersion indices of a fixed window (``slice(None)``: every row).
+    trace : array-like or specreduce trace, optional
+        Trace centre at every position along the dispersion (an array, a list,
+        ``FlatTrace``, ``FitTrace``, ``ArrayTrace``, ...); the window follows it.
+        With neither ``rows`` nor ``trace`` the trace is found (specreduce's
+        ``FitTrace`` on the colour-neutral 2x2-cell sums, refined by centroids) and the
+        window follows it.
+    trace_width : int, optional
+        Full width of a window around a trace (default 32 for a trace given; about
+        8 profile widths for a trace found).
     dispersion_axis : int
         1: dispersion along ``data[row, x]``; 0: along ``data[x, column]``.
     saturation : float, optional
-        Pixels at or above are excluded; default ``ccd.meta["SATURATE"]`` if present.
+        Pixels at or above are excluded; default the lower of ``SATURATE`` and
+        ``LINLIMIT`` (the linearity limit) when present.
+    background : {"auto", "sidebands", "none"}
+        Subtract the per-colour background measured in sidebands beyond the window
+        (``auto``: when the frame has the rows for them).
+    background_gap, background_width : int, optional
+        Rows between the window and each sideband (default: so that the sidebands start
+        6 profile widths from the trace, clear of its wings) and rows per sideband
+        (default: as many as the frame has, up to 64).
+    background_smooth : int
+        Knot spacing (columns) of the background's spline along the dispersion.
+    reject : bool
+        Reject outliers (cosmic rays, hot pixels) against the local profile.
+    rejection_threshold : float
+        In sigma.
+    gain, read_noise : float, optional
+        Noise model of the rejection (e-/count, e-); default ``GAIN``/``RDNOISE``.
+    window_drift_limit : float or None
+        Warn when the profile's centre moves by more than this (pixels) across a fixed
+        window (a tilted trace that the window does not follow); None: never.
 
     Returns
     -------
@@ -192,128 +331,126 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     >>> [LABELS[i] for i in ex.label[:, 0]], [LABELS[i] for i in ex.label[:, 1]]
     (['R', 'G2'], ['G1', 'B'])
     """
-    if dispersion_axis not in (0, 1):
-        raise ValueError(f"dispersion_axis must be 0 or 1, got {dispersion_axis!r}")
-    meta = getattr(ccd, "meta", {}) or {}
-    data = np.asarray(ccd.data)
-    if pattern is None:
-        if meta.get("BAYERPAT") is None:
-            raise FrameError("the frame has no BAYERPAT keyword; give the CFA pattern "
-                             "(pattern='RGGB', or --pattern)")
-        # BAYERPAT with the Bayer offsets and ROWORDER applied: the pattern of data[0, 0]
-        pattern = resolve_pattern(meta, shape=data.shape, as_stored=True)
-    pattern = validate_pattern(pattern)
-    if data.ndim != 2:
-        raise FrameError(f"expected a 2-D raw mosaic, got an array of shape {data.shape}")
-    if data.dtype.kind not in "fiu":
-        raise FrameError(f"frame data of type {data.dtype} cannot be calibrated; "
-                         "it must be real numbers")
-    mask = getattr(ccd, "mask", None)
-    cell = np.zeros((2, 2), dtype=int)
-    names = cell_labels(pattern)
-    for r in range(2):
-        for c in range(2):
-            cell[r, c] = LABELS.index(str(names[r, c]))
-    if dispersion_axis == 0:
-        data = data.T
-        mask = None if mask is None else np.asarray(mask).T
-        cell = cell.T
+    if background not in BACKGROUNDS:
+        raise ValueError(f"background must be one of {BACKGROUNDS}, got {background!r}")
+    threshold = positive_float(rejection_threshold, "rejection_threshold")
+    meta, pattern, cell, data, mask = _pattern_and_data(ccd, pattern, dispersion_axis)
     n_cross, n_disp = data.shape
-    if saturation is None and meta.get("SATURATE") is not None:
-        saturation = float(meta["SATURATE"])
-    idx, window = _window_rows(n_cross, rows, trace, trace_width, n_disp)
+    if saturation is None:
+        limits = [float(v) for v in (keyword(meta, "SATURATE"), keyword(meta, "LINLIMIT"))
+                  if v is not None]
+        saturation = min(limits) if limits else None
+    frame_bad = ~np.isfinite(data)
+    if mask is not None:
+        frame_bad = frame_bad | mask
+    trace_bad = frame_bad
+    if saturation is not None:
+        trace_bad = trace_bad | (np.nan_to_num(data) >= saturation)
+    idx, centre, sigma, window = _find_window(data, trace_bad, rows, trace, trace_width)
     offset = meta.get("CROPY0")
     if dispersion_axis == 1 and isinstance(offset, (int, np.integer)) and offset:
         # A frame read with rows= (read_bayer_frame): name the rows of the whole frame.
-        window = f"rows {int(offset) + int(idx.min())}:{int(offset) + int(idx.max()) + 1}"
-        if trace is not None:
-            window += " (trace)"
+        window = f"rows {int(offset) + int(idx.min())}:{int(offset) + int(idx.max()) + 1}" \
+            + ("" if centre is None else " (trace)")
     cols = np.arange(n_disp)
+    # The window on a grid of whole rows: a window that follows a trace steps by whole
+    # rows, and a profile in window coordinates would jump at every step.
     if idx.shape[1] == 1:
-        block = np.asarray(data[idx[:, 0], :], dtype=float)
-        blockmask = None if mask is None else np.asarray(mask[idx[:, 0], :], dtype=bool)
-        row_index = np.broadcast_to(idx, block.shape)
+        grid = idx[:, 0]
+        inside = np.ones((grid.size, n_disp), bool)
     else:
-        block = np.asarray(data[idx, cols[None, :]], dtype=float)
-        blockmask = None if mask is None else np.asarray(mask[idx, cols[None, :]], dtype=bool)
-        row_index = idx
+        grid = np.arange(idx.min(), idx.max() + 1)
+        inside = (grid[:, None] >= idx[0][None, :]) & (grid[:, None] <= idx[-1][None, :])
+    row_index = np.broadcast_to(grid[:, None], inside.shape)
+    block = data[grid]
+    blockmask = None if mask is None else mask[grid]
     finite = np.isfinite(block)
-    bad = ~finite
+    bad = ~finite & inside
     n_nonfinite = int(bad.sum())
     n_saturated = 0
     if saturation is not None:
-        sat = finite & (block >= saturation)
+        sat = finite & inside & (block >= saturation)
         n_saturated = int(sat.sum())
         bad = bad | sat
     n_masked = 0
     if blockmask is not None:
-        n_masked = int((blockmask & ~bad).sum())
-        bad = bad | blockmask
+        n_masked = int((blockmask & inside & ~bad).sum())
+        bad = bad | (blockmask & inside)
     parity = row_index % 2
-    good = np.where(bad, 0.0, block)
-    counts = np.empty((2, n_disp))
-    npix = np.empty((2, n_disp))
-    total_pix = np.empty((2, n_disp))
-    for s in (0, 1):
-        in_s = parity == s
-        counts[s] = np.sum(np.where(in_s, good, 0.0), axis=0)
-        npix[s] = np.sum(in_s & ~bad, axis=0)
-        total_pix[s] = np.sum(np.broadcast_to(in_s, block.shape), axis=0)
-    weight = np.ones((2, n_disp))
-    if bad.any():
-        weight = _profile_weights(good, bad, parity, counts)
+    raw_block = np.where(finite, block, 0.0)
+    used = inside & ~bad
+    floor = float(np.min(raw_block[used])) if used.any() else 0.0
+    at_floor = float(np.mean(raw_block[used] == floor)) if used.any() else 0.0
+    # background from sidebands, per colour
+    back = None
+    gap, width = background_gap, background_width
+    if background != "none":
+        gap, width = _sideband_geometry(idx, n_cross, sigma, gap, width)
+        back = sideband_background(data, frame_bad | ~np.isfinite(data), idx, cell,
+                                   rows=row_index, gap=gap, width=width,
+                                   smooth=background_smooth)
+        if back is None and background == "sidebands":
+            raise FrameError(f"no room for background sidebands: the window ({window}) "
+                             f"leaves fewer than 4 rows beyond a {gap}-row gap "
+                             f"on both sides of the {n_cross}-row frame; use a narrower "
+                             "window or background='none' (--background none)")
+    bg = np.zeros_like(raw_block) if back is None else back.per_pixel
+    bg_var = np.zeros_like(raw_block) if back is None else back.variance
+    work = raw_block - bg
+    g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))
+    rn = float(read_noise if read_noise is not None else (keyword(meta, "RDNOISE") or 0.0))
+    fractions = slot_fractions(work, bad, parity, inside=inside)
+    n_rejected = 0
+    if reject:
+        excluded, n_rejected = reject_outliers(work, bad | ~inside, parity, fractions, gain=g,
+                                               read_noise=rn, extra_var=bg_var,
+                                               threshold=threshold)
+        bad = excluded & inside
+        if n_rejected:
+            fractions = slot_fractions(work, bad, parity, inside=inside)
+    n_clipped = 0
+    if CLIP_FRACTION < at_floor < 0.5:  # a pile-up at the floor (a constant frame is not)
+        clip = clipped_pixels(work, bad | ~inside, parity, fractions, bg, floor=floor,
+                              gain=g, read_noise=rn) & inside & ~bad
+        n_clipped = int(clip.sum())
+        bad = bad | clip
+        warn(f"{at_floor:.2%} of the trace window's pixels sit at the ADC's floor "
+             f"({floor:g}): the camera's offset is too low and the noise is clipped; the "
+             f"{n_clipped} pixels ({n_clipped / inside.sum():.2%}) whose expected level is "
+             "within 3 read-noise sigma of it were excluded (they would bias the colours); "
+             "raise the camera's offset (bias level)")
+    if centre is None:
+        centre, measured = _fixed_window_centre(work, bad, idx, data, trace_bad)
+        sigma = measured if sigma is None else sigma
+        drift = max(float(np.ptp(centre)), centroid_drift(work, bad))
+        if window_drift_limit is not None and rows is not None and drift > window_drift_limit:
+            warn(f"the trace moves by {drift:.2f} pixels across the fixed window {window}: "
+                 "a tilted or curved trace that the window does not follow; give trace= "
+                 "(--trace) or leave out rows= (--rows) so that it is found and followed")
+    elif sigma is None:
+        sigma = profile_width(np.where(frame_bad, np.nan, data), centre)
+    sigma = float(sigma) if np.isfinite(sigma) else 0.0
+    used = inside & ~bad
+    good = np.where(used, work, 0.0)
+    counts = np.stack([np.sum(np.where(parity == s, good, 0.0), axis=0) for s in (0, 1)])
+    npix = np.stack([np.sum((parity == s) & used, axis=0) for s in (0, 1)]).astype(float)
+    weight = slot_weights(fractions, bad, parity, row_index.astype(float), centre=centre,
+                          sigma=sigma, inside=inside)
     counts = np.where(npix > 0, counts, np.nan)
     label = np.stack([cell[0, cols % 2], cell[1, cols % 2]])
-    centre, sigma = _profile_moments(np.where(bad, np.nan, block))
-    if sigma >= 2.0:
-        # A window that cuts the profile's tails cuts the two colour rows unequally;
-        # their share of a Gaussian of the measured centre and width corrects that.
-        offsets = (row_index - row_index[:1]).astype(float)
-        share = np.exp(-0.5 * ((offsets - centre) / sigma) ** 2)
-        slot_share = np.stack([np.sum(np.where(parity == s, share, 0.0), axis=0)
-                               for s in (0, 1)])
-        weight = weight * slot_share / slot_share.mean(axis=0, keepdims=True)
+    gbg = np.where(used, bg, 0.0)
+    extra = np.stack([np.sum(np.where(parity == s, np.maximum(gbg, 0.0) / g, 0.0), axis=0)
+                      + np.sum(np.where((parity == s) & used, np.sqrt(bg_var), 0.0), axis=0)
+                      ** 2 for s in (0, 1)])
+    record = {"method": "none"} if back is None else {
+        "method": "sidebands", "level": back.level, "sidebands": back.n_bands,
+        "gap": int(gap), "width": int(width), "smooth": int(background_smooth)}
     return ExtractedColors(x=cols.astype(float), counts=counts, n_pixels=npix, weight=weight,
                            label=label, pattern=pattern, dispersion_axis=dispersion_axis,
                            n_dispersion=n_disp, profile_sigma=sigma,
                            n_excluded={"masked": n_masked, "saturated": n_saturated,
-                                       "nonfinite": n_nonfinite},
-                           window=window)
-
-
-def _profile_weights(good, bad, parity, counts):
-    """Share of each slot's profile held by its usable pixels, from the data's own
-    colour-normalised cross-dispersion profile."""
-    slot_sum = np.where(parity == 0, counts[0][None, :], counts[1][None, :])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        share = np.where(bad | (slot_sum <= 0), np.nan, good / slot_sum)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        prof = np.nanmedian(share, axis=1)
-    prof = np.where(np.isfinite(prof), np.maximum(prof, 0.0), 0.0)
-    weight = np.empty_like(counts)
-    for s in (0, 1):
-        in_s = parity == s
-        full = np.sum(np.where(in_s, prof[:, None], 0.0), axis=0)
-        kept = np.sum(np.where(in_s & ~bad, prof[:, None], 0.0), axis=0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            weight[s] = np.where(full > 0, kept / full, 0.0)
-    return weight
-
-
-def _profile_moments(block) -> tuple[float, float]:
-    """Centre (window offset) and RMS width of the cross-dispersion profile, with the
-    colour modulation between alternate rows averaged out (pairwise sums)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        prof = np.nansum(block, axis=1)
-    if prof.size < 3:
-        return 0.0, 0.0
-    smooth = 0.5 * (prof[:-1] + prof[1:])
-    pos = np.arange(smooth.size) + 0.5
-    w = np.clip(smooth - np.min(smooth), 0.0, None)
-    if w.sum() <= 0:
-        return 0.0, 0.0
-    mean = np.sum(w * pos) / w.sum()
-    var = np.sum(w * (pos - mean) ** 2) / w.sum() - 0.25  # pairwise smoothing adds 1/4
-    return float(mean), float(np.sqrt(max(var, 0.0)))
+                                       "nonfinite": n_nonfinite, "rejected": n_rejected,
+                                       "clipped": n_clipped},
+                           window=window, extra_var=extra, background=record,
+                           trace_center=None if rows is not None else np.asarray(centre),
+                           clipped_fraction=at_floor)

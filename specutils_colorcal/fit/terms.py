@@ -39,8 +39,8 @@ import numpy as np
 from ..exceptions import CalibrationError
 from .samples import Samples
 
-__all__ = ["NuisanceTerm", "GroupGains", "SampleModel", "Shapes", "default_terms",
-           "group_factors"]
+__all__ = ["NuisanceTerm", "GroupGains", "BackgroundLevels", "SampleModel", "Shapes",
+           "default_terms", "group_factors"]
 
 
 class NuisanceTerm:
@@ -139,6 +139,52 @@ class GroupGains(NuisanceTerm):
             return factor, np.zeros((0,) + factor.shape)
         d = np.stack([np.where(member, factor, 0.0) for member in self._members])
         return factor, d
+
+
+class BackgroundLevels(NuisanceTerm):
+    """An additive background per channel, a Chebyshev polynomial along the dispersion.
+
+    ``o_k(x) = n_k(x) Σ_j ν_(c,j) T_j(t(x))``: the sample's pixel count times the
+    channel's per-pixel level, ``t`` the column mapped onto [-1, 1]. For frames without
+    room for background sidebands: the level is fitted with the solution. It is
+    separable from the flux (multiplicative) through the colour ratio's change with the
+    flux along the dispersion; a smooth background costs precision, not accuracy.
+
+    Parameters
+    ----------
+    n_channels : int
+        Channels of the samples (4 for a Bayer frame: R, G1, G2, B).
+    degree : int
+        Polynomial degree along the dispersion.
+    names : sequence of str, optional
+        Channel names for the labels.
+    """
+
+    name = "background"
+
+    def __init__(self, n_channels: int, degree: int = 2, *, names=None):
+        self.n_channels = int(n_channels)
+        self.degree = int(degree)
+        names = [f"channel {c}" for c in range(self.n_channels)] if names is None \
+            else list(names)
+        labels = [f"background {name} c{j}" for name in names for j in range(degree + 1)]
+        super().__init__(labels, 0.0)
+
+    def bind(self, samples: Samples) -> None:
+        x = samples.x
+        lo, hi = float(np.min(x)), float(np.max(x))
+        t = 2.0 * (x - lo) / max(hi - lo, 1.0) - 1.0
+        basis = np.polynomial.chebyshev.chebvander(t, self.degree)  # (n, degree+1)
+        d = np.zeros((self.n_params,) + samples.counts.shape)
+        for c in range(self.n_channels):
+            member = samples.color_index == c
+            for j in range(self.degree + 1):
+                d[c * (self.degree + 1) + j] = np.where(member, samples.n_pixels, 0.0) \
+                    * basis[:, j][None, :]
+        self._d = d
+
+    def offset(self, params):
+        return np.tensordot(params, self._d, axes=1), self._d
 
 
 @dataclasses.dataclass(frozen=True)

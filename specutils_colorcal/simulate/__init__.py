@@ -22,6 +22,7 @@ Everything here is deterministic given ``rng`` (a `numpy.random.Generator`) or `
 """
 
 from ..lamps import blackbody_photons, lamp_photons
+from .effects import Imperfections
 from .frames import SimulatedFrame, line_positions, simulate_arc_frame, simulate_bayer_frame
 from .paper import PaperObservation, simulate_paper_observation
 from .sequential import SimulatedSequence, simulate_sequential_frames
@@ -40,4 +41,5 @@ __all__ = [
     "simulate_sequential_frames",
     "line_positions",
     "simulate_arc_frame",
+    "Imperfections",
 ]

@@ -20,6 +20,8 @@ from ..detector import Detector
 from ..lamps import lamp_photons
 from ._common import (frame_meta, make_rng, mosaic, mosaic_geometry, record, trace_profile,
                       trace_slice)
+from .effects import (Imperfections, apply_crosstalk, compress, defect_field,
+                      scattered_light_field)
 
 __all__ = ["SimulatedFrame", "simulate_bayer_frame", "line_positions", "simulate_arc_frame"]
 
@@ -53,13 +55,16 @@ class SimulatedFrame:
     trace_rows: slice
     pattern: str
     dispersion_axis: int
+    trace_center: np.ndarray | None = None
+    imperfections: Imperfections | None = None
 
 
 def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *,
                          pattern: str = "RGGB", n_rows: int = 64, trace_center=None,
                          trace_sigma=None, temperature=6000 * u.K, fill_fraction: float = 0.9,
                          lamp_spectrum=None, dispersion_axis: int = 1, exptime=1.0 * u.s,
-                         pixel_response=None, pedestal: float = 100.0, rng=None,
+                         pixel_response=None, pedestal: float = 100.0,
+                         imperfections: Imperfections | None = None, rng=None,
                          seed=None, noise: bool = True) -> SimulatedFrame:
     """Simulate a raw Bayer frame of a broadband lamp with true pixel geometry.
 
@@ -79,9 +84,11 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
         CFA pattern of ``data[0:2, 0:2]``.
     n_rows : int
         Size of the cross-dispersion axis.
-    trace_center, trace_sigma : float, optional
-        Profile centre (default the middle) and Gaussian sigma in pixels
-        (default ``n_rows / 8``, capped at 8).
+    trace_center : float, array or callable, optional
+        Profile centre (default the middle row): one value, one per column, or a
+        function of the column index (a tilted or curved trace).
+    trace_sigma : float, optional
+        Gaussian sigma of the profile in pixels (default ``n_rows / 8``, capped at 8).
     temperature : `~astropy.units.Quantity`
         Blackbody lamp temperature (ignored with ``lamp_spectrum``).
     fill_fraction : float
@@ -97,11 +104,17 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
     pedestal : float
         Bias level (ADU) the camera adds before the ADC; the frame returned has it
         subtracted again (a perfectly bias-corrected frame, which may hold negative
-        values where the signal is below the read noise).
+        values where the signal is below the read noise). A low pedestal lets the ADC
+        clip the noise at 0.
+    imperfections : `~specutils_colorcal.simulate.Imperfections`, optional
+        Residual offset, scattered light, hot pixels, cosmic rays, crosstalk and a
+        non-linear well (see `specutils_colorcal.simulate.effects`).
     rng, seed :
         Randomness (give one).
     noise : bool
-        False: expected ADU, no noise, no rounding.
+        False: expected ADU, no noise, no rounding (imperfections other than the
+        residual offset, scattered light, crosstalk and non-linearity are noise and
+        need it).
 
     Examples
     --------
@@ -118,12 +131,13 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
     detector = Detector() if detector is None else detector
     pattern, lam = mosaic_geometry(pattern, dispersion_axis, wavelength)
     sensor.check_covers(lam.min() * u.AA, lam.max() * u.AA, what="simulated solution")
-    n_rows, profile, centre, sigma = trace_profile(n_rows, trace_center, trace_sigma)
+    n_rows, profile, centre, sigma = trace_profile(n_rows, trace_center, trace_sigma,
+                                                   lam.size)
     # The brightest pixel sits at the profile's largest sampled value, which is below 1
     # when the centre falls between rows (e.g. an even number of rows).
     photons = lamp_photons(lam * u.AA, sensor, detector, temperature=temperature,
                            fill_fraction=fill_fraction, lamp_spectrum=lamp_spectrum,
-                           peak_profile=float(profile.max()))
+                           peak_profile=float(np.min(profile.max(axis=0))))
     columns = sensor.bayer_qe_colors()
     # Expected electrons: photons(x) * profile(r) * QE_{label(r, x)}(λ(x)).
     expected = mosaic({letter: sensor.evaluate_angstrom(lam, [col])[0][0] * photons
@@ -134,12 +148,51 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
         if response.shape != shape:
             raise ValueError(f"pixel_response has shape {response.shape}, the frame {shape}")
         expected = expected * response
-    data = record(expected, detector, gen, pedestal)
+    effects = Imperfections() if imperfections is None else imperfections
+    expected, response = _imperfect(expected, effects, sensor, lam, photons, pattern,
+                                    dispersion_axis, detector, gen)
+    data = record(expected, detector, gen, pedestal, response) + effects.offset
     meta = frame_meta(pattern, detector, pedestal, exptime, "LIGHT", "simulated broadband lamp")
+    if effects.declare_linearity_limit:
+        meta["LINLIMIT"] = effects.linear_fraction * detector.well_depth / detector.gain
+    centres = np.broadcast_to(centre, (lam.size,)).astype(float)
     return SimulatedFrame(ccd=CCDData(data, unit="adu", meta=meta), wavelength=lam * u.AA,
                           profile=profile, photons=photons,
                           trace_rows=trace_slice(centre, sigma, n_rows), pattern=pattern,
-                          dispersion_axis=dispersion_axis)
+                          dispersion_axis=dispersion_axis, trace_center=centres,
+                          imperfections=imperfections)
+
+
+def _imperfect(expected, effects, sensor, lam, photons, pattern, dispersion_axis, detector,
+               gen):
+    """Expected electrons with the imperfections added, and the well's response."""
+    if not effects.any:
+        return expected, None
+    # One independent stream per effect, so switching one on leaves the others' draws
+    children = gen.bit_generator.seed_seq.spawn(3) if gen is not None else [0, 1, 2]
+    scatter_rng, hot_rng, cosmic_rng = (np.random.default_rng(c) for c in children)
+    if effects.crosstalk:
+        expected = apply_crosstalk(expected, effects.crosstalk)
+    if effects.scattered_light:
+        columns = sensor.bayer_qe_colors()
+        weight = {letter: np.full(lam.size, float(np.mean(
+            sensor.evaluate_angstrom(lam, [col])[0][0] * photons)))
+            for letter, col in columns.items()}
+        tint = mosaic(weight, np.ones(expected.shape[0 if dispersion_axis == 1 else 1]),
+                      pattern, dispersion_axis)
+        expected = expected + scattered_light_field(
+            expected.shape, effects.scattered_light * float(expected.max()),
+            tint / tint.max(), scatter_rng)
+    if effects.hot_pixels or effects.cosmic_rays:
+        if gen is None:
+            raise ValueError("hot pixels and cosmic rays are noise: simulate with noise=True")
+        hot, _ = defect_field(expected.shape, effects.hot_pixels, 0, hot_rng)
+        _, cosmic = defect_field(expected.shape, 0, effects.cosmic_rays, cosmic_rng)
+        expected = expected + hot + cosmic
+    if not effects.nonlinearity:
+        return expected, None
+    well, loss, knee = detector.well_depth, effects.nonlinearity, effects.linear_fraction
+    return expected, lambda electrons: compress(electrons, well, loss, knee)
 
 
 # ---------------------------------------------------------------------- arc frames

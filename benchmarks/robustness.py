@@ -1,0 +1,166 @@
+"""Robustness: the calibrator on frames with what real frames have.
+
+Every case is 20 simulated raw Bayer frames (Nikon D5100 curves, 3200 K lamp, KAI-11002
+detector, 4008 x 200 pixels, the trace in the middle with sidebands on both sides, the
+paper's random distortion of λ(x), one seed per frame), calibrated with the default
+calibrator and no ``rows`` (the trace is found, the background measured in sidebands,
+outliers rejected). Printed per case: the zero-point error's mean and standard
+deviation, the mean predicted σ (``rv_precision``), and the two targets:
+
+* ``|mean| < 0.3 σ_pred + 3 std / sqrt(N)``  (no bias beyond a third of the error);
+* ``std / σ_pred <= 1.2``                      (the error is what the fit says);
+
+plus how often a warning was given. The wrong-pattern cases (a true RGGB frame with
+BAYERPAT GRBG, GBRG or BGGR) must be named correctly; the 4-frame stack must halve σ
+(within 15 %); on clean frames the chi-square warning may fire on at most 1 % of them.
+
+Run: python benchmarks/robustness.py [--frames 20] [--seed 2026] [--cases a,b,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+import astropy.units as u
+import numpy as np
+
+from specutils_colorcal import ColorFractionCalibrator, SensorResponse
+from specutils_colorcal.detector import KAI11002
+from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
+from specutils_colorcal.precision import velocity_zero_point
+from specutils_colorcal.simulate import Imperfections, distorted_solutions, simulate_bayer_frame
+
+SENSOR = "nikon-d5100"
+REFERENCE = [4700.0, 7000.0] * u.AA
+N_ROWS = 200
+
+
+def tilt(degrees):
+    slope = np.tan(np.radians(degrees))
+    return lambda x: (N_ROWS - 1) / 2 + slope * (x - 2003.5)
+
+
+CASES = {
+    "clean": {},
+    "offset +1 ADU": dict(imperfections=Imperfections(offset=1.0)),
+    "offset +3 ADU": dict(imperfections=Imperfections(offset=3.0)),
+    "offset +10 ADU": dict(imperfections=Imperfections(offset=10.0)),
+    "scattered light 0.1 %": dict(imperfections=Imperfections(scattered_light=0.001)),
+    "scattered light 1 %": dict(imperfections=Imperfections(scattered_light=0.01)),
+    "300 hot pixels + 300 cosmic rays": dict(imperfections=Imperfections(hot_pixels=300,
+                                                                         cosmic_rays=300)),
+    "tilt 0.5 deg": dict(trace_center=tilt(0.5)),
+    "tilt 1 deg": dict(trace_center=tilt(1.0)),
+    "curved trace": dict(trace_center=lambda x: (N_ROWS - 1) / 2 - 10
+                         + 10 * ((x - 2003.5) / 2003.5) ** 2),
+    "zero-clipped camera (offset 2 ADU)": dict(pedestal=2.0),
+    "non-linear well, LINLIMIT declared": dict(
+        imperfections=Imperfections(nonlinearity=0.02, declare_linearity_limit=True),
+        fill_fraction=0.97),
+}
+WRONG_PATTERNS = ("GRBG", "GBRG", "BGGR")
+
+
+def simulate(sensor, truth, seed, **kwargs):
+    return simulate_bayer_frame(sensor, truth, KAI11002, n_rows=N_ROWS, seed=seed,
+                                temperature=3200 * u.K, **kwargs).ccd
+
+
+def run_case(sensor, name, kwargs, n_frames, seed):
+    rng = np.random.default_rng(seed)
+    truths = distorted_solutions(n_frames, 4008, rng=rng)
+    seeds = rng.integers(0, 2**31, n_frames)
+    cal = ColorFractionCalibrator(sensor, REFERENCE)
+    errors, predicted, warned, chi2_warned, failed, times = [], [], 0, 0, 0, []
+    for truth, s in zip(truths, seeds):
+        ccd = simulate(sensor, truth, int(s), **kwargs)
+        t0 = time.perf_counter()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ColorCalWarning)
+            try:
+                sol = cal.fit(ccd)
+            except CalibrationError as exc:
+                failed += 1
+                print(f"    failed: {exc}")
+                continue
+        times.append(time.perf_counter() - t0)
+        messages = [str(w.message) for w in caught if issubclass(w.category, ColorCalWarning)]
+        warned += bool(messages)
+        chi2_warned += any("fits the data poorly" in m for m in messages)
+        errors.append(velocity_zero_point(sol.wavelength(), truth).to_value(u.m / u.s))
+        predicted.append(sol.rv_precision.to_value(u.m / u.s))
+    errors, predicted = np.array(errors), np.array(predicted)
+    n = errors.size
+    mean, std, pred = errors.mean(), errors.std(ddof=1), predicted.mean()
+    bias_ok = abs(mean) < 0.3 * pred + 3 * std / np.sqrt(n)
+    scatter_ok = std / pred <= 1.2
+    print(f"  {name:38s} mean {mean:8.0f}  std {std:7.0f}  pred {pred:6.0f}  "
+          f"std/pred {std / pred:5.2f}  bias ok: {'yes' if bias_ok else 'NO '}  "
+          f"scatter ok: {'yes' if scatter_ok else 'NO '}  warned {warned}/{n} "
+          f"(chi2 {chi2_warned})  failed {failed}  fit {np.median(times):.2f} s")
+    return dict(mean=mean, std=std, pred=pred, bias_ok=bias_ok, scatter_ok=scatter_ok,
+                chi2_warned=chi2_warned, n=n)
+
+
+def run_patterns(sensor, n_frames, seed):
+    rng = np.random.default_rng(seed)
+    truths = distorted_solutions(n_frames, 4008, rng=rng)
+    seeds = rng.integers(0, 2**31, n_frames)
+    cal = ColorFractionCalibrator(sensor, REFERENCE)
+    for declared in WRONG_PATTERNS:
+        named = 0
+        for truth, s in zip(truths[:5], seeds[:5]):
+            ccd = simulate(sensor, truth, int(s))
+            ccd.meta["BAYERPAT"] = declared
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", ColorCalWarning)
+                    cal.fit(ccd)
+            except CalibrationError as exc:
+                named += "fit RGGB" in str(exc)
+                last = str(exc)
+        print(f"  BAYERPAT {declared} on an RGGB frame: named RGGB in {named}/5 frames; "
+              f"message: {last[:160]}")
+
+
+def run_stack(sensor, n_frames, seed):
+    rng = np.random.default_rng(seed)
+    truths = distorted_solutions(n_frames, 4008, rng=rng)
+    seeds = rng.integers(0, 2**31, (n_frames, 4))
+    cal = ColorFractionCalibrator(sensor, REFERENCE)
+    single, stacked = [], []
+    for truth, s in zip(truths, seeds):
+        frames = [simulate(sensor, truth, int(k)) for k in s]
+        single.append(velocity_zero_point(cal.fit(frames[0]).wavelength(),
+                                          truth).to_value(u.m / u.s))
+        sol = cal.fit(frames)
+        stacked.append(velocity_zero_point(sol.wavelength(), truth).to_value(u.m / u.s))
+    ratio = np.std(single, ddof=1) / np.std(stacked, ddof=1)
+    print(f"  4 stacked frames: std single {np.std(single, ddof=1):.0f} m/s, stacked "
+          f"{np.std(stacked, ddof=1):.0f} m/s (mean {np.mean(stacked):.0f}), ratio "
+          f"{ratio:.2f} (target 2 within 15 %: {'yes' if abs(ratio / 2 - 1) <= 0.15 else 'NO'})")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=2026)
+    parser.add_argument("--cases", default=None, help="comma-separated subset of the cases")
+    args = parser.parse_args()
+    sensor = SensorResponse.builtin(SENSOR)
+    print(f"{SENSOR}, 3200 K, KAI-11002 detector, 4008 x {N_ROWS} frames, "
+          f"{args.frames} frames per case, no rows given")
+    chosen = CASES if args.cases is None else {k: v for k, v in CASES.items()
+                                               if k in args.cases.split(",")}
+    for i, (name, kwargs) in enumerate(chosen.items()):
+        run_case(sensor, name, kwargs, args.frames, args.seed + i)
+    if args.cases is None or "patterns" in args.cases:
+        run_patterns(sensor, args.frames, args.seed + 100)
+    if args.cases is None or "stack" in args.cases:
+        run_stack(sensor, args.frames, args.seed + 200)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,202 @@
+"""The background under the trace, from sidebands, per colour.
+
+A residual bias or dark offset and the spectrograph's scattered light sit under the
+trace and, unremoved, are read as colour. They are measured in *sidebands*: rows on
+both sides of the trace window, beyond a gap that keeps them clear of the trace's wings.
+In a Bayer mosaic a sideband pixel has the colour of its row parity and column parity,
+so the background is modelled per colour, as one smooth surface over the frame: a cubic
+B-spline along the dispersion (knots every ``smooth`` columns) times a polynomial across
+it (quadratic with sidebands on both sides - a glow is curved across the trace -,
+straight with one), fitted by weighted least squares, with 3-sigma clipping, to the
+sidebands' pixels averaged over a few rows at every column (cosmic rays and hot pixels
+clipped there at 5 robust sigma). One surface through all of a colour's sideband pixels
+keeps the estimate's noise low (a background error of 0.1 ADU per pixel already moves a
+solution's zero point by ~1 km/s); the surface's covariance gives the variance carried
+into the noise model.
+
+specreduce's `~specreduce.background.Background` subtracts a background from a
+monochrome image; it does not separate the mosaic's colours, whose background levels
+differ (each pixel sees the scattered light through its own filter), hence this module.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+from scipy.interpolate import BSpline
+
+__all__ = ["Background", "sideband_rows", "sideband_background"]
+
+#: Rows averaged into one measurement of a sideband at a column.
+_ROWS_PER_POINT = 8
+
+
+@dataclasses.dataclass(frozen=True)
+class Background:
+    """The background of a trace window.
+
+    Attributes
+    ----------
+    per_pixel : numpy.ndarray, shape (h, n)
+        Background (frame units) at every window pixel.
+    variance : numpy.ndarray, shape (h, n)
+        Variance of that estimate at every window pixel (frame units²).
+    level : dict
+        Median background per pixel of each colour label (``R``, ``G1``, ``G2``, ``B``).
+    n_bands : int
+        Sidebands used (1 or 2).
+    """
+
+    per_pixel: np.ndarray
+    variance: np.ndarray
+    level: dict
+    n_bands: int
+
+
+def sideband_rows(window_idx, n_cross: int, *, gap: int, width: int):
+    """Row indices (width, n) of the lower and upper sidebands of a window, or None.
+
+    A sideband is dropped when fewer than 4 of its rows lie inside the frame at some
+    column; rows outside the frame are -1.
+    """
+    lo = window_idx.min(axis=0)
+    hi = window_idx.max(axis=0)
+    offsets = np.arange(width)
+    bands = []
+    for rows in (lo[None, :] - gap - width + offsets[:, None],
+                 hi[None, :] + 1 + gap + offsets[:, None]):
+        inside = (rows >= 0) & (rows < n_cross)
+        if inside.sum(axis=0).min() >= 4:
+            bands.append(np.where(inside, rows, -1))
+    return bands
+
+
+def _points(data, bad, band, parity: int):
+    """Clipped means over groups of a band's rows of one parity: (value, count, row), each
+    of shape (groups, n)."""
+    n = data.shape[1]
+    cols = np.arange(n)
+    inside = band >= 0
+    safe = np.where(inside, band, 0)
+    values = np.where(inside & ~bad[safe, cols[None, :]] & (safe % 2 == parity),
+                      data[safe, cols[None, :]], np.nan)
+    rows = np.where(np.isfinite(values), safe, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(values, axis=0)
+        mad = np.nanmedian(np.abs(values - med[None, :]), axis=0)
+    keep = np.abs(values - med[None, :]) <= 5.0 * 1.4826 * np.maximum(np.nan_to_num(mad), 0.5)
+    values = np.where(keep, values, np.nan)
+    rows = np.where(keep, rows, np.nan)
+    step = 2 * _ROWS_PER_POINT  # rows of both parities per group
+    out = []
+    for start in range(0, band.shape[0], step):
+        part = slice(start, start + step)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            out.append((np.nanmean(values[part], axis=0),
+                        np.sum(np.isfinite(values[part]), axis=0).astype(float),
+                        np.nanmean(rows[part], axis=0)))
+    return [np.array(item) for item in zip(*out)]
+
+
+def _design(x, y, knots, degree_y, y0, y_scale):
+    bx = BSpline.design_matrix(np.clip(x, knots[0], knots[-1]), knots, 3)
+    bx = bx.toarray()
+    u = (y - y0) / y_scale
+    by = np.stack([u**j for j in range(degree_y + 1)], axis=-1)
+    return (bx[:, :, None] * by[:, None, :]).reshape(x.size, -1)
+
+
+def _surface(x, y, value, weight, x_out, y_out, *, smooth: float, degree_y: int):
+    """(value, variance) at (x_out, y_out) of the clipped weighted LSQ surface."""
+    ok = np.isfinite(value) & np.isfinite(y) & (weight > 0)
+    if ok.sum() < 8:
+        level = float(np.nanmedian(value)) if np.isfinite(value).any() else 0.0
+        return np.full(x_out.shape, level), np.full(x_out.shape, 0.0)
+    lo, hi = float(min(x_out.min(), x[ok].min())), float(max(x_out.max(), x[ok].max()))
+    n_inner = max(int((hi - lo) // max(smooth, 1.0)) - 1, 0)
+    knots = np.concatenate([[lo] * 4, np.linspace(lo, hi, n_inner + 2)[1:-1], [hi] * 4])
+    y0, y_scale = float(np.mean(y[ok])), max(float(np.ptp(y[ok])), 1.0)
+    design = _design(x[ok], y[ok], knots, degree_y, y0, y_scale)
+    yv, w = value[ok], weight[ok]
+    use = np.ones(yv.size, bool)
+    for _ in range(4):
+        normal = design[use].T @ (design[use] * w[use, None])
+        normal += 1e-9 * np.trace(normal) / normal.shape[0] * np.eye(normal.shape[0])
+        coef = np.linalg.solve(normal, design[use].T @ (w[use] * yv[use]))
+        resid = (yv - design @ coef) * np.sqrt(w)
+        scale = 1.4826 * np.median(np.abs(resid[use])) + 1e-12
+        new = np.abs(resid) < 3.0 * scale
+        if np.array_equal(new, use) or new.sum() < design.shape[1] + 2:
+            break
+        use = new
+    dof = max(int(use.sum()) - design.shape[1], 1)
+    chi2 = float(np.sum(resid[use] ** 2))
+    cov = np.linalg.inv(normal) * max(chi2 / dof, 1e-12)
+    flat_x, flat_y = x_out.ravel(), y_out.ravel()
+    out = _design(flat_x, flat_y, knots, degree_y, y0, y_scale)
+    val = (out @ coef).reshape(x_out.shape)
+    var = np.einsum("ij,jk,ik->i", out, cov, out).reshape(x_out.shape)
+    return val, var
+
+
+def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 3,
+                        width: int = 16, smooth: int = 1024) -> Background | None:
+    """The per-colour background of a window from its sidebands (None without any).
+
+    Parameters
+    ----------
+    data : numpy.ndarray, shape (rows, columns)
+        The frame (dispersion along axis 1).
+    bad : numpy.ndarray of bool
+        Unusable pixels of the frame.
+    window_idx : numpy.ndarray of int, shape (h, n) or (h, 1)
+        The window's rows at every column.
+    labels : numpy.ndarray of int, shape (2, 2)
+        Colour label index (into ``LABELS``) of the 2x2 cell, ``[row parity, column
+        parity]``.
+    rows : numpy.ndarray of int, shape (m, n), optional
+        The rows at which to give the background (default the window's).
+    gap, width : int
+        Rows between the window and a sideband, and rows in a sideband.
+    smooth : int
+        Knot spacing (columns) of the background's spline along the dispersion.
+    """
+    n_cross, n = data.shape
+    idx = np.broadcast_to(window_idx, (window_idx.shape[0], n))
+    bands = sideband_rows(idx, n_cross, gap=gap, width=width)
+    if not bands:
+        return None
+    at = idx if rows is None else np.broadcast_to(rows, (np.shape(rows)[0], n))
+    cols = np.arange(n, dtype=float)
+    per_pixel = np.zeros(at.shape)
+    variance = np.zeros(at.shape)
+    names = ("R", "G1", "G2", "B")
+    level = {}
+    for p in (0, 1):
+        pts = [_points(data, bad, band, p) for band in bands]
+        value = np.concatenate([v for v, _, _ in pts])
+        count = np.concatenate([c for _, c, _ in pts])
+        ypos = np.concatenate([r for _, _, r in pts])
+        n_groups = value.shape[0]
+        degree_y = min(2 if len(bands) == 2 else 1, max(n_groups - 1, 0))
+        for q in (0, 1):
+            sel = slice(q, None, 2)
+            xs = np.broadcast_to(cols[sel], value[:, sel].shape)
+            target = (at % 2 == p) & ((np.arange(n) % 2 == q)[None, :])
+            xq = np.broadcast_to(cols, at.shape)[target]
+            yq = at[target].astype(float)
+            val, var = _surface(xs.ravel(), ypos[:, sel].ravel(), value[:, sel].ravel(),
+                                count[:, sel].ravel(), xq, yq, smooth=float(smooth),
+                                degree_y=degree_y)
+            per_pixel[target] = val
+            variance[target] = var
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                level[names[int(labels[p, q])]] = float(np.nanmedian(val)) if val.size \
+                    else float(np.nanmedian(value[:, sel]))
+    return Background(per_pixel=np.nan_to_num(per_pixel), variance=np.nan_to_num(variance),
+                      level=level, n_bands=len(bands))

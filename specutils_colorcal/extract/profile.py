@@ -1,0 +1,196 @@
+"""The cross-dispersion profile of a trace window: shares, outlier rejection, clipping.
+
+Within one colour row (*slot*) of a column every pixel has the same colour, so the
+share of the slot's light that a pixel holds is colour-free: it is the profile. Its
+local estimate, the running median along the dispersion of each pixel's share,
+predicts every pixel from its slot's total, which gives:
+
+* `reject_outliers` - optimal-extraction rejection (Horne 1986): in every slot of every
+  column the pixel furthest from its prediction is rejected while it is more than
+  ``threshold`` sigma off, the slot total re-estimated each time. Cosmic rays and hot
+  pixels go; nothing of a clean frame does (a 2 % profile error is allowed for);
+* `clipped_pixels` - the pixels whose *expected* level lies within 3 read-noise sigma of
+  the ADC's floor, whose values the clipping biases (chosen from the prediction, not
+  from their own values, so the selection does not bias what is kept);
+* `slot_weights` - each slot's share of the profile held by its usable pixels, times
+  its share of a Gaussian profile of the trace's centre and width when the window
+  cuts the tails (the two colour rows lose unequal parts of a truncated profile).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+__all__ = ["slot_fractions", "predict", "reject_outliers", "clipped_pixels", "slot_weights",
+           "PROFILE_ERROR"]
+
+#: Relative error of the local profile estimate allowed for in the rejection's sigma.
+PROFILE_ERROR = 0.02
+
+
+def _slot_sums(values, parity):
+    return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
+
+
+def _binned_median(values, size: int, cols_out, cols_in):
+    """Median of every row over bins of ``size`` samples, interpolated linearly to
+    ``cols_out`` (the rows' samples sit at ``cols_in``); NaN samples are ignored."""
+    h, m = values.shape
+    n_bins = max(1, int(np.ceil(m / size)))
+    padded = np.full((h, n_bins * size), np.nan)
+    padded[:, :m] = values
+    ordered = np.sort(padded.reshape(h, n_bins, size), axis=2)  # NaN sort last
+    count = np.sum(np.isfinite(ordered), axis=2)
+    lo = np.clip((count - 1) // 2, 0, size - 1)[..., None]
+    hi = np.clip(count // 2, 0, size - 1)[..., None]
+    med = 0.5 * (np.take_along_axis(ordered, lo, 2) + np.take_along_axis(ordered, hi, 2))[..., 0]
+    med = np.where(count > 0, med, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        centres = np.nanmean(np.append(cols_in, np.full(n_bins * size - m, np.nan))
+                             .reshape(n_bins, size), axis=1)
+    if np.isnan(med).any():  # a row's empty bins take the median of its other bins
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            row_fill = np.nanmedian(med, axis=1, keepdims=True)
+        med = np.where(np.isnan(med), np.nan_to_num(row_fill), med)
+    if n_bins == 1:
+        return np.repeat(med, cols_out.size, axis=1)
+    pos = np.clip(np.searchsorted(centres, cols_out) - 1, 0, n_bins - 2)
+    t = np.clip((cols_out - centres[pos]) / (centres[pos + 1] - centres[pos]), 0.0, 1.0)
+    return med[:, pos] * (1 - t) + med[:, pos + 1] * t
+
+
+def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndarray:
+    """Local profile: each pixel's share of its slot, a median along the dispersion.
+
+    Only slots with every pixel usable give shares (a missing pixel would inflate the
+    others'). The two colours a colour row alternates between are taken apart (medians
+    over bins of ``2 half + 1`` columns of the same colour, interpolated between the
+    bins) and then combined, weighted by their signal: the profile is the same for
+    both, and the brighter colour measures it better. ``inside`` marks the pixels that
+    belong to the window (a window following a trace, on a grid of whole rows).
+    """
+    inside = np.ones(block.shape, bool) if inside is None else inside
+    good = np.where(bad | ~inside, 0.0, block)
+    sums = _slot_sums(good, parity)
+    slot_sum = np.where(parity == 0, sums[0][None, :], sums[1][None, :])
+    n_bad = _slot_sums((bad & inside).astype(float), parity)
+    incomplete = np.where(parity == 0, n_bad[0][None, :], n_bad[1][None, :]) > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.where(bad | ~inside | (slot_sum <= 0), np.nan, good / slot_sum)
+    complete = np.where(incomplete, np.nan, share)
+    usable_rows = np.isfinite(complete).any(axis=1)
+    share = np.where(usable_rows[:, None], complete, share)
+    cols = np.arange(share.shape[1], dtype=float)
+    estimate = np.zeros_like(share)
+    total_weight = np.zeros_like(share)
+    size = 2 * half + 1
+    for q in (0, 1):
+        sub = cols[q::2]
+        if sub.size == 0:
+            continue
+        prof = np.clip(np.nan_to_num(_binned_median(share[:, q::2], size, cols, sub)), 0.0,
+                       None)
+        weight = np.clip(np.nan_to_num(_binned_median(
+            np.where(np.isfinite(share[:, q::2]), slot_sum[:, q::2], np.nan), size, cols,
+            sub)), 0.0, None)
+        estimate += weight * prof
+        total_weight += weight
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total_weight > 0, estimate / total_weight, 0.0)
+
+
+def predict(block, bad, parity, fractions) -> np.ndarray:
+    """Every pixel's prediction: its profile share times its slot's total from the
+    usable pixels (the total is the ratio estimate ``Σ d / Σ f`` over them; pixels
+    outside the window count as not usable)."""
+    good = ~bad
+    num = _slot_sums(np.where(good, block, 0.0), parity)
+    den = _slot_sums(np.where(good, fractions, 0.0), parity)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        total = np.where(den > 0, num / den, 0.0)
+    return fractions * np.where(parity == 0, total[0][None, :], total[1][None, :])
+
+
+def _sigma(pred, gain, read_noise, extra_var):
+    return np.sqrt(np.maximum(pred, 0.0) / gain + read_noise**2 / gain**2 + 1.0 / 12.0
+                   + extra_var + (PROFILE_ERROR * pred) ** 2)
+
+
+def reject_outliers(block, bad, parity, fractions, *, gain: float, read_noise: float,
+                    extra_var=0.0, threshold: float = 5.0, max_rounds: int = 12):
+    """(bad mask with the outliers added, count rejected), Horne-style, per slot.
+
+    Parameters
+    ----------
+    block : numpy.ndarray, shape (h, n)
+        Window pixels, background subtracted (frame units).
+    bad : numpy.ndarray of bool
+        Pixels already excluded.
+    parity : numpy.ndarray of int
+        Colour row (0 or 1) of every pixel.
+    fractions : numpy.ndarray
+        The local profile (`slot_fractions`).
+    gain, read_noise : float
+        e-/count and e-: the noise model.
+    extra_var : float or numpy.ndarray
+        Further variance per pixel (the background's).
+    threshold : float
+        Rejection threshold in sigma.
+    """
+    bad = bad.copy()
+    rejected = 0
+    for _ in range(max_rounds):
+        pred = predict(block, bad, parity, fractions)
+        z = np.abs(block - pred) / _sigma(pred, gain, read_noise, extra_var)
+        z = np.where(bad, -np.inf, z)
+        flagged = np.zeros_like(bad)
+        for s in (0, 1):
+            zs = np.where(parity == s, z, -np.inf)
+            worst = np.argmax(zs, axis=0)
+            cols = np.arange(zs.shape[1])
+            hit = zs[worst, cols] > threshold
+            flagged[worst[hit], cols[hit]] = True
+        n_new = int(flagged.sum())
+        if not n_new:
+            break
+        bad |= flagged
+        rejected += n_new
+    return bad, rejected
+
+
+def clipped_pixels(block, bad, parity, fractions, background, *, floor: float, gain: float,
+                   read_noise: float) -> np.ndarray:
+    """Pixels whose expected raw level is within 3 read-noise sigma of the ADC ``floor``."""
+    expected = predict(block, bad, parity, fractions) + background
+    return expected < floor + 3.0 * np.sqrt(read_noise**2 / gain**2 + 1.0 / 12.0)
+
+
+def slot_weights(fractions, bad, parity, row_index, *, centre, sigma,
+                 inside=None) -> np.ndarray:
+    """Each slot's profile share held by its usable pixels (shape (2, n)).
+
+    The local profile gives the share of a slot's light its usable pixels hold; for a
+    profile wider than 2 pixels RMS the slot's share of a Gaussian of the trace's
+    ``centre`` (per column, in rows) and ``sigma`` corrects for a window cutting the
+    tails. (Narrower profiles need the row balance fitted instead.) Sums run over the
+    pixels ``inside`` the window.
+    """
+    inside = np.ones(np.shape(fractions), bool) if inside is None else inside
+    full = _slot_sums(np.where(inside, fractions, 0.0), parity)
+    kept = _slot_sums(np.where(bad | ~inside, 0.0, fractions), parity)
+    n_all = _slot_sums(inside.astype(float), parity)
+    n_kept = _slot_sums((inside & ~bad).astype(float), parity)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # without a profile (no signal) a slot's pixels count alike
+        weight = np.where(full > 0, kept / full, np.where(n_all > 0, n_kept / n_all, 0.0))
+    if sigma >= 2.0:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            share = np.exp(-0.5 * ((row_index - np.asarray(centre)[None, :]) / sigma) ** 2)
+        slot_share = _slot_sums(np.where(inside, share, 0.0), parity)
+        weight = weight * slot_share / slot_share.mean(axis=0, keepdims=True)
+    return weight

@@ -1,0 +1,231 @@
+"""Finding the trace of a raw Bayer frame, and the width and position of its profile.
+
+The mosaic's rows alternate in colour (R/G, then G/B), so a cross-dispersion profile of
+raw pixels is a saw-tooth; the sum of every 2x2 cell is colour-neutral. `find_trace`
+runs specreduce's `~specreduce.tracing.FitTrace` (a Gaussian peak per bin of columns, a
+quadratic trace through them) on that half-resolution image and maps the trace back to
+the frame's own pixel coordinates; `profile_width` measures the profile's RMS width
+about any trace, and `centroid_drift` how far the profile's centre moves across a fixed
+window (for the warning that a fixed window does not follow a tilted trace).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+
+from ..exceptions import FrameError
+
+__all__ = ["TraceFit", "find_trace", "refine_trace", "profile_width", "centroid_drift"]
+
+
+@dataclasses.dataclass(frozen=True)
+class TraceFit:
+    """A trace found in a frame: its centre at every column and its profile's width."""
+
+    centre: np.ndarray
+    sigma: float
+
+
+def _cell_sums(data: np.ndarray) -> np.ndarray:
+    """Sum of every 2x2 cell (NaN pixels count as missing: the cell mean times 4)."""
+    ny, nx = (data.shape[0] // 2) * 2, (data.shape[1] // 2) * 2
+    d = data[:ny, :nx]
+    cells = d.reshape(ny // 2, 2, nx // 2, 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return 4.0 * np.nanmean(cells, axis=(1, 3))
+
+
+def find_trace(data, *, bins: int | None = None) -> TraceFit:
+    """The trace of a raw mosaic (dispersion along axis 1), from its 2x2-cell sums.
+
+    Parameters
+    ----------
+    data : numpy.ndarray, shape (rows, columns)
+        The frame (NaN where a pixel is unusable).
+    bins : int, optional
+        Bins of columns for the peak search (default one per ~100 columns, 8-64).
+
+    Returns
+    -------
+    TraceFit
+
+    Raises
+    ------
+    FrameError
+        No trace found (an empty or flat frame): give the rows or the trace.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal.extract.trace import find_trace
+    >>> rows, cols = np.mgrid[0:120, 0:800]
+    >>> frame = 1000 * np.exp(-0.5 * ((rows - (50 + 0.01 * cols)) / 3.0) ** 2)
+    >>> fit = find_trace(frame)
+    >>> bool(np.max(np.abs(fit.centre - (50 + 0.01 * np.arange(800)))) < 0.05)
+    True
+    >>> round(fit.sigma, 1)
+    3.0
+    """
+    from astropy.modeling import models
+    from astropy.nddata import NDData
+    from specreduce.tracing import FitTrace
+
+    data = np.asarray(data, dtype=float)
+    ny, nx = data.shape
+    if ny < 8 or nx < 16:
+        raise FrameError(f"a frame of {ny} x {nx} pixels is too small to find a trace in; "
+                         "give the rows (rows=, --rows)")
+    cells = _cell_sums(data)
+    n_bins = int(np.clip(nx // 100, 8, 64)) if bins is None else int(bins)
+    image = NDData(np.nan_to_num(cells), mask=~np.isfinite(cells), unit="adu")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # fit-quality chatter of astropy's fitters
+            fit = FitTrace(image, bins=n_bins, peak_method="gaussian",
+                           trace_model=models.Polynomial1D(2))
+    except Exception as exc:  # noqa: BLE001 - specreduce raises several types
+        raise FrameError(f"no trace found in the frame ({exc}); give the rows (rows=, "
+                         "--rows) or the trace (trace=, --trace)") from None
+    u = (np.arange(nx, dtype=float) - 0.5) / 2.0  # half-resolution column of each column
+    half = np.ma.filled(np.ma.asarray(fit.trace, dtype=float), np.nan)
+    known = np.isfinite(half)
+    if not known.any():
+        raise FrameError("no trace found in the frame; give the rows (rows=, --rows) or the "
+                         "trace (trace=, --trace)")
+    cells_x = np.arange(half.size, dtype=float)
+    centre = 2.0 * np.interp(u, cells_x[known], half[known]) + 0.5
+    if not np.all(np.isfinite(centre)) or centre.min() < 0 or centre.max() > ny - 1:
+        raise FrameError("no trace found in the frame (the fitted trace leaves it); give "
+                         "the rows (rows=, --rows) or the trace (trace=, --trace)")
+    sigma = profile_width(data, centre)
+    if not np.isfinite(sigma) or sigma <= 0:
+        raise FrameError("the trace found has no measurable width; give the rows (rows=, "
+                         "--rows)")
+    for _ in range(2):  # specreduce's peaks are a start; centroids with a local background
+        centre = refine_trace(data, centre, sigma, n_bins=n_bins)
+        sigma = profile_width(data, centre)
+    return TraceFit(centre=centre, sigma=sigma)
+
+
+def refine_trace(data, centre, sigma: float, *, n_bins: int = 16) -> np.ndarray:
+    """The trace through background-subtracted centroids of the colour-neutral profile.
+
+    In each bin of columns the pair sums about the trace are averaged; a straight line
+    through the profile's outskirts (4-8 widths out) is the local background (scattered
+    light); the centroid within ±3 widths, iterated, is the bin's centre. A quadratic
+    through the bins' centres, with 3-sigma clipping, is the new trace.
+    """
+    ny, nx = data.shape
+    reach = int(np.ceil(8 * sigma)) + 1
+    edges = np.linspace(0, nx, n_bins + 1).astype(int)
+    xs, cs = [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        grid, prof = _pair_profile(data[:, a:b], centre[a:b], reach)
+        ok = np.isfinite(prof)
+        outer = ok & (np.abs(grid) >= 4 * sigma)
+        if outer.sum() < 4 or ok.sum() < 8:
+            continue
+        line = np.polyfit(grid[outer], prof[outer], 1)
+        resid = np.where(ok, prof - np.polyval(line, grid), 0.0)
+        shift = 0.0
+        for _ in range(3):
+            inside = np.abs(grid - shift) <= 3 * sigma
+            w = np.clip(resid, 0.0, None) * inside
+            if w.sum() <= 0:
+                break
+            shift = float(np.sum(w * grid) / w.sum())
+        if w.sum() > 0:
+            xs.append(0.5 * (a + b - 1))
+            cs.append(float(np.mean(centre[a:b])) + shift)
+    if len(xs) < 4:
+        return centre
+    xs, cs = np.array(xs), np.array(cs)
+    keep = np.ones(xs.size, bool)
+    for _ in range(3):
+        coef = np.polyfit(xs[keep], cs[keep], 2)
+        resid = cs - np.polyval(coef, xs)
+        scatter = 1.4826 * np.median(np.abs(resid[keep])) + 1e-3
+        new = np.abs(resid) < 3 * scatter
+        if new.sum() < 4 or np.array_equal(new, keep):
+            break
+        keep = new
+    return np.polyval(coef, np.arange(nx, dtype=float))
+
+
+def _pair_profile(data, centre, reach):
+    """Colour-neutral pair sums d[r] + d[r+1] about the trace: (offsets, summed profile)."""
+    ny, nx = data.shape
+    base = np.rint(centre).astype(int)
+    offsets = np.arange(-reach, reach)
+    rows = base[None, :] + offsets[:, None]
+    ok = (rows >= 0) & (rows + 1 < ny)
+    rows_c = np.clip(rows, 0, ny - 2)
+    cols = np.arange(nx)[None, :]
+    pair = data[rows_c, cols] + data[rows_c + 1, cols]
+    pair = np.where(ok, pair, np.nan)
+    # position of each pair (r + 0.5) relative to the trace centre, binned to 0.5 px
+    pos = rows + 0.5 - centre[None, :]
+    grid = np.arange(-reach, reach + 0.5, 0.5)
+    index = np.clip(np.rint((pos - grid[0]) / 0.5).astype(int), 0, grid.size - 1)
+    good = np.isfinite(pair)
+    total = np.bincount(index[good], pair[good], grid.size)
+    count = np.bincount(index[good], None, grid.size)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return grid, total / count
+
+
+def profile_width(data, centre, *, reach: int | None = None) -> float:
+    """RMS width (pixels) of the cross-dispersion profile about the trace ``centre``.
+
+    The colour-neutral pair sums are averaged in the trace's frame, a constant
+    background (the median of the outer fifth) removed, and the second moment taken
+    within ±4 widths, iterated; the pair sum's own spread (1/4 px²) is subtracted.
+    """
+    data = np.asarray(data, dtype=float)
+    centre = np.asarray(centre, dtype=float)
+    reach = int(min(40, data.shape[0] // 2 - 1)) if reach is None else int(reach)
+    if reach < 2:
+        return float("nan")
+    grid, prof = _pair_profile(data, centre, reach)
+    ok = np.isfinite(prof)
+    if ok.sum() < 5:
+        return float("nan")
+    outer = ok & (np.abs(grid) >= 0.8 * reach)
+    background = float(np.median(prof[outer])) if outer.any() else float(np.nanmin(prof))
+    w = np.where(ok, np.clip(prof - background, 0.0, None), 0.0)
+    sigma = max(reach / 4.0, 1.0)
+    for _ in range(6):
+        inside = np.abs(grid) <= 4.0 * sigma
+        ww = w * inside
+        if ww.sum() <= 0:
+            return float("nan")
+        mean = np.sum(ww * grid) / ww.sum()
+        var = np.sum(ww * (grid - mean) ** 2) / ww.sum() - 0.25
+        sigma = float(np.sqrt(max(var, 0.01)))
+    return sigma
+
+
+def centroid_drift(block, bad, *, n_bins: int = 16) -> float:
+    """How far (pixels) the profile's centroid moves across a fixed window's columns.
+
+    ``block`` holds the window's rows (all columns), ``bad`` its unusable pixels. The
+    centroid of the colour-neutral pair sums in each of ``n_bins`` bins of columns;
+    returned: the largest minus the smallest.
+    """
+    data = np.where(bad, 0.0, np.asarray(block, dtype=float))
+    if data.shape[0] < 4:
+        return 0.0
+    pair = data[:-1] + data[1:]
+    pos = np.arange(pair.shape[0]) + 0.5
+    edges = np.linspace(0, pair.shape[1], n_bins + 1).astype(int)
+    centres = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        prof = pair[:, a:b].sum(axis=1)
+        prof = np.clip(prof - np.median(prof), 0.0, None)
+        if prof.sum() > 0:
+            centres.append(np.sum(prof * pos) / prof.sum())
+    return float(np.ptp(centres)) if len(centres) > 1 else 0.0

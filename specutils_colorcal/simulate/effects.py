@@ -1,0 +1,170 @@
+"""What real frames have and ideal simulations lack: `Imperfections` of a simulated frame.
+
+`Imperfections` collects, with the size of each, the effects that real colour-camera
+frames show and that a calibrator must survive:
+
+* ``offset`` - a residual offset (ADU) left by an imperfect bias or dark subtraction;
+* ``scattered_light`` - smooth diffuse light in the spectrograph, as a fraction of the
+  brightest pixel, seen through each pixel's own colour filter;
+* ``hot_pixels`` and ``cosmic_rays`` - counts of fixed hot pixels (a dark-current excess,
+  present in darks too) and of cosmic-ray hits (1-4 pixel clusters, in this frame only);
+* ``crosstalk`` - the fraction of a pixel's photo-electrons that land in each of its four
+  nearest neighbours (optical or electrical crosstalk between colours);
+* ``nonlinearity`` - the relative loss of signal at the full well of a response that is
+  linear up to ``linear_fraction`` of the well and compresses quadratically above it;
+  ``declare_linearity_limit`` writes that level as ``LINLIMIT``;
+
+and ``pedestal`` (the camera's bias level, which, when low, lets the ADC clip noise at
+0) is `~specutils_colorcal.simulate.simulate_bayer_frame`'s own argument. A tilted or
+curved trace is its ``trace_center`` given per column.
+
+Each effect draws from its own random stream derived from the frame's, so adding one
+leaves the others' draws unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .._validation import positive_float
+
+__all__ = ["Imperfections", "apply_crosstalk", "scattered_light_field", "defect_field",
+           "compress"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Imperfections:
+    """The imperfections of a simulated frame (all off by default).
+
+    Parameters
+    ----------
+    offset : float
+        Residual offset (ADU) added to every pixel after the bias is removed.
+    scattered_light : float
+        Peak of the smooth scattered-light field as a fraction of the brightest pixel.
+    hot_pixels, cosmic_rays : int
+        Numbers of hot pixels and of cosmic-ray hits over the whole frame.
+    crosstalk : float
+        Fraction (0-0.1) of each pixel's electrons moved to each nearest neighbour.
+    nonlinearity : float
+        Relative signal lost at the full well (e.g. 0.02); 0 for a linear sensor.
+    linear_fraction : float
+        Fraction of the well up to which the response is linear.
+    declare_linearity_limit : bool
+        Write the linear limit as ``LINLIMIT`` (ADU) in the frame's header.
+
+    Examples
+    --------
+    >>> from specutils_colorcal.simulate import Imperfections
+    >>> Imperfections(offset=3.0, hot_pixels=300).offset
+    3.0
+    """
+
+    offset: float = 0.0
+    scattered_light: float = 0.0
+    hot_pixels: int = 0
+    cosmic_rays: int = 0
+    crosstalk: float = 0.0
+    nonlinearity: float = 0.0
+    linear_fraction: float = 0.8
+    declare_linearity_limit: bool = False
+
+    def __post_init__(self):
+        for name in ("scattered_light", "nonlinearity"):
+            positive_float(getattr(self, name), name, allow_zero=True)
+        if not 0.0 <= float(self.crosstalk) <= 0.1:
+            raise ValueError(f"crosstalk must be in 0-0.1, got {self.crosstalk!r}")
+        if not 0.0 < float(self.linear_fraction) < 1.0:
+            raise ValueError(f"linear_fraction must be in (0, 1), got {self.linear_fraction!r}")
+        for name in ("hot_pixels", "cosmic_rays"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+
+    @property
+    def any(self) -> bool:
+        """Whether any imperfection is switched on."""
+        return bool(self.offset or self.scattered_light or self.hot_pixels
+                    or self.cosmic_rays or self.crosstalk or self.nonlinearity
+                    or self.declare_linearity_limit)
+
+
+def apply_crosstalk(electrons, fraction: float) -> np.ndarray:
+    """Move ``fraction`` of every pixel's electrons to each of its 4 nearest neighbours.
+
+    Electrons leaving the frame's edge are lost (as they are on a sensor).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal.simulate.effects import apply_crosstalk
+    >>> out = apply_crosstalk(np.pad([[100.0]], 1), 0.05)
+    >>> [round(float(v), 6) for v in (out[1, 1], out[0, 1], out.sum())]
+    [80.0, 5.0, 100.0]
+    """
+    e = np.asarray(electrons, dtype=float)
+    if not fraction:
+        return e.copy()
+    out = (1.0 - 4.0 * fraction) * e
+    out[1:, :] += fraction * e[:-1, :]
+    out[:-1, :] += fraction * e[1:, :]
+    out[:, 1:] += fraction * e[:, :-1]
+    out[:, :-1] += fraction * e[:, 1:]
+    return out
+
+
+def scattered_light_field(shape, level: float, color_weight, rng) -> np.ndarray:
+    """A smooth scattered-light field (electrons), peak ``level``, tinted per colour.
+
+    A broad glow on the sensor's scale: a 2-D Gaussian of 1200 x 1000 pixels (along and
+    across the dispersion) whose centre lies up to 800 pixels from the frame's centre
+    (a frame is a crop of a larger sensor), with a gentle random gradient, times each
+    pixel's colour weight (the colour's mean QE over the lamp, so every colour row sees
+    a different level).
+    """
+    ny, nx = shape
+    y = (np.arange(ny) - 0.5 * (ny - 1))[:, None]
+    x = (np.arange(nx) - 0.5 * (nx - 1))[None, :]
+    x0, y0 = rng.uniform(-800.0, 800.0, 2)
+    gx, gy = rng.uniform(-0.3, 0.3, 2) / 2000.0
+    glow = np.exp(-0.5 * (((x - x0) / 1200.0) ** 2 + ((y - y0) / 1000.0) ** 2))
+    field = glow * (1.0 + gx * x + gy * y)
+    return level * field / field.max() * color_weight
+
+
+def defect_field(shape, n_hot: int, n_cosmic: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """(hot-pixel electrons, cosmic-ray electrons) over a frame of ``shape``.
+
+    Hot pixels: log-uniform 300-30,000 e- at random pixels. Cosmic rays: log-uniform
+    1,000-50,000 e- spread over a 1-4 pixel cluster at a random position.
+    """
+    ny, nx = shape
+    hot = np.zeros(shape)
+    if n_hot:
+        where = rng.choice(ny * nx, size=int(n_hot), replace=False)
+        hot.flat[where] = np.exp(rng.uniform(np.log(300.0), np.log(3e4), int(n_hot)))
+    cosmic = np.zeros(shape)
+    for _ in range(int(n_cosmic)):
+        r, c = rng.integers(0, ny), rng.integers(0, nx)
+        total = np.exp(rng.uniform(np.log(1e3), np.log(5e4)))
+        size = int(rng.integers(1, 5))
+        cells = [(r, c)] + [(r + dr, c + dc) for dr, dc in
+                            rng.permutation([(0, 1), (1, 0), (1, 1)])[: size - 1]]
+        share = rng.dirichlet(np.ones(len(cells)))
+        for (rr, cc), s in zip(cells, share):
+            if rr < ny and cc < nx:
+                cosmic[rr, cc] += total * s
+    return hot, cosmic
+
+
+def compress(electrons, well: float, loss: float, linear_fraction: float) -> np.ndarray:
+    """A response linear up to ``linear_fraction * well`` and quadratic above it,
+    losing ``loss`` of the signal at the full well."""
+    e = np.asarray(electrons, dtype=float)
+    if not loss:
+        return e
+    knee = linear_fraction * well
+    a = loss * well / (well - knee) ** 2
+    excess = np.clip(e - knee, 0.0, None)
+    return e - a * excess**2
