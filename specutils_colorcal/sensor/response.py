@@ -123,28 +123,26 @@ class SensorResponse:
                     "QE must be >= 0"
                 )
             curves[str(color)] = arr
-        total = np.sum(list(curves.values()), axis=0)
-        if np.any(total <= 0):
-            where = lam[total <= 0][0]
-            raise SensorFileError(
-                f"{label}: all colours have zero QE at {where:g} Angstrom, so the colour "
-                "fractions are undefined there; trim the table to where light is detected"
-            )
-        self._lam = lam
-        self._qe = curves
-        self._unc = None
+        unc = None
         if uncertainty is not None:
-            self._unc = {}
+            unc = {}
             for color, values in uncertainty.items():
                 arr = np.array(values, dtype=float)
                 if color not in curves or arr.shape != lam.shape:
                     raise SensorFileError(f"{label}: uncertainty column {color!r} does not match")
-                self._unc[color] = arr
+                unc[color] = arr
+        keep, note = _lit_rows(lam, np.sum(list(curves.values()), axis=0), label)
+        self._lam = lam[keep]
+        self._qe = {c: v[keep] for c, v in curves.items()}
+        self._unc = None if unc is None else {c: v[keep] for c, v in unc.items()}
+        lam = self._lam
         self.name = name
         self.meta = dict(meta) if meta is not None else {}
+        if note is not None:
+            self.meta["trimmed"] = note
         #: The file the response was read from (set by `read`), named in error messages.
         self.source: str | None = None
-        self._interp = PchipInterpolator(lam, np.vstack(list(curves.values())), axis=1,
+        self._interp = PchipInterpolator(lam, np.vstack(list(self._qe.values())), axis=1,
                                          extrapolate=False)
         self._dinterp = self._interp.derivative()
 
@@ -394,13 +392,77 @@ class SensorResponse:
     # ------------------------------------------------------------------ built-ins
     @classmethod
     def builtin(cls, name: str) -> SensorResponse:
-        """A built-in sensor by name (see `available_sensors`)."""
+        """A built-in sensor by name (see `builtin_names`).
+
+        Its ``meta`` says where the table comes from (``source``, and for the measured
+        cameras the file, laboratory, date and licence).
+
+        Examples
+        --------
+        >>> from specutils_colorcal import SensorResponse
+        >>> canon = SensorResponse.builtin("canon-eos-5d-mark-iii")
+        >>> canon.colors, canon.wavelength_range
+        (('R', 'G', 'B'), <Quantity [3800., 7800.] Angstrom>)
+        >>> canon.meta["manufacturer"], canon.meta["licence"]
+        ('Canon', 'Apache-2.0')
+        """
         table = library.entry(name)
         return cls(table.wavelength, table.qe, name=table.name, meta=table.meta)
 
+    @staticmethod
+    def builtin_names() -> list[str]:
+        """The names `builtin` accepts: the ``kai11002-like`` model, ``nikon-d5100`` and
+        ``sigma-sd-merrill`` (colour-science), and the 51 measured cameras shipped with
+        the package, in alphabetical order. No table is read.
+
+        Examples
+        --------
+        >>> from specutils_colorcal import SensorResponse
+        >>> names = SensorResponse.builtin_names()
+        >>> len(names), names[:4]
+        (54, ['kai11002-like', 'nikon-d5100', 'sigma-sd-merrill', 'arashi-vision-insta360-x5'])
+        """
+        return library.names()
+
+
+def _lit_rows(lam, total, label):
+    """(rows to keep, note or None): all-zero rows at either end are trimmed.
+
+    Measured curves often end in rows where every colour is exactly zero; the colour
+    fractions are undefined there, so those rows are dropped and the response's meta
+    says so. An all-zero row between lit rows stays an error (a hole in the table).
+    """
+    dark = ~(total > 0)
+    if not dark.any():
+        return slice(None), None
+    lit = np.flatnonzero(~dark)
+    if lit.size == 0:
+        raise SensorFileError(f"{label}: every colour has zero QE at every wavelength; "
+                              "the table holds no response")
+    first, last = int(lit[0]), int(lit[-1])
+    inner = np.flatnonzero(dark[first:last + 1])
+    if inner.size:
+        where = lam[first + inner[0]]
+        raise SensorFileError(
+            f"{label}: all colours have zero QE at {where:g} Angstrom, inside the table "
+            "(between wavelengths where light is detected), so the colour fractions are "
+            "undefined there; fix that row or split the table")
+    if last - first + 1 < 4:
+        raise SensorFileError(f"{label}: only {last - first + 1} wavelength(s) with a "
+                              "non-zero response; need at least 4")
+    parts = []
+    if first:
+        parts.append(f"{first} at the short end ({lam[0]:g}-{lam[first - 1]:g} Angstrom)")
+    if last < lam.size - 1:
+        parts.append(f"{lam.size - 1 - last} at the long end "
+                     f"({lam[last + 1]:g}-{lam[-1]:g} Angstrom)")
+    note = f"trimmed all-zero rows (every colour 0): {' and '.join(parts)}"
+    return slice(first, last + 1), note
+
 
 def available_sensors() -> list[str]:
-    """Names accepted by `SensorResponse.builtin` and the ``--sensor`` option."""
+    """Names accepted by `SensorResponse.builtin` and the ``--sensor`` option
+    (the same as `SensorResponse.builtin_names`)."""
     return library.names()
 
 
@@ -414,7 +476,6 @@ def resolve_sensor(sensor) -> SensorResponse:
             return SensorResponse.builtin(text)
         if Path(text).exists() or text.endswith((".ecsv", ".txt", ".csv")):
             return SensorResponse.read(text)
-        raise SensorFileError(
-            f"{text!r} is neither a built-in sensor ({', '.join(available_sensors())}) nor a file"
-        )
+        raise SensorFileError(f"{text!r} is neither a built-in sensor nor a file: "
+                              f"{library.unknown_message(text)}")
     raise TypeError(f"sensor must be a SensorResponse, a built-in name or a path, got {sensor!r}")
