@@ -135,8 +135,11 @@ def simulate_sequential_frames(filters, wavelength, detector: Detector | None = 
     profile = np.exp(-0.5 * ((rows - centre) / sigma) ** 2)
     qe, _ = filters.evaluate_angstrom(lam)
     if photons is None:
+        # The brightest pixel sits at the profile's largest sampled value, below 1 when
+        # the centre falls between rows (as in simulate_bayer_frame).
         rate = lamp_photons(lam * u.AA, filters, detector, temperature=temperature,
-                            fill_fraction=fill_fraction, lamp_spectrum=lamp_spectrum)
+                            fill_fraction=fill_fraction, lamp_spectrum=lamp_spectrum,
+                            peak_profile=float(profile.max()))
     else:
         rate = np.asarray(photons, dtype=float)
         if rate.shape != lam.shape:
