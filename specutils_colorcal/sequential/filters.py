@@ -14,7 +14,7 @@ from .._validation import as_quantity
 from ..exceptions import SensorFileError
 from ..sensor.response import SensorResponse
 
-__all__ = ["FilterSet", "resolve_filters"]
+__all__ = ["FilterSet", "resolve_filters", "model_monochrome_qe"]
 
 
 class FilterSet(SensorResponse):
@@ -132,7 +132,7 @@ or path
             lam = np.arange(3800.0, 8000.0 + 1e-9, 10.0)
         else:
             lam = np.asarray(as_quantity(wavelength, u.AA, "wavelength").value, dtype=float)
-        qe = 0.6 * np.exp(-0.5 * ((lam - 5800.0) / 1600.0) ** 2)
+        qe = model_monochrome_qe(lam)
         bands = {"B": (4700.0, 400.0, 300.0), "G": (5450.0, 300.0, 400.0),
                  "R": (6150.0, 240.0, 700.0), "I": (6850.0, 250.0, 800.0)}
         curves = {}
@@ -141,6 +141,22 @@ or path
             curves[name] = (0.01 + 0.89 * np.exp(-0.5 * ((lam - centre) / width) ** 2)) * qe
         return cls(lam * u.AA, curves, name="broadband-bgri",
                    meta={"description": "model B/G/R/I broadband filters x monochrome QE"})
+
+
+def model_monochrome_qe(wavelength_aa) -> np.ndarray:
+    """A smooth model QE of a monochrome sensor: 0.6 at 5800 Å, a Gaussian of 1600 Å sigma.
+
+    The QE behind `FilterSet.broadband` and the parametric filter families of
+    `specutils_colorcal.sequential.catalogue` (a model, not a product's datasheet).
+
+    Examples
+    --------
+    >>> from specutils_colorcal.sequential.filters import model_monochrome_qe
+    >>> print(round(float(model_monochrome_qe(5800.0)), 3))
+    0.6
+    """
+    lam = np.asarray(wavelength_aa, dtype=float)
+    return 0.6 * np.exp(-0.5 * ((lam - 5800.0) / 1600.0) ** 2)
 
 
 def _as_table(value, what: str) -> Table:
