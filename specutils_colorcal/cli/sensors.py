@@ -1,0 +1,316 @@
+"""The ``colorcal sensors`` (list, show, predict, rank) and ``colorcal filters`` (design)
+subcommands: the sensor library and the instrument planner."""
+
+from __future__ import annotations
+
+from ._common import (EXIT_OK, UsageError, parse_quantity, print_json, progress_bar,
+                      write_figure)
+
+__all__ = ["add_parsers"]
+
+
+# ---------------------------------------------------------------------- shared options
+def _parse_range(text: str):
+    import astropy.units as u
+
+    try:
+        parts = [float(p) for p in text.replace(" ", "").split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) != 2 or parts[0] == parts[1] or min(parts) <= 0:
+        raise UsageError(f"--range {text!r}: give two different positive wavelengths in "
+                         "Angstrom (first and last pixel), e.g. --range 4700,7000")
+    return parts * u.AA
+
+
+def _add_setup_options(p, *, geometry: bool = True) -> None:
+    p.add_argument("--range", required=True, metavar="A,B",
+                   help="wavelengths (Angstrom) at the first and last pixel, e.g. 4700,7000")
+    p.add_argument("--lamp", default="3200K", help="lamp blackbody temperature (default "
+                   "3200K, a halogen lamp)")
+    p.add_argument("--well", type=float, default=60000.0, help="full well, electrons "
+                   "(default 60000)")
+    p.add_argument("--read-noise", type=float, default=30.0, help="electrons (default 30)")
+    p.add_argument("--bits", type=int, default=14, help="ADC bits (default 14)")
+    p.add_argument("--rows", type=int, default=16, help="rows across the dispersion summed "
+                   "at every position (default 16; 2 = the paper's one pixel per colour)")
+    p.add_argument("--exposures", type=float, default=1, help="exposures combined (per "
+                   "filter in sequential mode; default 1)")
+    p.add_argument("--pixels", type=int, default=4008, help="pixels along the dispersion "
+                   "(default 4008)")
+    p.add_argument("--fill", type=float, default=0.9, help="brightest pixel / full well "
+                   "(default 0.9)")
+    p.add_argument("--degree", type=int, default=3, help="degree of λ(x) (default 3)")
+    if geometry:
+        p.add_argument("--geometry", default="auto",
+                       choices=("auto", "bayer", "stacked", "sequential"),
+                       help="how the colours sit on the detector (default auto: Bayer, "
+                       "the three-layer sensor stacked)")
+
+
+def _setup_kwargs(args) -> dict:
+    import astropy.units as u
+
+    from ..detector import Detector
+
+    detector = Detector(well_depth=args.well, read_noise=args.read_noise, bits=args.bits)
+    kwargs = dict(lamp=parse_quantity(args.lamp, u.K, "--lamp"), detector=detector,
+                  rows=args.rows, exposures=args.exposures, n_pixels=args.pixels,
+                  fill_fraction=args.fill, degree=args.degree)
+    if getattr(args, "geometry", None) is not None:
+        kwargs["geometry"] = args.geometry
+    return kwargs
+
+
+def _check_outputs(args, *paths) -> None:
+    from .._fileio import check_output
+
+    for path in paths:
+        if path is not None:
+            check_output(path, overwrite=args.overwrite)
+
+
+def _fmt_m_s(value: float) -> str:
+    import math
+
+    if math.isnan(value):
+        return "-"
+    return "not determined" if math.isinf(value) else f"{value:.0f} m/s"
+
+
+# ---------------------------------------------------------------------- sensors list/show
+def _cmd_list(args) -> int:
+    from ..sensor import library
+
+    rows = [library.summary(name) for name in library.names()]
+    if args.json:
+        print_json({"n_sensors": len(rows), "sensors": rows})
+        return EXIT_OK
+    width = max(len(r["name"]) for r in rows)
+    print(f"{len(rows)} built-in sensors (colorcal sensors show NAME for one):")
+    print(f"  {'name':<{width}}  {'manufacturer':<24} {'model':<28} {'kind':<9} source")
+    for r in rows:
+        print(f"  {r['name']:<{width}}  {r['manufacturer']:<24} {r['model']:<28} "
+              f"{r['kind']:<9} {r['source']}")
+    return EXIT_OK
+
+
+def _cmd_show(args) -> int:
+    import astropy.units as u
+    import numpy as np
+
+    from ..planner import stationary_points
+    from ..sensor import resolve_sensor
+
+    _check_outputs(args, args.plot)
+    sensor = resolve_sensor(args.name)
+    lo, hi = sensor.wavelength_range.to_value(u.AA)
+    lam = np.linspace(lo, hi, 2000)
+    qe = sensor.qe(lam * u.AA)
+    peaks = {c: float(lam[np.nanargmax(qe[i])]) for i, c in enumerate(sensor.colors)}
+    points = [str(p) for p in stationary_points(sensor, lo, hi)]
+    info = {"name": sensor.name, "colors": list(sensor.colors),
+            "range_angstrom": [float(lo), float(hi)], "samples": int(sensor.wavelength.size),
+            "peak_wavelength_angstrom": peaks, "stationary": points,
+            "meta": {str(k): str(v) for k, v in sensor.meta.items()}}
+    if args.plot is not None:
+        from ..planner.figures import figure_sensor
+
+        write_figure(figure_sensor(sensor), args.plot, overwrite=args.overwrite)
+        info["plot"] = args.plot
+    if args.json:
+        print_json(info)
+        return EXIT_OK
+    print(f"{sensor.name}: colours {', '.join(sensor.colors)}, {lo:g}-{hi:g} Angstrom, "
+          f"{sensor.wavelength.size} samples")
+    print("  QE peaks: " + ", ".join(f"{c} {w:.0f} Å" for c, w in peaks.items()))
+    print(f"  stationary colour fractions: {', '.join(points) if points else 'none'}")
+    for key, value in sensor.meta.items():
+        print(f"  {key}: {value}")
+    if args.plot is not None:
+        print(f"  wrote {args.plot}")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- sensors predict
+def _cmd_predict(args) -> int:
+    from ..planner import predict_precision
+
+    _check_outputs(args, args.plot)
+    flux = ("per-position", "smooth") if args.flux == "both" else (args.flux,)
+    p = predict_precision(args.name, _parse_range(args.range), threshold=args.threshold,
+                          flux=flux, **_setup_kwargs(args))
+    summary = p.to_dict()
+    if args.plot is not None:
+        write_figure(p.plot(), args.plot, overwrite=args.overwrite)
+        summary["plot"] = args.plot
+    if args.json:
+        print_json(summary)
+        return EXIT_OK
+    s, det = p.setup, p.setup.detector
+    print(f"{p.sensor.name} ({p.geometry}), {s.start:g}-{s.end:g} Å over {s.n_pixels} "
+          f"pixels ({s.dispersion:.3f} Å/pixel), {s.lamp_label}")
+    print(f"  detector: well {det.well_depth:g} e-, read noise {det.read_noise:g} e-, "
+          f"{det.bits} bit; {s.rows} rows x {s.exposures:g} exposure(s), brightest pixel "
+          f"{100 * s.fill_fraction:g} % of the well")
+    print("  Cramér-Rao bound (the calibrator's own model):")
+    for flux_model, bound in p.bounds.items():
+        rms = summary[f"rms_wavelength_sigma_{flux_model.replace('-', '_')}_angstrom"]
+        print(f"    {flux_model + ' flux':<20} zero point {_fmt_m_s(bound.zero_point):>14}"
+              f"   RMS σ(λ) per pixel {rms:.4f} Å")
+    print(f"  usable ({100 * p.usable_fraction:.0f} % of the range; information per Å "
+          f">= {p.threshold:g} x its median): "
+          + (", ".join(f"{r[0].value:.0f}-{r[1].value:.0f} Å" for r in p.usable) or "none"))
+    for rng, points in p.unusable:
+        why = ", ".join(str(pt) for pt in points) or "colour fractions change slowly"
+        print(f"  unusable {rng[0].value:.0f}-{rng[1].value:.0f} Å: {why}")
+    for note in p.notes:
+        print(f"  note: {note}")
+    if args.plot is not None:
+        print(f"  wrote {args.plot}")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- sensors rank
+def _cmd_rank(args) -> int:
+    from ..planner import rank_sensors
+    from ..sensor import SensorResponse
+
+    names = (SensorResponse.builtin_names() if args.sensors is None
+             else [n.strip() for n in args.sensors.split(",") if n.strip()])
+    progress = progress_bar(len(names), "sensors", quiet=args.json)
+    try:
+        rows = rank_sensors(_parse_range(args.range), names=names, flux=args.flux,
+                            threshold=args.threshold, progress=progress.update_to,
+                            **_setup_kwargs(args))
+    finally:
+        progress.close()
+    if args.json:
+        print_json({"flux": args.flux, "range_angstrom": _parse_range(args.range).value.tolist(),
+                    "ranking": [r.to_dict() for r in rows]})
+        return EXIT_OK
+    width = max(len(r.name) for r in rows)
+    print(f"{len(rows)} sensors ranked by the bound on the zero point ({args.flux} flux), "
+          f"{args.range} Å, {args.lamp} lamp, well {args.well:g} e-, read noise "
+          f"{args.read_noise:g} e-, {args.rows} rows x {args.exposures:g} exposure(s):")
+    print(f"  {'#':>3}  {'sensor':<{width}}  {'per-position':>14}  {'smooth':>14}  usable")
+    for i, r in enumerate(rows, start=1):
+        usable = f"{100 * r.usable_fraction:.0f} %" if r.geometry != "-" else "-"
+        print(f"  {i:>3}  {r.name:<{width}}  {_fmt_m_s(r.zero_point['per-position']):>14}  "
+              f"{_fmt_m_s(r.zero_point['smooth']):>14}  {usable:>6}"
+              + (f"  ({r.note})" if r.note else ""))
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- filters design
+def _cmd_design(args) -> int:
+    from ..sequential import FilterSet, design_filter_set, foveon_filters
+    from ..sequential.catalogue import combine_candidates, default_catalogue
+
+    _check_outputs(args, args.output, args.plot)
+    if args.n < 2:
+        raise UsageError(f"--n {args.n}: a filter set needs at least 2 filters")
+    wavelength_range = _parse_range(args.range)
+    families = [f.strip() for f in args.families.split(",") if f.strip()]
+    sets = [default_catalogue(wavelength_range, families=families)] if families else []
+    sets += list(args.candidates or [])
+    if not sets:
+        raise UsageError("no candidates: give --families and/or --candidates FILE.ecsv")
+    catalogue = combine_candidates(*sets)
+    compare = {"broadband": FilterSet.broadband(), "sigma-sd-merrill": foveon_filters()}
+    progress = progress_bar(None, "bounds", quiet=args.json)
+    try:
+        kwargs = _setup_kwargs(args)
+        design = design_filter_set(catalogue, args.n, wavelength_range,
+                                   fit_drift=not args.no_drift, method=args.method,
+                                   compare=compare, progress=progress.update_to, **kwargs)
+    finally:
+        progress.close()
+    design.write(args.output, overwrite=args.overwrite)
+    summary = design.to_dict()
+    summary.update({"output": args.output, "candidates": len(catalogue.colors)})
+    if args.plot is not None:
+        write_figure(design.plot(), args.plot, overwrite=args.overwrite)
+        summary["plot"] = args.plot
+    if args.json:
+        print_json(summary)
+        return EXIT_OK
+    s = design.setup
+    print(f"{args.n} of {len(catalogue.colors)} candidate filters, {s.start:g}-{s.end:g} Å, "
+          f"{s.lamp_label}, well {s.detector.well_depth:g} e-, read noise "
+          f"{s.detector.read_noise:g} e-, lamp drift {'fitted' if s.fit_drift else 'known'} "
+          f"({design.method} search, {design.evaluations} bounds):")
+    print(f"  chosen: {', '.join(design.filters.colors)} (information on λ over "
+          f"{100 * design.usable_fraction:.0f} % of the range)")
+    budget = summary["total_exposures"]
+    print(f"  bound on the zero point, {budget:g} exposures in all (each filling "
+          f"{100 * s.fill_fraction:g} % of the well):")
+    for label, value in design.comparison.items():
+        gain = "" if label == "designed" else f"   (designed set {design.gain(label):.2f} x lower)"
+        print(f"    {label:<18} {_fmt_m_s(value):>14}{gain}")
+    skipped = [k for k in compare if k not in design.comparison]
+    for label in skipped:
+        print(f"    {label:<18} {'-':>14}   (does not cover the range)")
+    print(f"  wrote {args.output}" + (f" and {args.plot}" if args.plot else ""))
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- registration
+def add_parsers(sub) -> None:
+    """Register ``sensors`` and ``filters`` on the ``colorcal`` subparsers ``sub``."""
+    from ._common import Parser
+
+    sensors = sub.add_parser("sensors", help="the built-in sensors and the instrument "
+                             "planner (list, show, predict, rank)")
+    ssub = sensors.add_subparsers(dest="sensors_command", parser_class=Parser, required=True)
+    p = ssub.add_parser("list", help="list the built-in sensors")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_list)
+
+    p = ssub.add_parser("show", help="one sensor's curves, provenance and stationary points")
+    p.add_argument("name", help="built-in name or ECSV file")
+    p.add_argument("--plot", default=None, metavar="SENSOR.png", help="QE and colour "
+                   "fractions")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_show)
+
+    p = ssub.add_parser("predict", help="the predicted precision of a sensor in a set-up")
+    p.add_argument("name", help="built-in name or ECSV file")
+    _add_setup_options(p)
+    p.add_argument("--flux", default="both", choices=("both", "per-position", "smooth"))
+    p.add_argument("--threshold", type=float, default=0.1, help="usable where the "
+                   "information per Å is at least this times its median (default 0.1)")
+    p.add_argument("--plot", default=None, metavar="PREDICTION.png")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_predict)
+
+    p = ssub.add_parser("rank", help="rank the built-in sensors for a set-up, best first")
+    _add_setup_options(p)
+    p.add_argument("--sensors", default=None, metavar="A,B,...", help="rank only these "
+                   "(default: every built-in)")
+    p.add_argument("--flux", default="per-position", choices=("per-position", "smooth"))
+    p.add_argument("--threshold", type=float, default=0.1)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_rank)
+
+    filters = sub.add_parser("filters", help="filter sets for the sequential-filter mode "
+                             "(design)")
+    fsub = filters.add_subparsers(dest="filters_command", parser_class=Parser, required=True)
+    p = fsub.add_parser("design", help="choose the filters with the lowest bound")
+    p.add_argument("--n", type=int, required=True, help="filters in the set")
+    _add_setup_options(p, geometry=False)
+    p.add_argument("--output", required=True, metavar="FILTERS.ecsv")
+    p.add_argument("--families", default="gaussian,tophat,edge", help="parametric "
+                   "candidate families spanning the range (default gaussian,tophat,edge; "
+                   "'' for none)")
+    p.add_argument("--candidates", nargs="+", default=None, metavar="FILE.ecsv",
+                   help="more candidates: filter sets (transmission x QE) as ECSV")
+    p.add_argument("--no-drift", action="store_true", help="design for a stable lamp "
+                   "(no drift nuisance)")
+    p.add_argument("--method", default="auto", choices=("auto", "exhaustive", "exchange"))
+    p.add_argument("--plot", default=None, metavar="FILTERS.png")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_design)
