@@ -70,6 +70,16 @@ def _check_outputs(args, *paths) -> None:
             check_output(path, overwrite=args.overwrite)
 
 
+def _plot_and_json(args, summary: dict, make_figure) -> bool:
+    """Write ``--plot`` (when asked) and print the ``--json`` summary; True if printed."""
+    if args.plot is not None:
+        write_figure(make_figure(), args.plot, overwrite=args.overwrite)
+        summary["plot"] = args.plot
+    if args.json:
+        print_json(summary)
+    return bool(args.json)
+
+
 def _fmt_m_s(value: float) -> str:
     import math
 
@@ -113,13 +123,9 @@ def _cmd_show(args) -> int:
             "range_angstrom": [float(lo), float(hi)], "samples": int(sensor.wavelength.size),
             "peak_wavelength_angstrom": peaks, "stationary": points,
             "meta": {str(k): str(v) for k, v in sensor.meta.items()}}
-    if args.plot is not None:
-        from ..planner.figures import figure_sensor
+    from ..planner.figures import figure_sensor
 
-        write_figure(figure_sensor(sensor), args.plot, overwrite=args.overwrite)
-        info["plot"] = args.plot
-    if args.json:
-        print_json(info)
+    if _plot_and_json(args, info, lambda: figure_sensor(sensor)):
         return EXIT_OK
     print(f"{sensor.name}: colours {', '.join(sensor.colors)}, {lo:g}-{hi:g} Angstrom, "
           f"{sensor.wavelength.size} samples")
@@ -141,11 +147,7 @@ def _cmd_predict(args) -> int:
     p = predict_precision(args.name, _parse_range(args.range), threshold=args.threshold,
                           flux=flux, **_setup_kwargs(args))
     summary = p.to_dict()
-    if args.plot is not None:
-        write_figure(p.plot(), args.plot, overwrite=args.overwrite)
-        summary["plot"] = args.plot
-    if args.json:
-        print_json(summary)
+    if _plot_and_json(args, summary, p.plot):
         return EXIT_OK
     s, det = p.setup, p.setup.detector
     print(f"{p.sensor.name} ({p.geometry}), {s.start:g}-{s.end:g} Å over {s.n_pixels} "
@@ -229,11 +231,7 @@ def _cmd_design(args) -> int:
     design.write(args.output, overwrite=args.overwrite)
     summary = design.to_dict()
     summary.update({"output": args.output, "candidates": len(catalogue.colors)})
-    if args.plot is not None:
-        write_figure(design.plot(), args.plot, overwrite=args.overwrite)
-        summary["plot"] = args.plot
-    if args.json:
-        print_json(summary)
+    if _plot_and_json(args, summary, design.plot):
         return EXIT_OK
     s = design.setup
     print(f"{args.n} of {len(catalogue.colors)} candidate filters, {s.start:g}-{s.end:g} Å, "

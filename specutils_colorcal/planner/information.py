@@ -84,8 +84,9 @@ def zero_point_bound(samples, terms, sensor, setup, flux: str = "per-position") 
     except CalibrationError as exc:
         return Bound(flux, np.inf, reason=f"the calibrator would refuse this range: {exc}")
     except np.linalg.LinAlgError:
-        return Bound(flux, np.inf, reason="λ(x) and the nuisances are not separable over "
-                     "this range (singular Fisher information)")
+        return Bound(flux, np.inf, reason="singular Fisher information: the colour "
+                     "fractions carry no information on λ(x) over this range, or it cannot "
+                     "be told from the nuisances")
     cov = full[:p, :p]
     lam = model_wavelengths(truth, x)
     zp = float(zero_point_sigma(B, lam, cov).value)

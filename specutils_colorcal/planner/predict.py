@@ -336,6 +336,10 @@ def predict_setup(sensor, setup: Setup, *, threshold: float = 0.1,
     window = 2 * max(1, int(round(0.5 * SMOOTHING / setup.dispersion)))  # whole cells
     per_aa = uniform_filter1d(info, window, mode="nearest") / setup.dispersion
     usable, unusable, points = _usable(sensor, setup, per_aa, threshold, window)
+    if geometry == "bayer" and "cfa" in sensor.meta:
+        notes.append(f"{sensor.name} has a {sensor.meta['cfa']} colour-filter array, which "
+                     "the calibrator does not read (2x2 mosaics only): this predicts its "
+                     "curves on a Bayer mosaic")
     if "trimmed" in sensor.meta:
         notes.append(f"sensor table: {sensor.meta['trimmed']}")
     if not usable:

@@ -98,7 +98,9 @@ def rank_sensors(wavelength_range, *, names=None, flux: str = "per-position",
                                      note=" ".join(str(exc).split())))
         else:
             zp = {f: p.bounds[f].zero_point if f in p.bounds else np.nan for f in FLUX_MODELS}
-            note = "; ".join(b.reason for b in p.bounds.values() if b.reason)
+            note = "; ".join([b.reason for b in p.bounds.values() if b.reason]
+                             + ([f"{p.sensor.meta['cfa']} mosaic, predicted as Bayer"]
+                                if p.geometry == "bayer" and "cfa" in p.sensor.meta else []))
             rows.append(RankedSensor(p.sensor.name, p.geometry, zp, p.usable_fraction, note))
         if progress is not None:
             progress(i + 1)
@@ -171,7 +173,7 @@ def signal_sweep(names, wavelength_range, *, wells=None, flux: str = "per-positi
             out["improved"]["bounds"][name] = bound(name, extra)
     det = base.detector
     out["title"] = (f"{base.start:g}-{base.end:g} Å, {base.lamp_label}, read noise "
-                    f"{det.read_noise:g} e-, {flux} flux; dots: well {det.well_depth:g} e-, "
+                    f"{det.read_noise:g} e-, {flux} flux\ndots: well {det.well_depth:g} e-, "
                     f"{base.rows} rows x {base.exposures:g} exposure(s)"
                     + ("" if extra is None else f"; faint: {extra.rows} rows x "
                        f"{extra.exposures:g} exposures"))

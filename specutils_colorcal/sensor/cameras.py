@@ -27,7 +27,8 @@ import numpy as np
 
 from ..exceptions import SensorFileError
 
-__all__ = ["CAMERA_SOURCE", "camera_names", "camera_header", "camera_table", "DATA_DIR"]
+__all__ = ["CAMERA_SOURCE", "camera_names", "camera_header", "camera_table", "DATA_DIR",
+           "NOT_BAYER"]
 
 #: Where the camera files live inside the package.
 DATA_DIR = ("data", "camera_ssf")
@@ -36,6 +37,11 @@ DATA_DIR = ("data", "camera_ssf")
 CAMERA_SOURCE = ("Academy Software Foundation rawtoaces-data (github.com/"
                  "AcademySoftwareFoundation/rawtoaces-data), Apache-2.0; shipped in "
                  "specutils_colorcal/data/camera_ssf with its LICENSE")
+
+
+#: Cameras whose colour-filter array is not a 2x2 Bayer mosaic (the calibrator reads
+#: 2x2 mosaics only; the planner says so when it predicts them as Bayer sensors).
+NOT_BAYER = {"fujifilm-x-t3": "X-Trans (6x6)", "fujifilm-x-t4": "X-Trans (6x6)"}
 
 
 def _directory():
@@ -123,5 +129,7 @@ def camera_table(name: str):
     meta["source_name"] = header.get("name", filename[:-4])
     meta["description"] = (f"{header.get('manufacturer', '')} {header.get('model', '')}: "
                            "measured relative raw R, G, B sensitivities").strip()
+    if name in NOT_BAYER:
+        meta["cfa"] = NOT_BAYER[name]
     qe = {c: values[:, i + 1] for i, c in enumerate(("R", "G", "B"))}
     return values[:, 0], qe, meta

@@ -450,12 +450,15 @@ def _lit_rows(lam, total, label):
     if last - first + 1 < 4:
         raise SensorFileError(f"{label}: only {last - first + 1} wavelength(s) with a "
                               "non-zero response; need at least 4")
+
+    def span(a, b):
+        return f"{lam[a]:g} Angstrom" if a == b else f"{lam[a]:g}-{lam[b]:g} Angstrom"
+
     parts = []
     if first:
-        parts.append(f"{first} at the short end ({lam[0]:g}-{lam[first - 1]:g} Angstrom)")
+        parts.append(f"{first} at the short end ({span(0, first - 1)})")
     if last < lam.size - 1:
-        parts.append(f"{lam.size - 1 - last} at the long end "
-                     f"({lam[last + 1]:g}-{lam[-1]:g} Angstrom)")
+        parts.append(f"{lam.size - 1 - last} at the long end ({span(last + 1, lam.size - 1)})")
     note = f"trimmed all-zero rows (every colour 0): {' and '.join(parts)}"
     return slice(first, last + 1), note
 
