@@ -172,6 +172,11 @@ def test_signal_and_exposures_scale_the_bound(kai_sensor):
     by_dispersion = predict_precision(kai_sensor, [4700, 7000] * u.AA, detector=quiet,
                                       dispersion=2300 / 499 * u.AA, flux="per-position")
     assert by_dispersion.setup.n_pixels == 500
+    pitch = make_setup([4700, 7000] * u.AA, pixel_pitch=9 * u.um,
+                       linear_dispersion=2300 / 4007 / 0.009 * u.AA / u.mm)
+    assert pitch.n_pixels == 4008
+    with pytest.raises(TypeError, match="linear_dispersion"):
+        make_setup([4700, 7000] * u.AA, pixel_pitch=9 * u.um)
     sweep = signal_sweep(["kai11002-like"], [4700, 7000] * u.AA, wells=[1e4, 1e5, 1e6],
                          n_pixels=500, detector=quiet)
     values = sweep["bounds"]["kai11002-like"]
