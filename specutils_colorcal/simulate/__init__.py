@@ -18,7 +18,9 @@ Everything here is deterministic given ``rng`` (a `numpy.random.Generator`) or `
 * `simulate_sequential_frames` - monochrome frames through filters inserted in turn
   (sequential-filter mode), with exposure times and lamp drift between exposures;
 * `simulate_arc_frame` - a raw mosaic of an emission-line lamp, each pixel integrating
-  the lines' PSF at its own position (for sensor characterisation).
+  the lines' PSF at its own position (for sensor characterisation);
+* `synthetic_star` - a solar-type star (blackbody times a few hundred absorption
+  lines at the spectrograph's resolution), Doppler-shifted, for self-calibrated RVs.
 """
 
 from ..lamps import blackbody_photons, lamp_photons
@@ -26,6 +28,7 @@ from .frames import SimulatedFrame, line_positions, simulate_arc_frame, simulate
 from .paper import PaperObservation, simulate_paper_observation
 from .sequential import SimulatedSequence, simulate_sequential_frames
 from .solutions import distorted_solutions, linear_reference
+from .star import SyntheticStar, synthetic_star
 
 __all__ = [
     "linear_reference",
@@ -40,4 +43,6 @@ __all__ = [
     "simulate_sequential_frames",
     "line_positions",
     "simulate_arc_frame",
+    "SyntheticStar",
+    "synthetic_star",
 ]
