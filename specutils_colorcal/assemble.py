@@ -14,6 +14,7 @@ from astropy.table import Table
 from ._version import __version__
 from .diagnostics import column_line_fraction, line_fraction, quality_warnings
 from .solution import ColorWavelengthSolution
+from .solution.spectrum import flux_per_pixel
 
 __all__ = ["assemble_solution", "assemble_paper_solution", "samples_table"]
 
@@ -81,11 +82,17 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
                                   else 1.0)
         estimator = f"forward ({kind}, degree {degree}, {flux_model} flux)"
     quality_warnings(quality)
+    flux = sigma = None
+    samples = prepared.samples
+    if samples.n_segments == 1:  # one exposure: one flux per pixel (the source spectrum)
+        flux, sigma = flux_per_pixel(samples.x, result.flux, result.flux_sigma,
+                                     prepared.n_dispersion, samples.gain)
     return ColorWavelengthSolution(
         result.model, result.covariance, n_pixels=prepared.n_dispersion,
         dispersion_axis=prepared.dispersion_axis, samples=table, quality=quality,
         meta=_meta(calibrator, prepared, ref_model, source, estimator),
-        reference_model=ref_model, drift=drift)
+        reference_model=ref_model, drift=drift, spectrum_flux=flux,
+        spectrum_uncertainty=sigma)
 
 
 def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,

@@ -38,13 +38,14 @@ from ..fit.models import derivative_model, design_matrix, free_parameters, model
 from ..precision import gradient_sigma, velocity_gradient, velocity_zero_point
 from .adapters import apply_to_spectrum, build_gwcs, inverse_grid, to_specreduce
 from .files import FORMAT_NAME, FORMAT_VERSION, fits_hdulist, read_asdf, write_asdf, write_fits
+from .spectrum import SpectrumMixin
 from .values import (as_pixels, check_drift, check_model, check_samples, models_equal, plain,
                      reference_wavelengths, tables_equal, values_equal)
 
 __all__ = ["ColorWavelengthSolution", "FORMAT_NAME", "FORMAT_VERSION"]
 
 
-class ColorWavelengthSolution:
+class ColorWavelengthSolution(SpectrumMixin):
     """A fitted wavelength solution λ(x) with its parameter covariance.
 
     Parameters
@@ -76,6 +77,9 @@ class ColorWavelengthSolution:
         The nominal solution (pixel -> Å), used by `zero_point` and the QA figure.
     drift : dict, optional
         Sequential-filter mode: filter name -> ``(factor, sigma)``.
+    spectrum_flux, spectrum_uncertainty : `~astropy.units.Quantity`, optional
+        The source's flux per pixel and its 1-sigma error (NaN where unusable), as the
+        forward fit profiles them; see `spectrum`.
 
     Notes
     -----
@@ -100,7 +104,8 @@ class ColorWavelengthSolution:
     def __init__(self, model: Model, covariance, *, n_pixels: int, dispersion_axis: int = 1,
                  samples: Table | None = None, quality: dict | None = None,
                  meta: dict | None = None, reference_model: Model | None = None,
-                 drift: dict | None = None) -> None:
+                 drift: dict | None = None, spectrum_flux=None,
+                 spectrum_uncertainty=None) -> None:
         self._model = check_model(model, "model")
         if isinstance(n_pixels, (bool, np.bool_)) or not isinstance(
                 n_pixels, (numbers.Integral, np.integer)):
@@ -136,6 +141,7 @@ class ColorWavelengthSolution:
                                  else check_model(reference_model, "reference_model",
                                                   supported=False))
         self._drift = check_drift(drift)
+        self._set_spectrum(spectrum_flux, spectrum_uncertainty)
 
     # ------------------------------------------------------------------ validation
     def _check_monotonic(self) -> None:
@@ -466,7 +472,7 @@ class ColorWavelengthSolution:
         ``rv_precision`` (Quantity, m/s), ``covariance``, ``meta`` (with ``format``
         ``"specutils-colorcal solution"``, ``format_version`` and ``package_version``),
         and ``model``, ``n_pixels``, ``dispersion_axis``, ``quality``, ``samples`` (if
-        any), ``reference_model`` and ``drift`` for `read`.
+        any), ``reference_model``, ``drift`` and the spectrum (if any) for `read`.
 
         Parameters
         ----------
@@ -588,6 +594,6 @@ class ColorWavelengthSolution:
             return False
         if not values_equal(self._meta, other._meta):
             return False
-        return tables_equal(self._samples, other._samples)
+        return tables_equal(self._samples, other._samples) and self._spectrum_equal(other)
 
     __hash__ = None  # mutable-looking value object: equal objects need not share a hash

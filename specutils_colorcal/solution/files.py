@@ -5,6 +5,10 @@ The ASDF tree (GUIDE §3): ``wcs``, ``wavelength_uncertainty``, ``rv_precision``
 ``model``, ``n_pixels``, ``dispersion_axis``, ``quality``, ``samples``,
 ``reference_model``, ``drift`` for reading back. Both writers are atomic (a temporary
 file renamed into place).
+
+Format versions: 1 the keys above; 2 adds ``spectrum_flux`` and ``spectrum_uncertainty``
+(the source spectrum per pixel, Quantities, NaN where unusable) when the solution has
+one. Files of version 1 still read (without a spectrum).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "solution_tree", "write_asdf", "read
 #: Value of ``meta["format"]`` in every solution file this package writes.
 FORMAT_NAME = "specutils-colorcal solution"
 #: Version of the solution-file layout; readers refuse files with a larger number.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 _FORMAT_KEYS = ("format", "format_version")
 
@@ -56,6 +60,9 @@ def solution_tree(solution) -> dict:
     samples = solution.samples
     if samples is not None:
         tree["samples"] = samples
+    spectrum = solution.spectrum_flux
+    if spectrum is not None:
+        tree["spectrum_flux"], tree["spectrum_uncertainty"] = spectrum
     return tree
 
 
@@ -92,6 +99,10 @@ def _check_format(path: Path, meta) -> None:
             "upgrade specutils-colorcal to read it")
 
 
+def _quantity(value):
+    return None if value is None else u.Quantity(value, copy=True)
+
+
 def read_asdf(cls, path: str | os.PathLike):
     """Read a solution of class ``cls`` from an ASDF file written by `write_asdf`."""
     import asdf
@@ -125,6 +136,8 @@ def read_asdf(cls, path: str | os.PathLike):
                 meta=copy.deepcopy(meta),
                 reference_model=tree.get("reference_model"),
                 drift=tree.get("drift"),
+                spectrum_flux=_quantity(tree.get("spectrum_flux")),
+                spectrum_uncertainty=_quantity(tree.get("spectrum_uncertainty")),
             )
         except (TypeError, ValueError) as exc:
             raise SolutionFileError(f"{path} holds an invalid solution ({exc}); "
