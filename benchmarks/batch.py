@@ -80,7 +80,7 @@ def main(argv=None) -> None:
         reference = [4700, 7000] * u.AA
         common = dict(sensor="kai11002-like", reference=reference, rows=rows,
                       overwrite=True)
-        from specutils_colorcal.batch import _Cluster, _warm_up
+        from specutils_colorcal.batch.run import Cluster, _warm_up
 
         # The machine is shared and noisy: alternate serial and cluster passes over the
         # same frames and compare medians. The cluster is started once (its start-up
@@ -88,7 +88,7 @@ def main(argv=None) -> None:
         # worker.
         _warm_up()
         start = time.perf_counter()
-        cluster = _Cluster(n_workers=args.workers)
+        cluster = Cluster(n_workers=args.workers)
         t_total_start = time.perf_counter() - start
         t_serial, t_cluster = [], []
         try:

@@ -124,7 +124,7 @@ def crlb_wavelength_sigma(qe, dqe, photons, *, read_variance=0.0):
         return 1.0 / np.sqrt(np.maximum(info, 0.0))
 
 
-def velocity_gradient(design, wavelength) -> np.ndarray:
+def velocity_gradient(design, wavelength, *, weights=None) -> np.ndarray:
     """Gradient ``g = (c / N) Σ_x B(x) / λ(x)`` of the velocity zero point.
 
     The zero point ``c · mean(δλ(x) / λ(x))`` of a solution ``λ = B θ`` is linear in the
@@ -136,10 +136,14 @@ def velocity_gradient(design, wavelength) -> np.ndarray:
         Design matrix ``B`` at the N pixels.
     wavelength : numpy.ndarray, shape (N,)
         λ at the pixels (Å).
+    weights : numpy.ndarray, shape (N,), optional
+        Weights of the pixels in the mean (default uniform): with the velocity
+        information of a star's lines per pixel (Bouchy et al. 2001), the zero point
+        that star's radial velocity inherits, ``g = c Σ w B / λ / Σ w``.
     """
     design = np.asarray(design, dtype=float)
     lam = np.asarray(wavelength, dtype=float)
-    return C_M_S * np.mean(design / lam[:, None], axis=0)
+    return C_M_S * np.average(design / lam[:, None], axis=0, weights=weights)
 
 
 def zero_point_sigma(design, wavelength, covariance) -> u.Quantity:

@@ -31,7 +31,7 @@ from ..io import read_bayer_frame
 from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
                       read_summary, summary_table, write_summary)
 
-__all__ = ["calibrate_files", "calibrate_frame"]
+__all__ = ["calibrate_files", "calibrate_frame", "Cluster", "run_tasks"]
 
 
 def _peak_rss_mib() -> float:
@@ -154,8 +154,14 @@ def _warm_up() -> bool:
     return True
 
 
-class _Cluster:
-    """The client to use and what to close afterwards."""
+class Cluster:
+    """The Dask client of a batch and what to close afterwards.
+
+    The ``client`` given; else one connected to ``scheduler`` (an address or a
+    scheduler file) or ``DASK_SCHEDULER_ADDRESS``; else an embedded
+    `distributed.LocalCluster` of ``n_workers`` processes (one thread each, no
+    dashboard). Every worker is warmed up (imports, caches) before the first frame.
+    """
 
     def __init__(self, client=None, scheduler=None, n_workers=None):
         self.client, self._owned, self.startup = client, [], 0.0
@@ -347,10 +353,12 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
             for f, o in todo:
                 record(calibrate_frame(f, o, settings))
         else:
-            cluster = _Cluster(client=client, scheduler=scheduler, n_workers=n_workers)
+            cluster = Cluster(client=client, scheduler=scheduler, n_workers=n_workers)
             startup = cluster.startup
             try:
-                _run_distributed(cluster.client, todo, settings, record)
+                run_tasks(cluster.client, calibrate_frame,
+                          [(f, o, settings) for f, o in todo], record,
+                          lambda job, error: dict(empty_row(job[0], ""), error=error))
             finally:
                 stop = time.perf_counter()
                 cluster.close()
@@ -384,20 +392,26 @@ def _calibrator(calibrator, sensor, reference, degree, method) -> ColorFractionC
                                    method="forward" if method is None else method)
 
 
-def _run_distributed(client, todo, settings, record) -> None:
+def run_tasks(client, task, jobs, record, failed_row) -> None:
+    """Run ``task(*job)`` on ``client`` for every job, one task each, as they complete.
+
+    ``jobs`` are argument tuples whose first item is the frame's path (it names the
+    task); ``record(row)`` receives each task's returned row, and a task that raised on
+    the cluster (e.g. ``KilledWorker`` after two retries) is recorded as
+    ``failed_row(job, "<Type>: <message>")``.
+    """
     from distributed import as_completed
 
     futures = {}
-    for f, o in todo:
-        future = client.submit(calibrate_frame, f, o, settings, retries=2,
-                               pure=False, key=f"colorcal-{Path(f).stem}-{os.urandom(4).hex()}")
-        futures[future] = (f, o)
+    for job in jobs:
+        future = client.submit(task, *job, retries=2, pure=False,
+                               key=f"colorcal-{Path(job[0]).stem}-{os.urandom(4).hex()}")
+        futures[future] = job
     for future in as_completed(futures):
-        f, o = futures[future]
+        job = futures[future]
         try:
             row = future.result()
         except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker after retries
-            row = empty_row(f, "")
-            row["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:500]
+            row = failed_row(job, f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:500])
         record(row)
         future.release()

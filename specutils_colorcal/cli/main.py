@@ -3,7 +3,8 @@
 Each subcommand lives in a module of its own (`specutils_colorcal.cli.simulate`:
 ``demo``, ``simulate``; `specutils_colorcal.cli.calibrate`: ``calibrate``, ``apply``;
 `specutils_colorcal.cli.batch`: ``batch``, ``drift``;
-`specutils_colorcal.cli.characterize`: ``characterize``) and registers itself with
+`specutils_colorcal.cli.characterize`: ``characterize``; `specutils_colorcal.cli.rv`:
+``rv``) and registers itself with
 ``add_parsers``. Exit status 0 on success, 1 when some frames of a batch failed, 2 for
 bad input or usage. Errors are one line on stderr (``colorcal: error: ...``);
 ``--debug`` shows the traceback.
@@ -17,12 +18,12 @@ import traceback
 import warnings
 
 from .._version import __version__
-from . import batch, calibrate, characterize, simulate
+from . import batch, calibrate, characterize, rv, simulate
 from ._common import EXIT_OK, EXIT_USAGE, Parser, is_user_error, one_line, show_warning
 
 __all__ = ["main", "build_parser"]
 
-_COMMAND_MODULES = (simulate, calibrate, batch, characterize)
+_COMMAND_MODULES = (simulate, calibrate, batch, characterize, rv)
 
 
 def build_parser() -> argparse.ArgumentParser:

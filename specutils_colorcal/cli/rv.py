@@ -1,0 +1,159 @@
+"""The ``colorcal rv`` subcommand: self-calibrated radial velocities of science frames."""
+
+from __future__ import annotations
+
+import sys
+
+from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
+                      calibrator_from_args, parse_quantity, parse_reference, parse_rows,
+                      print_json, progress_bar, write_figure)
+
+__all__ = ["add_parsers"]
+
+
+def _parse_site(text: str):
+    import astropy.units as u
+    from astropy.coordinates import EarthLocation
+
+    try:
+        parts = [float(p) for p in text.replace(" ", "").split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) not in (2, 3) or not -90 <= parts[0] <= 90:
+        raise UsageError(f"--site {text!r}: give LAT,LON[,HEIGHT] in degrees (east positive) "
+                         "and metres, e.g. --site 28.7606,-17.8792,2396")
+    height = parts[2] if len(parts) == 3 else 0.0
+    return EarthLocation.from_geodetic(lon=parts[1] * u.deg, lat=parts[0] * u.deg,
+                                       height=height * u.m)
+
+
+def _options(args):
+    """(calibrator, template, rv options, location) of the command line, checked."""
+    import astropy.units as u
+
+    from ..rv import Template, read_template
+
+    if args.method != "forward" or args.flux != "per-position":
+        raise UsageError("rv needs --method forward and --flux per-position: a smooth flux "
+                         "is biased by the star's lines")
+    if args.site is not None and args.observatory is not None:
+        raise UsageError("give --site or --observatory, not both")
+    if args.no_barycentric and (args.site is not None or args.observatory is not None):
+        raise UsageError("--no-barycentric skips the correction; drop --site/--observatory")
+    if args.serial and (args.scheduler is not None or args.scheduler_file is not None):
+        raise UsageError("--serial runs in this process; drop --scheduler/--scheduler-file")
+    if args.continuum_degree < 0:
+        raise UsageError(f"--continuum-degree {args.continuum_degree}: give 0 or more")
+    calibrator = calibrator_from_args(args, args.sensor, parse_reference(args.reference))
+    fwhm = None if args.template_fwhm is None else \
+        parse_quantity(args.template_fwhm, u.AA, "--template-fwhm")
+    template = Template.from_spectrum(read_template(args.template),
+                                      normalize=not args.template_normalized, fwhm=fwhm,
+                                      name=args.template)
+    options = {"continuum_degree": args.continuum_degree,
+               "velocity_range": parse_quantity(args.velocity_range, u.km / u.s,
+                                                "--velocity-range")}
+    if args.no_telluric_mask:
+        options["telluric_bands"] = None
+    location = None if args.site is None else _parse_site(args.site)
+    return calibrator, template, options, location
+
+
+def _cmd_rv(args) -> int:
+    import numpy as np
+
+    from .._fileio import atomic_output, check_output
+    from ..rv import measure_rv_files, plot_rv_series
+
+    for out in (args.output, args.plot):
+        if out is not None:
+            check_output(out, overwrite=args.overwrite)
+    calibrator, template, options, location = _options(args)
+    bar = progress_bar(len(args.frames), "frames", quiet=args.json)
+    try:
+        table = measure_rv_files(
+            args.frames, calibrator=calibrator, template=template,
+            rows=parse_rows(args.rows), dispersion_axis=args.dispersion_axis,
+            pattern=args.pattern, barycentric=not args.no_barycentric, location=location,
+            observatory=args.observatory, rv_options=options, serial=args.serial,
+            scheduler=args.scheduler if args.scheduler is not None else args.scheduler_file,
+            n_workers=args.n_workers, progress=lambda done, total, row: bar.update_to(done))
+    finally:
+        bar.close()
+    if args.output is not None:
+        with atomic_output(args.output, overwrite=args.overwrite) as tmp:
+            table.write(tmp, format="ascii.ecsv")
+    ok = np.array([str(s) == "ok" for s in table["status"]], dtype=bool)
+    if args.plot is not None and ok.any():
+        write_figure(plot_rv_series(table), args.plot, overwrite=args.overwrite)
+    failed = [(str(r["frame"]), str(r["error"])) for r in table if str(r["status"]) != "ok"]
+    rows = [{"frame": str(r["frame"]), "time": float(r["time"]), "rv_m_s": float(r["rv"]),
+             "rv_err_m_s": float(r["rv_err"]), "rv_err_lines_m_s": float(r["rv_err_lines"]),
+             "rv_err_calibration_m_s": float(r["rv_err_calibration"]),
+             "flags": str(r["flags"])} for r in table[ok]]
+    if args.json:
+        print_json({"output": args.output, "plot": args.plot if ok.any() else None,
+                    "time_system": table.meta["time_system"],
+                    "rv_frame": table.meta["rv_frame"], "n_frames": len(table),
+                    "n_ok": int(ok.sum()), "n_failed": len(failed),
+                    "failed": [{"frame": f, "error": e} for f, e in failed], "frames": rows})
+        return EXIT_PARTIAL if failed else EXIT_OK
+    print(f"{table.meta['rv_frame']} radial velocities of {int(ok.sum())} of {len(table)} "
+          f"frames (time {table.meta['time_system']}):")
+    for r in rows:
+        name = r["frame"].rsplit("/", 1)[-1]
+        print(f"  {name:<28} {r['time']:.5f}  {r['rv_m_s']:10.1f} +- {r['rv_err_m_s']:7.1f} m/s "
+              f"(lines {r['rv_err_lines_m_s']:.1f}, calibration "
+              f"{r['rv_err_calibration_m_s']:.1f}){'  ' + r['flags'] if r['flags'] else ''}")
+    for f, e in failed:
+        print(f"  failed {f}: {e}")
+    for out in (args.output, args.plot if ok.any() else None):
+        if out is not None:
+            print(f"  wrote {out}")
+    if failed:
+        print(f"colorcal: {len(failed)} of {len(table)} frames failed", file=sys.stderr)
+    return EXIT_PARTIAL if failed else EXIT_OK
+
+
+def add_parsers(sub) -> None:
+    """Register ``rv`` on the ``colorcal`` subparsers ``sub``."""
+    p = sub.add_parser("rv", help="self-calibrated radial velocities of science frames")
+    p.add_argument("frames", nargs="+", metavar="SCIENCE.fits")
+    p.add_argument("--sensor", required=True, help="built-in name or ECSV file")
+    p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
+                   "last pixel")
+    p.add_argument("--template", required=True, metavar="T.fits",
+                   help="rest-frame template: a 1-D spectrum specutils reads (FITS table "
+                   "with wavelength and flux columns, or a 1-D image with a spectral WCS)")
+    p.add_argument("--template-fwhm", default=None, metavar="ANGSTROM",
+                   help="broaden the template by a Gaussian of this FWHM first (to the "
+                   "spectrograph's resolution)")
+    p.add_argument("--template-normalized", action="store_true",
+                   help="the template is continuum-normalised already")
+    p.add_argument("--output", default=None, metavar="rv.ecsv")
+    p.add_argument("--plot", default=None, metavar="rv.png")
+    p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
+    p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
+    p.add_argument("--pattern", default=None, help="CFA pattern (default: BAYERPAT)")
+    add_calibrator_options(p)
+    p.add_argument("--continuum-degree", type=int, default=5,
+                   help="degree of the continuum fitted with the velocity (default 5)")
+    p.add_argument("--velocity-range", default="500", metavar="KM/S",
+                   help="half-width of the cross-correlation search (default 500 km/s)")
+    p.add_argument("--no-telluric-mask", action="store_true",
+                   help="keep the telluric bands (O2, H2O) in the fit")
+    p.add_argument("--observatory", default=None, metavar="NAME",
+                   help="site from astropy's registry (needs it cached or a network)")
+    p.add_argument("--site", default=None, metavar="LAT,LON,HEIGHT",
+                   help="site in degrees (east positive) and metres, instead of the "
+                   "headers' SITELAT/SITELONG/SITEELEV")
+    p.add_argument("--no-barycentric", action="store_true",
+                   help="topocentric velocities and MJD_UTC times (no RA/DEC needed)")
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="address of a running Dask scheduler (default: a local cluster)")
+    p.add_argument("--scheduler-file", default=None, metavar="FILE")
+    p.add_argument("--n-workers", type=int, default=None, metavar="N")
+    p.add_argument("--serial", action="store_true", help="run in this process, no Dask")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_rv)

@@ -1,0 +1,273 @@
+"""RV time series of many science frames, one Dask task per frame (``colorcal rv``).
+
+Each frame is read, calibrated by its own colours (a configured
+`~specutils_colorcal.ColorFractionCalibrator`), its spectrum
+(`~specutils_colorcal.ColorWavelengthSolution.spectrum`) measured against the template
+(`~specutils_colorcal.rv.measure_radial_velocity`) and barycentric-corrected from its
+header; the task (`measure_rv_frame`) returns one small row of plain scalars. The
+frames run through the batch machinery (`specutils_colorcal.batch.run`): an embedded
+`distributed.LocalCluster`, an existing cluster, or in this process (``serial``).
+
+Quality flags (column ``flags``, comma-separated, empty when none):
+
+=======================  =================================================================
+``calibration-misfit``   the colour fit's reduced chi-square exceeds 2
+``calibration-warning``  the calibration raised a warning (column ``warnings``)
+``rv-misfit``            the RV fit's reduced chi-square exceeds 3 (λ errors alone raise it
+                         above 1 when they exceed the lines' precision; far above means
+                         template mismatch)
+``rv-clipped``           more than 1 % of the pixels were clipped as outliers
+=======================  =================================================================
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import warnings
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import astropy.units as u
+import numpy as np
+
+__all__ = ["RV_COLUMNS", "measure_rv_frame", "measure_rv_files", "rv_table"]
+
+#: Columns of the RV table: name -> (dtype, unit, description).
+RV_COLUMNS: dict[str, tuple[str, str | None, str]] = {
+    "frame": ("U", None, "input frame (absolute path)"),
+    "status": ("U", None, "'ok' or 'failed'"),
+    "error": ("U", None, "why the frame failed (empty when ok)"),
+    "time": ("f8", "d", "mid-exposure: BJD_TDB, or MJD_UTC without barycentric correction"),
+    "rv": ("f8", "m / s", "radial velocity (barycentric unless the table meta says not)"),
+    "rv_err": ("f8", "m / s", "total 1-sigma error: lines and calibration in quadrature"),
+    "rv_err_lines": ("f8", "m / s", "photon-noise error of the lines (Bouchy et al. 2001)"),
+    "rv_err_calibration": ("f8", "m / s", "line-weighted zero-point error of the solution"),
+    "rv_topocentric": ("f8", "m / s", "velocity measured against the template"),
+    "barycentric_correction": ("f8", "m / s", "astropy's barycentric correction (0 if none)"),
+    "zero_point": ("f8", "m / s", "zero point of the frame's solution vs the reference"),
+    "zero_point_lines": ("f8", "m / s", "the same, weighted by the lines' velocity weights"),
+    "rv_precision": ("f8", "m / s", "uniform-weight zero-point error of the solution"),
+    "quality_factor": ("f8", None, "Bouchy quality factor Q of the spectrum"),
+    "rv_chi2": ("f8", None, "reduced chi-square of the RV fit"),
+    "calibration_chi2": ("f8", None, "reduced chi-square of the colour fit"),
+    "snr": ("f8", None, "median signal-to-noise ratio per position along the trace"),
+    "n_pixels": ("i8", None, "pixels in the RV fit"),
+    "n_clipped": ("i8", None, "pixels clipped as outliers in the RV fit"),
+    "flags": ("U", None, "quality flags, comma-separated (see the documentation)"),
+    "warnings": ("U", None, "warnings raised while reading, calibrating and measuring"),
+    "elapsed": ("f8", "s", "time spent on the frame"),
+}
+
+_CAL_CHI2_LIMIT, _RV_CHI2_LIMIT, _CLIP_LIMIT = 2.0, 3.0, 0.01
+
+
+def _empty_row(path: str) -> dict[str, Any]:
+    row = {name: (math.nan if dtype == "f8" else -1 if dtype == "i8" else "")
+           for name, (dtype, _, _) in RV_COLUMNS.items()}
+    row.update(frame=path, status="failed")
+    return row
+
+
+def _flags(cal_chi2, result, caught) -> str:
+    flags = []
+    if cal_chi2 > _CAL_CHI2_LIMIT:
+        flags.append("calibration-misfit")
+    if caught:
+        flags.append("calibration-warning")
+    if result.reduced_chi2 > _RV_CHI2_LIMIT:
+        flags.append("rv-misfit")
+    if result.n_clipped > _CLIP_LIMIT * (result.n_pixels + result.n_clipped):
+        flags.append("rv-clipped")
+    return ",".join(flags)
+
+
+def measure_rv_frame(path: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """Calibrate one science frame by its colours and measure its RV: the task of
+    `measure_rv_files`.
+
+    It never raises for a bad frame: the failure is returned as ``status='failed'``
+    with a one-line ``error``.
+
+    Parameters
+    ----------
+    path : str
+        Absolute path of the frame (FITS or DSLR raw).
+    settings : dict
+        ``calibrator`` (a configured `~specutils_colorcal.ColorFractionCalibrator`),
+        ``template`` (a `~specutils_colorcal.rv.Template`), and optionally ``rows``,
+        ``dispersion_axis``, ``pattern``, ``barycentric`` (default True),
+        ``location``, ``observatory`` and ``rv_options`` (keywords of
+        `~specutils_colorcal.rv.measure_radial_velocity`).
+
+    Returns
+    -------
+    dict
+        One row (the keys of `RV_COLUMNS`).
+    """
+    from ..io import read_bayer_frame
+    from .barycentric import apply_barycentric_correction, barycentric_correction
+    from .barycentric import observation_midpoint
+    from .measure import measure_radial_velocity
+
+    start = time.perf_counter()
+    row = _empty_row(path)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            rows = settings.get("rows")
+            axis = settings.get("dispersion_axis", 1)
+            read_rows = rows if isinstance(rows, slice) and axis == 1 else None
+            ccd = read_bayer_frame(path, pattern=settings.get("pattern"), rows=read_rows)
+            if settings.get("barycentric", True):
+                correction = barycentric_correction(ccd.meta,
+                                                    location=settings.get("location"),
+                                                    observatory=settings.get("observatory"))
+                when, bc = correction.bjd_tdb, correction.velocity
+            else:
+                when, bc = float(observation_midpoint(ccd.meta).mjd), 0.0 * (u.m / u.s)
+            solution = settings["calibrator"].fit(
+                ccd, rows=None if read_rows is not None else rows, dispersion_axis=axis,
+                source=path)
+            n_cal_warnings = len(caught)
+            result = measure_radial_velocity(solution.spectrum(), settings["template"],
+                                             solution=solution,
+                                             **dict(settings.get("rv_options") or {}))
+        m_s = u.m / u.s
+        quality = solution.quality
+        cal_chi2 = float(quality.get("reduced_chi2", math.nan))
+        row.update(
+            status="ok", time=when,
+            rv=float(apply_barycentric_correction(result.rv, bc).to_value(m_s)),
+            rv_err=float(result.rv_err.to_value(m_s)),
+            rv_err_lines=float(result.rv_err_lines.to_value(m_s)),
+            rv_err_calibration=float(result.rv_err_calibration.to_value(m_s)),
+            rv_topocentric=float(result.rv.to_value(m_s)),
+            barycentric_correction=float(bc.to_value(m_s)),
+            zero_point=float(solution.zero_point().to_value(m_s)),
+            zero_point_lines=float(result.zero_point_lines.to_value(m_s)),
+            rv_precision=float(solution.rv_precision.to_value(m_s)),
+            quality_factor=result.quality_factor, rv_chi2=result.reduced_chi2,
+            calibration_chi2=cal_chi2, snr=float(quality.get("snr", math.nan)),
+            n_pixels=result.n_pixels, n_clipped=result.n_clipped,
+            flags=_flags(cal_chi2, result, caught[:n_cal_warnings]),
+            warnings="; ".join(dict.fromkeys(" ".join(str(w.message).split())
+                                             for w in caught))[:500])
+    except Exception as exc:  # noqa: BLE001 - a bad frame is reported, the series goes on
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        row.update(status="failed", error=f"{type(exc).__name__}: {text}"[:500])
+    row["elapsed"] = time.perf_counter() - start
+    return row
+
+
+def rv_table(rows: list[dict[str, Any]], *, barycentric: bool = True):
+    """The RV table (`~astropy.table.Table`, the columns of `RV_COLUMNS`) of task rows."""
+    from astropy.table import Column, Table
+
+    table = Table()
+    for name, (dtype, unit, description) in RV_COLUMNS.items():
+        values = [r.get(name) for r in rows]
+        if dtype == "U":
+            data = np.array([str(v) for v in values], dtype=str) if values \
+                else np.array([], dtype="U1")
+        else:
+            data = np.array(values, dtype=dtype) if values else np.array([], dtype=dtype)
+        table[name] = Column(data, unit=None if unit is None else u.Unit(unit),
+                             description=description)
+    table.meta["time_system"] = "BJD_TDB" if barycentric else "MJD_UTC"
+    table.meta["rv_frame"] = "barycentric" if barycentric else "topocentric"
+    table.meta["comments"] = ["specutils-colorcal self-calibrated radial velocities; one row "
+                              "per frame"]
+    return table
+
+
+def measure_rv_files(paths: Iterable[str | os.PathLike], *, calibrator, template,
+                     rows=None, dispersion_axis: int = 1, pattern: str | None = None,
+                     barycentric: bool = True, location=None, observatory: str | None = None,
+                     rv_options: dict | None = None, client=None, scheduler: str | None = None,
+                     n_workers: int | None = None, serial: bool = False,
+                     progress: Callable[[int, int, dict], None] | None = None):
+    """Self-calibrated RVs of many science frames, one task per frame.
+
+    Parameters
+    ----------
+    paths : iterable of str or path-like
+        Science frames (FITS or DSLR raw), resolved to absolute paths.
+    calibrator : `~specutils_colorcal.ColorFractionCalibrator`
+        Configured for the sensor and reference; ``flux`` must be ``"per-position"``.
+    template : `~specutils.Spectrum` or `~specutils_colorcal.rv.Template`
+        The RV template (continuum-normalised once here when a Spectrum).
+    rows, dispersion_axis, pattern :
+        The extraction (as for `~specutils_colorcal.batch.calibrate_files`).
+    barycentric : bool
+        Correct to the barycentre from the headers (default); False gives topocentric
+        velocities and MJD_UTC times.
+    location, observatory :
+        The site, instead of the headers' (`~specutils_colorcal.rv.barycentric_correction`).
+    rv_options : dict, optional
+        More keywords of `~specutils_colorcal.rv.measure_radial_velocity`.
+    client, scheduler, n_workers, serial :
+        Where the tasks run (as for `~specutils_colorcal.batch.calibrate_files`).
+    progress : callable, optional
+        Called as ``progress(done, total, row)`` after each frame.
+
+    Returns
+    -------
+    `~astropy.table.Table`
+        One row per frame in the order of ``paths`` (`RV_COLUMNS`); ``meta`` says the
+        time system and velocity frame.
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal import ColorFractionCalibrator
+    >>> from specutils_colorcal.rv import measure_rv_files
+    >>> from specutils_colorcal.simulate import synthetic_star
+    >>> table = measure_rv_files(["/nonexistent.fits"], serial=True,
+    ...     calibrator=ColorFractionCalibrator("kai11002-like", [4700, 7000] * u.AA),
+    ...     template=synthetic_star(seed=1).template())
+    >>> str(table["status"][0]), table["error"][0].split(":")[0]
+    ('failed', 'FileNotFoundError')
+    """
+    from ..batch.run import Cluster, run_tasks
+    from ..calibrator import ColorFractionCalibrator
+    from .template import Template
+
+    if not isinstance(calibrator, ColorFractionCalibrator):
+        raise TypeError(f"calibrator must be a ColorFractionCalibrator, got "
+                        f"{type(calibrator).__name__}")
+    if calibrator.flux != "per-position" or calibrator.method != "forward":
+        raise ValueError("self-calibrated RVs need method='forward' with flux='per-position' "
+                         "(a smooth flux is biased by the star's lines and has none)")
+    if not isinstance(template, Template):
+        template = Template.from_spectrum(template)
+    files = [os.path.abspath(os.fspath(p)) for p in paths]
+    if not files:
+        raise ValueError("no frames given")
+    twice = sorted({f for f in files if files.count(f) > 1})
+    if twice:
+        raise ValueError(f"frame {twice[0]} is given more than once; give each frame once")
+    settings = {"calibrator": calibrator, "template": template, "rows": rows,
+                "dispersion_axis": dispersion_axis, "pattern": pattern,
+                "barycentric": bool(barycentric), "location": location,
+                "observatory": observatory, "rv_options": dict(rv_options or {})}
+    done: dict[int, dict[str, Any]] = {}
+    index = {f: i for i, f in enumerate(files)}
+
+    def record(row):
+        done[index[row["frame"]]] = row
+        if progress is not None:
+            progress(len(done), len(files), row)
+
+    if serial or len(files) == 1 and client is None and scheduler is None:
+        for f in files:
+            record(measure_rv_frame(f, settings))
+    else:
+        cluster = Cluster(client=client, scheduler=scheduler, n_workers=n_workers)
+        try:
+            run_tasks(cluster.client, measure_rv_frame, [(f, settings) for f in files], record,
+                      lambda job, error: dict(_empty_row(job[0]), error=error))
+        finally:
+            cluster.close()
+    return rv_table([done[i] for i in range(len(files))], barycentric=barycentric)
