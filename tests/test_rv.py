@@ -122,6 +122,8 @@ def test_rv_input_errors(star, star_solution, template, rng):
         measure_radial_velocity(spec, template, velocity_range=500)
     with pytest.raises(TypeError, match="Spectrum"):
         measure_radial_velocity(np.ones(10), template)
+    with pytest.raises(TypeError, match="template must be a specutils Spectrum"):
+        measure_radial_velocity(spec, np.ones(10))
     _, solution = star_solution
     with pytest.raises(ValueError, match="not this solution's"):
         measure_radial_velocity(spec, template, solution=solution)

@@ -31,7 +31,7 @@ from ..io import read_bayer_frame
 from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
                       read_summary, summary_table, write_summary)
 
-__all__ = ["calibrate_files", "calibrate_frame", "Cluster", "run_tasks"]
+__all__ = ["calibrate_files", "calibrate_frame", "Cluster", "run_tasks", "read_task_frame"]
 
 
 def _peak_rss_mib() -> float:
@@ -47,6 +47,19 @@ def _peak_rss_mib() -> float:
             return psutil.Process().memory_info().rss / 2**20
         except ImportError:
             return math.nan
+
+
+def read_task_frame(path: str, settings: dict[str, Any]):
+    """(frame, rows still to select, dispersion axis) of a batch task's ``settings``.
+
+    With the trace's rows known (``rows`` a slice, ``dispersion_axis`` 1) only those rows
+    are read: a full frame is 20x larger.
+    """
+    rows = settings.get("rows")
+    axis = settings.get("dispersion_axis", 1)
+    read_rows = rows if isinstance(rows, slice) and axis == 1 else None
+    ccd = read_bayer_frame(path, pattern=settings.get("pattern"), rows=read_rows)
+    return ccd, (None if read_rows is not None else rows), axis
 
 
 def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[str, Any]:
@@ -87,17 +100,12 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            rows = settings.get("rows")
-            axis = settings.get("dispersion_axis", 1)
-            # With the trace's rows known, read only those: a full frame is 20x larger.
-            read_rows = rows if isinstance(rows, slice) and axis == 1 else None
-            ccd = read_bayer_frame(path, pattern=settings.get("pattern"), rows=read_rows)
+            ccd, rows, axis = read_task_frame(path, settings)
             row["date_obs"] = date_obs(ccd.meta)
             calibrator = settings.get("calibrator")
             if calibrator is None:
                 calibrator = ColorFractionCalibrator(settings["sensor"], settings["reference"])
-            solution = calibrator.fit(ccd, rows=None if read_rows is not None else rows,
-                                      dispersion_axis=axis, source=path)
+            solution = calibrator.fit(ccd, rows=rows, dispersion_axis=axis, source=path)
             solution.write(output, overwrite=bool(settings.get("overwrite", False)))
         quality = solution.quality
         mean, err, change = dispersion_stats(solution)

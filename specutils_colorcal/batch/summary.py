@@ -88,9 +88,11 @@ def dispersion_stats(solution) -> tuple[float, float, float]:
     return float(mean), err, float(change)
 
 
-def summary_table(rows: list[dict[str, Any]]):
+def summary_table(rows: list[dict[str, Any]], *, columns=SUMMARY_COLUMNS):
+    """A table of task rows: one column per entry of ``columns`` (name -> dtype, unit,
+    description)."""
     table = Table()
-    for name, (dtype, unit, description) in SUMMARY_COLUMNS.items():
+    for name, (dtype, unit, description) in columns.items():
         values = [r.get(name) for r in rows]
         if dtype == "U":
             data = np.array([str(v) for v in values], dtype=str) if values else \

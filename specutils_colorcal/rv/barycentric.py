@@ -80,31 +80,41 @@ def _angle(value, unit, name):
         raise FrameError(f"header keyword {name} = {value!r} is not an angle ({exc})") from None
 
 
+def _pair(header, pairs, what: str, fix: str):
+    """((key, key), (value, value)) of the first pair of ``pairs`` in ``header``, or None.
+
+    Half a pair is a `FrameError` naming the missing keyword.
+    """
+    for first, second in pairs:
+        a, b = keyword(header, first), keyword(header, second)
+        if a is None and b is None:
+            continue
+        if a is None or b is None:
+            have, missing = (second, first) if a is None else (first, second)
+            raise FrameError(f"frame header has {have} but no {missing}: {what} needs "
+                             f"both; {fix}")
+        return (first, second), (a, b)
+    return None
+
+
 def target_coordinates(header):
     """The target (`~astropy.coordinates.SkyCoord`): ``RA``/``DEC`` or ``OBJCTRA``/``OBJCTDEC``."""
     from astropy.coordinates import SkyCoord
 
-    for ra_key, dec_key in (("RA", "DEC"), ("OBJCTRA", "OBJCTDEC")):
-        ra, dec = keyword(header, ra_key), keyword(header, dec_key)
-        if ra is None and dec is None:
-            continue
-        if ra is None or dec is None:
-            missing = ra_key if ra is None else dec_key
-            raise FrameError(f"frame header has {dec_key if ra is None else ra_key} but no "
-                             f"{missing}: the barycentric correction needs both; {_FIX_TARGET}")
-        # numbers are degrees; sexagesimal RA strings are hours (the FITS convention)
-        ra_unit = u.hourangle if isinstance(ra, str) and any(c in ra for c in ": h") \
-            else u.deg
-        ra_angle = _angle(ra, ra_unit, ra_key)
-        dec_angle = _angle(dec, u.deg, dec_key)
-        system = str(keyword(header, "RADESYS") or "ICRS").strip().upper()
-        if system == "FK5":
-            equinox = keyword(header, "EQUINOX")
-            return SkyCoord(ra_angle, dec_angle, frame="fk5",
-                            equinox=f"J{float(equinox) if equinox else 2000.0}")
-        return SkyCoord(ra_angle, dec_angle, frame="icrs")
-    raise FrameError(f"frame header has no RA/DEC (nor OBJCTRA/OBJCTDEC): the barycentric "
-                     f"correction needs the target's coordinates; {_FIX_TARGET}")
+    found = _pair(header, (("RA", "DEC"), ("OBJCTRA", "OBJCTDEC")),
+                  "the barycentric correction", _FIX_TARGET)
+    if found is None:
+        raise FrameError("frame header has no RA/DEC (nor OBJCTRA/OBJCTDEC): the barycentric "
+                         f"correction needs the target's coordinates; {_FIX_TARGET}")
+    (ra_key, dec_key), (ra, dec) = found
+    # numbers are degrees; sexagesimal RA strings are hours (the FITS convention)
+    ra_unit = u.hourangle if isinstance(ra, str) and any(c in ra for c in ": h") else u.deg
+    ra_angle, dec_angle = _angle(ra, ra_unit, ra_key), _angle(dec, u.deg, dec_key)
+    if str(keyword(header, "RADESYS") or "ICRS").strip().upper() == "FK5":
+        equinox = keyword(header, "EQUINOX")
+        return SkyCoord(ra_angle, dec_angle, frame="fk5",
+                        equinox=f"J{float(equinox) if equinox else 2000.0}")
+    return SkyCoord(ra_angle, dec_angle, frame="icrs")
 
 
 def observation_midpoint(header):
@@ -171,25 +181,21 @@ def site_location(header, *, location=None, observatory: str | None = None):
                 f"({type(exc).__name__}: {text}); the registry is downloaded on first use, "
                 "so without a network give the site as --site LAT,LON,HEIGHT (degrees east, "
                 "metres) or in SITELAT/SITELONG/SITEELEV") from None
-    for lat_key, lon_key, h_key in (("SITELAT", "SITELONG", "SITEELEV"),
-                                    ("OBSGEO-B", "OBSGEO-L", "OBSGEO-H")):
-        lat, lon = keyword(header, lat_key), keyword(header, lon_key)
-        if lat is None and lon is None:
-            continue
-        if lat is None or lon is None:
-            missing = lat_key if lat is None else lon_key
-            raise FrameError(f"frame header has no {missing} (the site needs {lat_key} and "
-                             f"{lon_key}); {_FIX_SITE}")
-        height = keyword(header, h_key)
-        try:
-            h = 0.0 if height is None else float(height)
-        except (TypeError, ValueError):
-            raise FrameError(f"header keyword {h_key} = {height!r} is not a height in "
-                             "metres") from None
-        return EarthLocation.from_geodetic(lon=_angle(lon, u.deg, lon_key),
-                                           lat=_angle(lat, u.deg, lat_key), height=h * u.m)
-    raise FrameError(f"frame header has no SITELAT/SITELONG (nor OBSGEO-B/OBSGEO-L): the "
-                     f"barycentric correction needs the observatory; {_FIX_SITE}")
+    found = _pair(header, (("SITELAT", "SITELONG"), ("OBSGEO-B", "OBSGEO-L")), "the site",
+                  _FIX_SITE)
+    if found is None:
+        raise FrameError("frame header has no SITELAT/SITELONG (nor OBSGEO-B/OBSGEO-L): the "
+                         f"barycentric correction needs the observatory; {_FIX_SITE}")
+    (lat_key, lon_key), (lat, lon) = found
+    h_key = "SITEELEV" if lat_key == "SITELAT" else "OBSGEO-H"
+    height = keyword(header, h_key)
+    try:
+        h = 0.0 if height is None else float(height)
+    except (TypeError, ValueError):
+        raise FrameError(f"header keyword {h_key} = {height!r} is not a height in "
+                         "metres") from None
+    return EarthLocation.from_geodetic(lon=_angle(lon, u.deg, lon_key),
+                                       lat=_angle(lat, u.deg, lat_key), height=h * u.m)
 
 
 def barycentric_correction(header, *, location=None, observatory: str | None = None,

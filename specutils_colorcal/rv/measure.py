@@ -76,7 +76,9 @@ class RadialVelocity:
     n_pixels, n_clipped : int
         Pixels in the fit and pixels clipped as outliers.
     reduced_chi2 : float
-        Of the fit (about 1 when template and noise model describe the spectrum).
+        Of the fit, with each pixel's noise including the solution's λ uncertainty
+        through the line's slope (about 1 when template, noise and solution describe
+        the spectrum).
     iterations : int
     initial_velocity : `~astropy.units.Quantity`
         The coarse (cross-correlation or given) velocity the fit started from.
@@ -252,7 +254,9 @@ def measure_radial_velocity(spectrum, template, *, solution=None, initial_veloci
         More observed-frame bands to leave out (emission lines, bad columns).
     clip : float
         Pixels more than ``clip`` sigma (scaled by the fit's reduced chi-square) from
-        the model are left out, iteratively.
+        the model are left out, iteratively; a pixel's sigma includes the solution's
+        λ uncertainty there times the line's slope, so the flanks of strong lines are
+        not clipped for the calibration's error.
     max_iterations : int
         Gauss-Newton iterations per clipping round.
 
@@ -299,15 +303,18 @@ def measure_radial_velocity(spectrum, template, *, solution=None, initial_veloci
         raise ValueError("the spectrum has no uncertainty: the photon-noise error needs "
                          "one (solution.spectrum() has it; else give a StdDevUncertainty)")
     if not isinstance(template, Template):
-        template = Template.from_spectrum(template, name=str(template.meta.get("name", "")))
+        meta = getattr(template, "meta", None) or {}
+        template = Template.from_spectrum(template, name=str(meta.get("name", "")))
     degree = positive_int(continuum_degree, "continuum_degree", minimum=0)
     clip = positive_float(clip, "clip")
     max_iterations = positive_int(max_iterations, "max_iterations")
     span = as_quantity(velocity_range, u.m / u.s, "velocity_range").value
     centre = 0.0 if initial_velocity is None else \
         float(as_quantity(initial_velocity, u.m / u.s, "initial_velocity").value)
+    lam_sigma = np.zeros(lam.size)
     if solution is not None:
         _check_solution(solution, lam)
+        lam_sigma = solution.wavelength_uncertainty().to_value(u.AA)
     good = (~mask & np.isfinite(lam) & np.isfinite(flux) & np.isfinite(sigma) & (sigma > 0)
             & band_mask(lam, telluric_bands) & band_mask(lam, exclude))
     if good.sum() < 5 * (degree + 2):
@@ -336,9 +343,11 @@ def measure_radial_velocity(spectrum, template, *, solution=None, initial_veloci
                                    f"the cross-correlation peak {v0 / 1e3:.1f} km/s; check "
                                    "the template and initial_velocity")
         dof = max(int(used.sum()) - params.size, 1)
-        model = fit.parts(params)[0]
-        resid = np.abs(flux[used] - model) / sigma[used] / np.sqrt(max(chi2 / dof, 1.0))
-        bad = resid > clip
+        model, _, dv = fit.parts(params)
+        # the noise of a pixel, with the solution's λ error seen through the line's slope
+        noise = np.hypot(sigma[used], dv * C_M_S / lam[used] * lam_sigma[used])
+        chi2 = float(np.sum(((flux[used] - model) / noise) ** 2))
+        bad = np.abs(flux[used] - model) / noise / np.sqrt(max(chi2 / dof, 1.0)) > clip
         if not bad.any() or rounds == 6:
             break
         idx = np.flatnonzero(used)

@@ -30,7 +30,6 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 import astropy.units as u
-import numpy as np
 
 __all__ = ["RV_COLUMNS", "measure_rv_frame", "measure_rv_files", "rv_table"]
 
@@ -106,9 +105,9 @@ def measure_rv_frame(path: str, settings: dict[str, Any]) -> dict[str, Any]:
     dict
         One row (the keys of `RV_COLUMNS`).
     """
-    from ..io import read_bayer_frame
-    from .barycentric import apply_barycentric_correction, barycentric_correction
-    from .barycentric import observation_midpoint
+    from ..batch.run import read_task_frame
+    from .barycentric import (apply_barycentric_correction, barycentric_correction,
+                              observation_midpoint)
     from .measure import measure_radial_velocity
 
     start = time.perf_counter()
@@ -116,10 +115,7 @@ def measure_rv_frame(path: str, settings: dict[str, Any]) -> dict[str, Any]:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            rows = settings.get("rows")
-            axis = settings.get("dispersion_axis", 1)
-            read_rows = rows if isinstance(rows, slice) and axis == 1 else None
-            ccd = read_bayer_frame(path, pattern=settings.get("pattern"), rows=read_rows)
+            ccd, rows, axis = read_task_frame(path, settings)
             if settings.get("barycentric", True):
                 correction = barycentric_correction(ccd.meta,
                                                     location=settings.get("location"),
@@ -127,9 +123,8 @@ def measure_rv_frame(path: str, settings: dict[str, Any]) -> dict[str, Any]:
                 when, bc = correction.bjd_tdb, correction.velocity
             else:
                 when, bc = float(observation_midpoint(ccd.meta).mjd), 0.0 * (u.m / u.s)
-            solution = settings["calibrator"].fit(
-                ccd, rows=None if read_rows is not None else rows, dispersion_axis=axis,
-                source=path)
+            solution = settings["calibrator"].fit(ccd, rows=rows, dispersion_axis=axis,
+                                                  source=path)
             n_cal_warnings = len(caught)
             result = measure_radial_velocity(solution.spectrum(), settings["template"],
                                              solution=solution,
@@ -163,18 +158,9 @@ def measure_rv_frame(path: str, settings: dict[str, Any]) -> dict[str, Any]:
 
 def rv_table(rows: list[dict[str, Any]], *, barycentric: bool = True):
     """The RV table (`~astropy.table.Table`, the columns of `RV_COLUMNS`) of task rows."""
-    from astropy.table import Column, Table
+    from ..batch.summary import summary_table
 
-    table = Table()
-    for name, (dtype, unit, description) in RV_COLUMNS.items():
-        values = [r.get(name) for r in rows]
-        if dtype == "U":
-            data = np.array([str(v) for v in values], dtype=str) if values \
-                else np.array([], dtype="U1")
-        else:
-            data = np.array(values, dtype=dtype) if values else np.array([], dtype=dtype)
-        table[name] = Column(data, unit=None if unit is None else u.Unit(unit),
-                             description=description)
+    table = summary_table(rows, columns=RV_COLUMNS)
     table.meta["time_system"] = "BJD_TDB" if barycentric else "MJD_UTC"
     table.meta["rv_frame"] = "barycentric" if barycentric else "topocentric"
     table.meta["comments"] = ["specutils-colorcal self-calibrated radial velocities; one row "
