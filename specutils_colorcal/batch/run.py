@@ -31,7 +31,7 @@ from ..io import read_bayer_frame
 from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
                       read_summary, summary_table, write_summary)
 
-__all__ = ["calibrate_files", "calibrate_frame"]
+__all__ = ["calibrate_files", "calibrate_frame", "Cluster", "run_tasks", "read_task_frame"]
 
 
 def _peak_rss_mib() -> float:
@@ -47,6 +47,19 @@ def _peak_rss_mib() -> float:
             return psutil.Process().memory_info().rss / 2**20
         except ImportError:
             return math.nan
+
+
+def read_task_frame(path: str, settings: dict[str, Any]):
+    """(frame, rows still to select, dispersion axis) of a batch task's ``settings``.
+
+    With the trace's rows known (``rows`` a slice, ``dispersion_axis`` 1) only those rows
+    are read: a full frame is 20x larger.
+    """
+    rows = settings.get("rows")
+    axis = settings.get("dispersion_axis", 1)
+    read_rows = rows if isinstance(rows, slice) and axis == 1 else None
+    ccd = read_bayer_frame(path, pattern=settings.get("pattern"), rows=read_rows)
+    return ccd, (None if read_rows is not None else rows), axis
 
 
 def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[str, Any]:
@@ -87,17 +100,12 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            rows = settings.get("rows")
-            axis = settings.get("dispersion_axis", 1)
-            # With the trace's rows known, read only those: a full frame is 20x larger.
-            read_rows = rows if isinstance(rows, slice) and axis == 1 else None
-            ccd = read_bayer_frame(path, pattern=settings.get("pattern"), rows=read_rows)
+            ccd, rows, axis = read_task_frame(path, settings)
             row["date_obs"] = date_obs(ccd.meta)
             calibrator = settings.get("calibrator")
             if calibrator is None:
                 calibrator = ColorFractionCalibrator(settings["sensor"], settings["reference"])
-            solution = calibrator.fit(ccd, rows=None if read_rows is not None else rows,
-                                      dispersion_axis=axis, source=path)
+            solution = calibrator.fit(ccd, rows=rows, dispersion_axis=axis, source=path)
             solution.write(output, overwrite=bool(settings.get("overwrite", False)))
         quality = solution.quality
         mean, err, change = dispersion_stats(solution)
@@ -154,8 +162,14 @@ def _warm_up() -> bool:
     return True
 
 
-class _Cluster:
-    """The client to use and what to close afterwards."""
+class Cluster:
+    """The Dask client of a batch and what to close afterwards.
+
+    The ``client`` given; else one connected to ``scheduler`` (an address or a
+    scheduler file) or ``DASK_SCHEDULER_ADDRESS``; else an embedded
+    `distributed.LocalCluster` of ``n_workers`` processes (one thread each, no
+    dashboard). Every worker is warmed up (imports, caches) before the first frame.
+    """
 
     def __init__(self, client=None, scheduler=None, n_workers=None):
         self.client, self._owned, self.startup = client, [], 0.0
@@ -347,10 +361,12 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
             for f, o in todo:
                 record(calibrate_frame(f, o, settings))
         else:
-            cluster = _Cluster(client=client, scheduler=scheduler, n_workers=n_workers)
+            cluster = Cluster(client=client, scheduler=scheduler, n_workers=n_workers)
             startup = cluster.startup
             try:
-                _run_distributed(cluster.client, todo, settings, record)
+                run_tasks(cluster.client, calibrate_frame,
+                          [(f, o, settings) for f, o in todo], record,
+                          lambda job, error: dict(empty_row(job[0], ""), error=error))
             finally:
                 stop = time.perf_counter()
                 cluster.close()
@@ -384,20 +400,26 @@ def _calibrator(calibrator, sensor, reference, degree, method) -> ColorFractionC
                                    method="forward" if method is None else method)
 
 
-def _run_distributed(client, todo, settings, record) -> None:
+def run_tasks(client, task, jobs, record, failed_row) -> None:
+    """Run ``task(*job)`` on ``client`` for every job, one task each, as they complete.
+
+    ``jobs`` are argument tuples whose first item is the frame's path (it names the
+    task); ``record(row)`` receives each task's returned row, and a task that raised on
+    the cluster (e.g. ``KilledWorker`` after two retries) is recorded as
+    ``failed_row(job, "<Type>: <message>")``.
+    """
     from distributed import as_completed
 
     futures = {}
-    for f, o in todo:
-        future = client.submit(calibrate_frame, f, o, settings, retries=2,
-                               pure=False, key=f"colorcal-{Path(f).stem}-{os.urandom(4).hex()}")
-        futures[future] = (f, o)
+    for job in jobs:
+        future = client.submit(task, *job, retries=2, pure=False,
+                               key=f"colorcal-{Path(job[0]).stem}-{os.urandom(4).hex()}")
+        futures[future] = job
     for future in as_completed(futures):
-        f, o = futures[future]
+        job = futures[future]
         try:
             row = future.result()
         except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker after retries
-            row = empty_row(f, "")
-            row["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:500]
+            row = failed_row(job, f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:500])
         record(row)
         future.release()
