@@ -56,7 +56,7 @@ CASES = {
     "curved trace": dict(trace_center=lambda x: (N_ROWS - 1) / 2 - 10
                          + 10 * ((x - 2003.5) / 2003.5) ** 2),
     "zero-clipped camera (offset 2 ADU)": dict(pedestal=2.0),
-    "non-linear well, LINLIMIT declared": dict(
+    "non-linear well (LINLIMIT declared)": dict(
         imperfections=Imperfections(nonlinearity=0.02, declare_linearity_limit=True),
         fill_fraction=0.97),
 }

@@ -128,7 +128,7 @@ class ColorFractionCalibrator:
     background_gap, background_width : int, optional
         Rows between the trace window and each sideband (default: the sidebands start
         6 profile widths from the trace) and rows per sideband (default: as many as
-        there is room for, up to 64).
+        there is room for, up to 256).
     background_smooth : int
         Knot spacing (columns) of the sideband background's spline along the dispersion.
     background_degree : int
@@ -161,7 +161,7 @@ class ColorFractionCalibrator:
                  max_iterations: int = 50, flux: FluxModel = "per-position",
                  flux_knot_spacing: float = 16.0, background: BackgroundMode = "auto",
                  background_gap: int | None = None, background_width: int | None = None,
-                 background_smooth: int = 1024, background_degree: int = 2,
+                 background_smooth: int = 512, background_degree: int = 2,
                  reject: bool = True, rejection_threshold: float = 5.0) -> None:
         self.sensor = resolve_sensor(sensor)
         self.reference = reference
@@ -224,6 +224,12 @@ class ColorFractionCalibrator:
         if self.background == "fit" and prepared.mode == "bayer":
             terms = terms + (BackgroundLevels(len(samples.channels), self.background_degree,
                                               names=samples.channels),)
+        measured = samples.meta.get("background", {})
+        if measured.get("method") == "sidebands" and prepared.mode == "bayer":
+            # the sidebands' estimate, already subtracted, with its uncertainty
+            sigma = [measured["sigma"].get(name, 0.0) for name in samples.channels]
+            terms = terms + (BackgroundLevels(len(samples.channels), 1, names=samples.channels,
+                                              prior_sigma=np.maximum(sigma, 1e-6)),)
         return terms
 
     def _flux_model(self, prepared) -> str:

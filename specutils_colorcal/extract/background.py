@@ -5,9 +5,10 @@ trace and, unremoved, are read as colour. They are measured in *sidebands*: rows
 both sides of the trace window, beyond a gap that keeps them clear of the trace's wings.
 In a Bayer mosaic a sideband pixel has the colour of its row parity and column parity,
 so the background is modelled per colour, as one smooth surface over the frame: a cubic
-B-spline along the dispersion (knots every ``smooth`` columns) times a polynomial across
-it (quadratic with sidebands on both sides - a glow is curved across the trace -,
-straight with one), fitted by weighted least squares, with 3-sigma clipping, to the
+B-spline along the dispersion (knots every ``smooth`` columns) times a straight line
+across it (a constant with a sideband on one side only; a quadratic would follow the
+curvature of a glow but triples the estimate's noise under the trace), fitted by
+weighted least squares, with 3-sigma clipping, to the
 sidebands' pixels averaged over a few rows at every column (cosmic rays and hot pixels
 clipped there at 5 robust sigma). One surface through all of a colour's sideband pixels
 keeps the estimate's noise low (a background error of 0.1 ADU per pixel already moves a
@@ -58,8 +59,9 @@ class Background:
 def sideband_rows(window_idx, n_cross: int, *, gap: int, width: int):
     """Row indices (width, n) of the lower and upper sidebands of a window, or None.
 
-    A sideband is dropped when fewer than 4 of its rows lie inside the frame at some
-    column; rows outside the frame are -1.
+    A sideband is dropped when fewer than 4 of its rows lie inside the frame at more than
+    half of the columns (a band beside a tilted trace may leave the frame at one end);
+    rows outside the frame are -1.
     """
     lo = window_idx.min(axis=0)
     hi = window_idx.max(axis=0)
@@ -68,7 +70,7 @@ def sideband_rows(window_idx, n_cross: int, *, gap: int, width: int):
     for rows in (lo[None, :] - gap - width + offsets[:, None],
                  hi[None, :] + 1 + gap + offsets[:, None]):
         inside = (rows >= 0) & (rows < n_cross)
-        if inside.sum(axis=0).min() >= 4:
+        if np.mean(inside.sum(axis=0) >= 4) > 0.5:
             bands.append(np.where(inside, rows, -1))
     return bands
 
@@ -144,7 +146,7 @@ def _surface(x, y, value, weight, x_out, y_out, *, smooth: float, degree_y: int)
 
 
 def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 3,
-                        width: int = 16, smooth: int = 1024) -> Background | None:
+                        width: int = 16, smooth: int = 512) -> Background | None:
     """The per-colour background of a window from its sidebands (None without any).
 
     Parameters
@@ -182,7 +184,7 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
         count = np.concatenate([c for _, c, _ in pts])
         ypos = np.concatenate([r for _, _, r in pts])
         n_groups = value.shape[0]
-        degree_y = min(2 if len(bands) == 2 else 1, max(n_groups - 1, 0))
+        degree_y = min(1 if len(bands) == 2 else 0, max(n_groups - 1, 0))
         for q in (0, 1):
             sel = slice(q, None, 2)
             xs = np.broadcast_to(cols[sel], value[:, sel].shape)

@@ -224,15 +224,28 @@ def _find_window(data, bad, rows, trace, trace_width):
     return idx, centre, None, window
 
 
+def _background_sigma(variance, used, parity, cols, cell) -> dict:
+    """RMS uncertainty (per pixel) of the background estimate under the trace, per colour."""
+    out = {}
+    for p in (0, 1):
+        for q in (0, 1):
+            sel = used & (parity == p) & ((cols % 2 == q)[None, :])
+            out[LABELS[int(cell[p, q])]] = float(np.sqrt(np.mean(variance[sel]))) \
+                if sel.any() else 0.0
+    return out
+
+
 def _sideband_geometry(idx, n_cross, sigma, gap, width):
     """(gap, width) of the sidebands: clear of the trace's wings, as wide as there is room."""
     if gap is None:
         half = 0.5 * (idx.max(axis=0) - idx.min(axis=0)).min()
         wing = 6.0 * sigma if sigma is not None and np.isfinite(sigma) else half + 3
         gap = int(max(3, np.ceil(wing - half)))
-    if width is None:
-        room = max(int(idx.min()) - gap, n_cross - 1 - int(idx.max()) - gap)
-        width = int(np.clip(room, 4, 64))
+    if width is None:  # the room on the roomier side, where the trace leaves the most
+        lower = idx.min(axis=0) - gap
+        upper = n_cross - 1 - idx.max(axis=0) - gap
+        room = max(float(np.median(lower)), float(np.median(upper)))
+        width = int(np.clip(room, 4, 256))
     return int(gap), int(width)
 
 
@@ -269,7 +282,7 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
                    saturation: float | None = None,
                    background: BackgroundMethod = "auto",
                    background_gap: int | None = None, background_width: int | None = None,
-                   background_smooth: int = 1024,
+                   background_smooth: int = 512,
                    reject: bool = True, rejection_threshold: float = 5.0,
                    gain: float | None = None, read_noise: float | None = None,
                    window_drift_limit: float | None = 0.5) -> ExtractedColors:
@@ -303,7 +316,7 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     background_gap, background_width : int, optional
         Rows between the window and each sideband (default: so that the sidebands start
         6 profile widths from the trace, clear of its wings) and rows per sideband
-        (default: as many as the frame has, up to 64).
+        (default: as many as the frame has, up to 256).
     background_smooth : int
         Knot spacing (columns) of the background's spline along the dispersion.
     reject : bool
@@ -438,12 +451,13 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
                           sigma=sigma, inside=inside)
     counts = np.where(npix > 0, counts, np.nan)
     label = np.stack([cell[0, cols % 2], cell[1, cols % 2]])
-    gbg = np.where(used, bg, 0.0)
-    extra = np.stack([np.sum(np.where(parity == s, np.maximum(gbg, 0.0) / g, 0.0), axis=0)
-                      + np.sum(np.where((parity == s) & used, np.sqrt(bg_var), 0.0), axis=0)
-                      ** 2 for s in (0, 1)])
+    # the background's photon noise (its estimate's uncertainty, correlated along the
+    # dispersion, is the calibrator's business: a background term with that prior)
+    extra = np.stack([np.sum(np.where((parity == s) & used, np.maximum(bg, 0.0) / g, 0.0),
+                             axis=0) for s in (0, 1)])
     record = {"method": "none"} if back is None else {
-        "method": "sidebands", "level": back.level, "sidebands": back.n_bands,
+        "method": "sidebands", "level": back.level, "sigma": _background_sigma(
+            bg_var, used, parity, cols, cell), "sidebands": back.n_bands,
         "gap": int(gap), "width": int(width), "smooth": int(background_smooth)}
     return ExtractedColors(x=cols.astype(float), counts=counts, n_pixels=npix, weight=weight,
                            label=label, pattern=pattern, dispersion_axis=dispersion_axis,

@@ -158,17 +158,24 @@ class BackgroundLevels(NuisanceTerm):
         Polynomial degree along the dispersion.
     names : sequence of str, optional
         Channel names for the labels.
+    prior_sigma : array-like, optional
+        1-sigma prior on every channel's coefficients (counts per pixel), one value per
+        channel: a background already measured and subtracted (from sidebands) is a
+        term with prior mean 0 and its measurement's uncertainty, so that the
+        uncertainty - correlated along the dispersion - reaches the covariance.
     """
 
     name = "background"
 
-    def __init__(self, n_channels: int, degree: int = 2, *, names=None):
+    def __init__(self, n_channels: int, degree: int = 2, *, names=None, prior_sigma=None):
         self.n_channels = int(n_channels)
         self.degree = int(degree)
         names = [f"channel {c}" for c in range(self.n_channels)] if names is None \
             else list(names)
         labels = [f"background {name} c{j}" for name in names for j in range(degree + 1)]
-        super().__init__(labels, 0.0)
+        sigma = None if prior_sigma is None else np.repeat(
+            np.broadcast_to(np.asarray(prior_sigma, float), (self.n_channels,)), degree + 1)
+        super().__init__(labels, 0.0, prior_sigma=sigma)
 
     def bind(self, samples: Samples) -> None:
         x = samples.x
