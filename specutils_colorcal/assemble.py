@@ -63,7 +63,8 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
     valid = np.isfinite(result.local_wavelength)
     red_chi2 = result.reduced_chi2
     quality = {"converged": True, "iterations": int(result.iterations),
-               "reduced_chi2": float(red_chi2),
+               "reduced_chi2": float(red_chi2), "dof": int(result.dof),
+               "excluded": {k: int(v) for k, v in prepared.excluded.items()},
                "masked_fraction": float(prepared.samples.masked_fraction),
                "misfit": float(np.sqrt(max(red_chi2, 0.0))), "snr": float(prepared.snr),
                "method": "forward", "flux": flux_model,

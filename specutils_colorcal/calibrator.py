@@ -39,6 +39,7 @@ from typing import Literal
 import astropy.units as u
 import numpy as np
 
+from ._warn import warn
 from ._validation import as_quantity, positive_float, positive_int
 from .assemble import assemble_paper_solution, assemble_solution
 from .detector import Detector
@@ -50,6 +51,7 @@ from .fit.models import (KINDS, design_matrix, initial_model, model_wavelengths,
 from .fit.smooth_flux import fisher_information_smooth, fit_smooth_flux
 from .fit.terms import BackgroundLevels, default_terms, group_factors
 from .paper.estimator import fit_paper_cells
+from .pattern_check import POOR_FIT_CHI2, best_pattern, check_pattern
 from .precision import velocity_zero_point, zero_point_sigma
 from .prepare import prepare_input
 from .sensor import resolve_sensor
@@ -65,6 +67,11 @@ METHODS: tuple[str, ...] = ("forward", "paper")
 FLUX_MODELS: tuple[str, ...] = ("per-position", "smooth")
 ROW_BALANCES: tuple[str, ...] = ("auto", "fit", "fixed")
 BACKGROUND_MODES: tuple[str, ...] = ("auto", "sidebands", "fit", "none")
+
+
+def _has_bayerpat(data) -> bool:
+    frames = data if isinstance(data, (list, tuple)) else [data]
+    return all((getattr(f, "meta", None) or {}).get("BAYERPAT") is not None for f in frames)
 
 
 def _choice(value, allowed, name: str) -> str:
@@ -253,7 +260,12 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
             (sequential-filter mode; the sensor is then the filter set and only
             ``rows``, ``dispersion_axis``, ``source`` and ``fit_drift`` apply).
         pattern : str, optional
-            CFA pattern; default the frame's ``BAYERPAT`` (with its offsets).
+            CFA pattern of ``data[0, 0]``; default the frame's ``BAYERPAT`` (with its
+            offsets and ``ROWORDER``). ``"auto"``: the best-fitting of the four patterns
+            (a warning when it is not ``BAYERPAT``'s). A fit that fails or fits poorly
+            tries the other patterns and raises
+            `~specutils_colorcal.pattern_check.PatternMismatchError` naming the one that
+            fits; the calibrator never switches pattern silently.
         rows, trace, trace_width :
             Cross-dispersion window (see `~specutils_colorcal.extract.extract_colors`):
             fixed rows, a trace to follow, or - with neither - the trace is found and
@@ -274,8 +286,13 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
         ------
         CalibrationError
             Frame too faint (the SNR found is reported), no usable pixels, no
-            wavelength information, or no convergence (`ConvergenceError`).
+            wavelength information, no convergence (`ConvergenceError`), or colours
+            that fit another CFA pattern
+            (`~specutils_colorcal.pattern_check.PatternMismatchError`).
         """
+        auto = isinstance(pattern, str) and pattern.strip().lower() == "auto"
+        if auto:
+            pattern = None if _has_bayerpat(data) else "RGGB"  # relabelled below
         prepared = prepare_input(self, data, pattern=pattern, rows=rows, trace=trace,
                                  trace_width=trace_width, dispersion_axis=dispersion_axis,
                                  fit_drift=fit_drift)
@@ -289,9 +306,53 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                                     search_range=self.search_range)
             return assemble_paper_solution(self, prepared, cells, ref_model, source)
         flux_model = self._flux_model(prepared)
-        result = self._run(prepared, model0, lam_ref, flux_model)
+
+        def run(candidate):
+            return self._run(candidate, model0, lam_ref, flux_model)
+
+        if auto and prepared.mode == "bayer":
+            prepared, result = self._auto_pattern(prepared, run)
+        else:
+            result = self._checked_run(prepared, run, lam_ref)
         return assemble_solution(self, prepared, result, ref_model, source,
                                  flux_model=flux_model)
+
+    def _auto_pattern(self, prepared, run):
+        """The best-fitting pattern's (prepared, result), with a warning when it is not
+        the frame's declared one."""
+        trial = best_pattern(prepared, self, run)
+        declared = prepared.frames[0][0]
+        if declared.pattern_source.startswith("BAYERPAT") and trial.pattern != declared.pattern:
+            warn(f"{declared.pattern_source} but the colours fit {trial.pattern} at "
+                 f"data[0, 0] (pattern='auto'): the solution uses {trial.pattern}; fix "
+                 "BAYERPAT, ROWORDER or the Bayer offsets of the frames")
+        return trial.prepared, trial.result
+
+    def _checked_run(self, prepared, run, lam_ref):
+        """The fit, with the other CFA patterns and the mirrored reference tried when it
+        fails or fits poorly (`~specutils_colorcal.pattern_check`)."""
+        bayer = prepared.mode == "bayer" and bool(prepared.frames)
+        try:
+            result = run(prepared)
+        except CalibrationError as exc:
+            if bayer:
+                check_pattern(prepared, self, run, np.inf)
+            if isinstance(exc, ConvergenceError):
+                self._check_reversed(prepared, lam_ref, exc)
+            raise
+        if bayer and result.reduced_chi2 > POOR_FIT_CHI2:
+            check_pattern(prepared, self, run, float(result.reduced_chi2))
+        return result
+
+    def _check_reversed(self, prepared, lam_ref, exc) -> None:
+        if reference_reversed(prepared.samples, self.sensor, lam_ref):
+            way = "increases" if lam_ref[-1] < lam_ref[0] else "decreases"
+            raise ConvergenceError(
+                f"{exc}. The colours say the wavelength {way} along the dispersion axis, "
+                "the opposite of the reference: reverse the reference (wavelengths "
+                f"{lam_ref[-1]:g},{lam_ref[0]:g} at the first and last pixel instead of "
+                f"{lam_ref[0]:g},{lam_ref[-1]:g}) or flip the frame", params=exc.params,
+                model=exc.model, iterations=exc.iterations) from None
 
     def _run(self, prepared, model0, lam_ref, flux_model):
         samples = prepared.samples
@@ -299,21 +360,10 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                       search_range=self.search_range.value,
                       max_iterations=self.max_iterations,
                       terms=self._terms(prepared))
-        try:
-            if flux_model == "smooth":
-                return fit_smooth_flux(samples, self.sensor, model0,
-                                       knot_spacing=self.flux_knot_spacing, **kwargs)
-            return fit_forward(samples, self.sensor, model0, **kwargs)
-        except ConvergenceError as exc:
-            if reference_reversed(samples, self.sensor, lam_ref):
-                way = "increases" if lam_ref[-1] < lam_ref[0] else "decreases"
-                raise ConvergenceError(
-                    f"{exc}. The colours say the wavelength {way} along the dispersion axis, "
-                    "the opposite of the reference: reverse the reference (wavelengths "
-                    f"{lam_ref[-1]:g},{lam_ref[0]:g} at the first and last pixel instead of "
-                    f"{lam_ref[0]:g},{lam_ref[-1]:g}) or flip the frame", params=exc.params,
-                    model=exc.model, iterations=exc.iterations) from None
-            raise
+        if flux_model == "smooth":
+            return fit_smooth_flux(samples, self.sensor, model0,
+                                   knot_spacing=self.flux_knot_spacing, **kwargs)
+        return fit_forward(samples, self.sensor, model0, **kwargs)
 
     # ------------------------------------------------------------------ error budget
     def cramer_rao_bound(self, expected, true_wavelength, *, rows=None, trace=None,

@@ -13,13 +13,32 @@ import numpy as np
 from ._warn import warn
 
 __all__ = ["line_fraction", "LINE_FRACTION_LIMIT", "column_line_fraction",
-           "quality_warnings", "reference_reversed", "CHI2_LIMIT"]
+           "quality_warnings", "reference_reversed", "CHI2_LIMIT", "chi2_limit"]
 
 #: `line_fraction` above which a lamp is reported as a line source.
 LINE_FRACTION_LIMIT = 0.01
 
-#: Reduced chi-square above which the colour-fraction model is reported as a poor fit.
+#: Reduced chi-square beyond which a fit is far from its data whatever its degrees of
+#: freedom (the other CFA patterns are then tried; see `chi2_limit` for the warning).
 CHI2_LIMIT = 4.0
+
+
+def chi2_limit(dof: int) -> float:
+    """Reduced chi-square above which a fit is reported as poor: ``1 + 5 sqrt(2 / dof)``.
+
+    A correct model's reduced chi-square scatters by ``sqrt(2 / dof)`` about 1 (0.02
+    for a 4000-column frame), so 5 of those flag a misfit of a few per cent in variance
+    that a fixed limit would let through, while a fit of a clean frame with the right
+    noise model almost never warns (probability 1e-5 at 100 degrees of freedom,
+    5e-7 at 8000).
+
+    Examples
+    --------
+    >>> from specutils_colorcal.diagnostics import chi2_limit
+    >>> round(chi2_limit(8000), 3)
+    1.079
+    """
+    return 1.0 + 5.0 * float(np.sqrt(2.0 / max(int(dof), 1)))
 
 
 def line_fraction(flux) -> float:
@@ -75,15 +94,21 @@ def column_line_fraction(counts) -> float:
 def quality_warnings(quality: dict) -> None:
     """The warnings of a fit's quality numbers (one place for every calibration path).
 
-    * reduced chi-square above `CHI2_LIMIT` (forward fits): the model does not fit;
+    * reduced chi-square above `chi2_limit` of the fit's degrees of freedom (forward
+      fits; ``quality["dof"]``, else `CHI2_LIMIT`): the model does not fit;
     * `line_fraction` above `LINE_FRACTION_LIMIT`: a line lamp, not a continuum;
     * more than 20 % of the trace pixels excluded.
     """
-    if quality.get("method") == "forward" and quality["reduced_chi2"] > CHI2_LIMIT:
+    dof = quality.get("dof")
+    limit = CHI2_LIMIT if dof is None else chi2_limit(dof)
+    if quality.get("method") == "forward" and quality["reduced_chi2"] > limit:
         warn(f"the colour-fraction model fits the data poorly (reduced chi-square "
-             f"{quality['reduced_chi2']:.3g}): the lamp may not be a smooth continuum "
-             "(a fluorescent or line lamp?), the sensor response may not match, or the "
-             "frame was not bias/flat corrected; the uncertainties are unreliable")
+             f"{quality['reduced_chi2']:.3g}, above {limit:.3g} for {dof} degrees of "
+             "freedom): likely a background or offset left in the frame (bias, dark, "
+             "scattered light: background='auto', --background, --bias, --dark), "
+             "crosstalk or a sensor file that does not match this camera, defects not "
+             "masked (--mask), an uncorrected flat (--flat), or a lamp that is not a "
+             "smooth continuum; the uncertainties are unreliable")
     fraction = quality.get("line_fraction")
     if fraction is not None and fraction > LINE_FRACTION_LIMIT:
         warn(f"the lamp looks like a line source (fluorescent or arc), not a continuum: "

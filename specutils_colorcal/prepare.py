@@ -29,7 +29,7 @@ from .exceptions import CalibrationError
 from .extract import ExtractedColors, extract_colors
 from .fit.samples import Samples
 
-__all__ = ["PreparedInput", "prepare_input", "median_snr"]
+__all__ = ["PreparedInput", "prepare_input", "relabel", "median_snr"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,6 +58,9 @@ class PreparedInput:
         Pixels excluded, by reason (Bayer frames; summed over a stack).
     n_frames : int
         Exposures in the samples (a stack of frames).
+    frames : tuple
+        ``(extraction, gain, read_noise)`` of every Bayer frame, from which `relabel`
+        builds the samples of another CFA pattern.
     """
 
     samples: Samples
@@ -71,6 +74,7 @@ class PreparedInput:
     extracted: ExtractedColors | None = None
     excluded: dict = dataclasses.field(default_factory=dict)
     n_frames: int = 1
+    frames: tuple = ()
 
 
 def median_snr(samples: Samples) -> float:
@@ -113,7 +117,7 @@ def _from_extracted(ex: ExtractedColors, calibrator, gain, read_noise, *, check:
                          dispersion_axis=ex.dispersion_axis, mode="bayer", snr=snr,
                          fit_groups=fit_groups, group_names=("even rows", "odd rows"),
                          labels=ex.sample_labels(), extracted=ex,
-                         excluded=dict(ex.n_excluded))
+                         excluded=dict(ex.n_excluded), frames=((ex, gain, read_noise),))
 
 
 def _stack(parts: list[PreparedInput], check: bool, min_snr: float) -> PreparedInput:
@@ -140,7 +144,17 @@ def _stack(parts: list[PreparedInput], check: bool, min_snr: float) -> PreparedI
                          fit_groups=any(p.fit_groups for p in parts),
                          group_names=first.group_names,
                          labels=[label for p in parts for label in p.labels],
-                         excluded=excluded, n_frames=len(parts))
+                         excluded=excluded, n_frames=len(parts),
+                         frames=tuple(f for p in parts for f in p.frames))
+
+
+def relabel(prepared: PreparedInput, calibrator, pattern: str) -> PreparedInput:
+    """The same Bayer frames' samples with the colours of another CFA ``pattern``."""
+    if not prepared.frames:
+        raise ValueError("only Bayer frames can be given another CFA pattern")
+    parts = [_from_extracted(ex.with_pattern(pattern), calibrator, gain, read_noise,
+                             check=False) for ex, gain, read_noise in prepared.frames]
+    return parts[0] if len(parts) == 1 else _stack(parts, False, calibrator.min_snr)
 
 
 def prepare_input(calibrator, data, *, pattern=None, rows=None, trace=None,

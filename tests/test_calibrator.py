@@ -238,8 +238,7 @@ def test_extraction_counts_excluded_pixels(small_frame):
     mask = np.zeros(ccd.shape, bool)
     mask[8, 13] = True
     ex = extract_colors(CCDData(data, unit="adu", mask=mask, meta=ccd.meta))
-    assert ex.n_excluded == {"masked": 1, "saturated": 1, "nonfinite": 2, "rejected": 0,
-                             "clipped": 0}
+    assert ex.n_excluded == {"masked": 1, "saturated": 1, "nonfinite": 2, "rejected": 0}
 
 
 def test_paper_method_does_not_call_a_continuum_a_line_lamp(kai_sensor, reference):

@@ -8,12 +8,18 @@ so the background is modelled per colour, as one smooth surface over the frame: 
 B-spline along the dispersion (knots every ``smooth`` columns) times a straight line
 across it (a constant with a sideband on one side only; a quadratic would follow the
 curvature of a glow but triples the estimate's noise under the trace), fitted by
-weighted least squares, with 3-sigma clipping, to the
+weighted least squares, with 4-sigma clipping, to the
 sidebands' pixels averaged over a few rows at every column (cosmic rays and hot pixels
 clipped there at 5 robust sigma). One surface through all of a colour's sideband pixels
 keeps the estimate's noise low (a background error of 0.1 ADU per pixel already moves a
 solution's zero point by ~1 km/s); the surface's covariance gives the variance carried
 into the noise model.
+
+A camera whose offset is too low clips the noise at the ADC's floor, and the mean of
+clipped values lies above the true level (by 2.4 ADU for a level of 0, a floor 2 ADU
+below it and 8 ADU of read noise). Given the ``floor`` and the noise model, the surface
+is fitted to the clipped means and each value is then mapped back to the level whose
+clipped mean it is (`uncensored_level`: the mean of ``max(X, floor)`` for a normal X).
 
 specreduce's `~specreduce.background.Background` subtracts a background from a
 monochrome image; it does not separate the mosaic's colours, whose background levels
@@ -27,8 +33,10 @@ import warnings
 
 import numpy as np
 from scipy.interpolate import BSpline
+from scipy.special import ndtr
 
-__all__ = ["Background", "sideband_rows", "sideband_background"]
+__all__ = ["Background", "sideband_rows", "sideband_background", "censored_mean",
+           "uncensored_level"]
 
 #: Rows averaged into one measurement of a sideband at a column.
 _ROWS_PER_POINT = 8
@@ -54,6 +62,46 @@ class Background:
     variance: np.ndarray
     level: dict
     n_bands: int
+
+
+def censored_mean(level, floor: float, sigma, *, step: float = 0.0):
+    """Mean of an ADC's reading clipped at ``floor``, for X normal (``level``, ``sigma``).
+
+    With ``step`` the ADC's step, every value below ``floor + step / 2`` reads ``floor``
+    (rounding then clipping); the values above read X on average.
+    """
+    level = np.asarray(level, float)
+    a = (floor + 0.5 * step - level) / sigma
+    return floor * ndtr(a) + level * ndtr(-a) + sigma * np.exp(-0.5 * a * a) / np.sqrt(2 * np.pi)
+
+
+def uncensored_level(mean, floor: float, *, gain: float, read_noise: float,
+                     step: float = 0.0, iterations: int = 8):
+    """(level, d level / d mean): the level whose clipped mean is ``mean``.
+
+    The noise of a pixel at ``level`` (frame units) is its read noise, photon noise and
+    rounding, ``sqrt(read_noise² / gain² + level / gain + 1/12)``; Newton steps use the
+    derivative of the clipped mean, ``P(X > floor)``; ``step`` is the ADC's step
+    (`censored_mean`).
+
+    Examples
+    --------
+    >>> from specutils_colorcal.extract.background import censored_mean, uncensored_level
+    >>> m = censored_mean(0.0, -2.0, 8.0)
+    >>> round(float(m), 2)
+    2.29
+    >>> level, _ = uncensored_level(m, -2.0, gain=1.0, read_noise=8.0)
+    >>> abs(float(level)) < 0.3  # the photon noise of the level widens the noise a little
+    True
+    """
+    mean = np.asarray(mean, float)
+    level = mean.copy()
+    for _ in range(iterations):
+        sigma = np.sqrt(read_noise**2 / gain**2 + np.maximum(level, 0.0) / gain + 1.0 / 12.0)
+        slope = np.maximum(ndtr((level - floor - 0.5 * step) / sigma), 0.05)
+        level = level - (censored_mean(level, floor, sigma, step=step) - mean) / slope
+    sigma = np.sqrt(read_noise**2 / gain**2 + np.maximum(level, 0.0) / gain + 1.0 / 12.0)
+    return level, 1.0 / np.maximum(ndtr((level - floor - 0.5 * step) / sigma), 0.05)
 
 
 def sideband_rows(window_idx, n_cross: int, *, gap: int, width: int):
@@ -89,7 +137,10 @@ def _points(data, bad, band, parity: int):
         warnings.simplefilter("ignore", RuntimeWarning)
         med = np.nanmedian(values, axis=0)
         mad = np.nanmedian(np.abs(values - med[None, :]), axis=0)
-    keep = np.abs(values - med[None, :]) <= 5.0 * 1.4826 * np.maximum(np.nan_to_num(mad), 0.5)
+        # the upper half's spread: noise that the ADC's floor clips shrinks the MAD
+        upper = np.nanpercentile(values, 84.13, axis=0) - med
+    scale = np.maximum(np.nan_to_num(np.maximum(1.4826 * mad, upper)), 0.5)
+    keep = np.abs(values - med[None, :]) <= 5.0 * scale
     values = np.where(keep, values, np.nan)
     rows = np.where(keep, rows, np.nan)
     step = 2 * _ROWS_PER_POINT  # rows of both parities per group
@@ -131,7 +182,7 @@ def _surface(x, y, value, weight, x_out, y_out, *, smooth: float, degree_y: int)
         coef = np.linalg.solve(normal, design[use].T @ (w[use] * yv[use]))
         resid = (yv - design @ coef) * np.sqrt(w)
         scale = 1.4826 * np.median(np.abs(resid[use])) + 1e-12
-        new = np.abs(resid) < 3.0 * scale
+        new = np.abs(resid) < 4.0 * scale
         if np.array_equal(new, use) or new.sum() < design.shape[1] + 2:
             break
         use = new
@@ -146,7 +197,9 @@ def _surface(x, y, value, weight, x_out, y_out, *, smooth: float, degree_y: int)
 
 
 def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 3,
-                        width: int = 16, smooth: int = 512) -> Background | None:
+                        width: int = 16, smooth: int = 512, floor: float | None = None,
+                        step: float = 0.0, gain: float = 1.0,
+                        read_noise: float = 0.0) -> Background | None:
     """The per-colour background of a window from its sidebands (None without any).
 
     Parameters
@@ -166,6 +219,10 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
         Rows between the window and a sideband, and rows in a sideband.
     smooth : int
         Knot spacing (columns) of the background's spline along the dispersion.
+    floor : float, optional
+        The ADC's floor (frame units) when it clips the noise: the levels are corrected
+        for the clipping (`uncensored_level`) with the noise model ``gain`` (e-/count)
+        and ``read_noise`` (e-) and the ADC's ``step`` (frame units).
     """
     n_cross, n = data.shape
     idx = np.broadcast_to(window_idx, (window_idx.shape[0], n))
@@ -194,6 +251,10 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
             val, var = _surface(xs.ravel(), ypos[:, sel].ravel(), value[:, sel].ravel(),
                                 count[:, sel].ravel(), xq, yq, smooth=float(smooth),
                                 degree_y=degree_y)
+            if floor is not None:
+                val, slope = uncensored_level(val, floor, gain=gain, read_noise=read_noise,
+                                              step=step)
+                var = var * slope**2
             per_pixel[target] = val
             variance[target] = var
             with warnings.catch_warnings():

@@ -30,18 +30,18 @@ from ..bayer.pattern import cell_labels, resolve_pattern, validate_pattern
 from ..exceptions import FrameError
 from ..fit.samples import Samples
 from .background import sideband_background
-from .profile import clipped_pixels, reject_outliers, slot_fractions, slot_weights
+from .profile import clipping_bias, reject_outliers, slot_fractions, slot_weights
 from .trace import centroid_drift, find_trace, profile_width, refine_trace
 from .window import window_rows
 
-__all__ = ["ExtractedColors", "extract_colors", "LABELS", "BACKGROUNDS"]
+__all__ = ["pattern_cell", "ExtractedColors", "extract_colors", "LABELS", "BACKGROUNDS"]
 
 LABELS = ("R", "G1", "G2", "B")
 
 BackgroundMethod = Literal["auto", "sidebands", "none"]
 BACKGROUNDS: tuple[str, ...] = ("auto", "sidebands", "none")
 
-#: Fraction of a window's pixels at the ADC floor above which clipping is handled.
+#: Fraction of a frame's pixels at the ADC floor above which clipping is handled.
 CLIP_FRACTION = 1e-3
 
 
@@ -75,8 +75,7 @@ class ExtractedColors:
         not bias the colour ratio; narrower profiles need the row balance fitted.
     n_excluded : dict
         Pixels excluded in the trace: ``{"masked": .., "saturated": .., "nonfinite": ..,
-        "rejected": .., "clipped": ..}`` (rejected: outliers such as cosmic rays and hot
-        pixels; clipped: pixels whose expected level lies at the ADC's floor).
+        "rejected": ..}`` (rejected: outliers such as cosmic rays and hot pixels).
     window : str
         Description of the cross-dispersion window used.
     extra_var : numpy.ndarray, shape (2, n)
@@ -88,7 +87,9 @@ class ExtractedColors:
     trace_center : numpy.ndarray or None
         The trace centre (rows) at every column, when the window followed a trace.
     clipped_fraction : float
-        Fraction of the window's pixels at the ADC's floor.
+        Fraction of the frame's usable pixels at the ADC's floor (its lowest value).
+    pattern_source : str
+        Where ``pattern`` came from (``BAYERPAT`` or the caller), for messages.
     """
 
     x: np.ndarray
@@ -106,6 +107,7 @@ class ExtractedColors:
     background: dict = dataclasses.field(default_factory=lambda: {"method": "none"})
     trace_center: np.ndarray | None = None
     clipped_fraction: float = 0.0
+    pattern_source: str = ""
 
     @property
     def n_trace_pixels(self) -> int:
@@ -152,10 +154,49 @@ class ExtractedColors:
                              "gain": float(gain), "read_noise": float(read_noise),
                              "background": dict(self.background)})
 
+    def with_pattern(self, pattern: str) -> "ExtractedColors":
+        """These samples with the colours of another CFA ``pattern`` (of ``data[0, 0]``).
+
+        The pixels summed do not depend on the pattern, only the colour each sum is
+        given: trying the four patterns on one extraction costs no new extraction. The
+        background levels move with their pixels.
+
+        Examples
+        --------
+        >>> from specutils_colorcal import SensorResponse
+        >>> from specutils_colorcal.simulate import linear_reference, simulate_bayer_frame
+        >>> from specutils_colorcal.extract import extract_colors
+        >>> sim = simulate_bayer_frame(SensorResponse.builtin("kai11002-like"),
+        ...                            linear_reference(100), seed=1)
+        >>> ex = extract_colors(sim.ccd, rows=sim.trace_rows).with_pattern("BGGR")
+        >>> ex.pattern, ex.sample_labels()[:2]
+        ('BGGR', ['B/G1', 'G2/R'])
+        """
+        old = pattern_cell(self.pattern, self.dispersion_axis)
+        new = pattern_cell(pattern, self.dispersion_axis)
+        cols = np.arange(self.label.shape[1])
+        label = np.stack([new[0, cols % 2], new[1, cols % 2]])
+        rename = {LABELS[int(a)]: LABELS[int(b)] for a, b in zip(old.ravel(), new.ravel())}
+        background = dict(self.background)
+        for key in ("level", "sigma"):
+            if isinstance(background.get(key), dict):
+                background[key] = {rename.get(k, k): v for k, v in background[key].items()}
+        return dataclasses.replace(self, label=label, pattern=validate_pattern(pattern),
+                                   background=background,
+                                   pattern_source=f"the pattern tried is {pattern}")
+
     def sample_labels(self) -> list[str]:
         """The colours of each column's two samples, e.g. ``"R/G1"``."""
         names = np.array(LABELS)
         return [f"{a}/{b}" for a, b in zip(names[self.label[0]], names[self.label[1]])]
+
+
+def pattern_cell(pattern: str, dispersion_axis: int = 1) -> np.ndarray:
+    """Index into `LABELS` of the 2x2 cell's colours, ``[row parity, column parity]``,
+    with the dispersion along axis 1 (the cell transposed for ``dispersion_axis=0``)."""
+    names = cell_labels(validate_pattern(pattern))
+    cell = np.array([[LABELS.index(str(names[r, c])) for c in range(2)] for r in range(2)])
+    return cell.T if dispersion_axis == 0 else cell
 
 
 def _pattern_and_data(ccd, pattern, dispersion_axis):
@@ -173,13 +214,15 @@ def _pattern_and_data(ccd, pattern, dispersion_axis):
             raise FrameError("the frame has no BAYERPAT keyword; give the CFA pattern "
                              "(pattern='RGGB', or --pattern)")
         # BAYERPAT with the Bayer offsets and ROWORDER applied: the pattern of data[0, 0]
-        pattern = resolve_pattern(meta, shape=data.shape, as_stored=True)
-    pattern = validate_pattern(pattern)
-    cell = np.zeros((2, 2), dtype=int)
-    names = cell_labels(pattern)
-    for r in range(2):
-        for c in range(2):
-            cell[r, c] = LABELS.index(str(names[r, c]))
+        pattern = validate_pattern(resolve_pattern(meta, shape=data.shape, as_stored=True))
+        declared = str(meta["BAYERPAT"]).strip().upper()
+        source = f"BAYERPAT says {declared}" + (
+            "" if declared == pattern else
+            f" ({pattern} at data[0, 0] with the Bayer offsets and ROWORDER)")
+    else:
+        pattern = validate_pattern(pattern)
+        source = f"the pattern given is {pattern}"
+    cell = pattern_cell(pattern, dispersion_axis)
     mask = getattr(ccd, "mask", None)
     if mask is not None and np.shape(mask) != data.shape:
         raise FrameError(f"the frame's mask has shape {np.shape(mask)} but its data "
@@ -188,8 +231,8 @@ def _pattern_and_data(ccd, pattern, dispersion_axis):
     if dispersion_axis == 0:
         data = data.T
         mask = None if mask is None else np.asarray(mask).T
-        cell = cell.T
-    return meta, pattern, cell, data, None if mask is None else np.asarray(mask, bool)
+    return (meta, pattern, source, cell, data,
+            None if mask is None else np.asarray(mask, bool))
 
 
 def _find_window(data, bad, rows, trace, trace_width):
@@ -233,6 +276,19 @@ def _background_sigma(variance, used, parity, cols, cell) -> dict:
             out[LABELS[int(cell[p, q])]] = float(np.sqrt(np.mean(variance[sel]))) \
                 if sel.any() else 0.0
     return out
+
+
+def _adc_floor(data, bad) -> tuple[float, float, float]:
+    """(the frame's lowest value, the fraction of its usable pixels at that value, the
+    ADC's step above it (the gap to the next value, at most 1))."""
+    values = data[~bad]
+    if values.size == 0:
+        return 0.0, 0.0, 0.0
+    floor = float(values.min())
+    at = values == floor
+    above = values[~at]
+    step = min(float(above.min()) - floor, 1.0) if above.size else 0.0
+    return floor, float(np.count_nonzero(at) / values.size), step
 
 
 def _sideband_geometry(idx, n_cross, sigma, gap, width):
@@ -347,7 +403,8 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     if background not in BACKGROUNDS:
         raise ValueError(f"background must be one of {BACKGROUNDS}, got {background!r}")
     threshold = positive_float(rejection_threshold, "rejection_threshold")
-    meta, pattern, cell, data, mask = _pattern_and_data(ccd, pattern, dispersion_axis)
+    meta, pattern, source, cell, data, mask = _pattern_and_data(ccd, pattern,
+                                                                dispersion_axis)
     n_cross, n_disp = data.shape
     if saturation is None:
         limits = [float(v) for v in (keyword(meta, "SATURATE"), keyword(meta, "LINLIMIT"))
@@ -392,8 +449,10 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     parity = row_index % 2
     raw_block = np.where(finite, block, 0.0)
     used = inside & ~bad
-    floor = float(np.min(raw_block[used])) if used.any() else 0.0
-    at_floor = float(np.mean(raw_block[used] == floor)) if used.any() else 0.0
+    floor, at_floor, step = _adc_floor(data, frame_bad)
+    clipping = CLIP_FRACTION < at_floor < 0.5  # a pile-up at the floor (a flat frame is not)
+    g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))
+    rn = float(read_noise if read_noise is not None else (keyword(meta, "RDNOISE") or 0.0))
     # background from sidebands, per colour
     back = None
     gap, width = background_gap, background_width
@@ -401,7 +460,9 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         gap, width = _sideband_geometry(idx, n_cross, sigma, gap, width)
         back = sideband_background(data, frame_bad | ~np.isfinite(data), idx, cell,
                                    rows=row_index, gap=gap, width=width,
-                                   smooth=background_smooth)
+                                   smooth=background_smooth,
+                                   floor=floor if clipping else None, step=step,
+                                   gain=g, read_noise=rn)
         if back is None and background == "sidebands":
             raise FrameError(f"no room for background sidebands: the window ({window}) "
                              f"leaves fewer than 4 rows beyond a {gap}-row gap "
@@ -410,8 +471,6 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     bg = np.zeros_like(raw_block) if back is None else back.per_pixel
     bg_var = np.zeros_like(raw_block) if back is None else back.variance
     work = raw_block - bg
-    g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))
-    rn = float(read_noise if read_noise is not None else (keyword(meta, "RDNOISE") or 0.0))
     fractions = slot_fractions(work, bad, parity, inside=inside)
     n_rejected = 0
     if reject:
@@ -421,17 +480,18 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         bad = excluded & inside
         if n_rejected:
             fractions = slot_fractions(work, bad, parity, inside=inside)
-    n_clipped = 0
-    if CLIP_FRACTION < at_floor < 0.5:  # a pile-up at the floor (a constant frame is not)
-        clip = clipped_pixels(work, bad | ~inside, parity, fractions, bg, floor=floor,
-                              gain=g, read_noise=rn) & inside & ~bad
-        n_clipped = int(clip.sum())
-        bad = bad | clip
-        warn(f"{at_floor:.2%} of the trace window's pixels sit at the ADC's floor "
-             f"({floor:g}): the camera's offset is too low and the noise is clipped; the "
-             f"{n_clipped} pixels ({n_clipped / inside.sum():.2%}) whose expected level is "
-             "within 3 read-noise sigma of it were excluded (they would bias the colours); "
-             "raise the camera's offset (bias level)")
+    if clipping:
+        excess = np.where(inside & ~bad, clipping_bias(work, bad | ~inside, parity, fractions,
+                                                       bg, floor=floor, gain=g,
+                                                       read_noise=rn, step=step), 0.0)
+        work = work - excess
+        n_clipped = int(np.count_nonzero(excess > 0.01))
+        warn(f"{at_floor:.2%} of the frame's pixels sit at the ADC's floor ({floor:g}): "
+             "the camera's offset is too low and the noise is clipped; the clipped mean of "
+             f"the {n_clipped} trace pixels ({n_clipped / inside.sum():.2%}) whose expected "
+             "level lies near the floor and the background were corrected for it, which "
+             "assumes the noise model (GAIN, RDNOISE) is right; raise the camera's offset "
+             "(bias level)")
     if centre is None:
         centre, measured = _fixed_window_centre(work, bad, idx, data, trace_bad)
         sigma = measured if sigma is None else sigma
@@ -463,8 +523,7 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
                            label=label, pattern=pattern, dispersion_axis=dispersion_axis,
                            n_dispersion=n_disp, profile_sigma=sigma,
                            n_excluded={"masked": n_masked, "saturated": n_saturated,
-                                       "nonfinite": n_nonfinite, "rejected": n_rejected,
-                                       "clipped": n_clipped},
+                                       "nonfinite": n_nonfinite, "rejected": n_rejected},
                            window=window, extra_var=extra, background=record,
                            trace_center=None if rows is not None else np.asarray(centre),
-                           clipped_fraction=at_floor)
+                           clipped_fraction=at_floor, pattern_source=source)

@@ -9,9 +9,8 @@ predicts every pixel from its slot's total, which gives:
   column the pixel furthest from its prediction is rejected while it is more than
   ``threshold`` sigma off, the slot total re-estimated each time. Cosmic rays and hot
   pixels go; nothing of a clean frame does (a 2 % profile error is allowed for);
-* `clipped_pixels` - the pixels whose *expected* level lies within 3 read-noise sigma of
-  the ADC's floor, whose values the clipping biases (chosen from the prediction, not
-  from their own values, so the selection does not bias what is kept);
+* `clipping_bias` - what the ADC's floor adds on average to every pixel, from its
+  *expected* level (not from its own value, which would bias the correction);
 * `slot_weights` - each slot's share of the profile held by its usable pixels, times
   its share of a Gaussian profile of the trace's centre and width when the window
   cuts the tails (the two colour rows lose unequal parts of a truncated profile).
@@ -23,7 +22,7 @@ import warnings
 
 import numpy as np
 
-__all__ = ["slot_fractions", "predict", "reject_outliers", "clipped_pixels", "slot_weights",
+__all__ = ["slot_fractions", "predict", "reject_outliers", "clipping_bias", "slot_weights",
            "PROFILE_ERROR"]
 
 #: Relative error of the local profile estimate allowed for in the rejection's sigma.
@@ -162,11 +161,37 @@ def reject_outliers(block, bad, parity, fractions, *, gain: float, read_noise: f
     return bad, rejected
 
 
-def clipped_pixels(block, bad, parity, fractions, background, *, floor: float, gain: float,
-                   read_noise: float) -> np.ndarray:
-    """Pixels whose expected raw level is within 3 read-noise sigma of the ADC ``floor``."""
-    expected = predict(block, bad, parity, fractions) + background
-    return expected < floor + 3.0 * np.sqrt(read_noise**2 / gain**2 + 1.0 / 12.0)
+def clipping_bias(block, bad, parity, fractions, background, *, floor: float, gain: float,
+                  read_noise: float, step: float = 0.0) -> np.ndarray:
+    """What the ADC's ``floor`` adds, on average, to every pixel of a window.
+
+    A pixel of expected raw level ``e`` (signal plus ``background``) and noise
+    ``sigma`` reads, on average, the mean of ``max(X, floor)``: more than ``e`` when
+    ``e`` lies within a few sigma of the floor. Subtracting that excess keeps every pixel
+    (excluding the clipped ones would make the colours depend on how well the profile
+    restores their share, to 1e-4). The expected level is the profile share times the
+    slot's total *smoothed along the dispersion* (binned medians over 33 columns of a
+    colour), so that a pixel's own noise does not set its correction. ``step`` is the
+    ADC's step (frame units; see `~specutils_colorcal.extract.background.censored_mean`).
+    """
+    from .background import censored_mean
+
+    good = ~bad
+    num = _slot_sums(np.where(good, block, 0.0), parity)
+    den = _slot_sums(np.where(good, fractions, 0.0), parity)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        total = np.where(den > 0, num / den, np.nan)
+    cols = np.arange(total.shape[1], dtype=float)
+    smooth = np.zeros_like(total)
+    for q in (0, 1):
+        sub = cols[q::2]
+        if sub.size:
+            smooth[:, q::2] = _binned_median(total[:, q::2], 33, sub, sub)
+    smooth = np.nan_to_num(smooth)
+    level = fractions * np.where(parity == 0, smooth[0][None, :], smooth[1][None, :]) \
+        + background
+    sigma = np.sqrt(read_noise**2 / gain**2 + np.maximum(level, 0.0) / gain + 1.0 / 12.0)
+    return censored_mean(level, floor, sigma, step=step) - level
 
 
 def slot_weights(fractions, bad, parity, row_index, *, centre, sigma,
