@@ -339,6 +339,17 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                 check_pattern(prepared, self, run, np.inf)
             if isinstance(exc, ConvergenceError):
                 self._check_reversed(prepared, lam_ref, exc)
+                if bayer and self.background != "fit" and all(
+                        ex.background.get("method") == "none" for ex, _, _ in prepared.frames):
+                    raise ConvergenceError(
+                        f"{exc}. No background was subtracted (background="
+                        f"{self.background!r}; the frame has no room for sidebands beside "
+                        "the trace window, or they were turned off): a frame that still "
+                        "holds an offset (bias or dark not subtracted, scattered light) "
+                        "fails like this; subtract them (--bias, --dark), give rows that "
+                        "leave sidebands, or fit the offset (background='fit', "
+                        "--background fit)", params=exc.params, model=exc.model,
+                        iterations=exc.iterations) from None
             raise
         if bayer and result.reduced_chi2 > POOR_FIT_CHI2:
             check_pattern(prepared, self, run, float(result.reduced_chi2))

@@ -27,7 +27,7 @@ from astropy.io import fits
 from astropy.nddata import CCDData
 
 from ._fileio import atomic_output
-from ._meta import set_keyword
+from ._meta import keyword, set_keyword
 from ._warn import warn
 from .bayer.pattern import (cfa_labels, check_ccd, check_row_order, frame_pattern,
                             normalised_meta, pattern_after_crop, resolve_pattern,
@@ -35,6 +35,7 @@ from .bayer.pattern import (cfa_labels, check_ccd, check_row_order, frame_patter
 from .bayer.steps import crop_bayer
 from .detector import DETECTOR_KEYS, detector_keywords
 from .exceptions import FrameError, PatternError
+from .reduce import remove_pedestal
 
 __all__ = ["read_bayer_frame", "write_bayer_frame", "read_filter_frame", "detector_keywords",
            "RAW_SUFFIXES"]
@@ -274,7 +275,8 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
         meta["CROPY0"] = y0
     if "FILENAME" not in meta:
         meta["FILENAME"] = path.name
-    return CCDData(data, unit=the_unit, mask=mask, uncertainty=uncertainty, meta=meta)
+    frame = CCDData(data, unit=the_unit, mask=mask, uncertainty=uncertainty, meta=meta)
+    return remove_pedestal(frame) if keyword(meta, "PEDESTAL") else frame
 
 
 # --------------------------------------------------------------------------------------
@@ -396,10 +398,11 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
     -------
     `~astropy.nddata.CCDData`
         float64 data in top-down row order (a ``ROWORDER = 'BOTTOM-UP'`` file's rows
-        are flipped); NaN and infinite pixels masked (with a warning that counts
-        them); ``MASK``/``UNCERT`` extensions as written by `write_bayer_frame` or
-        `~astropy.nddata.CCDData.write` are read back. ``meta`` is the header (less
-        structural keywords) with ``BAYERPAT`` naming ``data[0:2, 0:2]``,
+        are flipped), less the offset a ``PEDESTAL`` keyword records
+        (`~specutils_colorcal.reduce.remove_pedestal`); NaN and infinite pixels masked
+        (with a warning that counts them); ``MASK``/``UNCERT`` extensions as written by
+        `write_bayer_frame` or `~astropy.nddata.CCDData.write` are read back. ``meta``
+        is the header (less structural keywords) with ``BAYERPAT`` naming ``data[0:2, 0:2]``,
         ``XBAYROFF = YBAYROFF = 0``, ``ROWORDER = 'TOP-DOWN'``, the detector keywords
         (see `detector_keywords`), ``FILENAME`` and a ``HISTORY`` line. Raw files add
         ``SATURATE`` (white level less black), ``WHITELVL``, ``BLACKR``, ``BLACKG1``,

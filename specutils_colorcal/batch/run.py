@@ -27,7 +27,7 @@ import astropy.units as u
 
 from .._fileio import check_output
 from ..calibrator import ColorFractionCalibrator
-from ..io import read_bayer_frame
+from ..calibration_files import CALIBRATION_KEYS, read_reduced_frame
 from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
                       read_summary, summary_table, write_summary)
 
@@ -58,7 +58,10 @@ def read_task_frame(path: str, settings: dict[str, Any]):
     rows = settings.get("rows")
     axis = settings.get("dispersion_axis", 1)
     read_rows = rows if isinstance(rows, slice) and axis == 1 else None
-    ccd = read_bayer_frame(path, pattern=settings.get("pattern"), rows=read_rows)
+    pattern = settings.get("pattern")
+    pattern = None if pattern == "auto" else pattern
+    ccd = read_reduced_frame(path, pattern=pattern, rows=read_rows,
+                             **(settings.get("calibration") or {}))
     return ccd, (None if read_rows is not None else rows), axis
 
 
@@ -105,7 +108,9 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
             calibrator = settings.get("calibrator")
             if calibrator is None:
                 calibrator = ColorFractionCalibrator(settings["sensor"], settings["reference"])
-            solution = calibrator.fit(ccd, rows=rows, dispersion_axis=axis, source=path)
+            solution = calibrator.fit(ccd, rows=rows, dispersion_axis=axis, source=path,
+                                      pattern="auto" if settings.get("pattern") == "auto"
+                                      else None)
             solution.write(output, overwrite=bool(settings.get("overwrite", False)))
         quality = solution.quality
         mean, err, change = dispersion_stats(solution)
@@ -215,6 +220,26 @@ class Cluster:
             item.close()
 
 
+def _calibration_settings(calibration) -> dict:
+    calibration = dict(calibration or {})
+    unknown = sorted(set(calibration) - set(CALIBRATION_KEYS))
+    if unknown:
+        raise ValueError(f"calibration has unknown keys {unknown}; use "
+                         f"{', '.join(CALIBRATION_KEYS)}")
+    out = {}
+    for key, value in calibration.items():
+        if value is None:
+            continue
+        if key == "linearity_limit":
+            out[key] = float(value)
+            continue
+        path = os.path.abspath(os.fspath(value))
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"the {key} file {value} does not exist")
+        out[key] = path
+    return out
+
+
 def calibrate_files(paths: Iterable[str | os.PathLike], *,
                     output_dir: str | os.PathLike,
                     calibrator: ColorFractionCalibrator | None = None, sensor=None,
@@ -222,6 +247,7 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
                     n_workers: int | None = None, serial: bool = False,
                     overwrite: bool = False, resume: bool = False, rows=None,
                     dispersion_axis: int = 1, pattern: str | None = None,
+                    calibration: dict | None = None,
                     degree: int | None = None, method: str | None = None,
                     progress: Callable[[int, int, dict], None] | None = None):
     """Calibrate many frames, one Dask task each, and write a summary table.
@@ -269,7 +295,12 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
     dispersion_axis : int
         1 (columns, default) or 0.
     pattern : str, optional
-        CFA pattern replacing the frames' ``BAYERPAT``.
+        CFA pattern replacing the frames' ``BAYERPAT``; ``"auto"``: the one each frame's
+        colours fit.
+    calibration : dict, optional
+        Calibration files applied to every frame: ``bias``, ``dark``, ``flat``, ``mask``
+        (paths) and ``linearity_limit`` (counts), as
+        `~specutils_colorcal.calibration_files.read_reduced_frame` takes them.
     degree : int, optional
         With ``sensor``/``reference``: degree of the fitted model (default 3).
     method : {"forward", "paper"}, optional
@@ -338,7 +369,8 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
         for o in outputs + [str(summary_path)]:
             check_output(o, overwrite=False)
     settings = {"calibrator": calibrator, "rows": rows, "dispersion_axis": dispersion_axis,
-                "pattern": pattern, "overwrite": True if (overwrite or resume) else False}
+                "pattern": pattern, "overwrite": True if (overwrite or resume) else False,
+                "calibration": _calibration_settings(calibration)}
     todo = [(f, o) for f, o in zip(files, outputs) if f not in done]
     total, count = len(files), len(done)
     state = {"last": 0.0}

@@ -146,6 +146,20 @@ def add_calibrator_options(parser) -> None:
     parser.add_argument("--search-range", default="50", metavar="ANGSTROM",
                         help="how far the solution may move from the reference, in "
                         "Angstrom (default 50)")
+    parser.add_argument("--background", default="auto",
+                        choices=("auto", "sidebands", "fit", "none"),
+                        help="background under the trace: measured in sidebands beside it "
+                        "when the frame has room (auto, default), sidebands (required), "
+                        "fitted as an offset per colour (fit), or none")
+    parser.add_argument("--background-gap", type=int, default=None, metavar="ROWS",
+                        help="rows between the trace window and a sideband (default: 6 "
+                        "profile sigma from the trace centre)")
+    parser.add_argument("--background-width", type=int, default=None, metavar="ROWS",
+                        help="rows in each sideband (default: the room there, up to 256)")
+    parser.add_argument("--no-reject", action="store_true",
+                        help="keep every pixel (no rejection of cosmic rays and hot pixels)")
+    parser.add_argument("--rejection-threshold", type=float, default=5.0, metavar="SIGMA",
+                        help="outlier rejection threshold in sigma (default 5)")
 
 
 def calibrator_from_args(args, sensor, reference):
@@ -156,4 +170,9 @@ def calibrator_from_args(args, sensor, reference):
 
     search = parse_quantity(args.search_range, u.AA, "--search-range")
     return ColorFractionCalibrator(sensor, reference, method=args.method, degree=args.degree,
-                                   model=args.model, flux=args.flux, search_range=search)
+                                   model=args.model, flux=args.flux, search_range=search,
+                                   background=args.background,
+                                   background_gap=args.background_gap,
+                                   background_width=args.background_width,
+                                   reject=not args.no_reject,
+                                   rejection_threshold=args.rejection_threshold)

@@ -10,6 +10,8 @@ from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
                       calibrator_from_args, parse_reference, parse_rows, print_json,
                       write_figure)
 
+from ._frames import add_frame_options, frame_settings
+
 __all__ = ["add_parsers"]
 
 
@@ -64,7 +66,8 @@ def _cmd_batch(args) -> int:
             args.frames, calibrator=calibrator, output_dir=args.output_dir,
             scheduler=scheduler, n_workers=args.n_workers, serial=args.serial,
             overwrite=args.overwrite, resume=args.resume, rows=rows,
-            dispersion_axis=args.dispersion_axis, pattern=args.pattern, progress=progress)
+            dispersion_axis=args.dispersion_axis, pattern=args.pattern,
+            calibration=frame_settings(args), progress=progress)
     finally:
         progress.close()
     elapsed = time.perf_counter() - start
@@ -133,7 +136,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="where to write <frame stem>.asdf and summary.ecsv")
     p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
     p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
-    p.add_argument("--pattern", default=None, help="CFA pattern (default: BAYERPAT)")
+    p.add_argument("--pattern", default=None,
+                   help="CFA pattern replacing BAYERPAT, or 'auto': the one the colours fit")
+    add_frame_options(p)
     add_calibrator_options(p)
     p.add_argument("--scheduler", default=None, metavar="ADDR",
                    help="address of a running Dask scheduler, e.g. tcp://host:8786 "

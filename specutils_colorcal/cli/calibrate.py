@@ -6,25 +6,16 @@ import os
 
 from ._common import (EXIT_OK, UsageError, add_calibrator_options, calibrator_from_args,
                       parse_reference, parse_rows, print_json, write_figure)
+from ._frames import add_frame_options, fit_pattern, frame_settings, read_pattern
 
 __all__ = ["add_parsers"]
-
-
-def _read_frame(path: str, pattern: str | None, flat: str | None):
-    from ..io import read_bayer_frame
-
-    ccd = read_bayer_frame(path, pattern=pattern)
-    if flat is not None:
-        from ..bayer import flat_correct_bayer
-
-        ccd = flat_correct_bayer(ccd, read_bayer_frame(flat, pattern=pattern))
-    return ccd
 
 
 def _cmd_calibrate(args) -> int:
     import astropy.units as u
 
     from .._fileio import check_output
+    from ..calibration_files import read_reduced_frame
 
     reference = parse_reference(args.reference)
     rows = parse_rows(args.rows)
@@ -33,17 +24,17 @@ def _cmd_calibrate(args) -> int:
     if args.sensor is None:
         raise UsageError("calibrate needs --sensor (a Bayer frame) or --filters "
                          "(monochrome frames through filters in turn)")
-    if len(args.frames) != 1:
-        raise UsageError("calibrate takes one Bayer frame (several frames need --filters "
-                         "for sequential-filter mode, or use 'colorcal batch')")
     for out in (args.output, args.plot):
         if out is not None:
             check_output(out, overwrite=args.overwrite)
     calibrator = calibrator_from_args(args, args.sensor, reference)
-    frame = args.frames[0]
-    ccd = _read_frame(frame, args.pattern, args.flat)
-    solution = calibrator.fit(ccd, rows=rows, dispersion_axis=args.dispersion_axis,
-                              source=os.path.abspath(frame))
+    settings = frame_settings(args)
+    frames = [read_reduced_frame(f, pattern=read_pattern(args.pattern), **settings)
+              for f in args.frames]
+    solution = calibrator.fit(frames[0] if len(frames) == 1 else frames, rows=rows,
+                              dispersion_axis=args.dispersion_axis,
+                              pattern=fit_pattern(args.pattern),
+                              source=", ".join(os.path.abspath(f) for f in args.frames))
     return _report_solution(args, solution, reference, u)
 
 
@@ -57,9 +48,10 @@ def _cmd_calibrate_sequential(args, reference, rows) -> int:
     if len(args.frames) < 2:
         raise UsageError("--filters (sequential-filter mode) needs at least two frames, "
                          "one per filter")
-    for option in ("sensor", "pattern", "flat"):
+    for option in ("sensor", "pattern", "flat", "bias", "dark", "mask", "linearity_limit"):
         if getattr(args, option) is not None:
-            raise UsageError(f"--{option} does not apply with --filters (sequential-filter "
+            flag = "--" + option.replace("_", "-")
+            raise UsageError(f"{flag} does not apply with --filters (sequential-filter "
                              "mode); drop it")
     for out in (args.output, args.plot):
         if out is not None:
@@ -83,7 +75,10 @@ def _report_solution(args, solution, reference, u) -> int:
     if args.json:
         obj = {"output": args.output, "rv_precision_m_s": rv, "zero_point_m_s": zp,
                "method": solution.quality.get("method"),
-               "reduced_chi2": solution.quality.get("reduced_chi2"), "plot": args.plot}
+               "reduced_chi2": solution.quality.get("reduced_chi2"), "plot": args.plot,
+               "excluded": solution.quality.get("excluded"),
+               "pattern": solution.meta.get("pattern"),
+               "background": solution.meta.get("background")}
         if solution.drift is not None:
             obj["mode"] = "sequential"
             obj["drift"] = {k: {"factor": f, "sigma": s} for k, (f, s) in solution.drift.items()}
@@ -95,6 +90,8 @@ def _report_solution(args, solution, reference, u) -> int:
     print(f"  RV precision (zero point, 1 sigma)  {rv:.1f} m/s")
     print(f"  zero point vs reference             {zp:.1f} m/s")
     print(f"  reduced chi-square                  {solution.quality.get('reduced_chi2'):.3f}")
+    for line in _extraction_lines(solution):
+        print(line)
     for name, (factor, sigma) in (solution.drift or {}).items():
         print(f"  drift {name:<29} {factor:.5f} +- {sigma:.5f}")
     if args.output is not None:
@@ -102,6 +99,22 @@ def _report_solution(args, solution, reference, u) -> int:
     if args.plot is not None:
         print(f"  wrote {args.plot}")
     return EXIT_OK
+
+
+def _extraction_lines(solution) -> list[str]:
+    """What the extraction did: pixels excluded, the background (Bayer frames)."""
+    lines = []
+    excluded = solution.quality.get("excluded")
+    if excluded:
+        parts = ", ".join(f"{k} {v}" for k, v in excluded.items())
+        lines.append(f"  trace pixels excluded               {parts}")
+    background = solution.meta.get("background")
+    if isinstance(background, list):  # a stack: the first frame's
+        background = background[0] if background else None
+    if isinstance(background, dict) and background.get("method") == "sidebands":
+        levels = " ".join(f"{k} {v:.2f}" for k, v in background.get("level", {}).items())
+        lines.append(f"  background (sidebands, per pixel)   {levels}")
+    return lines
 
 
 def _read_spectrum_fits(path: str):
@@ -153,7 +166,9 @@ def _cmd_apply(args) -> int:
 def add_parsers(sub) -> None:
     """Register ``calibrate`` and ``apply`` on the ``colorcal`` subparsers ``sub``."""
     p = sub.add_parser("calibrate", help="wavelength solution of a broadband exposure")
-    p.add_argument("frames", nargs="+", metavar="FRAME")
+    p.add_argument("frames", nargs="+", metavar="FRAME",
+                   help="raw frame(s); several Bayer frames of one set-up are fitted "
+                   "jointly into one solution")
     p.add_argument("--sensor", default=None, help="built-in name or ECSV file (Bayer frame)")
     p.add_argument("--filters", default=None, metavar="FILTERS.ecsv",
                    help="filter-set ECSV: sequential-filter mode, one monochrome FRAME per "
@@ -162,8 +177,9 @@ def add_parsers(sub) -> None:
                    "last pixel")
     p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
     p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
-    p.add_argument("--pattern", default=None, help="CFA pattern (default: BAYERPAT)")
-    p.add_argument("--flat", default=None, help="flat-field frame (per-colour normalised)")
+    p.add_argument("--pattern", default=None,
+                   help="CFA pattern replacing BAYERPAT, or 'auto': the one the colours fit")
+    add_frame_options(p)
     add_calibrator_options(p)
     p.add_argument("--output", default=None, metavar="SOLUTION.asdf")
     p.add_argument("--plot", default=None, metavar="QA.png")

@@ -5,7 +5,7 @@ Each subcommand lives in a module of its own (`specutils_colorcal.cli.simulate`:
 `specutils_colorcal.cli.batch`: ``batch``, ``drift``;
 `specutils_colorcal.cli.characterize`: ``characterize``;
 `specutils_colorcal.cli.sensors`: ``sensors``, ``filters``; `specutils_colorcal.cli.rv`:
-``rv``) and registers itself with
+``rv``; `specutils_colorcal.cli.badpix`: ``badpix``) and registers itself with
 ``add_parsers``. Exit status 0 on success, 1 when some frames of a batch failed, 2 for
 bad input or usage. Errors are one line on stderr (``colorcal: error: ...``);
 ``--debug`` shows the traceback.
@@ -19,12 +19,12 @@ import traceback
 import warnings
 
 from .._version import __version__
-from . import batch, calibrate, characterize, rv, sensors, simulate
+from . import badpix, batch, calibrate, characterize, rv, sensors, simulate
 from ._common import EXIT_OK, EXIT_USAGE, Parser, is_user_error, one_line, show_warning
 
 __all__ = ["main", "build_parser"]
 
-_COMMAND_MODULES = (simulate, calibrate, batch, characterize, sensors, rv)
+_COMMAND_MODULES = (simulate, calibrate, batch, characterize, sensors, rv, badpix)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -84,7 +84,8 @@ def minimise(problem: Problem, params0, *, reference_wavelength=None,
              search_range: float = np.inf, max_iterations: int = 50,
              tolerance: float = 1e-7, what: str = "the wavelength fit",
              advice: str = "try a lower degree or a closer reference",
-             search_advice: str = "widen search_range or give a closer reference",
+             search_advice: str = ("widen search_range (--search-range) or give a closer "
+                                   "reference (--reference)"),
              first_check=None) -> LMResult:
     """Minimise a problem's chi-square from ``params0``.
 
