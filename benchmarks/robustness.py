@@ -10,11 +10,16 @@ deviation, the mean predicted σ (``rv_precision``), and the two targets:
 * ``|mean| < 0.3 σ_pred + 3 std / sqrt(N)``  (no bias beyond a third of the error);
 * ``std / σ_pred <= 1.2``                      (the error is what the fit says);
 
-plus how often a warning was given. The wrong-pattern cases (a true RGGB frame with
+plus how often a warning was given. Every case uses the same 20 true solutions and noise
+seeds, so its difference from the clean case ("vs clean") is what the imperfection
+itself does, free of the frames' photon noise; with 20 frames the std / σ_pred ratio
+itself scatters by ±16 % (a perfect calibrator exceeds 1.2 one time in ten). The
+wrong-pattern cases (a true RGGB frame with
 BAYERPAT GRBG, GBRG or BGGR) must be named correctly; the 4-frame stack must halve σ
 (within 15 %); on clean frames the chi-square warning may fire on at most 1 % of them.
 
 Run: python benchmarks/robustness.py [--frames 20] [--seed 2026] [--cases a,b,...]
+[--chi2-frames 100]  (about 40 minutes on two cores)
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ import numpy as np
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
+from specutils_colorcal.pattern_check import PatternMismatchError
+from specutils_colorcal.diagnostics import chi2_limit
 from specutils_colorcal.precision import velocity_zero_point
 from specutils_colorcal.simulate import Imperfections, distorted_solutions, simulate_bayer_frame
 
@@ -47,6 +54,7 @@ CASES = {
     "offset +1 ADU": dict(imperfections=Imperfections(offset=1.0)),
     "offset +3 ADU": dict(imperfections=Imperfections(offset=3.0)),
     "offset +10 ADU": dict(imperfections=Imperfections(offset=10.0)),
+    "offset -10 ADU": dict(imperfections=Imperfections(offset=-10.0)),
     "scattered light 0.1 %": dict(imperfections=Imperfections(scattered_light=0.001)),
     "scattered light 1 %": dict(imperfections=Imperfections(scattered_light=0.01)),
     "300 hot pixels + 300 cosmic rays": dict(imperfections=Imperfections(hot_pixels=300,
@@ -68,10 +76,15 @@ def simulate(sensor, truth, seed, **kwargs):
                                 temperature=3200 * u.K, **kwargs).ccd
 
 
-def run_case(sensor, name, kwargs, n_frames, seed):
+def frame_seeds(n_frames, seed):
+    """The true solutions and noise seeds: the same for every case, so that cases differ
+    only by what they add (their difference from the clean case is the effect itself)."""
     rng = np.random.default_rng(seed)
-    truths = distorted_solutions(n_frames, 4008, rng=rng)
-    seeds = rng.integers(0, 2**31, n_frames)
+    return distorted_solutions(n_frames, 4008, rng=rng), rng.integers(0, 2**31, n_frames)
+
+
+def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
+    truths, seeds = frame_seeds(n_frames, seed)
     cal = ColorFractionCalibrator(sensor, REFERENCE)
     errors, predicted, warned, chi2_warned, failed, times = [], [], 0, 0, 0, []
     for truth, s in zip(truths, seeds):
@@ -96,33 +109,37 @@ def run_case(sensor, name, kwargs, n_frames, seed):
     mean, std, pred = errors.mean(), errors.std(ddof=1), predicted.mean()
     bias_ok = abs(mean) < 0.3 * pred + 3 * std / np.sqrt(n)
     scatter_ok = std / pred <= 1.2
-    print(f"  {name:38s} mean {mean:8.0f}  std {std:7.0f}  pred {pred:6.0f}  "
+    paired = ""
+    if clean is not None and failed == 0 and len(clean) == n:
+        diff = errors - clean
+        paired = (f"  vs clean: mean {diff.mean():6.0f} std {diff.std(ddof=1):6.0f}")
+    print(f"  {name:38s} mean {mean:7.0f}  std {std:6.0f}  pred {pred:6.0f}  "
           f"std/pred {std / pred:5.2f}  bias ok: {'yes' if bias_ok else 'NO '}  "
           f"scatter ok: {'yes' if scatter_ok else 'NO '}  warned {warned}/{n} "
-          f"(chi2 {chi2_warned})  failed {failed}  fit {np.median(times):.2f} s")
-    return dict(mean=mean, std=std, pred=pred, bias_ok=bias_ok, scatter_ok=scatter_ok,
-                chi2_warned=chi2_warned, n=n)
+          f"(chi2 {chi2_warned})  failed {failed}  fit {np.median(times):.2f} s{paired}",
+          flush=True)
+    return errors
 
 
 def run_patterns(sensor, n_frames, seed):
-    rng = np.random.default_rng(seed)
-    truths = distorted_solutions(n_frames, 4008, rng=rng)
-    seeds = rng.integers(0, 2**31, n_frames)
+    truths, seeds = frame_seeds(n_frames, seed)
     cal = ColorFractionCalibrator(sensor, REFERENCE)
     for declared in WRONG_PATTERNS:
-        named = 0
-        for truth, s in zip(truths[:5], seeds[:5]):
+        named, last = 0, ""
+        for truth, s in zip(truths, seeds):
             ccd = simulate(sensor, truth, int(s))
             ccd.meta["BAYERPAT"] = declared
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", ColorCalWarning)
                     cal.fit(ccd)
-            except CalibrationError as exc:
-                named += "fit RGGB" in str(exc)
+            except PatternMismatchError as exc:
+                named += exc.fitting == "RGGB" and "--pattern RGGB" in str(exc)
                 last = str(exc)
-        print(f"  BAYERPAT {declared} on an RGGB frame: named RGGB in {named}/5 frames; "
-              f"message: {last[:160]}")
+            except CalibrationError as exc:
+                last = str(exc)
+        print(f"  BAYERPAT {declared} on an RGGB frame: named RGGB in {named}/{n_frames} "
+              f"frames; message: {last[:200]}")
 
 
 def run_stack(sensor, n_frames, seed):
@@ -143,23 +160,51 @@ def run_stack(sensor, n_frames, seed):
           f"{ratio:.2f} (target 2 within 15 %: {'yes' if abs(ratio / 2 - 1) <= 0.15 else 'NO'})")
 
 
+def run_chi2_false_alarms(sensor, n_frames, seed):
+    """How often the poor-fit warning fires on clean frames (target: at most 1 %)."""
+    rng = np.random.default_rng(seed)
+    truths = distorted_solutions(n_frames, 4008, rng=rng)
+    seeds = rng.integers(0, 2**31, n_frames)
+    cal = ColorFractionCalibrator(sensor, REFERENCE)
+    fired, chi2 = 0, []
+    for truth, s in zip(truths, seeds):
+        ccd = simulate(sensor, truth, int(s))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ColorCalWarning)
+            sol = cal.fit(ccd)
+        fired += any("fits the data poorly" in str(w.message) for w in caught)
+        chi2.append(sol.quality["reduced_chi2"])
+    print(f"  clean frames, chi-square warning: {fired}/{n_frames} "
+          f"({fired / n_frames:.1%}; target <= 1 %); reduced chi-square mean "
+          f"{np.mean(chi2):.4f}, std {np.std(chi2, ddof=1):.4f}, max {np.max(chi2):.4f}, "
+          f"limit {chi2_limit(sol.quality['dof']):.4f}")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--seed", type=int, default=2026)
-    parser.add_argument("--cases", default=None, help="comma-separated subset of the cases")
+    parser.add_argument("--cases", default=None, help="comma-separated subset of the cases "
+                        "(names as printed, or patterns, stack, chi2)")
+    parser.add_argument("--chi2-frames", type=int, default=100,
+                        help="clean frames of the chi-square false-alarm study")
     args = parser.parse_args()
     sensor = SensorResponse.builtin(SENSOR)
     print(f"{SENSOR}, 3200 K, KAI-11002 detector, 4008 x {N_ROWS} frames, "
           f"{args.frames} frames per case, no rows given")
     chosen = CASES if args.cases is None else {k: v for k, v in CASES.items()
                                                if k in args.cases.split(",")}
-    for i, (name, kwargs) in enumerate(chosen.items()):
-        run_case(sensor, name, kwargs, args.frames, args.seed + i)
+    clean = None
+    for name, kwargs in chosen.items():
+        errors = run_case(sensor, name, kwargs, args.frames, args.seed, clean)
+        if name == "clean":
+            clean = errors
     if args.cases is None or "patterns" in args.cases:
-        run_patterns(sensor, args.frames, args.seed + 100)
+        run_patterns(sensor, args.frames, args.seed)
     if args.cases is None or "stack" in args.cases:
         run_stack(sensor, args.frames, args.seed + 200)
+    if args.cases is None or "chi2" in args.cases:
+        run_chi2_false_alarms(sensor, args.chi2_frames, args.seed + 300)
 
 
 if __name__ == "__main__":

@@ -83,7 +83,9 @@ def remove_pedestal(ccd: CCDData) -> CCDData:
 
 def _same_shape(frame: CCDData, other: CCDData, what: str) -> None:
     if other.shape != frame.shape:
-        raise FrameError(f"the {what} has shape {other.shape} but the frame {frame.shape}; "
+        name = (other.meta or {}).get("FILENAME")
+        named = f"{what} {name}" if name else what
+        raise FrameError(f"the {named} has shape {other.shape} but the frame {frame.shape}; "
                          f"use a {what} of the same binning and region of interest")
 
 

@@ -38,7 +38,8 @@ from scipy.special import ndtr
 __all__ = ["Background", "sideband_rows", "sideband_background", "censored_mean",
            "uncensored_level"]
 
-#: Rows averaged into one measurement of a sideband at a column.
+#: Rows of one parity averaged, at least, into one measurement of a sideband at a column
+#: (wide sidebands average more: at most four measurements per sideband and column).
 _ROWS_PER_POINT = 8
 
 
@@ -123,29 +124,59 @@ def sideband_rows(window_idx, n_cross: int, *, gap: int, width: int):
     return bands
 
 
+def _quantile(ordered, count, q: float):
+    """The ``q`` quantile of every column of ``ordered`` (sorted along axis 0, NaN last;
+    ``count`` finite values per column), interpolated linearly; NaN without values."""
+    pos = q * np.maximum(count - 1, 0)
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, np.maximum(count - 1, 0))
+    cols = np.arange(ordered.shape[1])
+    t = pos - lo
+    value = ordered[lo, cols] * (1 - t) + ordered[hi, cols] * t
+    return np.where(count > 0, value, np.nan)
+
+
+def _band_values(data, bad, band, parity: int):
+    """(values, rows) of a band's pixels of one row ``parity``, shape (ceil(w/2), n): NaN
+    where outside the frame or unusable."""
+    n_cross = data.shape[0]
+    width = band.shape[0]
+    k = np.arange(width)[:, None]
+    inside = band >= 0
+    # a band's rows are consecutive at every column: row = base + k
+    base = np.min(np.where(inside, band - k, np.iinfo(np.int64).max), axis=0)
+    base = np.where(inside.any(axis=0), base, 0)
+    first = (parity - base) % 2
+    steps = 2 * np.arange((width + 1) // 2)[:, None]
+    offset = first[None, :] + steps
+    rows = base[None, :] + offset
+    ok = (offset < width) & (rows >= 0) & (rows < n_cross)
+    safe = np.where(ok, rows, 0)
+    cols = np.arange(data.shape[1])[None, :]
+    values = np.where(ok & ~bad[safe, cols], data[safe, cols], np.nan)
+    return values, safe
+
+
 def _points(data, bad, band, parity: int):
     """Clipped means over groups of a band's rows of one parity: (value, count, row), each
-    of shape (groups, n)."""
-    n = data.shape[1]
-    cols = np.arange(n)
-    inside = band >= 0
-    safe = np.where(inside, band, 0)
-    values = np.where(inside & ~bad[safe, cols[None, :]] & (safe % 2 == parity),
-                      data[safe, cols[None, :]], np.nan)
-    rows = np.where(np.isfinite(values), safe, np.nan)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        med = np.nanmedian(values, axis=0)
-        mad = np.nanmedian(np.abs(values - med[None, :]), axis=0)
-        # the upper half's spread: noise that the ADC's floor clips shrinks the MAD
-        upper = np.nanpercentile(values, 84.13, axis=0) - med
-    scale = np.maximum(np.nan_to_num(np.maximum(1.4826 * mad, upper)), 0.5)
-    keep = np.abs(values - med[None, :]) <= 5.0 * scale
+    of shape (groups, n); at most four groups per band.
+
+    Values more than 5 robust sigma from a column's median are left out (cosmic rays,
+    hot pixels); sigma is the spread of the upper half (84th percentile less the
+    median), which noise clipped at the ADC's floor does not shrink.
+    """
+    values, safe = _band_values(data, bad, band, parity)
+    count = np.sum(np.isfinite(values), axis=0)
+    ordered = np.sort(values, axis=0)
+    med = _quantile(ordered, count, 0.5)
+    scale = np.maximum(np.nan_to_num(_quantile(ordered, count, 0.8413) - med), 0.5)
+    with np.errstate(invalid="ignore"):
+        keep = np.abs(values - med[None, :]) <= 5.0 * scale
     values = np.where(keep, values, np.nan)
-    rows = np.where(keep, rows, np.nan)
-    step = 2 * _ROWS_PER_POINT  # rows of both parities per group
+    rows = np.where(keep, safe, np.nan)
+    step = max(_ROWS_PER_POINT, int(np.ceil(values.shape[0] / 4)))
     out = []
-    for start in range(0, band.shape[0], step):
+    for start in range(0, values.shape[0], step):
         part = slice(start, start + step)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -189,10 +220,16 @@ def _surface(x, y, value, weight, x_out, y_out, *, smooth: float, degree_y: int)
     dof = max(int(use.sum()) - design.shape[1], 1)
     chi2 = float(np.sum(resid[use] ** 2))
     cov = np.linalg.inv(normal) * max(chi2 / dof, 1e-12)
-    flat_x, flat_y = x_out.ravel(), y_out.ravel()
-    out = _design(flat_x, flat_y, knots, degree_y, y0, y_scale)
-    val = (out @ coef).reshape(x_out.shape)
-    var = np.einsum("ij,jk,ik->i", out, cov, out).reshape(x_out.shape)
+    # evaluated separably: the spline at each distinct column, the line across it
+    columns, where = np.unique(np.ravel(x_out), return_inverse=True)
+    bx = BSpline.design_matrix(np.clip(columns, knots[0], knots[-1]), knots, 3).toarray()
+    n_y = degree_y + 1
+    powers = np.stack([((np.ravel(y_out) - y0) / y_scale) ** k for k in range(n_y)], axis=-1)
+    along = bx @ coef.reshape(-1, n_y)  # (columns, n_y)
+    val = np.sum(along[where] * powers, axis=1).reshape(np.shape(x_out))
+    c4 = cov.reshape(bx.shape[1], n_y, bx.shape[1], n_y)
+    m = np.einsum("cj,jkml,cm->ckl", bx, c4, bx)  # (columns, n_y, n_y)
+    var = np.einsum("ik,ikl,il->i", powers, m[where], powers).reshape(np.shape(x_out))
     return val, var
 
 

@@ -279,16 +279,19 @@ def _background_sigma(variance, used, parity, cols, cell) -> dict:
 
 
 def _adc_floor(data, bad) -> tuple[float, float, float]:
-    """(the frame's lowest value, the fraction of its usable pixels at that value, the
-    ADC's step above it (the gap to the next value, at most 1))."""
-    values = data[~bad]
-    if values.size == 0:
+    """(the lowest value, the fraction of the usable pixels at that value, the ADC's step
+    above it (the gap to the next value, at most 1)) of ``data`` (no copies made)."""
+    good = ~bad
+    n_good = int(np.count_nonzero(good))
+    if n_good == 0:
         return 0.0, 0.0, 0.0
-    floor = float(values.min())
-    at = values == floor
-    above = values[~at]
-    step = min(float(above.min()) - floor, 1.0) if above.size else 0.0
-    return floor, float(np.count_nonzero(at) / values.size), step
+    floor = float(np.min(data, where=good, initial=np.inf))
+    at = (data == floor) & good
+    n_at = int(np.count_nonzero(at))
+    above = good & ~at
+    step = (min(float(np.min(data, where=above, initial=np.inf)) - floor, 1.0)
+            if n_at < n_good else 0.0)
+    return floor, n_at / n_good, step
 
 
 def _sideband_geometry(idx, n_cross, sigma, gap, width):
@@ -315,12 +318,22 @@ def _fixed_window_centre(block, bad, idx, data, data_bad):
     rows = idx[:, 0]
     start = _global_centre(block, bad)
     centre = np.full(block.shape[1], rows[0] + start)
-    sigma = profile_width(np.where(data_bad, np.nan, data), centre)
+    sigma = _width_about(data, data_bad, centre)
     if np.isfinite(sigma) and np.all(np.diff(rows) == 1) and block.shape[0] >= 8:
         refined = refine_trace(np.where(bad, np.nan, block), centre - rows[0],
                                max(sigma, 0.5), n_bins=8)
         centre = rows[0] + refined
     return centre, sigma
+
+
+def _width_about(data, bad, centre) -> float:
+    """`profile_width` about ``centre`` from the rows it reaches (no full-frame copy)."""
+    centre = np.asarray(centre, dtype=float)
+    reach = int(min(40, data.shape[0] // 2 - 1))
+    lo = max(int(np.floor(np.nanmin(centre))) - reach - 2, 0)
+    hi = min(int(np.ceil(np.nanmax(centre))) + reach + 3, data.shape[0])
+    near = np.where(bad[lo:hi], np.nan, data[lo:hi])
+    return profile_width(near, centre - lo, reach=reach)
 
 
 def _global_centre(block, bad) -> float:
@@ -415,7 +428,7 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         frame_bad = frame_bad | mask
     trace_bad = frame_bad
     if saturation is not None:
-        trace_bad = trace_bad | (np.nan_to_num(data) >= saturation)
+        trace_bad = trace_bad | (data >= saturation)  # NaN compares False
     idx, centre, sigma, window = _find_window(data, trace_bad, rows, trace, trace_width)
     offset = meta.get("CROPY0")
     if dispersion_axis == 1 and isinstance(offset, (int, np.integer)) and offset:
@@ -449,7 +462,11 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     parity = row_index % 2
     raw_block = np.where(finite, block, 0.0)
     used = inside & ~bad
-    floor, at_floor, step = _adc_floor(data, frame_bad)
+    # the ADC's floor, over the rows the window and its sidebands can use
+    reach = int(idx.max() - idx.min()) + 2 * (256 + int(6 * (sigma or 0.0)) + 8)
+    lo_row = max(int(idx.min()) - reach, 0)
+    hi_row = min(int(idx.max()) + reach + 1, n_cross)
+    floor, at_floor, step = _adc_floor(data[lo_row:hi_row], frame_bad[lo_row:hi_row])
     clipping = CLIP_FRACTION < at_floor < 0.5  # a pile-up at the floor (a flat frame is not)
     g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))
     rn = float(read_noise if read_noise is not None else (keyword(meta, "RDNOISE") or 0.0))
@@ -499,9 +516,9 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         if window_drift_limit is not None and rows is not None and drift > window_drift_limit:
             warn(f"the trace moves by {drift:.2f} pixels across the fixed window {window}: "
                  "a tilted or curved trace that the window does not follow; give trace= "
-                 "(--trace) or leave out rows= (--rows) so that it is found and followed")
+                 "or leave out rows= (--rows) so that it is found and followed")
     elif sigma is None:
-        sigma = profile_width(np.where(frame_bad, np.nan, data), centre)
+        sigma = _width_about(data, frame_bad, centre)
     sigma = float(sigma) if np.isfinite(sigma) else 0.0
     used = inside & ~bad
     good = np.where(used, work, 0.0)
