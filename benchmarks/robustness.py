@@ -166,7 +166,7 @@ def run_chi2_false_alarms(sensor, n_frames, seed):
     truths = distorted_solutions(n_frames, 4008, rng=rng)
     seeds = rng.integers(0, 2**31, n_frames)
     cal = ColorFractionCalibrator(sensor, REFERENCE)
-    fired, chi2 = 0, []
+    fired, chi2, errors, predicted = 0, [], [], []
     for truth, s in zip(truths, seeds):
         ccd = simulate(sensor, truth, int(s))
         with warnings.catch_warnings(record=True) as caught:
@@ -174,10 +174,15 @@ def run_chi2_false_alarms(sensor, n_frames, seed):
             sol = cal.fit(ccd)
         fired += any("fits the data poorly" in str(w.message) for w in caught)
         chi2.append(sol.quality["reduced_chi2"])
-    print(f"  clean frames, chi-square warning: {fired}/{n_frames} "
+        errors.append(velocity_zero_point(sol.wavelength(), truth).to_value(u.m / u.s))
+        predicted.append(sol.rv_precision.to_value(u.m / u.s))
+    std, pred = np.std(errors, ddof=1), np.mean(predicted)
+    print(f"  {n_frames} clean frames (other seeds): chi-square warning {fired}/{n_frames} "
           f"({fired / n_frames:.1%}; target <= 1 %); reduced chi-square mean "
           f"{np.mean(chi2):.4f}, std {np.std(chi2, ddof=1):.4f}, max {np.max(chi2):.4f}, "
-          f"limit {chi2_limit(sol.quality['dof']):.4f}")
+          f"limit {chi2_limit(sol.quality['dof']):.4f}; zero point mean "
+          f"{np.mean(errors):.0f} m/s, std/pred {std / pred:.3f} "
+          f"(+- {std / pred / np.sqrt(2 * (n_frames - 1)):.3f})")
 
 
 def main():

@@ -423,12 +423,25 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         limits = [float(v) for v in (keyword(meta, "SATURATE"), keyword(meta, "LINLIMIT"))
                   if v is not None]
         saturation = min(limits) if limits else None
-    frame_bad = ~np.isfinite(data)
+    # Unusable pixels: of the whole frame when the trace is to be found, else of the rows
+    # the window and its sidebands can reach (the rest of a large frame is never read).
+    if rows is None and trace is None:
+        region = slice(0, n_cross)
+    else:
+        near = window_rows(n_cross, n_disp, rows=rows, trace=trace,
+                           half=positive_int(32 if trace_width is None else trace_width,
+                                             "trace_width") // 2)[0]
+        margin = 256 + (background_gap if background_gap is not None else 64) + 48
+        region = slice(max(int(near.min()) - margin, 0),
+                       min(int(near.max()) + margin + 1, n_cross))
+    frame_bad = np.ones(data.shape, bool)
+    frame_bad[region] = ~np.isfinite(data[region])
     if mask is not None:
-        frame_bad = frame_bad | mask
+        frame_bad[region] |= mask[region]
     trace_bad = frame_bad
     if saturation is not None:
-        trace_bad = trace_bad | (data >= saturation)  # NaN compares False
+        trace_bad = frame_bad.copy()
+        trace_bad[region] |= data[region] >= saturation  # NaN compares False
     idx, centre, sigma, window = _find_window(data, trace_bad, rows, trace, trace_width)
     offset = meta.get("CROPY0")
     if dispersion_axis == 1 and isinstance(offset, (int, np.integer)) and offset:

@@ -71,8 +71,7 @@ def window_rows(n_cross: int, n_disp: int, *, rows=None, trace=None, half: int |
         idx = base[None, :] + np.arange(-half, half + 1)[:, None]
         if idx.min() < 0 or idx.max() >= n_cross:
             raise FrameError(f"the trace window (±{half} pixels around the trace) runs off the "
-                             f"frame of {n_cross} rows; use a smaller trace_width "
-                             "(--trace-width)")
+                             f"frame of {n_cross} rows; use a smaller trace_width")
         return idx, centre, f"trace ±{half}"
     if isinstance(rows, slice):
         idx = np.arange(n_cross)[rows]
