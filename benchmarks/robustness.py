@@ -142,22 +142,32 @@ def run_patterns(sensor, n_frames, seed):
               f"frames; message: {last[:200]}")
 
 
-def run_stack(sensor, n_frames, seed):
-    rng = np.random.default_rng(seed)
-    truths = distorted_solutions(n_frames, 4008, rng=rng)
-    seeds = rng.integers(0, 2**31, (n_frames, 4))
+def run_stack(sensor, n_trials, seed):
+    """Four frames of one true solution, fitted one by one and jointly, ``n_trials``
+    times: the stack's error against the single frames' (all four of each trial)."""
+    truths, seeds = frame_seeds(n_trials, seed)
+    rng = np.random.default_rng(seeds[0])
     cal = ColorFractionCalibrator(sensor, REFERENCE)
-    single, stacked = [], []
-    for truth, s in zip(truths, seeds):
-        frames = [simulate(sensor, truth, int(k)) for k in s]
-        single.append(velocity_zero_point(cal.fit(frames[0]).wavelength(),
-                                          truth).to_value(u.m / u.s))
+    single, stacked, pred_single, pred_stacked = [], [], [], []
+    for truth in truths:
+        frames = [simulate(sensor, truth, int(k)) for k in rng.integers(0, 2**31, 4)]
+        for frame in frames:
+            sol = cal.fit(frame)
+            single.append(velocity_zero_point(sol.wavelength(), truth).to_value(u.m / u.s))
+            pred_single.append(sol.rv_precision.to_value(u.m / u.s))
         sol = cal.fit(frames)
         stacked.append(velocity_zero_point(sol.wavelength(), truth).to_value(u.m / u.s))
-    ratio = np.std(single, ddof=1) / np.std(stacked, ddof=1)
-    print(f"  4 stacked frames: std single {np.std(single, ddof=1):.0f} m/s, stacked "
-          f"{np.std(stacked, ddof=1):.0f} m/s (mean {np.mean(stacked):.0f}), ratio "
-          f"{ratio:.2f} (target 2 within 15 %: {'yes' if abs(ratio / 2 - 1) <= 0.15 else 'NO'})")
+        pred_stacked.append(sol.rv_precision.to_value(u.m / u.s))
+    s1, s4 = np.std(single, ddof=1), np.std(stacked, ddof=1)
+    ratio = s1 / s4
+    err = ratio * np.sqrt(1 / (2 * (len(single) - 1)) + 1 / (2 * (len(stacked) - 1)))
+    p_ratio = np.mean(pred_single) / np.mean(pred_stacked)
+    print(f"  4 stacked frames ({n_trials} trials): std single {s1:.0f} m/s "
+          f"({len(single)} fits), stacked {s4:.0f} m/s (mean {np.mean(stacked):.0f}); "
+          f"ratio {ratio:.2f} +- {err:.2f} (target 2 within 15 %: "
+          f"{'yes' if abs(ratio / 2 - 1) <= 0.15 else 'NO'}); predicted sigma "
+          f"{np.mean(pred_single):.0f} -> {np.mean(pred_stacked):.0f} m/s, ratio "
+          f"{p_ratio:.3f}; stacked std/pred {s4 / np.mean(pred_stacked):.2f}", flush=True)
 
 
 def run_chi2_false_alarms(sensor, n_frames, seed):
@@ -191,6 +201,8 @@ def main():
     parser.add_argument("--seed", type=int, default=2026)
     parser.add_argument("--cases", default=None, help="comma-separated subset of the cases "
                         "(names as printed, or patterns, stack, chi2)")
+    parser.add_argument("--stack-trials", type=int, default=40,
+                        help="trials of four frames each in the stacking study")
     parser.add_argument("--chi2-frames", type=int, default=100,
                         help="clean frames of the chi-square false-alarm study")
     args = parser.parse_args()
@@ -207,7 +219,7 @@ def main():
     if args.cases is None or "patterns" in args.cases:
         run_patterns(sensor, args.frames, args.seed)
     if args.cases is None or "stack" in args.cases:
-        run_stack(sensor, args.frames, args.seed + 200)
+        run_stack(sensor, args.stack_trials, args.seed + 200)
     if args.cases is None or "chi2" in args.cases:
         run_chi2_false_alarms(sensor, args.chi2_frames, args.seed + 300)
 

@@ -49,7 +49,7 @@ from .fit.forward import fisher_information, fit_forward
 from .fit.models import (KINDS, design_matrix, initial_model, model_wavelengths, project_onto,
                          reference_model)
 from .fit.smooth_flux import fisher_information_smooth, fit_smooth_flux
-from .fit.terms import BackgroundLevels, default_terms, group_factors
+from .fit.terms import BackgroundLevels, MeasuredOffsets, default_terms, group_factors
 from .paper.estimator import fit_paper_cells
 from .pattern_check import POOR_FIT_CHI2, best_pattern, check_pattern
 from .precision import velocity_zero_point, zero_point_sigma
@@ -231,12 +231,9 @@ class ColorFractionCalibrator:
         if self.background == "fit" and prepared.mode == "bayer":
             terms = terms + (BackgroundLevels(len(samples.channels), self.background_degree,
                                               names=samples.channels),)
-        measured = samples.meta.get("background", {})
-        if measured.get("method") == "sidebands" and prepared.mode == "bayer":
-            # the sidebands' estimate, already subtracted, with its uncertainty
-            sigma = [measured["sigma"].get(name, 0.0) for name in samples.channels]
-            terms = terms + (BackgroundLevels(len(samples.channels), 1, names=samples.channels,
-                                              prior_sigma=np.maximum(sigma, 1e-6)),)
+        if samples.offset_modes is not None and samples.offset_modes.shape[0]:
+            # the sidebands' estimate, already subtracted: its uncertainty as modes
+            terms = terms + (MeasuredOffsets(samples.offset_modes.shape[0]),)
         return terms
 
     def _flux_model(self, prepared) -> str:

@@ -57,12 +57,60 @@ class Background:
         Median background per pixel of each colour label (``R``, ``G1``, ``G2``, ``B``).
     n_bands : int
         Sidebands used (1 or 2).
+    surfaces : tuple of dict
+        Each colour's fitted surface (``p``, ``q``: its row and column parity; its
+        spline ``knots``, the row scaling ``y0``, ``y_scale``, ``n_y`` powers and
+        ``root``, a square root of the coefficients' covariance): what
+        `slot_modes` needs.
+    slope : numpy.ndarray, shape (h, n)
+        d(background)/d(surface) at every window pixel (1 unless the clipping at the
+        ADC's floor was corrected).
     """
 
     per_pixel: np.ndarray
     variance: np.ndarray
     level: dict
     n_bands: int
+    surfaces: tuple = ()
+    slope: np.ndarray | None = None
+
+    def slot_modes(self, used, row_index) -> np.ndarray:
+        """The estimate's uncertainty as independent unit modes of the slot sums.
+
+        The error of the background summed over a sample slot's ``used`` pixels is
+        ``Σ_m z_m M[m]`` with independent ``z_m ~ N(0, 1)``: ``M`` (modes, 2, n) in
+        frame units. Correlated along the dispersion, it enters the fit as a nuisance
+        term with these modes and unit priors, so that the solution's covariance
+        carries it exactly.
+
+        Parameters
+        ----------
+        used : numpy.ndarray of bool, shape (h, n)
+            The window pixels summed.
+        row_index : numpy.ndarray, shape (h, n)
+            Their rows.
+        """
+        used = np.asarray(used, bool)
+        slope = np.ones(used.shape) if self.slope is None else self.slope
+        n = used.shape[1]
+        cols = np.arange(n)
+        blocks = []
+        for surf in self.surfaces:
+            p, q, n_y = surf["p"], surf["q"], surf["n_y"]
+            sel = cols[q::2]
+            take = used[:, q::2] & (row_index[:, q::2] % 2 == p)
+            u = (row_index[:, q::2] - surf["y0"]) / surf["y_scale"]
+            sums = np.stack([np.sum(np.where(take, slope[:, q::2] * u**k, 0.0), axis=0)
+                             for k in range(n_y)])  # (n_y, n_q)
+            bx = BSpline.design_matrix(np.clip(sel.astype(float), surf["knots"][0],
+                                               surf["knots"][-1]),
+                                       surf["knots"], 3).toarray()  # (n_q, nb)
+            design = (bx[:, :, None] * sums.T[:, None, :]).reshape(sel.size, -1)
+            modes = design @ surf["root"]  # (n_q, m)
+            out = np.zeros((modes.shape[1], 2, n))
+            out[:, p, q::2] = modes.T
+            blocks.append(out)
+        return np.concatenate(blocks) if blocks else np.zeros((0, 2, n))
 
 
 def censored_mean(level, floor: float, sigma, *, step: float = 0.0):
@@ -195,11 +243,12 @@ def _design(x, y, knots, degree_y, y0, y_scale):
 
 
 def _surface(x, y, value, weight, x_out, y_out, *, smooth: float, degree_y: int):
-    """(value, variance) at (x_out, y_out) of the clipped weighted LSQ surface."""
+    """(value, variance, surface) at (x_out, y_out) of the clipped weighted LSQ surface
+    (``surface``: what `Background.slot_modes` needs; None without enough points)."""
     ok = np.isfinite(value) & np.isfinite(y) & (weight > 0)
     if ok.sum() < 8:
         level = float(np.nanmedian(value)) if np.isfinite(value).any() else 0.0
-        return np.full(x_out.shape, level), np.full(x_out.shape, 0.0)
+        return np.full(x_out.shape, level), np.full(x_out.shape, 0.0), None
     lo, hi = float(min(x_out.min(), x[ok].min())), float(max(x_out.max(), x[ok].max()))
     n_inner = max(int((hi - lo) // max(smooth, 1.0)) - 1, 0)
     knots = np.concatenate([[lo] * 4, np.linspace(lo, hi, n_inner + 2)[1:-1], [hi] * 4])
@@ -230,7 +279,11 @@ def _surface(x, y, value, weight, x_out, y_out, *, smooth: float, degree_y: int)
     c4 = cov.reshape(bx.shape[1], n_y, bx.shape[1], n_y)
     m = np.einsum("cj,jkml,cm->ckl", bx, c4, bx)  # (columns, n_y, n_y)
     var = np.einsum("ik,ikl,il->i", powers, m[where], powers).reshape(np.shape(x_out))
-    return val, var
+    w, v = np.linalg.eigh(0.5 * (cov + cov.T))
+    keep = w > 1e-9 * max(float(w.max()), 1e-300)
+    root = v[:, keep] * np.sqrt(w[keep])[None, :]
+    return val, var, {"knots": knots, "y0": y0, "y_scale": y_scale, "n_y": n_y,
+                      "root": root}
 
 
 def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 3,
@@ -270,8 +323,10 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
     cols = np.arange(n, dtype=float)
     per_pixel = np.zeros(at.shape)
     variance = np.zeros(at.shape)
+    slopes = np.ones(at.shape)
     names = ("R", "G1", "G2", "B")
     level = {}
+    surfaces = []
     for p in (0, 1):
         pts = [_points(data, bad, band, p) for band in bands]
         value = np.concatenate([v for v, _, _ in pts])
@@ -285,13 +340,16 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
             target = (at % 2 == p) & ((np.arange(n) % 2 == q)[None, :])
             xq = np.broadcast_to(cols, at.shape)[target]
             yq = at[target].astype(float)
-            val, var = _surface(xs.ravel(), ypos[:, sel].ravel(), value[:, sel].ravel(),
-                                count[:, sel].ravel(), xq, yq, smooth=float(smooth),
-                                degree_y=degree_y)
+            val, var, surf = _surface(xs.ravel(), ypos[:, sel].ravel(),
+                                      value[:, sel].ravel(), count[:, sel].ravel(), xq, yq,
+                                      smooth=float(smooth), degree_y=degree_y)
+            if surf is not None:
+                surfaces.append(dict(surf, p=p, q=q))
             if floor is not None:
                 val, slope = uncensored_level(val, floor, gain=gain, read_noise=read_noise,
                                               step=step)
                 var = var * slope**2
+                slopes[target] = slope
             per_pixel[target] = val
             variance[target] = var
             with warnings.catch_warnings():
@@ -299,4 +357,5 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
                 level[names[int(labels[p, q])]] = float(np.nanmedian(val)) if val.size \
                     else float(np.nanmedian(value[:, sel]))
     return Background(per_pixel=np.nan_to_num(per_pixel), variance=np.nan_to_num(variance),
-                      level=level, n_bands=len(bands))
+                      level=level, n_bands=len(bands), surfaces=tuple(surfaces),
+                      slope=slopes)

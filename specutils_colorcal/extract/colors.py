@@ -90,6 +90,9 @@ class ExtractedColors:
         Fraction of the frame's usable pixels at the ADC's floor (its lowest value).
     pattern_source : str
         Where ``pattern`` came from (``BAYERPAT`` or the caller), for messages.
+    background_modes : numpy.ndarray or None, shape (m, 2, n)
+        The background estimate's uncertainty in the samples, as independent unit modes
+        (`~specutils_colorcal.extract.background.Background.slot_modes`; frame units).
     """
 
     x: np.ndarray
@@ -108,6 +111,7 @@ class ExtractedColors:
     trace_center: np.ndarray | None = None
     clipped_fraction: float = 0.0
     pattern_source: str = ""
+    background_modes: np.ndarray | None = None
 
     @property
     def n_trace_pixels(self) -> int:
@@ -148,7 +152,7 @@ class ExtractedColors:
         group = np.array([[0], [1]]) * np.ones_like(self.label)
         return Samples(x=self.x, counts=self.counts, read_var=read_var, weight=self.weight,
                        color_index=self.label.copy(), group=group, gain=gain, colors=colors,
-                       channels=LABELS,
+                       channels=LABELS, offset_modes=self.background_modes,
                        n_groups=2, n_pixels=self.n_pixels, masked_fraction=self.masked_fraction,
                        meta={"pattern": self.pattern, "window": self.window,
                              "gain": float(gain), "read_noise": float(read_noise),
@@ -545,6 +549,7 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     # dispersion, is the calibrator's business: a background term with that prior)
     extra = np.stack([np.sum(np.where((parity == s) & used, np.maximum(bg, 0.0) / g, 0.0),
                              axis=0) for s in (0, 1)])
+    modes = None if back is None else back.slot_modes(used, row_index)
     record = {"method": "none"} if back is None else {
         "method": "sidebands", "level": back.level, "sigma": _background_sigma(
             bg_var, used, parity, cols, cell), "sidebands": back.n_bands,
@@ -556,4 +561,5 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
                                        "nonfinite": n_nonfinite, "rejected": n_rejected},
                            window=window, extra_var=extra, background=record,
                            trace_center=None if rows is not None else np.asarray(centre),
-                           clipped_fraction=at_floor, pattern_source=source)
+                           clipped_fraction=at_floor, pattern_source=source,
+                           background_modes=modes)

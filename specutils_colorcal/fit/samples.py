@@ -62,6 +62,11 @@ class Samples:
         Provenance of the samples for the solution's meta (pattern, window, gain, ...).
     masked_fraction : float, optional
         Fraction of the window's pixels excluded (saturated, non-finite, masked).
+    offset_modes : numpy.ndarray, shape (m, K, n), optional
+        An additive error common to the samples, as independent unit modes (in units of
+        ``gain``): the uncertainty of a background already subtracted, which a nuisance
+        term with unit priors carries into the covariance
+        (`~specutils_colorcal.fit.terms.MeasuredOffsets`).
     """
 
     x: np.ndarray
@@ -78,6 +83,7 @@ class Samples:
     n_pixels: np.ndarray | None = None
     meta: dict = dataclasses.field(default_factory=dict)
     masked_fraction: float = 0.0
+    offset_modes: np.ndarray | None = None
 
     def __post_init__(self):
         n = np.shape(self.x)[0]
@@ -93,6 +99,11 @@ class Samples:
             object.__setattr__(self, "segment", np.zeros(n, dtype=int))
         if self.n_pixels is None:
             object.__setattr__(self, "n_pixels", np.ones(np.shape(self.counts)))
+        if self.offset_modes is not None:
+            shape = np.shape(self.offset_modes)
+            if len(shape) != 3 or shape[1:] != np.shape(self.counts):
+                raise ValueError(f"Samples.offset_modes must have shape (m, K, {n}), got "
+                                 f"{shape}")
 
     @property
     def n_samples(self) -> int:
@@ -119,8 +130,9 @@ class Samples:
         if self.gain == 1.0:
             return self
         g = float(self.gain)
+        modes = None if self.offset_modes is None else self.offset_modes * g
         return dataclasses.replace(self, counts=self.counts * g, read_var=self.read_var * g * g,
-                                   gain=1.0)
+                                   gain=1.0, offset_modes=modes)
 
     @classmethod
     def concatenate(cls, parts) -> Samples:
@@ -157,11 +169,29 @@ class Samples:
             offset += p.n_segments
         join = lambda name: np.concatenate([getattr(p, name) for p in parts], axis=-1)  # noqa: E731
         return cls(x=join("x"), counts=join("counts"), read_var=join("read_var"),
+                   offset_modes=_block_modes(parts),
                    weight=join("weight"), color_index=join("color_index"), group=join("group"),
                    gain=1.0, colors=first.colors, n_groups=first.n_groups,
                    channels=first.channels, segment=np.concatenate(segments),
                    n_pixels=join("n_pixels"), meta=dict(first.meta),
                    masked_fraction=float(np.mean([p.masked_fraction for p in parts])))
+
+
+def _block_modes(parts):
+    """The parts' offset modes side by side: each exposure's modes act on its columns."""
+    if all(p.offset_modes is None for p in parts):
+        return None
+    total = sum(0 if p.offset_modes is None else p.offset_modes.shape[0] for p in parts)
+    n = sum(p.n_columns for p in parts)
+    out = np.zeros((total, parts[0].n_samples, n))
+    row = col = 0
+    for p in parts:
+        if p.offset_modes is not None:
+            m = p.offset_modes.shape[0]
+            out[row:row + m, :, col:col + p.n_columns] = p.offset_modes
+            row += m
+        col += p.n_columns
+    return out
 
 
 #: The name of `Samples` in earlier releases (``specutils_colorcal.fit.forward``).

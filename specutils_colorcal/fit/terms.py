@@ -39,8 +39,8 @@ import numpy as np
 from ..exceptions import CalibrationError
 from .samples import Samples
 
-__all__ = ["NuisanceTerm", "GroupGains", "BackgroundLevels", "SampleModel", "Shapes",
-           "default_terms", "group_factors"]
+__all__ = ["NuisanceTerm", "GroupGains", "BackgroundLevels", "MeasuredOffsets", "SampleModel",
+           "Shapes", "default_terms", "group_factors"]
 
 
 class NuisanceTerm:
@@ -189,6 +189,39 @@ class BackgroundLevels(NuisanceTerm):
                 d[c * (self.degree + 1) + j] = np.where(member, samples.n_pixels, 0.0) \
                     * basis[:, j][None, :]
         self._d = d
+
+    def offset(self, params):
+        return np.tensordot(params, self._d, axes=1), self._d
+
+
+class MeasuredOffsets(NuisanceTerm):
+    """The uncertainty of an additive offset already measured and subtracted.
+
+    The samples' ``offset_modes`` M (m, K, n) describe the error left by a subtracted
+    background as ``Σ_m z_m M[m]`` with independent unit normals ``z``: the term's
+    parameters are the ``z`` (prior 0 ± 1), so that the error - correlated along the
+    dispersion as the background's spline makes it - is marginalised into the
+    solution's covariance exactly.
+
+    Parameters
+    ----------
+    n_modes : int
+        Modes of the samples it is bound to.
+    """
+
+    name = "measured background"
+
+    def __init__(self, n_modes: int):
+        n_modes = int(n_modes)
+        super().__init__([f"background mode {m}" for m in range(n_modes)], 0.0,
+                         prior_sigma=np.ones(n_modes))
+
+    def bind(self, samples: Samples) -> None:
+        modes = samples.offset_modes
+        if modes is None or modes.shape[0] != self.n_params:
+            raise ValueError(f"the samples hold {0 if modes is None else modes.shape[0]} "
+                             f"offset modes, the term {self.n_params}")
+        self._d = np.asarray(modes, dtype=float)
 
     def offset(self, params):
         return np.tensordot(params, self._d, axes=1), self._d
