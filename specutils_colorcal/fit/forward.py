@@ -146,8 +146,9 @@ class ForwardProblem:
         jtj[:p, :p] = jtj_tt
         jtj[:p, p:] = B.T @ np.sum(d[None] * jn, axis=1).T
         jtj[p:, :p] = jtj[:p, p:].T
-        jtj[p:, p:] = np.einsum("gkn,hkn->gh", jn, jn) + np.diag(sm.prior_weight)
-        jtr = np.concatenate([jtr_t, np.einsum("gkn,kn->g", jn, r) + sm.prior_gradient(nu)])
+        flat = jn.reshape(n_nu, -1)  # BLAS products: einsum does not use them here
+        jtj[p:, p:] = flat @ flat.T + np.diag(sm.prior_weight)
+        jtr = np.concatenate([jtr_t, flat @ r.ravel() + sm.prior_gradient(nu)])
         return jtj, jtr
 
     def chi2(self, params, var) -> float:
