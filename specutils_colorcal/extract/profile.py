@@ -28,6 +28,8 @@ __all__ = ["slot_fractions", "predict", "reject_outliers", "clipping_bias", "slo
 #: Relative error of the local profile estimate allowed for in the rejection's sigma.
 PROFILE_ERROR = 0.02
 
+_CLIP_ITERATIONS = 3
+
 
 def _slot_sums(values, parity):
     return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
@@ -177,21 +179,24 @@ def clipping_bias(block, bad, parity, fractions, background, *, floor: float, ga
     from .background import censored_mean
 
     good = ~bad
-    num = _slot_sums(np.where(good, block, 0.0), parity)
     den = _slot_sums(np.where(good, fractions, 0.0), parity)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        total = np.where(den > 0, num / den, np.nan)
-    cols = np.arange(total.shape[1], dtype=float)
-    smooth = np.zeros_like(total)
-    for q in (0, 1):
-        sub = cols[q::2]
-        if sub.size:
-            smooth[:, q::2] = _binned_median(total[:, q::2], 33, sub, sub)
-    smooth = np.nan_to_num(smooth)
-    level = fractions * np.where(parity == 0, smooth[0][None, :], smooth[1][None, :]) \
-        + background
-    sigma = np.sqrt(read_noise**2 / gain**2 + np.maximum(level, 0.0) / gain + 1.0 / 12.0)
-    return censored_mean(level, floor, sigma, step=step) - level
+    cols = np.arange(block.shape[1], dtype=float)
+    excess = np.zeros(block.shape)
+    for _ in range(_CLIP_ITERATIONS):  # the totals themselves hold the excess
+        num = _slot_sums(np.where(good, block - excess, 0.0), parity)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            total = np.where(den > 0, num / den, np.nan)
+        smooth = np.zeros_like(total)
+        for q in (0, 1):
+            sub = cols[q::2]
+            if sub.size:
+                smooth[:, q::2] = _binned_median(total[:, q::2], 33, sub, sub)
+        smooth = np.nan_to_num(smooth)
+        level = fractions * np.where(parity == 0, smooth[0][None, :], smooth[1][None, :]) \
+            + background
+        sigma = np.sqrt(read_noise**2 / gain**2 + np.maximum(level, 0.0) / gain + 1.0 / 12.0)
+        excess = censored_mean(level, floor, sigma, step=step) - level
+    return excess
 
 
 def slot_weights(fractions, bad, parity, row_index, *, centre, sigma,
