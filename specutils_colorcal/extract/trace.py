@@ -124,7 +124,7 @@ def refine_trace(data, centre, sigma: float, *, n_bins: int = 16) -> np.ndarray:
     edges = np.linspace(0, nx, n_bins + 1).astype(int)
     xs, cs = [], []
     for a, b in zip(edges[:-1], edges[1:]):
-        grid, prof = _pair_profile(data[:, a:b], centre[a:b], reach)
+        grid, prof, offset = _pair_profile(data[:, a:b], centre[a:b], reach)
         ok = np.isfinite(prof)
         outer = ok & (np.abs(grid) >= 4 * sigma)
         if outer.sum() < 4 or ok.sum() < 8:
@@ -137,7 +137,9 @@ def refine_trace(data, centre, sigma: float, *, n_bins: int = 16) -> np.ndarray:
             w = np.clip(resid, 0.0, None) * inside
             if w.sum() <= 0:
                 break
-            shift = float(np.sum(w * grid) / w.sum())
+            # the pairs' own offsets: a trace parallel to the rows puts all pairs of a
+            # grid point at one fractional offset, which the grid would round by 0.25 px
+            shift = float(np.sum(w * offset) / w.sum())
         if w.sum() > 0:
             xs.append(0.5 * (a + b - 1))
             cs.append(float(np.mean(centre[a:b])) + shift)
@@ -157,7 +159,8 @@ def refine_trace(data, centre, sigma: float, *, n_bins: int = 16) -> np.ndarray:
 
 
 def _pair_profile(data, centre, reach):
-    """Colour-neutral pair sums d[r] + d[r+1] about the trace: (offsets, summed profile)."""
+    """Colour-neutral pair sums d[r] + d[r+1] about the trace: (offsets on a 0.5-px grid,
+    summed profile, the mean offset of each grid point's pairs)."""
     ny, nx = data.shape
     base = np.rint(centre).astype(int)
     offsets = np.arange(-reach, reach)
@@ -174,8 +177,9 @@ def _pair_profile(data, centre, reach):
     good = np.isfinite(pair)
     total = np.bincount(index[good], pair[good], grid.size)
     count = np.bincount(index[good], None, grid.size)
+    where = np.bincount(index[good], pos[good], grid.size)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return grid, total / count
+        return grid, total / count, np.where(count > 0, where / count, grid)
 
 
 def profile_width(data, centre, *, reach: int | None = None) -> float:
@@ -190,7 +194,7 @@ def profile_width(data, centre, *, reach: int | None = None) -> float:
     reach = int(min(40, data.shape[0] // 2 - 1)) if reach is None else int(reach)
     if reach < 2:
         return float("nan")
-    grid, prof = _pair_profile(data, centre, reach)
+    grid, prof, _ = _pair_profile(data, centre, reach)
     ok = np.isfinite(prof)
     if ok.sum() < 5:
         return float("nan")
