@@ -130,7 +130,8 @@ def uncensored_level(mean, floor: float, *, gain: float, read_noise: float,
 
     The noise of a pixel at ``level`` (frame units) is its read noise, photon noise and
     rounding, ``sqrt(read_noise² / gain² + level / gain + 1/12)``; Newton steps use the
-    derivative of the clipped mean, ``P(X > floor)``; ``step`` is the ADC's step
+    derivative of the clipped mean (``P(X > floor)``, plus the terms of the ADC's step
+    and of the noise growing with the level); ``step`` is the ADC's step
     (`censored_mean`).
 
     Examples
@@ -147,10 +148,20 @@ def uncensored_level(mean, floor: float, *, gain: float, read_noise: float,
     level = mean.copy()
     for _ in range(iterations):
         sigma = np.sqrt(read_noise**2 / gain**2 + np.maximum(level, 0.0) / gain + 1.0 / 12.0)
-        slope = np.maximum(ndtr((level - floor - 0.5 * step) / sigma), 0.05)
+        slope = _censored_slope(level, floor, sigma, step, gain)
         level = level - (censored_mean(level, floor, sigma, step=step) - mean) / slope
     sigma = np.sqrt(read_noise**2 / gain**2 + np.maximum(level, 0.0) / gain + 1.0 / 12.0)
-    return level, 1.0 / np.maximum(ndtr((level - floor - 0.5 * step) / sigma), 0.05)
+    return level, 1.0 / _censored_slope(level, floor, sigma, step, gain)
+
+
+def _censored_slope(level, floor, sigma, step, gain):
+    """d `censored_mean` / d level, the noise ``sigma`` growing with the level's photon
+    noise (``d sigma / d level = 1 / (2 sigma gain)`` above 0); at least 0.05."""
+    a = (floor + 0.5 * step - level) / sigma
+    density = np.exp(-0.5 * a * a) / np.sqrt(2 * np.pi)
+    d_level = ndtr(-a) + density * 0.5 * step / sigma
+    d_sigma = density * (1.0 + a * 0.5 * step / sigma)
+    return np.maximum(d_level + d_sigma * np.where(level > 0, 0.5 / (sigma * gain), 0.0), 0.05)
 
 
 def sideband_rows(window_idx, n_cross: int, *, gap: int, width: int):
