@@ -1,0 +1,182 @@
+"""The local cross-dispersion profile, outlier rejection and the ADC floor's bias
+(`specutils_colorcal.extract.profile`), and the rejection's count in a solution."""
+
+import warnings
+
+import astropy.units as u
+import numpy as np
+import pytest
+
+from specutils_colorcal import ColorFractionCalibrator, SensorResponse
+from specutils_colorcal.detector import Detector
+from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
+from specutils_colorcal.extract.background import censored_mean
+from specutils_colorcal.extract.profile import (clipping_bias, predict, reject_outliers,
+                                                slot_fractions)
+from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
+
+H, N = 16, 400
+GAIN, READ_NOISE = 2.0, 6.0
+ROW0 = 40  # the window's first row (even: parity 0 first)
+
+
+def _expected(peak=4000.0):
+    """A window's expected counts: a Gaussian profile (sigma 2.5 rows) times a flux that
+    differs by colour (columns alternate) and varies along the dispersion."""
+    rows = np.arange(ROW0, ROW0 + H)[:, None]
+    cols = np.arange(N)[None, :]
+    profile = np.exp(-0.5 * ((rows - (ROW0 + 7.3)) / 2.5) ** 2)
+    flux = peak * (0.6 + 0.4 * np.sin(cols / 60.0) ** 2) * np.where(cols % 2 == 0, 1.0, 0.55)
+    colour_row = np.where(rows % 2 == 0, 1.0, 0.8)
+    return profile * flux * colour_row
+
+
+def _noisy(expected, rng):
+    electrons = rng.poisson(expected * GAIN) + rng.normal(0.0, READ_NOISE, expected.shape)
+    return np.rint(electrons / GAIN)
+
+
+PARITY = np.broadcast_to((np.arange(ROW0, ROW0 + H) % 2)[:, None], (H, N))
+NO_BAD = np.zeros((H, N), bool)
+
+
+def _slot_sums(values):
+    return np.stack([np.sum(np.where(PARITY == s, values, 0.0), axis=0) for s in (0, 1)])
+
+
+# ------------------------------------------------------------------ the local profile
+def test_slot_fractions_are_the_profile_shares_and_sum_to_one(rng):
+    expected = _expected()
+    exact = slot_fractions(expected, NO_BAD, PARITY)
+    np.testing.assert_allclose(_slot_sums(exact), 1.0, atol=1e-12)
+    truth = expected / np.where(PARITY == 0, _slot_sums(expected)[0], _slot_sums(expected)[1])
+    np.testing.assert_allclose(exact, truth, atol=1e-12)
+    noisy = slot_fractions(_noisy(expected, rng), NO_BAD, PARITY)
+    np.testing.assert_allclose(_slot_sums(noisy), 1.0, atol=0.01)
+    # medians over 11 columns of a colour: within the 2 % allowed for (PROFILE_ERROR)
+    assert np.max(np.abs(noisy - truth)) < 0.02 * truth.max()
+
+
+def test_slot_fractions_skip_incomplete_slots(rng):
+    expected = _expected()
+    data = _noisy(expected, rng)
+    bad = NO_BAD.copy()
+    bad[7, 100:140] = True  # a bad column segment at the profile's peak row
+    data[7, 100:140] = 1e6
+    fractions = slot_fractions(data, bad, PARITY)
+    truth = slot_fractions(expected, NO_BAD, PARITY)
+    # the bad pixels' share is still known (from the complete slots around), and no other
+    # share of those slots is inflated by the missing pixel
+    np.testing.assert_allclose(fractions[:, 100:140], truth[:, 100:140],
+                               atol=0.02 * truth.max())
+
+
+# ------------------------------------------------------------------ rejection
+def _inject(data, rng, n_hot=40, n_rays=40):
+    """Hot pixels (single) and cosmic rays (2-pixel clusters) in the window's middle rows,
+    each at least 1500 ADU: 15 sigma at the brightest pixels (shot noise 45 ADU and the
+    2 % profile error allowed for, 80 ADU)."""
+    out = data.copy()
+    hit = set()
+    cols = rng.choice(np.arange(2, N - 2), n_hot + n_rays, replace=False)
+    for i, c in enumerate(cols):
+        r = int(rng.integers(3, H - 4))
+        amp = float(np.exp(rng.uniform(np.log(1500.0), np.log(20000.0))))
+        cells = [(r, c)] if i < n_hot else [(r, c), (r + 1, c)]
+        for rr, cc in cells:
+            out[rr, cc] += amp / len(cells)
+            hit.add((rr, cc))
+    return out, hit
+
+
+def test_reject_outliers_finds_hot_pixels_and_cosmic_rays(rng):
+    expected = _expected()
+    clean = _noisy(expected, rng)
+    data, hit = _inject(clean, rng)
+    fractions = slot_fractions(data, NO_BAD, PARITY)
+    bad, n = reject_outliers(data, NO_BAD, PARITY, fractions, gain=GAIN,
+                             read_noise=READ_NOISE)
+    found = {tuple(p) for p in np.argwhere(bad)}
+    assert hit <= found  # every defect
+    assert n == len(found) and len(found - hit) <= 0.002 * H * N  # few good pixels more
+    assert not NO_BAD.any()  # the input mask is not modified
+
+
+def test_reject_outliers_keeps_a_clean_frame(rng):
+    data = _noisy(_expected(), rng)
+    fractions = slot_fractions(data, NO_BAD, PARITY)
+    bad, n = reject_outliers(data, NO_BAD, PARITY, fractions, gain=GAIN,
+                             read_noise=READ_NOISE)
+    assert n == int(bad.sum()) and n <= 0.001 * H * N
+    # a lower threshold rejects more (the threshold is used)
+    _, n_low = reject_outliers(data, NO_BAD, PARITY, fractions, gain=GAIN,
+                               read_noise=READ_NOISE, threshold=2.5)
+    assert n_low > 10 * max(n, 1)
+
+
+def test_predict_uses_the_usable_pixels_only(rng):
+    expected = _expected()
+    fractions = slot_fractions(expected, NO_BAD, PARITY)
+    spoiled = expected.copy()
+    spoiled[7, :] = 1e6
+    bad = NO_BAD.copy()
+    bad[7, :] = True
+    np.testing.assert_allclose(predict(spoiled, bad, PARITY, fractions), expected, rtol=1e-9)
+
+
+# ------------------------------------------------------------------ the ADC's floor
+def test_clipping_bias_matches_a_clipped_adc():
+    """A faint window read by an ADC clipping at -2 ADU (a camera offset of 2): the bias
+    predicted per pixel is the excess of the clipped mean over the true level."""
+    rng = np.random.default_rng(11)
+    floor = -2.0
+    expected = _expected(peak=8.0)
+    sigma = np.sqrt(READ_NOISE**2 / GAIN**2 + np.maximum(expected, 0.0) / GAIN + 1 / 12)
+    reads = np.stack([np.maximum(_noisy(expected, rng), floor) for _ in range(400)])
+    measured_excess = reads.mean(axis=0) - expected
+    one = reads[0]
+    fractions = slot_fractions(expected, NO_BAD, PARITY)  # the profile, known
+    bias = clipping_bias(one, NO_BAD, PARITY, fractions, np.zeros((H, N)), floor=floor,
+                         gain=GAIN, read_noise=READ_NOISE, step=1.0)
+    exact = censored_mean(expected, floor, sigma, step=1.0) - expected
+    assert np.all(bias >= 0) and exact.max() > 0.3  # clipping matters here
+    # the prediction from one frame, its level from smoothed slot totals, vs the exact one
+    assert np.median(np.abs(bias - exact)) < 0.1 * exact.max()
+    # and the exact one vs 400 simulated reads (their mean: 0.15 ADU of noise)
+    assert np.sqrt(np.mean((exact - measured_excess) ** 2)) < 0.2
+    # far above the floor nothing is added
+    bright = clipping_bias(_expected(), NO_BAD, PARITY, fractions, np.zeros((H, N)),
+                           floor=floor, gain=GAIN, read_noise=READ_NOISE, step=1.0)
+    assert np.max(bright[6:9]) < 1e-6
+
+
+# ------------------------------------------------------------------ in the calibrator
+@pytest.fixture(scope="module")
+def defect_frames():
+    sensor = SensorResponse.builtin("nikon-d5100")
+    truth = (4720.0 + 3.8 * np.arange(600)) * u.AA
+    detector = Detector(gain=2.0, read_noise=6.0, well_depth=30000.0, bits=16)
+    common = dict(n_rows=120, trace_sigma=3.0, seed=21, temperature=3200 * u.K)
+    clean = simulate_bayer_frame(sensor, truth, detector, **common)
+    defects = Imperfections(hot_pixels=300, cosmic_rays=300)
+    spoiled = simulate_bayer_frame(sensor, truth, detector, **common, imperfections=defects)
+    return sensor, truth, clean, spoiled
+
+
+def test_the_solution_counts_the_rejected_pixels(defect_frames):
+    sensor, truth, clean, spoiled = defect_frames
+    cal = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA)
+    sol_clean = cal.fit(clean.ccd, rows=slice(45, 76))
+    sol = cal.fit(spoiled.ccd, rows=slice(45, 76))
+    # 600 defects over 120 rows: ~155 in the 31 window rows, a few below the threshold
+    assert 60 <= sol.quality["excluded"]["rejected"] <= 250
+    assert sol_clean.quality["excluded"]["rejected"] <= 5
+    for s in (sol, sol_clean):
+        err = (s.wavelength() - truth).to_value(u.AA)
+        assert np.max(np.abs(err) / s.wavelength_uncertainty().to_value(u.AA)) < 5.0
+    # without the rejection the same frame does not even converge
+    without = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, reject=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ColorCalWarning)
+        with pytest.raises(CalibrationError):
+            without.fit(spoiled.ccd, rows=slice(45, 76))
