@@ -3,9 +3,10 @@
 One normaliser per accepted form of the window:
 
 * ``rows`` - a slice or integer indices: the same rows at every column;
-* ``trace`` - the trace centre at every column: a numpy array, a list, a masked array,
-  or a specreduce trace object (``FlatTrace``, ``FitTrace``, ``ArrayTrace``: anything
-  with a ``trace`` array); the window is ``round(centre) ± half`` at each column.
+* ``trace`` - the trace centre at every column: a number, a numpy array, a list, a
+  masked array, a function of the column index, or a specreduce trace object
+  (``FlatTrace``, ``FitTrace``, ``ArrayTrace``: anything with a ``trace`` array); the
+  window is ``round(centre) ± half`` at each column.
 """
 
 from __future__ import annotations
@@ -28,14 +29,19 @@ def trace_centres(trace, n_disp: int) -> np.ndarray:
     >>> from specutils_colorcal.extract.window import trace_centres
     >>> trace_centres([10, 10.5, 11], 3)
     array([10. , 10.5, 11. ])
+    >>> trace_centres(lambda col: 10 + 0.5 * col, 3)
+    array([10. , 10.5, 11. ])
     """
     if isinstance(trace, (np.ndarray, list, tuple)) or isinstance(trace, numbers.Real):
         values = trace
     elif hasattr(trace, "trace"):  # specreduce Trace objects
         values = trace.trace
+    elif callable(trace):  # a function of the column index
+        values = trace(np.arange(n_disp, dtype=float))
     else:
-        raise TypeError(f"trace must be an array of centres (one per column) or a specreduce "
-                        f"trace (FlatTrace, FitTrace, ArrayTrace), got {type(trace).__name__}")
+        raise TypeError(f"trace must be an array of centres (one per column), a function of "
+                        f"the column, or a specreduce trace (FlatTrace, FitTrace, ArrayTrace), "
+                        f"got {type(trace).__name__}")
     centre = np.ma.filled(np.ma.asarray(values, dtype=float), np.nan)
     if centre.ndim == 0:
         centre = np.full(n_disp, float(centre))
