@@ -136,6 +136,7 @@ def test_trace_centres_accepts_arrays_lists_and_specreduce_traces():
         np.testing.assert_allclose(trace_centres(form, 50), values, atol=1e-12)
     np.testing.assert_array_equal(trace_centres(FlatTrace(image, 17.5), 50), 17.5)
     np.testing.assert_array_equal(trace_centres(12.0, 5), 12.0)
+    np.testing.assert_allclose(trace_centres(lambda c: 20.0 + 0.01 * c, 50), values)
     with pytest.raises(FrameError, match="49 positions; the frame has 50"):
         trace_centres(values[:49], 50)
     with pytest.raises(FrameError, match="NaN or masked"):
@@ -167,8 +168,9 @@ def test_window_rows_follows_the_trace_and_checks_its_input():
         window_rows(60, 30, rows=slice(3, 4))
 
 
-def test_fit_takes_the_trace_as_an_array_a_list_or_a_specreduce_trace(sensor, tilted):
-    """``trace=`` as a numpy array was a TypeError (``ndarray.trace`` is a method)."""
+def test_fit_takes_the_trace_in_every_documented_form(sensor, tilted):
+    """An array, a list, a function of the column, a specreduce trace: ``trace=`` as a
+    numpy array was a TypeError (``ndarray.trace`` is a method), and so was a function."""
     from astropy.nddata import NDData
     from specreduce.tracing import ArrayTrace
 
@@ -176,10 +178,11 @@ def test_fit_takes_the_trace_as_an_array_a_list_or_a_specreduce_trace(sensor, ti
     centre = np.asarray(tilted.trace_center)
     by_array = cal.fit(tilted.ccd, trace=centre, trace_width=26)
     by_list = cal.fit(tilted.ccd, trace=list(centre), trace_width=26)
+    by_function = cal.fit(tilted.ccd, trace=lambda c: 57.0 + TILT * c, trace_width=26)
     traced = ArrayTrace(NDData(tilted.ccd.data, unit="adu"), centre)
     by_object = cal.fit(tilted.ccd, trace=traced, trace_width=26)
     lam = by_array.wavelength()
-    for other in (by_list, by_object):
+    for other in (by_list, by_object, by_function):
         np.testing.assert_allclose(other.wavelength().value, lam.value, rtol=0, atol=1e-9)
     err = (lam - tilted.wavelength).to_value(u.AA)
     sigma = by_array.wavelength_uncertainty().to_value(u.AA)
