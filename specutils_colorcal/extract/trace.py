@@ -89,18 +89,18 @@ def find_trace(data, *, bins: int | None = None) -> TraceFit:
                            trace_model=models.Polynomial1D(2))
     except Exception as exc:  # noqa: BLE001 - specreduce raises several types
         raise FrameError(f"no trace found in the frame ({exc}); give the rows (rows=, "
-                         "--rows) or the trace (trace=, --trace)") from None
+                         "--rows) or the trace (trace=, in Python)") from None
     u = (np.arange(nx, dtype=float) - 0.5) / 2.0  # half-resolution column of each column
     half = np.ma.filled(np.ma.asarray(fit.trace, dtype=float), np.nan)
     known = np.isfinite(half)
     if not known.any():
         raise FrameError("no trace found in the frame; give the rows (rows=, --rows) or the "
-                         "trace (trace=, --trace)")
+                         "trace (trace=, in Python)")
     cells_x = np.arange(half.size, dtype=float)
     centre = 2.0 * np.interp(u, cells_x[known], half[known]) + 0.5
     if not np.all(np.isfinite(centre)) or centre.min() < 0 or centre.max() > ny - 1:
         raise FrameError("no trace found in the frame (the fitted trace leaves it); give "
-                         "the rows (rows=, --rows) or the trace (trace=, --trace)")
+                         "the rows (rows=, --rows) or the trace (trace=, in Python)")
     sigma = profile_width(data, centre)
     if not np.isfinite(sigma) or sigma <= 0:
         raise FrameError("the trace found has no measurable width; give the rows (rows=, "
