@@ -67,8 +67,9 @@ def test_find_trace_ignores_nan_pixels_and_refuses_empty_frames(tilted):
     assert np.max(np.abs(fit.centre - tilted.trace_center)) < 0.1
     with pytest.raises(FrameError, match="rows="):
         find_trace(np.zeros((4, 400)))
-    with pytest.raises(FrameError, match="no trace found"):
+    with pytest.raises(FrameError, match="no trace found") as info:
         find_trace(np.zeros((60, 400)))  # an empty frame
+    assert "--rows" in str(info.value) and "--trace" not in str(info.value)  # no such flag
     with pytest.raises(FrameError, match="no trace found"):
         find_trace(np.full((60, 400), np.nan))
 
