@@ -192,3 +192,29 @@ def test_clipped_sidebands_are_corrected_with_the_floor():
     assert clipped - level > 0.7
     assert np.median(fixed.per_pixel) == pytest.approx(level, abs=0.15)
     assert np.all(fixed.slope > 1.0)
+
+
+def test_the_solution_records_the_background_per_colour():
+    """A residual offset of 5 ADU: the solution's meta gives it for every colour, and the
+    solution is unbiased."""
+    import astropy.units as u
+
+    from specutils_colorcal import ColorFractionCalibrator, SensorResponse
+    from specutils_colorcal.precision import velocity_zero_point
+    from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
+
+    sensor = SensorResponse.builtin("nikon-d5100")
+    truth = (4720.0 + 3.8 * np.arange(600)) * u.AA
+    sim = simulate_bayer_frame(sensor, truth, n_rows=120, trace_sigma=3.0, seed=4,
+                               temperature=3200 * u.K,
+                               imperfections=Imperfections(offset=5.0))
+    sol = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA).fit(sim.ccd)
+    record = sol.meta["background"]
+    assert record["method"] == "sidebands" and record["sidebands"] == 2
+    assert set(record["level"]) == {"R", "G1", "G2", "B"}
+    for name, level in record["level"].items():
+        # 8 ADU of noise per pixel (30 e- at 3.7 e-/ADU), thousands of sideband pixels
+        assert 0 < record["sigma"][name] < 0.3
+        assert level == pytest.approx(5.0, abs=3 * record["sigma"][name]), name
+    z = velocity_zero_point(sol.wavelength(), truth) / sol.rv_precision
+    assert abs(float(z)) < 4.0

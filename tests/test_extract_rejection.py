@@ -9,10 +9,12 @@ import pytest
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import Detector
+from specutils_colorcal.diagnostics import chi2_limit
 from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
 from specutils_colorcal.extract.background import censored_mean
 from specutils_colorcal.extract.profile import (clipping_bias, predict, reject_outliers,
                                                 slot_fractions)
+from specutils_colorcal.precision import velocity_zero_point
 from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
 
 H, N = 16, 400
@@ -180,3 +182,20 @@ def test_the_solution_counts_the_rejected_pixels(defect_frames):
         warnings.simplefilter("ignore", ColorCalWarning)
         with pytest.raises(CalibrationError):
             without.fit(spoiled.ccd, rows=slice(45, 76))
+
+
+def test_a_zero_clipped_camera_is_warned_about_and_corrected():
+    """A camera offset of 2 ADU (3 ADU of noise): ~30 % of the dark pixels read the floor.
+    The calibrator says so, corrects the clipped means, and stays unbiased."""
+    sensor = SensorResponse.builtin("nikon-d5100")
+    truth = (4720.0 + 3.8 * np.arange(600)) * u.AA
+    detector = Detector(gain=2.0, read_noise=6.0, well_depth=30000.0, bits=16)
+    sim = simulate_bayer_frame(sensor, truth, detector, n_rows=120, trace_sigma=3.0,
+                               seed=23, temperature=3200 * u.K, pedestal=2.0)
+    cal = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA)
+    with pytest.warns(ColorCalWarning, match=r"\d+\.\d+% of the frame's pixels sit at the "
+                                             r"ADC's floor \(-2\)"):
+        sol = cal.fit(sim.ccd)
+    z = velocity_zero_point(sol.wavelength(), truth) / sol.rv_precision
+    assert abs(float(z)) < 4.0
+    assert sol.quality["reduced_chi2"] < chi2_limit(sol.quality["dof"])
