@@ -3,7 +3,8 @@
 `read_reduced_frame` reads the frame (`~specutils_colorcal.io.read_bayer_frame`) and the
 bias, dark, flat and bad-pixel mask files named, the same rows of each when only the
 trace's rows are read, and applies them (`~specutils_colorcal.reduce.reduce_frame`).
-Calibration frames read once are kept for the next frame of a batch.
+Calibration frames read once are kept for the next frame of a batch (read again when
+the file has changed since).
 """
 
 from __future__ import annotations
@@ -29,8 +30,18 @@ def _rows_key(rows):
     return None if rows is None else (rows.start, rows.stop)
 
 
+def _stamp(path: str):
+    """(modification time, size) of a file: part of the cache keys, so that a file
+    rewritten under the same name is read again (None when it cannot be read)."""
+    try:
+        info = os.stat(path)
+    except OSError:
+        return None
+    return info.st_mtime_ns, info.st_size
+
+
 @functools.lru_cache(maxsize=8)
-def _calibration_frame(path: str, pattern, fallback, rows_key):
+def _calibration_frame(path: str, pattern, fallback, rows_key, stamp=None):
     rows = None if rows_key is None else slice(*rows_key)
     try:
         return read_bayer_frame(path, pattern=pattern, rows=rows)
@@ -54,7 +65,7 @@ def _file_pattern(path) -> str | None:
 
 
 @functools.lru_cache(maxsize=4)
-def _mask_file(path: str, rows_key):
+def _mask_file(path: str, rows_key, stamp=None):
     return read_mask(path, rows=None if rows_key is None else slice(*rows_key))
 
 
@@ -111,10 +122,10 @@ def read_reduced_frame(path: str | os.PathLike, *, pattern: str | None = None,
     key = _rows_key(rows)
     frame = read_bayer_frame(path, pattern=pattern, rows=rows)
     fallback = None if pattern is not None else _file_pattern(path)
-    loaded = {name: None if value is None else _calibration_frame(os.fspath(value), pattern,
-                                                                  fallback, key)
-              for name, value in (("bias", bias), ("dark", dark), ("flat", flat))}
-    bad = None if mask is None else _mask_file(os.fspath(mask), key)
+    loaded = {name: None if value is None else _calibration_frame(
+        os.fspath(value), pattern, fallback, key, _stamp(os.fspath(value)))
+        for name, value in (("bias", bias), ("dark", dark), ("flat", flat))}
+    bad = None if mask is None else _mask_file(os.fspath(mask), key, _stamp(os.fspath(mask)))
     if any(v is not None for v in loaded.values()) or bad is not None:
         frame = reduce_frame(frame, mask=bad, **loaded)
     if linearity_limit is not None:
