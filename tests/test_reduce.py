@@ -216,3 +216,27 @@ def test_read_mask(files, tmp_path):
     fits.HDUList([fits.PrimaryHDU()]).writeto(tmp_path / "empty.fits")
     with pytest.raises(FrameError, match="no 2-D image HDU"):
         read_mask(tmp_path / "empty.fits")
+
+
+def test_a_calibration_file_rewritten_under_its_name_is_read_again(files):
+    """Calibration frames are kept between frames of a batch; a master bias remade under
+    the same name (in the same session) must not be served from that cache."""
+    import os
+
+    paths, signal = files
+    first = read_reduced_frame(paths["raw"], bias=paths["bias"])
+    np.testing.assert_allclose(first.data, signal + DARK_RATE * 30.0, atol=1e-4)
+    before = os.stat(paths["bias"]).st_mtime_ns
+    fits.PrimaryHDU(np.full(SHAPE, BIAS + 50.0, np.float32),
+                    fits.Header({"BUNIT": "adu"})).writeto(paths["bias"], overwrite=True)
+    os.utime(paths["bias"], ns=(before + 10**9, before + 10**9))  # a second later
+    again = read_reduced_frame(paths["raw"], bias=paths["bias"])
+    np.testing.assert_allclose(again.data, signal + DARK_RATE * 30.0 - 50.0, atol=1e-4)
+    assert read_reduced_frame(paths["raw"], mask=paths["mask"]).mask[2, 3]
+    mask = np.zeros(SHAPE, np.uint8)
+    mask[5, 6] = 1
+    before = os.stat(paths["mask"]).st_mtime_ns
+    fits.PrimaryHDU(mask).writeto(paths["mask"], overwrite=True)
+    os.utime(paths["mask"], ns=(before + 10**9, before + 10**9))
+    remasked = read_reduced_frame(paths["raw"], mask=paths["mask"])
+    assert remasked.mask[5, 6] and remasked.mask.sum() == 1
