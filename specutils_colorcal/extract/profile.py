@@ -52,11 +52,15 @@ def _binned_median(values, size: int, cols_out, cols_in):
         warnings.simplefilter("ignore", RuntimeWarning)
         centres = np.nanmean(np.append(cols_in, np.full(n_bins * size - m, np.nan))
                              .reshape(n_bins, size), axis=1)
-    if np.isnan(med).any():  # a row's empty bins take the median of its other bins
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            row_fill = np.nanmedian(med, axis=1, keepdims=True)
-        med = np.where(np.isnan(med), np.nan_to_num(row_fill), med)
+    if np.isnan(med).any():
+        # a row's empty bins take the values of its nearest bins (interpolated between
+        # them): a row that a tilted window holds over part of the frame only has a
+        # share that changes along it, and its median elsewhere is not its share here
+        index = np.arange(n_bins)
+        for row in np.nonzero(np.isnan(med).any(axis=1))[0]:
+            known = np.isfinite(med[row])
+            med[row] = (np.interp(index, index[known], med[row, known]) if known.any()
+                        else 0.0)
     if n_bins == 1:
         return np.repeat(med, cols_out.size, axis=1)
     pos = np.clip(np.searchsorted(centres, cols_out) - 1, 0, n_bins - 2)
