@@ -508,8 +508,10 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     fractions = slot_fractions(work, bad, parity, inside=inside)
     n_rejected = 0
     if reject:
+        # a pixel's noise holds the background's photon noise too (and its estimate's)
         excluded, n_rejected = reject_outliers(work, bad | ~inside, parity, fractions, gain=g,
-                                               read_noise=rn, extra_var=bg_var,
+                                               read_noise=rn,
+                                               extra_var=bg_var + np.maximum(bg, 0.0) / g,
                                                threshold=threshold)
         bad = excluded & inside
         if n_rejected:
