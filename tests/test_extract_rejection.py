@@ -199,3 +199,24 @@ def test_a_zero_clipped_camera_is_warned_about_and_corrected():
     z = velocity_zero_point(sol.wavelength(), truth) / sol.rv_precision
     assert abs(float(z)) < 4.0
     assert sol.quality["reduced_chi2"] < chi2_limit(sol.quality["dof"])
+
+
+@pytest.mark.parametrize("case", ["tilted 1 deg", "scattered light"])
+def test_clean_frames_lose_no_pixels_to_the_rejection(case):
+    """A window that follows a tilted trace steps by a row every 57 columns, and scattered
+    light (up to 50 ADU here) carries its photon noise: neither makes clean pixels
+    outliers. (The profile of a row held over part of the frame was filled with its
+    median elsewhere, and the rejection's noise lacked the background's photon noise:
+    53 and 65 clean pixels of these frames were rejected.)"""
+    sensor = SensorResponse.builtin("nikon-d5100")
+    truth = (4720.0 + 1.5 * np.arange(1500)) * u.AA
+    detector = Detector(gain=2.0, read_noise=6.0, well_depth=30000.0, bits=16)
+    kwargs = (dict(trace_center=lambda c: 45.0 + np.tan(np.radians(1.0)) * c)
+              if case.startswith("tilted") else
+              dict(trace_center=60.0, imperfections=Imperfections(scattered_light=0.004)))
+    sim = simulate_bayer_frame(sensor, truth, detector, n_rows=120, trace_sigma=3.0,
+                               seed=25, temperature=3200 * u.K, **kwargs)
+    sol = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA).fit(sim.ccd)
+    assert sol.quality["excluded"]["rejected"] <= 3
+    z = velocity_zero_point(sol.wavelength(), truth) / sol.rv_precision
+    assert abs(float(z)) < 4.0
