@@ -21,11 +21,15 @@ WRONG = ("GRBG", "GBRG", "BGGR")
 @pytest.fixture(scope="module")
 def setup():
     sensor = SensorResponse.builtin("nikon-d5100")
-    truth = (4720.0 + 3.8 * np.arange(600)) * u.AA
+    truth = (4720.0 + 7.1 * np.arange(320)) * u.AA
     detector = Detector(gain=2.0, read_noise=6.0, well_depth=30000.0, bits=16)
-    sim = simulate_bayer_frame(sensor, truth, detector, n_rows=64, trace_sigma=3.0,
+    sim = simulate_bayer_frame(sensor, truth, detector, n_rows=48, trace_sigma=3.0,
                                seed=31, temperature=3200 * u.K)
-    return ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, detector=detector), sim, truth
+    # (a fit of the wrong pattern fails; 20 iterations, not 50, keep the tests fast: the
+    # right one converges in about 8)
+    cal = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, detector=detector,
+                                  max_iterations=20)
+    return cal, sim, truth
 
 
 def _declared(ccd, pattern):
@@ -42,7 +46,7 @@ def test_a_wrong_bayerpat_raises_naming_the_pattern_that_fits(setup, wrong):
     err = info.value
     assert err.declared == wrong and err.fitting == "RGGB"
     assert set(err.chi2) == set(PATTERNS)
-    assert err.chi2["RGGB"] < chi2_limit(500)  # fits (≈ 1)
+    assert err.chi2["RGGB"] < chi2_limit(300)  # fits (≈ 1)
     assert err.chi2[wrong] > 4 * err.chi2["RGGB"]
     text = str(err)
     assert text.startswith(f"BAYERPAT says {wrong} but the colours fit RGGB")
