@@ -177,7 +177,8 @@ def test_the_solution_counts_the_rejected_pixels(defect_frames):
         err = (s.wavelength() - truth).to_value(u.AA)
         assert np.max(np.abs(err) / s.wavelength_uncertainty().to_value(u.AA)) < 5.0
     # without the rejection the same frame does not even converge
-    without = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, reject=False)
+    without = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, reject=False,
+                                      max_iterations=20)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ColorCalWarning)
         with pytest.raises(CalibrationError):
