@@ -177,7 +177,8 @@ def clipping_bias(block, bad, parity, fractions, background, *, floor: float, ga
     (excluding the clipped ones would make the colours depend on how well the profile
     restores their share, to 1e-4). The expected level is the profile share times the
     slot's total *smoothed along the dispersion* (binned medians over 33 columns of a
-    colour), so that a pixel's own noise does not set its correction. ``step`` is the
+    colour), so that a pixel's own noise does not set its correction; the totals hold
+    the excess too, so they are recomputed without it (three rounds). ``step`` is the
     ADC's step (frame units; see `~specutils_colorcal.extract.background.censored_mean`).
     """
     from .background import censored_mean
