@@ -218,3 +218,28 @@ def test_the_solution_records_the_background_per_colour():
         assert level == pytest.approx(5.0, abs=3 * record["sigma"][name]), name
     z = velocity_zero_point(sol.wavelength(), truth) / sol.rv_precision
     assert abs(float(z)) < 4.0
+
+
+@pytest.mark.parametrize("clipped", [False, True])
+def test_the_modes_carry_the_stated_variance_of_every_pixel(clipped):
+    """The estimate's uncertainty in its two forms: per pixel (``variance``) and as unit
+    modes of slot sums (``slot_modes``). A slot of one pixel: the modes' variance is that
+    pixel's, exactly (also with the slope of the ADC floor's correction)."""
+    labels = pattern_cell("RGGB")
+    if clipped:
+        rng = np.random.default_rng(12)
+        data = np.maximum(np.rint(rng.normal(0.0, READ_NOISE / GAIN, (N_ROWS, N_COLS))), -2)
+        extra = dict(floor=-2.0, step=1.0, gain=GAIN, read_noise=READ_NOISE)
+    else:
+        data, extra = _frame(7), {}
+    bad = np.zeros(data.shape, bool)
+    back = sideband_background(data, bad, WINDOW, labels, gap=8, width=24, smooth=200,
+                               **extra)
+    assert np.all(back.slope > 1.0) if clipped else np.all(back.slope == 1.0)
+    rows = np.broadcast_to(WINDOW, (21, N_COLS))
+    for r in (9, 10):  # one row of each parity: one pixel per slot and column
+        used = np.zeros((21, N_COLS), bool)
+        used[r] = True
+        modes = back.slot_modes(used, rows)
+        var = np.sum(modes**2, axis=0)[(WINDOW[r, 0]) % 2]
+        np.testing.assert_allclose(var, back.variance[r], rtol=1e-6)
