@@ -447,6 +447,9 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         trace_bad = frame_bad.copy()
         trace_bad[region] |= data[region] >= saturation  # NaN compares False
     idx, centre, sigma, window = _find_window(data, trace_bad, rows, trace, trace_width)
+    if centre is not None and sigma is None:  # a trace given: its width places the sidebands
+        width = _width_about(data, frame_bad, centre)
+        sigma = width if np.isfinite(width) else None
     offset = meta.get("CROPY0")
     if dispersion_axis == 1 and isinstance(offset, (int, np.integer)) and offset:
         # A frame read with rows= (read_bayer_frame): name the rows of the whole frame.
