@@ -243,3 +243,26 @@ def test_the_modes_carry_the_stated_variance_of_every_pixel(clipped):
         modes = back.slot_modes(used, rows)
         var = np.sum(modes**2, axis=0)[(WINDOW[r, 0]) % 2]
         np.testing.assert_allclose(var, back.variance[r], rtol=1e-6)
+
+
+def test_sidebands_beside_a_given_trace_clear_its_wings():
+    """A trace given (trace=) with a window narrower than its wings (±16 rows about a
+    profile of sigma 8): the sidebands start 6 sigma from the trace, as for a trace
+    found, and measure no background where there is none (with a 3-row gap they sat at
+    2.4 sigma and read the wings, 0.3-0.6 ADU, as background)."""
+    import astropy.units as u
+
+    from specutils_colorcal import SensorResponse
+    from specutils_colorcal.detector import Detector
+    from specutils_colorcal.simulate import simulate_bayer_frame
+
+    sim = simulate_bayer_frame(SensorResponse.builtin("nikon-d5100"),
+                               (4705 + 5.7 * np.arange(400)) * u.AA,
+                               Detector(gain=2.0, read_noise=6.0, well_depth=30000.0,
+                                        bits=16), n_rows=200, trace_sigma=8.0, seed=2,
+                               temperature=3200 * u.K)
+    ex = extract_colors(sim.ccd, trace=99.5, trace_width=32)
+    record = ex.background
+    assert record["gap"] >= 6 * 8 - 16 - 1
+    for name, level in record["level"].items():
+        assert abs(level) < 3 * record["sigma"][name] + 0.02, name
