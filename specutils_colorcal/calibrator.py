@@ -51,7 +51,7 @@ from .fit.models import (KINDS, design_matrix, initial_model, model_wavelengths,
 from .fit.smooth_flux import fisher_information_smooth, fit_smooth_flux
 from .fit.terms import BackgroundLevels, MeasuredOffsets, default_terms, group_factors
 from .paper.estimator import fit_paper_cells
-from .pattern_check import POOR_FIT_CHI2, best_pattern, check_pattern
+from .pattern_check import POOR_FIT_CHI2, best_pattern, check_pattern, check_stack, stack_text
 from .precision import velocity_zero_point, zero_point_sigma
 from .prepare import prepare_input
 from .sensor import resolve_sensor
@@ -336,6 +336,13 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                 check_pattern(prepared, self, run, np.inf)
             if isinstance(exc, ConvergenceError):
                 self._check_reversed(prepared, lam_ref, exc)
+            if bayer and len(prepared.frames) > 1:
+                found = stack_text(check_stack(prepared, self, run))
+                if isinstance(exc, ConvergenceError):
+                    raise ConvergenceError(f"{exc}. {found}", params=exc.params,
+                                           model=exc.model, iterations=exc.iterations) from None
+                raise CalibrationError(f"{exc}. {found}") from exc
+            if isinstance(exc, ConvergenceError):
                 if bayer and self.background != "fit" and all(
                         ex.background.get("method") == "none" for ex, _, _ in prepared.frames):
                     raise ConvergenceError(

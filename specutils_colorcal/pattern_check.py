@@ -17,10 +17,10 @@ import numpy as np
 
 from .diagnostics import CHI2_LIMIT
 from .exceptions import CalibrationError
-from .prepare import relabel
+from .prepare import relabel, single_frames
 
 __all__ = ["PATTERNS", "PatternMismatchError", "PatternTrial", "try_patterns",
-           "check_pattern", "best_pattern", "POOR_FIT_CHI2"]
+           "check_pattern", "check_stack", "stack_text", "best_pattern", "POOR_FIT_CHI2"]
 
 #: The four Bayer patterns, as the pattern of ``data[0, 0]``.
 PATTERNS = ("RGGB", "GRBG", "GBRG", "BGGR")
@@ -121,6 +121,44 @@ def check_pattern(prepared, calibrator, run, declared_chi2: float) -> None:
         f"(XBAYROFF, YBAYROFF), or pass pattern='{best.pattern}' (--pattern "
         f"{best.pattern}), or pattern='auto' (--pattern auto)",
         declared=declared, fitting=best.pattern, chi2=chi2)
+
+
+def check_stack(prepared, calibrator, run) -> list[float]:
+    """Each frame of a stack whose joint fit failed, fitted alone: its reduced chi-square.
+
+    A frame that fails or fits poorly alone gets the pattern check (`check_pattern`):
+    `PatternMismatchError` names the frame (counting from 0) and the pattern its colours
+    fit. Otherwise the frames' reduced chi-square values are returned (``inf``: that
+    frame's fit failed too), for the caller's message.
+    """
+    parts = single_frames(prepared, calibrator)
+    chi2 = []
+    for i, part in enumerate(parts):
+        try:
+            value = float(run(part).reduced_chi2)
+        except CalibrationError:
+            value = np.inf
+        if not value <= POOR_FIT_CHI2:
+            try:
+                check_pattern(part, calibrator, run, value)
+            except PatternMismatchError as exc:
+                raise PatternMismatchError(
+                    f"frame {i} of the {len(parts)} stacked (counting from 0): {exc}",
+                    declared=exc.declared, fitting=exc.fitting, chi2=exc.chi2) from None
+        chi2.append(value)
+    return chi2
+
+
+def stack_text(chi2: list[float]) -> str:
+    """What the single-frame fits of a failed stack (`check_stack`) say."""
+    failing = [i for i, c in enumerate(chi2) if not c <= POOR_FIT_CHI2]
+    if failing:
+        return (f"Fitted alone, frame(s) {', '.join(map(str, failing))} (counting from 0) of "
+                f"the {len(chi2)} stacked fail or fit poorly too: look at those frames")
+    values = ", ".join(f"{c:.3g}" for c in chi2)
+    return (f"Every one of the {len(chi2)} stacked frames fits alone (reduced chi-square "
+            f"{values}) but not jointly: they do not share one wavelength solution (another "
+            "set-up, or the spectrum moved between them); stack only frames of one set-up")
 
 
 def best_pattern(prepared, calibrator, run) -> PatternTrial:

@@ -148,6 +148,12 @@ def _stack(parts: list[PreparedInput], check: bool, min_snr: float) -> PreparedI
                          frames=tuple(f for p in parts for f in p.frames))
 
 
+def single_frames(prepared: PreparedInput, calibrator) -> list[PreparedInput]:
+    """Each Bayer frame of a (stacked) input as an input of its own."""
+    return [_from_extracted(ex, calibrator, gain, read_noise, check=False)
+            for ex, gain, read_noise in prepared.frames]
+
+
 def relabel(prepared: PreparedInput, calibrator, pattern: str) -> PreparedInput:
     """The same Bayer frames' samples with the colours of another CFA ``pattern``."""
     if not prepared.frames:

@@ -10,6 +10,7 @@ from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import Detector
 from specutils_colorcal.diagnostics import chi2_limit
 from specutils_colorcal.exceptions import CalibrationError, FrameError
+from specutils_colorcal.pattern_check import PatternMismatchError, stack_text
 from specutils_colorcal.precision import velocity_zero_point
 from specutils_colorcal.simulate import simulate_bayer_frame
 
@@ -143,3 +144,21 @@ def test_each_frame_keeps_its_own_noise_model(sensor, truth, cal):
     assert stack.rv_precision.to_value(u.m / u.s) == pytest.approx(
         1.0 / np.sqrt(np.sum(1.0 / sigma**2)), rel=0.01)
     assert abs(_z(stack, truth)) < 4.0
+
+
+def test_a_stacked_frame_with_a_wrong_bayerpat_is_named(sensor, truth, cal):
+    """One frame of a stack declaring another pattern makes the joint fit fail; each frame
+    is then fitted alone and the one whose colours fit another pattern is named (not the
+    search-range advice of the failed fit)."""
+    frames = [_frame(sensor, truth, seed) for seed in (51, 52, 53)]
+    frames[2].meta["BAYERPAT"] = "GBRG"
+    with pytest.raises(PatternMismatchError, match=r"frame 2 of the 3 stacked") as info:
+        cal.fit(frames, rows=ROWS)
+    assert (info.value.declared, info.value.fitting) == ("GBRG", "RGGB")
+    assert "search_range" not in str(info.value)
+    assert frames[2].meta["BAYERPAT"] == "GBRG"  # the input is untouched
+
+
+def test_stack_text_says_what_the_single_fits_found():
+    assert "frame(s) 1 (counting from 0)" in stack_text([1.0, np.inf, 1.01])
+    assert "do not share one wavelength solution" in stack_text([1.0, 1.01])
