@@ -50,6 +50,7 @@ def samples_table(prepared, result) -> Table:
 
 def _meta(calibrator, prepared, ref_model, source, estimator: str) -> dict:
     meta = {"sensor": str(calibrator.sensor.name), "reference": repr(ref_model),
+            "sensor_uncertainty": calibrator.sensor.uncertainty_status,
             "estimator": estimator, "package_version": __version__,
             "input": "" if source is None else str(source)}
     meta.update(prepared.samples.meta)
@@ -57,7 +58,8 @@ def _meta(calibrator, prepared, ref_model, source, estimator: str) -> dict:
 
 
 def assemble_solution(calibrator, prepared, result, ref_model, source, *,
-                      flux_model: str) -> ColorWavelengthSolution:
+                      flux_model: str, systematic=None,
+                      nuisances=None) -> ColorWavelengthSolution:
     """The solution of a forward fit (samples table, quality, meta; warnings given)."""
     table = samples_table(prepared, result)
     valid = np.isfinite(result.local_wavelength)
@@ -93,7 +95,7 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
         dispersion_axis=prepared.dispersion_axis, samples=table, quality=quality,
         meta=_meta(calibrator, prepared, ref_model, source, estimator),
         reference_model=ref_model, drift=drift, spectrum_flux=flux,
-        spectrum_uncertainty=sigma)
+        spectrum_uncertainty=sigma, systematic_covariance=systematic, nuisances=nuisances)
 
 
 def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,

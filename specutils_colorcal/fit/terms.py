@@ -14,6 +14,10 @@ on them, and up to four hooks, each optional:
 ``channel_shift(params)``
     A wavelength shift (Å) per channel: channel c's response is evaluated at
     ``λ - shift_c`` (a sensor curve that is off in wavelength).
+``response_offset(params, λ)``
+    An additive change of the channel responses at the wavelengths λ (the error modes
+    of a sensor file: `specutils_colorcal.fit.systematics.SensorErrorModes`), applied
+    after the shifts and before the transforms.
 ``transform(params, R)``
     A change of the channel responses that is linear in ``R`` (a gain per channel,
     crosstalk between neighbouring pixels), with its derivative.
@@ -72,6 +76,10 @@ class NuisanceTerm:
     # Hooks: each returns None when the term does not act that way.
     def channel_shift(self, params):
         """(shift (Ch,) in Å, d shift / d params (P, Ch)) or None."""
+        return None
+
+    def response_offset(self, params, lam):
+        """(offset (Ch, n), d offset / dλ (Ch, n), d offset / d params (P, Ch, n)) or None."""
         return None
 
     def transform(self, params, response):
@@ -329,6 +337,11 @@ class SampleModel:
         dnu = np.zeros((self.n_params,) + qe.shape)
         for sl, d in dshift:
             dnu[sl] -= d[:, :, None] * dqe[None, :, :]
+        for term, sl in zip(self.terms, self._slices):
+            hook = term.response_offset(nu[sl], lam)
+            if hook is not None:
+                qe, dqe = qe + hook[0], dqe + hook[1]
+                dnu[sl] = dnu[sl] + hook[2]
         for term, sl in zip(self.terms, self._slices):
             hook = term.transform(nu[sl], qe)
             if hook is None:

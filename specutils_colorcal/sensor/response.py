@@ -31,6 +31,7 @@ from .._fileio import atomic_output
 from .._validation import as_wavelength_angstrom
 from ..exceptions import SensorFileError
 from . import library
+from .uncertainty import ERR_CORRELATION_KEY, SCALE_ERR_KEY, uncertainty_length
 
 __all__ = ["SensorResponse", "available_sensors", "resolve_sensor"]
 
@@ -130,6 +131,13 @@ class SensorResponse:
                 arr = np.array(values, dtype=float)
                 if color not in curves or arr.shape != lam.shape:
                     raise SensorFileError(f"{label}: uncertainty column {color!r} does not match")
+                bad = ~np.isfinite(arr) | (arr < 0)
+                if np.any(bad):
+                    where = lam[bad][0]
+                    raise SensorFileError(
+                        f"{label}: uncertainty column {color}_err is {arr[bad][0]:g} at "
+                        f"{where:g} Angstrom; a 1-sigma error must be finite and >= 0 "
+                        "(leave the column out if the error is not known)")
                 unc[color] = arr
         keep, note = _lit_rows(lam, np.sum(list(curves.values()), axis=0), label)
         self._lam = lam[keep]
@@ -138,6 +146,8 @@ class SensorResponse:
         lam = self._lam
         self.name = name
         self.meta = dict(meta) if meta is not None else {}
+        self._corr = uncertainty_length(self.meta, ERR_CORRELATION_KEY, label)
+        self._scale_err = uncertainty_length(self.meta, SCALE_ERR_KEY, label)
         if note is not None:
             self.meta["trimmed"] = note
         #: The file the response was read from (set by `read`), named in error messages.
@@ -171,6 +181,37 @@ class SensorResponse:
         if self._unc is None or color not in self._unc:
             return None
         return self._unc[color].copy()
+
+    @property
+    def characterised(self) -> bool:
+        """Whether every colour has a 1-sigma error (``<colour>_err``): only then can a
+        calibration give the sensor file's share of its error (`rv_accuracy
+        <specutils_colorcal.ColorWavelengthSolution.rv_accuracy>`)."""
+        return self._unc is not None and all(c in self._unc for c in self._qe)
+
+    @property
+    def uncertainty_status(self) -> str:
+        """``"characterised"`` or ``"uncharacterised"`` (see `characterised`).
+
+        Examples
+        --------
+        >>> from specutils_colorcal import SensorResponse
+        >>> SensorResponse.builtin("nikon-d5100").uncertainty_status
+        'uncharacterised'
+        """
+        return "characterised" if self.characterised else "uncharacterised"
+
+    @property
+    def correlation_length(self) -> u.Quantity | None:
+        """Correlation length of the QE errors along λ (Å), or None (independent at
+        each tabulated wavelength). From the table meta ``err_correlation_length``."""
+        return None if self._corr is None else self._corr * u.AA
+
+    @property
+    def wavelength_scale_uncertainty(self) -> u.Quantity | None:
+        """1-sigma error of the table's wavelength scale (Å; a shift common to all
+        curves), or None. From the table meta ``wavelength_scale_err``."""
+        return None if self._scale_err is None else self._scale_err * u.AA
 
     def __repr__(self) -> str:
         lo, hi = self._lam[0], self._lam[-1]
@@ -407,7 +448,11 @@ class SensorResponse:
         ('Canon', 'Apache-2.0')
         """
         table = library.entry(name)
-        return cls(table.wavelength, table.qe, name=table.name, meta=table.meta)
+        meta = dict(table.meta)
+        meta.setdefault("uncertainty", "uncharacterised: the table has no <colour>_err "
+                                       "columns (a calibration cannot give its systematic "
+                                       "error)")
+        return cls(table.wavelength, table.qe, name=table.name, meta=meta)
 
     @staticmethod
     def builtin_names() -> list[str]:

@@ -34,8 +34,9 @@ from astropy.modeling import Model
 from astropy.table import Table
 
 from .._version import __version__
-from ..fit.models import derivative_model, design_matrix, free_parameters, model_wavelengths
-from ..precision import gradient_sigma, velocity_gradient, velocity_zero_point
+from ..fit.models import derivative_model, free_parameters
+from ..precision import velocity_zero_point
+from .budget import BudgetMixin, check_nuisances, check_systematic
 from .adapters import apply_to_spectrum, build_gwcs, inverse_grid, to_specreduce
 from .files import FORMAT_NAME, FORMAT_VERSION, fits_hdulist, read_asdf, write_asdf, write_fits
 from .spectrum import SpectrumMixin
@@ -45,7 +46,7 @@ from .values import (as_pixels, check_drift, check_model, check_samples, models_
 __all__ = ["ColorWavelengthSolution", "FORMAT_NAME", "FORMAT_VERSION"]
 
 
-class ColorWavelengthSolution(SpectrumMixin):
+class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
     """A fitted wavelength solution λ(x) with its parameter covariance.
 
     Parameters
@@ -80,6 +81,12 @@ class ColorWavelengthSolution(SpectrumMixin):
     spectrum_flux, spectrum_uncertainty : `~astropy.units.Quantity`, optional
         The source's flux per pixel and its 1-sigma error (NaN where unusable), as the
         forward fit profiles them; see `spectrum`.
+    systematic_covariance : array-like, shape (p, p), optional
+        Covariance of the parameters from the sensor file's error (Å²); None (default)
+        when the sensor is uncharacterised - the systematic error is then unknown, and
+        `rv_accuracy` is None.
+    nuisances : dict, optional
+        Fitted sensor nuisances: label -> ``(value, sigma)``.
 
     Notes
     -----
@@ -105,7 +112,8 @@ class ColorWavelengthSolution(SpectrumMixin):
                  samples: Table | None = None, quality: dict | None = None,
                  meta: dict | None = None, reference_model: Model | None = None,
                  drift: dict | None = None, spectrum_flux=None,
-                 spectrum_uncertainty=None) -> None:
+                 spectrum_uncertainty=None, systematic_covariance=None,
+                 nuisances: dict | None = None) -> None:
         self._model = check_model(model, "model")
         if isinstance(n_pixels, (bool, np.bool_)) or not isinstance(
                 n_pixels, (numbers.Integral, np.integer)):
@@ -127,6 +135,8 @@ class ColorWavelengthSolution(SpectrumMixin):
         if np.any(np.diag(cov) < 0):
             raise ValueError("covariance has negative variances on its diagonal")
         self._covariance = 0.5 * (cov + cov.T)
+        self._systematic = check_systematic(systematic_covariance, n_free)
+        self._nuisances = check_nuisances(nuisances)
 
         self._check_monotonic()
         self._samples = check_samples(samples)
@@ -260,61 +270,6 @@ class ColorWavelengthSolution(SpectrumMixin):
     @cached_property
     def _derivative(self) -> Model:
         return derivative_model(self._model)
-
-    def wavelength_uncertainty(self, x=None) -> u.Quantity:
-        """1-sigma uncertainty of the wavelength at ``x`` from the parameter covariance.
-
-        ``sqrt(diag(B C Bᵀ))`` with the design matrix ``B`` of the model, computed row
-        by row (the N x N matrix is never formed).
-
-        Examples
-        --------
-        >>> import numpy as np
-        >>> from astropy.modeling import models
-        >>> from specutils_colorcal.solution import ColorWavelengthSolution
-        >>> sol = ColorWavelengthSolution(models.Polynomial1D(1, c0=4000.0, c1=2.0),
-        ...                               np.diag([0.01, 1e-6]), n_pixels=100)
-        >>> sol.wavelength_uncertainty([0, 100])
-        <Quantity [0.1       , 0.14142136] Angstrom>
-        """
-        xs, scalar = self._pixels(x)
-        out = np.empty(xs.size)
-        chunk = 65536
-        for start in range(0, xs.size, chunk):
-            b = design_matrix(self._model, xs[start:start + chunk])
-            out[start:start + chunk] = np.einsum("ij,jk,ik->i", b, self._covariance, b)
-        sigma = np.sqrt(np.clip(out, 0.0, None))
-        return (sigma[0] if scalar else sigma) * u.AA
-
-    @property
-    def rv_precision(self) -> u.Quantity:
-        """1-sigma error of the velocity zero point carried by the solution, in m/s.
-
-        This is the analogue of the paper's Eq. 14 for a fitted smooth solution: the
-        velocity zero point is the uniform mean over all pixels of ``c δλ(x) / λ(x)``,
-        linear in the parameter errors with gradient
-        ``g = (c / N) Σ_x B(x) / λ(x)``, so its standard deviation is ``sqrt(gᵀ C g)``.
-        Unlike Eq. 14, which combines per-pixel errors as if independent, it keeps the
-        correlations between pixels that a smooth fitted solution has.
-
-        Examples
-        --------
-        >>> import numpy as np
-        >>> from astropy.modeling import models
-        >>> from specutils_colorcal.solution import ColorWavelengthSolution
-        >>> sol = ColorWavelengthSolution(models.Polynomial1D(1, c0=5000.0, c1=1e-3),
-        ...                               np.diag([0.01, 0.0]), n_pixels=10)
-        >>> print(f"{sol.rv_precision:.1f}")  # c * 0.1 Angstrom / 5000 Angstrom
-        5995.8 m / s
-        """
-        x = np.arange(self._n_pixels, dtype=float)
-        g = np.zeros(self._covariance.shape[0])
-        chunk = 65536
-        for start in range(0, x.size, chunk):  # the N x p design matrix in pieces
-            xs = x[start:start + chunk]
-            g += velocity_gradient(design_matrix(self._model, xs),
-                                   model_wavelengths(self._model, xs)) * xs.size
-        return gradient_sigma(g / self._n_pixels, self._covariance)
 
     def zero_point(self, reference=None) -> u.Quantity:
         """Velocity offset of this solution from a reference: ``c mean((λ - λ_ref) / λ_ref)``.
@@ -589,6 +544,12 @@ class ColorWavelengthSolution(SpectrumMixin):
                 and models_equal(self._reference_model, other._reference_model)):
             return False
         if not np.array_equal(self._covariance, other._covariance):
+            return False
+        if (self._systematic is None) != (other._systematic is None) or (
+                self._systematic is not None
+                and not np.array_equal(self._systematic, other._systematic)):
+            return False
+        if self._nuisances != other._nuisances:
             return False
         if (self._quality, self._drift) != (other._quality, other._drift):
             return False

@@ -8,7 +8,12 @@ file renamed into place).
 
 Format versions: 1 the keys above; 2 adds ``spectrum_flux`` and ``spectrum_uncertainty``
 (the source spectrum per pixel, Quantities, NaN where unusable) when the solution has
-one. Files of version 1 still read (without a spectrum).
+one; 3 adds ``rv_accuracy`` (Quantity, m/s, the total zero-point error, or None when the
+sensor is uncharacterised), ``systematic_covariance`` (the sensor file's share of the
+parameter covariance, or None: unknown), ``sensor_uncertainty`` (``"characterised"``
+or ``"uncharacterised"``) and ``nuisances`` (fitted sensor nuisances, label ->
+[value, sigma], or None). Files of versions 1 and 2 still read (systematic unknown,
+no nuisances; version 1 without a spectrum).
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "solution_tree", "write_asdf", "read
 #: Value of ``meta["format"]`` in every solution file this package writes.
 FORMAT_NAME = "specutils-colorcal solution"
 #: Version of the solution-file layout; readers refuse files with a larger number.
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 _FORMAT_KEYS = ("format", "format_version")
 
@@ -57,6 +62,12 @@ def solution_tree(solution) -> dict:
         "reference_model": solution.reference_model,
         "drift": None if drift is None else {k: list(v) for k, v in drift.items()},
     }
+    systematic = solution.systematic_covariance
+    nuisances = solution.nuisances
+    tree["rv_accuracy"] = solution.rv_accuracy
+    tree["systematic_covariance"] = systematic
+    tree["sensor_uncertainty"] = solution.sensor_uncertainty
+    tree["nuisances"] = {k: list(v) for k, v in nuisances.items()} if nuisances else None
     samples = solution.samples
     if samples is not None:
         tree["samples"] = samples
@@ -103,6 +114,10 @@ def _quantity(value):
     return None if value is None else u.Quantity(value, copy=True)
 
 
+def _array(value):
+    return None if value is None else np.array(value, dtype=float)
+
+
 def read_asdf(cls, path: str | os.PathLike):
     """Read a solution of class ``cls`` from an ASDF file written by `write_asdf`."""
     import asdf
@@ -138,6 +153,8 @@ def read_asdf(cls, path: str | os.PathLike):
                 drift=tree.get("drift"),
                 spectrum_flux=_quantity(tree.get("spectrum_flux")),
                 spectrum_uncertainty=_quantity(tree.get("spectrum_uncertainty")),
+                systematic_covariance=_array(tree.get("systematic_covariance")),
+                nuisances=tree.get("nuisances"),
             )
         except (TypeError, ValueError) as exc:
             raise SolutionFileError(f"{path} holds an invalid solution ({exc}); "

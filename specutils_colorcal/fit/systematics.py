@@ -1,0 +1,135 @@
+"""The sensor file's error carried into a wavelength solution (its systematic error).
+
+A sensor table's errors are written as independent unit-normal modes ``z_m``
+(`specutils_colorcal.sensor.uncertainty.error_modes`): the true QE is the table's plus
+``Σ z_m φ_m(λ)``. The fit does not know ``z``; to first order its parameters move by
+
+    δθ = -[H⁻¹ Jᵀ J_z]_θ z,
+
+``H = JᵀJ`` the normal matrix of the fitted parameters (λ(x) and the nuisances, their
+priors included, the flux profiled out) and ``J_z`` the whitened Jacobian of the
+residuals with respect to ``z``. So the solution's systematic covariance is
+``A Aᵀ`` with ``A = [H⁻¹ Jᵀ J_z]_θ``, the error of the estimator actually used (not of
+one that would also fit ``z``). A shift σ_s of the table's wavelength scale moves λ(x)
+by the same amount at every pixel and adds ``σ_s² v vᵀ`` (``B v = 1``).
+
+The Jacobians are those of the per-position flux model (`ForwardProblem`) at the
+solution; for a smooth-flux fit they are evaluated the same way, an approximation (the
+smooth flux shares information between neighbouring columns).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..sensor.uncertainty import error_modes
+from .forward import ForwardProblem
+from .models import design_matrix, free_parameters
+from .terms import NuisanceTerm
+
+__all__ = ["SensorErrorModes", "sensor_systematic_covariance"]
+
+#: Modes propagated at once (bounds the memory: modes x samples x columns).
+CHUNK = 48
+
+
+class SensorErrorModes(NuisanceTerm):
+    """Error modes of the sensor file as a response offset (unit-normal priors).
+
+    Parameters
+    ----------
+    grid : numpy.ndarray, shape (N,)
+        Tabulated wavelengths of the modes (Å).
+    modes : numpy.ndarray, shape (M, n_columns, N)
+        QE change per unit of each mode, per sensor column.
+    channel_column : sequence of int
+        Index into the modes' columns of each channel of the samples.
+    """
+
+    name = "sensor file error"
+
+    def __init__(self, grid, modes, channel_column) -> None:
+        self.grid = np.asarray(grid, dtype=float)
+        self.modes = np.asarray(modes, dtype=float)
+        self.channel_column = np.asarray(channel_column, dtype=int)
+        m = self.modes.shape[0]
+        super().__init__([f"sensor mode {i}" for i in range(m)], 0.0, prior_sigma=np.ones(m))
+
+    def response_offset(self, params, lam):
+        lam = np.asarray(lam, dtype=float)
+        grid = self.grid
+        index = np.clip(np.searchsorted(grid, lam) - 1, 0, grid.size - 2)
+        t = (lam - grid[index]) / (grid[index + 1] - grid[index])
+        inside = (lam >= grid[0]) & (lam <= grid[-1])
+        # linear interpolation of every mode: (M, columns, n), and its slope
+        lo, hi = self.modes[:, :, index], self.modes[:, :, index + 1]
+        value = np.where(inside, lo + t * (hi - lo), 0.0)
+        slope = np.where(inside, (hi - lo) / (grid[index + 1] - grid[index]), 0.0)
+        d = value[:, self.channel_column, :]
+        ds = slope[:, self.channel_column, :]
+        return (np.tensordot(params, d, axes=1), np.tensordot(params, ds, axes=1), d)
+
+
+def _h_matrix(problem, params, flux):
+    shapes = problem.shapes(params)
+    var = problem.variance(shapes, flux)
+    r, d, jn, _, _, _ = problem.project(shapes, var)
+    return problem.normal_equations(params, r, d, jn)[0], d, jn, var
+
+
+def sensor_systematic_covariance(samples, sensor, model, nuisance, terms,
+                                 flux) -> np.ndarray | None:
+    """Covariance (p x p, Å²) of a solution's parameters from the sensor file's error.
+
+    Parameters
+    ----------
+    samples : `~specutils_colorcal.fit.samples.Samples`
+        The samples fitted.
+    sensor : `~specutils_colorcal.SensorResponse`
+    model : astropy model
+        The fitted λ(x).
+    nuisance : numpy.ndarray
+        The fitted nuisance parameters of ``terms``.
+    terms : sequence of `~specutils_colorcal.fit.terms.NuisanceTerm`
+        The fit's nuisance terms.
+    flux : numpy.ndarray, shape (n,)
+        The fitted flux per column.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        None when the sensor is not characterised (its systematic error is unknown).
+    """
+    if not sensor.characterised:
+        return None
+    terms = tuple(terms)
+    theta = free_parameters(model)
+    p = theta.size
+    base = ForwardProblem(samples, sensor, model, terms)
+    params = np.concatenate([theta, np.asarray(nuisance, dtype=float)])
+    H, d, jn, _ = _h_matrix(base, params, np.asarray(flux, dtype=float))
+    lam = base.wavelength(params)
+    used = base.valid.any(axis=0)
+    columns = tuple(dict.fromkeys(samples.colors))
+    channel_column = [columns.index(c) for c in samples.colors]
+    grid, modes = error_modes(sensor, columns, float(lam[used].min()), float(lam[used].max()))
+    cov = np.zeros((p, p))
+    for start in range(0, modes.shape[0], CHUNK):
+        term = SensorErrorModes(grid, modes[start:start + CHUNK], channel_column)
+        aug = ForwardProblem(samples, sensor, model, (term,) + terms)
+        aug_params = np.concatenate([theta, np.zeros(term.n_params), params[p:]])
+        shapes = aug.shapes(aug_params)
+        var = aug.variance(shapes, np.asarray(flux, dtype=float))
+        _, d_aug, jn_aug, _, _, _ = aug.project(shapes, var)
+        jz = jn_aug[:term.n_params]
+        cross_theta = base.B.T @ np.einsum("kn,mkn->nm", d_aug, jz)
+        cross_nu = np.einsum("gkn,mkn->gm", jn, jz) if jn.shape[0] else np.zeros((0, jz.shape[0]))
+        a = np.linalg.solve(H, np.vstack([cross_theta, cross_nu]))[:p]
+        cov += a @ a.T
+    scale = sensor.wavelength_scale_uncertainty
+    if scale is not None and scale.value > 0:
+        x = np.arange(int(np.max(samples.x)) + 1, dtype=float)
+        b = design_matrix(model, x)
+        v = np.linalg.lstsq(b, np.ones(x.size), rcond=None)[0]
+        cov += float(scale.value) ** 2 * np.outer(v, v)
+    return 0.5 * (cov + cov.T)
