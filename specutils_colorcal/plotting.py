@@ -20,9 +20,13 @@ def plot_solution_qa(solution, *, figure=None):
 
     1. observed (points) and model (lines) colour fractions of each colour pair along x;
     2. normalized residuals of those fractions;
-    3. the 1-sigma wavelength uncertainty of the solution along x (log scale);
-    4. the deviation of the solution from its reference, λ_fit − λ_ref, with the ±1σ band
-       and the per-column estimates (``wavelength_estimate`` − λ_ref) with their errors.
+    3. the 1-sigma wavelength uncertainty of the solution along x (log scale): the
+       statistical one and, for a characterised sensor, the total (with the sensor
+       file's error); the title gives ``rv_precision`` and ``rv_accuracy`` (or says the
+       systematic error is unknown);
+    4. the deviation of the solution from its reference, λ_fit − λ_ref, with the ±1σ
+       bands (statistical, and total when known) and the per-column estimates
+       (``wavelength_estimate`` − λ_ref) with their errors.
 
     Panels whose data the solution lacks (no samples, no reference model) say so.
 
@@ -82,12 +86,19 @@ def plot_solution_qa(solution, *, figure=None):
     ax_res.set_ylabel("normalized residual")
 
     sigma = solution.wavelength_uncertainty(x).to_value(u.AA)
-    ax_sig.plot(x, sigma, "k-", lw=1)
+    known = solution.rv_accuracy is not None
+    total = solution.wavelength_uncertainty(x, kind="total").to_value(u.AA) if known else None
+    ax_sig.plot(x, sigma, "k-", lw=1, label="statistical")
+    if known:
+        ax_sig.plot(x, total, "-", color="C1", lw=1, label="total (with the sensor file)")
+        ax_sig.legend(fontsize="small")
     if np.any(sigma > 0):
         ax_sig.set_yscale("log")
     ax_sig.set_ylabel("σ(λ) [Å]")
+    accuracy = (f"{solution.rv_accuracy.to_value('m/s'):.4g} m/s" if known
+                else "unknown (systematic: unknown, uncharacterised sensor)")
     ax_sig.set_title(f"RV precision of the solution: {solution.rv_precision.to_value('m/s'):.4g}"
-                     " m/s", fontsize="small")
+                     f" m/s; accuracy: {accuracy}", fontsize="small")
 
     reference = solution.reference_model
     if reference is None:
@@ -96,7 +107,11 @@ def plot_solution_qa(solution, *, figure=None):
     else:
         lam_ref = np.asarray(reference(x), dtype=float)
         dev = solution.wavelength(x).to_value(u.AA) - lam_ref
-        ax_dev.fill_between(x, dev - sigma, dev + sigma, color="0.8", label="fit ±1σ")
+        if known:
+            ax_dev.fill_between(x, dev - total, dev + total, color="C1", alpha=0.25, lw=0,
+                                label="fit ±1σ total")
+        ax_dev.fill_between(x, dev - sigma, dev + sigma, color="0.7",
+                            label="fit ±1σ statistical")
         ax_dev.plot(x, dev, "k-", lw=1, label="fit − reference")
         if samples is not None and len(samples) > 0:
             sx = np.asarray(samples["x"], dtype=float)
@@ -111,8 +126,9 @@ def plot_solution_qa(solution, *, figure=None):
                             label="column estimates (binned)")
             good = np.isfinite(bdev) & np.isfinite(berr)
             if good.any():
-                lo = min(np.nanmin(dev - sigma), np.min(bdev[good] - berr[good]))
-                hi = max(np.nanmax(dev + sigma), np.max(bdev[good] + berr[good]))
+                band = total if known else sigma
+                lo = min(np.nanmin(dev - band), np.min(bdev[good] - berr[good]))
+                hi = max(np.nanmax(dev + band), np.max(bdev[good] + berr[good]))
                 pad = 0.1 * (hi - lo) if hi > lo else 1.0
                 ax_dev.set_ylim(lo - pad, hi + pad)
         ax_dev.legend(fontsize="small")

@@ -112,6 +112,26 @@ def test_absolute_qe_and_metadata(result_a, kai_sensor):
     assert result_a.smoothing["knot_spacing"].unit == u.AA
 
 
+def test_written_errors_are_what_the_calibrator_reads(result_a, tmp_path):
+    """characterize writes <colour>_err, their correlation length (about the spline's
+    knot spacing) and the arc's wavelength-scale error; read back, the file is a
+    characterised sensor whose errors the calibrator propagates."""
+    sensor = result_a.sensor
+    assert sensor.characterised
+    length = sensor.correlation_length.to_value(u.AA)
+    knots = result_a.smoothing["knot_spacing"].to_value(u.AA)
+    assert 0.2 * knots < length < 2.0 * knots
+    scale = sensor.wavelength_scale_uncertainty.to_value(u.AA)
+    arc_sigma = result_a.arc_solution.wavelength_uncertainty().to_value(u.AA)
+    assert arc_sigma.min() <= scale <= arc_sigma.max()
+    path = tmp_path / "char.ecsv"
+    sensor.write(path)
+    back = SensorResponse.read(path)
+    assert back.characterised
+    assert back.correlation_length.to_value(u.AA) == pytest.approx(length, rel=1e-5)
+    assert back.wavelength_scale_uncertainty.to_value(u.AA) == pytest.approx(scale, rel=1e-5)
+
+
 def test_fractions_only_without_lamp(small_frames, neon, kai_sensor):
     lam, arc, cont = small_frames
     res = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, reference=REF_A, degree=2)

@@ -21,11 +21,12 @@ from .._warn import warn
 from ..exceptions import CalibrationError, FrameError
 from ..lamps import blackbody_photons
 from ..sensor import SensorResponse
+from ..sensor.uncertainty import ERR_CORRELATION_KEY, SCALE_ERR_KEY
 from .arc import COLORS, ArcSolution, flat_samples, sorted_by_wavelength
 
 __all__ = ["ColorSpline", "CharacterizationResult", "spline_fit", "choose_spacing",
-           "lamp_function", "wavelength_grid", "fraction_from_splines", "continuum_samples",
-           "from_continuum", "from_lines", "KNOT_SPACINGS"]
+           "lamp_function", "wavelength_grid", "correlation_length", "fraction_from_splines",
+           "continuum_samples", "from_continuum", "from_lines", "KNOT_SPACINGS"]
 
 KNOT_SPACINGS = (20.0, 28.0, 40.0, 56.0, 80.0, 110.0, 160.0, 220.0, 320.0, 450.0)
 
@@ -268,6 +269,26 @@ def lamp_function(lamp_temperature, lamp_spectrum):
 # ====================================================================== arc solution
 
 
+def correlation_length(splines, grid) -> float:
+    """The length (Å) over which the splines' errors on ``grid`` decorrelate.
+
+    The lag at which the mean correlation of the errors at two grid points falls
+    below exp(-1/2) (a Gaussian's 1-sigma), over all colours: what a sensor file
+    records as ``err_correlation_length``.
+    """
+    step = float(np.median(np.diff(grid)))
+    lags = []
+    for spl in splines:
+        B = spl.basis(grid)
+        cov = B @ spl.cov @ B.T
+        sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+        corr = cov / np.outer(sd, sd)
+        mean = np.array([np.mean(np.diagonal(corr, k)) for k in range(grid.size)])
+        below = np.flatnonzero(mean < np.exp(-0.5))
+        lags.append(below[0] if below.size else grid.size)
+    return float(np.mean(lags)) * step
+
+
 def wavelength_grid(lo, hi, step):
     first = np.ceil(lo / step) * step
     grid = np.arange(first, hi + 1e-9, step)
@@ -344,10 +365,17 @@ def from_continuum(ex, samples, arc, lamp, smoothing, step, gain, rn, n_exp, met
     else:
         qe, qe_err = F, sF
     qe = np.clip(qe, 1e-12, None)
+    # The errors' correlation along λ (the splines'), and - for QE normalised by the
+    # lamp, whose errors leave the arc's out - the arc's wavelength-scale error; the
+    # colour fractions' errors (no lamp) hold the arc's already.
+    err_meta = {ERR_CORRELATION_KEY: f"{correlation_length(splines, grid):.6g} Angstrom"}
+    if lamp is not None:
+        err_meta[SCALE_ERR_KEY] = f"{float(np.sqrt(np.mean(arc_var))):.6g} Angstrom"
     sensor = SensorResponse(grid * u.AA, dict(zip(COLORS, qe)), name=label,
                             uncertainty=dict(zip(COLORS, qe_err)),
                             meta={**meta, "knot_spacing_angstrom": spacing,
-                                  "smoothing": info["criterion"], "n_exposures": n_exp})
+                                  "smoothing": info["criterion"], "n_exposures": n_exp,
+                                  **err_meta})
     # Per-column QA: the measured fractions, the missing colour from neighbours.
     col_counts = np.full((3, ex.n_dispersion), np.nan)
     xs, cs, ys = x[complete].astype(int), colour[complete], y[complete]
@@ -425,7 +453,9 @@ def from_lines(arc, refined, used, smoothing, step, meta, label):
     sensor = SensorResponse(grid * u.AA, dict(zip(COLORS, np.clip(Fg, 1e-12, None))),
                             name=label, uncertainty=dict(zip(COLORS, sFg)),
                             meta={**meta, "knot_spacing_angstrom": spacing,
-                                  "smoothing": info["criterion"], "n_exposures": 0})
+                                  "smoothing": info["criterion"], "n_exposures": 0,
+                                  ERR_CORRELATION_KEY:
+                                      f"{correlation_length(splines, grid):.6g} Angstrom"})
     meas = Table({"x": pix, "wavelength": wav * u.AA})
     model = np.array([s.value_and_var(wav)[0] for s in splines])
     model = model / model.sum(axis=0)

@@ -72,8 +72,14 @@ def _report_solution(args, solution, reference, u) -> int:
         write_figure(solution.plot(), args.plot, overwrite=args.overwrite)
     rv = float(solution.rv_precision.to_value(u.m / u.s))
     zp = float(solution.zero_point().to_value(u.m / u.s))
+    accuracy = solution.rv_accuracy
+    acc = None if accuracy is None else float(accuracy.to_value(u.m / u.s))
     if args.json:
-        obj = {"output": args.output, "rv_precision_m_s": rv, "zero_point_m_s": zp,
+        obj = {"output": args.output, "rv_precision_m_s": rv, "rv_accuracy_m_s": acc,
+               "sensor_uncertainty": solution.sensor_uncertainty,
+               "nuisances": {k: {"value": v, "sigma": s}
+                             for k, (v, s) in solution.nuisances.items()},
+               "zero_point_m_s": zp,
                "method": solution.quality.get("method"),
                "reduced_chi2": solution.quality.get("reduced_chi2"), "plot": args.plot,
                "excluded": solution.quality.get("excluded"),
@@ -88,6 +94,13 @@ def _report_solution(args, solution, reference, u) -> int:
     print(f"wavelength solution ({solution.meta.get('estimator')}): "
           f"{lam[0].value:.3f} .. {lam[-1].value:.3f} Angstrom over {solution.n_pixels} pixels")
     print(f"  RV precision (zero point, 1 sigma)  {rv:.1f} m/s")
+    if acc is None:
+        print("  RV accuracy (with the sensor file)  unknown (systematic: unknown; the "
+              "sensor is uncharacterised)")
+    else:
+        print(f"  RV accuracy (with the sensor file)  {acc:.1f} m/s")
+    for label, (value, sigma) in solution.nuisances.items():
+        print(f"  {label:<35s} {value:.4g} +- {sigma:.2g}")
     print(f"  zero point vs reference             {zp:.1f} m/s")
     print(f"  reduced chi-square                  {solution.quality.get('reduced_chi2'):.3f}")
     for line in _extraction_lines(solution):

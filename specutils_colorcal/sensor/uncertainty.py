@@ -14,8 +14,8 @@ A characterised sensor table holds a 1-sigma error per colour and tabulated wave
 
 Errors of different colours are independent. `error_modes` writes the covariance of
 each colour's errors as a sum of independent unit-normal modes (its eigenvectors
-scaled by the square roots of the eigenvalues, the smallest dropped once 99.9 % of the
-variance is kept), over the part of the table a calibration uses; a fit propagates
+scaled by the square roots of the eigenvalues, the smallest dropped once all but 1e-6
+of the variance is kept), over the part of the table a calibration uses; a fit propagates
 each mode into the wavelength solution (`specutils_colorcal.fit.systematics`).
 """
 
@@ -32,7 +32,7 @@ ERR_CORRELATION_KEY = "err_correlation_length"
 SCALE_ERR_KEY = "wavelength_scale_err"
 
 #: Fraction of each colour's error variance the kept modes hold.
-KEPT_VARIANCE = 0.999
+KEPT_VARIANCE = 1.0 - 1e-6
 
 
 def uncertainty_length(meta: dict, key: str, label: str) -> float | None:

@@ -1,0 +1,235 @@
+"""Accuracy, not only precision: the sensor file's error in the solution's budget."""
+
+import json
+import warnings
+
+import asdf
+import astropy.units as u
+import numpy as np
+import pytest
+from astropy.tests.helper import assert_quantity_allclose
+
+from specutils_colorcal import ColorFractionCalibrator, SensorResponse
+from specutils_colorcal.cli import main
+from specutils_colorcal.exceptions import ColorCalWarning, SensorFileError
+from specutils_colorcal.io import write_bayer_frame
+from specutils_colorcal.sensor.uncertainty import error_modes
+from specutils_colorcal.simulate import simulate_bayer_frame
+from specutils_colorcal.solution import FORMAT_VERSION, ColorWavelengthSolution
+from specutils_colorcal.solution.files import solution_tree
+
+REF = [4700.0, 7000.0] * u.AA
+
+
+def _characterised(base, rel=1e-3, floor=1e-5, length="100 Angstrom", scale=None):
+    meta = {} if length is None else {"err_correlation_length": length}
+    if scale is not None:
+        meta["wavelength_scale_err"] = scale
+    unc = {c: rel * base.qe_table(c) + floor for c in base.colors}
+    return SensorResponse(base.wavelength, {c: base.qe_table(c) for c in base.colors},
+                          uncertainty=unc, name="characterised", meta=meta)
+
+
+@pytest.fixture(scope="module")
+def char_sensor(kai_sensor):
+    return _characterised(kai_sensor)
+
+
+@pytest.fixture(scope="module")
+def fits_pair(kai_sensor, char_sensor, small_frame):
+    """The same frame calibrated with the uncharacterised and the characterised file."""
+    rows = small_frame.trace_rows
+    plain = ColorFractionCalibrator(kai_sensor, REF).fit(small_frame.ccd, rows=rows)
+    char = ColorFractionCalibrator(char_sensor, REF).fit(small_frame.ccd, rows=rows)
+    return plain, char
+
+
+# ----------------------------------------------------------------- the sensor file
+@pytest.mark.parametrize("bad", [np.nan, -0.01])
+def test_bad_error_column_is_an_error(kai_sensor, bad):
+    unc = {c: np.full(kai_sensor.wavelength.size, 0.01) for c in kai_sensor.colors}
+    unc["G"][7] = bad
+    with pytest.raises(SensorFileError, match="G_err"):
+        SensorResponse(kai_sensor.wavelength, {c: kai_sensor.qe_table(c)
+                                               for c in kai_sensor.colors}, uncertainty=unc)
+
+
+@pytest.mark.parametrize("value", [40.0, "forty", "3 s", "-2 nm"])
+def test_bad_uncertainty_meta_is_an_error(kai_sensor, value):
+    with pytest.raises(SensorFileError, match="err_correlation_length"):
+        _characterised(kai_sensor, length=value)
+
+
+def test_characterised_status_and_round_trip(tmp_path, kai_sensor):
+    sensor = _characterised(kai_sensor, length="4 nm", scale="0.02 nm")
+    assert sensor.characterised and sensor.uncertainty_status == "characterised"
+    assert_quantity_allclose(sensor.correlation_length, 40 * u.AA)
+    assert_quantity_allclose(sensor.wavelength_scale_uncertainty, 0.2 * u.AA)
+    path = tmp_path / "s.ecsv"
+    sensor.write(path)
+    back = SensorResponse.read(path)
+    assert back.characterised
+    assert_quantity_allclose(back.correlation_length, 40 * u.AA)
+    np.testing.assert_allclose(back.qe_uncertainty("R"), sensor.qe_uncertainty("R"))
+    # one colour without errors: uncharacterised
+    partial = SensorResponse(sensor.wavelength, {c: sensor.qe_table(c) for c in sensor.colors},
+                             uncertainty={"R": sensor.qe_uncertainty("R")})
+    assert not partial.characterised
+
+
+def test_builtin_cameras_say_they_are_uncharacterised():
+    for name in ("nikon-d5100", "canon-eos-5d-mark-iii", "kai11002-like"):
+        sensor = SensorResponse.builtin(name)
+        assert sensor.uncertainty_status == "uncharacterised"
+        assert "uncharacterised" in sensor.meta["uncertainty"]
+
+
+@pytest.mark.parametrize("length", [None, "150 Angstrom"])
+def test_error_modes_rebuild_the_covariance(kai_sensor, length):
+    sensor = _characterised(kai_sensor, rel=0.01, length=length)
+    grid, modes = error_modes(sensor, ("R", "G"), 5000.0, 6000.0)
+    assert grid.min() < 5000.0 < 6000.0 < grid.max() and grid.max() < 7000.0
+    sigma = sensor.qe_uncertainty("G")[np.isin(sensor.wavelength.value, grid)]
+    cov = np.einsum("mi,mj->ij", modes[:, 1], modes[:, 1])
+    np.testing.assert_allclose(np.sqrt(np.diag(cov)), sigma, rtol=2e-2)
+    assert np.all(modes[:, 0] * modes[:, 1] == 0)  # colours independent
+    if length is None:
+        assert np.count_nonzero(cov - np.diag(np.diag(cov))) == 0
+    else:
+        i = np.argmin(abs(grid - 5500.0))
+        rho = cov[i, i + 3] / np.sqrt(cov[i, i] * cov[i + 3, i + 3])  # 150 Angstrom apart
+        assert abs(rho - np.exp(-0.5)) < 0.03
+
+
+# ----------------------------------------------------------------- the solution
+def test_uncharacterised_sensor_gives_unknown_not_zero(fits_pair):
+    plain, _ = fits_pair
+    assert plain.rv_accuracy is None
+    assert plain.systematic_covariance is None
+    assert plain.sensor_uncertainty == "uncharacterised"
+    assert plain.budget()["systematic"] == "systematic: unknown"
+    for kind in ("systematic", "total"):
+        with pytest.raises(ValueError, match="systematic: unknown"):
+            plain.wavelength_uncertainty(kind=kind)
+    with pytest.raises(ValueError, match="kind must be one of"):
+        plain.wavelength_uncertainty(kind="sensor")
+
+
+def test_characterised_sensor_adds_a_systematic_error(fits_pair):
+    plain, char = fits_pair
+    # precision unchanged (same fit), accuracy larger
+    assert_quantity_allclose(char.rv_precision, plain.rv_precision, rtol=1e-9)
+    assert_quantity_allclose(char.wavelength(), plain.wavelength(), atol=1e-9 * u.AA)
+    assert char.rv_accuracy > 1.05 * char.rv_precision
+    stat = char.wavelength_uncertainty(kind="statistical")
+    sys_ = char.wavelength_uncertainty(kind="systematic")
+    total = char.wavelength_uncertainty(kind="total")
+    assert_quantity_allclose(total, np.hypot(stat, sys_), rtol=1e-9)
+    b = char.budget()
+    assert b["total_m_s"] == pytest.approx(np.hypot(b["statistical_m_s"], b["systematic_m_s"]),
+                                           rel=1e-9)
+
+
+def test_systematic_error_is_linear_in_the_file_errors(kai_sensor, small_frame, fits_pair):
+    _, char = fits_pair
+    double = ColorFractionCalibrator(_characterised(kai_sensor, rel=2e-3, floor=2e-5),
+                                     REF).fit(small_frame.ccd, rows=small_frame.trace_rows)
+    assert_quantity_allclose(double.wavelength_uncertainty(kind="systematic"),
+                             2 * char.wavelength_uncertainty(kind="systematic"), rtol=1e-6)
+
+
+def test_wavelength_scale_error_shifts_every_pixel(kai_sensor, small_frame):
+    sensor = _characterised(kai_sensor, rel=0.0, floor=0.0, scale="0.3 Angstrom")
+    sol = ColorFractionCalibrator(sensor, REF).fit(small_frame.ccd, rows=small_frame.trace_rows)
+    assert_quantity_allclose(sol.wavelength_uncertainty(kind="systematic"), 0.3 * u.AA,
+                             rtol=1e-6)
+
+
+def test_rv_accuracy_covers_the_sensor_file_error(kai_sensor):
+    """Calibrate with the file frames made with true responses drawn from its errors:
+    the zero-point errors' z-scores against rv_accuracy have an RMS near 1 (a budget
+    without the systematic term gives z-scores many times larger)."""
+    char = _characterised(kai_sensor, rel=3e-3, floor=3e-5)
+    grid, modes = error_modes(char, char.colors, 0.0, 1e5)
+    rng = np.random.default_rng(7)
+    truth = (4700.0 + 2300.0 * np.arange(1000) / 999) * u.AA
+    cal = ColorFractionCalibrator(char, REF)
+    z, z_stat = [], []
+    for i in range(16):
+        dq = np.tensordot(rng.normal(size=modes.shape[0]), modes, axes=1)
+        true = SensorResponse(char.wavelength, {c: np.clip(char.qe_table(c) + dq[k], 1e-9, None)
+                                                for k, c in enumerate(char.colors)})
+        sim = simulate_bayer_frame(true, truth, n_rows=16, seed=100 + i)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ColorCalWarning)  # poor fit: the file is off
+            sol = cal.fit(sim.ccd, rows=sim.trace_rows)
+        err = sol.zero_point(truth).to_value(u.m / u.s)
+        z.append(err / sol.rv_accuracy.to_value(u.m / u.s))
+        z_stat.append(err / sol.rv_precision.to_value(u.m / u.s))
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.55 < rms < 1.45, z
+    assert np.sqrt(np.mean(np.square(z_stat))) > 2.0
+
+
+# ----------------------------------------------------------------- files, CLI, plot
+def test_file_keeps_the_budget(tmp_path, fits_pair):
+    plain, char = fits_pair
+    assert FORMAT_VERSION == 3
+    for sol in (plain, char):
+        path = tmp_path / f"{sol.sensor_uncertainty}.asdf"
+        sol.write(path)
+        back = ColorWavelengthSolution.read(path)
+        assert back == sol
+        with asdf.open(path) as af:
+            assert af.tree["meta"]["format_version"] == 3
+            assert af.tree["sensor_uncertainty"] == sol.sensor_uncertainty
+            if sol.rv_accuracy is None:
+                assert af.tree["rv_accuracy"] is None
+            else:
+                assert_quantity_allclose(af.tree["rv_accuracy"], sol.rv_accuracy)
+    assert_quantity_allclose(back.rv_accuracy, char.rv_accuracy)
+
+
+def test_version_2_file_still_reads(tmp_path, fits_pair):
+    _, char = fits_pair
+    tree = solution_tree(char)
+    for key in ("rv_accuracy", "systematic_covariance", "sensor_uncertainty", "nuisances"):
+        del tree[key]
+    tree["meta"]["format_version"] = 2
+    path = tmp_path / "v2.asdf"
+    asdf.AsdfFile(tree).write_to(path)
+    back = ColorWavelengthSolution.read(path)
+    assert back.rv_accuracy is None and back.sensor_uncertainty == "uncharacterised"
+    assert_quantity_allclose(back.rv_precision, char.rv_precision)
+    assert back.nuisances == {}
+
+
+def test_cli_json_rv_accuracy(tmp_path, small_frame, char_sensor, capsys):
+    frame = tmp_path / "frame.fits"
+    write_bayer_frame(small_frame.ccd, frame)
+    sensor_file = tmp_path / "char.ecsv"
+    char_sensor.write(sensor_file)
+    results = {}
+    for sensor in ("kai11002-like", str(sensor_file)):
+        status = main(["calibrate", str(frame), "--sensor", sensor, "--reference",
+                       "4700,7000", "--json"])
+        out = capsys.readouterr().out
+        assert status == 0
+        results[sensor] = json.loads(out)
+    assert results["kai11002-like"]["rv_accuracy_m_s"] is None
+    assert results["kai11002-like"]["sensor_uncertainty"] == "uncharacterised"
+    char = results[str(sensor_file)]
+    assert char["rv_accuracy_m_s"] > char["rv_precision_m_s"] > 0
+    status = main(["calibrate", str(frame), "--sensor", "kai11002-like", "--reference",
+                   "4700,7000"])
+    assert "systematic: unknown" in capsys.readouterr().out
+
+
+def test_qa_plot_shows_both_bands(fits_pair):
+    plain, char = fits_pair
+    fig = char.plot()
+    ax_sig, ax_dev = fig.axes[2], fig.axes[3]
+    assert "accuracy" in ax_sig.get_title()
+    labels = [t.get_text() for t in ax_dev.get_legend().get_texts()]
+    assert "fit ±1σ total" in labels and "fit ±1σ statistical" in labels
+    assert "systematic: unknown" in plain.plot().axes[2].get_title()
