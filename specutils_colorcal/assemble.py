@@ -58,7 +58,7 @@ def _meta(calibrator, prepared, ref_model, source, estimator: str) -> dict:
 
 
 def assemble_solution(calibrator, prepared, result, ref_model, source, *,
-                      flux_model: str, systematic=None,
+                      flux_model: str, sensitivity=None,
                       nuisances=None) -> ColorWavelengthSolution:
     """The solution of a forward fit (samples table, quality, meta; warnings given)."""
     table = samples_table(prepared, result)
@@ -95,7 +95,7 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
         dispersion_axis=prepared.dispersion_axis, samples=table, quality=quality,
         meta=_meta(calibrator, prepared, ref_model, source, estimator),
         reference_model=ref_model, drift=drift, spectrum_flux=flux,
-        spectrum_uncertainty=sigma, systematic_covariance=systematic, nuisances=nuisances)
+        spectrum_uncertainty=sigma, sensor_sensitivity=sensitivity, nuisances=nuisances)
 
 
 def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,

@@ -48,7 +48,7 @@ from .exceptions import CalibrationError, ConvergenceError
 from .fit.forward import fisher_information, fit_forward
 from .fit.models import (KINDS, design_matrix, initial_model, model_wavelengths, project_onto,
                          reference_model)
-from .fit.systematics import sensor_systematic_covariance
+from .fit.systematics import sensor_sensitivity
 from .fit.smooth_flux import fisher_information_smooth, fit_smooth_flux
 from .fit.terms import BackgroundLevels, MeasuredOffsets, default_terms, group_factors
 from .paper.estimator import fit_paper_cells
@@ -312,11 +312,10 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
             prepared, result = self._auto_pattern(prepared, run)
         else:
             result = self._checked_run(prepared, run, lam_ref)
-        systematic = sensor_systematic_covariance(
-            prepared.samples, self.sensor, result.model, result.nuisance,
-            self._terms(prepared), result.flux)
+        sensitivity = sensor_sensitivity(prepared.samples, self.sensor, result.model,
+                                         result.nuisance, self._terms(prepared), result.flux)
         return assemble_solution(self, prepared, result, ref_model, source,
-                                 flux_model=flux_model, systematic=systematic)
+                                 flux_model=flux_model, sensitivity=sensitivity)
 
     def _auto_pattern(self, prepared, run):
         """The best-fitting pattern's (prepared, result), with a warning when it is not

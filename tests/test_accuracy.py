@@ -87,8 +87,9 @@ def test_builtin_cameras_say_they_are_uncharacterised():
 @pytest.mark.parametrize("length", [None, "150 Angstrom"])
 def test_error_modes_rebuild_the_covariance(kai_sensor, length):
     sensor = _characterised(kai_sensor, rel=0.01, length=length)
-    grid, modes = error_modes(sensor, ("R", "G"), 5000.0, 6000.0)
+    grid, modes, ids = error_modes(sensor, ("R", "G"), 5000.0, 6000.0)
     assert grid.min() < 5000.0 < 6000.0 < grid.max() and grid.max() < 7000.0
+    assert ids.size == modes.shape[0] == np.unique(ids).size
     sigma = sensor.qe_uncertainty("G")[np.isin(sensor.wavelength.value, grid)]
     cov = np.einsum("mi,mj->ij", modes[:, 1], modes[:, 1])
     np.testing.assert_allclose(np.sqrt(np.diag(cov)), sigma, rtol=2e-2)
@@ -98,7 +99,7 @@ def test_error_modes_rebuild_the_covariance(kai_sensor, length):
     else:
         i = np.argmin(abs(grid - 5500.0))
         rho = cov[i, i + 3] / np.sqrt(cov[i, i] * cov[i + 3, i + 3])  # 150 Angstrom apart
-        assert abs(rho - np.exp(-0.5)) < 0.03
+        assert abs(rho - np.exp(-0.5)) < 0.05
 
 
 # ----------------------------------------------------------------- the solution
@@ -150,7 +151,7 @@ def test_rv_accuracy_covers_the_sensor_file_error(kai_sensor):
     the zero-point errors' z-scores against rv_accuracy have an RMS near 1 (a budget
     without the systematic term gives z-scores many times larger)."""
     char = _characterised(kai_sensor, rel=3e-3, floor=3e-5)
-    grid, modes = error_modes(char, char.colors, 0.0, 1e5)
+    grid, modes, _ = error_modes(char, char.colors, 0.0, 1e5)
     rng = np.random.default_rng(7)
     truth = (4700.0 + 2300.0 * np.arange(1000) / 999) * u.AA
     cal = ColorFractionCalibrator(char, REF)
@@ -193,7 +194,8 @@ def test_file_keeps_the_budget(tmp_path, fits_pair):
 def test_version_2_file_still_reads(tmp_path, fits_pair):
     _, char = fits_pair
     tree = solution_tree(char)
-    for key in ("rv_accuracy", "systematic_covariance", "sensor_uncertainty", "nuisances"):
+    for key in ("rv_accuracy", "systematic_covariance", "sensor_uncertainty", "nuisances",
+                "sensor_sensitivity"):
         del tree[key]
     tree["meta"]["format_version"] = 2
     path = tmp_path / "v2.asdf"

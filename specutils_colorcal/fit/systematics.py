@@ -9,9 +9,13 @@ A sensor table's errors are written as independent unit-normal modes ``z_m``
 ``H = JᵀJ`` the normal matrix of the fitted parameters (λ(x) and the nuisances, their
 priors included, the flux profiled out) and ``J_z`` the whitened Jacobian of the
 residuals with respect to ``z``. So the solution's systematic covariance is
-``A Aᵀ`` with ``A = [H⁻¹ Jᵀ J_z]_θ``, the error of the estimator actually used (not of
-one that would also fit ``z``). A shift σ_s of the table's wavelength scale moves λ(x)
-by the same amount at every pixel and adds ``σ_s² v vᵀ`` (``B v = 1``).
+``A Aᵀ`` with ``A = -[H⁻¹ Jᵀ J_z]_θ`` (`SensorSensitivity`), the error of the
+estimator actually used (not of one that would also fit ``z``). A shift σ_s of the
+table's wavelength scale moves λ(x) by the same amount at every pixel: one more
+column of A, ``-σ_s v`` (``B v = 1``). Because every mode keeps its identity, two
+solutions made with the same sensor file share their modes, and their difference
+carries only ``(A₁ - A₂)`` of them: the part of the sensor error common to both epochs
+cancels (`specutils_colorcal.solution.differential`).
 
 The Jacobians are those of the per-position flux model (`ForwardProblem`) at the
 solution; for a smooth-flux fit they are evaluated the same way, an approximation (the
@@ -20,14 +24,16 @@ smooth flux shares information between neighbouring columns).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from ..sensor.uncertainty import error_modes
+from ..sensor.uncertainty import error_fingerprint, error_modes
 from .forward import ForwardProblem
 from .models import design_matrix, free_parameters
 from .terms import NuisanceTerm
 
-__all__ = ["SensorErrorModes", "sensor_systematic_covariance"]
+__all__ = ["SensorErrorModes", "SensorSensitivity", "sensor_sensitivity"]
 
 #: Modes propagated at once (bounds the memory: modes x samples x columns).
 CHUNK = 48
@@ -77,9 +83,52 @@ def _h_matrix(problem, params, flux):
     return problem.normal_equations(params, r, d, jn)[0], d, jn, var
 
 
-def sensor_systematic_covariance(samples, sensor, model, nuisance, terms,
-                                 flux) -> np.ndarray | None:
-    """Covariance (p x p, Å²) of a solution's parameters from the sensor file's error.
+@dataclasses.dataclass(frozen=True)
+class SensorSensitivity:
+    """How a solution's parameters move with the sensor file's error modes.
+
+    Attributes
+    ----------
+    matrix : numpy.ndarray, shape (p, M)
+        ``δθ = matrix @ z`` for unit-normal mode amplitudes ``z``.
+    modes : numpy.ndarray of int, shape (M,)
+        Each mode's identity (`~specutils_colorcal.sensor.uncertainty.error_modes`;
+        -1 the wavelength-scale shift).
+    sensor : str
+        The sensor file's `~specutils_colorcal.sensor.uncertainty.error_fingerprint`.
+    """
+
+    matrix: np.ndarray
+    modes: np.ndarray
+    sensor: str
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """``matrix matrixᵀ``: the systematic covariance of the parameters (Å²)."""
+        return self.matrix @ self.matrix.T
+
+    def as_tree(self) -> dict:
+        """Plain form for a file."""
+        return {"matrix": self.matrix.copy(), "modes": self.modes.copy(),
+                "sensor": self.sensor}
+
+    @classmethod
+    def from_tree(cls, tree) -> SensorSensitivity | None:
+        """Back from `as_tree` (None stays None)."""
+        if tree is None:
+            return None
+        if isinstance(tree, SensorSensitivity):
+            return tree
+        matrix = np.array(tree["matrix"], dtype=float)
+        modes = np.array(tree["modes"], dtype=int)
+        if matrix.ndim != 2 or matrix.shape[1] != modes.size:
+            raise ValueError(f"sensor sensitivity has {matrix.shape} for {modes.size} modes")
+        return cls(matrix, modes, str(tree["sensor"]))
+
+
+def sensor_sensitivity(samples, sensor, model, nuisance, terms,
+                       flux) -> SensorSensitivity | None:
+    """How the parameters of a fitted solution move with the sensor file's error.
 
     Parameters
     ----------
@@ -97,39 +146,44 @@ def sensor_systematic_covariance(samples, sensor, model, nuisance, terms,
 
     Returns
     -------
-    numpy.ndarray or None
-        None when the sensor is not characterised (its systematic error is unknown).
+    `SensorSensitivity` or None
+        None when the sensor is not characterised (its systematic error is unknown);
+        its ``covariance`` is the solution's systematic covariance.
     """
     if not sensor.characterised:
         return None
     terms = tuple(terms)
     theta = free_parameters(model)
     p = theta.size
+    flux = np.asarray(flux, dtype=float)
     base = ForwardProblem(samples, sensor, model, terms)
     params = np.concatenate([theta, np.asarray(nuisance, dtype=float)])
-    H, d, jn, _ = _h_matrix(base, params, np.asarray(flux, dtype=float))
+    H, _, jn, _ = _h_matrix(base, params, flux)
     lam = base.wavelength(params)
     used = base.valid.any(axis=0)
     columns = tuple(dict.fromkeys(samples.colors))
     channel_column = [columns.index(c) for c in samples.colors]
-    grid, modes = error_modes(sensor, columns, float(lam[used].min()), float(lam[used].max()))
-    cov = np.zeros((p, p))
+    grid, modes, ids = error_modes(sensor, columns, float(lam[used].min()),
+                                   float(lam[used].max()))
+    blocks = []
     for start in range(0, modes.shape[0], CHUNK):
         term = SensorErrorModes(grid, modes[start:start + CHUNK], channel_column)
         aug = ForwardProblem(samples, sensor, model, (term,) + terms)
         aug_params = np.concatenate([theta, np.zeros(term.n_params), params[p:]])
         shapes = aug.shapes(aug_params)
-        var = aug.variance(shapes, np.asarray(flux, dtype=float))
+        var = aug.variance(shapes, flux)
         _, d_aug, jn_aug, _, _, _ = aug.project(shapes, var)
         jz = jn_aug[:term.n_params]
         cross_theta = base.B.T @ np.einsum("kn,mkn->nm", d_aug, jz)
-        cross_nu = np.einsum("gkn,mkn->gm", jn, jz) if jn.shape[0] else np.zeros((0, jz.shape[0]))
-        a = np.linalg.solve(H, np.vstack([cross_theta, cross_nu]))[:p]
-        cov += a @ a.T
+        cross_nu = (np.einsum("gkn,mkn->gm", jn, jz) if jn.shape[0]
+                    else np.zeros((0, jz.shape[0])))
+        blocks.append(-np.linalg.solve(H, np.vstack([cross_theta, cross_nu]))[:p])
     scale = sensor.wavelength_scale_uncertainty
     if scale is not None and scale.value > 0:
         x = np.arange(int(np.max(samples.x)) + 1, dtype=float)
         b = design_matrix(model, x)
         v = np.linalg.lstsq(b, np.ones(x.size), rcond=None)[0]
-        cov += float(scale.value) ** 2 * np.outer(v, v)
-    return 0.5 * (cov + cov.T)
+        blocks.append(-float(scale.value) * v[:, None])
+        ids = np.concatenate([ids, [-1]])
+    matrix = np.hstack(blocks) if blocks else np.zeros((p, 0))
+    return SensorSensitivity(matrix, ids.astype(int), error_fingerprint(sensor))

@@ -13,26 +13,26 @@ A characterised sensor table holds a 1-sigma error per colour and tabulated wave
     e.g. the monochromator's calibration).
 
 Errors of different colours are independent. `error_modes` writes the covariance of
-each colour's errors as a sum of independent unit-normal modes (its eigenvectors
-scaled by the square roots of the eigenvalues, the smallest dropped once all but 1e-6
-of the variance is kept), over the part of the table a calibration uses; a fit propagates
-each mode into the wavelength solution (`specutils_colorcal.fit.systematics`).
+each colour's errors as a sum of independent unit-normal modes, local in λ (a kernel
+per tabulated wavelength), over the part of the table a calibration uses; a fit
+propagates each mode into the wavelength solution
+(`specutils_colorcal.fit.systematics`).
 """
 
 from __future__ import annotations
+
+import hashlib
 
 import astropy.units as u
 import numpy as np
 
 from ..exceptions import SensorFileError
 
-__all__ = ["ERR_CORRELATION_KEY", "SCALE_ERR_KEY", "uncertainty_length", "error_modes"]
+__all__ = ["ERR_CORRELATION_KEY", "SCALE_ERR_KEY", "uncertainty_length", "error_modes",
+           "error_fingerprint"]
 
 ERR_CORRELATION_KEY = "err_correlation_length"
 SCALE_ERR_KEY = "wavelength_scale_err"
-
-#: Fraction of each colour's error variance the kept modes hold.
-KEPT_VARIANCE = 1.0 - 1e-6
 
 
 def uncertainty_length(meta: dict, key: str, label: str) -> float | None:
@@ -68,8 +68,34 @@ def uncertainty_length(meta: dict, key: str, label: str) -> float | None:
     return aa
 
 
-def error_modes(sensor, columns, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+def error_fingerprint(sensor) -> str:
+    """A short hash of a sensor's tables and errors: two solutions whose sensor files
+    have the same fingerprint share their sensor-file error (it cancels in their
+    difference)."""
+    h = hashlib.sha1()
+    h.update(np.ascontiguousarray(sensor.wavelength.to_value(u.AA)).tobytes())
+    for column in sensor.colors:
+        h.update(column.encode())
+        h.update(np.ascontiguousarray(sensor.qe_table(column)).tobytes())
+        err = sensor.qe_uncertainty(column)
+        if err is not None:
+            h.update(np.ascontiguousarray(err).tobytes())
+    for value in (sensor.correlation_length, sensor.wavelength_scale_uncertainty):
+        h.update(repr(None if value is None else float(value.to_value(u.AA))).encode())
+    return h.hexdigest()[:16]
+
+
+def error_modes(sensor, columns, lo: float, hi: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Independent unit-normal error modes of ``columns`` of a characterised sensor.
+
+    Mode j of colour c is centred on the tabulated wavelength λⱼ:
+    ``φ_cj(λᵢ) = σ_c(λᵢ) wᵢⱼ / sqrt(Σⱼ wᵢⱼ²)`` with ``wᵢⱼ = exp(-(λᵢ - λⱼ)² / L²)``, so
+    that the modes rebuild each point's variance exactly and - on a grid finer than L -
+    the correlation ``exp(-(λᵢ - λₖ)² / (2 L²))``; without a correlation length
+    ``w`` is the identity (independent errors). Each mode is local and has a fixed
+    identity (colour, tabulated wavelength), so solutions over different ranges with
+    the same file share the modes they both reach.
 
     Parameters
     ----------
@@ -78,8 +104,8 @@ def error_modes(sensor, columns, lo: float, hi: float) -> tuple[np.ndarray, np.n
     columns : sequence of str
         The sensor columns a fit uses (each once).
     lo, hi : float
-        The wavelength range the fit reaches (Å); tabulated wavelengths farther than
-        the interpolation's reach (and 3 correlation lengths) are left out.
+        The wavelength range the fit reaches (Å); modes that do not reach it are
+        left out.
 
     Returns
     -------
@@ -88,6 +114,8 @@ def error_modes(sensor, columns, lo: float, hi: float) -> tuple[np.ndarray, np.n
     modes : numpy.ndarray, shape (M, len(columns), N)
         Mode m changes the QE tables by ``z_m modes[m]``, ``z_m`` independent N(0, 1);
         the sum of ``modes[m] modes[m]ᵀ`` over m is the tables' error covariance.
+    ids : numpy.ndarray of int, shape (M,)
+        Each mode's identity: ``colour index in sensor.colors * n_table + j``.
 
     Examples
     --------
@@ -96,37 +124,33 @@ def error_modes(sensor, columns, lo: float, hi: float) -> tuple[np.ndarray, np.n
     >>> s = SensorResponse([500, 550, 600, 650] * u.nm, {"G": [.2, .4, .2, .1],
     ...                    "R": [.1, .2, .4, .5]}, uncertainty={"G": [.01] * 4,
     ...                    "R": [.02] * 4})
-    >>> grid, modes = error_modes(s, ["G", "R"], 5000.0, 6500.0)
-    >>> modes.shape
-    (8, 2, 4)
+    >>> grid, modes, ids = error_modes(s, ["G", "R"], 5000.0, 6500.0)
+    >>> modes.shape, ids.tolist()
+    ((8, 2, 4), [0, 1, 2, 3, 4, 5, 6, 7])
     """
     lam = sensor.wavelength.to_value(u.AA)
     corr = sensor.correlation_length
     length = 0.0 if corr is None else float(corr.to_value(u.AA))
     step = float(np.max(np.diff(lam)))
-    pad = max(3.0 * length, 2.0 * step)
+    pad = 2.0 * step
+    reach = 4.0 * length
     keep = (lam >= lo - pad) & (lam <= hi + pad)
     grid = lam[keep]
-    out = []
+    centres = np.flatnonzero((lam >= lo - pad - reach) & (lam <= hi + pad + reach))
+    if length > 0:
+        w_all = np.exp(-((grid[:, None] - lam[None, :]) / length) ** 2)   # (N, N_all)
+        norm = np.sqrt(np.sum(w_all**2, axis=1))
+        weights = (w_all[:, centres] / norm[:, None]).T                   # (J, N)
+    else:
+        weights = (lam[centres][:, None] == grid[None, :]).astype(float)
+    out, ids = [], []
     for c, column in enumerate(columns):
         sigma = sensor.qe_uncertainty(column)[keep]
-        if length > 0:
-            d = grid[:, None] - grid[None, :]
-            cov = sigma[:, None] * sigma[None, :] * np.exp(-0.5 * (d / length) ** 2)
-            w, v = np.linalg.eigh(cov)
-            w = np.clip(w[::-1], 0.0, None)
-            v = v[:, ::-1]
-            total = w.sum()
-            if total <= 0:
-                continue
-            n = int(np.searchsorted(np.cumsum(w) / total, KEPT_VARIANCE) + 1)
-            vectors = (v[:, :n] * np.sqrt(w[:n])).T
-        else:
-            nonzero = np.flatnonzero(sigma > 0)
-            vectors = np.zeros((nonzero.size, grid.size))
-            vectors[np.arange(nonzero.size), nonzero] = sigma[nonzero]
-        block = np.zeros((vectors.shape[0], len(columns), grid.size))
-        block[:, c, :] = vectors
+        vectors = weights * sigma[None, :]
+        used = np.any(vectors != 0, axis=1)
+        block = np.zeros((int(used.sum()), len(columns), grid.size))
+        block[:, c, :] = vectors[used]
         out.append(block)
+        ids.append(sensor.colors.index(column) * lam.size + centres[used])
     modes = np.concatenate(out) if out else np.zeros((0, len(columns), grid.size))
-    return grid, modes
+    return grid, modes, np.concatenate(ids).astype(int) if ids else np.zeros(0, int)

@@ -14,6 +14,7 @@ import astropy.units as u
 import numpy as np
 
 from ..fit.models import design_matrix, model_wavelengths
+from ..fit.systematics import SensorSensitivity
 from ..precision import gradient_sigma, velocity_gradient
 
 __all__ = ["BudgetMixin", "KINDS", "UNKNOWN"]
@@ -34,6 +35,15 @@ def check_systematic(covariance, n_free: int) -> np.ndarray | None:
     if not np.all(np.isfinite(cov)) or np.any(np.diag(cov) < 0):
         raise ValueError("systematic_covariance must be finite with variances >= 0")
     return 0.5 * (cov + cov.T)
+
+
+def check_sensitivity(sensitivity, n_free: int):
+    """A `SensorSensitivity` (from itself or its file form) with ``n_free`` rows, or None."""
+    value = SensorSensitivity.from_tree(sensitivity)
+    if value is not None and value.matrix.shape[0] != n_free:
+        raise ValueError(f"sensor_sensitivity has {value.matrix.shape[0]} rows for "
+                         f"{n_free} free parameters")
+    return value
 
 
 def check_nuisances(nuisances) -> dict | None:
@@ -76,6 +86,12 @@ class BudgetMixin:
         """Covariance of the parameters from the sensor file's error (Å², a copy), or
         None when the sensor is uncharacterised (the systematic error is unknown)."""
         return None if self._systematic is None else self._systematic.copy()
+
+    @property
+    def sensor_sensitivity(self):
+        """How the parameters move with the sensor file's error modes
+        (`~specutils_colorcal.fit.systematics.SensorSensitivity`), or None."""
+        return self._sensitivity
 
     @property
     def sensor_uncertainty(self) -> str:

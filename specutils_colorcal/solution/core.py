@@ -36,7 +36,7 @@ from astropy.table import Table
 from .._version import __version__
 from ..fit.models import derivative_model, free_parameters
 from ..precision import velocity_zero_point
-from .budget import BudgetMixin, check_nuisances, check_systematic
+from .budget import BudgetMixin, check_nuisances, check_sensitivity, check_systematic
 from .adapters import apply_to_spectrum, build_gwcs, inverse_grid, to_specreduce
 from .files import FORMAT_NAME, FORMAT_VERSION, fits_hdulist, read_asdf, write_asdf, write_fits
 from .spectrum import SpectrumMixin
@@ -85,6 +85,10 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
         Covariance of the parameters from the sensor file's error (Å²); None (default)
         when the sensor is uncharacterised - the systematic error is then unknown, and
         `rv_accuracy` is None.
+    sensor_sensitivity : `~specutils_colorcal.fit.systematics.SensorSensitivity`, optional
+        How the parameters move with the sensor file's error modes (its ``covariance``
+        is the systematic covariance when that is not given); lets `relative_to`
+        cancel the sensor error common to two solutions.
     nuisances : dict, optional
         Fitted sensor nuisances: label -> ``(value, sigma)``.
 
@@ -113,7 +117,7 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
                  meta: dict | None = None, reference_model: Model | None = None,
                  drift: dict | None = None, spectrum_flux=None,
                  spectrum_uncertainty=None, systematic_covariance=None,
-                 nuisances: dict | None = None) -> None:
+                 sensor_sensitivity=None, nuisances: dict | None = None) -> None:
         self._model = check_model(model, "model")
         if isinstance(n_pixels, (bool, np.bool_)) or not isinstance(
                 n_pixels, (numbers.Integral, np.integer)):
@@ -135,6 +139,9 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
         if np.any(np.diag(cov) < 0):
             raise ValueError("covariance has negative variances on its diagonal")
         self._covariance = 0.5 * (cov + cov.T)
+        self._sensitivity = check_sensitivity(sensor_sensitivity, n_free)
+        if systematic_covariance is None and self._sensitivity is not None:
+            systematic_covariance = self._sensitivity.covariance
         self._systematic = check_systematic(systematic_covariance, n_free)
         self._nuisances = check_nuisances(nuisances)
 

@@ -10,10 +10,11 @@ Format versions: 1 the keys above; 2 adds ``spectrum_flux`` and ``spectrum_uncer
 (the source spectrum per pixel, Quantities, NaN where unusable) when the solution has
 one; 3 adds ``rv_accuracy`` (Quantity, m/s, the total zero-point error, or None when the
 sensor is uncharacterised), ``systematic_covariance`` (the sensor file's share of the
-parameter covariance, or None: unknown), ``sensor_uncertainty`` (``"characterised"``
-or ``"uncharacterised"``) and ``nuisances`` (fitted sensor nuisances, label ->
-[value, sigma], or None). Files of versions 1 and 2 still read (systematic unknown,
-no nuisances; version 1 without a spectrum).
+parameter covariance, or None: unknown), ``sensor_sensitivity`` (how the parameters
+move with the file's error modes: ``matrix``, ``modes``, ``sensor``; or None),
+``sensor_uncertainty`` (``"characterised"`` or ``"uncharacterised"``) and ``nuisances``
+(fitted sensor nuisances, label -> [value, sigma], or None). Files of versions 1 and 2
+still read (systematic unknown, no nuisances; version 1 without a spectrum).
 """
 
 from __future__ import annotations
@@ -66,6 +67,8 @@ def solution_tree(solution) -> dict:
     nuisances = solution.nuisances
     tree["rv_accuracy"] = solution.rv_accuracy
     tree["systematic_covariance"] = systematic
+    sensitivity = solution.sensor_sensitivity
+    tree["sensor_sensitivity"] = None if sensitivity is None else sensitivity.as_tree()
     tree["sensor_uncertainty"] = solution.sensor_uncertainty
     tree["nuisances"] = {k: list(v) for k, v in nuisances.items()} if nuisances else None
     samples = solution.samples
@@ -154,6 +157,7 @@ def read_asdf(cls, path: str | os.PathLike):
                 spectrum_flux=_quantity(tree.get("spectrum_flux")),
                 spectrum_uncertainty=_quantity(tree.get("spectrum_uncertainty")),
                 systematic_covariance=_array(tree.get("systematic_covariance")),
+                sensor_sensitivity=copy.deepcopy(tree.get("sensor_sensitivity")),
                 nuisances=tree.get("nuisances"),
             )
         except (TypeError, ValueError) as exc:
