@@ -235,3 +235,63 @@ def test_qa_plot_shows_both_bands(fits_pair):
     labels = [t.get_text() for t in ax_dev.get_legend().get_texts()]
     assert "fit ±1σ total" in labels and "fit ±1σ statistical" in labels
     assert "systematic: unknown" in plain.plot().axes[2].get_title()
+
+
+# ----------------------------------------------------------------- differential mode
+def test_drift_survives_a_wrong_sensor_file(kai_sensor):
+    """Two epochs (0.3 Å shift + 20 ppm dispersion) with true responses drawn from the
+    file's errors: the absolute zero points are off by up to ~rv_accuracy, the change is
+    recovered within the residual systematic error of the change, which is far smaller."""
+    char = _characterised(kai_sensor, rel=3e-3, floor=3e-5)
+    _, modes, _ = error_modes(char, char.colors, 0.0, 1e5)
+    rng = np.random.default_rng(3)
+    cal = ColorFractionCalibrator(char, REF)
+    l1 = 4700.0 + 2300.0 * np.arange(1000) / 999
+    l2 = l1 + 0.3 + 20e-6 * (l1 - l1[500])
+    true_zp = np.mean((l2 - l1) / l1) * 299792458.0
+    abs_err, rel_err, rel_sys = [], [], []
+    for i in range(5):
+        dq = np.tensordot(rng.normal(size=modes.shape[0]), modes, axes=1)
+        true = SensorResponse(char.wavelength, {c: np.clip(char.qe_table(c) + dq[k], 1e-9, None)
+                                                for k, c in enumerate(char.colors)})
+        sols = []
+        for lam, seed in ((l1, 10 + i), (l2, 50 + i)):
+            sim = simulate_bayer_frame(true, lam * u.AA, n_rows=16, seed=seed, noise=False)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ColorCalWarning)
+                sols.append(cal.fit(sim.ccd, rows=sim.trace_rows))
+        change = sols[1].relative_to(sols[0])
+        assert change.cancelled
+        summary = change.summary()
+        abs_err.append(sols[0].zero_point(l1 * u.AA).to_value(u.m / u.s))
+        rel_err.append(summary["zero_point_m_s"] - true_zp)
+        rel_sys.append(summary["zero_point_systematic_m_s"])
+        assert change.dispersion_change_ppm == pytest.approx(20.0, abs=8.0)
+        assert summary["zero_point_total_m_s"] == pytest.approx(
+            np.hypot(summary["zero_point_err_m_s"], rel_sys[-1]), rel=1e-9)
+    rel_err, rel_sys, abs_err = map(np.array, (rel_err, rel_sys, abs_err))
+    assert np.all(np.abs(rel_err) < 4 * rel_sys), (rel_err, rel_sys)
+    assert np.sqrt(np.mean(abs_err**2)) > 50 * np.sqrt(np.mean(rel_err**2))
+    assert np.all(rel_sys < 0.01 * sols[0].rv_accuracy.to_value(u.m / u.s))
+
+
+def test_relative_without_cancellation_or_knowledge(kai_sensor, small_frame, fits_pair):
+    plain, char = fits_pair
+    unknown = char.relative_to(plain)
+    assert unknown.systematic_covariance is None and not unknown.cancelled
+    assert unknown.zero_point_error("total") is None
+    with pytest.raises(ValueError, match="systematic: unknown"):
+        unknown.delta_uncertainty(kind="total")
+    other = ColorFractionCalibrator(_characterised(kai_sensor, rel=2e-3), REF).fit(
+        small_frame.ccd, rows=small_frame.trace_rows)
+    added = other.relative_to(char)  # different files: the errors add, none cancels
+    assert not added.cancelled
+    np.testing.assert_allclose(added.systematic_covariance,
+                               other.systematic_covariance + char.systematic_covariance,
+                               rtol=1e-6, atol=1e-14)
+    same = char.relative_to(char)
+    assert same.cancelled and np.abs(same.systematic_covariance).max() < 1e-20
+    assert_quantity_allclose(same.delta_wavelength(), 0 * u.AA, atol=1e-12 * u.AA)
+    assert_quantity_allclose(same.delta_uncertainty(), np.sqrt(2) * char.wavelength_uncertainty())
+    with pytest.raises(TypeError, match="ColorWavelengthSolution"):
+        char.relative_to("reference.asdf")

@@ -278,6 +278,34 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
     def _derivative(self) -> Model:
         return derivative_model(self._model)
 
+    def relative_to(self, reference: ColorWavelengthSolution):
+        """The change of this solution from ``reference`` (differential mode).
+
+        Returns a `~specutils_colorcal.solution.differential.RelativeSolution`: Δλ(x) with
+        its covariance (``delta_wavelength``, ``delta_uncertainty``,
+        ``delta_covariance``), the velocity zero-point change and the dispersion change
+        with their errors. The two solutions' statistical errors add; the sensor file's
+        error common to both (same file) is removed, leaving the part that differs.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from astropy.modeling import models
+        >>> from specutils_colorcal.solution import ColorWavelengthSolution
+        >>> ref = ColorWavelengthSolution(models.Polynomial1D(1, c0=5000.0, c1=1.0),
+        ...                               np.diag([1e-4, 1e-10]), n_pixels=1000)
+        >>> later = ColorWavelengthSolution(models.Polynomial1D(1, c0=5000.3, c1=1.0),
+        ...                                 np.diag([1e-4, 1e-10]), n_pixels=1000)
+        >>> change = later.relative_to(ref)
+        >>> change.delta_wavelength(0)
+        <Quantity 0.3 Angstrom>
+        >>> change.zero_point_error("total") is None  # uncharacterised sensor: unknown
+        True
+        """
+        from .differential import relative_solution
+
+        return relative_solution(self, reference)
+
     def zero_point(self, reference=None) -> u.Quantity:
         """Velocity offset of this solution from a reference: ``c mean((λ - λ_ref) / λ_ref)``.
 
