@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from astropy.io import fits
 
-from specutils_colorcal import ColorWavelengthSolution
+from specutils_colorcal import ColorWavelengthSolution, SensorResponse
 from specutils_colorcal.batch import (SUMMARY_NAME, calibrate_files, drift_series, plot_drift,
                                       read_summary)
 from specutils_colorcal.cli import EXIT_OK, EXIT_PARTIAL, EXIT_USAGE, main
@@ -362,3 +362,59 @@ def test_drift_needs_dates(tmp_path, capsys):
     assert main(["drift", str(path)]) == EXIT_USAGE
     err = capsys.readouterr().err
     assert err.startswith("colorcal: error: ") and "DATE-OBS" in err
+
+
+def test_batch_relative_columns_and_drift_reference(tmp_path, kai_sensor, capsys):
+    """With a characterised sensor and a reference solution the summary has the absolute
+    and the relative columns; drift reports changes from the batch's reference, the
+    first frame, or --reference-solution."""
+    unc = {c: 1e-3 * kai_sensor.qe_table(c) + 1e-5 for c in kai_sensor.colors}
+    sensor = SensorResponse(kai_sensor.wavelength, {c: kai_sensor.qe_table(c)
+                                                    for c in kai_sensor.colors},
+                            uncertainty=unc, meta={"err_correlation_length": "100 Angstrom"})
+    sensor_file = tmp_path / "char.ecsv"
+    sensor.write(sensor_file)
+    velocities = [0.0, 3000.0, 6000.0]
+    detector = Detector(well_depth=3e7, read_noise=30.0, bits=16)
+    paths = _write_frames(tmp_path / "frames", kai_sensor, 3, seed=300, detector=detector,
+                          velocities=velocities)
+    ref_out = tmp_path / "ref.asdf"
+    assert main(["calibrate", paths[0], "--sensor", str(sensor_file), "--reference", REFERENCE,
+                 "--output", str(ref_out), "--json"]) == EXIT_OK
+    capsys.readouterr()
+    out = tmp_path / "out"
+    assert main(["batch", *paths, "--sensor", str(sensor_file), "--reference", REFERENCE,
+                 "--output-dir", str(out), "--serial", "--reference-solution", str(ref_out),
+                 "--json"]) == EXIT_OK
+    capsys.readouterr()
+    summary = read_summary(out)
+    assert np.all(summary["rv_accuracy"] > summary["rv_precision"])
+    rel = summary["relative_zero_point"]
+    # frame 0 is the reference's own frame: change 0 (same data, errors added)
+    assert abs(rel[0]) < 1e-6
+    err = summary["relative_zero_point_err"]
+    for i, v in enumerate(velocities):
+        assert abs(rel[i] - v) < 4 * err[i] + 1e-6
+    # the common sensor error removed: the change's total error is its statistical one
+    acc = summary["relative_zero_point_accuracy"]
+    assert np.all(acc < 1.05 * err) and np.all(acc >= err)
+    assert np.all(summary["rv_accuracy"] > 1.5 * summary["rv_precision"])
+
+    assert main(["drift", str(out), "--json"]) == EXIT_OK
+    report = json.loads(capsys.readouterr().out)
+    assert report["relative_to"] == "the batch's reference solution"
+    assert report["relative"][2]["zero_point_m_s"] == pytest.approx(rel[2])
+    series = drift_series(out, reference_solution=summary["solution"][1])
+    assert series.meta["relative_to"] == summary["solution"][1]
+    assert abs(series["relative_zero_point"][1].value) < 1e-6
+    # a summary without the relative columns: relative to the first frame
+    plain = tmp_path / "plain"
+    calibrate_files(paths, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+                    output_dir=plain, serial=True)
+    series = drift_series(plain)
+    assert series.meta["relative_to"].startswith("first frame")
+    assert np.all(np.isnan(series["relative_zero_point_accuracy"]))  # uncharacterised
+    assert abs(series["relative_zero_point"][2].value - 6000.0) < \
+        4 * series["relative_zero_point_err"][2].value
+    assert main(["drift", str(plain)]) == EXIT_OK
+    assert "systematic: unknown" in capsys.readouterr().out

@@ -3,24 +3,32 @@
 from __future__ import annotations
 
 import math
+import os
 
 import astropy.units as u
 import numpy as np
 from astropy.table import QTable, Table
 from astropy.time import Time
 
-from .summary import read_summary
+from ..solution import ColorWavelengthSolution
+from .summary import RELATIVE_COLUMNS, read_summary, relative_row
 
 __all__ = ["drift_series", "plot_drift"]
 
 
-def drift_series(summary):
+def drift_series(summary, *, reference_solution=None):
     """Zero point and dispersion of the ``ok`` frames of a batch against time.
 
     Parameters
     ----------
     summary : `~astropy.table.Table`, str or path-like
         A summary from `calibrate_files`, or its file (or directory).
+    reference_solution : str, path-like or `~specutils_colorcal.ColorWavelengthSolution`, optional
+        The epoch the changes are taken from. Default: the batch's own reference
+        solution when its summary has the ``relative_*`` columns, else the first frame.
+        The changes come from the frames' solution files
+        (`~specutils_colorcal.ColorWavelengthSolution.relative_to`): the sensor error
+        common to both epochs is removed from their errors.
 
     Returns
     -------
@@ -29,7 +37,11 @@ def drift_series(summary):
         (`~astropy.time.Time`), ``hours`` since the first frame, ``file``,
         ``zero_point`` and ``zero_point_err`` (m/s), ``dispersion_change_ppm`` and
         ``dispersion_change_ppm_err`` (parts per million of the reference's mean
-        dispersion; NaN when the summary lacks them). ``meta``
+        dispersion; NaN when the summary lacks them); the changes from the reference
+        epoch ``relative_zero_point``, ``relative_zero_point_err`` (statistical),
+        ``relative_zero_point_accuracy`` (total, NaN when unknown) in m/s and
+        ``relative_dispersion_ppm``, ``relative_dispersion_ppm_err`` (NaN where a
+        solution file is missing). ``meta["relative_to"]`` says which epoch; ``meta``
         holds the weighted linear drift rate of the zero point, ``zero_point_slope``
         and ``zero_point_slope_err`` (m/s per hour), and ``n_skipped`` (frames failed
         or without ``DATE-OBS``).
@@ -78,6 +90,10 @@ def drift_series(summary):
     with np.errstate(invalid="ignore", divide="ignore"):
         out["dispersion_change_ppm"] = values("dispersion_change_ppm")
         out["dispersion_change_ppm_err"] = 1e6 * disp_err / np.abs(disp)
+    rel, out.meta["relative_to"] = _relative(sub, values, reference_solution)
+    for name in RELATIVE_COLUMNS:
+        unit = None if name.startswith("relative_dispersion") else u.m / u.s
+        out[name] = rel[name] if unit is None else rel[name] * unit
     slope, slope_err = _weighted_slope(out["hours"].value, out["zero_point"].value,
                                        out["zero_point_err"].value)
     out.meta["zero_point_slope"] = slope
@@ -85,6 +101,30 @@ def drift_series(summary):
     out.meta["slope_unit"] = "m / s / h"
     out.meta["n_skipped"] = int((~use).sum())
     return out
+
+
+def _relative(sub, values, reference):
+    """The relative columns of the rows ``sub`` and what they are relative to."""
+    have = {name: values(name) for name in RELATIVE_COLUMNS}
+    if reference is None and np.any(np.isfinite(have["relative_zero_point"])):
+        return have, "the batch's reference solution"
+    paths = [str(p) for p in sub["solution"]] if "solution" in sub.colnames else []
+    out = {name: np.full(len(sub), np.nan) for name in RELATIVE_COLUMNS}
+    if reference is None:
+        if not paths or not os.path.isfile(paths[0]):
+            return out, "none (no solution files)"
+        reference, label = ColorWavelengthSolution.read(paths[0]), f"first frame ({paths[0]})"
+    elif isinstance(reference, ColorWavelengthSolution):
+        label = "the given reference solution"
+    else:
+        label = os.fspath(reference)
+        reference = ColorWavelengthSolution.read(reference)
+    for i, path in enumerate(paths):
+        if os.path.isfile(path):
+            row = relative_row(ColorWavelengthSolution.read(path), reference)
+            for name in RELATIVE_COLUMNS:
+                out[name][i] = row[name]
+    return out, label
 
 
 def _weighted_slope(t, y, err) -> tuple[float, float]:

@@ -14,6 +14,7 @@ finished with ``resume=True``.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
@@ -28,8 +29,9 @@ import astropy.units as u
 from .._fileio import check_output
 from ..calibrator import ColorFractionCalibrator
 from ..calibration_files import CALIBRATION_KEYS, read_reduced_frame
+from ..solution import ColorWavelengthSolution
 from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
-                      read_summary, summary_table, write_summary)
+                      read_summary, relative_row, summary_table, write_summary)
 
 __all__ = ["calibrate_files", "calibrate_frame", "Cluster", "run_tasks", "read_task_frame"]
 
@@ -112,12 +114,17 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
                                       pattern="auto" if settings.get("pattern") == "auto"
                                       else None)
             solution.write(output, overwrite=bool(settings.get("overwrite", False)))
+            reference_path = settings.get("reference_solution")
+            if reference_path is not None:
+                row.update(relative_row(solution, _reference_solution(reference_path)))
         quality = solution.quality
+        accuracy = solution.rv_accuracy
         mean, err, change = dispersion_stats(solution)
         row.update(
             solution=output, status="ok",
             zero_point=float(solution.zero_point().to_value(u.m / u.s)),
             rv_precision=float(solution.rv_precision.to_value(u.m / u.s)),
+            rv_accuracy=math.nan if accuracy is None else float(accuracy.to_value(u.m / u.s)),
             dispersion=mean, dispersion_err=err, dispersion_change_ppm=change,
             degree=int(getattr(solution.model, "degree", -1)),
             reduced_chi2=float(quality.get("reduced_chi2", math.nan)),
@@ -137,6 +144,21 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
     row["peak_rss"] = _peak_rss_mib()
     row["pid"] = os.getpid()
     return row
+
+
+def _reference_path(path) -> str | None:
+    """The batch's reference solution as an absolute path, read once here to check it."""
+    if path is None:
+        return None
+    path = os.path.abspath(os.fspath(path))
+    ColorWavelengthSolution.read(path)  # a bad file is an error before anything runs
+    return path
+
+
+@functools.lru_cache(maxsize=4)
+def _reference_solution(path: str):
+    """The reference solution of a batch, read once per process."""
+    return ColorWavelengthSolution.read(path)
 
 
 def _default_workers() -> int:
@@ -249,7 +271,8 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
                     dispersion_axis: int = 1, pattern: str | None = None,
                     calibration: dict | None = None,
                     degree: int | None = None, method: str | None = None,
-                    progress: Callable[[int, int, dict], None] | None = None):
+                    progress: Callable[[int, int, dict], None] | None = None,
+                    reference_solution: str | os.PathLike | None = None):
     """Calibrate many frames, one Dask task each, and write a summary table.
 
     Each frame's solution is written atomically to ``output_dir/<stem>.asdf``; the
@@ -305,6 +328,11 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
         With ``sensor``/``reference``: degree of the fitted model (default 3).
     method : {"forward", "paper"}, optional
         With ``sensor``/``reference``: the estimator (default ``"forward"``).
+    reference_solution : str or path-like, optional
+        A solution file (ASDF) of the reference epoch: each row then holds the frame's
+        change from it (the ``relative_*`` columns, `ColorWavelengthSolution.relative_to
+        <specutils_colorcal.ColorWavelengthSolution.relative_to>`), the sensor error
+        common to both removed.
     progress : callable, optional
         Called as ``progress(done, total, row)`` after each frame.
 
@@ -370,7 +398,8 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
             check_output(o, overwrite=False)
     settings = {"calibrator": calibrator, "rows": rows, "dispersion_axis": dispersion_axis,
                 "pattern": pattern, "overwrite": True if (overwrite or resume) else False,
-                "calibration": _calibration_settings(calibration)}
+                "calibration": _calibration_settings(calibration),
+                "reference_solution": _reference_path(reference_solution)}
     todo = [(f, o) for f, o in zip(files, outputs) if f not in done]
     total, count = len(files), len(done)
     state = {"last": 0.0}

@@ -14,7 +14,8 @@ from astropy.table import Column, Table
 from .._fileio import atomic_output
 from ..fit.models import design_matrix, model_wavelengths
 
-__all__ = ["SUMMARY_NAME", "SUMMARY_COLUMNS", "empty_row", "summary_table", "read_summary",
+__all__ = ["SUMMARY_NAME", "SUMMARY_COLUMNS", "RELATIVE_COLUMNS", "relative_row",
+           "empty_row", "summary_table", "read_summary",
            "write_summary", "date_obs", "dispersion_stats"]
 
 SUMMARY_NAME = "summary.ecsv"
@@ -29,10 +30,20 @@ SUMMARY_COLUMNS: dict[str, tuple[str, str | None, str]] = {
     "date_obs": ("U", None, "DATE-OBS of the frame (ISO, UTC; empty when missing)"),
     "zero_point": ("f8", "m / s", "velocity zero point of the solution vs the reference"),
     "rv_precision": ("f8", "m / s", "1-sigma error of the zero point"),
+    "rv_accuracy": ("f8", "m / s", "1-sigma total error of the zero point, the sensor "
+                    "file's included (NaN: the sensor is uncharacterised, unknown)"),
     "dispersion": ("f8", "Angstrom / pix", "mean dispersion (last - first) / (N - 1)"),
     "dispersion_err": ("f8", "Angstrom / pix", "1-sigma error of the mean dispersion"),
     "dispersion_change_ppm": ("f8", None,
                               "mean dispersion / the reference's - 1, in parts per million"),
+    "relative_zero_point": ("f8", "m / s", "zero-point change from the reference solution "
+                            "(NaN without one)"),
+    "relative_zero_point_err": ("f8", "m / s", "1-sigma statistical error of the change"),
+    "relative_zero_point_accuracy": ("f8", "m / s", "1-sigma total error of the change, the "
+                                     "sensor error common to both removed (NaN: unknown)"),
+    "relative_dispersion_ppm": ("f8", None, "mean dispersion change from the reference "
+                                "solution, parts per million"),
+    "relative_dispersion_ppm_err": ("f8", None, "1-sigma error of that change, ppm"),
     "degree": ("i8", None, "degree of the fitted model (-1 when failed)"),
     "reduced_chi2": ("f8", None, "reduced chi-square of the fit"),
     "masked_fraction": ("f8", None, "fraction of trace pixels excluded"),
@@ -45,6 +56,25 @@ SUMMARY_COLUMNS: dict[str, tuple[str, str | None, str]] = {
     "peak_rss": ("f8", "MiB", "peak resident memory of the process that ran the task"),
     "pid": ("i8", None, "process id that ran the task"),
 }
+
+
+RELATIVE_COLUMNS = ("relative_zero_point", "relative_zero_point_err",
+                    "relative_zero_point_accuracy", "relative_dispersion_ppm",
+                    "relative_dispersion_ppm_err")
+
+
+def relative_row(solution, reference) -> dict[str, float]:
+    """The relative columns of a summary row: ``solution`` against ``reference``."""
+    change = solution.relative_to(reference)
+
+    def value(q):
+        return math.nan if q is None else float(q.to_value(u.m / u.s))
+
+    return {"relative_zero_point": value(change.zero_point),
+            "relative_zero_point_err": value(change.zero_point_error("statistical")),
+            "relative_zero_point_accuracy": value(change.zero_point_error("total")),
+            "relative_dispersion_ppm": change.dispersion_change_ppm,
+            "relative_dispersion_ppm_err": change.dispersion_change_error_ppm()}
 
 
 def date_obs(meta) -> str:
@@ -62,6 +92,7 @@ def date_obs(meta) -> str:
 def empty_row(path: str, solution: str) -> dict[str, Any]:
     return {"file": path, "solution": solution, "status": "failed", "error": "",
             "date_obs": "", "zero_point": math.nan, "rv_precision": math.nan,
+            "rv_accuracy": math.nan, **{k: math.nan for k in RELATIVE_COLUMNS},
             "dispersion": math.nan, "dispersion_err": math.nan,
             "dispersion_change_ppm": math.nan, "warnings": "", "degree": -1,
             "reduced_chi2": math.nan,

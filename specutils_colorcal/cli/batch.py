@@ -67,7 +67,8 @@ def _cmd_batch(args) -> int:
             scheduler=scheduler, n_workers=args.n_workers, serial=args.serial,
             overwrite=args.overwrite, resume=args.resume, rows=rows,
             dispersion_axis=args.dispersion_axis, pattern=args.pattern,
-            calibration=frame_settings(args), progress=progress)
+            calibration=frame_settings(args), progress=progress,
+            reference_solution=args.reference_solution)
     finally:
         progress.close()
     elapsed = time.perf_counter() - start
@@ -96,7 +97,7 @@ def _cmd_drift(args) -> int:
 
     if args.plot is not None:
         check_output(args.plot, overwrite=args.overwrite)
-    series = drift_series(args.summary)
+    series = drift_series(args.summary, reference_solution=args.reference_solution)
     slope = series.meta["zero_point_slope"]
     slope_err = series.meta["zero_point_slope_err"]
     zp = series["zero_point"].value
@@ -108,6 +109,8 @@ def _cmd_drift(args) -> int:
               "zero_point_slope_m_s_per_h": slope,
               "zero_point_slope_err_m_s_per_h": slope_err,
               "zero_point_drift_m_s": slope * hours if math.isfinite(slope) else slope,
+              "relative_to": series.meta["relative_to"],
+              "relative": [_relative_entry(r) for r in series],
               "plot": args.plot}
     if args.plot is not None:
         fig = plot_drift(series)
@@ -120,9 +123,34 @@ def _cmd_drift(args) -> int:
     print(f"  zero point: {zp[0]:.1f} -> {zp[-1]:.1f} m/s; linear drift "
           f"{slope:.3g} +- {slope_err:.2g} m/s per hour "
           f"({result['zero_point_drift_m_s']:.1f} m/s over the series)")
+    rel = series["relative_zero_point"].value
+    if math.isfinite(float(rel[-1])):
+        acc = series["relative_zero_point_accuracy"].value[-1]
+        acc_text = (f"{acc:.1f} m/s" if math.isfinite(float(acc))
+                    else "unknown (systematic: unknown)")
+        print(f"  change of the last frame from {series.meta['relative_to']}: "
+              f"{rel[-1]:.1f} +- {series['relative_zero_point_err'].value[-1]:.1f} m/s "
+              f"(statistical; total {acc_text}), dispersion "
+              f"{series['relative_dispersion_ppm'][-1]:.2f} +- "
+              f"{series['relative_dispersion_ppm_err'][-1]:.2f} ppm")
     if args.plot is not None:
         print(f"  wrote {args.plot}")
     return EXIT_OK
+
+
+def _relative_entry(row) -> dict:
+    """One frame's change from the reference epoch, JSON-ready (null: unknown)."""
+    import math
+
+    def plain(name):
+        value = float(getattr(row[name], "value", row[name]))
+        return value if math.isfinite(value) else None
+
+    return {"file": str(row["file"]), "zero_point_m_s": plain("relative_zero_point"),
+            "zero_point_err_m_s": plain("relative_zero_point_err"),
+            "zero_point_accuracy_m_s": plain("relative_zero_point_accuracy"),
+            "dispersion_change_ppm": plain("relative_dispersion_ppm"),
+            "dispersion_change_err_ppm": plain("relative_dispersion_ppm_err")}
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -149,6 +177,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="worker processes of the local cluster (default: the cores)")
     p.add_argument("--serial", action="store_true", help="run in this process, no Dask")
     p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--reference-solution", default=None, metavar="REF.asdf",
+                   help="a solution of the reference epoch: the summary gains each frame's "
+                        "change from it (relative_* columns)")
     p.add_argument("--resume", action="store_true",
                    help="skip frames already calibrated ('ok' in DIR/summary.ecsv)")
     p.add_argument("--json", action="store_true")
@@ -156,6 +187,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("drift", help="zero point and dispersion of a batch against time")
     p.add_argument("summary", metavar="SUMMARY.ecsv")
+    p.add_argument("--reference-solution", default=None, metavar="REF.asdf",
+                   help="report the changes from this solution (default: the batch's "
+                        "reference solution, else the first frame)")
     p.add_argument("--plot", default=None, metavar="DRIFT.png")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
