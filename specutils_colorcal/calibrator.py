@@ -48,6 +48,7 @@ from .exceptions import CalibrationError, ConvergenceError
 from .fit.forward import fisher_information, fit_forward
 from .fit.models import (KINDS, design_matrix, initial_model, model_wavelengths, project_onto,
                          reference_model)
+from .fit.sensor_terms import check_nuisances, fitted_nuisances, sensor_terms
 from .fit.systematics import sensor_sensitivity
 from .fit.smooth_flux import fisher_information_smooth, fit_smooth_flux
 from .fit.terms import BackgroundLevels, MeasuredOffsets, default_terms, group_factors
@@ -146,6 +147,16 @@ class ColorFractionCalibrator:
         cross-dispersion profile, per colour row (optimal-extraction style).
     rejection_threshold : float
         The rejection threshold in sigma.
+    nuisances : sequence of {"gain", "shift", "crosstalk"}
+        Sensor nuisances fitted with the solution, each with a Gaussian prior and
+        marginalised into its covariance (`specutils_colorcal.fit.sensor_terms`): a
+        relative gain per channel, a wavelength shift per sensor curve, the
+        nearest-neighbour crosstalk fraction (Bayer frames). Their fitted values and
+        sigmas are in the solution's `nuisances
+        <specutils_colorcal.ColorWavelengthSolution.nuisances>`. Default none.
+    nuisance_priors : dict, optional
+        1-sigma priors replacing the defaults (``gain`` 0.02 in log gain, ``shift``
+        0.5 Å, ``crosstalk`` 0.05); a shift prior may be a Quantity.
 
     Examples
     --------
@@ -170,7 +181,8 @@ class ColorFractionCalibrator:
                  flux_knot_spacing: float = 16.0, background: BackgroundMode = "auto",
                  background_gap: int | None = None, background_width: int | None = None,
                  background_smooth: int = 512, background_degree: int = 2,
-                 reject: bool = True, rejection_threshold: float = 5.0) -> None:
+                 reject: bool = True, rejection_threshold: float = 5.0,
+                 nuisances=(), nuisance_priors: dict | None = None) -> None:
         self.sensor = resolve_sensor(sensor)
         self.reference = reference
         reference_model(reference, 2)  # validate the form early
@@ -199,6 +211,7 @@ class ColorFractionCalibrator:
             raise TypeError(f"reject must be True or False, got {reject!r}")
         self.reject = bool(reject)
         self.rejection_threshold = positive_float(rejection_threshold, "rejection_threshold")
+        self.nuisances, self.nuisance_priors = check_nuisances(nuisances, nuisance_priors)
 
     def __repr__(self) -> str:
         return (f"<ColorFractionCalibrator sensor={self.sensor.name!r} method={self.method!r} "
@@ -232,6 +245,7 @@ class ColorFractionCalibrator:
         if self.background == "fit" and prepared.mode == "bayer":
             terms = terms + (BackgroundLevels(len(samples.channels), self.background_degree,
                                               names=samples.channels),)
+        terms = terms + sensor_terms(samples, self.nuisances, self.nuisance_priors)
         if samples.offset_modes is not None and samples.offset_modes.shape[0]:
             # the sidebands' estimate, already subtracted: its uncertainty as modes
             terms = terms + (MeasuredOffsets(samples.offset_modes.shape[0]),)
@@ -315,7 +329,8 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
         sensitivity = sensor_sensitivity(prepared.samples, self.sensor, result.model,
                                          result.nuisance, self._terms(prepared), result.flux)
         return assemble_solution(self, prepared, result, ref_model, source,
-                                 flux_model=flux_model, sensitivity=sensitivity)
+                                 flux_model=flux_model, sensitivity=sensitivity,
+                                 nuisances=fitted_nuisances(result, self._terms(prepared)))
 
     def _auto_pattern(self, prepared, run):
         """The best-fitting pattern's (prepared, result), with a warning when it is not

@@ -160,6 +160,10 @@ def add_calibrator_options(parser) -> None:
                         help="keep every pixel (no rejection of cosmic rays and hot pixels)")
     parser.add_argument("--rejection-threshold", type=float, default=5.0, metavar="SIGMA",
                         help="outlier rejection threshold in sigma (default 5)")
+    parser.add_argument("--nuisance", default=None, metavar="LIST",
+                        help="sensor nuisances fitted with the solution, comma-separated "
+                        "among gain, shift, crosstalk (each with a prior, marginalised "
+                        "into the errors; default none)")
 
 
 def calibrator_from_args(args, sensor, reference):
@@ -175,4 +179,18 @@ def calibrator_from_args(args, sensor, reference):
                                    background_gap=args.background_gap,
                                    background_width=args.background_width,
                                    reject=not args.no_reject,
-                                   rejection_threshold=args.rejection_threshold)
+                                   rejection_threshold=args.rejection_threshold,
+                                   nuisances=_nuisances(args.nuisance))
+
+
+def _nuisances(text) -> tuple[str, ...]:
+    from ..fit.sensor_terms import NUISANCES
+
+    if text is None:
+        return ()
+    names = tuple(n.strip() for n in str(text).split(",") if n.strip())
+    unknown = [n for n in names if n not in NUISANCES]
+    if unknown or not names:
+        raise UsageError(f"--nuisance {text!r}: give a comma-separated list among "
+                         f"{', '.join(NUISANCES)}")
+    return names

@@ -1,0 +1,212 @@
+"""Sensor nuisances: the ways a sensor file is commonly off, fitted with the solution.
+
+Each is a `~specutils_colorcal.fit.terms.NuisanceTerm` with a Gaussian prior (mean 0),
+so that it is marginalised into the solution's covariance:
+
+`ChannelGains` (``"gain"``)
+    A relative gain per channel, ``R'_c = exp(ν_c) R_c``: a flat field or dye ageing
+    that the file does not hold. The gain common to all channels is the flux's, so only
+    the prior fixes it (harmless: it moves nothing). One channel's gain changes its
+    colour ratios by a constant factor, which the fit can tell from a change of λ only
+    through the curvature of the ratio with λ: it is strongly correlated with λ(x), and
+    its prior sets how much precision it costs.
+`ChannelShifts` (``"shift"``)
+    A wavelength shift per sensor curve, channel c seen at ``λ - ν_c`` (curves
+    measured with a monochromator off by ``ν_c``). The shift common to all curves is
+    *exactly* degenerate with the zero point of λ(x): only its prior bounds it, and the
+    zero point's error cannot fall below that prior divided by sqrt(number of curves).
+    The differences between the curves' shifts are measured by the data.
+`Crosstalk` (``"crosstalk"``)
+    The fraction α of each pixel's signal that reaches each of its four nearest
+    neighbours (symmetric), ``R' = (1 - 4α) R + α Σ_nn R_nn``: on a Bayer mosaic R and B
+    each have two G1 and two G2 neighbours and each green two R and two B. It mixes the
+    colour ratios towards their mean, which changes their slope with λ: it is
+    separable from λ(x) for a smooth λ(x), with some correlation.
+"""
+
+from __future__ import annotations
+
+import astropy.units as u
+import numpy as np
+
+from .samples import Samples
+from .terms import NuisanceTerm
+
+__all__ = ["ChannelGains", "ChannelShifts", "Crosstalk", "NUISANCES", "sensor_terms",
+           "DEFAULT_PRIORS", "check_nuisances", "fitted_nuisances"]
+
+#: Names accepted by ``ColorFractionCalibrator(nuisances=...)`` and ``--nuisance``.
+NUISANCES = ("gain", "shift", "crosstalk")
+#: Default 1-sigma priors: log gain (≈ relative gain), shift in Å, crosstalk fraction.
+DEFAULT_PRIORS = {"gain": 0.02, "shift": 0.5, "crosstalk": 0.05}
+
+_BAYER_NEIGHBOURS = {"R": {"G1": 2, "G2": 2}, "G1": {"R": 2, "B": 2},
+                     "G2": {"R": 2, "B": 2}, "B": {"G1": 2, "G2": 2}}
+
+
+class ChannelGains(NuisanceTerm):
+    """A relative (log) gain per channel, prior 0 ± ``prior_sigma``.
+
+    Parameters
+    ----------
+    channels : sequence of str
+        The samples' channels (labels).
+    prior_sigma : float
+        1-sigma prior of each log gain (≈ the relative gain error).
+    """
+
+    name = "gain"
+
+    def __init__(self, channels, prior_sigma: float = DEFAULT_PRIORS["gain"]) -> None:
+        self.channels = tuple(channels)
+        super().__init__([f"gain {c}" for c in self.channels], 0.0,
+                         prior_sigma=float(prior_sigma))
+
+    def transform(self, params, response):
+        factor = np.exp(np.asarray(params, dtype=float))[:, None]
+        out = factor * response
+        d = np.zeros((self.n_params,) + response.shape)
+        for c in range(self.n_params):
+            d[c, c] = out[c]
+        return out, d, lambda a: factor * a
+
+
+class ChannelShifts(NuisanceTerm):
+    """A wavelength shift (Å) per sensor curve, prior 0 ± ``prior_sigma``.
+
+    Channels that share a curve (``G`` serving G1 and G2) share its shift.
+
+    Parameters
+    ----------
+    colors : sequence of str
+        The sensor column of each channel (`~specutils_colorcal.fit.samples.Samples`
+        ``colors``).
+    prior_sigma : float
+        1-sigma prior of each shift, Å.
+    """
+
+    name = "shift"
+
+    def __init__(self, colors, prior_sigma: float = DEFAULT_PRIORS["shift"]) -> None:
+        self.colors = tuple(colors)
+        self.curves = tuple(dict.fromkeys(self.colors))
+        self._map = np.zeros((len(self.curves), len(self.colors)))
+        for c, column in enumerate(self.colors):
+            self._map[self.curves.index(column), c] = 1.0
+        super().__init__([f"shift {c} [Angstrom]" for c in self.curves], 0.0,
+                         prior_sigma=float(prior_sigma))
+
+    def channel_shift(self, params):
+        return np.asarray(params, dtype=float) @ self._map, self._map.copy()
+
+
+class Crosstalk(NuisanceTerm):
+    """Nearest-neighbour crosstalk fraction of a Bayer mosaic, prior ``0 ± prior_sigma``.
+
+    Parameters
+    ----------
+    channels : sequence of str
+        Must be the Bayer channels ``R``, ``G1``, ``G2``, ``B`` (in any order).
+    prior_sigma : float
+        1-sigma prior of the fraction (0-0.1 is the physical range).
+    """
+
+    name = "crosstalk"
+
+    def __init__(self, channels, prior_sigma: float = DEFAULT_PRIORS["crosstalk"]) -> None:
+        channels = tuple(channels)
+        if sorted(channels) != sorted(_BAYER_NEIGHBOURS):
+            raise ValueError(f"crosstalk needs the Bayer channels R, G1, G2, B; the samples "
+                             f"have {list(channels)} (sequential-filter frames have none)")
+        mix = np.zeros((4, 4))
+        for i, c in enumerate(channels):
+            for other, count in _BAYER_NEIGHBOURS[c].items():
+                mix[i, channels.index(other)] = count
+        self._mix = mix - 4.0 * np.eye(4)
+        super().__init__(["crosstalk fraction"], 0.0, prior_sigma=float(prior_sigma))
+
+    def bind(self, samples: Samples) -> None:
+        if len(samples.channels) != 4:
+            raise ValueError("crosstalk needs four Bayer channels")
+
+    def transform(self, params, response):
+        alpha = float(params[0])
+        mixed = self._mix @ response
+
+        def linear(a, _m=self._mix, _alpha=alpha):
+            return a + _alpha * np.tensordot(_m, a, axes=1)
+
+        return response + alpha * mixed, mixed[None], linear
+
+
+def sensor_terms(samples: Samples, nuisances, priors=None) -> tuple:
+    """The sensor nuisance terms named in ``nuisances`` for ``samples``, in the order
+    crosstalk (in the pixels), gain (after), shift (of the curves).
+
+    Parameters
+    ----------
+    samples : `~specutils_colorcal.fit.samples.Samples`
+    nuisances : sequence of str
+        Among `NUISANCES`.
+    priors : dict, optional
+        Name -> 1-sigma prior replacing `DEFAULT_PRIORS`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal.fit.samples import Samples
+    >>> s = Samples(x=np.arange(3.0), counts=np.ones((4, 3)), read_var=np.ones((4, 3)),
+    ...             weight=np.ones((4, 3)), color_index=np.arange(4)[:, None] * np.ones((1, 3),
+    ...             int), group=np.zeros((4, 3), int), gain=1.0, colors=("R", "G", "G", "B"),
+    ...             channels=("R", "G1", "G2", "B"))
+    >>> [t.labels for t in sensor_terms(s, ["shift", "crosstalk"])]
+    [('crosstalk fraction',), ('shift R [Angstrom]', 'shift G [Angstrom]', 'shift B [Angstrom]')]
+    """
+    sigma = dict(DEFAULT_PRIORS)
+    sigma.update(priors or {})
+    names = set(nuisances)
+    terms = []
+    if "crosstalk" in names:
+        terms.append(Crosstalk(samples.channels, sigma["crosstalk"]))
+    if "gain" in names:
+        terms.append(ChannelGains(samples.channels, sigma["gain"]))
+    if "shift" in names:
+        terms.append(ChannelShifts(samples.colors, sigma["shift"]))
+    return tuple(terms)
+
+
+def check_nuisances(nuisances, priors) -> tuple[tuple[str, ...], dict]:
+    """(names, priors) checked: names among `NUISANCES` (a comma-separated string is
+    accepted), priors positive (a shift prior may be a Quantity)."""
+    if isinstance(nuisances, str):
+        nuisances = [n.strip() for n in nuisances.split(",") if n.strip()]
+    if nuisances is None:
+        nuisances = ()
+    names = tuple(dict.fromkeys(str(n) for n in nuisances))
+    unknown = [n for n in names if n not in NUISANCES]
+    if unknown:
+        raise ValueError(f"unknown nuisance(s) {unknown}; choose among {list(NUISANCES)}")
+    if priors is not None and not isinstance(priors, dict):
+        raise TypeError(f"nuisance_priors must be a dict, got {type(priors).__name__}")
+    out = {}
+    for name, value in (priors or {}).items():
+        if name not in NUISANCES:
+            raise ValueError(f"nuisance_priors names {name!r}; choose among {list(NUISANCES)}")
+        if isinstance(value, u.Quantity):
+            if name != "shift":
+                raise u.UnitsError(f"the {name} prior is a plain number, got {value}")
+            value = value.to_value(u.AA)
+        value = float(value)
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"nuisance_priors[{name!r}] must be finite and > 0, got {value}")
+        out[name] = value
+    return names, out
+
+
+def fitted_nuisances(result, terms) -> dict:
+    """label -> (value, sigma) of the sensor nuisances among ``terms`` in a fit result."""
+    labels = {label for t in terms if isinstance(t, (ChannelGains, ChannelShifts, Crosstalk))
+              for label in t.labels}
+    sigma = result.nuisance_sigma
+    return {label: (float(result.nuisance[i]), float(sigma[i]))
+            for i, label in enumerate(result.nuisance_labels) if label in labels}

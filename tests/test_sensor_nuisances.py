@@ -1,0 +1,150 @@
+"""Sensor nuisances (gain, shift, crosstalk) fitted with the solution."""
+
+import json
+import warnings
+
+import astropy.units as u
+import numpy as np
+import pytest
+
+from specutils_colorcal import ColorFractionCalibrator, SensorResponse
+from specutils_colorcal.cli import main
+from specutils_colorcal.detector import Detector
+from specutils_colorcal.exceptions import ColorCalWarning
+from specutils_colorcal.fit.samples import Samples
+from specutils_colorcal.fit.sensor_terms import (ChannelGains, ChannelShifts, Crosstalk,
+                                                 check_nuisances)
+from specutils_colorcal.fit.systematics import SensorErrorModes
+from specutils_colorcal.fit.terms import SampleModel
+from specutils_colorcal.io import write_bayer_frame
+from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
+
+REF = [4700.0, 7000.0] * u.AA
+TRUTH = (4700.0 + 2300.0 * np.arange(1000) / 999) * u.AA
+DETECTOR = Detector(well_depth=3e7, read_noise=30.0, bits=16)  # a bright, stacked lamp
+
+
+@pytest.fixture(scope="module")
+def nikon():
+    return SensorResponse.builtin("nikon-d5100")
+
+
+def _bayer_samples(n=40):
+    x = np.arange(n, dtype=float)
+    index = np.array([[0], [3], [1], [2]]) * np.ones((4, n), int)  # R, B, G1, G2 rows
+    return Samples(x=x, counts=np.ones((4, n)), read_var=np.ones((4, n)),
+                   weight=np.full((4, n), 0.7), color_index=index,
+                   group=np.zeros((4, n), int), gain=1.0, colors=("R", "G", "G", "B"),
+                   channels=("R", "G1", "G2", "B"))
+
+
+def test_jacobians_match_finite_differences(nikon):
+    """dm/dν and dm/dλ of every new term (and all together) against central differences."""
+    samples = _bayer_samples()
+    lam = np.linspace(5003.7, 6497.1, samples.x.size)  # off the table (and mode) knots
+    grid = nikon.wavelength.to_value(u.AA)
+    rng = np.random.default_rng(4)
+    modes = SensorErrorModes(grid, rng.normal(0, 0.01, (3, 3, grid.size)), [0, 1, 1, 2])
+    valid = np.ones((4, samples.x.size), bool)
+    cases = [(Crosstalk(samples.channels),), (ChannelGains(samples.channels),),
+             (ChannelShifts(samples.colors),), (modes,),
+             (modes, Crosstalk(samples.channels), ChannelGains(samples.channels),
+              ChannelShifts(samples.colors))]
+    for terms in cases:
+        model = SampleModel(samples, nikon, valid, terms)
+        nu = rng.normal(0, 0.03, model.n_params)
+        shapes = model.shapes(lam, nu)
+        for p in range(model.n_params):
+            h = 1e-6
+            up, down = nu.copy(), nu.copy()
+            up[p] += h
+            down[p] -= h
+            fd = (model.shapes(lam, up).m - model.shapes(lam, down).m) / (2 * h)
+            scale = np.abs(fd).max() + 1e-12
+            assert np.abs(shapes.dm_nu[p] - fd).max() < 1e-5 * scale, (terms, p)
+        h = 1e-4
+        fd_lam = (model.shapes(lam + h, nu).m - model.shapes(lam - h, nu).m) / (2 * h)
+        # the sensor table is PCHIP: its derivative is continuous, so differences agree
+        assert np.abs(shapes.dm - fd_lam).max() < 1e-3 * np.abs(fd_lam).max(), terms
+
+
+def test_check_nuisances():
+    assert check_nuisances("gain, crosstalk", None) == (("gain", "crosstalk"), {})
+    assert check_nuisances(["shift"], {"shift": 2 * u.nm})[1]["shift"] == pytest.approx(20.0)
+    with pytest.raises(ValueError, match="unknown nuisance"):
+        check_nuisances(["tilt"], None)
+    with pytest.raises(ValueError, match="> 0"):
+        check_nuisances(["gain"], {"gain": -1.0})
+    with pytest.raises(u.UnitsError, match="plain number"):
+        check_nuisances(["gain"], {"gain": 1 * u.AA})
+    with pytest.raises(ValueError, match="Bayer channels"):
+        Crosstalk(("R", "G", "B"))
+
+
+def _variant(base, kind):
+    q = {c: base.qe_table(c).copy() for c in base.colors}
+    lam = base.wavelength
+    if kind == "shift":  # the G curve is 0.05 nm off
+        q["G"] = np.nan_to_num(base.qe(lam + 0.5 * u.AA, "G"), nan=0.0)
+    elif kind == "gain":  # 1 % more R than the file says
+        q["R"] = 1.01 * q["R"]
+    return SensorResponse(lam, q)
+
+
+@pytest.mark.parametrize("kind, nuisance, imperfections", [
+    ("gain", "gain", None), ("shift", "shift", None),
+    ("clean", "crosstalk", Imperfections(crosstalk=0.001))])
+def test_matching_nuisance_removes_the_bias(nikon, kind, nuisance, imperfections):
+    """The issue's sensor-file errors, noise-free: without the nuisance the zero point is
+    biased by many sigma; with it, |bias| < 1 reported total sigma."""
+    sim = simulate_bayer_frame(_variant(nikon, kind), TRUTH, DETECTOR, n_rows=16, seed=5,
+                               noise=False, imperfections=imperfections)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ColorCalWarning)  # the misfit without the nuisance
+        plain = ColorFractionCalibrator(nikon, REF).fit(sim.ccd, rows=sim.trace_rows)
+    fitted = ColorFractionCalibrator(nikon, REF, nuisances=(nuisance,)).fit(
+        sim.ccd, rows=sim.trace_rows)
+    bias0 = abs(plain.zero_point(TRUTH).to_value(u.m / u.s))
+    bias = abs(fitted.zero_point(TRUTH).to_value(u.m / u.s))
+    assert bias0 > 3 * plain.rv_precision.to_value(u.m / u.s)
+    assert bias < fitted.rv_precision.to_value(u.m / u.s)
+    assert fitted.nuisances and all(s > 0 or "crosstalk" in k
+                                    for k, (_, s) in fitted.nuisances.items())
+    if nuisance == "crosstalk":
+        value, sigma = fitted.nuisances["crosstalk fraction"]
+        assert abs(value - 0.001) < 3 * sigma + 1e-5
+    if nuisance == "shift":  # the data measure the curves' relative shifts
+        v = {k.split()[1]: val for k, (val, _) in fitted.nuisances.items()}
+        assert v["G"] - 0.5 * (v["R"] + v["B"]) == pytest.approx(-0.5, abs=0.1)
+
+
+def test_cost_of_each_nuisance_on_a_clean_frame(nikon):
+    """No nuisance: as before; gain and crosstalk cost little precision; the shifts'
+    common part is the zero point itself, bounded only by its prior."""
+    sim = simulate_bayer_frame(nikon, TRUTH, DETECTOR, n_rows=16, seed=6, noise=False)
+    sigma = {}
+    for nuisances in ((), ("gain",), ("crosstalk",), ("shift",)):
+        sol = ColorFractionCalibrator(nikon, REF, nuisances=nuisances).fit(
+            sim.ccd, rows=sim.trace_rows)
+        sigma[nuisances] = sol.rv_precision.to_value(u.m / u.s)
+    base = sigma[()]
+    assert sigma[("gain",)] < 1.2 * base and sigma[("crosstalk",)] < 1.2 * base
+    assert sigma[("shift",)] > 3 * base
+    tight = ColorFractionCalibrator(nikon, REF, nuisances=("shift",),
+                                    nuisance_priors={"shift": 0.05 * u.AA}).fit(
+        sim.ccd, rows=sim.trace_rows)
+    assert tight.rv_precision.to_value(u.m / u.s) < sigma[("shift",)]
+
+
+def test_cli_nuisance_option(tmp_path, nikon, capsys):
+    sim = simulate_bayer_frame(nikon, TRUTH, DETECTOR, n_rows=16, seed=7, noise=False)
+    frame = write_bayer_frame(sim.ccd, tmp_path / "f.fits")
+    status = main(["calibrate", str(frame), "--sensor", "nikon-d5100", "--reference",
+                   "4700,7000", "--nuisance", "gain,crosstalk", "--json"])
+    out = capsys.readouterr().out
+    assert status == 0
+    nuisances = json.loads(out)["nuisances"]
+    assert set(nuisances) == {"crosstalk fraction", "gain R", "gain G1", "gain G2", "gain B"}
+    assert main(["calibrate", str(frame), "--sensor", "nikon-d5100", "--reference",
+                 "4700,7000", "--nuisance", "tilt"]) == 2
+    assert "--nuisance" in capsys.readouterr().err
