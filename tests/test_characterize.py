@@ -113,14 +113,14 @@ def test_absolute_qe_and_metadata(result_a, kai_sensor):
 
 
 def test_written_errors_are_what_the_calibrator_reads(result_a, tmp_path):
-    """characterize writes <colour>_err, their correlation length (about the spline's
+    """characterize writes <colour>_err, their correlation length (below the spline's
     knot spacing) and the arc's wavelength-scale error; read back, the file is a
     characterised sensor whose errors the calibrator propagates."""
     sensor = result_a.sensor
     assert sensor.characterised
     length = sensor.correlation_length.to_value(u.AA)
     knots = result_a.smoothing["knot_spacing"].to_value(u.AA)
-    assert 0.2 * knots < length < 2.0 * knots
+    assert 0.1 * knots < length < knots
     scale = sensor.wavelength_scale_uncertainty.to_value(u.AA)
     arc_sigma = result_a.arc_solution.wavelength_uncertainty().to_value(u.AA)
     assert arc_sigma.min() <= scale <= arc_sigma.max()

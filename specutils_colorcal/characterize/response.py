@@ -270,23 +270,25 @@ def lamp_function(lamp_temperature, lamp_spectrum):
 
 
 def correlation_length(splines, grid) -> float:
-    """The length (Å) over which the splines' errors on ``grid`` decorrelate.
+    """The correlation length (Å) of the splines' errors on ``grid``.
 
-    The lag at which the mean correlation of the errors at two grid points falls
-    below exp(-1/2) (a Gaussian's 1-sigma), over all colours: what a sensor file
-    records as ``err_correlation_length``.
+    The Gaussian correlation ``exp(-d² / (2 L²))`` with the same integral over the lag
+    ``d`` as the errors' mean correlation (over all colours and positions): a
+    B-spline's errors are anti-correlated beyond about one knot spacing, and matching
+    the integral keeps what an average over many wavelengths - a zero point - sees of
+    them. What a sensor file records as ``err_correlation_length``.
     """
     step = float(np.median(np.diff(grid)))
-    lags = []
+    lengths = []
     for spl in splines:
         B = spl.basis(grid)
         cov = B @ spl.cov @ B.T
         sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
         corr = cov / np.outer(sd, sd)
-        mean = np.array([np.mean(np.diagonal(corr, k)) for k in range(grid.size)])
-        below = np.flatnonzero(mean < np.exp(-0.5))
-        lags.append(below[0] if below.size else grid.size)
-    return float(np.mean(lags)) * step
+        mean = np.array([np.mean(np.diagonal(corr, k)) for k in range(grid.size // 2)])
+        integral = step * (1.0 + 2.0 * np.sum(mean[1:]))
+        lengths.append(max(integral, 0.0) / np.sqrt(2.0 * np.pi))
+    return float(np.mean(lengths))
 
 
 def wavelength_grid(lo, hi, step):
