@@ -295,3 +295,6 @@ def test_relative_without_cancellation_or_knowledge(kai_sensor, small_frame, fit
     assert_quantity_allclose(same.delta_uncertainty(), np.sqrt(2) * char.wavelength_uncertainty())
     with pytest.raises(TypeError, match="ColorWavelengthSolution"):
         char.relative_to("reference.asdf")
+    shorter = ColorWavelengthSolution(char.model, char.covariance, n_pixels=char.n_pixels - 1)
+    with pytest.raises(ValueError, match="covers 999 pixels"):
+        char.relative_to(shorter)
