@@ -206,6 +206,22 @@ def test_version_2_file_still_reads(tmp_path, fits_pair):
     assert back.nuisances == {}
 
 
+def test_reads_a_version_2_file():
+    """A file written by the release before format 3 (tests/data/solution_v2.asdf)."""
+    from pathlib import Path
+
+    path = Path(__file__).parent / "data" / "solution_v2.asdf"
+    with asdf.open(path) as af:
+        assert af.tree["meta"]["format_version"] == 2 and "rv_accuracy" not in af.tree
+        rv = af.tree["rv_precision"]
+    sol = ColorWavelengthSolution.read(path)
+    assert sol.rv_accuracy is None and sol.sensor_uncertainty == "uncharacterised"
+    assert sol.has_spectrum and sol.nuisances == {}
+    assert_quantity_allclose(sol.rv_precision, rv)
+    with pytest.raises(ValueError, match="systematic: unknown"):
+        sol.wavelength_uncertainty(kind="total")
+
+
 def test_cli_json_rv_accuracy(tmp_path, small_frame, char_sensor, capsys):
     frame = tmp_path / "frame.fits"
     write_bayer_frame(small_frame.ccd, frame)

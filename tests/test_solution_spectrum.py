@@ -71,7 +71,7 @@ def test_spectrum_roundtrips_in_asdf_version_2(star_solution, tmp_path):
     path = tmp_path / "s.asdf"
     solution.write(path)
     with asdf.open(path) as af:
-        assert af.tree["meta"]["format_version"] == 2
+        assert af.tree["meta"]["format_version"] >= 2  # the spectrum keys since version 2
         assert af.tree["spectrum_flux"].unit == u.electron
     back = ColorWavelengthSolution.read(path)
     assert back == solution

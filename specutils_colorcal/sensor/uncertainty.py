@@ -49,7 +49,7 @@ def uncertainty_length(meta: dict, key: str, label: str) -> float | None:
 
     Examples
     --------
-    >>> uncertainty_length({"wavelength_scale_err": "0.2 nm"}, "wavelength_scale_err", "t")
+    >>> uncertainty_length({"wavelength_scale_err": "2 Angstrom"}, "wavelength_scale_err", "t")
     2.0
     """
     value = meta.get(key)

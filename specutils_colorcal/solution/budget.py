@@ -47,8 +47,8 @@ def check_sensitivity(sensitivity, n_free: int):
 
 
 def check_nuisances(nuisances) -> dict | None:
-    """label -> (value, sigma) pairs as plain floats (None stays None)."""
-    if nuisances is None:
+    """label -> (value, sigma) pairs as plain floats (None and an empty dict: None)."""
+    if nuisances is None or (isinstance(nuisances, dict) and not nuisances):
         return None
     if not isinstance(nuisances, dict):
         raise TypeError(f"nuisances must be a dict or None, got {type(nuisances).__name__}")
