@@ -148,3 +148,43 @@ def test_cli_nuisance_option(tmp_path, nikon, capsys):
     assert main(["calibrate", str(frame), "--sensor", "nikon-d5100", "--reference",
                  "4700,7000", "--nuisance", "tilt"]) == 2
     assert "--nuisance" in capsys.readouterr().err
+
+
+def test_fast_sensitivity_equals_the_mode_terms(nikon):
+    """sensor_sensitivity forms Jᵀ J_z from unit channel offsets; the same from the
+    error modes as nuisance terms (the augmented normal matrix) agrees to rounding."""
+    from specutils_colorcal.fit.forward import ForwardProblem
+    from specutils_colorcal.fit.models import free_parameters
+    from specutils_colorcal.fit.systematics import sensor_sensitivity
+    from specutils_colorcal.prepare import prepare_input
+    from specutils_colorcal.sensor.uncertainty import error_modes
+
+    char = SensorResponse(nikon.wavelength, {c: nikon.qe_table(c) for c in nikon.colors},
+                          uncertainty={c: 2e-3 * nikon.qe_table(c) + 1e-5
+                                       for c in nikon.colors},
+                          meta={"err_correlation_length": "60 Angstrom"})
+    sim = simulate_bayer_frame(nikon, TRUTH, DETECTOR, n_rows=16, seed=8, noise=False)
+    cal = ColorFractionCalibrator(char, REF, nuisances=("gain", "crosstalk"))
+    prepared = prepare_input(cal, sim.ccd, pattern=None, rows=sim.trace_rows, trace=None,
+                             trace_width=None, dispersion_axis=1, fit_drift=True)
+    model0, _, lam_ref = cal.initial_model(prepared.n_dispersion)
+    result = cal._run(prepared, model0, lam_ref, "per-position")
+    terms, samples = cal._terms(prepared), prepared.samples
+    fast = sensor_sensitivity(samples, char, result.model, result.nuisance, terms, result.flux)
+
+    theta = free_parameters(result.model)
+    p = theta.size
+    base = ForwardProblem(samples, char, result.model, terms)
+    lam = base.wavelength(np.concatenate([theta, result.nuisance]))
+    columns = tuple(dict.fromkeys(samples.colors))
+    grid, modes, _ = error_modes(char, columns, lam.min(), lam.max())
+    term = SensorErrorModes(grid, modes, [columns.index(c) for c in samples.colors])
+    aug = ForwardProblem(samples, char, result.model, (term,) + tuple(terms))
+    params = np.concatenate([theta, np.zeros(term.n_params), result.nuisance])
+    shapes = aug.shapes(params)
+    r, d, jn, _, _, _ = aug.project(shapes, aug.variance(shapes, result.flux))
+    jtj = aug.normal_equations(params, r, d, jn)[0]
+    z = np.arange(p, p + term.n_params)
+    fit = np.r_[np.arange(p), np.arange(p + term.n_params, jtj.shape[0])]
+    slow = -np.linalg.solve(jtj[np.ix_(fit, fit)], jtj[np.ix_(fit, z)])[:p]
+    np.testing.assert_allclose(fast.matrix, slow, rtol=1e-8, atol=1e-12 * np.abs(slow).max())

@@ -17,6 +17,12 @@ solutions made with the same sensor file share their modes, and their difference
 carries only ``(A₁ - A₂)`` of them: the part of the sensor error common to both epochs
 cancels (`specutils_colorcal.solution.differential`).
 
+The cross terms ``Jᵀ J_z`` are formed without ``J_z``: in the per-position model a
+column's residuals depend on the responses at that column only, so the derivatives
+with respect to one unit offset per channel, weighted by the modes' interpolated
+values, give them all at the cost of one evaluation of the model
+(`SensorErrorModes` is the same change as a nuisance term, for checks).
+
 The Jacobians are those of the per-position flux model (`ForwardProblem`) at the
 solution; for a smooth-flux fit they are evaluated the same way, an approximation (the
 smooth flux shares information between neighbouring columns).
@@ -34,9 +40,6 @@ from .models import design_matrix, free_parameters
 from .terms import NuisanceTerm
 
 __all__ = ["SensorErrorModes", "SensorSensitivity", "sensor_sensitivity"]
-
-#: Modes propagated at once (bounds the memory: modes x samples x columns).
-CHUNK = 48
 
 
 class SensorErrorModes(NuisanceTerm):
@@ -74,6 +77,59 @@ class SensorErrorModes(NuisanceTerm):
         d = value[:, self.channel_column, :]
         ds = slope[:, self.channel_column, :]
         return (np.tensordot(params, d, axes=1), np.tensordot(params, ds, axes=1), d)
+
+
+class _ChannelOffsets(NuisanceTerm):
+    """A constant added to each channel's response (the unit perturbations)."""
+
+    name = "channel offsets"
+
+    def __init__(self, n_channels: int) -> None:
+        super().__init__([f"offset {c}" for c in range(n_channels)], 0.0)
+
+    def response_offset(self, params, lam):
+        n_ch = self.n_params
+        ones = np.ones((n_ch, np.size(lam)))
+        d = np.eye(n_ch)[:, :, None] * ones[None]
+        return np.asarray(params)[:, None] * ones, np.zeros_like(ones), d
+
+
+def _mode_cross_terms(samples, sensor, model, params, terms, flux, lam, grid, modes,
+                      channel_column, B):
+    """Jᵀ J_z (fitted parameters x modes) without forming J_z.
+
+    In the per-position model a column's residuals depend on the responses at that
+    column only, so one unit offset per channel gives the residuals' derivative with
+    respect to any change of the responses there (after the later terms' transforms);
+    a mode is such a change, ``φ_m(λ(x))``, linear in the mode's tabulated values
+    through the interpolation weights.
+    """
+    p = B.shape[1]
+    n_ch = len(channel_column)
+    unit = _ChannelOffsets(n_ch)
+    aug = ForwardProblem(samples, sensor, model, (unit,) + tuple(terms))
+    aug_params = np.concatenate([params[:p], np.zeros(n_ch), params[p:]])
+    shapes = aug.shapes(aug_params)
+    var = aug.variance(shapes, flux)
+    _, d, jn, _, _, _ = aug.project(shapes, var)
+    j_unit, j_nu = jn[:n_ch], jn[n_ch:]
+    # linear-interpolation weights of every column on the modes' grid: (n, N)
+    index = np.clip(np.searchsorted(grid, lam) - 1, 0, grid.size - 2)
+    t = (lam - grid[index]) / (grid[index + 1] - grid[index])
+    inside = (lam >= grid[0]) & (lam <= grid[-1])
+    cols = np.arange(lam.size)
+    hat = np.zeros((lam.size, grid.size))
+    hat[cols, index] = np.where(inside, 1.0 - t, 0.0)
+    hat[cols, index + 1] += np.where(inside, t, 0.0)
+    cross = np.zeros((p + j_nu.shape[0], modes.shape[0]))
+    for ch in range(n_ch):
+        d_theta = np.sum(d * j_unit[ch], axis=0)                     # (n,)
+        rows = [(B * d_theta[:, None]).T]                            # (p, n)
+        if j_nu.shape[0]:
+            rows.append(np.einsum("gkn,kn->gn", j_nu, j_unit[ch]))   # (q, n)
+        per_grid = np.vstack(rows) @ hat                             # (p + q, N)
+        cross += per_grid @ modes[:, channel_column[ch], :].T        # (p + q, M)
+    return cross
 
 
 def _h_matrix(problem, params, flux):
@@ -165,19 +221,9 @@ def sensor_sensitivity(samples, sensor, model, nuisance, terms,
     channel_column = [columns.index(c) for c in samples.colors]
     grid, modes, ids = error_modes(sensor, columns, float(lam[used].min()),
                                    float(lam[used].max()))
-    blocks = []
-    for start in range(0, modes.shape[0], CHUNK):
-        term = SensorErrorModes(grid, modes[start:start + CHUNK], channel_column)
-        aug = ForwardProblem(samples, sensor, model, (term,) + terms)
-        aug_params = np.concatenate([theta, np.zeros(term.n_params), params[p:]])
-        shapes = aug.shapes(aug_params)
-        var = aug.variance(shapes, flux)
-        _, d_aug, jn_aug, _, _, _ = aug.project(shapes, var)
-        jz = jn_aug[:term.n_params]
-        cross_theta = base.B.T @ np.einsum("kn,mkn->nm", d_aug, jz)
-        cross_nu = (np.einsum("gkn,mkn->gm", jn, jz) if jn.shape[0]
-                    else np.zeros((0, jz.shape[0])))
-        blocks.append(-np.linalg.solve(H, np.vstack([cross_theta, cross_nu]))[:p])
+    cross = _mode_cross_terms(samples, sensor, model, params, terms, flux, lam, grid, modes,
+                              channel_column, base.B)
+    blocks = [-np.linalg.solve(H, cross)[:p]]
     scale = sensor.wavelength_scale_uncertainty
     if scale is not None and scale.value > 0:
         x = np.arange(int(np.max(samples.x)) + 1, dtype=float)
