@@ -53,6 +53,9 @@ def _meta(calibrator, prepared, ref_model, source, estimator: str) -> dict:
             "sensor_uncertainty": calibrator.sensor.uncertainty_status,
             "estimator": estimator, "package_version": __version__,
             "input": "" if source is None else str(source)}
+    lsf = calibrator.sensor.meta.get("lsf_sigma_angstrom")
+    if lsf is not None:
+        meta["lsf_sigma_angstrom"] = float(lsf)
     meta.update(prepared.samples.meta)
     return meta
 

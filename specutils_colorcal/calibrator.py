@@ -34,6 +34,7 @@ one configured calibrator can serve many frames (and threads, and Dask workers).
 
 from __future__ import annotations
 
+import copy
 from typing import Literal
 
 import astropy.units as u
@@ -57,6 +58,7 @@ from .pattern_check import POOR_FIT_CHI2, best_pattern, check_pattern
 from .precision import velocity_zero_point, zero_point_sigma
 from .prepare import prepare_input
 from .sensor import resolve_sensor
+from .sensor.lsf import FWHM_PER_SIGMA, convolved_response
 
 __all__ = ["ColorFractionCalibrator", "line_fraction", "velocity_zero_point"]
 
@@ -157,6 +159,11 @@ class ColorFractionCalibrator:
     nuisance_priors : dict, optional
         1-sigma priors replacing the defaults (``gain`` 0.02 in log gain, ``shift``
         0.5 Å, ``crosstalk`` 0.05); a shift prior may be a Quantity.
+    resolution : float, optional
+        FWHM of the spectrograph's line-spread function in pixels: the sensor's curves
+        are convolved with that Gaussian (in Å through the reference's mean
+        dispersion, `specutils_colorcal.sensor.lsf`) before the fit. Default none
+        (a second-order effect for smooth curves).
 
     Examples
     --------
@@ -182,7 +189,8 @@ class ColorFractionCalibrator:
                  background_gap: int | None = None, background_width: int | None = None,
                  background_smooth: int = 512, background_degree: int = 2,
                  reject: bool = True, rejection_threshold: float = 5.0,
-                 nuisances=(), nuisance_priors: dict | None = None) -> None:
+                 nuisances=(), nuisance_priors: dict | None = None,
+                 resolution: float | None = None) -> None:
         self.sensor = resolve_sensor(sensor)
         self.reference = reference
         reference_model(reference, 2)  # validate the form early
@@ -212,6 +220,8 @@ class ColorFractionCalibrator:
         self.reject = bool(reject)
         self.rejection_threshold = positive_float(rejection_threshold, "rejection_threshold")
         self.nuisances, self.nuisance_priors = check_nuisances(nuisances, nuisance_priors)
+        self.resolution = (None if resolution is None
+                           else positive_float(resolution, "resolution"))
 
     def __repr__(self) -> str:
         return (f"<ColorFractionCalibrator sensor={self.sensor.name!r} method={self.method!r} "
@@ -250,6 +260,18 @@ class ColorFractionCalibrator:
             # the sidebands' estimate, already subtracted: its uncertainty as modes
             terms = terms + (MeasuredOffsets(samples.offset_modes.shape[0]),)
         return terms
+
+    def _with_lsf(self, n: int) -> ColorFractionCalibrator:
+        """A copy whose sensor is convolved with the line-spread function (and no
+        ``resolution`` left to apply), for ``n`` pixels along the dispersion."""
+        ref = reference_model(self.reference, n)
+        lam = model_wavelengths(ref, np.array([0.0, n - 1.0]))
+        dispersion = abs(float(lam[1] - lam[0])) / (n - 1)
+        sigma = self.resolution / FWHM_PER_SIGMA * dispersion
+        other = copy.copy(self)
+        other.resolution = None
+        other.sensor = convolved_response(self.sensor, sigma * u.AA)
+        return other
 
     def _flux_model(self, prepared) -> str:
         # Sequential-filter observations hold every filter at every position.
@@ -308,6 +330,11 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
         prepared = prepare_input(self, data, pattern=pattern, rows=rows, trace=trace,
                                  trace_width=trace_width, dispersion_axis=dispersion_axis,
                                  fit_drift=fit_drift)
+        if self.resolution is not None:  # the same fit with the convolved sensor
+            return self._with_lsf(prepared.n_dispersion).fit(
+                data, pattern="auto" if auto else pattern, rows=rows, trace=trace,
+                trace_width=trace_width, dispersion_axis=dispersion_axis, source=source,
+                fit_drift=fit_drift)
         model0, ref_model, lam_ref = self.initial_model(prepared.n_dispersion)
         if self.method == "paper":
             if prepared.mode != "bayer":
@@ -426,6 +453,11 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                                  trace_width=trace_width, dispersion_axis=dispersion_axis,
                                  fit_drift=fit_drift, check=False)
         n = prepared.n_dispersion
+        if self.resolution is not None:
+            return self._with_lsf(n).cramer_rao_bound(
+                expected, true_wavelength, rows=rows, trace=trace, trace_width=trace_width,
+                dispersion_axis=dispersion_axis, pattern=pattern, fit_drift=fit_drift,
+                drift=drift)
         model0, _, _ = self.initial_model(n)
         lam_true = as_quantity(true_wavelength, u.AA, "true_wavelength").value
         if lam_true.shape != (n,):

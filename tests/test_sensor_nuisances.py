@@ -188,3 +188,31 @@ def test_fast_sensitivity_equals_the_mode_terms(nikon):
     fit = np.r_[np.arange(p), np.arange(p + term.n_params, jtj.shape[0])]
     slow = -np.linalg.solve(jtj[np.ix_(fit, fit)], jtj[np.ix_(fit, z)])[:p]
     np.testing.assert_allclose(fast.matrix, slow, rtol=1e-8, atol=1e-12 * np.abs(slow).max())
+
+
+def test_resolution_convolves_the_curves(nikon):
+    """A frame whose curves are blurred by a line-spread function (FWHM 10 pixels, about
+    10 Å sigma): with resolution= the zero-point bias of the unblurred file (~50 σ)
+    disappears; the convolved curves keep the table's grid and errors."""
+    from specutils_colorcal.sensor.lsf import FWHM_PER_SIGMA, convolved_response
+
+    dispersion = 2300.0 / 999
+    sigma = 10.0 / FWHM_PER_SIGMA * dispersion
+    blurred = convolved_response(nikon, sigma * u.AA)
+    assert np.array_equal(blurred.wavelength, nikon.wavelength)
+    assert 0 < np.abs(blurred.qe_table("G") - nikon.qe_table("G")).max() < 0.05
+    assert convolved_response(nikon, 0 * u.AA).qe_table("R").tolist() == \
+        nikon.qe_table("R").tolist()
+    sim = simulate_bayer_frame(blurred, TRUTH, DETECTOR, n_rows=16, seed=9, noise=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ColorCalWarning)
+        plain = ColorFractionCalibrator(nikon, REF).fit(sim.ccd, rows=sim.trace_rows)
+    lsf = ColorFractionCalibrator(nikon, REF, resolution=10.0).fit(sim.ccd,
+                                                                   rows=sim.trace_rows)
+    bias0 = abs(plain.zero_point(TRUTH).to_value(u.m / u.s))
+    bias = abs(lsf.zero_point(TRUTH).to_value(u.m / u.s))
+    assert bias0 > 10 * plain.rv_precision.to_value(u.m / u.s)
+    assert bias < 1e-3 * lsf.rv_precision.to_value(u.m / u.s)
+    assert lsf.meta["lsf_sigma_angstrom"] == pytest.approx(sigma)
+    with pytest.raises(ValueError, match="resolution"):
+        ColorFractionCalibrator(nikon, REF, resolution=-1.0)

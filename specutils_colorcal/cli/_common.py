@@ -164,6 +164,9 @@ def add_calibrator_options(parser) -> None:
                         help="sensor nuisances fitted with the solution, comma-separated "
                         "among gain, shift, crosstalk (each with a prior, marginalised "
                         "into the errors; default none)")
+    parser.add_argument("--resolution", type=float, default=None, metavar="PIXELS",
+                        help="FWHM of the line-spread function in pixels: the sensor curves "
+                        "are convolved with it before the fit (default none)")
 
 
 def calibrator_from_args(args, sensor, reference):
@@ -180,7 +183,8 @@ def calibrator_from_args(args, sensor, reference):
                                    background_width=args.background_width,
                                    reject=not args.no_reject,
                                    rejection_threshold=args.rejection_threshold,
-                                   nuisances=_nuisances(args.nuisance))
+                                   nuisances=_nuisances(args.nuisance),
+                                   resolution=args.resolution)
 
 
 def _nuisances(text) -> tuple[str, ...]:
