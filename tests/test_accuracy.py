@@ -314,3 +314,11 @@ def test_relative_without_cancellation_or_knowledge(kai_sensor, small_frame, fit
     shorter = ColorWavelengthSolution(char.model, char.covariance, n_pixels=char.n_pixels - 1)
     with pytest.raises(ValueError, match="covers 999 pixels"):
         char.relative_to(shorter)
+
+
+def test_paper_estimator_says_why_the_systematic_is_unknown(char_sensor, small_frame):
+    sol = ColorFractionCalibrator(char_sensor, REF, method="paper").fit(
+        small_frame.ccd, rows=small_frame.trace_rows)
+    assert sol.rv_accuracy is None
+    with pytest.raises(ValueError, match="does not propagate its errors"):
+        sol.wavelength_uncertainty(kind="total")

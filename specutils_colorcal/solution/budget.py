@@ -72,11 +72,16 @@ class BudgetMixin:
         if kind == "statistical":
             return self._covariance
         if self._systematic is None:
-            raise ValueError(
-                f"the {kind} uncertainty is unknown ({UNKNOWN}): the sensor "
-                f"{self._meta.get('sensor', '')!r} is uncharacterised (no <colour>_err "
-                "columns); characterise it in place (colorcal characterize) or give a "
-                "sensor table with errors, or ask for kind='statistical'")
+            if self._meta.get("sensor_uncertainty") == "characterised":
+                why = ("the sensor is characterised but this estimator "
+                       f"({self._quality.get('method')!r}) does not propagate its errors; "
+                       "use method='forward'")
+            else:
+                why = (f"the sensor {self._meta.get('sensor', '')!r} is uncharacterised (no "
+                       "<colour>_err columns); characterise it in place (colorcal "
+                       "characterize) or give a sensor table with errors")
+            raise ValueError(f"the {kind} uncertainty is unknown ({UNKNOWN}): {why}, or ask "
+                             "for kind='statistical'")
         if kind == "systematic":
             return self._systematic
         return self._covariance + self._systematic
