@@ -126,7 +126,7 @@ def _perturbed(base, kind):
 
 
 CASES = [("shift 0.05 nm (G)", "shift", None), ("gain 1 % (R)", "gain", None),
-         ("tilt 1 % (R)", "gain", None), ("cubic interpolant", None, None),
+         ("tilt 1 % (R)", "tilt", None), ("cubic interpolant", None, None),
          ("crosstalk 0.1 %", "crosstalk", 0.001)]
 
 
@@ -170,13 +170,12 @@ def nuisances(base, frames, seed):
             z.append(_m_s(b.zero_point(sci)) / _m_s(b.rv_precision))
         rms = float(np.sqrt(np.mean(np.square(z))))
         good = abs(bias1) < sig1 and rms < 1.3 + 1.0 / np.sqrt(frames)
-        ok = ok and (good or kind.startswith("tilt"))
+        ok = ok and good
         print(f"{kind:22s} {nuisance:10s} {bias0 / sig0:15.1f} {bias1 / sig1:12.2f} "
               f"{sig1:6.0f} m/s {rms:10.2f} {gp:10.2e} {drift_err:8.2f} m/s"
-              f"{'' if good else '  (not matched)' if kind.startswith('tilt') else '  FAIL'}")
+              f"{'' if good else '  FAIL'}")
     print(f"nuisances: {'PASS' if ok else 'FAIL'} (noise-free |bias| < 1 σ, RMS z of the "
-          f"noisy frames < 1.3 + 1/sqrt(N); the tilt has no matching nuisance)  "
-          f"[{frames} frames each]")
+          f"noisy frames < 1.3 + 1/sqrt(N))  [{frames} frames each]")
     return ok
 
 
@@ -225,7 +224,7 @@ def cost(base, seed):
     frame = simulate_bayer_frame(base, sci, BRIGHT, n_rows=ROWS, temperature=LAMP, seed=seed)
     ref = _m_s(_fit(base, frame).rv_precision)
     parts = [f"none {ref:.0f} m/s"]
-    for n in ("gain", "crosstalk", "shift", "gain,shift,crosstalk"):
+    for n in ("gain", "tilt", "crosstalk", "shift", "gain,tilt,shift,crosstalk"):
         t = time.perf_counter()
         sigma = _m_s(_fit(base, frame, nuisances=tuple(n.split(","))).rv_precision)
         parts.append(f"{n} x{sigma / ref:.2f} ({time.perf_counter() - t:.2f} s)")

@@ -149,16 +149,17 @@ class ColorFractionCalibrator:
         cross-dispersion profile, per colour row (optimal-extraction style).
     rejection_threshold : float
         The rejection threshold in sigma.
-    nuisances : sequence of {"gain", "shift", "crosstalk"}
+    nuisances : sequence of {"gain", "tilt", "shift", "crosstalk"}
         Sensor nuisances fitted with the solution, each with a Gaussian prior and
         marginalised into its covariance (`specutils_colorcal.fit.sensor_terms`): a
-        relative gain per channel, a wavelength shift per sensor curve, the
-        nearest-neighbour crosstalk fraction (Bayer frames). Their fitted values and
+        relative gain per channel, its linear change across the sensor table, a
+        wavelength shift per sensor curve, the nearest-neighbour crosstalk fraction
+        (Bayer frames). Their fitted values and
         sigmas are in the solution's `nuisances
         <specutils_colorcal.ColorWavelengthSolution.nuisances>`. Default none.
     nuisance_priors : dict, optional
-        1-sigma priors replacing the defaults (``gain`` 0.02 in log gain, ``shift``
-        0.5 Å, ``crosstalk`` 0.05); a shift prior may be a Quantity.
+        1-sigma priors replacing the defaults (``gain`` 0.02 in log gain, ``tilt``
+        0.02, ``shift`` 0.5 Å, ``crosstalk`` 0.05); a shift prior may be a Quantity.
     resolution : float, optional
         FWHM of the spectrograph's line-spread function in pixels: the sensor's curves
         are convolved with that Gaussian (in Å through the reference's mean
@@ -255,7 +256,8 @@ class ColorFractionCalibrator:
         if self.background == "fit" and prepared.mode == "bayer":
             terms = terms + (BackgroundLevels(len(samples.channels), self.background_degree,
                                               names=samples.channels),)
-        terms = terms + sensor_terms(samples, self.nuisances, self.nuisance_priors)
+        terms = terms + sensor_terms(samples, self.nuisances, self.nuisance_priors,
+                                     tuple(self.sensor.wavelength_range.value))
         if samples.offset_modes is not None and samples.offset_modes.shape[0]:
             # the sidebands' estimate, already subtracted: its uncertainty as modes
             terms = terms + (MeasuredOffsets(samples.offset_modes.shape[0]),)

@@ -12,8 +12,8 @@ from specutils_colorcal.cli import main
 from specutils_colorcal.detector import Detector
 from specutils_colorcal.exceptions import ColorCalWarning
 from specutils_colorcal.fit.samples import Samples
-from specutils_colorcal.fit.sensor_terms import (ChannelGains, ChannelShifts, Crosstalk,
-                                                 check_nuisances)
+from specutils_colorcal.fit.sensor_terms import (ChannelGains, ChannelShifts, ChannelTilts,
+                                                 Crosstalk, check_nuisances)
 from specutils_colorcal.fit.systematics import SensorErrorModes
 from specutils_colorcal.fit.terms import SampleModel
 from specutils_colorcal.io import write_bayer_frame
@@ -46,9 +46,10 @@ def test_jacobians_match_finite_differences(nikon):
     rng = np.random.default_rng(4)
     modes = SensorErrorModes(grid, rng.normal(0, 0.01, (3, 3, grid.size)), [0, 1, 1, 2])
     valid = np.ones((4, samples.x.size), bool)
+    tilt = ChannelTilts(samples.channels, (4000.0, 7350.0))
     cases = [(Crosstalk(samples.channels),), (ChannelGains(samples.channels),),
-             (ChannelShifts(samples.colors),), (modes,),
-             (modes, Crosstalk(samples.channels), ChannelGains(samples.channels),
+             (ChannelShifts(samples.colors),), (modes,), (tilt,),
+             (modes, Crosstalk(samples.channels), ChannelGains(samples.channels), tilt,
               ChannelShifts(samples.colors))]
     for terms in cases:
         model = SampleModel(samples, nikon, valid, terms)
@@ -72,7 +73,7 @@ def test_check_nuisances():
     assert check_nuisances("gain, crosstalk", None) == (("gain", "crosstalk"), {})
     assert check_nuisances(["shift"], {"shift": 2 * u.nm})[1]["shift"] == pytest.approx(20.0)
     with pytest.raises(ValueError, match="unknown nuisance"):
-        check_nuisances(["tilt"], None)
+        check_nuisances(["wobble"], None)
     with pytest.raises(ValueError, match="> 0"):
         check_nuisances(["gain"], {"gain": -1.0})
     with pytest.raises(u.UnitsError, match="plain number"):
@@ -88,11 +89,14 @@ def _variant(base, kind):
         q["G"] = np.nan_to_num(base.qe(lam + 0.5 * u.AA, "G"), nan=0.0)
     elif kind == "gain":  # 1 % more R than the file says
         q["R"] = 1.01 * q["R"]
+    elif kind == "tilt":  # R tilted by 1 % across the table
+        t = (lam.value - lam.value.mean()) / (0.5 * np.ptp(lam.value))
+        q["R"] = q["R"] * (1.0 + 0.01 * t)
     return SensorResponse(lam, q)
 
 
 @pytest.mark.parametrize("kind, nuisance, imperfections", [
-    ("gain", "gain", None), ("shift", "shift", None),
+    ("gain", "gain", None), ("shift", "shift", None), ("tilt", "tilt", None),
     ("clean", "crosstalk", Imperfections(crosstalk=0.001))])
 def test_matching_nuisance_removes_the_bias(nikon, kind, nuisance, imperfections):
     """The issue's sensor-file errors, noise-free: without the nuisance the zero point is
@@ -146,7 +150,7 @@ def test_cli_nuisance_option(tmp_path, nikon, capsys):
     nuisances = json.loads(out)["nuisances"]
     assert set(nuisances) == {"crosstalk fraction", "gain R", "gain G1", "gain G2", "gain B"}
     assert main(["calibrate", str(frame), "--sensor", "nikon-d5100", "--reference",
-                 "4700,7000", "--nuisance", "tilt"]) == 2
+                 "4700,7000", "--nuisance", "wobble"]) == 2
     assert "--nuisance" in capsys.readouterr().err
 
 

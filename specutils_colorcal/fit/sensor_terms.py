@@ -10,6 +10,11 @@ so that it is marginalised into the solution's covariance:
     colour ratios by a constant factor, which the fit can tell from a change of λ only
     through the curvature of the ratio with λ: it is strongly correlated with λ(x), and
     its prior sets how much precision it costs.
+`ChannelTilts` (``"tilt"``)
+    A gain per channel that changes linearly with λ across the sensor table,
+    ``R'_c = exp(τ_c t(λ)) R_c`` with t from -1 to 1 over the table: a curve measured
+    with a tilt (lamp temperature, detector calibration). Its constant part is the
+    gain's (fit both to have both); the common tilt of all channels is the flux's.
 `ChannelShifts` (``"shift"``)
     A wavelength shift per sensor curve, channel c seen at ``λ - ν_c`` (curves
     measured with a monochromator off by ``ν_c``). The shift common to all curves is
@@ -32,13 +37,14 @@ import numpy as np
 from .samples import Samples
 from .terms import NuisanceTerm
 
-__all__ = ["ChannelGains", "ChannelShifts", "Crosstalk", "NUISANCES", "sensor_terms",
-           "DEFAULT_PRIORS", "check_nuisances", "fitted_nuisances"]
+__all__ = ["ChannelGains", "ChannelTilts", "ChannelShifts", "Crosstalk", "NUISANCES",
+           "sensor_terms", "DEFAULT_PRIORS", "check_nuisances", "fitted_nuisances"]
 
 #: Names accepted by ``ColorFractionCalibrator(nuisances=...)`` and ``--nuisance``.
-NUISANCES = ("gain", "shift", "crosstalk")
-#: Default 1-sigma priors: log gain (≈ relative gain), shift in Å, crosstalk fraction.
-DEFAULT_PRIORS = {"gain": 0.02, "shift": 0.5, "crosstalk": 0.05}
+NUISANCES = ("gain", "tilt", "shift", "crosstalk")
+#: Default 1-sigma priors: log gain (≈ relative gain), the log gain's change across the
+#: sensor table (end to centre), shift in Å, crosstalk fraction.
+DEFAULT_PRIORS = {"gain": 0.02, "tilt": 0.02, "shift": 0.5, "crosstalk": 0.05}
 
 _BAYER_NEIGHBOURS = {"R": {"G1": 2, "G2": 2}, "G1": {"R": 2, "B": 2},
                      "G2": {"R": 2, "B": 2}, "B": {"G1": 2, "G2": 2}}
@@ -69,6 +75,40 @@ class ChannelGains(NuisanceTerm):
         for c in range(self.n_params):
             d[c, c] = out[c]
         return out, d, lambda a: factor * a
+
+
+class ChannelTilts(NuisanceTerm):
+    """A log-gain slope per channel across the sensor table, prior 0 ± ``prior_sigma``.
+
+    Parameters
+    ----------
+    channels : sequence of str
+        The samples' channels.
+    wavelength_range : tuple of float
+        The sensor table's first and last wavelength (Å): t = -1 and +1 there.
+    prior_sigma : float
+        1-sigma prior of each slope (the log gain's change from the centre to an end).
+    """
+
+    name = "tilt"
+
+    def __init__(self, channels, wavelength_range,
+                 prior_sigma: float = DEFAULT_PRIORS["tilt"]) -> None:
+        self.channels = tuple(channels)
+        lo, hi = (float(v) for v in wavelength_range)
+        self.centre, self.half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        super().__init__([f"tilt {c}" for c in self.channels], 0.0,
+                         prior_sigma=float(prior_sigma))
+
+    def transform_at(self, params, response, lam):
+        tau = np.asarray(params, dtype=float)[:, None]
+        t = (np.asarray(lam, dtype=float) - self.centre) / self.half
+        factor = np.exp(tau * t[None, :])
+        out = factor * response
+        d = np.zeros((self.n_params,) + response.shape)
+        for c in range(self.n_params):
+            d[c, c] = out[c] * t
+        return out, d, lambda a: factor * a, out * (tau / self.half)
 
 
 class ChannelShifts(NuisanceTerm):
@@ -139,9 +179,9 @@ class Crosstalk(NuisanceTerm):
         return response + alpha * mixed, mixed[None], linear
 
 
-def sensor_terms(samples: Samples, nuisances, priors=None) -> tuple:
+def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None) -> tuple:
     """The sensor nuisance terms named in ``nuisances`` for ``samples``, in the order
-    crosstalk (in the pixels), gain (after), shift (of the curves).
+    crosstalk (in the pixels), gain and tilt (after), shift (of the curves).
 
     Parameters
     ----------
@@ -150,6 +190,8 @@ def sensor_terms(samples: Samples, nuisances, priors=None) -> tuple:
         Among `NUISANCES`.
     priors : dict, optional
         Name -> 1-sigma prior replacing `DEFAULT_PRIORS`.
+    wavelength_range : tuple of float, optional
+        The sensor table's range (Å), needed for ``"tilt"``.
 
     Examples
     --------
@@ -170,6 +212,8 @@ def sensor_terms(samples: Samples, nuisances, priors=None) -> tuple:
         terms.append(Crosstalk(samples.channels, sigma["crosstalk"]))
     if "gain" in names:
         terms.append(ChannelGains(samples.channels, sigma["gain"]))
+    if "tilt" in names:
+        terms.append(ChannelTilts(samples.channels, wavelength_range, sigma["tilt"]))
     if "shift" in names:
         terms.append(ChannelShifts(samples.colors, sigma["shift"]))
     return tuple(terms)
@@ -205,7 +249,8 @@ def check_nuisances(nuisances, priors) -> tuple[tuple[str, ...], dict]:
 
 def fitted_nuisances(result, terms) -> dict:
     """label -> (value, sigma) of the sensor nuisances among ``terms`` in a fit result."""
-    labels = {label for t in terms if isinstance(t, (ChannelGains, ChannelShifts, Crosstalk))
+    kinds = (ChannelGains, ChannelTilts, ChannelShifts, Crosstalk)
+    labels = {label for t in terms if isinstance(t, kinds)
               for label in t.labels}
     sigma = result.nuisance_sigma
     return {label: (float(result.nuisance[i]), float(sigma[i]))

@@ -20,7 +20,8 @@ on them, and up to four hooks, each optional:
     after the shifts and before the transforms.
 ``transform(params, R)``
     A change of the channel responses that is linear in ``R`` (a gain per channel,
-    crosstalk between neighbouring pixels), with its derivative.
+    crosstalk between neighbouring pixels), with its derivative; ``transform_at(params,
+    R, λ)`` for one that also depends on λ (a gain tilt), with the extra λ-derivative.
 ``sample_factor(params)``
     A factor per sample (the row-parity balance of a narrow trace; the lamp drift
     between the exposures of sequential-filter mode: `GroupGains`).
@@ -88,6 +89,12 @@ class NuisanceTerm:
         ``linear map`` applies the same (linear in R) change to any array shaped like
         ``response`` (derivatives with respect to λ and to earlier terms)."""
         return None
+
+    def transform_at(self, params, response, lam):
+        """`transform` for a change that depends on λ too: (response', d/d params,
+        linear map, extra d response'/dλ (Ch, n) or None). By default `transform`."""
+        hook = self.transform(params, response)
+        return None if hook is None else (*hook, None)
 
     def sample_factor(self, params):
         """(factor (K, n), d factor / d params (P, K, n)) or None."""
@@ -343,11 +350,11 @@ class SampleModel:
                 qe, dqe = qe + hook[0], dqe + hook[1]
                 dnu[sl] = dnu[sl] + hook[2]
         for term, sl in zip(self.terms, self._slices):
-            hook = term.transform(nu[sl], qe)
+            hook = term.transform_at(nu[sl], qe, lam)
             if hook is None:
                 continue
-            qe, dq_term, linear = hook
-            dqe = linear(dqe)
+            qe, dq_term, linear, extra = hook
+            dqe = linear(dqe) if extra is None else linear(dqe) + extra
             dnu = np.stack([linear(row) for row in dnu]) if self.n_params else dnu
             dnu[sl] = dnu[sl] + dq_term
         return qe, dqe, dnu
