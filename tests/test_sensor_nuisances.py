@@ -47,9 +47,10 @@ def test_jacobians_match_finite_differences(nikon):
     modes = SensorErrorModes(grid, rng.normal(0, 0.01, (3, 3, grid.size)), [0, 1, 1, 2])
     valid = np.ones((4, samples.x.size), bool)
     tilt = ChannelTilts(samples.channels, (4000.0, 7350.0))
-    cases = [(Crosstalk(samples.channels),), (ChannelGains(samples.channels),),
+    sloped = Crosstalk(samples.channels, wavelength_range=(4000.0, 7350.0))
+    cases = [(Crosstalk(samples.channels),), (sloped,), (ChannelGains(samples.channels),),
              (ChannelShifts(samples.colors),), (modes,), (tilt,),
-             (modes, Crosstalk(samples.channels), ChannelGains(samples.channels), tilt,
+             (modes, sloped, ChannelGains(samples.channels), tilt,
               ChannelShifts(samples.colors))]
     for terms in cases:
         model = SampleModel(samples, nikon, valid, terms)
@@ -220,3 +221,15 @@ def test_resolution_convolves_the_curves(nikon):
     assert lsf.meta["lsf_sigma_angstrom"] == pytest.approx(sigma)
     with pytest.raises(ValueError, match="resolution"):
         ColorFractionCalibrator(nikon, REF, resolution=-1.0)
+
+
+def test_crosstalk_slope_finds_a_constant_crosstalk(nikon):
+    sim = simulate_bayer_frame(nikon, TRUTH, DETECTOR, n_rows=16, seed=10, noise=False,
+                               imperfections=Imperfections(crosstalk=0.002))
+    sol = ColorFractionCalibrator(nikon, REF, nuisances=("crosstalk-slope",)).fit(
+        sim.ccd, rows=sim.trace_rows)
+    (a0, s0), (a1, s1) = sol.nuisances["crosstalk fraction"], sol.nuisances["crosstalk slope"]
+    assert abs(a0 - 0.002) < 3 * s0 + 1e-5 and abs(a1) < 3 * s1 + 1e-5
+    assert abs(sol.zero_point(TRUTH).to_value(u.m / u.s)) < sol.rv_precision.to_value(u.m / u.s)
+    with pytest.raises(ValueError, match="nuisance_priors names 'crosstalk-slope'"):
+        check_nuisances(["crosstalk-slope"], {"crosstalk-slope": 0.01})

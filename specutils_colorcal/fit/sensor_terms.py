@@ -26,7 +26,9 @@ so that it is marginalised into the solution's covariance:
     neighbours (symmetric), ``R' = (1 - 4α) R + α Σ_nn R_nn``: on a Bayer mosaic R and B
     each have two G1 and two G2 neighbours and each green two R and two B. It mixes the
     colour ratios towards their mean, which changes their slope with λ: it is
-    separable from λ(x) for a smooth λ(x), with some correlation.
+    separable from λ(x) for a smooth λ(x), with some correlation. ``"crosstalk-slope"``
+    lets the fraction change linearly with λ across the sensor table (optical
+    crosstalk grows towards the red), one more parameter with the same prior.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ __all__ = ["ChannelGains", "ChannelTilts", "ChannelShifts", "Crosstalk", "NUISAN
            "sensor_terms", "DEFAULT_PRIORS", "check_nuisances", "fitted_nuisances"]
 
 #: Names accepted by ``ColorFractionCalibrator(nuisances=...)`` and ``--nuisance``.
-NUISANCES = ("gain", "tilt", "shift", "crosstalk")
+NUISANCES = ("gain", "tilt", "shift", "crosstalk", "crosstalk-slope")
 #: Default 1-sigma priors: log gain (≈ relative gain), the log gain's change across the
 #: sensor table (end to centre), shift in Å, crosstalk fraction.
 DEFAULT_PRIORS = {"gain": 0.02, "tilt": 0.02, "shift": 0.5, "crosstalk": 0.05}
@@ -149,11 +151,15 @@ class Crosstalk(NuisanceTerm):
         Must be the Bayer channels ``R``, ``G1``, ``G2``, ``B`` (in any order).
     prior_sigma : float
         1-sigma prior of the fraction (0-0.1 is the physical range).
+    wavelength_range : tuple of float, optional
+        With it the fraction changes linearly with λ, ``α(λ) = α₀ + α₁ t(λ)`` with t
+        from -1 to 1 over this range (Å): a second parameter, same prior.
     """
 
     name = "crosstalk"
 
-    def __init__(self, channels, prior_sigma: float = DEFAULT_PRIORS["crosstalk"]) -> None:
+    def __init__(self, channels, prior_sigma: float = DEFAULT_PRIORS["crosstalk"], *,
+                 wavelength_range=None) -> None:
         channels = tuple(channels)
         if sorted(channels) != sorted(_BAYER_NEIGHBOURS):
             raise ValueError(f"crosstalk needs the Bayer channels R, G1, G2, B; the samples "
@@ -163,20 +169,33 @@ class Crosstalk(NuisanceTerm):
             for other, count in _BAYER_NEIGHBOURS[c].items():
                 mix[i, channels.index(other)] = count
         self._mix = mix - 4.0 * np.eye(4)
-        super().__init__(["crosstalk fraction"], 0.0, prior_sigma=float(prior_sigma))
+        self.sloped = wavelength_range is not None
+        labels = ["crosstalk fraction"]
+        if self.sloped:
+            lo, hi = (float(v) for v in wavelength_range)
+            self.centre, self.half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+            labels.append("crosstalk slope")
+        super().__init__(labels, 0.0, prior_sigma=float(prior_sigma))
 
     def bind(self, samples: Samples) -> None:
         if len(samples.channels) != 4:
             raise ValueError("crosstalk needs four Bayer channels")
 
-    def transform(self, params, response):
-        alpha = float(params[0])
+    def transform_at(self, params, response, lam):
         mixed = self._mix @ response
+        if not self.sloped:
+            alpha = float(params[0])
+            extra, d = None, mixed[None]
+        else:
+            t = (np.asarray(lam, dtype=float) - self.centre) / self.half
+            alpha = (params[0] + params[1] * t)[None, :]
+            extra = (params[1] / self.half) * mixed
+            d = np.stack([mixed, mixed * t[None, :]])
 
         def linear(a, _m=self._mix, _alpha=alpha):
             return a + _alpha * np.tensordot(_m, a, axes=1)
 
-        return response + alpha * mixed, mixed[None], linear
+        return response + alpha * mixed, d, linear, extra
 
 
 def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None) -> tuple:
@@ -208,8 +227,10 @@ def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None
     sigma.update(priors or {})
     names = set(nuisances)
     terms = []
-    if "crosstalk" in names:
-        terms.append(Crosstalk(samples.channels, sigma["crosstalk"]))
+    if "crosstalk" in names or "crosstalk-slope" in names:
+        terms.append(Crosstalk(samples.channels, sigma["crosstalk"],
+                               wavelength_range=wavelength_range
+                               if "crosstalk-slope" in names else None))
     if "gain" in names:
         terms.append(ChannelGains(samples.channels, sigma["gain"]))
     if "tilt" in names:
@@ -234,8 +255,9 @@ def check_nuisances(nuisances, priors) -> tuple[tuple[str, ...], dict]:
         raise TypeError(f"nuisance_priors must be a dict, got {type(priors).__name__}")
     out = {}
     for name, value in (priors or {}).items():
-        if name not in NUISANCES:
-            raise ValueError(f"nuisance_priors names {name!r}; choose among {list(NUISANCES)}")
+        if name not in DEFAULT_PRIORS:
+            raise ValueError(f"nuisance_priors names {name!r}; choose among "
+                             f"{list(DEFAULT_PRIORS)} (crosstalk-slope takes crosstalk's)")
         if isinstance(value, u.Quantity):
             if name != "shift":
                 raise u.UnitsError(f"the {name} prior is a plain number, got {value}")
