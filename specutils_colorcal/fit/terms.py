@@ -14,9 +14,14 @@ on them, and up to four hooks, each optional:
 ``channel_shift(params)``
     A wavelength shift (Å) per channel: channel c's response is evaluated at
     ``λ - shift_c`` (a sensor curve that is off in wavelength).
+``response_offset(params, λ)``
+    An additive change of the channel responses at the wavelengths λ (the error modes
+    of a sensor file: `specutils_colorcal.fit.systematics.SensorErrorModes`), applied
+    after the shifts and before the transforms.
 ``transform(params, R)``
     A change of the channel responses that is linear in ``R`` (a gain per channel,
-    crosstalk between neighbouring pixels), with its derivative.
+    crosstalk between neighbouring pixels), with its derivative; ``transform_at(params,
+    R, λ)`` for one that also depends on λ (a gain tilt), with the extra λ-derivative.
 ``sample_factor(params)``
     A factor per sample (the row-parity balance of a narrow trace; the lamp drift
     between the exposures of sequential-filter mode: `GroupGains`).
@@ -74,12 +79,22 @@ class NuisanceTerm:
         """(shift (Ch,) in Å, d shift / d params (P, Ch)) or None."""
         return None
 
+    def response_offset(self, params, lam):
+        """(offset (Ch, n), d offset / dλ (Ch, n), d offset / d params (P, Ch, n)) or None."""
+        return None
+
     def transform(self, params, response):
         """(response' (Ch, n), d response' / d params (P, Ch, n), linear map) or None.
 
         ``linear map`` applies the same (linear in R) change to any array shaped like
         ``response`` (derivatives with respect to λ and to earlier terms)."""
         return None
+
+    def transform_at(self, params, response, lam):
+        """`transform` for a change that depends on λ too: (response', d/d params,
+        linear map, extra d response'/dλ (Ch, n) or None). By default `transform`."""
+        hook = self.transform(params, response)
+        return None if hook is None else (*hook, None)
 
     def sample_factor(self, params):
         """(factor (K, n), d factor / d params (P, K, n)) or None."""
@@ -330,11 +345,16 @@ class SampleModel:
         for sl, d in dshift:
             dnu[sl] -= d[:, :, None] * dqe[None, :, :]
         for term, sl in zip(self.terms, self._slices):
-            hook = term.transform(nu[sl], qe)
+            hook = term.response_offset(nu[sl], lam)
+            if hook is not None:
+                qe, dqe = qe + hook[0], dqe + hook[1]
+                dnu[sl] = dnu[sl] + hook[2]
+        for term, sl in zip(self.terms, self._slices):
+            hook = term.transform_at(nu[sl], qe, lam)
             if hook is None:
                 continue
-            qe, dq_term, linear = hook
-            dqe = linear(dqe)
+            qe, dq_term, linear, extra = hook
+            dqe = linear(dqe) if extra is None else linear(dqe) + extra
             dnu = np.stack([linear(row) for row in dnu]) if self.n_params else dnu
             dnu[sl] = dnu[sl] + dq_term
         return qe, dqe, dnu

@@ -1,0 +1,235 @@
+"""The sensor file's error carried into a wavelength solution (its systematic error).
+
+A sensor table's errors are written as independent unit-normal modes ``z_m``
+(`specutils_colorcal.sensor.uncertainty.error_modes`): the true QE is the table's plus
+``Σ z_m φ_m(λ)``. The fit does not know ``z``; to first order its parameters move by
+
+    δθ = -[H⁻¹ Jᵀ J_z]_θ z,
+
+``H = JᵀJ`` the normal matrix of the fitted parameters (λ(x) and the nuisances, their
+priors included, the flux profiled out) and ``J_z`` the whitened Jacobian of the
+residuals with respect to ``z``. So the solution's systematic covariance is
+``A Aᵀ`` with ``A = -[H⁻¹ Jᵀ J_z]_θ`` (`SensorSensitivity`), the error of the
+estimator actually used (not of one that would also fit ``z``). A shift σ_s of the
+table's wavelength scale moves λ(x) by the same amount at every pixel: one more
+column of A, ``-σ_s v`` (``B v = 1``). Because every mode keeps its identity, two
+solutions made with the same sensor file share their modes, and their difference
+carries only ``(A₁ - A₂)`` of them: the part of the sensor error common to both epochs
+cancels (`specutils_colorcal.solution.differential`).
+
+The cross terms ``Jᵀ J_z`` are formed without ``J_z``: in the per-position model a
+column's residuals depend on the responses at that column only, so the derivatives
+with respect to one unit offset per channel, weighted by the modes' interpolated
+values, give them all at the cost of one evaluation of the model
+(`SensorErrorModes` is the same change as a nuisance term, for checks).
+
+The Jacobians are those of the per-position flux model (`ForwardProblem`) at the
+solution; for a smooth-flux fit they are evaluated the same way, an approximation (the
+smooth flux shares information between neighbouring columns).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..sensor.uncertainty import error_fingerprint, error_modes
+from .forward import ForwardProblem
+from .models import design_matrix, free_parameters
+from .terms import NuisanceTerm
+
+__all__ = ["SensorErrorModes", "SensorSensitivity", "sensor_sensitivity"]
+
+
+class SensorErrorModes(NuisanceTerm):
+    """Error modes of the sensor file as a response offset (unit-normal priors).
+
+    Parameters
+    ----------
+    grid : numpy.ndarray, shape (N,)
+        Tabulated wavelengths of the modes (Å).
+    modes : numpy.ndarray, shape (M, n_columns, N)
+        QE change per unit of each mode, per sensor column.
+    channel_column : sequence of int
+        Index into the modes' columns of each channel of the samples.
+    """
+
+    name = "sensor file error"
+
+    def __init__(self, grid, modes, channel_column) -> None:
+        self.grid = np.asarray(grid, dtype=float)
+        self.modes = np.asarray(modes, dtype=float)
+        self.channel_column = np.asarray(channel_column, dtype=int)
+        m = self.modes.shape[0]
+        super().__init__([f"sensor mode {i}" for i in range(m)], 0.0, prior_sigma=np.ones(m))
+
+    def response_offset(self, params, lam):
+        lam = np.asarray(lam, dtype=float)
+        grid = self.grid
+        index = np.clip(np.searchsorted(grid, lam) - 1, 0, grid.size - 2)
+        t = (lam - grid[index]) / (grid[index + 1] - grid[index])
+        inside = (lam >= grid[0]) & (lam <= grid[-1])
+        # linear interpolation of every mode: (M, columns, n), and its slope
+        lo, hi = self.modes[:, :, index], self.modes[:, :, index + 1]
+        value = np.where(inside, lo + t * (hi - lo), 0.0)
+        slope = np.where(inside, (hi - lo) / (grid[index + 1] - grid[index]), 0.0)
+        d = value[:, self.channel_column, :]
+        ds = slope[:, self.channel_column, :]
+        return (np.tensordot(params, d, axes=1), np.tensordot(params, ds, axes=1), d)
+
+
+class _ChannelOffsets(NuisanceTerm):
+    """A constant added to each channel's response (the unit perturbations)."""
+
+    name = "channel offsets"
+
+    def __init__(self, n_channels: int) -> None:
+        super().__init__([f"offset {c}" for c in range(n_channels)], 0.0)
+
+    def response_offset(self, params, lam):
+        n_ch = self.n_params
+        ones = np.ones((n_ch, np.size(lam)))
+        d = np.eye(n_ch)[:, :, None] * ones[None]
+        return np.asarray(params)[:, None] * ones, np.zeros_like(ones), d
+
+
+def _mode_cross_terms(samples, sensor, model, params, terms, flux, lam, grid, modes,
+                      channel_column, B):
+    """Jᵀ J_z (fitted parameters x modes) without forming J_z.
+
+    In the per-position model a column's residuals depend on the responses at that
+    column only, so one unit offset per channel gives the residuals' derivative with
+    respect to any change of the responses there (after the later terms' transforms);
+    a mode is such a change, ``φ_m(λ(x))``, linear in the mode's tabulated values
+    through the interpolation weights.
+    """
+    p = B.shape[1]
+    n_ch = len(channel_column)
+    unit = _ChannelOffsets(n_ch)
+    aug = ForwardProblem(samples, sensor, model, (unit,) + tuple(terms))
+    aug_params = np.concatenate([params[:p], np.zeros(n_ch), params[p:]])
+    shapes = aug.shapes(aug_params)
+    var = aug.variance(shapes, flux)
+    _, d, jn, _, _, _ = aug.project(shapes, var)
+    j_unit, j_nu = jn[:n_ch], jn[n_ch:]
+    # linear-interpolation weights of every column on the modes' grid: (n, N)
+    index = np.clip(np.searchsorted(grid, lam) - 1, 0, grid.size - 2)
+    t = (lam - grid[index]) / (grid[index + 1] - grid[index])
+    inside = (lam >= grid[0]) & (lam <= grid[-1])
+    cols = np.arange(lam.size)
+    hat = np.zeros((lam.size, grid.size))
+    hat[cols, index] = np.where(inside, 1.0 - t, 0.0)
+    hat[cols, index + 1] += np.where(inside, t, 0.0)
+    cross = np.zeros((p + j_nu.shape[0], modes.shape[0]))
+    for ch in range(n_ch):
+        d_theta = np.sum(d * j_unit[ch], axis=0)                     # (n,)
+        rows = [(B * d_theta[:, None]).T]                            # (p, n)
+        if j_nu.shape[0]:
+            rows.append(np.einsum("gkn,kn->gn", j_nu, j_unit[ch]))   # (q, n)
+        per_grid = np.vstack(rows) @ hat                             # (p + q, N)
+        cross += per_grid @ modes[:, channel_column[ch], :].T        # (p + q, M)
+    return cross
+
+
+def _h_matrix(problem, params, flux):
+    shapes = problem.shapes(params)
+    var = problem.variance(shapes, flux)
+    r, d, jn, _, _, _ = problem.project(shapes, var)
+    return problem.normal_equations(params, r, d, jn)[0], d, jn, var
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorSensitivity:
+    """How a solution's parameters move with the sensor file's error modes.
+
+    Attributes
+    ----------
+    matrix : numpy.ndarray, shape (p, M)
+        ``δθ = matrix @ z`` for unit-normal mode amplitudes ``z``.
+    modes : numpy.ndarray of int, shape (M,)
+        Each mode's identity (`~specutils_colorcal.sensor.uncertainty.error_modes`;
+        -1 the wavelength-scale shift).
+    sensor : str
+        The sensor file's `~specutils_colorcal.sensor.uncertainty.error_fingerprint`.
+    """
+
+    matrix: np.ndarray
+    modes: np.ndarray
+    sensor: str
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """``matrix matrixᵀ``: the systematic covariance of the parameters (Å²)."""
+        return self.matrix @ self.matrix.T
+
+    def as_tree(self) -> dict:
+        """Plain form for a file."""
+        return {"matrix": self.matrix.copy(), "modes": self.modes.copy(),
+                "sensor": self.sensor}
+
+    @classmethod
+    def from_tree(cls, tree) -> SensorSensitivity | None:
+        """Back from `as_tree` (None stays None)."""
+        if tree is None:
+            return None
+        if isinstance(tree, SensorSensitivity):
+            return tree
+        matrix = np.array(tree["matrix"], dtype=float)
+        modes = np.array(tree["modes"], dtype=int)
+        if matrix.ndim != 2 or matrix.shape[1] != modes.size:
+            raise ValueError(f"sensor sensitivity has {matrix.shape} for {modes.size} modes")
+        return cls(matrix, modes, str(tree["sensor"]))
+
+
+def sensor_sensitivity(samples, sensor, model, nuisance, terms,
+                       flux) -> SensorSensitivity | None:
+    """How the parameters of a fitted solution move with the sensor file's error.
+
+    Parameters
+    ----------
+    samples : `~specutils_colorcal.fit.samples.Samples`
+        The samples fitted.
+    sensor : `~specutils_colorcal.SensorResponse`
+    model : astropy model
+        The fitted λ(x).
+    nuisance : numpy.ndarray
+        The fitted nuisance parameters of ``terms``.
+    terms : sequence of `~specutils_colorcal.fit.terms.NuisanceTerm`
+        The fit's nuisance terms.
+    flux : numpy.ndarray, shape (n,)
+        The fitted flux per column.
+
+    Returns
+    -------
+    `SensorSensitivity` or None
+        None when the sensor is not characterised (its systematic error is unknown);
+        its ``covariance`` is the solution's systematic covariance.
+    """
+    if not sensor.characterised:
+        return None
+    terms = tuple(terms)
+    theta = free_parameters(model)
+    p = theta.size
+    flux = np.asarray(flux, dtype=float)
+    base = ForwardProblem(samples, sensor, model, terms)
+    params = np.concatenate([theta, np.asarray(nuisance, dtype=float)])
+    H, _, jn, _ = _h_matrix(base, params, flux)
+    lam = base.wavelength(params)
+    used = base.valid.any(axis=0)
+    columns = tuple(dict.fromkeys(samples.colors))
+    channel_column = [columns.index(c) for c in samples.colors]
+    grid, modes, ids = error_modes(sensor, columns, float(lam[used].min()),
+                                   float(lam[used].max()))
+    cross = _mode_cross_terms(samples, sensor, model, params, terms, flux, lam, grid, modes,
+                              channel_column, base.B)
+    blocks = [-np.linalg.solve(H, cross)[:p]]
+    scale = sensor.wavelength_scale_uncertainty
+    if scale is not None and scale.value > 0:
+        x = np.arange(int(np.max(samples.x)) + 1, dtype=float)
+        b = design_matrix(model, x)
+        v = np.linalg.lstsq(b, np.ones(x.size), rcond=None)[0]
+        blocks.append(-float(scale.value) * v[:, None])
+        ids = np.concatenate([ids, [-1]])
+    matrix = np.hstack(blocks) if blocks else np.zeros((p, 0))
+    return SensorSensitivity(matrix, ids.astype(int), error_fingerprint(sensor))
