@@ -1,28 +1,95 @@
-"""Atomic output files (private): write to a temporary sibling, then rename."""
+"""Safe files (private): atomic no-clobber outputs, regular-file inputs, directory locks.
+
+Outputs are written to a hidden temporary sibling named ``.<name>.<random><suffix>.part``
+and moved into place only when complete: with ``os.link`` when an existing file must not
+be replaced (the link fails if the name appeared meanwhile, so nothing is ever clobbered),
+with ``os.replace`` when overwriting is allowed, and only ever over a regular file (never
+a device, FIFO, socket or directory). The temporaries in flight are registered, so a
+signal handler can remove them (`remove_temporaries`).
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import socket
+import stat
 import tempfile
+import threading
+import time
+from collections.abc import Iterable
 from pathlib import Path
 
-from .exceptions import OutputExistsError
+from .exceptions import OutputExistsError, OutputLockedError, UnsafePathError
 
-__all__ = ["atomic_output", "check_output"]
+__all__ = ["atomic_output", "check_output", "check_input", "check_distinct",
+           "remove_temporaries", "directory_lock", "LOCK_NAME", "TEMPORARY_PATTERN"]
+
+#: Name of the lock file of an output directory (``colorcal batch``).
+LOCK_NAME = ".colorcal.lock"
+#: Glob pattern of the temporaries an interrupted write may leave (``SIGKILL``).
+TEMPORARY_PATTERN = ".*.part"
+
+_TEMPORARIES: set[str] = set()
+_TEMPORARIES_LOCK = threading.Lock()
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def check_input(path: str | os.PathLike, *, what: str = "input") -> Path:
+    """Return ``path`` as a Path after checking it is an existing regular file.
+
+    Raises `FileNotFoundError` when it does not exist and `UnsafePathError` when it is a
+    directory, FIFO, device or socket (reading ``/dev/zero`` grows without bound, a FIFO
+    blocks).
+    """
+    if str(path) == "":
+        raise UnsafePathError(f"the {what} path is empty; give a file name")
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: no such file; check the path") from None
+    except OSError as exc:
+        raise OSError(f"{path}: cannot be read ({exc.strerror})") from None
+    if not stat.S_ISREG(mode):
+        raise UnsafePathError(f"{path}: the {what} is {_kind(mode)}, not a regular file; "
+                              "give a file")
+    return path
 
 
 def check_output(path: str | os.PathLike, *, overwrite: bool) -> Path:
     """Return ``path`` as a Path after checking it may be written.
 
-    Raises `OutputExistsError` if it exists and ``overwrite`` is false, and
-    `FileNotFoundError`/`PermissionError` naming the directory when it is missing
-    or not writable.
+    Raises `OutputExistsError` if it exists and ``overwrite`` is false,
+    `UnsafePathError` if it exists and is not a regular file (even with ``overwrite``)
+    or is empty, and `FileNotFoundError`/`PermissionError`/`UnsafePathError` naming the
+    directory when it is missing, not writable or not a directory.
     """
+    if str(path) == "":
+        raise UnsafePathError("the output path is empty; give a file name")
     path = Path(path)
-    if path.exists() and not overwrite:
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        mode = None
+    if mode is not None and not stat.S_ISREG(mode):
+        raise UnsafePathError(f"{path} is {_kind(mode)}: only a regular file may be "
+                              "written or replaced; choose a file name")
+    if mode is not None and not overwrite:
         raise OutputExistsError(f"{path} exists; pass overwrite=True (--overwrite) to replace it")
     parent = path.parent if str(path.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        raise UnsafePathError(f"output directory {parent} is a file, not a directory; "
+                              "choose another path")
     if not parent.is_dir():
         raise FileNotFoundError(f"output directory {parent} does not exist; create it first")
     if not os.access(parent, os.W_OK):
@@ -30,21 +97,173 @@ def check_output(path: str | os.PathLike, *, overwrite: bool) -> Path:
     return path
 
 
+def _identity(path: str) -> tuple:
+    try:
+        st = os.stat(path)
+        return ("inode", st.st_dev, st.st_ino)
+    except OSError:
+        return ("path", os.path.normcase(os.path.realpath(path)))
+
+
+def check_distinct(inputs: Iterable[tuple[str, str | os.PathLike | None]],
+                   outputs: Iterable[tuple[str, str | os.PathLike | None]]) -> None:
+    """Refuse an output that resolves to an input or to another output.
+
+    ``inputs`` and ``outputs`` are ``(label, path)`` pairs (``None`` paths are skipped);
+    paths are compared after resolving symbolic links, and existing files by device
+    and inode (so a hard link counts as the same file). Raises `UnsafePathError`
+    naming both.
+    """
+    seen: dict[tuple, tuple[str, str]] = {}
+    for label, path in inputs:
+        if path is not None and str(path) != "":
+            seen.setdefault(_identity(os.fspath(path)), (label, os.fspath(path)))
+    for label, path in outputs:
+        if path is None or str(path) == "":
+            continue
+        key = _identity(os.fspath(path))
+        keys = {key, ("path", os.path.normcase(os.path.realpath(os.fspath(path))))}
+        for k in keys:
+            if k in seen:
+                other_label, other = seen[k]
+                role = "an output" if other_label.startswith("output") else "an input"
+                raise UnsafePathError(
+                    f"{label} {os.fspath(path)} is the same file as {role} ({other_label} "
+                    f"{other}): colorcal never writes over its inputs or writes one file "
+                    "twice; choose another name")
+        for k in keys:
+            seen[k] = (f"output {label}", os.fspath(path))
+
+
+def remove_temporaries() -> int:
+    """Remove the temporaries of the writes in flight (from a signal handler); their
+    number."""
+    with _TEMPORARIES_LOCK:
+        pending = list(_TEMPORARIES)
+        _TEMPORARIES.clear()
+    removed = 0
+    for tmp in pending:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+            removed += 1
+    return removed
+
+
+def _publish(tmp: str, path: Path, *, overwrite: bool) -> None:
+    """Move the finished ``tmp`` to ``path``: never over an existing file unless
+    ``overwrite``, and never over anything but a regular file."""
+    if overwrite:
+        check_output(path, overwrite=True)
+        os.replace(tmp, path)
+        return
+    try:
+        os.link(tmp, path)  # fails if path exists: no check-then-rename race
+    except FileExistsError:
+        raise OutputExistsError(f"{path} exists (created meanwhile by another process); "
+                                "pass overwrite=True (--overwrite) to replace it") from None
+    except OSError as exc:  # a filesystem without hard links (FAT, some network mounts)
+        if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EXDEV,
+                             errno.EMLINK, errno.ENOSYS):
+            raise
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:
+            raise OutputExistsError(f"{path} exists (created meanwhile by another "
+                                    "process); pass overwrite=True (--overwrite) to "
+                                    "replace it") from None
+        os.close(fd)
+        os.replace(tmp, path)
+    else:
+        os.unlink(tmp)
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, *, overwrite: bool = False):
-    """Context manager yielding a temporary path that is renamed to ``path`` on success.
+    """Context manager yielding a temporary path that is moved to ``path`` on success.
 
-    On any exception the temporary file is removed and ``path`` is untouched, so an
-    interrupted write never leaves a half-written output.
+    On any exception (and on a signal the command line turns into one) the temporary
+    file is removed and ``path`` is untouched, so an interrupted write never leaves a
+    half-written output. Without ``overwrite`` an existing ``path`` is refused before
+    and, should it appear meanwhile, after the body (`OutputExistsError`).
     """
     path = check_output(path, overwrite=overwrite)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix + ".part",
                                dir=path.parent)
     os.close(fd)
     os.unlink(tmp)  # writers such as asdf and astropy refuse an existing file
+    with _TEMPORARIES_LOCK:
+        _TEMPORARIES.add(tmp)
     try:
         yield tmp
-        os.replace(tmp, path)
+        _publish(tmp, path, overwrite=overwrite)
     finally:
+        with _TEMPORARIES_LOCK:
+            _TEMPORARIES.discard(tmp)
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except (OSError, OverflowError, ValueError):
+        return False
+    return True
+
+
+def _read_lock(lock: Path) -> tuple[int | None, str]:
+    try:
+        text = lock.read_text(encoding="utf-8", errors="replace")[:200]
+    except OSError:
+        return None, ""
+    parts = text.split()
+    try:
+        pid = int(parts[0]) if parts else None
+    except ValueError:
+        pid = None
+    return pid, parts[1] if len(parts) > 1 else ""
+
+
+@contextlib.contextmanager
+def directory_lock(directory: str | os.PathLike):
+    """Hold ``directory/.colorcal.lock`` (created exclusively, holding the PID and host)
+    while the body runs.
+
+    Raises `OutputLockedError` naming the PID when another live process holds it; a
+    lock left by a process that no longer runs (on this host) is taken over.
+    """
+    lock = Path(directory) / LOCK_NAME
+    host = socket.gethostname()
+    content = f"{os.getpid()} {host}\n"
+    for attempt in range(2):
+        try:
+            fd = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:
+            pid, lock_host = _read_lock(lock)
+            stale = pid is not None and lock_host == host and not _pid_alive(pid)
+            if attempt == 0 and stale:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(lock)
+                continue
+            try:
+                since = time.strftime("%Y-%m-%d %H:%M:%S",
+                                      time.localtime(lock.stat().st_mtime))
+            except OSError:
+                since = "an unknown time"
+            who = f"PID {pid} on {lock_host or 'an unknown host'}" if pid else "another process"
+            raise OutputLockedError(
+                f"{directory} is in use by another colorcal run ({who}, since {since}); "
+                f"wait for it to finish, or delete {lock} if no colorcal is running") from None
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(content)
+        break
+    try:
+        yield lock
+    finally:
+        with contextlib.suppress(OSError):
+            if lock.read_text(encoding="utf-8") == content:
+                os.unlink(lock)

@@ -20,6 +20,8 @@ __all__ = [
     "ConvergenceError",
     "SolutionFileError",
     "OutputExistsError",
+    "UnsafePathError",
+    "OutputLockedError",
 ]
 
 
@@ -72,3 +74,13 @@ class SolutionFileError(ColorCalError, ValueError):
 
 class OutputExistsError(ColorCalError, FileExistsError):
     """An output file exists and overwriting was not requested."""
+
+
+class UnsafePathError(ColorCalError, ValueError):
+    """A path cannot be used safely: an input that is not a regular file (a directory,
+    FIFO or device), or an output that is not one, or that is also an input or another
+    output of the same command."""
+
+
+class OutputLockedError(ColorCalError, RuntimeError):
+    """An output directory is in use by another process (its lock file is held)."""

@@ -208,8 +208,11 @@ def test_interrupted_batch_leaves_no_partial_output_and_resumes(tmp_path, kai_se
 def test_failure_while_writing_leaves_nothing(frames, tmp_path, kai_sensor, monkeypatch):
     import asdf
 
-    def broken_write(self, path, *args, **kwargs):
-        Path(path).write_bytes(b"#ASDF half")
+    def broken_write(self, fd, *args, **kwargs):  # the solution is serialised to a buffer
+        if hasattr(fd, "write"):
+            fd.write(b"#ASDF half")
+        else:
+            Path(fd).write_bytes(b"#ASDF half")
         raise OSError("disk full")
 
     monkeypatch.setattr(asdf.AsdfFile, "write_to", broken_write)

@@ -14,6 +14,7 @@ finished with ``resume=True``.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -25,13 +26,15 @@ from typing import Any
 
 import astropy.units as u
 
-from .._fileio import check_output
+from .._fileio import check_distinct, check_output, directory_lock
+from ..exceptions import OutputExistsError, UnsafePathError
 from ..calibrator import ColorFractionCalibrator
 from ..calibration_files import CALIBRATION_KEYS, read_reduced_frame
 from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
                       read_summary, summary_table, write_summary)
 
-__all__ = ["calibrate_files", "calibrate_frame", "Cluster", "run_tasks", "read_task_frame"]
+__all__ = ["calibrate_files", "calibrate_frame", "Cluster", "run_tasks", "read_task_frame",
+           "resume_state"]
 
 
 def _peak_rss_mib() -> float:
@@ -353,25 +356,55 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
                              "their solutions would collide; rename one")
         stems[stem] = f
     outputs = [str(out / f"{Path(f).stem}.asdf") for f in files]
-    out.mkdir(parents=True, exist_ok=True)
     summary_path = out / SUMMARY_NAME
-
-    done: dict[str, dict[str, Any]] = {}
-    if resume and summary_path.exists():
-        old = read_summary(summary_path)
-        for r in old:
-            row = {name: r[name] for name in old.colnames if name in SUMMARY_COLUMNS}
-            row = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
-            if row["status"] == "ok" and row["file"] in stems.values() \
-                    and os.path.isfile(str(row.get("solution", ""))):
-                done[row["file"]] = row
-    if not (overwrite or resume):
+    if out.exists() and not out.is_dir():
+        raise UnsafePathError(f"output directory {out} is a file, not a directory; "
+                              "choose another path")
+    calibration = _calibration_settings(calibration)
+    check_distinct([*(("frame", f) for f in files),
+                    *((k, v) for k, v in calibration.items() if k != "linearity_limit")],
+                   [*(("solution", o) for o in outputs), ("summary", summary_path)])
+    if not (overwrite or resume) and out.is_dir():
         for o in outputs + [str(summary_path)]:
             check_output(o, overwrite=False)
-    settings = {"calibrator": calibrator, "rows": rows, "dispersion_axis": dispersion_axis,
-                "pattern": pattern, "overwrite": True if (overwrite or resume) else False,
-                "calibration": _calibration_settings(calibration)}
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with directory_lock(out):
+            return _run_batch(files, outputs, out, summary_path, client=client,
+                              scheduler=scheduler, n_workers=n_workers, serial=serial,
+                              overwrite=overwrite, resume=resume, progress=progress,
+                              settings={"calibrator": calibrator, "rows": rows,
+                                        "dispersion_axis": dispersion_axis,
+                                        "pattern": pattern,
+                                        "overwrite": bool(overwrite or resume),
+                                        "calibration": calibration})
+    finally:
+        if created:  # a batch that wrote nothing leaves no directory behind
+            with contextlib.suppress(OSError):
+                out.rmdir()
+
+
+def _run_batch(files, outputs, out, summary_path, *, client, scheduler,
+               n_workers, serial, overwrite, resume, progress, settings):
+    """The body of `calibrate_files`, with the output directory locked."""
+    if not (overwrite or resume):  # again, now that no other batch can write here
+        for o in outputs + [str(summary_path)]:
+            check_output(o, overwrite=False)
+    earlier: list[dict[str, Any]] = []
+    done: dict[str, dict[str, Any]] = {}
+    if resume and summary_path.exists():
+        earlier, done = resume_state(summary_path, files, outputs, overwrite=overwrite)
+    if resume and not overwrite:
+        for f, o in zip(files, outputs):
+            if f not in done and os.path.lexists(o) and _solution_input(o) != f:
+                raise OutputExistsError(
+                    f"{o} exists and is not a solution of {f} (its input is "
+                    f"{_solution_input(o) or 'unknown'}); --resume replaces only the "
+                    "frame's own solution: pass --overwrite to replace it, or use another "
+                    "output directory")
     todo = [(f, o) for f, o in zip(files, outputs) if f not in done]
+    had_summary = summary_path.exists()
     total, count = len(files), len(done)
     state = {"last": 0.0}
 
@@ -384,7 +417,7 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
         now = time.monotonic()
         if now - state["last"] > 2.0:
             state["last"] = now
-            write_summary(summary_table([done[f] for f in files if f in done]),
+            write_summary(summary_table(earlier + [done[f] for f in files if f in done]),
                           summary_path)
 
     startup = shutdown = 0.0
@@ -404,13 +437,61 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
                 cluster.close()
                 shutdown = time.perf_counter() - stop
     except BaseException:  # interrupted: keep a valid summary of what was done
-        write_summary(summary_table([done[f] for f in files if f in done]), summary_path)
+        if done or had_summary:
+            write_summary(summary_table(earlier + [done[f] for f in files if f in done]),
+                          summary_path)
         raise
     table = summary_table([done[f] for f in files])
     table.meta["startup"] = startup
     table.meta["shutdown"] = shutdown
-    write_summary(table, summary_path)
+    write_summary(summary_table(earlier + [done[f] for f in files]), summary_path)
     return table
+
+
+def _solution_input(path: str) -> str | None:
+    """The input frame a solution file was fitted to (its ``meta['input']``), or None
+    when it does not open as a solution."""
+    from ..solution import ColorWavelengthSolution
+
+    try:
+        return str(ColorWavelengthSolution.read(path).meta.get("input", "")) or None
+    except Exception:  # noqa: BLE001 - damaged, truncated, not ours: not a kept solution
+        return None
+
+
+def resume_state(summary_path: Path, files: list[str], outputs: list[str], *,
+                 overwrite: bool = False) -> tuple[list[dict], dict[str, dict]]:
+    """What ``resume=True`` keeps from an earlier summary: (rows of frames not in this
+    run, kept as they are; rows of this run's frames already done).
+
+    A row is done when it is ``ok`` and its solution file still opens as a solution of
+    that frame (a damaged or replaced file is calibrated again). A frame of this run with
+    the stem of another frame of the summary would replace that frame's solution: a
+    `ValueError` unless ``overwrite`` (which drops the earlier row).
+    """
+    old = read_summary(summary_path)
+    mine = {Path(f).stem: (f, o) for f, o in zip(files, outputs)}
+    earlier, done = [], {}
+    for r in old:
+        row = {name: r[name] for name in old.colnames if name in SUMMARY_COLUMNS}
+        row = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
+        stem = Path(str(row["file"])).stem
+        if stem not in mine:
+            earlier.append(row)
+            continue
+        frame, output = mine[stem]
+        if row["file"] != frame:
+            if overwrite:
+                continue
+            raise ValueError(
+                f"{frame} has the stem {stem!r} of {row['file']}, calibrated by an earlier "
+                f"batch into {output}: resuming would replace that solution; rename the "
+                "frame, use another output directory, or pass --overwrite (overwrite=True) "
+                "to replace it")
+        if row["status"] == "ok" and str(row.get("solution", "")) == output \
+                and _solution_input(output) == frame:
+            done[frame] = row
+    return earlier, done
 
 
 def _calibrator(calibrator, sensor, reference, degree, method) -> ColorFractionCalibrator:

@@ -9,7 +9,7 @@ import sys
 __all__ = ["EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "UsageError", "Parser", "parse_reference",
            "parse_rows", "parse_quantity", "print_json", "progress_bar", "is_user_error",
            "one_line", "show_warning", "write_figure", "add_calibrator_options",
-           "calibrator_from_args"]
+           "calibrator_from_args", "check_paths", "file_option"]
 
 EXIT_OK, EXIT_PARTIAL, EXIT_USAGE = 0, 1, 2
 
@@ -24,6 +24,44 @@ class Parser(argparse.ArgumentParser):
         where = f"{command}: " if command else ""
         self.exit(EXIT_USAGE, f"colorcal: error: {where}{' '.join(message.split())}; see "
                               f"'{self.prog} --help'\n")
+
+
+# ---------------------------------------------------------------------- paths
+def file_option(value):
+    """``value`` when it names a file (it exists, or has a directory part or a file
+    suffix), else None (a built-in name such as ``kai11002-like`` or ``neon``)."""
+    import os
+
+    if value is None:
+        return None
+    text = str(value)
+    if os.path.lexists(text) or os.sep in text or os.path.splitext(text)[1] not in ("",):
+        return text
+    return None
+
+
+def check_paths(args=None, *, inputs=(), outputs=(), overwrite=None) -> None:
+    """The one check of a subcommand's files, before any work is done.
+
+    ``inputs`` and ``outputs`` are ``(option, path)`` pairs (``None`` paths skipped).
+    Every input must be an existing regular file (not a directory, FIFO or device);
+    every output must be writable (`~specutils_colorcal._fileio.check_output`: absent,
+    or a regular file with ``--overwrite``) and may not resolve to an input or to
+    another output of the same command (symbolic and hard links included).
+    """
+    from .._fileio import check_distinct, check_input, check_output
+
+    if overwrite is None:
+        overwrite = bool(getattr(args, "overwrite", False))
+    inputs = [(label, path) for label, path in inputs if path is not None]
+    outputs = [(label, path) for label, path in outputs if path is not None]
+    for label, path in inputs:
+        check_input(path, what=f"input ({label})")
+    check_distinct(inputs, outputs)
+    for label, path in outputs:
+        if str(path) == "":
+            raise UsageError(f"{label} '': give a file name")
+        check_output(path, overwrite=overwrite)
 
 
 # ---------------------------------------------------------------------- option parsing

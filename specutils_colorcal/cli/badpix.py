@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import EXIT_OK, UsageError, print_json
+from ._common import EXIT_OK, UsageError, check_paths, print_json
 
 __all__ = ["add_parsers"]
 
@@ -23,10 +23,11 @@ def _cmd_badpix(args) -> int:
     import numpy as np
     from astropy.io import fits
 
-    from .._fileio import atomic_output, check_output
+    from .._fileio import atomic_output
     from ..reduce import bad_pixel_mask
 
-    check_output(args.output, overwrite=args.overwrite)
+    check_paths(args, inputs=[("DARK", d) for d in args.darks],
+                outputs=[("--output", args.output)])
     if args.threshold <= 0:
         raise UsageError(f"--threshold {args.threshold:g}: give a positive number of sigma")
     darks = [_read_dark(path, args.pattern) for path in args.darks]

@@ -7,8 +7,8 @@ import sys
 import time
 
 from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
-                      calibrator_from_args, parse_reference, parse_rows, print_json,
-                      write_figure)
+                      calibrator_from_args, check_paths, parse_reference,
+                      parse_rows, print_json, write_figure)
 
 from ._frames import add_frame_options, frame_settings
 
@@ -47,8 +47,17 @@ class _BatchProgress:
 
 
 def _cmd_batch(args) -> int:
-    from ..batch import SUMMARY_NAME, calibrate_files
+    import os
 
+    from ..batch import SUMMARY_NAME, calibrate_files
+    from .calibrate import calibrate_inputs
+
+    check_paths(args, inputs=calibrate_inputs(args))
+    if os.path.exists(args.output_dir) and not os.path.isdir(args.output_dir):
+        raise UsageError(f"--output-dir {args.output_dir} is a file, not a directory; "
+                         "give a directory (created if missing)")
+    if args.output_dir == "":
+        raise UsageError("--output-dir '': give a directory (created if missing)")
     reference = parse_reference(args.reference)
     rows = parse_rows(args.rows)
     if args.scheduler is not None and args.scheduler_file is not None:
@@ -88,14 +97,25 @@ def _cmd_batch(args) -> int:
     return EXIT_PARTIAL if failed else EXIT_OK
 
 
+def _summary_file(path: str) -> str:
+    import os
+
+    from ..batch import SUMMARY_NAME
+
+    return os.path.join(path, SUMMARY_NAME) if os.path.isdir(path) else path
+
+
 def _cmd_drift(args) -> int:
     import math
 
-    from .._fileio import check_output
+    import os
+
     from ..batch import drift_series, plot_drift
 
-    if args.plot is not None:
-        check_output(args.plot, overwrite=args.overwrite)
+    summary_file = _summary_file(args.summary)
+    check_paths(args, inputs=[("SUMMARY", summary_file if os.path.lexists(summary_file)
+                               else None)],
+                outputs=[("--plot", args.plot)])
     series = drift_series(args.summary)
     slope = series.meta["zero_point_slope"]
     slope_err = series.meta["zero_point_slope_err"]

@@ -5,18 +5,20 @@ from __future__ import annotations
 import os
 
 from ._common import (EXIT_OK, UsageError, add_calibrator_options, calibrator_from_args,
-                      parse_reference, parse_rows, print_json, write_figure)
+                      check_paths, file_option, parse_reference, parse_rows, print_json,
+                      write_figure)
 from ._frames import add_frame_options, fit_pattern, frame_settings, read_pattern
 
-__all__ = ["add_parsers"]
+__all__ = ["add_parsers", "calibrate_inputs"]
 
 
 def _cmd_calibrate(args) -> int:
     import astropy.units as u
 
-    from .._fileio import check_output
     from ..calibration_files import read_reduced_frame
 
+    check_paths(args, inputs=calibrate_inputs(args),
+                outputs=[("--output", args.output), ("--plot", args.plot)])
     reference = parse_reference(args.reference)
     rows = parse_rows(args.rows)
     if args.filters is not None:
@@ -24,9 +26,6 @@ def _cmd_calibrate(args) -> int:
     if args.sensor is None:
         raise UsageError("calibrate needs --sensor (a Bayer frame) or --filters "
                          "(monochrome frames through filters in turn)")
-    for out in (args.output, args.plot):
-        if out is not None:
-            check_output(out, overwrite=args.overwrite)
     calibrator = calibrator_from_args(args, args.sensor, reference)
     settings = frame_settings(args)
     frames = [read_reduced_frame(f, pattern=read_pattern(args.pattern), **settings)
@@ -38,11 +37,19 @@ def _cmd_calibrate(args) -> int:
     return _report_solution(args, solution, reference, u)
 
 
+def calibrate_inputs(args) -> list:
+    """The input files of ``calibrate`` and ``batch``: frames, sensor, calibration frames."""
+    inputs = [("FRAME", f) for f in args.frames]
+    inputs += [("--sensor", file_option(args.sensor)),
+               ("--filters", getattr(args, "filters", None))]
+    inputs += [(f"--{k}", getattr(args, k, None)) for k in ("bias", "dark", "flat", "mask")]
+    return inputs
+
+
 def _cmd_calibrate_sequential(args, reference, rows) -> int:
     """Sequential-filter mode: several monochrome frames, each FILTER a --filters column."""
     import astropy.units as u
 
-    from .._fileio import check_output
     from ..sequential import FilterSet, SequentialFilterObservation, read_filter_frame
 
     if len(args.frames) < 2:
@@ -53,9 +60,6 @@ def _cmd_calibrate_sequential(args, reference, rows) -> int:
             flag = "--" + option.replace("_", "-")
             raise UsageError(f"{flag} does not apply with --filters (sequential-filter "
                              "mode); drop it")
-    for out in (args.output, args.plot):
-        if out is not None:
-            check_output(out, overwrite=args.overwrite)
     filters = FilterSet.read(args.filters)
     observation = SequentialFilterObservation([read_filter_frame(f) for f in args.frames],
                                               filters=filters)
@@ -143,10 +147,11 @@ def _read_spectrum_fits(path: str):
 def _cmd_apply(args) -> int:
     from specutils import Spectrum
 
-    from .._fileio import atomic_output, check_output
+    from .._fileio import atomic_output
     from ..solution import ColorWavelengthSolution
 
-    check_output(args.output, overwrite=args.overwrite)
+    check_paths(args, inputs=[("SOLUTION", args.solution), ("SPECTRUM", args.spectrum)],
+                outputs=[("--output", args.output)])
     solution = ColorWavelengthSolution.read(args.solution)
     flux, header = _read_spectrum_fits(args.spectrum)
     if flux.size != solution.n_pixels:

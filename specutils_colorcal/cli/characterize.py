@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import (EXIT_OK, UsageError, parse_quantity, parse_reference, parse_rows,
-                      print_json, write_figure)
+from ._common import (EXIT_OK, UsageError, check_paths, file_option, parse_quantity,
+                      parse_reference, parse_rows, print_json, write_figure)
 
 __all__ = ["add_parsers", "read_lamp_spectrum"]
 
@@ -56,7 +56,6 @@ def read_lamp_spectrum(path):
 def _cmd_characterize(args) -> int:
     import astropy.units as u
 
-    from .._fileio import check_output
     from ..characterize import characterize_sensor
     from ..io import read_bayer_frame
 
@@ -66,9 +65,10 @@ def _cmd_characterize(args) -> int:
             and not args.continuum:
         raise UsageError("--lamp-temperature/--lamp-spectrum describe the continuum lamp; "
                          "give --continuum too")
-    check_output(args.output, overwrite=args.overwrite)
-    if args.plot is not None:
-        check_output(args.plot, overwrite=args.overwrite)
+    check_paths(args, inputs=[("--arc", args.arc), *(("--continuum", c) for c in args.continuum),
+                              ("--lines", file_option(args.lines)),
+                              ("--lamp-spectrum", args.lamp_spectrum)],
+                outputs=[("--output", args.output), ("--plot", args.plot)])
     temperature = (None if args.lamp_temperature is None
                    else parse_quantity(args.lamp_temperature, u.K, "--lamp-temperature"))
     spectrum = None if args.lamp_spectrum is None else read_lamp_spectrum(args.lamp_spectrum)

@@ -7,22 +7,30 @@ Each subcommand lives in a module of its own (`specutils_colorcal.cli.simulate`:
 `specutils_colorcal.cli.sensors`: ``sensors``, ``filters``; `specutils_colorcal.cli.rv`:
 ``rv``; `specutils_colorcal.cli.badpix`: ``badpix``) and registers itself with
 ``add_parsers``. Exit status 0 on success, 1 when some frames of a batch failed, 2 for
-bad input or usage. Errors are one line on stderr (``colorcal: error: ...``);
+bad input or usage, 130 after Ctrl-C (128 + the signal after SIGTERM/SIGHUP: temporaries
+removed, one line). Errors are one line on stderr (``colorcal: error: ...``);
 ``--debug`` shows the traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+import threading
 import traceback
 import warnings
 
+from .._fileio import remove_temporaries
 from .._version import __version__
 from . import badpix, batch, calibrate, characterize, rv, sensors, simulate
 from ._common import EXIT_OK, EXIT_USAGE, Parser, is_user_error, one_line, show_warning
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "EXIT_INTERRUPTED"]
+
+#: Exit status after Ctrl-C (128 + SIGINT), as shells report it.
+EXIT_INTERRUPTED = 130
 
 _COMMAND_MODULES = (simulate, calibrate, batch, characterize, sensors, rv, badpix)
 
@@ -50,7 +58,26 @@ def main(argv: list[str] | None = None) -> int:
         names = ", ".join(sorted(parser._subparsers._group_actions[0].choices))
         print(f"colorcal: error: give a subcommand ({names})", file=sys.stderr)
         return EXIT_USAGE
+    with _signals_as_exceptions():
+        try:
+            return _run(args)
+        except KeyboardInterrupt:
+            remove_temporaries()
+            print("colorcal: interrupted; no partial output was left", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except Terminated as exc:
+            remove_temporaries()
+            print(f"colorcal: terminated by signal {exc.signum}; no partial output was left",
+                  file=sys.stderr)
+            return 128 + exc.signum
+
+
+def _run(args) -> int:
     try:
+        # astropy's logger replaces warnings.showwarning when astropy is first imported;
+        # import it first, so that the CLI's own one-line warnings stay in place.
+        import astropy  # noqa: F401
+
         with warnings.catch_warnings():
             warnings.simplefilter("default")
             warnings.showwarning = show_warning
@@ -64,6 +91,36 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_USAGE
         print(f"colorcal: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
+
+
+class Terminated(BaseException):
+    """Raised in the main thread on SIGTERM/SIGHUP, so that every ``finally`` (temporary
+    files, locks, clusters) runs before the process exits."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _signals_as_exceptions():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated(signum)
+
+    previous = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        signum = getattr(signal, name, None)
+        if signum is not None:
+            previous[signum] = signal.signal(signum, handler)
+    try:
+        yield
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -5,8 +5,8 @@ from __future__ import annotations
 import sys
 
 from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
-                      calibrator_from_args, parse_quantity, parse_reference, parse_rows,
-                      print_json, progress_bar, write_figure)
+                      calibrator_from_args, check_paths, file_option, parse_quantity,
+                      parse_reference, parse_rows, print_json, progress_bar, write_figure)
 
 __all__ = ["add_parsers"]
 
@@ -62,12 +62,13 @@ def _options(args):
 def _cmd_rv(args) -> int:
     import numpy as np
 
-    from .._fileio import atomic_output, check_output
+    from .._fileio import atomic_output
     from ..rv import measure_rv_files, plot_rv_series
 
-    for out in (args.output, args.plot):
-        if out is not None:
-            check_output(out, overwrite=args.overwrite)
+    check_paths(args, inputs=[*(("SCIENCE", f) for f in args.frames),
+                              ("--sensor", file_option(args.sensor)),
+                              ("--template", args.template)],
+                outputs=[("--output", args.output), ("--plot", args.plot)])
     calibrator, template, options, location = _options(args)
     bar = progress_bar(len(args.frames), "frames", quiet=args.json)
     try:

@@ -3,8 +3,8 @@ subcommands: the sensor library and the instrument planner."""
 
 from __future__ import annotations
 
-from ._common import (EXIT_OK, UsageError, parse_quantity, print_json, progress_bar,
-                      write_figure)
+from ._common import (EXIT_OK, UsageError, check_paths, file_option, parse_quantity,
+                      print_json, progress_bar, write_figure)
 
 __all__ = ["add_parsers"]
 
@@ -62,12 +62,11 @@ def _setup_kwargs(args) -> dict:
     return kwargs
 
 
-def _check_outputs(args, *paths) -> None:
-    from .._fileio import check_output
-
-    for path in paths:
-        if path is not None:
-            check_output(path, overwrite=args.overwrite)
+def _check_outputs(args, *, inputs=()) -> None:
+    check_paths(args, inputs=[("NAME", file_option(getattr(args, "name", None))),
+                              *(("--candidates", c) for c in inputs)],
+                outputs=[("--output", getattr(args, "output", None)),
+                         ("--plot", getattr(args, "plot", None))])
 
 
 def _plot_and_json(args, summary: dict, make_figure) -> bool:
@@ -112,7 +111,7 @@ def _cmd_show(args) -> int:
     from ..planner import stationary_points
     from ..sensor import resolve_sensor
 
-    _check_outputs(args, args.plot)
+    _check_outputs(args)
     sensor = resolve_sensor(args.name)
     lo, hi = sensor.wavelength_range.to_value(u.AA)
     lam = np.linspace(lo, hi, 2000)
@@ -142,7 +141,7 @@ def _cmd_show(args) -> int:
 def _cmd_predict(args) -> int:
     from ..planner import predict_precision
 
-    _check_outputs(args, args.plot)
+    _check_outputs(args)
     flux = ("per-position", "smooth") if args.flux == "both" else (args.flux,)
     p = predict_precision(args.name, _parse_range(args.range), threshold=args.threshold,
                           flux=flux, **_setup_kwargs(args))
@@ -209,7 +208,7 @@ def _cmd_design(args) -> int:
     from ..sequential import FilterSet, design_filter_set, foveon_filters
     from ..sequential.catalogue import combine_candidates, default_catalogue
 
-    _check_outputs(args, args.output, args.plot)
+    _check_outputs(args, inputs=args.candidates or ())
     if args.n < 2:
         raise UsageError(f"--n {args.n}: a filter set needs at least 2 filters")
     wavelength_range = _parse_range(args.range)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-from ._common import EXIT_OK, parse_quantity, print_json, progress_bar, write_figure
+from ._common import (EXIT_OK, UsageError, check_paths, file_option, parse_quantity, print_json,
+                      progress_bar, write_figure)
 
 __all__ = ["add_parsers"]
 
@@ -16,6 +18,10 @@ def _cmd_simulate(args) -> int:
     from ..paper.montecarlo import run_paper_monte_carlo
     from ..sensor import resolve_sensor
 
+    check_paths(args, inputs=[("--sensor", file_option(args.sensor))])
+    if args.plots is not None and os.path.exists(args.plots) and not os.path.isdir(args.plots):
+        raise UsageError(f"--plots {args.plots} is a file, not a directory; give a directory "
+                         "(created if missing)")
     sensor = resolve_sensor(args.sensor)
     detector = Detector(well_depth=args.well_depth, read_noise=args.read_noise, bits=args.bits)
     temperature = parse_quantity(args.temperature, u.K, "--temperature")
@@ -69,14 +75,24 @@ def _cmd_demo(args) -> int:
     from ..sensor import SensorResponse
     from ..simulate import distorted_solutions, simulate_bayer_frame
 
+    if args.seed < 0:
+        raise UsageError(f"--seed {args.seed}: give a seed of 0 or more")
     out = Path(args.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if str(args.output_dir) == "":
+        raise UsageError("--output-dir '': give a directory (created if missing)")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--output-dir {out} is a file, not a directory; give a directory "
+                         "(created if missing)")
     frame_path, sol_path, qa_path = out / "frame.fits", out / "solution.asdf", out / "qa.png"
-    for p in (frame_path, sol_path, qa_path):
-        check_output(p, overwrite=args.overwrite)
+    if out.is_dir():
+        check_paths(args, outputs=[("frame", frame_path), ("solution", sol_path),
+                                   ("plot", qa_path)])
     sensor = SensorResponse.builtin("kai11002-like")
     truth = distorted_solutions(1, seed=args.seed)[0]
     sim = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=64, seed=args.seed)
+    out.mkdir(parents=True, exist_ok=True)  # only now: nothing is created on a bad option
+    for p in (frame_path, sol_path, qa_path):
+        check_output(p, overwrite=args.overwrite)
     write_bayer_frame(sim.ccd, frame_path, overwrite=args.overwrite)
     if not args.json:
         print(f"simulated a KAI-11002-like raw Bayer frame ({sim.pattern}, "

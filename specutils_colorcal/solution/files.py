@@ -26,6 +26,7 @@ from astropy.table import Table
 from .._fileio import atomic_output
 from .._version import __version__
 from ..exceptions import SolutionFileError
+from .integrity import open_verified, write_tree
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "solution_tree", "write_asdf", "read_asdf",
            "fits_hdulist", "write_fits"]
@@ -68,11 +69,7 @@ def solution_tree(solution) -> dict:
 
 def write_asdf(solution, path: str | os.PathLike, *, overwrite: bool = False) -> None:
     """Write ``solution`` to an ASDF file, atomically."""
-    import asdf
-
-    tree = solution_tree(solution)
-    with atomic_output(path, overwrite=overwrite) as tmp:
-        asdf.AsdfFile(tree).write_to(tmp)
+    write_tree(solution_tree(solution), path, overwrite=overwrite)
 
 
 def _check_format(path: Path, meta) -> None:
@@ -105,18 +102,10 @@ def _quantity(value):
 
 def read_asdf(cls, path: str | os.PathLike):
     """Read a solution of class ``cls`` from an ASDF file written by `write_asdf`."""
-    import asdf
-
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise FileNotFoundError(f"solution file {path} does not exist")
-    try:
-        handle = asdf.open(path, lazy_load=False, memmap=False)
-    except Exception as exc:  # asdf raises several types for a non-ASDF file
-        raise SolutionFileError(
-            f"{path} is not an ASDF file ({exc}); a solution is written by "
-            "ColorWavelengthSolution.write or 'colorcal calibrate --output'") from exc
-    with handle as af:
+    with open_verified(path) as af:  # checksums, truncation, alias bombs: integrity.py
         tree = af.tree
         meta = tree.get("meta")
         _check_format(path, meta)

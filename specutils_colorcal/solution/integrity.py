@@ -1,0 +1,189 @@
+"""Safe ASDF files: byte-reproducible writes with block checksums, verified reads.
+
+`write_tree` writes an ASDF tree with a checksum on every binary block (asdf's own MD5
+block checksums) and the ``history.extensions`` list in a fixed order, so the same tree
+gives the same bytes in every process. `open_verified` opens a file only after checking
+that it is a regular file, that its YAML tree expands to a bounded number of nodes (YAML
+aliases may nest into a "billion laughs"), that every block matches its checksum and
+that every node converts (a truncated file does not).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import warnings
+from pathlib import Path
+
+from .._fileio import atomic_output, check_input
+from ..exceptions import SolutionFileError
+
+__all__ = ["write_tree", "open_verified", "check_yaml_expansion", "MAX_TREE_NODES",
+           "MAX_TREE_BYTES"]
+
+#: Most nodes the YAML tree of a file may expand to, aliases followed.
+MAX_TREE_NODES = 2_000_000
+#: Largest YAML tree (bytes) a file may have.
+MAX_TREE_BYTES = 64 * 2**20
+
+_BLOCK_MAGIC = b"\xd3BLK"
+
+
+def _sorted_history(first_pass: bytes) -> dict:
+    """The ``history`` of a first-pass serialisation, its extensions in a fixed order."""
+    import asdf
+
+    with asdf.open(io.BytesIO(first_pass), lazy_load=False, memmap=False) as af:
+        history = dict(af.tree.get("history") or {})
+    extensions = list(history.get("extensions") or [])
+    extensions.sort(key=lambda e: (str(e.get("extension_uri")), str(e.get("extension_class"))))
+    history["extensions"] = extensions
+    return history
+
+
+def write_tree(tree: dict, path: str | os.PathLike, *, overwrite: bool = False) -> None:
+    """Write ``tree`` to the ASDF file ``path`` atomically, with block checksums and in a
+    reproducible byte order.
+
+    The tree is serialised twice: the first pass tells which extensions it uses; their
+    history entries are then sorted and the second pass writes them in that order (asdf
+    lists them in the order of an unordered set, which differs between processes).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal.solution.integrity import open_verified, write_tree
+    >>> path = getfixture("tmp_path") / "tree.asdf"
+    >>> write_tree({"x": np.arange(3.0)}, path)
+    >>> with open_verified(path) as af:
+    ...     af.tree["x"].tolist()
+    [0.0, 1.0, 2.0]
+    """
+    import asdf
+
+    first = io.BytesIO()
+    asdf.AsdfFile(tree).write_to(first, all_array_storage="internal", write_checksums=True)
+    tree = dict(tree, history=_sorted_history(first.getvalue()))  # the caller's is kept
+    buffer = io.BytesIO()
+    asdf.AsdfFile(tree).write_to(buffer, all_array_storage="internal", write_checksums=True)
+    with atomic_output(path, overwrite=overwrite) as tmp:
+        with open(tmp, "xb") as fh:  # asdf would write a temporary of its own to a path
+            fh.write(buffer.getvalue())
+
+
+def _yaml_text(path: Path) -> bytes:
+    with open(path, "rb") as fh:
+        head = fh.read(MAX_TREE_BYTES + 1)
+    end = head.find(_BLOCK_MAGIC)
+    text = head if end < 0 else head[:end]
+    if end < 0 and len(head) > MAX_TREE_BYTES:
+        raise SolutionFileError(f"{path}: its YAML tree is larger than "
+                                f"{MAX_TREE_BYTES // 2**20} MiB; not a solution file")
+    return text
+
+
+def check_yaml_expansion(text: bytes | str, *, limit: int = MAX_TREE_NODES,
+                         where: str = "the tree") -> int:
+    """The number of nodes the YAML ``text`` expands to, aliases followed; a
+    `SolutionFileError` past ``limit`` (without expanding anything).
+
+    Examples
+    --------
+    >>> from specutils_colorcal.solution.integrity import check_yaml_expansion
+    >>> check_yaml_expansion("a: &x [1, 2, 3]\\nb: [*x, *x]\\n")
+    16
+    """
+    import yaml
+
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+    sizes: dict[str, int] = {}
+    stack: list[list] = [[None, 0]]
+
+    def add(n: int) -> None:
+        stack[-1][1] += n
+        if stack[-1][1] > limit:
+            raise SolutionFileError(
+                f"{where} expands to more than {limit} nodes through YAML aliases "
+                "(an alias bomb?); refused without expanding it")
+
+    try:
+        for event in yaml.parse(text, Loader=loader):
+            if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+                stack.append([event.anchor, 1])
+            elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+                anchor, n = stack.pop()
+                if anchor is not None:
+                    sizes[anchor] = n
+                add(n)
+            elif isinstance(event, yaml.ScalarEvent):
+                if event.anchor is not None:
+                    sizes[event.anchor] = 1
+                add(1)
+            elif isinstance(event, yaml.AliasEvent):
+                add(sizes.get(event.anchor, 1))
+    except yaml.YAMLError as exc:
+        reason = " ".join(str(exc).split())[:200]
+        raise SolutionFileError(f"{where} is not valid YAML ({reason}); the file is "
+                                "damaged or truncated, write it again") from None
+    return stack[0][1]
+
+
+class _Verified:
+    """Context manager of an ASDF file opened by `open_verified`."""
+
+    def __init__(self, path: Path):
+        self._path = path
+        self._af = None
+
+    def __enter__(self):
+        import asdf
+
+        path = self._path
+        check_input(path, what="solution file")
+        check_yaml_expansion(_yaml_text(path), where=f"{path}: the YAML tree")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                self._af = asdf.open(path, lazy_load=False, memmap=False,
+                                     validate_checksums=True)
+            except ValueError as exc:
+                if "checksum" in str(exc):
+                    raise SolutionFileError(
+                        f"{path} is damaged: a data block does not match its checksum "
+                        f"({exc}); the file was altered or cut short, write it again") \
+                        from None
+                raise self._not_asdf(exc) from exc
+            except Exception as exc:  # asdf raises several types for a non-ASDF file
+                raise self._not_asdf(exc) from exc
+        failed = [str(w.message) for w in caught if "failed to convert" in str(w.message)]
+        for w in caught:
+            if "failed to convert" not in str(w.message):
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        if failed:
+            self._af.close()
+            reason = " ".join(failed[0].split())[:200]
+            raise SolutionFileError(f"{path} is damaged or truncated: a part of it cannot be "
+                                    f"read ({reason}); write it again")
+        return self._af
+
+    def _not_asdf(self, exc) -> SolutionFileError:
+        text = " ".join(str(exc).split())[:200] or type(exc).__name__
+        with open(self._path, "rb") as fh:
+            ours = fh.read(5) == b"#ASDF"
+        if ours:
+            return SolutionFileError(f"{self._path} is a damaged or truncated ASDF file "
+                                     f"({text}); write it again")
+        return SolutionFileError(
+            f"{self._path} is not an ASDF file ({text}); a solution is written by "
+            "ColorWavelengthSolution.write or 'colorcal calibrate --output'")
+
+    def __exit__(self, *exc):
+        if self._af is not None:
+            self._af.close()
+        return False
+
+
+def open_verified(path: str | os.PathLike) -> _Verified:
+    """Open the ASDF file ``path`` (a context manager giving the `asdf.AsdfFile`) after
+    the checks of this module; `SolutionFileError` for a damaged or hostile file."""
+    return _Verified(Path(path))
