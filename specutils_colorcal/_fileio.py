@@ -79,7 +79,7 @@ def check_output(path: str | os.PathLike, *, overwrite: bool) -> Path:
     path = Path(path)
     try:
         mode = os.stat(path).st_mode
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         mode = None
     if mode is not None and not stat.S_ISREG(mode):
         raise UnsafePathError(f"{path} is {_kind(mode)}: only a regular file may be "
@@ -117,7 +117,9 @@ def check_distinct(inputs: Iterable[tuple[str, str | os.PathLike | None]],
     seen: dict[tuple, tuple[str, str]] = {}
     for label, path in inputs:
         if path is not None and str(path) != "":
-            seen.setdefault(_identity(os.fspath(path)), (label, os.fspath(path)))
+            path = os.fspath(path)
+            for key in (_identity(path), ("path", os.path.normcase(os.path.realpath(path)))):
+                seen.setdefault(key, (label, path))
     for label, path in outputs:
         if path is None or str(path) == "":
             continue

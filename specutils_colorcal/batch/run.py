@@ -393,11 +393,13 @@ def _run_batch(files, outputs, out, summary_path, *, client, scheduler,
             check_output(o, overwrite=False)
     earlier: list[dict[str, Any]] = []
     done: dict[str, dict[str, Any]] = {}
+    listed: set[str] = set()
     if resume and summary_path.exists():
-        earlier, done = resume_state(summary_path, files, outputs, overwrite=overwrite)
-    if resume and not overwrite:
+        earlier, done, listed = resume_state(summary_path, files, outputs,
+                                             overwrite=overwrite)
+    if resume and not overwrite:  # a file the summary does not list as this frame's
         for f, o in zip(files, outputs):
-            if f not in done and os.path.lexists(o) and _solution_input(o) != f:
+            if f not in listed and os.path.lexists(o) and _solution_input(o) != f:
                 raise OutputExistsError(
                     f"{o} exists and is not a solution of {f} (its input is "
                     f"{_solution_input(o) or 'unknown'}); --resume replaces only the "
@@ -460,9 +462,10 @@ def _solution_input(path: str) -> str | None:
 
 
 def resume_state(summary_path: Path, files: list[str], outputs: list[str], *,
-                 overwrite: bool = False) -> tuple[list[dict], dict[str, dict]]:
+                 overwrite: bool = False) -> tuple[list[dict], dict[str, dict], set[str]]:
     """What ``resume=True`` keeps from an earlier summary: (rows of frames not in this
-    run, kept as they are; rows of this run's frames already done).
+    run, kept as they are; rows of this run's frames already done; this run's frames
+    the summary lists).
 
     A row is done when it is ``ok`` and its solution file still opens as a solution of
     that frame (a damaged or replaced file is calibrated again). A frame of this run with
@@ -471,7 +474,7 @@ def resume_state(summary_path: Path, files: list[str], outputs: list[str], *,
     """
     old = read_summary(summary_path)
     mine = {Path(f).stem: (f, o) for f, o in zip(files, outputs)}
-    earlier, done = [], {}
+    earlier, done, listed = [], {}, set()
     for r in old:
         row = {name: r[name] for name in old.colnames if name in SUMMARY_COLUMNS}
         row = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
@@ -488,10 +491,11 @@ def resume_state(summary_path: Path, files: list[str], outputs: list[str], *,
                 f"batch into {output}: resuming would replace that solution; rename the "
                 "frame, use another output directory, or pass --overwrite (overwrite=True) "
                 "to replace it")
+        listed.add(frame)
         if row["status"] == "ok" and str(row.get("solution", "")) == output \
                 and _solution_input(output) == frame:
             done[frame] = row
-    return earlier, done
+    return earlier, done, listed
 
 
 def _calibrator(calibrator, sensor, reference, degree, method) -> ColorFractionCalibrator:
