@@ -159,6 +159,13 @@ DETECTOR_KEYS = {
     "NCOMBINE": ("ncombine", 1.0, True),
 }
 
+#: Largest plausible value of each keyword (larger ones overflow the noise model): no
+#: camera has a gain of 10^4 e-/ADU or a read noise of 10^5 e-.
+DETECTOR_MAXIMA = {"GAIN": 1e4, "RDNOISE": 1e5, "SATURATE": 1e12, "EXPTIME": 1e8,
+                   "LINLIMIT": 1e12, "NCOMBINE": 1e6}
+DETECTOR_UNITS = {"GAIN": "electrons per ADU", "RDNOISE": "electrons", "SATURATE": "ADU",
+                  "EXPTIME": "seconds", "LINLIMIT": "ADU", "NCOMBINE": "frames"}
+
 #: Combination methods a ``COMBTYPE`` keyword may name, and the factor by which each
 #: multiplies the variance of one exposure's mean (a median's is pi/2 that of a mean).
 COMBINE_TYPES = {"average": 1.0, "mean": 1.0, "median": np.pi / 2, "sum": None}
@@ -178,6 +185,11 @@ def _detector_value(key: str, value, minimum: float, inclusive: bool) -> float:
     value = float(value)
     if not np.isfinite(value) or value < minimum or (value == minimum and not inclusive):
         raise FrameError(problem)
+    largest = DETECTOR_MAXIMA.get(key)
+    if largest is not None and value > largest:
+        raise FrameError(f"keyword {key} = {value!r} is implausibly large (more than "
+                         f"{largest:g}; {DETECTOR_UNITS.get(key, '')}); fix the header or "
+                         "give the value on the command line")
     return value
 
 

@@ -9,7 +9,12 @@ import sys
 __all__ = ["EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "UsageError", "Parser", "parse_reference",
            "parse_rows", "parse_quantity", "print_json", "progress_bar", "is_user_error",
            "one_line", "show_warning", "write_figure", "add_calibrator_options",
-           "calibrator_from_args", "check_paths", "file_option"]
+           "calibrator_from_args", "check_paths", "file_option", "check_range", "check_n_workers",
+           "MAX_DEGREE"]
+
+#: Largest polynomial degree of λ(x) an option accepts (a fit of degree 20 already
+#: needs thousands of well-exposed pixels; larger ones only cost time before failing).
+MAX_DEGREE = 20
 
 EXIT_OK, EXIT_PARTIAL, EXIT_USAGE = 0, 1, 2
 
@@ -62,6 +67,40 @@ def check_paths(args=None, *, inputs=(), outputs=(), overwrite=None) -> None:
         if str(path) == "":
             raise UsageError(f"{label} '': give a file name")
         check_output(path, overwrite=overwrite)
+
+
+def check_range(value, option: str, low, high, *, what: str = "") -> None:
+    """A `UsageError` unless ``low <= value <= high`` (``None`` bounds are open)."""
+    import math
+
+    def fmt(v):
+        return str(v) if isinstance(v, int) else f"{v:g}"
+
+    bad = isinstance(value, float) and not math.isfinite(value)
+    if bad or (low is not None and value < low) or (high is not None and value > high):
+        if low is not None and high is not None:
+            span = f"{fmt(low)} .. {fmt(high)}"
+        else:
+            span = f">= {fmt(low)}" if low is not None else f"<= {fmt(high)}"
+        raise UsageError(f"{option} {fmt(value)}: give {what or 'a value'} in {span}")
+
+
+def check_n_workers(n_workers) -> None:
+    """``--n-workers``: 1 .. 4 x the usable cores (more only add memory), or None."""
+    import os
+
+    if n_workers is None:
+        return
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - macOS, Windows
+        cores = os.cpu_count() or 1
+    if n_workers < 1:
+        raise UsageError(f"--n-workers {n_workers}: give a positive number of workers")
+    if n_workers > 4 * cores:
+        raise UsageError(f"--n-workers {n_workers}: this machine has {cores} usable cores; "
+                         f"give at most {4 * cores} workers (each is a process with its own "
+                         "memory)")
 
 
 # ---------------------------------------------------------------------- option parsing
@@ -206,6 +245,14 @@ def calibrator_from_args(args, sensor, reference):
 
     from ..calibrator import ColorFractionCalibrator
 
+    check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
+    check_range(args.rejection_threshold, "--rejection-threshold", 1e-3, 1e6,
+                what="a threshold in sigma")
+    for option in ("background_gap", "background_width"):
+        value = getattr(args, option)
+        if value is not None:
+            check_range(value, "--" + option.replace("_", "-"), 0 if option.endswith("gap")
+                        else 1, 100000, what="a number of rows")
     search = parse_quantity(args.search_range, u.AA, "--search-range")
     return ColorFractionCalibrator(sensor, reference, method=args.method, degree=args.degree,
                                    model=args.model, flux=args.flux, search_range=search,

@@ -7,7 +7,7 @@ import sys
 import time
 
 from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
-                      calibrator_from_args, check_paths, parse_reference,
+                      calibrator_from_args, check_n_workers, check_paths, parse_reference,
                       parse_rows, print_json, write_figure)
 
 from ._frames import add_frame_options, frame_settings
@@ -64,8 +64,7 @@ def _cmd_batch(args) -> int:
         raise UsageError("give --scheduler or --scheduler-file, not both")
     if args.serial and (args.scheduler is not None or args.scheduler_file is not None):
         raise UsageError("--serial runs in this process; drop --scheduler/--scheduler-file")
-    if args.n_workers is not None and args.n_workers < 1:
-        raise UsageError(f"--n-workers {args.n_workers}: give a positive number of workers")
+    check_n_workers(args.n_workers)
     scheduler = args.scheduler if args.scheduler is not None else args.scheduler_file
     calibrator = calibrator_from_args(args, args.sensor, reference)
     progress = _BatchProgress(len(args.frames), bar=sys.stderr.isatty() and not args.json)

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import (EXIT_OK, UsageError, check_paths, file_option, parse_quantity,
-                      parse_reference, parse_rows, print_json, write_figure)
+from ._common import (EXIT_OK, MAX_DEGREE, UsageError, check_paths, check_range, file_option,
+                      parse_quantity, parse_reference, parse_rows, print_json, write_figure)
 
 __all__ = ["add_parsers", "read_lamp_spectrum"]
 
@@ -69,6 +69,7 @@ def _cmd_characterize(args) -> int:
                               ("--lines", file_option(args.lines)),
                               ("--lamp-spectrum", args.lamp_spectrum)],
                 outputs=[("--output", args.output), ("--plot", args.plot)])
+    check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
     temperature = (None if args.lamp_temperature is None
                    else parse_quantity(args.lamp_temperature, u.K, "--lamp-temperature"))
     spectrum = None if args.lamp_spectrum is None else read_lamp_spectrum(args.lamp_spectrum)

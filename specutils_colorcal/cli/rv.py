@@ -5,8 +5,9 @@ from __future__ import annotations
 import sys
 
 from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
-                      calibrator_from_args, check_paths, file_option, parse_quantity,
-                      parse_reference, parse_rows, print_json, progress_bar, write_figure)
+                      calibrator_from_args, check_n_workers, check_paths, file_option,
+                      parse_quantity, parse_reference, parse_rows, print_json, progress_bar,
+                      write_figure)
 
 __all__ = ["add_parsers"]
 
@@ -69,6 +70,7 @@ def _cmd_rv(args) -> int:
                               ("--sensor", file_option(args.sensor)),
                               ("--template", args.template)],
                 outputs=[("--output", args.output), ("--plot", args.plot)])
+    check_n_workers(args.n_workers)
     calibrator, template, options, location = _options(args)
     bar = progress_bar(len(args.frames), "frames", quiet=args.json)
     try:

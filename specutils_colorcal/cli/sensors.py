@@ -3,8 +3,8 @@ subcommands: the sensor library and the instrument planner."""
 
 from __future__ import annotations
 
-from ._common import (EXIT_OK, UsageError, check_paths, file_option, parse_quantity,
-                      print_json, progress_bar, write_figure)
+from ._common import (EXIT_OK, MAX_DEGREE, UsageError, check_paths, check_range, file_option,
+                      parse_quantity, print_json, progress_bar, write_figure)
 
 __all__ = ["add_parsers"]
 
@@ -53,6 +53,9 @@ def _setup_kwargs(args) -> dict:
 
     from ..detector import Detector
 
+    check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
+    check_range(args.pixels, "--pixels", 8, 2**20, what="a number of pixels")
+    check_range(args.rows, "--rows", 1, 100000, what="a number of rows")
     detector = Detector(well_depth=args.well, read_noise=args.read_noise, bits=args.bits)
     kwargs = dict(lamp=parse_quantity(args.lamp, u.K, "--lamp"), detector=detector,
                   rows=args.rows, exposures=args.exposures, n_pixels=args.pixels,

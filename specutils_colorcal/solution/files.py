@@ -26,7 +26,7 @@ from astropy.table import Table
 from .._fileio import atomic_output
 from .._version import __version__
 from ..exceptions import SolutionFileError
-from .integrity import open_verified, write_tree
+from .integrity import check_solution_tree, open_verified, write_tree
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "solution_tree", "write_asdf", "read_asdf",
            "fits_hdulist", "write_fits"]
@@ -113,6 +113,7 @@ def read_asdf(cls, path: str | os.PathLike):
         if missing:
             raise SolutionFileError(f"{path} lacks the solution keys {missing}; the file "
                                     "is damaged, write it again")
+        check_solution_tree(path, tree)
         meta = {k: v for k, v in meta.items() if k not in _FORMAT_KEYS}
         samples = tree.get("samples")
         try:

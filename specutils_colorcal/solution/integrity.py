@@ -18,13 +18,17 @@ from pathlib import Path
 from .._fileio import atomic_output, check_input
 from ..exceptions import SolutionFileError
 
-__all__ = ["write_tree", "open_verified", "check_yaml_expansion", "MAX_TREE_NODES",
-           "MAX_TREE_BYTES"]
+__all__ = ["write_tree", "open_verified", "check_yaml_expansion", "check_solution_tree",
+           "MAX_TREE_NODES", "MAX_TREE_BYTES", "MAX_PIXELS"]
 
 #: Most nodes the YAML tree of a file may expand to, aliases followed.
 MAX_TREE_NODES = 2_000_000
 #: Largest YAML tree (bytes) a file may have.
 MAX_TREE_BYTES = 64 * 2**20
+
+#: Most pixels along the dispersion a solution file may claim (the largest sensors have
+#: about 15,000 columns).
+MAX_PIXELS = 2**20
 
 _BLOCK_MAGIC = b"\xd3BLK"
 
@@ -98,6 +102,7 @@ def check_yaml_expansion(text: bytes | str, *, limit: int = MAX_TREE_NODES,
     loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     sizes: dict[str, int] = {}
     stack: list[list] = [[None, 0]]
+    mappings: list[list] = []  # per open mapping: [expecting a key, the last key]
 
     def add(n: int) -> None:
         stack[-1][1] += n
@@ -108,9 +113,24 @@ def check_yaml_expansion(text: bytes | str, *, limit: int = MAX_TREE_NODES,
 
     try:
         for event in yaml.parse(text, Loader=loader):
+            in_mapping = bool(mappings) and len(stack) - 1 == mappings[-1][2]
+            if isinstance(event, yaml.ScalarEvent) and in_mapping and not mappings[-1][0]:
+                if mappings[-1][1] == "source" and not event.value.lstrip("-").isdigit():
+                    raise SolutionFileError(
+                        f"{where} refers to data in another file (source: {event.value!r}); "
+                        "a solution holds all its data itself: write it again")
+            if in_mapping and not isinstance(event, (yaml.MappingEndEvent,)):
+                entry = mappings[-1]
+                entry[1] = event.value if entry[0] and isinstance(event, yaml.ScalarEvent) \
+                    else None if entry[0] else entry[1]
+                entry[0] = not entry[0]
             if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
                 stack.append([event.anchor, 1])
+                if isinstance(event, yaml.MappingStartEvent):
+                    mappings.append([True, None, len(stack) - 1])
             elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+                if isinstance(event, yaml.MappingEndEvent):
+                    mappings.pop()
                 anchor, n = stack.pop()
                 if anchor is not None:
                     sizes[anchor] = n
@@ -181,6 +201,38 @@ class _Verified:
         if self._af is not None:
             self._af.close()
         return False
+
+
+def check_solution_tree(path, tree) -> None:
+    """Refuse a solution tree whose ``n_pixels`` is not an integer in 2 .. `MAX_PIXELS`
+    or whose ``covariance`` is not a finite, symmetric, positive semi-definite matrix
+    (`SolutionFileError` naming the file)."""
+    import numbers
+
+    import numpy as np
+
+    n = tree.get("n_pixels")
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (numbers.Integral, np.integer)):
+        raise SolutionFileError(f"{path}: n_pixels = {n!r} is not an integer; the file is "
+                                "damaged, write it again")
+    if not 2 <= n <= MAX_PIXELS:
+        raise SolutionFileError(f"{path}: n_pixels = {n} is outside 2 .. {MAX_PIXELS}; the "
+                                "file is damaged, write it again")
+    try:
+        cov = np.array(tree.get("covariance"), dtype=float)
+    except (TypeError, ValueError):
+        raise SolutionFileError(f"{path}: the covariance is not a numeric matrix; the file "
+                                "is damaged, write it again") from None
+    if cov.ndim != 2 or cov.shape[0] != cov.shape[1] or not np.all(np.isfinite(cov)):
+        raise SolutionFileError(f"{path}: the covariance (shape {cov.shape}) is not a "
+                                "finite square matrix; the file is damaged, write it again")
+    scale = float(np.max(np.abs(cov))) if cov.size else 0.0
+    if not np.allclose(cov, cov.T, rtol=1e-8, atol=1e-12 * scale):
+        raise SolutionFileError(f"{path}: the covariance is not symmetric; the file is "
+                                "damaged, write it again")
+    if cov.size and np.min(np.linalg.eigvalsh(cov)) < -1e-10 * scale:
+        raise SolutionFileError(f"{path}: the covariance is not positive semi-definite "
+                                "(a negative variance); the file is damaged, write it again")
 
 
 def open_verified(path: str | os.PathLike) -> _Verified:
