@@ -197,9 +197,16 @@ def _mask_nonfinite(data: np.ndarray, mask, source: str):
     return mask
 
 
+_UNCERTAINTY_TYPES = ("StdDevUncertainty", "VarianceUncertainty", "InverseVariance")
+
+
 def _extension(hdul, name: str, shape, flip: bool):
-    if name not in hdul or hdul[name].data is None or hdul[name].data.shape != shape:
+    if name not in hdul or hdul[name].data is None:
         return None
+    found = hdul[name].data.shape
+    if found != shape:
+        raise FrameError(f"the {name} extension has shape {found}, the image {shape}: it "
+                         f"belongs to another frame; remove it or write the frame again")
     values = np.array(hdul[name].data)
     return values[::-1] if flip else values
 
@@ -210,8 +217,14 @@ def _uncertainty(hdul, shape, flip: bool, rows: slice = slice(None)):
         return None
     values = values[rows]
     from astropy import nddata
-    kind = hdul["UNCERT"].header.get("UTYPE", "StdDevUncertainty")
-    cls = getattr(nddata, str(kind), nddata.StdDevUncertainty)
+    kind = str(hdul["UNCERT"].header.get("UTYPE", "StdDevUncertainty")).strip()
+    if kind not in _UNCERTAINTY_TYPES:
+        raise FrameError(f"the UNCERT extension's UTYPE = {kind!r} is not an uncertainty "
+                         f"type ({', '.join(_UNCERTAINTY_TYPES)}); fix the header")
+    cls = getattr(nddata, kind)
+    if np.any(values < 0):
+        raise FrameError(f"the UNCERT extension ({kind}) has negative values; an "
+                         "uncertainty is >= 0: fix the extension or remove it")
     return cls(values.astype(np.float64))
 
 
@@ -255,10 +268,13 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
         data = np.array(item.data[stored], dtype=np.float64)  # float before any arithmetic
         if flip:
             data = data[::-1].copy()
-        mask = _extension(hdul, "MASK", shape, flip)
+        try:
+            mask = _extension(hdul, "MASK", shape, flip)
+            uncertainty = _uncertainty(hdul, shape, flip, rows=slice(y0, y1))
+        except FrameError as exc:
+            raise FrameError(f"{source}: {exc}") from None
         mask = None if mask is None else mask[y0:y1].astype(bool)
         the_unit = _unit(unit, header, source)
-        uncertainty = _uncertainty(hdul, shape, flip, rows=slice(y0, y1))
         if window is not None:
             top_pattern = pattern_after_crop(top_pattern, y0, 0)
     try:

@@ -91,6 +91,12 @@ def median_snr(samples: Samples) -> float:
 
 
 def _check_snr(snr: float, min_snr: float, what: str) -> None:
+    if snr < 0 or snr != snr:
+        raise CalibrationError(
+            f"{what} has no positive signal along the trace (median SNR per position "
+            f"{snr:.3g}): the counts after bias, dark and background are zero or negative; "
+            "check --dispersion-axis (the spectrum must run along that axis), the --rows "
+            "of the trace, the bias/dark frames, and that this is a continuum exposure")
     if snr < min_snr:
         raise CalibrationError(
             f"{what} too faint for a solution: median SNR per position {snr:.3g} "

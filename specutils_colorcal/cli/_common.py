@@ -112,7 +112,7 @@ def parse_reference(text: str):
     except ValueError:
         raise UsageError(f"--reference {text!r}: give two wavelengths in Angstrom, "
                          "e.g. --reference 4700,7000") from None
-    if len(parts) != 2 or parts[0] == parts[1] or min(parts) <= 0:
+    if len(parts) != 2 or parts[0] == parts[1] or not all(0 < p < 1e7 for p in parts):
         raise UsageError(f"--reference {text!r}: give two different positive wavelengths "
                          "in Angstrom (first and last pixel), e.g. 4700,7000")
     return parts * u.AA
@@ -246,6 +246,9 @@ def calibrator_from_args(args, sensor, reference):
     from ..calibrator import ColorFractionCalibrator
 
     check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
+    if args.method == "paper" and args.flux != "per-position":
+        raise UsageError(f"--flux {args.flux} applies to the forward model only: the paper's "
+                         "estimator has no flux model; drop --flux or use --method forward")
     check_range(args.rejection_threshold, "--rejection-threshold", 1e-3, 1e6,
                 what="a threshold in sigma")
     for option in ("background_gap", "background_width"):

@@ -9,7 +9,7 @@ from ._common import (EXIT_OK, UsageError, add_calibrator_options, calibrator_fr
                       write_figure)
 from ._frames import add_frame_options, fit_pattern, frame_settings, read_pattern
 
-__all__ = ["add_parsers", "calibrate_inputs"]
+__all__ = ["add_parsers", "calibrate_inputs", "WCS_KEYS"]
 
 
 def _cmd_calibrate(args) -> int:
@@ -17,8 +17,6 @@ def _cmd_calibrate(args) -> int:
 
     from ..calibration_files import read_reduced_frame
 
-    check_paths(args, inputs=calibrate_inputs(args),
-                outputs=[("--output", args.output), ("--plot", args.plot)])
     reference = parse_reference(args.reference)
     rows = parse_rows(args.rows)
     if args.filters is not None:
@@ -26,6 +24,8 @@ def _cmd_calibrate(args) -> int:
     if args.sensor is None:
         raise UsageError("calibrate needs --sensor (a Bayer frame) or --filters "
                          "(monochrome frames through filters in turn)")
+    check_paths(args, inputs=calibrate_inputs(args),
+                outputs=[("--output", args.output), ("--plot", args.plot)])
     calibrator = calibrator_from_args(args, args.sensor, reference)
     settings = frame_settings(args)
     frames = [read_reduced_frame(f, pattern=read_pattern(args.pattern), **settings)
@@ -60,6 +60,8 @@ def _cmd_calibrate_sequential(args, reference, rows) -> int:
             flag = "--" + option.replace("_", "-")
             raise UsageError(f"{flag} does not apply with --filters (sequential-filter "
                              "mode); drop it")
+    check_paths(args, inputs=calibrate_inputs(args),
+                outputs=[("--output", args.output), ("--plot", args.plot)])
     filters = FilterSet.read(args.filters)
     observation = SequentialFilterObservation([read_filter_frame(f) for f in args.frames],
                                               filters=filters)
@@ -121,43 +123,105 @@ def _extraction_lines(solution) -> list[str]:
     return lines
 
 
-def _read_spectrum_fits(path: str):
+#: Header keywords of a FITS spectral WCS on axis 1, dropped by ``apply`` (the output's
+#: wavelengths come from the solution's table; stale keys would contradict them).
+WCS_KEYS = ("CRVAL1", "CDELT1", "CRPIX1", "CTYPE1", "CUNIT1", "CD1_1", "PC1_1", "CROTA1",
+            "CNAME1", "SPECSYS", "WCSAXES", "WAT0_001", "WAT1_001", "DC-FLAG", "DISPAXIS")
+_AXIS_COLUMNS = ("wavelength", "spectral_axis", "wave", "lambda", "frequency")
+
+
+def _flux_unit(text, path, where):
     import astropy.units as u
+
+    unit = u.Unit(text, parse_strict="silent")
+    if isinstance(unit, u.UnrecognizedUnit):
+        raise UsageError(f"{path}: {where} {str(text)!r} is not a unit astropy knows; fix "
+                         "the header (e.g. BUNIT = 'adu' or 'electron')")
+    return unit
+
+
+def _numeric(values, path, what):
     import numpy as np
+
+    values = np.asarray(values)
+    if values.dtype.kind not in "biuf":
+        raise UsageError(f"{path}: the {what} holds {values.dtype.kind!r}-type values, not "
+                         "numbers; give a numeric flux")
+    return np.array(values, dtype=float)
+
+
+def _read_spectrum_fits(path: str):
+    """(flux, uncertainty or None, header, old wavelength axis or None) of a 1-D spectrum
+    FITS file: the first 1-D image HDU (an ``UNCERT`` image of the same length is its
+    1-sigma uncertainty) or table with a ``flux`` column (``uncertainty`` column)."""
+    import warnings
+
     from astropy.io import fits
 
     try:
-        with fits.open(path) as hdul:
-            for hdu in hdul:
-                if hdu.data is None:
-                    continue
-                if isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU)) and hdu.data.ndim == 1:
-                    unit = u.Unit(hdu.header.get("BUNIT", "adu"), parse_strict="silent")
-                    return np.array(hdu.data, dtype=float) * unit, hdu.header.copy()
-                if isinstance(hdu, fits.BinTableHDU) and "flux" in hdu.columns.names:
-                    col = hdu.columns["flux"]
-                    unit = u.Unit(col.unit or "adu", parse_strict="silent")
-                    return np.array(hdu.data["flux"], dtype=float) * unit, hdu.header.copy()
-    except OSError as exc:
-        raise UsageError(f"{path}: not a readable FITS file ({exc})") from None
+        with warnings.catch_warnings():
+            warnings.filterwarnings("error", message=".*truncated.*")
+            with fits.open(path) as hdul:
+                for hdu in hdul:
+                    if hdu.data is None:
+                        continue
+                    header = hdu.header.copy()
+                    if isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU)) and hdu.data.ndim == 1:
+                        unit = _flux_unit(header.get("BUNIT", "adu"), path, "BUNIT")
+                        flux = _numeric(hdu.data, path, "image") * unit
+                        unc = None
+                        if "UNCERT" in hdul and hdul["UNCERT"].data is not None \
+                                and hdul["UNCERT"].data.shape == hdu.data.shape:
+                            unc = _numeric(hdul["UNCERT"].data, path, "UNCERT image")
+                        axis = next((k for k in ("CTYPE1", "CRVAL1", "CDELT1", "CD1_1")
+                                     if k in header), None)
+                        return flux, unc, header, axis
+                    if isinstance(hdu, fits.BinTableHDU) and "flux" in hdu.columns.names:
+                        col = hdu.columns["flux"]
+                        unit = _flux_unit(col.unit or "adu", path, "the flux column's unit")
+                        flux = _numeric(hdu.data["flux"], path, "flux column") * unit
+                        unc = None
+                        if "uncertainty" in hdu.columns.names:
+                            unc = _numeric(hdu.data["uncertainty"], path, "uncertainty column")
+                        axis = next((c for c in hdu.columns.names
+                                     if c.lower() in _AXIS_COLUMNS), None)
+                        return flux, unc, header, axis
+    except (OSError, ValueError, TypeError, IndexError, Warning) as exc:
+        if isinstance(exc, UsageError):
+            raise
+        reason = " ".join(str(exc).split())[:200]
+        raise UsageError(f"{path}: not a readable FITS file, or a truncated one ({reason}); "
+                         "copy or write it again") from None
     raise UsageError(f"{path}: no 1-D spectrum (a 1-D image HDU or a table with a 'flux' "
                      "column) found")
 
 
 def _cmd_apply(args) -> int:
+    import warnings
+
+    from astropy.nddata import StdDevUncertainty
     from specutils import Spectrum
 
     from .._fileio import atomic_output
+    from ..exceptions import ColorCalWarning
     from ..solution import ColorWavelengthSolution
 
     check_paths(args, inputs=[("SOLUTION", args.solution), ("SPECTRUM", args.spectrum)],
                 outputs=[("--output", args.output)])
     solution = ColorWavelengthSolution.read(args.solution)
-    flux, header = _read_spectrum_fits(args.spectrum)
+    flux, unc, header, axis = _read_spectrum_fits(args.spectrum)
     if flux.size != solution.n_pixels:
         raise UsageError(f"{args.spectrum}: the spectrum has {flux.size} pixels, the "
                          f"solution {solution.n_pixels}; extract it from the same frame")
-    spectrum = solution.apply_to_spectrum(Spectrum(flux=flux, meta={"header": header}))
+    if axis is not None:
+        warnings.warn(ColorCalWarning(
+            f"{args.spectrum} has a wavelength axis already ({axis}); it is replaced by "
+            f"the solution {args.solution}"), stacklevel=1)
+    for key in WCS_KEYS:
+        header.remove(key, ignore_missing=True, remove_all=True)
+    uncertainty = None if unc is None else StdDevUncertainty(unc * flux.unit)
+    spectrum = solution.apply_to_spectrum(Spectrum(flux=flux, uncertainty=uncertainty,
+                                                   meta={"header": header}))
     with atomic_output(args.output, overwrite=args.overwrite) as tmp:
         spectrum.write(tmp, format="tabular-fits")
     if args.json:

@@ -130,6 +130,11 @@ class SensorResponse:
                 arr = np.array(values, dtype=float)
                 if color not in curves or arr.shape != lam.shape:
                     raise SensorFileError(f"{label}: uncertainty column {color!r} does not match")
+                if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                    bad = "NaN or inf" if not np.all(np.isfinite(arr)) else "negative values"
+                    raise SensorFileError(
+                        f"{label}: uncertainty column {color}_err has {bad}; a 1-sigma "
+                        "uncertainty is finite and >= 0: fix it or drop the column")
                 unc[color] = arr
         keep, note = _lit_rows(lam, np.sum(list(curves.values()), axis=0), label)
         self._lam = lam[keep]
@@ -353,6 +358,12 @@ class SensorResponse:
             if table[c].dtype.kind not in "fiu":
                 raise SensorFileError(f"{source}: column {c!r} is not numeric")
         qe = {c: np.asarray(table[c], dtype=float) for c in names}
+        for c, values in qe.items():  # a table, unlike a model built in Python, is data
+            if values.size and np.all(values == 0):
+                raise SensorFileError(
+                    f"{source}: column {c!r} is zero at every wavelength: that colour "
+                    "detects no light, so a fit with it has no meaning; fix the column or "
+                    "drop it")
         unc = {c[:-4]: np.asarray(table[c], dtype=float) for c in table.colnames
                if c.endswith("_err") and c[:-4] in qe}
         meta = {k: v for k, v in table.meta.items() if k != "name"}
