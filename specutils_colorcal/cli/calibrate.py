@@ -159,9 +159,12 @@ def _read_spectrum_fits(path: str):
     from astropy.io import fits
 
     try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("error", message=".*truncated.*")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
             with fits.open(path) as hdul:
+                truncated = [str(w.message) for w in caught if "truncated" in str(w.message)]
+                if truncated:
+                    raise ValueError(truncated[0])
                 for hdu in hdul:
                     if hdu.data is None:
                         continue
@@ -186,7 +189,7 @@ def _read_spectrum_fits(path: str):
                         axis = next((c for c in hdu.columns.names
                                      if c.lower() in _AXIS_COLUMNS), None)
                         return flux, unc, header, axis
-    except (OSError, ValueError, TypeError, IndexError, Warning) as exc:
+    except (OSError, ValueError, TypeError, IndexError) as exc:
         if isinstance(exc, UsageError):
             raise
         reason = " ".join(str(exc).split())[:200]
