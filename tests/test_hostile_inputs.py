@@ -194,8 +194,8 @@ def test_apply_names_a_bad_spectrum(tmp_path, solution_path, make, needle, capsy
     make(spectrum)
     code, _, err = _run(capsys, "apply", solution_path, spectrum, "--output",
                         tmp_path / "o.fits")
-    assert code == 2 and needle in err, err
-    assert err.strip().splitlines()[-1].startswith("colorcal: error:")
+    last = err.strip().splitlines()[-1]
+    assert code == 2 and last.startswith("colorcal: error:") and needle in last, err
     assert not (tmp_path / "o.fits").exists()
 
 
