@@ -268,3 +268,21 @@ def test_apply_table_uncertainty_column_survives(tmp_path, solution_path, capsys
     code, _, err = _run(capsys, "apply", solution_path, spectrum, "--output", out)
     assert code == 0, err and "warning" not in err
     assert np.allclose(np.asarray(Table.read(out)["uncertainty"]), 0.5)
+
+
+def test_drift_reads_utc_offsets_and_names_a_bad_date(tmp_path, capsys):
+    from specutils_colorcal.batch import drift_series
+
+    t = Table({"file": ["a", "b", "c"], "status": ["ok"] * 3,
+               "date_obs": ["2026-01-01T00:00:00", "2026-01-01T03:00:00+02:00",
+                            "2026-01-01T02:00:00Z"],
+               "zero_point": [0.0, 1.0, 2.0], "rv_precision": [1.0, 1.0, 1.0]})
+    assert np.allclose(drift_series(t)["hours"].value, [0.0, 1.0, 2.0])
+    t["date_obs"] = np.array(["2026-01-01T00:00:00", "yesterday", "2026-01-01T02:00:00"])
+    with pytest.raises(ValueError, match="date_obs of b in the summary: 'yesterday' is not "
+                       "an ISO date"):
+        drift_series(t)
+    path = tmp_path / "summary.ecsv"
+    t.write(path, format="ascii.ecsv")
+    code, _, err = _run(capsys, "drift", path)
+    assert code == 2 and "'yesterday' is not an ISO date" in err and "internal" not in err

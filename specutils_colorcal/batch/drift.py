@@ -9,7 +9,7 @@ import numpy as np
 from astropy.table import QTable, Table
 from astropy.time import Time
 
-from .summary import read_summary
+from .summary import parse_utc, read_summary
 
 __all__ = ["drift_series", "plot_drift"]
 
@@ -59,7 +59,14 @@ def drift_series(summary):
         raise ValueError("no calibrated frame with a DATE-OBS in the summary; drift "
                          "needs the time of each observation")
     sub = table[use]
-    times = Time(list(dates[use]), scale="utc")
+    parsed = []
+    for name, text in zip(sub["file"], dates[use]):
+        try:
+            parsed.append(parse_utc(text))
+        except ValueError as exc:
+            raise ValueError(f"the date_obs of {name} in the summary: {exc}; fix the "
+                             "frame's DATE-OBS and calibrate it again") from None
+    times = Time(parsed)
     order = np.argsort(times.jd)
     sub, times = sub[order], times[order]
 

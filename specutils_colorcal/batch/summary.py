@@ -15,7 +15,7 @@ from .._fileio import atomic_output
 from ..fit.models import design_matrix, model_wavelengths
 
 __all__ = ["SUMMARY_NAME", "SUMMARY_COLUMNS", "empty_row", "summary_table", "read_summary",
-           "write_summary", "date_obs", "dispersion_stats"]
+           "write_summary", "date_obs", "dispersion_stats", "parse_utc"]
 
 SUMMARY_NAME = "summary.ecsv"
 
@@ -47,14 +47,34 @@ SUMMARY_COLUMNS: dict[str, tuple[str, str | None, str]] = {
 }
 
 
+def parse_utc(text: str):
+    """An `~astropy.time.Time` (UTC) of an ISO date, with or without a UTC offset
+    (``2026-02-01T23:10:00+02:00``, ``...Z``); `ValueError` naming it otherwise."""
+    import datetime
+
+    from astropy.time import Time
+
+    text = str(text).strip()
+    try:
+        return Time(text, scale="utc")
+    except ValueError:
+        pass
+    try:
+        moment = datetime.datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        raise ValueError(f"{text!r} is not an ISO date and time (e.g. "
+                         "2026-02-01T21:03:00, optionally with a UTC offset)") from None
+    if moment.tzinfo is not None:
+        moment = moment.astimezone(datetime.timezone.utc).replace(tzinfo=None)
+    return Time(moment, scale="utc")
+
+
 def date_obs(meta) -> str:
     value = meta.get("DATE-OBS") if meta is not None else None
     if value is None or str(value).strip() == "":
         return ""
-    from astropy.time import Time  # only when a frame has a DATE-OBS
-
     try:
-        return Time(str(value).strip(), scale="utc").isot
+        return parse_utc(value).isot
     except ValueError:
         return ""
 
