@@ -217,8 +217,15 @@ class ColorFractionCalibrator:
         if not np.all(np.isfinite(lam_ref)) or lo <= 0:
             raise ValueError("the reference solution gives non-positive or NaN wavelengths")
         span = self.search_range.value
-        self.sensor.check_covers(max(lo - span, 1.0) * u.AA, (hi + span) * u.AA,
-                                 what="reference (with its search range)")
+        self.sensor.check_covers(lo * u.AA, hi * u.AA, what="reference")
+        table = self.sensor.wavelength.to_value(u.AA, equivalencies=u.spectral())
+        t_lo, t_hi = float(np.min(table)), float(np.max(table))
+        if lo - span < t_lo or hi + span > t_hi:
+            # A sensor characterised over exactly the reference (characterize --reference)
+            # must still be usable: the fit refuses any step outside the table.
+            warn(f"the search range (±{span:g} Angstrom around the reference "
+                 f"{lo:.1f}-{hi:.1f} Angstrom) reaches beyond the sensor table "
+                 f"({t_lo:.1f}-{t_hi:.1f} Angstrom); the search is clipped to the table")
         degree = 3 if self.model_kind == "spline" else self.degree
         model0 = initial_model(self.model_kind, degree, (0.0, n_pixels - 1.0),
                                n_knots=self.n_knots)

@@ -286,3 +286,24 @@ def test_drift_reads_utc_offsets_and_names_a_bad_date(tmp_path, capsys):
     t.write(path, format="ascii.ecsv")
     code, _, err = _run(capsys, "drift", path)
     assert code == 2 and "'yesterday' is not an ISO date" in err and "internal" not in err
+
+
+# ---------------------------------------------------------------------- 19: search range
+def test_a_sensor_tabulated_over_just_the_reference_is_usable(
+        kai_sensor, small_frame, small_truth):
+    import astropy.units as u
+
+    from specutils_colorcal import ColorFractionCalibrator
+    from specutils_colorcal.exceptions import ColorCalWarning
+
+    lam = kai_sensor.wavelength.to_value(u.AA)
+    keep = (lam >= 4690.0) & (lam <= 7010.0)  # the truth is within 1 Angstrom of the ends
+    grid = np.concatenate([[4690.0], lam[keep], [7010.0]])
+    grid = np.unique(grid)
+    narrow = SensorResponse(grid * u.AA, {c: kai_sensor.qe(grid * u.AA, c)
+                                          for c in kai_sensor.colors}, name="narrow")
+    calibrator = ColorFractionCalibrator(narrow, [4700, 7000] * u.AA)
+    with pytest.warns(ColorCalWarning, match="the search is clipped to the table"):
+        solution = calibrator.fit(small_frame.ccd)
+    err = solution.wavelength() - small_truth
+    assert np.sqrt(np.mean(err.to_value(u.AA) ** 2)) < 0.2
