@@ -1,0 +1,149 @@
+"""A bounded, seeded fuzz test of the command line: random subcommands, flags, values
+and file kinds. No traceback, no hang past the limit, an exit status of 0, 1 or 2, and
+nothing written (no file created or changed) when the status is 2."""
+
+import hashlib
+import os
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+from astropy.io import fits
+
+from specutils_colorcal import ColorWavelengthSolution
+from specutils_colorcal.cli import main
+from specutils_colorcal.io import write_bayer_frame
+
+RUNS = 250           # commands tried
+LIMIT_S = 60         # per command: past this it counts as a hang
+
+VALUES = ["", "-1", "0", "1", "3", "nan", "inf", "1e300", "99999999999", "abc", "4700,7000",
+          "7000,4700", "0:32", "5:2", "RGGB", "XTRANS", "auto", "neon", "kai11002-like",
+          "--", "-", "é", "10 K", "3200K", "forward", "paper", "smooth", "none"]
+FLAGS = ["--output", "--plot", "--overwrite", "--json", "--rows", "--reference", "--sensor",
+         "--degree", "--pattern", "--flux", "--method", "--search-range", "--dispersion-axis",
+         "--mask", "--flat", "--bias", "--dark", "--rejection-threshold", "--threshold",
+         "--lines", "--arc", "--continuum", "--n-workers", "--background", "--resume",
+         "--output-dir", "--filters", "--debug-nothing"]
+COMMANDS = {
+    "calibrate": ["{frame}", "--sensor", "kai11002-like", "--reference", "4700,7000"],
+    "apply": ["{solution}", "{spectrum}", "--output", "{new}"],
+    "drift": ["{summary}"],
+    "characterize": ["--arc", "{frame}", "--lines", "neon", "--output", "{new}"],
+    "badpix": ["{frame}", "--output", "{new}"],
+    "sensors": ["show", "kai11002-like"],
+    "batch": ["{frame}", "--sensor", "kai11002-like", "--reference", "4700,7000", "--serial",
+              "--output-dir", "{newdir}"],
+}
+
+
+class _Hang(BaseException):
+    pass
+
+
+def _snapshot(root):
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            p = Path(dirpath) / name
+            if p.is_file() and not p.is_symlink():
+                out[str(p)] = hashlib.sha256(p.read_bytes()).hexdigest()
+            else:
+                out[str(p)] = "node"
+    return out
+
+
+@pytest.fixture
+def sandbox(tmp_path, small_frame):
+    files = {"frame": write_bayer_frame(small_frame.ccd, tmp_path / "frame.fits")}
+    files["solution"] = tmp_path / "sol.asdf"
+    from astropy.modeling import models
+
+    ColorWavelengthSolution(models.Chebyshev1D(3, c0=5850.0, c1=1150.0, domain=[0, 999]),
+                            1e-6 * np.eye(4), n_pixels=1000).write(files["solution"])
+    files["spectrum"] = tmp_path / "spec.fits"
+    fits.PrimaryHDU(np.ones(1000)).writeto(files["spectrum"])
+    files["summary"] = tmp_path / "summary.ecsv"
+    files["summary"].write_text("# %ECSV 1.0\n# ---\n# datatype:\n# - {name: a, datatype: "
+                                "int64}\na\n1\n")
+    files["text"] = tmp_path / "notes.txt"
+    files["text"].write_text("not a table\n")
+    data = files["frame"].read_bytes()
+    files["half"] = tmp_path / "half.fits"
+    files["half"].write_bytes(data[: len(data) // 2])
+    files["dir"] = tmp_path / "adir"
+    files["dir"].mkdir()
+    if hasattr(os, "mkfifo"):
+        files["fifo"] = tmp_path / "pipe.fits"
+        os.mkfifo(files["fifo"])
+    files["devzero"] = Path("/dev/zero")
+    files["missing"] = tmp_path / "missing.fits"
+    return tmp_path, files
+
+
+def _random_argv(rng, files, root):
+    command = rng.choice(sorted(COMMANDS))
+    names = {k: str(v) for k, v in files.items()}
+    names["new"] = str(root / f"out{rng.integers(1000)}.dat")
+    names["newdir"] = str(root / f"outdir{rng.integers(1000)}")
+    argv = [command] + [a.format(**names) for a in COMMANDS[command]]
+    paths = [str(v) for v in files.values()]
+    for _ in range(int(rng.integers(0, 4))):
+        kind = rng.integers(3)
+        if kind == 0 and len(argv) > 1:  # replace an argument by a hostile value or path
+            i = int(rng.integers(1, len(argv)))
+            argv[i] = str(rng.choice(VALUES + paths))
+        elif kind == 1:  # add a flag with a value
+            argv += [str(rng.choice(FLAGS)), str(rng.choice(VALUES + paths))]
+        else:  # add a bare flag
+            argv.append(str(rng.choice(FLAGS)))
+    return argv
+
+
+def test_cli_fuzz(sandbox, capsys):
+    root, files = sandbox
+    rng = np.random.default_rng(20261220)
+
+    def alarm(signum, frame):
+        raise _Hang()
+
+    old = signal.signal(signal.SIGALRM, alarm)
+    problems = []
+    try:
+        for _ in range(RUNS):
+            argv = _random_argv(rng, files, root)
+            before = _snapshot(root)
+            signal.alarm(LIMIT_S)
+            try:
+                code = main(argv)
+            except SystemExit as exc:  # argparse usage errors
+                code = exc.code
+            except _Hang:
+                problems.append((argv, f"no answer within {LIMIT_S} s"))
+                continue
+            finally:
+                signal.alarm(0)
+            out, err = capsys.readouterr()
+            if "Traceback" in out + err or "internal error" in err:
+                problems.append((argv, err.strip()[-300:]))
+            if code not in (0, 1, 2):
+                problems.append((argv, f"exit status {code}"))
+            if code == 2:
+                after = _snapshot(root)
+                if after != before:
+                    changed = sorted(set(after.items()) ^ set(before.items()))
+                    problems.append((argv, f"written on an error path: {changed[:3]}"))
+                lines = err.strip().splitlines()
+                if not lines or not lines[-1].startswith("colorcal: error:"):
+                    problems.append((argv, f"no one-line error: {err.strip()[-300:]}"))
+            else:  # a success may write: start the next run from the same files
+                for path in set(_snapshot(root)) - set(before):
+                    p = Path(path)
+                    if p.is_file():
+                        p.unlink()
+                for path in sorted(set(_snapshot(root)) - set(before), reverse=True):
+                    Path(path).rmdir()
+    finally:
+        signal.signal(signal.SIGALRM, old)
+    assert not problems, "\n".join(f"{' '.join(a)}: {p}" for a, p in problems)
