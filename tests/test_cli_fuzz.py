@@ -82,22 +82,41 @@ def sandbox(tmp_path, small_frame):
     return tmp_path, files
 
 
+def _options(command):
+    """The option strings the subcommand really has."""
+    from specutils_colorcal.cli import build_parser
+
+    sub = build_parser()._subparsers._group_actions[0].choices[command]
+    if command == "sensors":
+        sub = sub._subparsers._group_actions[0].choices["show"]
+    return sorted(o for o in sub._option_string_actions if o.startswith("--") and o != "--help")
+
+
 def _random_argv(rng, files, root):
-    command = rng.choice(sorted(COMMANDS))
+    command = str(rng.choice(sorted(COMMANDS)))
+    flags = _options(command) if rng.uniform() < 0.8 else FLAGS
     names = {k: str(v) for k, v in files.items()}
     names["new"] = str(root / f"out{rng.integers(1000)}.dat")
     names["newdir"] = str(root / f"outdir{rng.integers(1000)}")
     argv = [command] + [a.format(**names) for a in COMMANDS[command]]
     paths = [str(v) for v in files.values()]
     for _ in range(int(rng.integers(0, 4))):
-        kind = rng.integers(3)
-        if kind == 0 and len(argv) > 1:  # replace an argument by a hostile value or path
+        kind = rng.integers(5)
+        if kind == 4:  # an output onto one of the files, allowed to overwrite
+            outs = [f for f in ("--output", "--plot") if f in _options(command)] or ["--plot"]
+            given = [a for a in argv if a in paths] or paths  # preferably one of its inputs
+            argv += [str(rng.choice(outs)), str(rng.choice(given)), "--overwrite"]
+            continue
+        where = [i for i, a in enumerate(argv) if a in paths or a.startswith(str(root))]
+        if kind == 3 and where:  # a file argument becomes another kind of file
+            argv[int(rng.choice(where))] = str(rng.choice(paths))
+        elif kind == 0 and len(argv) > 1:  # an argument becomes a hostile value or path
             i = int(rng.integers(1, len(argv)))
             argv[i] = str(rng.choice(VALUES + paths))
         elif kind == 1:  # add a flag with a value
-            argv += [str(rng.choice(FLAGS)), str(rng.choice(VALUES + paths))]
+            argv += [str(rng.choice(flags)), str(rng.choice(VALUES + paths))]
         else:  # add a bare flag
-            argv.append(str(rng.choice(FLAGS)))
+            argv.append(str(rng.choice(flags)))
     return argv
 
 
@@ -110,6 +129,8 @@ def test_cli_fuzz(sandbox, capsys):
 
     old = signal.signal(signal.SIGALRM, alarm)
     problems = []
+    inputs = {k: v for k, v in _snapshot(root).items()}
+    saved = {p: Path(p).read_bytes() for p, d in inputs.items() if d != "node"}
     try:
         for _ in range(RUNS):
             argv = _random_argv(rng, files, root)
@@ -137,7 +158,17 @@ def test_cli_fuzz(sandbox, capsys):
                 lines = err.strip().splitlines()
                 if not lines or not lines[-1].startswith("colorcal: error:"):
                     problems.append((argv, f"no one-line error: {err.strip()[-300:]}"))
-            else:  # a success may write: start the next run from the same files
+            now = _snapshot(root)
+            read = {a for i, a in enumerate(argv)
+                    if i == 0 or argv[i - 1] not in ("--output", "--plot", "--output-dir")}
+            touched = [p for p, d in inputs.items() if now.get(p) != d]
+            if [p for p in touched if p in read]:  # an input of the command: never
+                problems.append((argv, f"input changed: {touched}"))
+                break
+            for p in touched:  # a file the command was told to overwrite: restore it
+                if p in saved:
+                    Path(p).write_bytes(saved[p])
+            if code != 2:  # a success may write: start the next run from the same files
                 for path in set(_snapshot(root)) - set(before):
                     p = Path(path)
                     if p.is_file():
