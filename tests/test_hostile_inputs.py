@@ -307,3 +307,38 @@ def test_a_sensor_tabulated_over_just_the_reference_is_usable(
         solution = calibrator.fit(small_frame.ccd)
     err = solution.wavelength() - small_truth
     assert np.sqrt(np.mean(err.to_value(u.AA) ** 2)) < 0.2
+
+
+# ---------------------------------------------------------------------- 23: batch start-up
+def test_a_small_batch_runs_in_this_process_and_says_so(tmp_path, frame_path, capsys,
+                                                        monkeypatch):
+    import specutils_colorcal.batch.run as run
+
+    def no_cluster(*args, **kwargs):  # pragma: no cover - the failure this test catches
+        raise AssertionError("a cluster was started for one frame")
+
+    monkeypatch.setattr(run, "Cluster", no_cluster)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    code, _, err = _run(capsys, "batch", frame_path, *_CAL, "--output-dir", tmp_path / "b",
+                        "--rows", "0:32")
+    assert code == 0, err
+    assert "colorcal: 1 frames: calibrating them in this process" in err
+    assert "--n-workers N to start one" in err
+
+
+def test_the_batch_says_which_cluster_it_starts(tmp_path, frame_path, capsys, monkeypatch):
+    import specutils_colorcal.batch.run as run
+
+    class Started(BaseException):  # not caught by main, like an interrupt
+        pass
+
+    def fake_cluster(*args, **kwargs):
+        raise Started("stop here")
+
+    monkeypatch.setattr(run, "Cluster", fake_cluster)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    with pytest.raises(Started):
+        main(["batch", str(frame_path), *_CAL, "--output-dir", str(tmp_path / "b"),
+              "--n-workers", "2"])
+    assert "starting a local Dask cluster of 2 worker processes" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()  # nothing left behind

@@ -161,12 +161,14 @@ def _warm_up() -> bool:
     from ..sensor import SensorResponse
     from ..simulate import distorted_solutions, simulate_bayer_frame
 
-    sensor = SensorResponse.builtin("kai11002-like")
-    truth = distorted_solutions(1, 64, seed=0)[0]
-    sim = simulate_bayer_frame(sensor, truth, n_rows=8, noise=False)
-    solution = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, degree=1).fit(sim.ccd)
-    with tempfile.TemporaryDirectory() as tmp:
-        solution.write(os.path.join(tmp, "warm-up.asdf"))
+    with warnings.catch_warnings():  # the warm-up frame's own warnings are no news
+        warnings.simplefilter("ignore")
+        sensor = SensorResponse.builtin("kai11002-like")
+        truth = distorted_solutions(1, 64, seed=0)[0]
+        sim = simulate_bayer_frame(sensor, truth, n_rows=8, noise=False)
+        solution = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, degree=1).fit(sim.ccd)
+        with tempfile.TemporaryDirectory() as tmp:
+            solution.write(os.path.join(tmp, "warm-up.asdf"))
     return True
 
 
@@ -219,8 +221,20 @@ class Cluster:
         self.startup = time.perf_counter() - start
 
     def close(self):
-        for item in self._owned:
-            item.close()
+        """Close what this object started, without the nanny's shutdown warnings."""
+        import logging
+
+        loggers = [logging.getLogger(n) for n in ("distributed", "distributed.nanny",
+                                                  "distributed.worker", "distributed.core")]
+        levels = [lg.level for lg in loggers]
+        for lg in loggers:
+            lg.setLevel(logging.ERROR)
+        try:
+            for item in self._owned:
+                item.close()
+        finally:
+            for lg, level in zip(loggers, levels):
+                lg.setLevel(level)
 
 
 def _calibration_settings(calibration) -> dict:

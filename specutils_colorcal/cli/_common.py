@@ -9,7 +9,8 @@ import sys
 __all__ = ["EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "UsageError", "Parser", "parse_reference",
            "parse_rows", "parse_quantity", "print_json", "progress_bar", "is_user_error",
            "one_line", "show_warning", "write_figure", "add_calibrator_options",
-           "calibrator_from_args", "check_paths", "file_option", "check_range", "check_n_workers",
+           "calibrator_from_args", "check_paths", "file_option", "check_range",
+           "check_n_workers", "usable_cores",
            "MAX_DEGREE"]
 
 #: Largest polynomial degree of λ(x) an option accepts (a fit of degree 20 already
@@ -85,16 +86,21 @@ def check_range(value, option: str, low, high, *, what: str = "") -> None:
         raise UsageError(f"{option} {fmt(value)}: give {what or 'a value'} in {span}")
 
 
-def check_n_workers(n_workers) -> None:
-    """``--n-workers``: 1 .. 4 x the usable cores (more only add memory), or None."""
+def usable_cores() -> int:
+    """The cores this process may run on."""
     import os
 
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - macOS, Windows
+        return max(1, os.cpu_count() or 1)
+
+
+def check_n_workers(n_workers) -> None:
+    """``--n-workers``: 1 .. 4 x the usable cores (more only add memory), or None."""
     if n_workers is None:
         return
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - macOS, Windows
-        cores = os.cpu_count() or 1
+    cores = usable_cores()
     if n_workers < 1:
         raise UsageError(f"--n-workers {n_workers}: give a positive number of workers")
     if n_workers > 4 * cores:
