@@ -5,7 +5,8 @@ Each subcommand lives in a module of its own (`specutils_colorcal.cli.simulate`:
 `specutils_colorcal.cli.batch`: ``batch``, ``drift``;
 `specutils_colorcal.cli.characterize`: ``characterize``;
 `specutils_colorcal.cli.sensors`: ``sensors``, ``filters``; `specutils_colorcal.cli.rv`:
-``rv``; `specutils_colorcal.cli.badpix`: ``badpix``) and registers itself with
+``rv``; `specutils_colorcal.cli.badpix`: ``badpix``;
+`specutils_colorcal.cli.simulate_frame`: ``simulate-frame``) and registers itself with
 ``add_parsers``. Exit status 0 on success, 1 when some frames of a batch failed, 2 for
 bad input or usage, 130 after Ctrl-C (128 + the signal after SIGTERM/SIGHUP: temporaries
 removed, one line). Errors are one line on stderr (``colorcal: error: ...``);
@@ -24,7 +25,7 @@ import warnings
 
 from .._fileio import remove_temporaries
 from .._version import __version__
-from . import badpix, batch, calibrate, characterize, rv, sensors, simulate
+from . import badpix, batch, calibrate, characterize, rv, sensors, simulate, simulate_frame
 from ._common import EXIT_OK, EXIT_USAGE, Parser, is_user_error, one_line, show_warning
 
 __all__ = ["main", "build_parser", "EXIT_INTERRUPTED"]
@@ -32,7 +33,8 @@ __all__ = ["main", "build_parser", "EXIT_INTERRUPTED"]
 #: Exit status after Ctrl-C (128 + SIGINT), as shells report it.
 EXIT_INTERRUPTED = 130
 
-_COMMAND_MODULES = (simulate, calibrate, batch, characterize, sensors, rv, badpix)
+_COMMAND_MODULES = (simulate, simulate_frame, calibrate, batch, characterize, sensors, rv,
+                    badpix)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,75 @@
+"""``colorcal simulate-frame``: frames for every command, without Python."""
+
+import json
+
+import astropy.units as u
+import numpy as np
+import pytest
+from astropy.table import QTable
+
+from specutils_colorcal import ColorWavelengthSolution
+from specutils_colorcal.cli import main
+
+
+def _run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_lamp_frame_calibrates_to_its_truth(tmp_path, capsys):
+    code, out, err = _run(capsys, "simulate-frame", "--kind", "lamp", "--output",
+                          tmp_path / "lamp.fits", "--distorted", "--pixels", "800",
+                          "--rows", "32", "--json")
+    assert code == 0, err
+    outputs = json.loads(out)["outputs"]
+    assert set(outputs) == {"frame", "truth"}
+    code, _, err = _run(capsys, "calibrate", outputs["frame"], "--sensor", "kai11002-like",
+                        "--reference", "4700,7000", "--output", tmp_path / "s.asdf")
+    assert code == 0, err
+    truth = QTable.read(outputs["truth"], format="ascii.ecsv")["wavelength"]
+    lam = ColorWavelengthSolution.read(tmp_path / "s.asdf").wavelength()
+    rms = np.sqrt(np.mean((lam - truth).to_value(u.AA) ** 2))
+    assert rms < 0.3  # the distortion is up to 1 Angstrom: a solution, not the reference
+    assert np.max(np.abs(truth.to_value(u.AA) - np.linspace(4700, 7000, 800))) > 0.05
+
+
+def test_filter_frames_calibrate_in_sequential_mode(tmp_path, capsys):
+    code, out, err = _run(capsys, "simulate-frame", "--kind", "filters", "--output",
+                          tmp_path / "seq.fits", "--pixels", "600", "--rows", "16", "--json")
+    assert code == 0, err
+    outputs = json.loads(out)["outputs"]
+    frames = [v for k, v in outputs.items() if k.startswith("frame ")]
+    assert len(frames) == 4
+    code, out, err = _run(capsys, "calibrate", *frames, "--filters", outputs["filters"],
+                          "--reference", "4700,7000", "--json")
+    assert code == 0, err
+    assert json.loads(out)["mode"] == "sequential"
+
+
+def test_arc_frame_characterizes_a_sensor(tmp_path, capsys):
+    code, _, err = _run(capsys, "simulate-frame", "--kind", "arc", "--output",
+                        tmp_path / "arc.fits", "--pixels", "1000")
+    assert code == 0, err
+    code, out, err = _run(capsys, "characterize", "--arc", tmp_path / "arc.fits", "--lines",
+                          "neon", "--reference", "4700,7000", "--output",
+                          tmp_path / "s.ecsv", "--json")
+    assert code == 0, err
+    assert json.loads(out)["arc"]["rms_angstrom"] < 0.05
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--kind", "lamp", "--output", "{tmp}/x.png"], "give a FITS file name"),
+    (["--kind", "lamp", "--output", "{tmp}/x.fits", "--pixels", "10"], "--pixels 10"),
+    (["--kind", "lamp", "--output", "{tmp}/x.fits", "--seed", "-1"], "--seed -1"),
+    (["--kind", "lamp", "--output", "{tmp}/x.fits", "--temperature", "1e9K"],
+     "lamp temperature"),
+    (["--kind", "spark", "--output", "{tmp}/x.fits"], "invalid choice"),
+])
+def test_bad_options_write_nothing(argv, needle, tmp_path, capsys):
+    try:
+        code, _, err = _run(capsys, "simulate-frame", *[a.format(tmp=tmp_path) for a in argv])
+    except SystemExit as exc:
+        code, err = exc.code, capsys.readouterr().err
+    assert code == 2 and needle in err, err
+    assert list(tmp_path.iterdir()) == []
