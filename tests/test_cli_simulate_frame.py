@@ -73,3 +73,22 @@ def test_bad_options_write_nothing(argv, needle, tmp_path, capsys):
         code, err = exc.code, capsys.readouterr().err
     assert code == 2 and needle in err, err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_every_option_of_every_subcommand_has_help():
+    import argparse
+
+    from specutils_colorcal.cli import build_parser
+
+    missing = []
+
+    def walk(parser, name):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub_name, sub in action.choices.items():
+                    walk(sub, f"{name} {sub_name}")
+            elif not action.help and not isinstance(action, argparse._HelpAction):
+                missing.append(f"{name} {action.option_strings or action.dest}")
+
+    walk(build_parser(), "colorcal")
+    assert missing == []

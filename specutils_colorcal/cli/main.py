@@ -45,7 +45,45 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", parser_class=Parser)
     for module in _COMMAND_MODULES:
         module.add_parsers(sub)
+    _fill_help(parser, "")
     return parser
+
+
+#: Help of the options many subcommands share, and of the few without their own.
+_SHARED_HELP = {
+    "--overwrite": "replace existing outputs (only regular files, never an input)",
+    "--json": "print one JSON object instead of text",
+    "--dispersion-axis": "array axis along which the wavelength changes: 1 (columns, "
+                         "FITS NAXIS1; default) or 0 (rows)",
+    "--plot": "write a QA figure (PNG) here",
+    "--output": "write the result here",
+    "--seed": "random seed (reproducible runs)",
+    "--n-workers": "worker processes of the local Dask cluster (default: the cores)",
+    "--scheduler-file": "scheduler file written by 'dask scheduler --scheduler-file'",
+    "--flux": "lamp flux model along the dispersion (one of the choices shown)",
+    "--threshold": "usable where the information per Angstrom is at least this times its "
+                   "median (default 0.1)",
+    "--method": "search of the filter sets: auto, exhaustive or exchange",
+    "--runs": "Monte-Carlo runs (default 1000)",
+    "--bits": "ADC bits (default 14)",
+    "--exposures": "exposures combined (default 1)",
+    "--pixels-per-colour": "pixels of each colour summed at every position (default 1)",
+    "solution": "solution file (ASDF) from 'colorcal calibrate --output'",
+    "spectrum": "1-D spectrum (FITS image or table with a 'flux' column) of that frame",
+    "frames": "raw frames (FITS or DSLR raw)",
+    "summary": "summary.ecsv of a batch (or its directory)",
+}
+
+
+def _fill_help(parser, name) -> None:
+    """Give every option without a help text the shared one (``--help`` lists all)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub_name, sub in action.choices.items():
+                _fill_help(sub, f"{name} {sub_name}")
+        elif action.help is None and not isinstance(action, argparse._HelpAction):
+            key = action.option_strings[-1] if action.option_strings else action.dest
+            action.help = _SHARED_HELP.get(key)
 
 
 def main(argv: list[str] | None = None) -> int:
