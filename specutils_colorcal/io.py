@@ -38,7 +38,7 @@ from .exceptions import FrameError, PatternError
 from .reduce import remove_pedestal
 
 __all__ = ["read_bayer_frame", "write_bayer_frame", "read_filter_frame", "detector_keywords",
-           "RAW_SUFFIXES"]
+           "RAW_SUFFIXES", "ascii_name"]
 
 #: File name suffixes read through rawpy (anything else is read as FITS).
 RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2",
@@ -185,6 +185,20 @@ def _parsable_header(header: fits.Header, source: str) -> fits.Header:
     return header
 
 
+def ascii_name(name: str) -> str:
+    """``name`` in printable ASCII, as a FITS header value must be: other characters as
+    Python escapes (``lämp.fits`` -> ``l\\xe4mp.fits``).
+
+    Examples
+    --------
+    >>> from specutils_colorcal.io import ascii_name
+    >>> print(ascii_name("lämp é.fits"))
+    l\xe4mp \xe9.fits
+    """
+    text = str(name).encode("ascii", "backslashreplace").decode("ascii")
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def _mask_nonfinite(data: np.ndarray, mask, source: str):
     bad = ~np.isfinite(data)
     count = int(bad.sum())
@@ -283,14 +297,14 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
         raise FrameError(f"{source}: {exc}") from None
     mask = _mask_nonfinite(data, mask, source)
     meta = normalised_meta(header, top_pattern)
-    meta["HISTORY"] = (f"read_bayer_frame: {path.name} HDU {index}, BAYERPAT "
+    meta["HISTORY"] = (f"read_bayer_frame: {ascii_name(path.name)} HDU {index}, BAYERPAT "
                        f"{top_pattern} at data[0,0] top-down"
                        + (", rows flipped from BOTTOM-UP" if flip else "")
                        + (f", rows {y0}:{y1} of {ny}" if window is not None else ""))
     if window is not None:
         meta["CROPY0"] = y0
     if "FILENAME" not in meta:
-        meta["FILENAME"] = path.name
+        meta["FILENAME"] = ascii_name(path.name)
     frame = CCDData(data, unit=the_unit, mask=mask, uncertainty=uncertainty, meta=meta)
     return remove_pedestal(frame) if keyword(meta, "PEDESTAL") else frame
 
@@ -361,8 +375,9 @@ def _frame_from_raw(raw, source: str, pattern, unit) -> CCDData:
         meta["RAWYOFF"] = (int(sizes.top_margin), "first visible row in the raw image")
         meta["RAWXOFF"] = (int(sizes.left_margin), "first visible column in the raw image")
     meta = normalised_meta(meta, use)
-    meta["FILENAME"] = Path(source).name
-    meta["HISTORY"] = (f"read_bayer_frame: raw {Path(source).name}, raw_image_visible, "
+    meta["FILENAME"] = ascii_name(Path(source).name)
+    meta["HISTORY"] = (f"read_bayer_frame: raw {ascii_name(Path(source).name)}, "
+                       "raw_image_visible, "
                        f"black level subtracted per channel, BAYERPAT {use}")
     the_unit = u.adu if unit is None else _unit(unit, None, source)
     mask = _mask_nonfinite(data, None, source)

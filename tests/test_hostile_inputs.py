@@ -342,3 +342,13 @@ def test_the_batch_says_which_cluster_it_starts(tmp_path, frame_path, capsys, mo
               "--n-workers", "2"])
     assert "starting a local Dask cluster of 2 worker processes" in capsys.readouterr().err
     assert not (tmp_path / "b").exists()  # nothing left behind
+
+
+# ---------------------------------------------------------------------- 10: file names
+def test_a_non_ascii_file_name_is_calibrated(tmp_path, small_frame, capsys):
+    path = write_bayer_frame(small_frame.ccd, tmp_path / "lämp é.fits")
+    assert read_bayer_frame(path).meta["FILENAME"] == "l\\xe4mp \\xe9.fits"
+    code, _, err = _run(capsys, "calibrate", path, *_CAL, "--rows", "0:32", "--output",
+                        tmp_path / "sol.asdf")
+    assert code == 0, err
+    assert ColorWavelengthSolution.read(tmp_path / "sol.asdf").meta["input"] == str(path)
