@@ -290,6 +290,32 @@ def refine_centres(ex_arc, found, gain, rn, fwhm):
     return results
 
 
+#: An arc solution is refused when its RMS exceeds this many pixels, or when it uses
+#: fewer than this fraction of the lines found (a wrong global match fits a few lines).
+MAX_ARC_RMS_PIX = 0.5
+MIN_ARC_LINE_FRACTION = 0.3
+
+
+def _gate_arc_solution(model, rms: float, n_used: int, n_found: int, n: int) -> None:
+    """Refuse an arc solution that is not one, with its numbers."""
+    ends = np.asarray(model(np.array([0.0, n - 1.0])), dtype=float)
+    disp = abs(float(ends[1] - ends[0])) / (n - 1)
+    rms_px = rms / disp if disp > 0 else np.inf
+    bad = []
+    if not rms_px <= MAX_ARC_RMS_PIX:
+        bad.append(f"RMS {rms:.3g} Angstrom = {rms_px:.2g} pixels (at most "
+                   f"{MAX_ARC_RMS_PIX:g})")
+    if n_used < MIN_ARC_LINE_FRACTION * n_found:
+        bad.append(f"{n_used} of {n_found} lines matched (at least "
+                   f"{MIN_ARC_LINE_FRACTION:.0%})")
+    if bad:
+        raise CalibrationError(
+            f"the arc solution is not trustworthy: {'; '.join(bad)}; it gives "
+            f"{min(ends):.1f}-{max(ends):.1f} Angstrom at {disp:.3g} Angstrom/pixel. Give "
+            "the approximate wavelengths of the first and last pixel (reference=, "
+            "--reference L0,L1), and check the line list belongs to this lamp")
+
+
 def final_arc_fit(wc, model, found, refined, catalog, disp_abs, degree, n, n_found):
     """Match refined centres to the catalogue and fit with specreduce's fit_lines."""
     cat = np.asarray(catalog, dtype=float)
@@ -325,6 +351,7 @@ def final_arc_fit(wc, model, found, refined, catalog, disp_abs, degree, n, n_fou
             break
         clipped = new
     keep = ~clipped
+    _gate_arc_solution(sol.p2w, rms, int(keep.sum()), n_found, n)
     p = degree + 1
     A = np.vander(pix[keep] - wc.ref_pixel, p, increasing=True)
     dof = max(keep.sum() - p, 1)
