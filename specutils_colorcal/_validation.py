@@ -16,10 +16,15 @@ def as_quantity(value, unit: u.Unit, name: str, *, equivalencies=None) -> u.Quan
     A bare number raises `TypeError` (units are required at the public boundary);
     an incompatible unit raises `astropy.units.UnitsError` naming both units.
     """
+    if not isinstance(value, u.Quantity) and getattr(value, "unit", None) is not None \
+            and hasattr(value, "quantity"):
+        value = value.quantity  # a table Column with a unit carries one
     if not isinstance(value, u.Quantity):
+        shown = repr(value)
+        shown = shown if len(shown) <= 80 else shown[:77] + "..."
         raise TypeError(
             f"{name} must be an astropy Quantity with a unit convertible to {unit}, "
-            f"got {type(value).__name__} {value!r}; e.g. {name}=... * u.{unit}"
+            f"got {type(value).__name__} {shown}; e.g. {name}=... * u.{unit}"
         )
     try:
         return value.to(unit, equivalencies=equivalencies or [])

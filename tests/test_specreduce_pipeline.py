@@ -57,3 +57,47 @@ def test_pipeline_switches_calibrator_by_name(name, frames, kai_sensor):
     calibrated = Spectrum(spectrum.flux, wcs=solution.gwcs)
     err = (calibrated.spectral_axis - truth).to_value(u.AA)
     assert np.max(np.abs(err)) < tolerance
+
+
+def _page_block():
+    """The page's pipeline code block, as shown."""
+    import re
+    from pathlib import Path
+
+    page = Path(__file__).resolve().parent.parent / "docs" / "specreduce_pipeline.rst"
+    text = page.read_text()
+    blocks = re.findall(r"\.\. code-block:: python\n\n((?:   .*\n|\n)+)", text)
+    block = next(b for b in blocks if "CALIBRATOR =" in b)
+    return "\n".join(line[3:] for line in block.splitlines())
+
+
+@pytest.mark.parametrize("name", ["arc-lines", "color-fraction"])
+def test_page_block_runs_as_shown(name, frames, kai_sensor, tmp_path, monkeypatch):
+    from specutils_colorcal.io import write_bayer_frame
+
+    truth, science, lamp, arc, _ = frames
+    monkeypatch.chdir(tmp_path)
+    for frame, file in ((science, "science.fits"), (lamp, "lamp.fits"), (arc, "arc.fits")):
+        write_bayer_frame(frame, file)
+    kai_sensor.write("my-camera.ecsv")
+    code = _page_block()
+    assert 'CALIBRATOR = "color-fraction"' in code
+    code = code.replace('CALIBRATOR = "color-fraction"', f"CALIBRATOR = {name!r}")
+    namespace = {}
+    exec(compile(code, "specreduce_pipeline.rst", "exec"), namespace)
+    err = (namespace["calibrated"].spectral_axis - truth).to_value(u.AA)
+    tolerance = 0.05 if name == "arc-lines" else 5 * float(
+        namespace["solution"].wavelength_uncertainty().max().to_value(u.AA))
+    assert np.max(np.abs(err)) < tolerance
+
+
+def test_a_line_list_column_is_accepted_as_lines(kai_sensor):
+    from specutils_colorcal.simulate import linear_reference
+
+    column = line_list("neon")["wavelength"]  # a Column with a unit, not a Quantity
+    sim = simulate_arc_frame(kai_sensor, linear_reference(500), lines=column, n_rows=16,
+                             seed=1)
+    assert sim.ccd.shape == (16, 500)
+    with pytest.raises(TypeError, match=r"must be an astropy Quantity.*\.\.\.; e\.g\."):
+        simulate_arc_frame(kai_sensor, linear_reference(500), lines=list(range(4000, 7000)),
+                           seed=1)
