@@ -2,8 +2,9 @@
 
 The mosaic's rows alternate in colour (R/G, then G/B), so a cross-dispersion profile of
 raw pixels is a saw-tooth; the sum of every 2x2 cell is colour-neutral. `find_trace`
-runs specreduce's `~specreduce.tracing.FitTrace` (a Gaussian peak per bin of columns, a
-quadratic trace through them) on that half-resolution image and maps the trace back to
+finds a peak per bin of columns and a quadratic trace through them (as
+specreduce's `~specreduce.tracing.FitTrace` does, without its imports) on that
+half-resolution image and maps the trace back to
 the frame's own pixel coordinates; `profile_width` measures the profile's RMS width
 about any trace, and `centroid_drift` how far the profile's centre moves across a fixed
 window (for the warning that a fixed window does not follow a tilted trace).
@@ -70,10 +71,6 @@ def find_trace(data, *, bins: int | None = None) -> TraceFit:
     >>> round(fit.sigma, 1)
     3.0
     """
-    from astropy.modeling import models
-    from astropy.nddata import NDData
-    from specreduce.tracing import FitTrace
-
     data = np.asarray(data, dtype=float)
     ny, nx = data.shape
     if ny < 8 or nx < 16:
@@ -81,17 +78,8 @@ def find_trace(data, *, bins: int | None = None) -> TraceFit:
                          "give the rows (rows=, --rows)")
     cells = _cell_sums(data)
     n_bins = int(np.clip(nx // 100, 8, 64)) if bins is None else int(bins)
-    image = NDData(np.nan_to_num(cells), mask=~np.isfinite(cells), unit="adu")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # fit-quality chatter of astropy's fitters
-            fit = FitTrace(image, bins=n_bins, peak_method="gaussian",
-                           trace_model=models.Polynomial1D(2))
-    except Exception as exc:  # noqa: BLE001 - specreduce raises several types
-        raise FrameError(f"no trace found in the frame ({exc}); give the rows (rows=, "
-                         "--rows) or the trace (trace=, --trace)") from None
     u = (np.arange(nx, dtype=float) - 0.5) / 2.0  # half-resolution column of each column
-    half = np.ma.filled(np.ma.asarray(fit.trace, dtype=float), np.nan)
+    half = _peak_trace(cells, n_bins)
     known = np.isfinite(half)
     if not known.any():
         raise FrameError("no trace found in the frame; give the rows (rows=, --rows) or the "
@@ -109,6 +97,53 @@ def find_trace(data, *, bins: int | None = None) -> TraceFit:
         centre = refine_trace(data, centre, sigma, n_bins=n_bins)
         sigma = profile_width(data, centre)
     return TraceFit(centre=centre, sigma=sigma)
+
+
+def _peak_trace(cells: np.ndarray, n_bins: int) -> np.ndarray:
+    """A first trace of the half-resolution image: in each bin of columns the profile's
+    peak (a parabola through the brightest row and its neighbours, above the median),
+    a quadratic through the bins' peaks with 3-sigma clipping. NaN when none is found.
+
+    (In NumPy alone: specreduce's FitTrace gives the same start but loads specutils,
+    ndcube and matplotlib, a second and a half of every command's start-up.)
+    """
+    ny, nx = cells.shape
+    edges = np.linspace(0, nx, n_bins + 1).astype(int)
+    xs, ys = [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for a, b in zip(edges[:-1], edges[1:]):
+            if b <= a:
+                continue
+            prof = np.nanmean(cells[:, a:b], axis=1)
+            if not np.isfinite(prof).sum() >= 5:
+                continue
+            level = np.nanpercentile(prof, 10)  # the background beside the trace
+            prof = np.where(np.isfinite(prof), prof - level, -np.inf)
+            k = int(np.argmax(prof))
+            if not np.isfinite(prof[k]) or prof[k] <= 0:
+                continue
+            offset = 0.0
+            if 0 < k < ny - 1 and np.isfinite(prof[k - 1]) and np.isfinite(prof[k + 1]):
+                curve = prof[k - 1] - 2 * prof[k] + prof[k + 1]
+                if curve < 0:
+                    offset = float(np.clip(0.5 * (prof[k - 1] - prof[k + 1]) / curve,
+                                           -0.5, 0.5))
+            xs.append(0.5 * (a + b - 1))
+            ys.append(k + offset)
+    if len(xs) < 3:
+        return np.full(nx, np.nan)
+    xs, ys = np.asarray(xs), np.asarray(ys)
+    keep = np.ones(xs.size, dtype=bool)
+    for _ in range(5):
+        coef = np.polyfit(xs[keep], ys[keep], min(2, keep.sum() - 1))
+        resid = ys - np.polyval(coef, xs)
+        scatter = max(1.4826 * np.median(np.abs(resid[keep])), 0.25)
+        new = np.abs(resid) <= 3.0 * scatter
+        if new.sum() < 3 or np.array_equal(new, keep):
+            break
+        keep = new
+    return np.polyval(coef, np.arange(nx, dtype=float))
 
 
 def refine_trace(data, centre, sigma: float, *, n_bins: int = 16) -> np.ndarray:
