@@ -90,13 +90,25 @@ def median_snr(samples: Samples) -> float:
     return float(np.median(per))
 
 
-def _check_snr(snr: float, min_snr: float, what: str) -> None:
+def _check_snr(snr: float, min_snr: float, what: str, samples: Samples | None = None) -> None:
     if snr < 0 or snr != snr:
         raise CalibrationError(
             f"{what} has no positive signal along the trace (median SNR per position "
             f"{snr:.3g}): the counts after bias, dark and background are zero or negative; "
             "check --dispersion-axis (the spectrum must run along that axis), the --rows "
             "of the trace, the bias/dark frames, and that this is a continuum exposure")
+    if snr < min_snr and samples is not None:
+        from .diagnostics import line_fraction
+
+        flux = np.where(samples.valid, samples.counts, 0.0).sum(axis=0)
+        fraction = line_fraction(flux)
+        if np.isfinite(fraction) and fraction > 0.01:
+            raise CalibrationError(
+                f"{what} looks like an emission-line (arc) exposure: {100 * fraction:.1f} % "
+                f"of the positions are in narrow lines and the median position has SNR "
+                f"{snr:.3g} (need >= {min_snr:g}); colour calibration needs a continuum "
+                "lamp (halogen, incandescent, the sky); an arc frame is for 'colorcal "
+                "characterize --arc'")
     if snr < min_snr:
         raise CalibrationError(
             f"{what} too faint for a solution: median SNR per position {snr:.3g} "
@@ -114,7 +126,7 @@ def _from_extracted(ex: ExtractedColors, calibrator, gain, read_noise, *, check:
     samples = ex.forward_data(calibrator.sensor, gain=gain, read_noise=read_noise)
     snr = median_snr(samples)
     if check:
-        _check_snr(snr, calibrator.min_snr, "frame")
+        _check_snr(snr, calibrator.min_snr, "frame", samples)
     if calibrator.row_balance == "auto":
         fit_groups = ex.profile_sigma < 2.0
     else:

@@ -105,3 +105,14 @@ def test_an_arc_solution_without_a_reference_that_does_not_fit_is_refused(tmp_pa
     assert code == 2, err
     assert "the arc solution is not trustworthy: RMS" in err and "--reference L0,L1" in err
     assert not (tmp_path / "s.ecsv").exists()
+
+
+def test_an_arc_frame_given_to_calibrate_is_named_as_such(tmp_path, capsys):
+    code, _, err = _run(capsys, "simulate-frame", "--kind", "arc", "--output",
+                        tmp_path / "arc.fits")
+    assert code == 0, err
+    code, _, err = _run(capsys, "calibrate", tmp_path / "arc.fits", "--sensor",
+                        "kai11002-like", "--reference", "4700,7000")
+    assert code == 2
+    assert "looks like an emission-line (arc) exposure" in err
+    assert "characterize --arc" in err and "expose longer" not in err
