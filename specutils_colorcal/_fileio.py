@@ -24,7 +24,12 @@ from pathlib import Path
 from .exceptions import OutputExistsError, OutputLockedError, UnsafePathError
 
 __all__ = ["atomic_output", "check_output", "check_input", "check_distinct",
-           "remove_temporaries", "directory_lock", "LOCK_NAME", "TEMPORARY_PATTERN"]
+           "remove_temporaries", "directory_lock", "check_text_header", "LOCK_NAME",
+           "TEMPORARY_PATTERN", "MAX_HEADER_BYTES"]
+
+#: Largest header (the ``#`` lines of an ECSV table) a table file may have: a table's
+#: header describes its columns in a few kilobytes; astropy parses a huge one slowly.
+MAX_HEADER_BYTES = 4 * 2**20
 
 #: Name of the lock file of an output directory (``colorcal batch``).
 LOCK_NAME = ".colorcal.lock"
@@ -64,6 +69,22 @@ def check_input(path: str | os.PathLike, *, what: str = "input") -> Path:
         raise UnsafePathError(f"{path}: the {what} is {_kind(mode)}, not a regular file; "
                               "give a file")
     return path
+
+
+def check_text_header(path: str | os.PathLike, *, limit: int = MAX_HEADER_BYTES) -> None:
+    """Refuse a text table whose leading ``#`` header lines exceed ``limit`` bytes
+    (`UnsafePathError`), without reading more than that."""
+    size = 0
+    with open(path, "rb") as fh:
+        for line in fh:
+            if not line.startswith(b"#"):
+                return
+            size += len(line)
+            if size > limit:
+                raise UnsafePathError(
+                    f"{path}: its header is larger than {limit // 2**20} MiB (a table's "
+                    "header describes its columns in a few kB); not a table this package "
+                    "reads")
 
 
 def check_output(path: str | os.PathLike, *, overwrite: bool) -> Path:

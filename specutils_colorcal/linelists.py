@@ -36,6 +36,7 @@ import astropy.units as u
 import numpy as np
 from astropy.table import Table
 
+from ._fileio import check_text_header
 from ._warn import warn
 
 
@@ -109,6 +110,7 @@ def _read(source) -> tuple[Table, str]:
             raise FileNotFoundError(f"line list {text!r}: no such file and not a built-in "
                                     f"list ({', '.join(_BUILTIN)})")
         try:
+            check_text_header(path)
             fmt = "ascii.ecsv" if path.suffix.lower() == ".ecsv" else None
             table = Table.read(path, format=fmt) if fmt else Table.read(path)
         except Exception as exc:  # noqa: BLE001 - any parse failure is a bad file

@@ -352,3 +352,20 @@ def test_a_non_ascii_file_name_is_calibrated(tmp_path, small_frame, capsys):
                         tmp_path / "sol.asdf")
     assert code == 0, err
     assert ColorWavelengthSolution.read(tmp_path / "sol.asdf").meta["input"] == str(path)
+
+
+# ---------------------------------------------------------------------- 17: huge headers
+def test_a_table_with_a_huge_header_is_refused_without_parsing_it(tmp_path, capsys):
+    from specutils_colorcal.batch import read_summary
+
+    path = _sensor_file(tmp_path / "s.ecsv")
+    text = path.read_text()
+    padding = "# " + "x" * 1000 + "\n"
+    huge = tmp_path / "huge.ecsv"
+    huge.write_text(padding * 5000 + text)  # a 5 MB header
+    with pytest.raises(SensorFileError, match="header is larger than 4 MiB"):
+        SensorResponse.read(huge)
+    with pytest.raises(ValueError, match="header is larger than 4 MiB"):
+        read_summary(huge)
+    code, _, err = _run(capsys, "calibrate", huge, "--sensor", huge, "--reference", REFERENCE)
+    assert code == 2 and err.count("\n") == 1

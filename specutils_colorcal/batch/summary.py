@@ -11,7 +11,7 @@ import astropy.units as u
 import numpy as np
 from astropy.table import Column, Table
 
-from .._fileio import atomic_output
+from .._fileio import atomic_output, check_text_header
 from ..fit.models import design_matrix, model_wavelengths
 
 __all__ = ["SUMMARY_NAME", "SUMMARY_COLUMNS", "empty_row", "summary_table", "read_summary",
@@ -150,6 +150,7 @@ def read_summary(path: str | os.PathLike):
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such batch summary; run 'colorcal batch' first")
     try:
+        check_text_header(path)
         table = Table.read(path, format="ascii.ecsv")
     except Exception as exc:  # noqa: BLE001 - any parse failure is a bad file
         raise ValueError(f"{path}: not a readable ECSV table ({exc})") from None

@@ -27,7 +27,10 @@ def read_lamp_spectrum(path):
     import numpy as np
     from astropy.table import Table
 
+    from .._fileio import check_text_header
+
     try:
+        check_text_header(path)
         table = Table.read(path, format="ascii.ecsv" if str(path).endswith(".ecsv") else None)
     except Exception as exc:  # noqa: BLE001 - any parse failure is a bad file
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -27,7 +27,7 @@ import numpy as np
 from astropy.table import Table
 from scipy.interpolate import PchipInterpolator
 
-from .._fileio import atomic_output
+from .._fileio import atomic_output, check_text_header
 from .._validation import as_wavelength_angstrom
 from ..exceptions import SensorFileError
 from . import library
@@ -386,6 +386,7 @@ class SensorResponse:
         if not path.is_file():
             raise SensorFileError(f"{path}: no such sensor file")
         try:
+            check_text_header(path)
             table = Table.read(path, format="ascii.ecsv")
         except Exception as exc:  # noqa: BLE001 - any parse failure is a bad file
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -10,6 +10,7 @@ import numpy as np
 from astropy.table import Table
 from scipy.interpolate import PchipInterpolator
 
+from .._fileio import check_text_header
 from .._validation import as_quantity
 from ..exceptions import SensorFileError
 from ..sensor.response import SensorResponse
@@ -169,6 +170,7 @@ def _as_table(value, what: str) -> Table:
         if not path.is_file():
             raise SensorFileError(f"{path}: no such {what} file")
         try:
+            check_text_header(path)
             return Table.read(path, format="ascii.ecsv")
         except Exception as exc:  # noqa: BLE001 - any parse failure is a bad file
             raise SensorFileError(f"{path}: not a readable ECSV {what} "
