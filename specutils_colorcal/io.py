@@ -92,14 +92,14 @@ def _unit(unit, header, source: str):
 
 
 def _open_fits(path: Path):
-    """HDUList of ``path`` with its data loaded; corrupt or truncated files raise."""
+    """HDUList of ``path`` with every header read (a truncated file is refused) and no
+    data loaded yet: only the HDUs used are (a file with hundreds of extensions costs
+    their headers, not their data)."""
     hdul = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             hdul = fits.open(path, memmap=False, lazy_load_hdus=False)
-            for hdu in hdul:
-                _ = hdu.data
         except Exception as exc:  # astropy raises OSError, ValueError, TypeError, ...
             if hdul is not None:
                 hdul.close()
@@ -258,7 +258,13 @@ def _row_range(rows, ny: int, source: str) -> tuple[int, int] | None:
 def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
     hdul = _open_fits(path)
     with hdul:
-        item, index = _pick_hdu(hdul, hdu, path)
+        try:
+            item, index = _pick_hdu(hdul, hdu, path)
+        except (FrameError, TypeError):
+            raise
+        except (OSError, ValueError) as exc:  # the data of the HDU cannot be read
+            raise FrameError(f"{path}: not a readable FITS file ({exc}); the file is "
+                             "incomplete or corrupt, copy it again from the camera") from None
         source = f"{path} HDU {index}"
         _check_image_array(item.data, source)
         header = _parsable_header(_clean_header(item.header), source)

@@ -369,3 +369,24 @@ def test_a_table_with_a_huge_header_is_refused_without_parsing_it(tmp_path, caps
         read_summary(huge)
     code, _, err = _run(capsys, "calibrate", huge, "--sensor", huge, "--reference", REFERENCE)
     assert code == 2 and err.count("\n") == 1
+
+
+def test_extra_hdus_are_not_loaded(tmp_path, small_frame, monkeypatch):
+    from astropy.io.fits.hdu.image import ImageHDU
+
+    data = np.asarray(small_frame.ccd.data)
+    header = fits.Header({"BAYERPAT": "RGGB", "GAIN": 1.0, "BUNIT": "adu"})
+    extra = [fits.ImageHDU(np.ones((200, 200)), name=f"X{i}") for i in range(50)]
+    path = tmp_path / "many.fits"
+    fits.HDUList([fits.PrimaryHDU(data, header), *extra]).writeto(path)
+    loaded = []
+    original = ImageHDU.data.fget
+
+    def spy(self):
+        loaded.append(self.name)
+        return original(self)
+
+    monkeypatch.setattr(ImageHDU, "data", property(spy))
+    frame = read_bayer_frame(path)
+    assert frame.shape == data.shape
+    assert not [n for n in loaded if n.startswith("X")]  # only MASK/UNCERT are looked up
