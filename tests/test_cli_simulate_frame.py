@@ -116,3 +116,20 @@ def test_an_arc_frame_given_to_calibrate_is_named_as_such(tmp_path, capsys):
     assert code == 2
     assert "looks like an emission-line (arc) exposure" in err
     assert "characterize --arc" in err and "expose longer" not in err
+
+
+def test_calibrate_follows_a_trace_given_on_the_command_line(tmp_path, capsys):
+    code, _, err = _run(capsys, "simulate-frame", "--kind", "lamp", "--output",
+                        tmp_path / "f.fits", "--rows", "256", "--pixels", "800")
+    assert code == 0, err
+    code, out, err = _run(capsys, "calibrate", tmp_path / "f.fits", "--sensor",
+                          "kai11002-like", "--reference", "4700,7000", "--trace", "127.5",
+                          "--trace-width", "40", "--json")
+    assert code == 0, err
+    assert json.loads(out)["reduced_chi2"] < 1.5
+    for extra, needle in ((["--trace", "x"], "--trace 'x'"),
+                          (["--trace", "10", "--rows", "0:20"], "not both"),
+                          (["--trace-width", "9"], "--trace-width needs --trace")):
+        code, _, err = _run(capsys, "calibrate", tmp_path / "f.fits", "--sensor",
+                            "kai11002-like", "--reference", "4700,7000", *extra)
+        assert code == 2 and needle in err, err

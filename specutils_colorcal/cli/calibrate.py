@@ -30,11 +30,35 @@ def _cmd_calibrate(args) -> int:
     settings = frame_settings(args)
     frames = [read_reduced_frame(f, pattern=read_pattern(args.pattern), **settings)
               for f in args.frames]
+    trace, trace_width = _trace_options(args, rows)
     solution = calibrator.fit(frames[0] if len(frames) == 1 else frames, rows=rows,
+                              trace=trace, trace_width=trace_width,
                               dispersion_axis=args.dispersion_axis,
                               pattern=fit_pattern(args.pattern),
                               source=", ".join(os.path.abspath(f) for f in args.frames))
     return _report_solution(args, solution, reference, u)
+
+
+def _trace_options(args, rows):
+    """(trace, trace_width) of ``--trace ROW`` and ``--trace-width ROWS``."""
+    import math
+
+    if args.trace is None:
+        if args.trace_width is not None:
+            raise UsageError("--trace-width needs --trace ROW (or give --rows A:B)")
+        return None, None
+    if rows is not None:
+        raise UsageError("give --rows A:B or --trace ROW, not both")
+    try:
+        centre = float(args.trace)
+    except ValueError:
+        centre = math.nan
+    if not math.isfinite(centre) or centre < 0:
+        raise UsageError(f"--trace {args.trace!r}: give the row (cross-dispersion index) of "
+                         "the trace's centre, e.g. --trace 31.5")
+    if args.trace_width is not None and not 2 <= args.trace_width <= 100000:
+        raise UsageError(f"--trace-width {args.trace_width}: give a number of rows >= 2")
+    return centre, args.trace_width
 
 
 def calibrate_inputs(args) -> list:
@@ -248,6 +272,12 @@ def add_parsers(sub) -> None:
     p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
                    "last pixel")
     p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
+    p.add_argument("--trace", default=None, metavar="ROW",
+                   help="a straight trace along the dispersion at this row (instead of "
+                   "finding it, or of --rows)")
+    p.add_argument("--trace-width", type=int, default=None, metavar="ROWS",
+                   help="full width of the window summed about --trace (default: from the "
+                   "profile)")
     p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
     p.add_argument("--pattern", default=None,
                    help="CFA pattern replacing BAYERPAT, or 'auto': the one the colours fit")
