@@ -13,7 +13,7 @@ import numpy as np
 __all__ = ["plot_solution_qa"]
 
 
-def plot_solution_qa(solution, *, figure=None):
+def plot_solution_qa(solution, *, figure=None, truth=None):
     """QA figure of a wavelength solution, like the paper's Figs. 4 and 7.
 
     Four panels sharing the pixel axis:
@@ -24,7 +24,8 @@ def plot_solution_qa(solution, *, figure=None):
     4. the deviation of the solution from its reference, λ_fit − λ_ref, with the ±1σ band
        and the per-column estimates (``wavelength_estimate`` − λ_ref) with their errors.
 
-    Panels whose data the solution lacks (no samples, no reference model) say so.
+    Panels whose data the solution lacks (no samples, no reference model) say so. The
+    top panel also has a wavelength axis (the solution's λ at the pixels below).
 
     Parameters
     ----------
@@ -32,6 +33,9 @@ def plot_solution_qa(solution, *, figure=None):
         The solution to show.
     figure : `matplotlib.figure.Figure`, optional
         An empty figure to draw into; a new 8 x 10 inch figure by default.
+    truth : `~astropy.units.Quantity`, optional
+        The true wavelength at every pixel (simulations): drawn in the bottom panel as
+        truth − reference.
 
     Returns
     -------
@@ -79,6 +83,18 @@ def plot_solution_qa(solution, *, figure=None):
         for level in (-1.0, 1.0):
             ax_res.axhline(level, color="k", lw=0.5, ls=":")
     ax_frac.set_ylabel("colour fraction")
+    lam_axis = solution.wavelength(x).to_value(u.AA)
+    if x.size > 1 and (np.all(np.diff(lam_axis) > 0) or np.all(np.diff(lam_axis) < 0)):
+        # linear beyond the ends (np.interp alone would clamp and misplace the ticks)
+        span = 1e3 * x.size
+        xe = np.concatenate([[x[0] - span], x, [x[-1] + span]])
+        le = np.concatenate([[lam_axis[0] - span * (lam_axis[1] - lam_axis[0])], lam_axis,
+                             [lam_axis[-1] + span * (lam_axis[-1] - lam_axis[-2])]])
+        order = np.argsort(le)
+        top = ax_frac.secondary_xaxis(
+            "top", functions=(lambda p: np.interp(p, xe, le),
+                              lambda w: np.interp(w, le[order], xe[order])))
+        top.set_xlabel("wavelength of the solution [Å]")
     ax_res.set_ylabel("normalized residual")
 
     sigma = solution.wavelength_uncertainty(x).to_value(u.AA)
@@ -115,9 +131,13 @@ def plot_solution_qa(solution, *, figure=None):
                 hi = max(np.nanmax(dev + sigma), np.max(bdev[good] + berr[good]))
                 pad = 0.1 * (hi - lo) if hi > lo else 1.0
                 ax_dev.set_ylim(lo - pad, hi + pad)
+        if truth is not None:
+            true_dev = u.Quantity(truth).to_value(u.AA, u.spectral()) - lam_ref
+            ax_dev.plot(x, true_dev, "--", color="C2", lw=1.2, label="truth − reference")
         ax_dev.legend(fontsize="small")
         zp = solution.zero_point().to_value("m/s")
-        ax_dev.set_title(f"zero point vs reference: {zp:.4g} m/s", fontsize="small")
+        ax_dev.set_title(f"fitted solution minus the reference λ(x) (zero point "
+                         f"{zp:.4g} m/s)", fontsize="small")
     ax_dev.set_ylabel("λ − λ_ref [Å]")
     ax_dev.set_xlabel("pixel x")
     ax_dev.set_xlim(-0.5, solution.n_pixels - 0.5)

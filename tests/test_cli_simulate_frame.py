@@ -133,3 +133,21 @@ def test_calibrate_follows_a_trace_given_on_the_command_line(tmp_path, capsys):
         code, _, err = _run(capsys, "calibrate", tmp_path / "f.fits", "--sensor",
                             "kai11002-like", "--reference", "4700,7000", *extra)
         assert code == 2 and needle in err, err
+
+
+def test_the_qa_figure_has_a_wavelength_axis_the_truth_and_a_plain_title():
+    import numpy as np
+    from astropy.modeling import models
+
+    from specutils_colorcal.plotting import plot_solution_qa
+
+    sol = ColorWavelengthSolution(models.Polynomial1D(1, c0=4700.0, c1=0.5),
+                                  np.diag([1e-4, 1e-9]), n_pixels=100,
+                                  reference_model=models.Polynomial1D(1, c0=4700.0, c1=0.5))
+    truth = (4700.0 + 0.5 * np.arange(100) + 0.01) * u.AA
+    fig = plot_solution_qa(sol, truth=truth)
+    top = fig.axes[0].child_axes[0]
+    assert "wavelength" in top.get_xlabel()
+    bottom = fig.axes[3]
+    assert "truth − reference" in [t.get_text() for t in bottom.get_legend().get_texts()]
+    assert bottom.get_title().startswith("fitted solution minus the reference")

@@ -104,7 +104,10 @@ def _cmd_demo(args) -> int:
     calibrator = ColorFractionCalibrator(sensor, reference, flux="smooth")
     solution = calibrator.fit(ccd, source=str(frame_path.resolve()))
     solution.write(sol_path, overwrite=args.overwrite)
-    write_figure(solution.plot(), str(qa_path), overwrite=args.overwrite)
+    from ..plotting import plot_solution_qa
+
+    write_figure(plot_solution_qa(solution, truth=truth), str(qa_path),
+                 overwrite=args.overwrite)
     err = solution.wavelength() - truth
     zp = velocity_zero_point(solution.wavelength(), truth)
     summary = {
