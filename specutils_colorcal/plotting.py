@@ -13,6 +13,18 @@ import numpy as np
 __all__ = ["plot_solution_qa"]
 
 
+_PLAIN = {"R": "red", "G": "green", "G1": "green", "G2": "green", "B": "blue"}
+
+
+def _plain(name: str) -> str:
+    """A colour sample's name in words: ``R/G2`` -> ``red / (red + green)``."""
+    parts = name.split("/")
+    if len(parts) != 2:
+        return name
+    a, b = (_PLAIN.get(p, p) for p in parts)
+    return f"{a} / ({a} + {b})"
+
+
 def plot_solution_qa(solution, *, figure=None, truth=None):
     """QA figure of a wavelength solution, like the paper's Figs. 4 and 7.
 
@@ -72,12 +84,13 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
             sel = colors == name
             order = np.argsort(sx[sel])
             col = f"C{i}"
+            label = _plain(name)
             ax_frac.plot(sx[sel], np.asarray(samples["fraction_observed"])[sel], ".",
-                         ms=2, color=col, alpha=0.5, label=f"{name} observed")
+                         ms=2, color=col, alpha=0.5, label=f"{label} observed")
             ax_frac.plot(sx[sel][order], np.asarray(samples["fraction_model"])[sel][order],
-                         "-", lw=1, color=col, label=f"{name} model")
+                         "-", lw=1, color=col, label=f"{label} model")
             ax_res.plot(sx[sel], np.asarray(samples["normalized_residual"])[sel], ".",
-                        ms=2, color=col, label=name)
+                        ms=2, color=col, label=label)
         ax_frac.legend(fontsize="small", ncols=2)
         ax_res.axhline(0.0, color="k", lw=0.8)
         for level in (-1.0, 1.0):

@@ -151,3 +151,14 @@ def test_the_qa_figure_has_a_wavelength_axis_the_truth_and_a_plain_title():
     bottom = fig.axes[3]
     assert "truth − reference" in [t.get_text() for t in bottom.get_legend().get_texts()]
     assert bottom.get_title().startswith("fitted solution minus the reference")
+
+
+def test_the_qa_figure_names_the_colour_samples_plainly(kai_sensor, small_frame):
+    from specutils_colorcal import ColorFractionCalibrator
+
+    calibrator = ColorFractionCalibrator(kai_sensor, [4700, 7000] * u.AA)
+    sol = calibrator.fit(small_frame.ccd, rows=slice(0, 32))
+    texts = [t.get_text() for t in sol.plot().axes[0].get_legend().get_texts()]
+    assert "red / (red + green) observed" in texts
+    assert "green / (green + blue) model" in texts
+    assert not [t for t in texts if "/G" in t or "G1" in t]
