@@ -38,7 +38,7 @@ from .exceptions import FrameError, PatternError
 from .reduce import remove_pedestal
 
 __all__ = ["read_bayer_frame", "write_bayer_frame", "read_filter_frame", "detector_keywords",
-           "RAW_SUFFIXES"]
+           "RAW_SUFFIXES", "ascii_name"]
 
 #: File name suffixes read through rawpy (anything else is read as FITS).
 RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2",
@@ -92,14 +92,14 @@ def _unit(unit, header, source: str):
 
 
 def _open_fits(path: Path):
-    """HDUList of ``path`` with its data loaded; corrupt or truncated files raise."""
+    """HDUList of ``path`` with every header read (a truncated file is refused) and no
+    data loaded yet: only the HDUs used are (a file with hundreds of extensions costs
+    their headers, not their data)."""
     hdul = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             hdul = fits.open(path, memmap=False, lazy_load_hdus=False)
-            for hdu in hdul:
-                _ = hdu.data
         except Exception as exc:  # astropy raises OSError, ValueError, TypeError, ...
             if hdul is not None:
                 hdul.close()
@@ -185,6 +185,20 @@ def _parsable_header(header: fits.Header, source: str) -> fits.Header:
     return header
 
 
+def ascii_name(name: str) -> str:
+    """``name`` in printable ASCII, as a FITS header value must be: other characters as
+    Python escapes (``lämp.fits`` -> ``l\\xe4mp.fits``).
+
+    Examples
+    --------
+    >>> from specutils_colorcal.io import ascii_name
+    >>> print(ascii_name("lämp é.fits"))
+    l\xe4mp \xe9.fits
+    """
+    text = str(name).encode("ascii", "backslashreplace").decode("ascii")
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def _mask_nonfinite(data: np.ndarray, mask, source: str):
     bad = ~np.isfinite(data)
     count = int(bad.sum())
@@ -197,9 +211,16 @@ def _mask_nonfinite(data: np.ndarray, mask, source: str):
     return mask
 
 
+_UNCERTAINTY_TYPES = ("StdDevUncertainty", "VarianceUncertainty", "InverseVariance")
+
+
 def _extension(hdul, name: str, shape, flip: bool):
-    if name not in hdul or hdul[name].data is None or hdul[name].data.shape != shape:
+    if name not in hdul or hdul[name].data is None:
         return None
+    found = hdul[name].data.shape
+    if found != shape:
+        raise FrameError(f"the {name} extension has shape {found}, the image {shape}: it "
+                         f"belongs to another frame; remove it or write the frame again")
     values = np.array(hdul[name].data)
     return values[::-1] if flip else values
 
@@ -210,8 +231,14 @@ def _uncertainty(hdul, shape, flip: bool, rows: slice = slice(None)):
         return None
     values = values[rows]
     from astropy import nddata
-    kind = hdul["UNCERT"].header.get("UTYPE", "StdDevUncertainty")
-    cls = getattr(nddata, str(kind), nddata.StdDevUncertainty)
+    kind = str(hdul["UNCERT"].header.get("UTYPE", "StdDevUncertainty")).strip()
+    if kind not in _UNCERTAINTY_TYPES:
+        raise FrameError(f"the UNCERT extension's UTYPE = {kind!r} is not an uncertainty "
+                         f"type ({', '.join(_UNCERTAINTY_TYPES)}); fix the header")
+    cls = getattr(nddata, kind)
+    if np.any(values < 0):
+        raise FrameError(f"the UNCERT extension ({kind}) has negative values; an "
+                         "uncertainty is >= 0: fix the extension or remove it")
     return cls(values.astype(np.float64))
 
 
@@ -231,7 +258,13 @@ def _row_range(rows, ny: int, source: str) -> tuple[int, int] | None:
 def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
     hdul = _open_fits(path)
     with hdul:
-        item, index = _pick_hdu(hdul, hdu, path)
+        try:
+            item, index = _pick_hdu(hdul, hdu, path)
+        except (FrameError, TypeError):
+            raise
+        except (OSError, ValueError) as exc:  # the data of the HDU cannot be read
+            raise FrameError(f"{path}: not a readable FITS file ({exc}); the file is "
+                             "incomplete or corrupt, copy it again from the camera") from None
         source = f"{path} HDU {index}"
         _check_image_array(item.data, source)
         header = _parsable_header(_clean_header(item.header), source)
@@ -255,10 +288,13 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
         data = np.array(item.data[stored], dtype=np.float64)  # float before any arithmetic
         if flip:
             data = data[::-1].copy()
-        mask = _extension(hdul, "MASK", shape, flip)
+        try:
+            mask = _extension(hdul, "MASK", shape, flip)
+            uncertainty = _uncertainty(hdul, shape, flip, rows=slice(y0, y1))
+        except FrameError as exc:
+            raise FrameError(f"{source}: {exc}") from None
         mask = None if mask is None else mask[y0:y1].astype(bool)
         the_unit = _unit(unit, header, source)
-        uncertainty = _uncertainty(hdul, shape, flip, rows=slice(y0, y1))
         if window is not None:
             top_pattern = pattern_after_crop(top_pattern, y0, 0)
     try:
@@ -267,14 +303,14 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
         raise FrameError(f"{source}: {exc}") from None
     mask = _mask_nonfinite(data, mask, source)
     meta = normalised_meta(header, top_pattern)
-    meta["HISTORY"] = (f"read_bayer_frame: {path.name} HDU {index}, BAYERPAT "
+    meta["HISTORY"] = (f"read_bayer_frame: {ascii_name(path.name)} HDU {index}, BAYERPAT "
                        f"{top_pattern} at data[0,0] top-down"
                        + (", rows flipped from BOTTOM-UP" if flip else "")
                        + (f", rows {y0}:{y1} of {ny}" if window is not None else ""))
     if window is not None:
         meta["CROPY0"] = y0
     if "FILENAME" not in meta:
-        meta["FILENAME"] = path.name
+        meta["FILENAME"] = ascii_name(path.name)
     frame = CCDData(data, unit=the_unit, mask=mask, uncertainty=uncertainty, meta=meta)
     return remove_pedestal(frame) if keyword(meta, "PEDESTAL") else frame
 
@@ -345,8 +381,9 @@ def _frame_from_raw(raw, source: str, pattern, unit) -> CCDData:
         meta["RAWYOFF"] = (int(sizes.top_margin), "first visible row in the raw image")
         meta["RAWXOFF"] = (int(sizes.left_margin), "first visible column in the raw image")
     meta = normalised_meta(meta, use)
-    meta["FILENAME"] = Path(source).name
-    meta["HISTORY"] = (f"read_bayer_frame: raw {Path(source).name}, raw_image_visible, "
+    meta["FILENAME"] = ascii_name(Path(source).name)
+    meta["HISTORY"] = (f"read_bayer_frame: raw {ascii_name(Path(source).name)}, "
+                       "raw_image_visible, "
                        f"black level subtracted per channel, BAYERPAT {use}")
     the_unit = u.adu if unit is None else _unit(unit, None, source)
     mask = _mask_nonfinite(data, None, source)

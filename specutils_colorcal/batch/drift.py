@@ -11,7 +11,7 @@ from astropy.table import QTable, Table
 from astropy.time import Time
 
 from ..solution import ColorWavelengthSolution
-from .summary import RELATIVE_COLUMNS, read_summary, relative_row
+from .summary import RELATIVE_COLUMNS, parse_utc, read_summary, relative_row
 
 __all__ = ["drift_series", "plot_drift"]
 
@@ -71,7 +71,14 @@ def drift_series(summary, *, reference_solution=None):
         raise ValueError("no calibrated frame with a DATE-OBS in the summary; drift "
                          "needs the time of each observation")
     sub = table[use]
-    times = Time(list(dates[use]), scale="utc")
+    parsed = []
+    for name, text in zip(sub["file"], dates[use]):
+        try:
+            parsed.append(parse_utc(text))
+        except ValueError as exc:
+            raise ValueError(f"the date_obs of {name} in the summary: {exc}; fix the "
+                             "frame's DATE-OBS and calibrate it again") from None
+    times = Time(parsed)
     order = np.argsort(times.jd)
     sub, times = sub[order], times[order]
 

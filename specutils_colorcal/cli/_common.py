@@ -9,7 +9,13 @@ import sys
 __all__ = ["EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "UsageError", "Parser", "parse_reference",
            "parse_rows", "parse_quantity", "print_json", "progress_bar", "is_user_error",
            "one_line", "show_warning", "write_figure", "add_calibrator_options",
-           "calibrator_from_args"]
+           "calibrator_from_args", "check_paths", "file_option", "check_range",
+           "check_n_workers", "usable_cores",
+           "MAX_DEGREE"]
+
+#: Largest polynomial degree of λ(x) an option accepts (a fit of degree 20 already
+#: needs thousands of well-exposed pixels; larger ones only cost time before failing).
+MAX_DEGREE = 20
 
 EXIT_OK, EXIT_PARTIAL, EXIT_USAGE = 0, 1, 2
 
@@ -26,6 +32,83 @@ class Parser(argparse.ArgumentParser):
                               f"'{self.prog} --help'\n")
 
 
+# ---------------------------------------------------------------------- paths
+def file_option(value):
+    """``value`` when it names a file (it exists, or has a directory part or a file
+    suffix), else None (a built-in name such as ``kai11002-like`` or ``neon``)."""
+    import os
+
+    if value is None:
+        return None
+    text = str(value)
+    if os.path.lexists(text) or os.sep in text or os.path.splitext(text)[1] not in ("",):
+        return text
+    return None
+
+
+def check_paths(args=None, *, inputs=(), outputs=(), overwrite=None) -> None:
+    """The one check of a subcommand's files, before any work is done.
+
+    ``inputs`` and ``outputs`` are ``(option, path)`` pairs (``None`` paths skipped).
+    Every input must be an existing regular file (not a directory, FIFO or device);
+    every output must be writable (`~specutils_colorcal._fileio.check_output`: absent,
+    or a regular file with ``--overwrite``) and may not resolve to an input or to
+    another output of the same command (symbolic and hard links included).
+    """
+    from .._fileio import check_distinct, check_input, check_output
+
+    if overwrite is None:
+        overwrite = bool(getattr(args, "overwrite", False))
+    inputs = [(label, path) for label, path in inputs if path is not None]
+    outputs = [(label, path) for label, path in outputs if path is not None]
+    for label, path in inputs:
+        check_input(path, what=f"input ({label})")
+    check_distinct(inputs, outputs)
+    for label, path in outputs:
+        if str(path) == "":
+            raise UsageError(f"{label} '': give a file name")
+        check_output(path, overwrite=overwrite)
+
+
+def check_range(value, option: str, low, high, *, what: str = "") -> None:
+    """A `UsageError` unless ``low <= value <= high`` (``None`` bounds are open)."""
+    import math
+
+    def fmt(v):
+        return str(v) if isinstance(v, int) else f"{v:g}"
+
+    bad = isinstance(value, float) and not math.isfinite(value)
+    if bad or (low is not None and value < low) or (high is not None and value > high):
+        if low is not None and high is not None:
+            span = f"{fmt(low)} .. {fmt(high)}"
+        else:
+            span = f">= {fmt(low)}" if low is not None else f"<= {fmt(high)}"
+        raise UsageError(f"{option} {fmt(value)}: give {what or 'a value'} in {span}")
+
+
+def usable_cores() -> int:
+    """The cores this process may run on."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - macOS, Windows
+        return max(1, os.cpu_count() or 1)
+
+
+def check_n_workers(n_workers) -> None:
+    """``--n-workers``: 1 .. 4 x the usable cores (more only add memory), or None."""
+    if n_workers is None:
+        return
+    cores = usable_cores()
+    if n_workers < 1:
+        raise UsageError(f"--n-workers {n_workers}: give a positive number of workers")
+    if n_workers > 4 * cores:
+        raise UsageError(f"--n-workers {n_workers}: this machine has {cores} usable cores; "
+                         f"give at most {4 * cores} workers (each is a process with its own "
+                         "memory)")
+
+
 # ---------------------------------------------------------------------- option parsing
 def parse_reference(text: str):
     import astropy.units as u
@@ -35,7 +118,7 @@ def parse_reference(text: str):
     except ValueError:
         raise UsageError(f"--reference {text!r}: give two wavelengths in Angstrom, "
                          "e.g. --reference 4700,7000") from None
-    if len(parts) != 2 or parts[0] == parts[1] or min(parts) <= 0:
+    if len(parts) != 2 or parts[0] == parts[1] or not all(0 < p < 1e7 for p in parts):
         raise UsageError(f"--reference {text!r}: give two different positive wavelengths "
                          "in Angstrom (first and last pixel), e.g. 4700,7000")
     return parts * u.AA
@@ -175,6 +258,17 @@ def calibrator_from_args(args, sensor, reference):
 
     from ..calibrator import ColorFractionCalibrator
 
+    check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
+    if args.method == "paper" and args.flux != "per-position":
+        raise UsageError(f"--flux {args.flux} applies to the forward model only: the paper's "
+                         "estimator has no flux model; drop --flux or use --method forward")
+    check_range(args.rejection_threshold, "--rejection-threshold", 1e-3, 1e6,
+                what="a threshold in sigma")
+    for option in ("background_gap", "background_width"):
+        value = getattr(args, option)
+        if value is not None:
+            check_range(value, "--" + option.replace("_", "-"), 0 if option.endswith("gap")
+                        else 1, 100000, what="a number of rows")
     search = parse_quantity(args.search_range, u.AA, "--search-range")
     return ColorFractionCalibrator(sensor, reference, method=args.method, degree=args.degree,
                                    model=args.model, flux=args.flux, search_range=search,

@@ -7,8 +7,8 @@ import sys
 import time
 
 from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
-                      calibrator_from_args, parse_reference, parse_rows, print_json,
-                      write_figure)
+                      calibrator_from_args, check_n_workers, check_paths, parse_reference,
+                      parse_rows, print_json, usable_cores, write_figure)
 
 from ._frames import add_frame_options, frame_settings
 
@@ -46,25 +46,68 @@ class _BatchProgress:
             self._bar.close()
 
 
-def _cmd_batch(args) -> int:
-    from ..batch import SUMMARY_NAME, calibrate_files
+#: Frames below which ``batch`` runs in this process unless told otherwise: a local
+#: cluster of 2 worker processes took 14.8 s to start (with its warm-up) and 4.2 s to
+#: close on a 2-core machine, while a frame takes about 0.5-1 s, so with N frames it
+#: pays off only above about 2 x 19 s / 1 s = 38 frames.
+SERIAL_BELOW = 40
 
+
+def _choose_serial(args, scheduler) -> bool:
+    """Whether to run in this process; says on stderr what is started."""
+    import os
+
+    if args.serial:
+        return True
+    external = scheduler is not None or os.environ.get("DASK_SCHEDULER_ADDRESS")
+    quiet = args.json
+    if external:
+        if not quiet:
+            print(f"colorcal: sending {len(args.frames)} frames to the Dask scheduler "
+                  f"{scheduler or os.environ.get('DASK_SCHEDULER_ADDRESS')}", file=sys.stderr)
+        return False
+    if args.n_workers is None and len(args.frames) < SERIAL_BELOW:
+        if not quiet:
+            print(f"colorcal: {len(args.frames)} frames: calibrating them in this process (a "
+                  f"local Dask cluster pays off from about {SERIAL_BELOW} frames; give "
+                  "--n-workers N to start one)", file=sys.stderr)
+        return True
+    if not quiet:
+        n = usable_cores() if args.n_workers is None else args.n_workers
+        print(f"colorcal: starting a local Dask cluster of {n} worker processes for "
+              f"{len(args.frames)} frames (this takes 10-20 s)", file=sys.stderr)
+    return False
+
+
+def _cmd_batch(args) -> int:
+    import os
+
+    from ..batch import SUMMARY_NAME, calibrate_files
+    from .calibrate import calibrate_inputs
+
+    check_paths(args, inputs=[*calibrate_inputs(args),
+                              ("--reference-solution", args.reference_solution)])
+    if os.path.exists(args.output_dir) and not os.path.isdir(args.output_dir):
+        raise UsageError(f"--output-dir {args.output_dir} is a file, not a directory; "
+                         "give a directory (created if missing)")
+    if args.output_dir == "":
+        raise UsageError("--output-dir '': give a directory (created if missing)")
     reference = parse_reference(args.reference)
     rows = parse_rows(args.rows)
     if args.scheduler is not None and args.scheduler_file is not None:
         raise UsageError("give --scheduler or --scheduler-file, not both")
     if args.serial and (args.scheduler is not None or args.scheduler_file is not None):
         raise UsageError("--serial runs in this process; drop --scheduler/--scheduler-file")
-    if args.n_workers is not None and args.n_workers < 1:
-        raise UsageError(f"--n-workers {args.n_workers}: give a positive number of workers")
+    check_n_workers(args.n_workers)
     scheduler = args.scheduler if args.scheduler is not None else args.scheduler_file
     calibrator = calibrator_from_args(args, args.sensor, reference)
+    serial = _choose_serial(args, scheduler)
     progress = _BatchProgress(len(args.frames), bar=sys.stderr.isatty() and not args.json)
     start = time.perf_counter()
     try:
         summary = calibrate_files(
             args.frames, calibrator=calibrator, output_dir=args.output_dir,
-            scheduler=scheduler, n_workers=args.n_workers, serial=args.serial,
+            scheduler=scheduler, n_workers=args.n_workers, serial=serial,
             overwrite=args.overwrite, resume=args.resume, rows=rows,
             dispersion_axis=args.dispersion_axis, pattern=args.pattern,
             calibration=frame_settings(args), progress=progress,
@@ -89,14 +132,26 @@ def _cmd_batch(args) -> int:
     return EXIT_PARTIAL if failed else EXIT_OK
 
 
+def _summary_file(path: str) -> str:
+    import os
+
+    from ..batch import SUMMARY_NAME
+
+    return os.path.join(path, SUMMARY_NAME) if os.path.isdir(path) else path
+
+
 def _cmd_drift(args) -> int:
     import math
 
-    from .._fileio import check_output
+    import os
+
     from ..batch import drift_series, plot_drift
 
-    if args.plot is not None:
-        check_output(args.plot, overwrite=args.overwrite)
+    summary_file = _summary_file(args.summary)
+    check_paths(args, inputs=[("SUMMARY", summary_file if os.path.lexists(summary_file)
+                               else None),
+                              ("--reference-solution", args.reference_solution)],
+                outputs=[("--plot", args.plot)])
     series = drift_series(args.summary, reference_solution=args.reference_solution)
     slope = series.meta["zero_point_slope"]
     slope_err = series.meta["zero_point_slope_err"]

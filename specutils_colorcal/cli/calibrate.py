@@ -5,16 +5,16 @@ from __future__ import annotations
 import os
 
 from ._common import (EXIT_OK, UsageError, add_calibrator_options, calibrator_from_args,
-                      parse_reference, parse_rows, print_json, write_figure)
+                      check_paths, file_option, parse_reference, parse_rows, print_json,
+                      write_figure)
 from ._frames import add_frame_options, fit_pattern, frame_settings, read_pattern
 
-__all__ = ["add_parsers"]
+__all__ = ["add_parsers", "calibrate_inputs", "WCS_KEYS"]
 
 
 def _cmd_calibrate(args) -> int:
     import astropy.units as u
 
-    from .._fileio import check_output
     from ..calibration_files import read_reduced_frame
 
     reference = parse_reference(args.reference)
@@ -24,25 +24,56 @@ def _cmd_calibrate(args) -> int:
     if args.sensor is None:
         raise UsageError("calibrate needs --sensor (a Bayer frame) or --filters "
                          "(monochrome frames through filters in turn)")
-    for out in (args.output, args.plot):
-        if out is not None:
-            check_output(out, overwrite=args.overwrite)
+    check_paths(args, inputs=calibrate_inputs(args),
+                outputs=[("--output", args.output), ("--plot", args.plot)])
     calibrator = calibrator_from_args(args, args.sensor, reference)
     settings = frame_settings(args)
     frames = [read_reduced_frame(f, pattern=read_pattern(args.pattern), **settings)
               for f in args.frames]
+    trace, trace_width = _trace_options(args, rows)
     solution = calibrator.fit(frames[0] if len(frames) == 1 else frames, rows=rows,
+                              trace=trace, trace_width=trace_width,
                               dispersion_axis=args.dispersion_axis,
                               pattern=fit_pattern(args.pattern),
                               source=", ".join(os.path.abspath(f) for f in args.frames))
     return _report_solution(args, solution, reference, u)
 
 
+def _trace_options(args, rows):
+    """(trace, trace_width) of ``--trace ROW`` and ``--trace-width ROWS``."""
+    import math
+
+    if args.trace is None:
+        if args.trace_width is not None:
+            raise UsageError("--trace-width needs --trace ROW (or give --rows A:B)")
+        return None, None
+    if rows is not None:
+        raise UsageError("give --rows A:B or --trace ROW, not both")
+    try:
+        centre = float(args.trace)
+    except ValueError:
+        centre = math.nan
+    if not math.isfinite(centre) or centre < 0:
+        raise UsageError(f"--trace {args.trace!r}: give the row (cross-dispersion index) of "
+                         "the trace's centre, e.g. --trace 31.5")
+    if args.trace_width is not None and not 2 <= args.trace_width <= 100000:
+        raise UsageError(f"--trace-width {args.trace_width}: give a number of rows >= 2")
+    return centre, args.trace_width
+
+
+def calibrate_inputs(args) -> list:
+    """The input files of ``calibrate`` and ``batch``: frames, sensor, calibration frames."""
+    inputs = [("FRAME", f) for f in args.frames]
+    inputs += [("--sensor", file_option(args.sensor)),
+               ("--filters", getattr(args, "filters", None))]
+    inputs += [(f"--{k}", getattr(args, k, None)) for k in ("bias", "dark", "flat", "mask")]
+    return inputs
+
+
 def _cmd_calibrate_sequential(args, reference, rows) -> int:
     """Sequential-filter mode: several monochrome frames, each FILTER a --filters column."""
     import astropy.units as u
 
-    from .._fileio import check_output
     from ..sequential import FilterSet, SequentialFilterObservation, read_filter_frame
 
     if len(args.frames) < 2:
@@ -53,9 +84,8 @@ def _cmd_calibrate_sequential(args, reference, rows) -> int:
             flag = "--" + option.replace("_", "-")
             raise UsageError(f"{flag} does not apply with --filters (sequential-filter "
                              "mode); drop it")
-    for out in (args.output, args.plot):
-        if out is not None:
-            check_output(out, overwrite=args.overwrite)
+    check_paths(args, inputs=calibrate_inputs(args),
+                outputs=[("--output", args.output), ("--plot", args.plot)])
     filters = FilterSet.read(args.filters)
     observation = SequentialFilterObservation([read_filter_frame(f) for f in args.frames],
                                               filters=filters)
@@ -130,42 +160,108 @@ def _extraction_lines(solution) -> list[str]:
     return lines
 
 
-def _read_spectrum_fits(path: str):
+#: Header keywords of a FITS spectral WCS on axis 1, dropped by ``apply`` (the output's
+#: wavelengths come from the solution's table; stale keys would contradict them).
+WCS_KEYS = ("CRVAL1", "CDELT1", "CRPIX1", "CTYPE1", "CUNIT1", "CD1_1", "PC1_1", "CROTA1",
+            "CNAME1", "SPECSYS", "WCSAXES", "WAT0_001", "WAT1_001", "DC-FLAG", "DISPAXIS")
+_AXIS_COLUMNS = ("wavelength", "spectral_axis", "wave", "lambda", "frequency")
+
+
+def _flux_unit(text, path, where):
     import astropy.units as u
+
+    unit = u.Unit(text, parse_strict="silent")
+    if isinstance(unit, u.UnrecognizedUnit):
+        raise UsageError(f"{path}: {where} {str(text)!r} is not a unit astropy knows; fix "
+                         "the header (e.g. BUNIT = 'adu' or 'electron')")
+    return unit
+
+
+def _numeric(values, path, what):
     import numpy as np
+
+    values = np.asarray(values)
+    if values.dtype.kind not in "biuf":
+        raise UsageError(f"{path}: the {what} holds {values.dtype.kind!r}-type values, not "
+                         "numbers; give a numeric flux")
+    return np.array(values, dtype=float)
+
+
+def _read_spectrum_fits(path: str):
+    """(flux, uncertainty or None, header, old wavelength axis or None) of a 1-D spectrum
+    FITS file: the first 1-D image HDU (an ``UNCERT`` image of the same length is its
+    1-sigma uncertainty) or table with a ``flux`` column (``uncertainty`` column)."""
+    import warnings
+
     from astropy.io import fits
 
     try:
-        with fits.open(path) as hdul:
-            for hdu in hdul:
-                if hdu.data is None:
-                    continue
-                if isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU)) and hdu.data.ndim == 1:
-                    unit = u.Unit(hdu.header.get("BUNIT", "adu"), parse_strict="silent")
-                    return np.array(hdu.data, dtype=float) * unit, hdu.header.copy()
-                if isinstance(hdu, fits.BinTableHDU) and "flux" in hdu.columns.names:
-                    col = hdu.columns["flux"]
-                    unit = u.Unit(col.unit or "adu", parse_strict="silent")
-                    return np.array(hdu.data["flux"], dtype=float) * unit, hdu.header.copy()
-    except OSError as exc:
-        raise UsageError(f"{path}: not a readable FITS file ({exc})") from None
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with fits.open(path) as hdul:
+                truncated = [str(w.message) for w in caught if "truncated" in str(w.message)]
+                if truncated:
+                    raise ValueError(truncated[0])
+                for hdu in hdul:
+                    if hdu.data is None:
+                        continue
+                    header = hdu.header.copy()
+                    if isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU)) and hdu.data.ndim == 1:
+                        unit = _flux_unit(header.get("BUNIT", "adu"), path, "BUNIT")
+                        flux = _numeric(hdu.data, path, "image") * unit
+                        unc = None
+                        if "UNCERT" in hdul and hdul["UNCERT"].data is not None \
+                                and hdul["UNCERT"].data.shape == hdu.data.shape:
+                            unc = _numeric(hdul["UNCERT"].data, path, "UNCERT image")
+                        axis = next((k for k in ("CTYPE1", "CRVAL1", "CDELT1", "CD1_1")
+                                     if k in header), None)
+                        return flux, unc, header, axis
+                    if isinstance(hdu, fits.BinTableHDU) and "flux" in hdu.columns.names:
+                        col = hdu.columns["flux"]
+                        unit = _flux_unit(col.unit or "adu", path, "the flux column's unit")
+                        flux = _numeric(hdu.data["flux"], path, "flux column") * unit
+                        unc = None
+                        if "uncertainty" in hdu.columns.names:
+                            unc = _numeric(hdu.data["uncertainty"], path, "uncertainty column")
+                        axis = next((c for c in hdu.columns.names
+                                     if c.lower() in _AXIS_COLUMNS), None)
+                        return flux, unc, header, axis
+    except (OSError, ValueError, TypeError, IndexError) as exc:
+        if isinstance(exc, UsageError):
+            raise
+        reason = " ".join(str(exc).split())[:200]
+        raise UsageError(f"{path}: not a readable FITS file, or a truncated one ({reason}); "
+                         "copy or write it again") from None
     raise UsageError(f"{path}: no 1-D spectrum (a 1-D image HDU or a table with a 'flux' "
                      "column) found")
 
 
 def _cmd_apply(args) -> int:
+    import warnings
+
+    from astropy.nddata import StdDevUncertainty
     from specutils import Spectrum
 
-    from .._fileio import atomic_output, check_output
+    from .._fileio import atomic_output
+    from ..exceptions import ColorCalWarning
     from ..solution import ColorWavelengthSolution
 
-    check_output(args.output, overwrite=args.overwrite)
+    check_paths(args, inputs=[("SOLUTION", args.solution), ("SPECTRUM", args.spectrum)],
+                outputs=[("--output", args.output)])
     solution = ColorWavelengthSolution.read(args.solution)
-    flux, header = _read_spectrum_fits(args.spectrum)
+    flux, unc, header, axis = _read_spectrum_fits(args.spectrum)
     if flux.size != solution.n_pixels:
         raise UsageError(f"{args.spectrum}: the spectrum has {flux.size} pixels, the "
                          f"solution {solution.n_pixels}; extract it from the same frame")
-    spectrum = solution.apply_to_spectrum(Spectrum(flux=flux, meta={"header": header}))
+    if axis is not None:
+        warnings.warn(ColorCalWarning(
+            f"{args.spectrum} has a wavelength axis already ({axis}); it is replaced by "
+            f"the solution {args.solution}"), stacklevel=1)
+    for key in WCS_KEYS:
+        header.remove(key, ignore_missing=True, remove_all=True)
+    uncertainty = None if unc is None else StdDevUncertainty(unc * flux.unit)
+    spectrum = solution.apply_to_spectrum(Spectrum(flux=flux, uncertainty=uncertainty,
+                                                   meta={"header": header}))
     with atomic_output(args.output, overwrite=args.overwrite) as tmp:
         spectrum.write(tmp, format="tabular-fits")
     if args.json:
@@ -189,6 +285,12 @@ def add_parsers(sub) -> None:
     p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
                    "last pixel")
     p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
+    p.add_argument("--trace", default=None, metavar="ROW",
+                   help="a straight trace along the dispersion at this row (instead of "
+                   "finding it, or of --rows)")
+    p.add_argument("--trace-width", type=int, default=None, metavar="ROWS",
+                   help="full width of the window summed about --trace (default: from the "
+                   "profile)")
     p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
     p.add_argument("--pattern", default=None,
                    help="CFA pattern replacing BAYERPAT, or 'auto': the one the colours fit")

@@ -5,26 +5,36 @@ Each subcommand lives in a module of its own (`specutils_colorcal.cli.simulate`:
 `specutils_colorcal.cli.batch`: ``batch``, ``drift``;
 `specutils_colorcal.cli.characterize`: ``characterize``;
 `specutils_colorcal.cli.sensors`: ``sensors``, ``filters``; `specutils_colorcal.cli.rv`:
-``rv``; `specutils_colorcal.cli.badpix`: ``badpix``) and registers itself with
+``rv``; `specutils_colorcal.cli.badpix`: ``badpix``;
+`specutils_colorcal.cli.simulate_frame`: ``simulate-frame``) and registers itself with
 ``add_parsers``. Exit status 0 on success, 1 when some frames of a batch failed, 2 for
-bad input or usage. Errors are one line on stderr (``colorcal: error: ...``);
+bad input or usage, 130 after Ctrl-C (128 + the signal after SIGTERM/SIGHUP: temporaries
+removed, one line). Errors are one line on stderr (``colorcal: error: ...``);
 ``--debug`` shows the traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+import threading
 import traceback
 import warnings
 
+from .._fileio import remove_temporaries
 from .._version import __version__
-from . import badpix, batch, calibrate, characterize, rv, sensors, simulate
+from . import badpix, batch, calibrate, characterize, rv, sensors, simulate, simulate_frame
 from ._common import EXIT_OK, EXIT_USAGE, Parser, is_user_error, one_line, show_warning
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "EXIT_INTERRUPTED"]
 
-_COMMAND_MODULES = (simulate, calibrate, batch, characterize, sensors, rv, badpix)
+#: Exit status after Ctrl-C (128 + SIGINT), as shells report it.
+EXIT_INTERRUPTED = 130
+
+_COMMAND_MODULES = (simulate, simulate_frame, calibrate, batch, characterize, sensors, rv,
+                    badpix)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,7 +45,45 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", parser_class=Parser)
     for module in _COMMAND_MODULES:
         module.add_parsers(sub)
+    _fill_help(parser, "")
     return parser
+
+
+#: Help of the options many subcommands share, and of the few without their own.
+_SHARED_HELP = {
+    "--overwrite": "replace existing outputs (only regular files, never an input)",
+    "--json": "print one JSON object instead of text",
+    "--dispersion-axis": "array axis along which the wavelength changes: 1 (columns, "
+                         "FITS NAXIS1; default) or 0 (rows)",
+    "--plot": "write a QA figure (PNG) here",
+    "--output": "write the result here",
+    "--seed": "random seed (reproducible runs)",
+    "--n-workers": "worker processes of the local Dask cluster (default: the cores)",
+    "--scheduler-file": "scheduler file written by 'dask scheduler --scheduler-file'",
+    "--flux": "lamp flux model along the dispersion (one of the choices shown)",
+    "--threshold": "usable where the information per Angstrom is at least this times its "
+                   "median (default 0.1)",
+    "--method": "search of the filter sets: auto, exhaustive or exchange",
+    "--runs": "Monte-Carlo runs (default 1000)",
+    "--bits": "ADC bits (default 14)",
+    "--exposures": "exposures combined (default 1)",
+    "--pixels-per-colour": "pixels of each colour summed at every position (default 1)",
+    "solution": "solution file (ASDF) from 'colorcal calibrate --output'",
+    "spectrum": "1-D spectrum (FITS image or table with a 'flux' column) of that frame",
+    "frames": "raw frames (FITS or DSLR raw)",
+    "summary": "summary.ecsv of a batch (or its directory)",
+}
+
+
+def _fill_help(parser, name) -> None:
+    """Give every option without a help text the shared one (``--help`` lists all)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub_name, sub in action.choices.items():
+                _fill_help(sub, f"{name} {sub_name}")
+        elif action.help is None and not isinstance(action, argparse._HelpAction):
+            key = action.option_strings[-1] if action.option_strings else action.dest
+            action.help = _SHARED_HELP.get(key)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,7 +98,26 @@ def main(argv: list[str] | None = None) -> int:
         names = ", ".join(sorted(parser._subparsers._group_actions[0].choices))
         print(f"colorcal: error: give a subcommand ({names})", file=sys.stderr)
         return EXIT_USAGE
+    with _signals_as_exceptions():
+        try:
+            return _run(args)
+        except KeyboardInterrupt:
+            remove_temporaries()
+            print("colorcal: interrupted; no partial output was left", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except Terminated as exc:
+            remove_temporaries()
+            print(f"colorcal: terminated by signal {exc.signum}; no partial output was left",
+                  file=sys.stderr)
+            return 128 + exc.signum
+
+
+def _run(args) -> int:
     try:
+        # astropy's logger replaces warnings.showwarning when astropy is first imported;
+        # import it first, so that the CLI's own one-line warnings stay in place.
+        import astropy  # noqa: F401
+
         with warnings.catch_warnings():
             warnings.simplefilter("default")
             warnings.showwarning = show_warning
@@ -64,6 +131,36 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_USAGE
         print(f"colorcal: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
+
+
+class Terminated(BaseException):
+    """Raised in the main thread on SIGTERM/SIGHUP, so that every ``finally`` (temporary
+    files, locks, clusters) runs before the process exits."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _signals_as_exceptions():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated(signum)
+
+    previous = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        signum = getattr(signal, name, None)
+        if signum is not None:
+            previous[signum] = signal.signal(signum, handler)
+    try:
+        yield
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
 
 
 if __name__ == "__main__":  # pragma: no cover

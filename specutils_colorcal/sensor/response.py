@@ -27,7 +27,7 @@ import numpy as np
 from astropy.table import Table
 from scipy.interpolate import PchipInterpolator
 
-from .._fileio import atomic_output
+from .._fileio import atomic_output, check_text_header
 from .._validation import as_wavelength_angstrom
 from ..exceptions import SensorFileError
 from . import library
@@ -394,6 +394,12 @@ class SensorResponse:
             if table[c].dtype.kind not in "fiu":
                 raise SensorFileError(f"{source}: column {c!r} is not numeric")
         qe = {c: np.asarray(table[c], dtype=float) for c in names}
+        for c, values in qe.items():  # a table, unlike a model built in Python, is data
+            if values.size and np.all(values == 0):
+                raise SensorFileError(
+                    f"{source}: column {c!r} is zero at every wavelength: that colour "
+                    "detects no light, so a fit with it has no meaning; fix the column or "
+                    "drop it")
         unc = {c[:-4]: np.asarray(table[c], dtype=float) for c in table.colnames
                if c.endswith("_err") and c[:-4] in qe}
         meta = {k: v for k, v in table.meta.items() if k != "name"}
@@ -416,6 +422,7 @@ class SensorResponse:
         if not path.is_file():
             raise SensorFileError(f"{path}: no such sensor file")
         try:
+            check_text_header(path)
             table = Table.read(path, format="ascii.ecsv")
         except Exception as exc:  # noqa: BLE001 - any parse failure is a bad file
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
