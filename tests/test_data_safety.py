@@ -371,7 +371,10 @@ def test_every_command_refuses_inputs_that_are_not_regular_files(argv, kind, tmp
 
 # ---------------------------------------------------------------------- 7: signals
 _SLOW_WRITER = textwrap.dedent("""
-    import sys, time
+    import signal, sys, time
+    # a process started in the background inherits SIGINT ignored; Ctrl-C in a terminal
+    # raises KeyboardInterrupt, so make it do so here whatever started the tests
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     import specutils_colorcal.cli.simulate as cli_simulate
     from specutils_colorcal._fileio import atomic_output
     from specutils_colorcal.cli import main
