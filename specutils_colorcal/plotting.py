@@ -17,12 +17,13 @@ _PLAIN = {"R": "red", "G": "green", "G1": "green", "G2": "green", "B": "blue"}
 
 
 def _plain(name: str) -> str:
-    """A colour sample's name in words: ``R/G2`` -> ``red / (red + green)``."""
+    """A colour sample's name in words: ``R/G2`` -> ``red / (red + green)``; filters of
+    the sequential mode keep their names: ``B/G/R/I`` -> ``B / (B + G + R + I)``."""
     parts = name.split("/")
-    if len(parts) != 2:
+    if len(parts) < 2:
         return name
-    a, b = (_PLAIN.get(p, p) for p in parts)
-    return f"{a} / ({a} + {b})"
+    words = [_PLAIN.get(p, p) for p in parts] if len(parts) == 2 else parts
+    return f"{words[0]} / ({' + '.join(words)})"
 
 
 def plot_solution_qa(solution, *, figure=None, truth=None):

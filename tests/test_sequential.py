@@ -62,6 +62,24 @@ def test_drift_recovered_within_sigma_and_chi2(filters, truth, calibrator):
     assert abs(zp) < 4 * sol.rv_precision
 
 
+def test_qa_residuals_of_four_filters_are_standard_normal(filters, truth, calibrator):
+    """Four filters per column leave three residual numbers after the flux; the QA
+    residual maps their chi-square to one N(0, 1) number. Taking sqrt(chi-square) kept
+    every column away from zero (0.7 % of |r| < 0.3 at a reduced chi-square of 1)."""
+    sim = simulate_sequential_frames(filters, truth, n_rows=16, drift=DRIFT, seed=3)
+    sol = calibrator.fit(sim.observation())
+    r = np.asarray(sol.samples["normalized_residual"], dtype=float)
+    r = r[np.isfinite(r)]
+    assert r.size > 900
+    assert abs(np.mean(r)) < 4 / np.sqrt(r.size)
+    assert np.std(r) == pytest.approx(1.0, abs=0.08)
+    near = np.mean(np.abs(r) < 0.3)  # 23.6 % for N(0, 1)
+    assert 0.19 < near < 0.28
+    fig = sol.plot()
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert labels[0] == "B / (B + G + R + I) observed"
+
+
 def test_without_drift_fitting_the_bias_is_visible(filters, truth, calibrator):
     sim = simulate_sequential_frames(filters, truth, n_rows=16, drift=DRIFT, noise=False)
     with pytest.warns(UserWarning):  # the fit is poor without the drift factors

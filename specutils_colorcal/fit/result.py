@@ -82,14 +82,27 @@ class FitResult:
         """One normalised residual per column, N(0, 1) for a good fit.
 
         Per-position flux: a column's flux is profiled out, so its K residuals hold
-        K - 1 numbers; for two samples they are one number, ``sign(r₀)·sqrt(Σ r²)``.
-        Smooth flux: the K residuals are independent; their normalised sum.
+        K - 1 numbers and ``Σ r²`` follows chi-square with K - 1 degrees of freedom; the
+        number is the normal deviate of the same probability, ``sign(r₀)·Φ⁻¹((1 +
+        F_{K-1}(Σ r²)) / 2)`` (for two samples exactly ``sign(r₀)·sqrt(Σ r²)``; taking
+        ``sqrt(Σ r²)`` for more samples, as the sequential-filter mode has, would keep
+        every column away from zero). Smooth flux: the K residuals are independent; their
+        normalised sum.
         """
+        from scipy.special import chdtr, ndtri
+
         res = self.normalized_residual
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            count = np.sum(np.isfinite(res), axis=0)
             if self.flux_model == "smooth":
-                return np.nansum(res, axis=0) / np.sqrt(np.sum(np.isfinite(res), axis=0))
-            return np.sign(res[0]) * np.sqrt(np.nansum(res**2, axis=0))
+                return np.nansum(res, axis=0) / np.sqrt(count)
+            chi2 = np.nansum(res**2, axis=0)
+            if np.all(count <= 2):
+                return np.sign(res[0]) * np.sqrt(chi2)
+            dof = np.maximum(count - 1, 1)
+            p = np.clip(0.5 * (1.0 + chdtr(dof, chi2)), 0.5, 1.0 - 1e-16)
+            z = np.where(count == 2, np.sqrt(chi2), ndtri(p))
+            return np.where(count >= 2, np.sign(res[0]) * z, np.nan)
 
 
 #: The name of `FitResult` in earlier releases.
