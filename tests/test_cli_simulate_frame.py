@@ -162,3 +162,22 @@ def test_the_qa_figure_names_the_colour_samples_plainly(kai_sensor, small_frame)
     assert "red / (red + green) observed" in texts
     assert "green / (green + blue) model" in texts
     assert not [t for t in texts if "/G" in t or "G1" in t]
+
+
+def test_batch_follows_a_trace_given_on_the_command_line(tmp_path, capsys):
+    """``batch`` takes ``--trace``/``--trace-width`` as ``calibrate`` does (every
+    calibrate option reaches it): the window in the solution is the one asked for."""
+    code, _, err = _run(capsys, "simulate-frame", "--kind", "lamp", "--output",
+                        tmp_path / "f.fits", "--rows", "256", "--pixels", "800")
+    assert code == 0, err
+    code, out, err = _run(capsys, "batch", tmp_path / "f.fits", "--sensor", "kai11002-like",
+                          "--reference", "4700,7000", "--trace", "127.5", "--trace-width",
+                          "40", "--serial", "--output-dir", tmp_path / "out")
+    assert code == 0, err
+    solution = ColorWavelengthSolution.read(tmp_path / "out" / "f.asdf")
+    assert solution.meta["window"] == "trace ±20"  # given (not "trace found"), 40 rows
+    code, _, err = _run(capsys, "batch", tmp_path / "f.fits", "--sensor", "kai11002-like",
+                        "--reference", "4700,7000", "--trace", "10", "--rows", "0:20",
+                        "--serial", "--output-dir", tmp_path / "out2")
+    assert code == 2 and "not both" in err, err
+    assert not (tmp_path / "out2").exists()

@@ -113,7 +113,9 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
             calibrator = settings.get("calibrator")
             if calibrator is None:
                 calibrator = ColorFractionCalibrator(settings["sensor"], settings["reference"])
-            solution = calibrator.fit(ccd, rows=rows, dispersion_axis=axis, source=path,
+            solution = calibrator.fit(ccd, rows=rows, trace=settings.get("trace"),
+                                      trace_width=settings.get("trace_width"),
+                                      dispersion_axis=axis, source=path,
                                       pattern="auto" if settings.get("pattern") == "auto"
                                       else None)
             solution.write(output, overwrite=bool(settings.get("overwrite", False)))
@@ -286,6 +288,7 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
                     n_workers: int | None = None, serial: bool = False,
                     overwrite: bool = False, resume: bool = False, rows=None,
                     dispersion_axis: int = 1, pattern: str | None = None,
+                    trace: float | None = None, trace_width: int | None = None,
                     calibration: dict | None = None,
                     degree: int | None = None, method: str | None = None,
                     progress: Callable[[int, int, dict], None] | None = None,
@@ -332,6 +335,9 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
         exists; redo the others (replacing their outputs).
     rows : slice, optional
         Cross-dispersion rows of the trace.
+    trace, trace_width : float and int, optional
+        Instead of ``rows``: a straight trace at this row, summed over ``trace_width``
+        rows (default from the profile), as `ColorFractionCalibrator.fit` takes them.
     dispersion_axis : int
         1 (columns, default) or 0.
     pattern : str, optional
@@ -420,7 +426,8 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
                               overwrite=overwrite, resume=resume, progress=progress,
                               settings={"calibrator": calibrator, "rows": rows,
                                         "dispersion_axis": dispersion_axis,
-                                        "pattern": pattern,
+                                        "pattern": pattern, "trace": trace,
+                                        "trace_width": trace_width,
                                         "overwrite": bool(overwrite or resume),
                                         "calibration": calibration,
                                         "reference_solution":

@@ -11,6 +11,7 @@ from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
                       parse_rows, print_json, usable_cores, write_figure)
 
 from ._frames import add_frame_options, frame_settings
+from .calibrate import add_trace_options, calibrate_inputs, trace_options
 
 __all__ = ["add_parsers"]
 
@@ -83,7 +84,6 @@ def _cmd_batch(args) -> int:
     import os
 
     from ..batch import SUMMARY_NAME, calibrate_files
-    from .calibrate import calibrate_inputs
 
     check_paths(args, inputs=[*calibrate_inputs(args),
                               ("--reference-solution", args.reference_solution)])
@@ -94,6 +94,7 @@ def _cmd_batch(args) -> int:
         raise UsageError("--output-dir '': give a directory (created if missing)")
     reference = parse_reference(args.reference)
     rows = parse_rows(args.rows)
+    trace, trace_width = trace_options(args, rows)
     if args.scheduler is not None and args.scheduler_file is not None:
         raise UsageError("give --scheduler or --scheduler-file, not both")
     if args.serial and (args.scheduler is not None or args.scheduler_file is not None):
@@ -110,6 +111,7 @@ def _cmd_batch(args) -> int:
             scheduler=scheduler, n_workers=args.n_workers, serial=serial,
             overwrite=args.overwrite, resume=args.resume, rows=rows,
             dispersion_axis=args.dispersion_axis, pattern=args.pattern,
+            trace=trace, trace_width=trace_width,
             calibration=frame_settings(args), progress=progress,
             reference_solution=args.reference_solution)
     finally:
@@ -218,6 +220,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--output-dir", required=True, metavar="DIR",
                    help="where to write <frame stem>.asdf and summary.ecsv")
     p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
+    add_trace_options(p)
     p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
     p.add_argument("--pattern", default=None,
                    help="CFA pattern replacing BAYERPAT, or 'auto': the one the colours fit")

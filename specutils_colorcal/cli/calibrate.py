@@ -30,7 +30,7 @@ def _cmd_calibrate(args) -> int:
     settings = frame_settings(args)
     frames = [read_reduced_frame(f, pattern=read_pattern(args.pattern), **settings)
               for f in args.frames]
-    trace, trace_width = _trace_options(args, rows)
+    trace, trace_width = trace_options(args, rows)
     solution = calibrator.fit(frames[0] if len(frames) == 1 else frames, rows=rows,
                               trace=trace, trace_width=trace_width,
                               dispersion_axis=args.dispersion_axis,
@@ -39,7 +39,7 @@ def _cmd_calibrate(args) -> int:
     return _report_solution(args, solution, reference, u)
 
 
-def _trace_options(args, rows):
+def trace_options(args, rows):
     """(trace, trace_width) of ``--trace ROW`` and ``--trace-width ROWS``."""
     import math
 
@@ -59,6 +59,16 @@ def _trace_options(args, rows):
     if args.trace_width is not None and not 2 <= args.trace_width <= 100000:
         raise UsageError(f"--trace-width {args.trace_width}: give a number of rows >= 2")
     return centre, args.trace_width
+
+
+def add_trace_options(p) -> None:
+    """``--trace ROW`` and ``--trace-width ROWS`` (``calibrate`` and ``batch``)."""
+    p.add_argument("--trace", default=None, metavar="ROW",
+                   help="a straight trace along the dispersion at this row (instead of "
+                   "finding it, or of --rows)")
+    p.add_argument("--trace-width", type=int, default=None, metavar="ROWS",
+                   help="full width of the window summed about --trace (default: from the "
+                   "profile)")
 
 
 def calibrate_inputs(args) -> list:
@@ -285,12 +295,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
                    "last pixel")
     p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
-    p.add_argument("--trace", default=None, metavar="ROW",
-                   help="a straight trace along the dispersion at this row (instead of "
-                   "finding it, or of --rows)")
-    p.add_argument("--trace-width", type=int, default=None, metavar="ROWS",
-                   help="full width of the window summed about --trace (default: from the "
-                   "profile)")
+    add_trace_options(p)
     p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
     p.add_argument("--pattern", default=None,
                    help="CFA pattern replacing BAYERPAT, or 'auto': the one the colours fit")
