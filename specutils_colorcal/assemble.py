@@ -116,4 +116,4 @@ def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,
         cell_fit.model, cell_fit.covariance, n_pixels=prepared.n_dispersion,
         dispersion_axis=prepared.dispersion_axis, quality=quality,
         meta=_meta(calibrator, prepared, ref_model, source, estimator),
-        reference_model=ref_model)
+        reference_model=ref_model, sensor_sensitivity=cell_fit.sensitivity)

@@ -12,6 +12,7 @@ from astropy.tests.helper import assert_quantity_allclose
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import ColorCalWarning, SensorFileError
+from specutils_colorcal.fit.models import design_matrix
 from specutils_colorcal.io import write_bayer_frame
 from specutils_colorcal.sensor.uncertainty import error_modes
 from specutils_colorcal.simulate import simulate_bayer_frame
@@ -191,6 +192,16 @@ def test_file_keeps_the_budget(tmp_path, fits_pair):
     assert_quantity_allclose(back.rv_accuracy, char.rv_accuracy)
 
 
+def test_fits_export_keeps_the_accuracy(tmp_path, fits_pair):
+    from astropy.io import fits
+
+    _, char = fits_pair
+    char.write_fits(tmp_path / "s.fits")
+    with fits.open(tmp_path / "s.fits") as hdul:
+        assert hdul[0].header["RVACC"] == pytest.approx(char.rv_accuracy.to_value(u.m / u.s))
+        assert hdul[0].header["RVACC"] > hdul[0].header["RVPREC"]
+
+
 def test_version_2_file_still_reads(tmp_path, fits_pair):
     _, char = fits_pair
     tree = solution_tree(char)
@@ -316,9 +327,31 @@ def test_relative_without_cancellation_or_knowledge(kai_sensor, small_frame, fit
         char.relative_to(shorter)
 
 
-def test_paper_estimator_says_why_the_systematic_is_unknown(char_sensor, small_frame):
-    sol = ColorFractionCalibrator(char_sensor, REF, method="paper").fit(
-        small_frame.ccd, rows=small_frame.trace_rows)
-    assert sol.rv_accuracy is None
-    with pytest.raises(ValueError, match="does not propagate its errors"):
-        sol.wavelength_uncertainty(kind="total")
+@pytest.mark.parametrize("method", ["forward", "paper"])
+def test_sensitivity_predicts_a_changed_sensor_file(kai_sensor, char_sensor, method):
+    """Both estimators: a file that differs from the true response by Σ z_m φ_m moves
+    the solution by ``A z`` (z along the mean wavelength's most sensitive direction, 3
+    of its σ: a sign or scale error, or no propagation, fails this)."""
+    truth = (4700.0 + 2300.0 * np.arange(1000) / 999) * u.AA
+    sim = simulate_bayer_frame(kai_sensor, truth, n_rows=16, seed=1, noise=False)
+    cal = ColorFractionCalibrator(char_sensor, REF, method=method)
+    sol = cal.fit(sim.ccd, rows=sim.trace_rows)
+    assert sol.rv_accuracy > 1.05 * sol.rv_precision
+    sens = sol.sensor_sensitivity
+    grid, modes, ids = error_modes(char_sensor, char_sensor.colors, 0.0, 1e5)
+    b_mean = design_matrix(sol.model, np.arange(1000.0)).mean(axis=0)
+    g = b_mean @ sens.matrix                     # mean λ per unit of each mode
+    z = 3.0 * g / np.linalg.norm(g)
+    zfull = dict(zip(sens.modes, z))
+    dq = np.tensordot([zfull.get(i, 0.0) for i in ids], modes, axes=1)
+    changed = SensorResponse(char_sensor.wavelength,
+                             {c: char_sensor.qe_table(c) + dq[k]
+                              for k, c in enumerate(char_sensor.colors)})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ColorCalWarning)  # the file no longer matches
+        moved = ColorFractionCalibrator(changed, REF, method=method).fit(
+            sim.ccd, rows=sim.trace_rows)
+    actual = float(np.mean((moved.wavelength() - sol.wavelength()).to_value(u.AA)))
+    predicted = float(g @ z)
+    assert predicted == pytest.approx(3.0 * np.linalg.norm(g))
+    assert actual == pytest.approx(predicted, rel=0.15)

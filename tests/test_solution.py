@@ -422,6 +422,8 @@ def test_fits_tab_round_trip(solution, tmp_path):
     with fits.open(path) as hdul:
         assert hdul[0].header["CTYPE1"] == "WAVE-TAB"
         assert hdul[0].header["RVPREC"] == pytest.approx(solution.rv_precision.value)
+        assert solution.rv_accuracy is None
+        assert "RVACC" in hdul[0].header and hdul[0].header["RVACC"] is None  # unknown, not 0
         np.testing.assert_allclose(hdul[0].data, solution.wavelength_uncertainty().value)
         w = WCS(hdul[0].header, hdul)
         lam = np.asarray(w.pixel_to_world_values(X)) * u.Unit(w.wcs.cunit[0])

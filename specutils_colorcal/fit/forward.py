@@ -36,8 +36,10 @@ import dataclasses
 
 import numpy as np
 
+from ..diagnostics import chi2_limit
 from ..exceptions import CalibrationError
 from .lm import check_information, run_fit
+from .misfit import misfit_covariance
 from .models import design_matrix, free_parameters
 from .result import FitResult, assemble_result
 from .samples import Samples
@@ -187,6 +189,20 @@ class ForwardProblem:
         r, d, jn, _, _, _ = self.project(shapes, var)
         return self.normal_equations(params, r, d, jn)[0]
 
+    def gradient(self, params, var) -> np.ndarray:
+        """Jᵀr (the gradient of χ²/2, priors included) at ``params``, weights ``var``."""
+        r, d, jn = self.project(self.shapes(params), var)[:3]
+        return self.normal_equations(params, r, d, jn)[1]
+
+    def misfit_covariance(self, params, var, jtj, cov_full) -> np.ndarray:
+        """The sandwich covariance of a fit whose model does not describe its data
+        (`specutils_colorcal.fit.misfit`), or ``cov_full`` if it cannot be formed."""
+        try:
+            cov = misfit_covariance(lambda q: self.gradient(q, var), params, jtj)
+        except CalibrationError:  # a difference step left the sensor table
+            cov = None
+        return cov_full if cov is None else cov
+
     def result(self, params, iterations: int) -> FitResult:
         """The fit's products at the solution ``params``."""
         p = self.p
@@ -202,6 +218,8 @@ class ForwardProblem:
         n_used = int(valid.sum())
         n_cols = int(np.sum(valid.any(axis=0)))
         dof = max(n_used - n_cols - p - n_nu, 1)
+        if chi2 / dof > chi2_limit(dof):  # the model does not describe the data
+            cov_full = self.misfit_covariance(params, var, jtj, cov_full)
         info = np.sum(d * d, axis=0)
         lam = self.wavelength(params)
         cols = valid.any(axis=0)

@@ -1,8 +1,9 @@
 """The sensor file's error carried into a wavelength solution (its systematic error).
 
 A sensor table's errors are written as independent unit-normal modes ``z_m``
-(`specutils_colorcal.sensor.uncertainty.error_modes`): the true QE is the table's plus
-``Σ z_m φ_m(λ)``. The fit does not know ``z``; to first order its parameters move by
+(`specutils_colorcal.sensor.uncertainty.error_modes`): the table is the true QE plus
+``Σ z_m φ_m(λ)`` (the file's error). The fit does not know ``z``; to first order its
+parameters move by
 
     δθ = -[H⁻¹ Jᵀ J_z]_θ z,
 
@@ -32,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import astropy.units as u
 import numpy as np
 
 from ..sensor.uncertainty import error_fingerprint, error_modes
@@ -39,7 +41,8 @@ from .forward import ForwardProblem
 from .models import design_matrix, free_parameters
 from .terms import NuisanceTerm
 
-__all__ = ["SensorErrorModes", "SensorSensitivity", "sensor_sensitivity"]
+__all__ = ["SensorErrorModes", "SensorSensitivity", "sensor_sensitivity",
+           "interpolation_weights", "wavelength_scale_block", "with_scale_block"]
 
 
 class SensorErrorModes(NuisanceTerm):
@@ -94,6 +97,32 @@ class _ChannelOffsets(NuisanceTerm):
         return np.asarray(params)[:, None] * ones, np.zeros_like(ones), d
 
 
+def interpolation_weights(grid, lam) -> np.ndarray:
+    """The (n, N) linear-interpolation weights of wavelengths ``lam`` on ``grid`` (Å):
+    ``hat @ table`` interpolates a table tabulated on ``grid`` (0 outside it)."""
+    grid = np.asarray(grid, dtype=float)
+    lam = np.asarray(lam, dtype=float)
+    index = np.clip(np.searchsorted(grid, lam) - 1, 0, grid.size - 2)
+    t = (lam - grid[index]) / (grid[index + 1] - grid[index])
+    inside = (lam >= grid[0]) & (lam <= grid[-1])
+    cols = np.arange(lam.size)
+    hat = np.zeros((lam.size, grid.size))
+    hat[cols, index] = np.where(inside, 1.0 - t, 0.0)
+    hat[cols, index + 1] += np.where(inside, t, 0.0)
+    return hat
+
+
+def wavelength_scale_block(sensor, model, n_pixels: int) -> np.ndarray | None:
+    """The sensitivity column of the table's wavelength-scale error (``-σ_s v`` with
+    ``B v = 1``: every pixel moves by σ_s), or None when the sensor states none."""
+    scale = sensor.wavelength_scale_uncertainty
+    if scale is None or not scale.value > 0:
+        return None
+    b = design_matrix(model, np.arange(int(n_pixels), dtype=float))
+    v = np.linalg.lstsq(b, np.ones(b.shape[0]), rcond=None)[0]
+    return -float(scale.to_value(u.AA)) * v[:, None]
+
+
 def _mode_cross_terms(samples, sensor, model, params, terms, flux, lam, grid, modes,
                       channel_column, B):
     """Jᵀ J_z (fitted parameters x modes) without forming J_z.
@@ -113,14 +142,7 @@ def _mode_cross_terms(samples, sensor, model, params, terms, flux, lam, grid, mo
     var = aug.variance(shapes, flux)
     _, d, jn, _, _, _ = aug.project(shapes, var)
     j_unit, j_nu = jn[:n_ch], jn[n_ch:]
-    # linear-interpolation weights of every column on the modes' grid: (n, N)
-    index = np.clip(np.searchsorted(grid, lam) - 1, 0, grid.size - 2)
-    t = (lam - grid[index]) / (grid[index + 1] - grid[index])
-    inside = (lam >= grid[0]) & (lam <= grid[-1])
-    cols = np.arange(lam.size)
-    hat = np.zeros((lam.size, grid.size))
-    hat[cols, index] = np.where(inside, 1.0 - t, 0.0)
-    hat[cols, index + 1] += np.where(inside, t, 0.0)
+    hat = interpolation_weights(grid, lam)
     cross = np.zeros((p + j_nu.shape[0], modes.shape[0]))
     for ch in range(n_ch):
         d_theta = np.sum(d * j_unit[ch], axis=0)                     # (n,)
@@ -146,7 +168,8 @@ class SensorSensitivity:
     Attributes
     ----------
     matrix : numpy.ndarray, shape (p, M)
-        ``δθ = matrix @ z`` for unit-normal mode amplitudes ``z``.
+        ``δθ = matrix @ z`` for unit-normal mode amplitudes ``z`` (the file
+        differing from the true response by ``Σ z_m φ_m``; tested for both estimators).
     modes : numpy.ndarray of int, shape (M,)
         Each mode's identity (`~specutils_colorcal.sensor.uncertainty.error_modes`;
         -1 the wavelength-scale shift).
@@ -223,13 +246,15 @@ def sensor_sensitivity(samples, sensor, model, nuisance, terms,
                                    float(lam[used].max()))
     cross = _mode_cross_terms(samples, sensor, model, params, terms, flux, lam, grid, modes,
                               channel_column, base.B)
-    blocks = [-np.linalg.solve(H, cross)[:p]]
-    scale = sensor.wavelength_scale_uncertainty
-    if scale is not None and scale.value > 0:
-        x = np.arange(int(np.max(samples.x)) + 1, dtype=float)
-        b = design_matrix(model, x)
-        v = np.linalg.lstsq(b, np.ones(x.size), rcond=None)[0]
-        blocks.append(-float(scale.value) * v[:, None])
+    return with_scale_block(-np.linalg.solve(H, cross)[:p], ids, sensor, model,
+                            int(np.max(samples.x)) + 1)
+
+
+def with_scale_block(matrix, ids, sensor, model, n_pixels: int) -> SensorSensitivity:
+    """The `SensorSensitivity` of mode columns ``matrix`` (p x M, identities ``ids``),
+    with the wavelength-scale column (identity -1) appended when the sensor has one."""
+    scale = wavelength_scale_block(sensor, model, n_pixels)
+    if scale is not None:
+        matrix = np.hstack([matrix, scale])
         ids = np.concatenate([ids, [-1]])
-    matrix = np.hstack(blocks) if blocks else np.zeros((p, 0))
-    return SensorSensitivity(matrix, ids.astype(int), error_fingerprint(sensor))
+    return SensorSensitivity(matrix, np.asarray(ids).astype(int), error_fingerprint(sensor))

@@ -21,6 +21,7 @@ from .._validation import as_quantity, as_wavelength_angstrom, positive_int
 from ..exceptions import CalibrationError
 from ..fit.models import design_matrix, model_wavelengths, with_parameters
 from ..precision import C_M_S, color_fraction_sigma
+from .systematics import paper_sensitivity
 
 __all__ = ["PaperEstimate", "paper_estimate", "PaperCellFit", "fit_paper_cells"]
 
@@ -162,6 +163,8 @@ class PaperCellFit:
     model: object
     covariance: np.ndarray
     reduced_chi2: float
+    #: How the parameters move with the sensor file's error modes (None: uncharacterised).
+    sensitivity: object = None
 
 
 def fit_paper_cells(samples, sensor, model0, reference, *, n_dispersion: int,
@@ -189,7 +192,7 @@ def fit_paper_cells(samples, sensor, model0, reference, *, n_dispersion: int,
     columns = tuple(dict.fromkeys(samples.colors))
     if len(columns) != 3:
         raise CalibrationError("method='paper' needs a sensor with R, G and B columns")
-    sensor = sensor.select(columns)
+    full_sensor, sensor = sensor, sensor.select(columns)
     column_of_channel = np.array([columns.index(c) for c in samples.colors])
     n_cells = n_dispersion // 2
     k = len(columns)
@@ -221,4 +224,8 @@ def fit_paper_cells(samples, sensor, model0, reference, *, n_dispersion: int,
     theta = np.linalg.solve(ata, (B * w[:, None]).T @ lam_k[ok])
     resid = (lam_k[ok] - B @ theta) / sig_k[ok]
     red_chi2 = float(np.sum(resid**2) / max(resid.size - theta.size, 1))
-    return PaperCellFit(with_parameters(model0, theta), np.linalg.inv(ata), red_chi2)
+    model = with_parameters(model0, theta)
+    color_row = np.broadcast_to(np.arange(k)[:, None], lam_k.shape)[ok]
+    sensitivity = paper_sensitivity(full_sensor, columns, lam_k[ok], color_row, B, w, ata,
+                                    model, n_dispersion)
+    return PaperCellFit(model, np.linalg.inv(ata), red_chi2, sensitivity)
