@@ -35,10 +35,11 @@ from .bayer.pattern import (cfa_labels, check_ccd, check_row_order, frame_patter
 from .bayer.steps import crop_bayer
 from .detector import DETECTOR_KEYS, detector_keywords
 from .exceptions import FrameError, PatternError
+from .filter_frame import read_filter_frame
 from .reduce import remove_pedestal
 
 __all__ = ["read_bayer_frame", "write_bayer_frame", "read_filter_frame", "detector_keywords",
-           "RAW_SUFFIXES", "ascii_name"]
+           "RAW_SUFFIXES", "ascii_name", "fits_frame_shape"]
 
 #: File name suffixes read through rawpy (anything else is read as FITS).
 RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2",
@@ -121,6 +122,11 @@ def _is_image(hdu) -> bool:
     return isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU, fits.CompImageHDU))
 
 
+def _has_image(hdu) -> bool:
+    """An image HDU with pixels (from its header: no data read)."""
+    return _is_image(hdu) and len(hdu.shape) >= 1 and min(hdu.shape) > 0
+
+
 def _pick_hdu(hdul, hdu, path: Path):
     """The image HDU to read and its index."""
     if hdu is not None:
@@ -130,28 +136,29 @@ def _pick_hdu(hdul, hdu, path: Path):
             index = hdul.index_of(hdu)
         except (KeyError, IndexError):
             raise FrameError(f"{path}: has no HDU {hdu!r} ({len(hdul)} HDUs)") from None
-        if not _is_image(hdul[index]) or hdul[index].data is None:
+        if not _has_image(hdul[index]):
             raise FrameError(f"{path}: HDU {hdu!r} is not an image with data")
         return hdul[index], index
     for index, item in enumerate(hdul):
-        if _is_image(item) and item.data is not None and item.data.ndim >= 1:
+        if _has_image(item):
             return item, index
     raise FrameError(f"{path}: no 2-D image HDU (HDUs: "
                      f"{', '.join(type(h).__name__ for h in hdul)}); pass a raw CFA frame")
 
 
-def _check_image_array(data: np.ndarray, source: str) -> None:
-    if data.ndim == 3 and 3 in (data.shape[0], data.shape[-1]):
-        raise FrameError(f"{source}: shape {data.shape} is an already-demosaiced RGB image; "
+def _check_image_array(shape, dtype, source: str) -> None:
+    shape, ndim = tuple(shape), len(shape)
+    if ndim == 3 and 3 in (shape[0], shape[-1]):
+        raise FrameError(f"{source}: shape {shape} is an already-demosaiced RGB image; "
                          "save the raw CFA mosaic instead (turn debayering off)")
-    if data.ndim != 2:
-        raise FrameError(f"{source}: the image has shape {data.shape} ({data.ndim}-D); a CFA "
+    if ndim != 2:
+        raise FrameError(f"{source}: the image has shape {shape} ({ndim}-D); a CFA "
                          "frame is one 2-D mosaic - extract a single frame of the cube")
-    kind = data.dtype.kind
+    kind = np.dtype(dtype).kind
     if kind == "b" or kind == "c" or kind not in "uif":
-        raise FrameError(f"{source}: {data.dtype} data cannot be a CFA frame of counts")
-    if min(data.shape) < 2:
-        raise FrameError(f"{source}: shape {data.shape} is smaller than one 2x2 CFA cell")
+        raise FrameError(f"{source}: {dtype} data cannot be a CFA frame of counts")
+    if min(shape) < 2:
+        raise FrameError(f"{source}: shape {shape} is smaller than one 2x2 CFA cell")
 
 
 def _clean_header(header: fits.Header) -> fits.Header:
@@ -214,22 +221,48 @@ def _mask_nonfinite(data: np.ndarray, mask, source: str):
 _UNCERTAINTY_TYPES = ("StdDevUncertainty", "VarianceUncertainty", "InverseVariance")
 
 
-def _extension(hdul, name: str, shape, flip: bool):
-    if name not in hdul or hdul[name].data is None:
+def _extension(hdul, name: str, shape, flip: bool, stored: slice):
+    """The ``stored`` rows (as on disk) of extension ``name``, top-down (None if absent)."""
+    if name not in hdul or not _has_image(hdul[name]):
         return None
-    found = hdul[name].data.shape
-    if found != shape:
+    found = tuple(hdul[name].shape)
+    if found != tuple(shape):
         raise FrameError(f"the {name} extension has shape {found}, the image {shape}: it "
                          f"belongs to another frame; remove it or write the frame again")
-    values = np.array(hdul[name].data)
+    values = np.array(hdul[name].section[stored])
     return values[::-1] if flip else values
 
 
-def _uncertainty(hdul, shape, flip: bool, rows: slice = slice(None)):
-    values = _extension(hdul, "UNCERT", shape, flip)
+def _read_rows(item, stored: slice, flip: bool) -> np.ndarray:
+    """The ``stored`` rows of image HDU ``item`` as float64, top-down, read in chunks of
+    rows from the file (never the whole image at once in its own type)."""
+    n = stored.stop - stored.start
+    data = np.empty((n, item.shape[1]), dtype=np.float64)
+    step = max(2, 2**21 // max(item.shape[1], 1))
+    for a in range(0, n, step):
+        b = min(a + step, n)
+        rows = np.asarray(item.section[stored.start + a:stored.start + b])
+        if flip:
+            data[n - b:n - a] = rows[::-1]
+        else:
+            data[a:b] = rows
+    return data
+
+
+def _readable(read, args, path):
+    """``read[args]`` (a section) or ``read(*args)``; a FrameError if the file's data
+    cannot be read."""
+    try:
+        return read(*args) if callable(read) else read[args]
+    except (OSError, ValueError) as exc:
+        raise FrameError(f"{path}: not a readable FITS file ({exc}); the file is "
+                         "incomplete or corrupt, copy it again from the camera") from None
+
+
+def _uncertainty(hdul, shape, flip: bool, stored: slice):
+    values = _extension(hdul, "UNCERT", shape, flip, stored)
     if values is None:
         return None
-    values = values[rows]
     from astropy import nddata
     kind = str(hdul["UNCERT"].header.get("UTYPE", "StdDevUncertainty")).strip()
     if kind not in _UNCERTAINTY_TYPES:
@@ -258,21 +291,16 @@ def _row_range(rows, ny: int, source: str) -> tuple[int, int] | None:
 def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
     hdul = _open_fits(path)
     with hdul:
-        try:
-            item, index = _pick_hdu(hdul, hdu, path)
-        except (FrameError, TypeError):
-            raise
-        except (OSError, ValueError) as exc:  # the data of the HDU cannot be read
-            raise FrameError(f"{path}: not a readable FITS file ({exc}); the file is "
-                             "incomplete or corrupt, copy it again from the camera") from None
+        item, index = _pick_hdu(hdul, hdu, path)
         source = f"{path} HDU {index}"
-        _check_image_array(item.data, source)
+        _check_image_array(item.shape, _readable(item.section, (slice(0, 1),) * len(item.shape),
+                                                 path).dtype, source)
         header = _parsable_header(_clean_header(item.header), source)
         if index > 0 and isinstance(hdul[0], fits.PrimaryHDU):
             merged = _parsable_header(_clean_header(hdul[0].header), f"{path} HDU 0")
             merged.update(header)
             header = merged
-        shape = item.data.shape
+        shape = tuple(item.shape)
         try:
             top_pattern = resolve_pattern(header, shape=shape, pattern=pattern)
             order = header.get("ROWORDER")
@@ -285,15 +313,13 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
         window = _row_range(rows, ny, source)
         y0, y1 = (0, ny) if window is None else window
         stored = slice(ny - y1, ny - y0) if flip else slice(y0, y1)
-        data = np.array(item.data[stored], dtype=np.float64)  # float before any arithmetic
-        if flip:
-            data = data[::-1].copy()
+        data = _readable(_read_rows, (item, stored, flip), path)  # float before arithmetic
         try:
-            mask = _extension(hdul, "MASK", shape, flip)
-            uncertainty = _uncertainty(hdul, shape, flip, rows=slice(y0, y1))
+            mask = _extension(hdul, "MASK", shape, flip, stored)
+            uncertainty = _uncertainty(hdul, shape, flip, stored)
         except FrameError as exc:
             raise FrameError(f"{source}: {exc}") from None
-        mask = None if mask is None else mask[y0:y1].astype(bool)
+        mask = None if mask is None else mask.astype(bool)
         the_unit = _unit(unit, header, source)
         if window is not None:
             top_pattern = pattern_after_crop(top_pattern, y0, 0)
@@ -356,7 +382,7 @@ def _check_raw_colors(raw, cell: np.ndarray, shape, source: str) -> None:
 def _frame_from_raw(raw, source: str, pattern, unit) -> CCDData:
     """CCDData from an open rawpy object (or anything with its attributes)."""
     visible = np.asarray(raw.raw_image_visible)
-    _check_image_array(visible, source)
+    _check_image_array(visible.shape, visible.dtype, source)
     file_pattern, cell = _raw_pattern(raw, source)
     _check_raw_colors(raw, cell, visible.shape, source)
     black = np.asarray(raw.black_level_per_channel, dtype=np.float64)
@@ -482,6 +508,27 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
     return _read_fits(path, hdu, pattern, unit, rows=rows)
 
 
+def fits_frame_shape(path: str | os.PathLike, *, hdu: int | str | None = None):
+    """The shape of the image `read_bayer_frame` reads from a FITS file (from its header,
+    no pixels read), or None for a DSLR raw file.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from astropy.io import fits
+    >>> from specutils_colorcal.io import fits_frame_shape
+    >>> path = getfixture("tmp_path") / "frame.fits"
+    >>> fits.PrimaryHDU(np.zeros((4, 6), np.uint16)).writeto(path)
+    >>> fits_frame_shape(path)
+    (4, 6)
+    """
+    path = _as_path(path)
+    if _is_raw(path):
+        return None
+    with _open_fits(path) as hdul:
+        return tuple(_pick_hdu(hdul, hdu, path)[0].shape)
+
+
 # --------------------------------------------------------------------------------------
 # writing
 # --------------------------------------------------------------------------------------
@@ -550,48 +597,3 @@ def write_bayer_frame(ccd: CCDData, path: str | os.PathLike, *, overwrite: bool 
     with atomic_output(path, overwrite=overwrite) as tmp:
         hdul.writeto(tmp)
     return Path(path)
-
-
-# --------------------------------------------------------------------------------------
-# monochrome frames (sequential-filter mode)
-# --------------------------------------------------------------------------------------
-def read_filter_frame(path: str | os.PathLike, *, hdu: int | None = None):
-    """Read a monochrome FITS frame as a float `~astropy.nddata.CCDData`.
-
-    The image is the primary HDU, or the first image HDU with data; its header becomes
-    the meta (``FILTER``, ``EXPTIME``, ``GAIN``, ``RDNOISE``, ``SATURATE``); the unit is
-    ``BUNIT`` (default ADU). Non-finite pixels are masked.
-
-    Raises
-    ------
-    FrameError
-        Missing file, no 2-D image, or an unreadable file (the message names it).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FrameError(f"{path}: no such frame file")
-    try:
-        with fits.open(path, memmap=False) as hdul:
-            if hdu is None:
-                found = [h for h in hdul if getattr(h, "data", None) is not None
-                         and getattr(h, "is_image", False)]
-                if not found:
-                    raise FrameError(f"{path}: no image HDU with data")
-                image = found[0]
-            else:
-                image = hdul[hdu]
-            data = np.array(image.data, dtype=float)
-            header = image.header.copy()
-    except OSError as exc:
-        raise FrameError(f"{path}: not a readable FITS file ({exc})") from None
-    if data.ndim != 2:
-        raise FrameError(f"{path}: the image has {data.ndim} dimensions; a 2-D frame is needed")
-    bunit = str(header.get("BUNIT", "adu")).strip() or "adu"
-    try:
-        unit = u.Unit(bunit)
-    except ValueError:
-        raise FrameError(f"{path}: BUNIT {bunit!r} is not a unit") from None
-    for key in ("BUNIT", "BZERO", "BSCALE"):
-        header.remove(key, ignore_missing=True)
-    mask = ~np.isfinite(data)
-    return CCDData(data, unit=unit, meta=header, mask=mask if mask.any() else None)

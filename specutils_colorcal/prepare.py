@@ -27,6 +27,7 @@ import numpy as np
 from .detector import frame_noise_model
 from .exceptions import CalibrationError
 from .extract import ExtractedColors, extract_colors
+from .extract.trace import TraceFit
 from .fit.samples import Samples
 
 __all__ = ["PreparedInput", "prepare_input", "relabel", "median_snr"]
@@ -195,7 +196,8 @@ sequence of them, or an object with ``forward_data`` \
 (`~specutils_colorcal.sequential.SequentialFilterObservation`)
     pattern, rows, trace, trace_width, dispersion_axis :
         The extraction (Bayer frames; sequential observations take ``rows`` and
-        ``dispersion_axis``).
+        ``dispersion_axis``). For a sequence of frames ``trace`` may be a sequence of
+        `~specutils_colorcal.extract.trace.TraceFit`, the trace found in each.
     fit_drift : bool
         Sequential-filter mode: fit the lamp drift between exposures.
     check : bool
@@ -204,9 +206,17 @@ sequence of them, or an object with ``forward_data`` \
     if isinstance(data, (list, tuple)):
         if not data:
             raise ValueError("an empty sequence of frames; give at least one")
-        parts = [prepare_input(calibrator, item, pattern=pattern, rows=rows, trace=trace,
+        traces = [trace] * len(data)
+        if isinstance(trace, (list, tuple)) and trace and \
+                all(isinstance(t, TraceFit) for t in trace):  # the trace found in each
+            if len(trace) != len(data):
+                raise ValueError(f"{len(trace)} traces found for {len(data)} frames; give "
+                                 "one per frame")
+            traces = list(trace)
+        parts = [prepare_input(calibrator, item, pattern=pattern, rows=rows, trace=one,
                                trace_width=trace_width, dispersion_axis=dispersion_axis,
-                               fit_drift=fit_drift, check=check) for item in data]
+                               fit_drift=fit_drift, check=check)
+                 for item, one in zip(data, traces)]
         if any(p.mode != "bayer" for p in parts):
             raise TypeError("a sequence of inputs must hold Bayer frames (CCDData or "
                             "ExtractedColors); fit sequential-filter observations one by one")

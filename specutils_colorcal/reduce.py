@@ -18,6 +18,7 @@ pedestal keyword, the per-colour flat, defects from a dark series).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import astropy.units as u
@@ -35,9 +36,14 @@ def _float_copy(ccd: CCDData, what: str) -> CCDData:
     if not isinstance(ccd, CCDData):
         raise TypeError(f"{what} must be a CCDData (read it with read_bayer_frame), got "
                         f"{type(ccd).__name__}")
-    out = ccd.copy()
-    out.data = np.asarray(ccd.data, dtype=np.float64)
-    return out
+    # one copy of the pixels (CCDData.copy would copy them, then the float conversion)
+    unc = ccd.uncertainty
+    return CCDData(np.array(ccd.data, dtype=np.float64), unit=ccd.unit,
+                   mask=None if ccd.mask is None else np.array(ccd.mask),
+                   uncertainty=None if unc is None
+                   else unc.__class__(np.array(unc.array), unit=unc.unit),
+                   meta=copy.deepcopy(ccd.meta), wcs=copy.deepcopy(ccd.wcs),
+                   flags=copy.deepcopy(ccd.flags), psf=copy.deepcopy(ccd.psf))
 
 
 def remove_pedestal(ccd: CCDData) -> CCDData:
@@ -71,7 +77,7 @@ def remove_pedestal(ccd: CCDData) -> CCDData:
                          "keyword") from None
     if offset == 0:
         return out
-    out.data = out.data - offset
+    np.subtract(out.data, offset, out=out.data)  # out holds a copy of its own
     for key in ("SATURATE", "LINLIMIT"):
         level = keyword(out.meta, key)
         if level is not None:
@@ -164,7 +170,7 @@ def reduce_frame(ccd: CCDData, *, bias: CCDData | None = None, dark: CCDData | N
     """
     import ccdproc
 
-    frame = remove_pedestal(_float_copy(ccd, "the frame"))
+    frame = remove_pedestal(ccd)  # a float64 copy
     if bias is not None:
         _same_shape(frame, bias, "bias")
         frame = ccdproc.subtract_bias(frame, remove_pedestal(_as_unit_of(frame, bias, "bias")))

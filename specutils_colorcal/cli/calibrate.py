@@ -15,8 +15,6 @@ __all__ = ["add_parsers", "calibrate_inputs", "WCS_KEYS"]
 def _cmd_calibrate(args) -> int:
     import astropy.units as u
 
-    from ..calibration_files import read_reduced_frame
-
     reference = parse_reference(args.reference)
     rows = parse_rows(args.rows)
     if args.filters is not None:
@@ -28,15 +26,39 @@ def _cmd_calibrate(args) -> int:
                 outputs=[("--output", args.output), ("--plot", args.plot)])
     calibrator = calibrator_from_args(args, args.sensor, reference)
     settings = frame_settings(args)
-    frames = [read_reduced_frame(f, pattern=read_pattern(args.pattern), **settings)
-              for f in args.frames]
     trace, trace_width = trace_options(args, rows)
-    solution = calibrator.fit(frames[0] if len(frames) == 1 else frames, rows=rows,
+    frames, rows, trace = _read_frames(args, calibrator, rows, trace, settings)
+    solution = calibrator.fit(frames, rows=rows,
                               trace=trace, trace_width=trace_width,
                               dispersion_axis=args.dispersion_axis,
                               pattern=fit_pattern(args.pattern),
                               source=", ".join(os.path.abspath(f) for f in args.frames))
     return _report_solution(args, solution, reference, u)
+
+
+def _read_frames(args, calibrator, rows, trace, settings):
+    """(frame or frames, rows, trace) to fit: of each frame only the rows the fit uses
+    (`~specutils_colorcal.partial_read.read_for_fit`: the solution of the whole frames)."""
+    from ..calibration_files import read_reduced_frame
+    from ..extract.trace import TraceFit
+    from ..partial_read import read_for_fit
+
+    pattern = read_pattern(args.pattern)
+    read = [read_for_fit(f, calibrator, pattern=pattern, rows=rows, trace=trace,
+                         dispersion_axis=args.dispersion_axis, **settings)
+            for f in args.frames]
+    if len(read) == 1:
+        return read[0]
+    frames = [frame for frame, _, _ in read]
+    if trace is not None:
+        return frames, rows, trace
+    if rows is None and all(isinstance(t, TraceFit) for _, _, t in read):
+        return frames, None, [t for _, _, t in read]  # the trace found in each
+    if rows is not None and len({(r.start, r.stop) for _, r, _ in read}) == 1:
+        return frames, read[0][1], None
+    del frames, read  # frames read in different ways: all of them whole
+    return [read_reduced_frame(f, pattern=pattern, **settings) for f in args.frames], rows, \
+        trace
 
 
 def trace_options(args, rows):

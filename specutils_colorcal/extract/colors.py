@@ -31,7 +31,7 @@ from ..exceptions import FrameError
 from ..fit.samples import Samples
 from .background import sideband_background
 from .profile import clipping_bias, reject_outliers, slot_fractions, slot_weights
-from .trace import centroid_drift, find_trace, profile_width, refine_trace
+from .trace import TraceFit, centroid_drift, find_trace_in_rows, profile_width, refine_trace
 from .window import window_rows
 
 __all__ = ["pattern_cell", "ExtractedColors", "extract_colors", "LABELS", "BACKGROUNDS"]
@@ -242,18 +242,23 @@ def _pattern_and_data(ccd, pattern, dispersion_axis):
 def _find_window(data, bad, rows, trace, trace_width):
     """(window rows, trace centre or None, profile sigma, description)."""
     n_cross, n_disp = data.shape
+    found = trace if isinstance(trace, TraceFit) else None
     if rows is None and trace is None:
-        usable = data[~bad]
-        if n_cross < 16 or usable.size == 0 or np.ptp(usable) == 0:
+        good = ~bad
+        low = float(np.min(data, where=good, initial=np.inf))
+        if n_cross < 16 or not np.isfinite(low) or \
+                float(np.max(data, where=good, initial=-np.inf)) == low:
             idx, _, window = window_rows(n_cross, n_disp, rows=slice(None))
             return idx, None, None, window
-        try:
-            found = find_trace(np.where(bad, np.nan, data))
+        try:  # a few rows at a time: no copy of the whole frame
+            found = find_trace_in_rows(lambda a, b: np.where(bad[a:b], np.nan, data[a:b]),
+                                       data.shape)
         except FrameError as exc:
             warn(f"{exc}; all {n_cross} rows were used, which adds their noise and any "
                  "background")
             idx, _, window = window_rows(n_cross, n_disp, rows=slice(None))
             return idx, None, None, window + " (no trace found)"
+    if found is not None:
         half = (positive_int(trace_width, "trace_width") // 2 if trace_width is not None
                 else int(np.ceil(4.0 * found.sigma)) + 1)
         lo, hi = np.rint(found.centre).min() - half, np.rint(found.centre).max() + half
@@ -371,7 +376,10 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         Cross-dispersion indices of a fixed window (``slice(None)``: every row).
     trace : array-like or specreduce trace, optional
         Trace centre at every position along the dispersion (an array, a list,
-        ``FlatTrace``, ``FitTrace``, ``ArrayTrace``, ...); the window follows it.
+        ``FlatTrace``, ``FitTrace``, ``ArrayTrace``, ...); the window follows it. A
+        `~specutils_colorcal.extract.trace.TraceFit` (a trace found, e.g. by
+        `~specutils_colorcal.extract.trace.find_trace_in_rows` in a frame read in parts)
+        is taken as the trace found: the window as for one found here.
         With neither ``rows`` nor ``trace`` the trace is found (specreduce's
         ``FitTrace`` on the colour-neutral 2x2-cell sums, refined by centroids) and the
         window follows it.
@@ -429,7 +437,7 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         saturation = min(limits) if limits else None
     # Unusable pixels: of the whole frame when the trace is to be found, else of the rows
     # the window and its sidebands can reach (the rest of a large frame is never read).
-    if rows is None and trace is None:
+    if rows is None and (trace is None or isinstance(trace, TraceFit)):
         region = slice(0, n_cross)
     else:
         near = window_rows(n_cross, n_disp, rows=rows, trace=trace,
@@ -451,7 +459,8 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         width = _width_about(data, frame_bad, centre)
         sigma = width if np.isfinite(width) else None
     offset = meta.get("CROPY0")
-    if dispersion_axis == 1 and isinstance(offset, (int, np.integer)) and offset:
+    if dispersion_axis == 1 and isinstance(offset, (int, np.integer)) and offset \
+            and not isinstance(trace, TraceFit):
         # A frame read with rows= (read_bayer_frame): name the rows of the whole frame.
         window = f"rows {int(offset) + int(idx.min())}:{int(offset) + int(idx.max()) + 1}" \
             + ("" if centre is None else " (trace)")

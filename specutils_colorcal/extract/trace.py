@@ -18,7 +18,8 @@ import numpy as np
 
 from ..exceptions import FrameError
 
-__all__ = ["TraceFit", "find_trace", "refine_trace", "profile_width", "centroid_drift"]
+__all__ = ["TraceFit", "find_trace", "find_trace_in_rows", "refine_trace", "profile_width",
+           "centroid_drift"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,18 +71,83 @@ def find_trace(data, *, bins: int | None = None) -> TraceFit:
     >>> round(fit.sigma, 1)
     3.0
     """
-    from astropy.modeling import models
-    from astropy.nddata import NDData
-    from specreduce.tracing import FitTrace
-
     data = np.asarray(data, dtype=float)
     ny, nx = data.shape
     if ny < 8 or nx < 16:
         raise FrameError(f"a frame of {ny} x {nx} pixels is too small to find a trace in; "
                          "give the rows (rows=, --rows)")
-    cells = _cell_sums(data)
+    return _trace_from_cells([_cell_sums(data)], (ny, nx), lambda lo, hi: (data, 0), bins)
+
+
+def find_trace_in_rows(read_rows, shape, *, bins: int | None = None,
+                       chunk_rows: int | None = None) -> TraceFit:
+    """`find_trace` of a frame read a few rows at a time: the same trace, without the
+    whole frame in memory.
+
+    Parameters
+    ----------
+    read_rows : callable
+        ``read_rows(start, stop)`` returns rows ``start:stop`` of the frame as a float
+        array (NaN where a pixel is unusable).
+    shape : tuple of int
+        (rows, columns) of the whole frame.
+    bins : int, optional
+        As for `find_trace`.
+    chunk_rows : int, optional
+        Rows read at a time for the 2x2-cell sums (default: about 2 million pixels).
+
+    Returns
+    -------
+    TraceFit
+        In the whole frame's rows.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal.extract.trace import find_trace, find_trace_in_rows
+    >>> rows, cols = np.mgrid[0:120, 0:800]
+    >>> frame = 1000 * np.exp(-0.5 * ((rows - (50 + 0.01 * cols)) / 3.0) ** 2)
+    >>> fit = find_trace_in_rows(lambda a, b: frame[a:b], frame.shape, chunk_rows=16)
+    >>> bool(np.allclose(fit.centre, find_trace(frame).centre, atol=1e-9))
+    True
+    """
+    ny, nx = (int(n) for n in shape)
+    if ny < 8 or nx < 16:
+        raise FrameError(f"a frame of {ny} x {nx} pixels is too small to find a trace in; "
+                         "give the rows (rows=, --rows)")
+    step = max(2, (2**21 // nx) // 2 * 2) if chunk_rows is None else 2 * max(1, chunk_rows // 2)
+    cells = np.empty((ny // 2, nx // 2))
+    for a in range(0, (ny // 2) * 2, step):
+        cells[a // 2:(a + step) // 2] = _cell_sums(np.asarray(read_rows(a, min(a + step, ny)),
+                                                              float))
+
+    def band(lo, hi):
+        return np.asarray(read_rows(lo, hi), dtype=float), lo
+
+    return _trace_from_cells([cells], (ny, nx), band, bins)
+
+
+def _band_rows(centre, reach: int, ny: int) -> tuple[int, int]:
+    """The rows the pair profiles about ``centre`` reach ``reach`` rows out read."""
+    base = np.rint(centre)
+    return max(int(base.min()) - reach - 1, 0), min(int(base.max()) + reach + 2, ny)
+
+
+def _trace_from_cells(holder, shape, band, bins) -> TraceFit:
+    """FitTrace on the 2x2-cell sums (``holder``: a list holding them, emptied here so
+    that they are changed in place and freed), refined on the full-resolution rows
+    about the trace (``band(lo, hi)``: (an array holding rows lo:hi, the frame row of
+    its first row))."""
+    from astropy.modeling import models
+    from astropy.nddata import NDData
+    from specreduce.tracing import FitTrace
+
+    ny, nx = shape
     n_bins = int(np.clip(nx // 100, 8, 64)) if bins is None else int(bins)
-    image = NDData(np.nan_to_num(cells), mask=~np.isfinite(cells), unit="adu")
+    cells = holder.pop()
+    mask = ~np.isfinite(cells)
+    image = NDData(np.nan_to_num(cells, copy=False), mask=mask, unit="adu")
+    del cells, mask
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # fit-quality chatter of astropy's fitters
@@ -90,6 +156,7 @@ def find_trace(data, *, bins: int | None = None) -> TraceFit:
     except Exception as exc:  # noqa: BLE001 - specreduce raises several types
         raise FrameError(f"no trace found in the frame ({exc}); give the rows (rows=, "
                          "--rows) or the trace (trace=, --trace)") from None
+    del image
     u = (np.arange(nx, dtype=float) - 0.5) / 2.0  # half-resolution column of each column
     half = np.ma.filled(np.ma.asarray(fit.trace, dtype=float), np.nan)
     known = np.isfinite(half)
@@ -101,13 +168,20 @@ def find_trace(data, *, bins: int | None = None) -> TraceFit:
     if not np.all(np.isfinite(centre)) or centre.min() < 0 or centre.max() > ny - 1:
         raise FrameError("no trace found in the frame (the fitted trace leaves it); give "
                          "the rows (rows=, --rows) or the trace (trace=, --trace)")
-    sigma = profile_width(data, centre)
+    reach = int(min(40, ny // 2 - 1))
+
+    def width(centre):
+        data, lo = band(*_band_rows(centre, reach, ny))
+        return profile_width(data, centre - lo, reach=reach)
+
+    sigma = width(centre)
     if not np.isfinite(sigma) or sigma <= 0:
         raise FrameError("the trace found has no measurable width; give the rows (rows=, "
                          "--rows)")
     for _ in range(2):  # specreduce's peaks are a start; centroids with a local background
-        centre = refine_trace(data, centre, sigma, n_bins=n_bins)
-        sigma = profile_width(data, centre)
+        data, lo = band(*_band_rows(centre, int(np.ceil(8 * sigma)) + 1, ny))
+        centre = lo + refine_trace(data, centre - lo, sigma, n_bins=n_bins)
+        sigma = width(centre)
     return TraceFit(centre=centre, sigma=sigma)
 
 
@@ -117,9 +191,10 @@ def refine_trace(data, centre, sigma: float, *, n_bins: int = 16) -> np.ndarray:
     In each bin of columns the pair sums about the trace are averaged; a straight line
     through the profile's outskirts (4-8 widths out) is the local background (scattered
     light); the centroid within ±3 widths, iterated, is the bin's centre. A quadratic
-    through the bins' centres, with 3-sigma clipping, is the new trace.
+    through the bins' centres, with 3-sigma clipping, is the new trace. ``data`` may
+    hold only the rows the profiles reach (``centre`` in its rows).
     """
-    ny, nx = data.shape
+    nx = data.shape[1]
     reach = int(np.ceil(8 * sigma)) + 1
     edges = np.linspace(0, nx, n_bins + 1).astype(int)
     xs, cs = [], []
