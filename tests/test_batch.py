@@ -19,7 +19,7 @@ from specutils_colorcal.batch import (SUMMARY_NAME, calibrate_files, drift_serie
                                       read_summary)
 from specutils_colorcal.cli import EXIT_OK, EXIT_PARTIAL, EXIT_USAGE, main
 from specutils_colorcal.detector import Detector
-from specutils_colorcal.io import write_bayer_frame
+from specutils_colorcal.io import read_bayer_frame, write_bayer_frame
 from specutils_colorcal.simulate import linear_reference, simulate_bayer_frame
 
 C_M_S = 299792458.0
@@ -421,3 +421,29 @@ def test_batch_relative_columns_and_drift_reference(tmp_path, kai_sensor, capsys
         4 * series["relative_zero_point_err"][2].value
     assert main(["drift", str(plain)]) == EXIT_OK
     assert "systematic: unknown" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("rows", [slice(44, 76), None])
+def test_batch_fits_what_calibrate_fits(tmp_path, kai_sensor, rows):
+    """A batch frame is read and fitted as ``colorcal calibrate`` fits it: with the given
+    rows, their sidebands too (a +40 ADU offset is measured and removed), and without,
+    the trace found in the whole frame; the solution equals the in-memory whole-frame
+    fit's."""
+    from specutils_colorcal import ColorFractionCalibrator
+
+    sim = simulate_bayer_frame(kai_sensor, linear_reference(N_COLUMNS), n_rows=120,
+                               trace_center=60.0, trace_sigma=4.0, seed=5)
+    ccd = sim.ccd.copy()
+    ccd.data = ccd.data + 40.0
+    path = str(write_bayer_frame(ccd, tmp_path / "frame.fits"))
+    out = tmp_path / "out"
+    summary = calibrate_files([path], sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+                              output_dir=out, rows=rows, serial=True)
+    assert list(summary["status"]) == ["ok"]
+    batch = ColorWavelengthSolution.read(summary["solution"][0])
+    direct = ColorFractionCalibrator(kai_sensor, [4700, 7000] * u.AA).fit(
+        read_bayer_frame(path), rows=rows)
+    assert batch.meta["background"]["method"] == "sidebands"
+    np.testing.assert_allclose(batch.wavelength().value, direct.wavelength().value,
+                               rtol=0, atol=1e-9)
+    assert batch.rv_precision.value == pytest.approx(direct.rv_precision.value, rel=1e-9)

@@ -30,7 +30,7 @@ import astropy.units as u
 from .._fileio import check_distinct, check_output, directory_lock
 from ..exceptions import OutputExistsError, UnsafePathError
 from ..calibrator import ColorFractionCalibrator
-from ..calibration_files import CALIBRATION_KEYS, read_reduced_frame
+from ..calibration_files import CALIBRATION_KEYS
 from ..solution import ColorWavelengthSolution
 from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
                       read_summary, relative_row, summary_table, write_summary)
@@ -54,20 +54,24 @@ def _peak_rss_mib() -> float:
             return math.nan
 
 
-def read_task_frame(path: str, settings: dict[str, Any]):
-    """(frame, rows still to select, dispersion axis) of a batch task's ``settings``.
+def read_task_frame(path: str, settings: dict[str, Any], calibrator):
+    """(frame, rows, trace, dispersion axis) to fit for a batch task's ``settings``.
 
-    With the trace's rows known (``rows`` a slice, ``dispersion_axis`` 1) only those rows
-    are read: a full frame is 20x larger.
+    Only the rows the fit uses are read, as ``colorcal calibrate`` does
+    (`~specutils_colorcal.partial_read.read_for_fit`): the trace's window and its
+    sidebands, the trace found first when no ``rows`` are given; the solution is the one
+    of the whole frame.
     """
-    rows = settings.get("rows")
+    from ..partial_read import read_for_fit
+
     axis = settings.get("dispersion_axis", 1)
-    read_rows = rows if isinstance(rows, slice) and axis == 1 else None
     pattern = settings.get("pattern")
     pattern = None if pattern == "auto" else pattern
-    ccd = read_reduced_frame(path, pattern=pattern, rows=read_rows,
-                             **(settings.get("calibration") or {}))
-    return ccd, (None if read_rows is not None else rows), axis
+    ccd, rows, trace = read_for_fit(path, calibrator, pattern=pattern,
+                                    rows=settings.get("rows"), trace=settings.get("trace"),
+                                    dispersion_axis=axis,
+                                    **(settings.get("calibration") or {}))
+    return ccd, rows, trace, axis
 
 
 def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[str, Any]:
@@ -108,12 +112,12 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            ccd, rows, axis = read_task_frame(path, settings)
-            row["date_obs"] = date_obs(ccd.meta)
             calibrator = settings.get("calibrator")
             if calibrator is None:
                 calibrator = ColorFractionCalibrator(settings["sensor"], settings["reference"])
-            solution = calibrator.fit(ccd, rows=rows, trace=settings.get("trace"),
+            ccd, rows, trace, axis = read_task_frame(path, settings, calibrator)
+            row["date_obs"] = date_obs(ccd.meta)
+            solution = calibrator.fit(ccd, rows=rows, trace=trace,
                                       trace_width=settings.get("trace_width"),
                                       dispersion_axis=axis, source=path,
                                       pattern="auto" if settings.get("pattern") == "auto"

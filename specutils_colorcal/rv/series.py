@@ -115,7 +115,7 @@ def measure_rv_frame(path: str, settings: dict[str, Any]) -> dict[str, Any]:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            ccd, rows, axis = read_task_frame(path, settings)
+            ccd, rows, trace, axis = read_task_frame(path, settings, settings["calibrator"])
             if settings.get("barycentric", True):
                 correction = barycentric_correction(ccd.meta,
                                                     location=settings.get("location"),
@@ -123,8 +123,8 @@ def measure_rv_frame(path: str, settings: dict[str, Any]) -> dict[str, Any]:
                 when, bc = correction.bjd_tdb, correction.velocity
             else:
                 when, bc = float(observation_midpoint(ccd.meta).mjd), 0.0 * (u.m / u.s)
-            solution = settings["calibrator"].fit(ccd, rows=rows, dispersion_axis=axis,
-                                                  source=path)
+            solution = settings["calibrator"].fit(ccd, rows=rows, trace=trace,
+                                                  dispersion_axis=axis, source=path)
             n_cal_warnings = len(caught)
             result = measure_radial_velocity(solution.spectrum(), settings["template"],
                                              solution=solution,
