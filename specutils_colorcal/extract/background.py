@@ -60,8 +60,8 @@ class Background:
     surfaces : tuple of dict
         Each colour's fitted surface (``p``, ``q``: its row and column parity; its
         spline ``knots``, the row scaling ``y0``, ``y_scale``, ``n_y`` powers and
-        ``root``, a square root of the coefficients' covariance): what
-        `slot_modes` needs.
+        ``root``, a square root of the coefficients' covariance, and the spline's
+        ``basis`` at the columns of parity ``q``): what `slot_modes` needs.
     slope : numpy.ndarray, shape (h, n)
         d(background)/d(surface) at every window pixel (1 unless the clipping at the
         ADC's floor was corrected).
@@ -102,9 +102,11 @@ class Background:
             u = (row_index[:, q::2] - surf["y0"]) / surf["y_scale"]
             sums = np.stack([np.sum(np.where(take, slope[:, q::2] * u**k, 0.0), axis=0)
                              for k in range(n_y)])  # (n_y, n_q)
-            bx = BSpline.design_matrix(np.clip(sel.astype(float), surf["knots"][0],
-                                               surf["knots"][-1]),
-                                       surf["knots"], 3).toarray()  # (n_q, nb)
+            bx = surf.get("basis")  # (n_q, nb)
+            if bx is None or bx.shape[0] != sel.size:
+                bx = BSpline.design_matrix(np.clip(sel.astype(float), surf["knots"][0],
+                                                   surf["knots"][-1]),
+                                           surf["knots"], 3).toarray()
             design = (bx[:, :, None] * sums.T[:, None, :]).reshape(sel.size, -1)
             modes = design @ surf["root"]  # (n_q, m)
             out = np.zeros((modes.shape[1], 2, n))
@@ -183,31 +185,48 @@ def sideband_rows(window_idx, n_cross: int, *, gap: int, width: int):
     return bands
 
 
-def _quantile(ordered, count, q: float):
-    """The ``q`` quantile of every column of ``ordered`` (sorted along axis 0, NaN last;
-    ``count`` finite values per column), interpolated linearly; NaN without values."""
-    pos = q * np.maximum(count - 1, 0)
-    lo = np.floor(pos).astype(int)
-    hi = np.minimum(lo + 1, np.maximum(count - 1, 0))
-    cols = np.arange(ordered.shape[1])
-    t = pos - lo
-    value = ordered[lo, cols] * (1 - t) + ordered[hi, cols] * t
-    return np.where(count > 0, value, np.nan)
+def _band_bases(window_idx, n_cross: int, *, gap: int, width: int):
+    """The first row (n,) of each sideband kept (`sideband_rows`: rows ``base + k``,
+    ``k < width``); 0 at the columns where a band lies wholly outside the frame."""
+    bases = []
+    for base in (window_idx.min(axis=0) - gap - width, window_idx.max(axis=0) + 1 + gap):
+        n_inside = np.clip(np.minimum(base + width, n_cross) - np.maximum(base, 0), 0, width)
+        if np.mean(n_inside >= 4) > 0.5:
+            bases.append(np.where(n_inside > 0, base, 0))
+    return bases
 
 
-def _band_values(data, bad, band, parity: int):
+def _quantiles(values, count, qs):
+    """The ``qs`` quantiles of every column of ``values`` (NaN where unusable; ``count``
+    finite values per column), interpolated linearly; NaN without values."""
+    ordered = np.sort(values, axis=0)  # NaN last
+    top = np.maximum(count - 1, 0)
+    cols = np.arange(values.shape[1])
+    out = []
+    for q in qs:
+        pos = q * top
+        lo = np.floor(pos).astype(int)
+        hi = np.minimum(lo + 1, top)
+        t = pos - lo
+        value = ordered[lo, cols] * (1 - t) + ordered[hi, cols] * t
+        out.append(np.where(count > 0, value, np.nan))
+    return out
+
+
+def _band_values(data, bad, base, width: int, parity: int):
     """(values, rows) of a band's pixels of one row ``parity``, shape (ceil(w/2), n): NaN
-    where outside the frame or unusable."""
+    where outside the frame or unusable (``base``: the band's first row per column)."""
     n_cross = data.shape[0]
-    width = band.shape[0]
-    k = np.arange(width)[:, None]
-    inside = band >= 0
-    # a band's rows are consecutive at every column: row = base + k
-    base = np.min(np.where(inside, band - k, np.iinfo(np.int64).max), axis=0)
-    base = np.where(inside.any(axis=0), base, 0)
     first = (parity - base) % 2
-    steps = 2 * np.arange((width + 1) // 2)[:, None]
-    offset = first[None, :] + steps
+    steps = 2 * np.arange((width + 1) // 2)
+    if np.all(base == base[0]):  # the same rows at every column: whole rows are read
+        offset = int(first[0]) + steps
+        rows = int(base[0]) + offset
+        ok = (offset < width) & (rows >= 0) & (rows < n_cross)
+        safe = np.where(ok, rows, 0)
+        values = np.where(ok[:, None] & ~bad[safe], data[safe], np.nan)
+        return values, np.broadcast_to(safe[:, None], values.shape)
+    offset = first[None, :] + steps[:, None]
     rows = base[None, :] + offset
     ok = (offset < width) & (rows >= 0) & (rows < n_cross)
     safe = np.where(ok, rows, 0)
@@ -216,7 +235,7 @@ def _band_values(data, bad, band, parity: int):
     return values, safe
 
 
-def _points(data, bad, band, parity: int):
+def _points(data, bad, base, width: int, parity: int):
     """Clipped means over groups of a band's rows of one parity: (value, count, row), each
     of shape (groups, n); at most four groups per band.
 
@@ -224,77 +243,99 @@ def _points(data, bad, band, parity: int):
     hot pixels); sigma is the spread of the upper half (84th percentile less the
     median), which noise clipped at the ADC's floor does not shrink.
     """
-    values, safe = _band_values(data, bad, band, parity)
-    count = np.sum(np.isfinite(values), axis=0)
-    ordered = np.sort(values, axis=0)
-    med = _quantile(ordered, count, 0.5)
-    scale = np.maximum(np.nan_to_num(_quantile(ordered, count, 0.8413) - med), 0.5)
+    values, safe = _band_values(data, bad, base, width, parity)
+    count = np.count_nonzero(np.isfinite(values), axis=0)
+    med, upper = _quantiles(values, count, (0.5, 0.8413))
+    scale = np.maximum(np.nan_to_num(upper - med), 0.5)
     with np.errstate(invalid="ignore"):
         keep = np.abs(values - med[None, :]) <= 5.0 * scale
-    values = np.where(keep, values, np.nan)
-    rows = np.where(keep, safe, np.nan)
+    kept = np.where(keep, values, 0.0)
+    rows = np.where(keep, safe, 0.0)
     step = max(_ROWS_PER_POINT, int(np.ceil(values.shape[0] / 4)))
     out = []
     for start in range(0, values.shape[0], step):
         part = slice(start, start + step)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            out.append((np.nanmean(values[part], axis=0),
-                        np.sum(np.isfinite(values[part]), axis=0).astype(float),
-                        np.nanmean(rows[part], axis=0)))
+        n_kept = np.count_nonzero(keep[part], axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):  # none kept: NaN
+            out.append((np.sum(kept[part], axis=0) / n_kept, n_kept.astype(float),
+                        np.sum(rows[part], axis=0) / n_kept))
     return [np.array(item) for item in zip(*out)]
 
 
-def _design(x, y, knots, degree_y, y0, y_scale):
-    bx = BSpline.design_matrix(np.clip(x, knots[0], knots[-1]), knots, 3)
-    bx = bx.toarray()
-    u = (y - y0) / y_scale
-    by = np.stack([u**j for j in range(degree_y + 1)], axis=-1)
-    return (bx[:, :, None] * by[:, None, :]).reshape(x.size, -1)
+def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int):
+    """The clipped weighted LSQ surface through points on a grid (groups, columns): the
+    points of column ``cols[c]`` at rows ``y[:, c]``; ``out_range`` the (first, last)
+    column it is wanted at (None: the points'). A dict (``knots``, ``y0``, ``y_scale``,
+    ``n_y``, ``coef``, ``cov``, ``root``: what `Background.slot_modes` needs, and the
+    spline ``basis`` at ``cols``) or, without enough points, None.
 
-
-def _surface(x, y, value, weight, x_out, y_out, *, smooth: float, degree_y: int):
-    """(value, variance, surface) at (x_out, y_out) of the clipped weighted LSQ surface
-    (``surface``: what `Background.slot_modes` needs; None without enough points)."""
+    The design is separable (the spline at a point's column times powers of its row),
+    so the normal equations are sums over columns of small outer products.
+    """
     ok = np.isfinite(value) & np.isfinite(y) & (weight > 0)
     if ok.sum() < 8:
-        level = float(np.nanmedian(value)) if np.isfinite(value).any() else 0.0
-        return np.full(x_out.shape, level), np.full(x_out.shape, 0.0), None
-    lo, hi = float(min(x_out.min(), x[ok].min())), float(max(x_out.max(), x[ok].max()))
+        return None
+    xs = np.broadcast_to(cols, ok.shape)[ok]
+    lo, hi = float(xs.min()), float(xs.max())
+    if out_range is not None:
+        lo, hi = min(out_range[0], lo), max(out_range[1], hi)
     n_inner = max(int((hi - lo) // max(smooth, 1.0)) - 1, 0)
     knots = np.concatenate([[lo] * 4, np.linspace(lo, hi, n_inner + 2)[1:-1], [hi] * 4])
     y0, y_scale = float(np.mean(y[ok])), max(float(np.ptp(y[ok])), 1.0)
-    design = _design(x[ok], y[ok], knots, degree_y, y0, y_scale)
-    yv, w = value[ok], weight[ok]
-    use = np.ones(yv.size, bool)
+    bx = BSpline.design_matrix(np.clip(cols, knots[0], knots[-1]), knots, 3).toarray()
+    nb, n_y = bx.shape[1], degree_y + 1
+    n_coef = nb * n_y
+    u = np.where(ok, (y - y0) / y_scale, 0.0)
+    powers = np.stack([u**k for k in range(n_y)])  # (n_y, groups, columns)
+    yv = np.where(ok, value, 0.0)
+    w = np.where(ok, weight, 0.0)
+    sqrt_w = np.sqrt(w)
+    use = ok
     for _ in range(4):
-        normal = design[use].T @ (design[use] * w[use, None])
-        normal += 1e-9 * np.trace(normal) / normal.shape[0] * np.eye(normal.shape[0])
-        coef = np.linalg.solve(normal, design[use].T @ (w[use] * yv[use]))
-        resid = (yv - design @ coef) * np.sqrt(w)
+        wu = np.where(use, w, 0.0)
+        # Σ over a column's points of w u^k u^l and of w y u^k
+        s = np.einsum("kgc,lgc,gc->ckl", powers, powers, wu)
+        t = np.einsum("kgc,gc->ck", powers, wu * yv)
+        normal = ((bx[:, :, None, None] * s[:, None]).reshape(bx.shape[0], -1).T @ bx
+                  ).reshape(nb, n_y, n_y, nb).transpose(0, 1, 3, 2).reshape(n_coef, n_coef)
+        normal += 1e-9 * np.trace(normal) / n_coef * np.eye(n_coef)
+        coef = np.linalg.solve(normal, (bx.T @ t).ravel())
+        along = bx @ coef.reshape(nb, n_y)  # (columns, n_y)
+        model = np.sum(along.T[:, None, :] * powers, axis=0)
+        resid = np.where(ok, (yv - model) * sqrt_w, 0.0)
         scale = 1.4826 * np.median(np.abs(resid[use])) + 1e-12
-        new = np.abs(resid) < 4.0 * scale
-        if np.array_equal(new, use) or new.sum() < design.shape[1] + 2:
+        new = ok & (np.abs(resid) < 4.0 * scale)
+        if np.array_equal(new, use) or new.sum() < n_coef + 2:
             break
         use = new
-    dof = max(int(use.sum()) - design.shape[1], 1)
+    dof = max(int(use.sum()) - n_coef, 1)
     chi2 = float(np.sum(resid[use] ** 2))
     cov = np.linalg.inv(normal) * max(chi2 / dof, 1e-12)
-    # evaluated separably: the spline at each distinct column, the line across it
-    columns, where = np.unique(np.ravel(x_out), return_inverse=True)
-    bx = BSpline.design_matrix(np.clip(columns, knots[0], knots[-1]), knots, 3).toarray()
-    n_y = degree_y + 1
-    powers = np.stack([((np.ravel(y_out) - y0) / y_scale) ** k for k in range(n_y)], axis=-1)
-    along = bx @ coef.reshape(-1, n_y)  # (columns, n_y)
-    val = np.sum(along[where] * powers, axis=1).reshape(np.shape(x_out))
-    c4 = cov.reshape(bx.shape[1], n_y, bx.shape[1], n_y)
-    m = np.einsum("cj,jkml,cm->ckl", bx, c4, bx)  # (columns, n_y, n_y)
-    var = np.einsum("ik,ikl,il->i", powers, m[where], powers).reshape(np.shape(x_out))
     w, v = np.linalg.eigh(0.5 * (cov + cov.T))
     keep = w > 1e-9 * max(float(w.max()), 1e-300)
     root = v[:, keep] * np.sqrt(w[keep])[None, :]
-    return val, var, {"knots": knots, "y0": y0, "y_scale": y_scale, "n_y": n_y,
-                      "root": root}
+    return {"knots": knots, "y0": y0, "y_scale": y_scale, "n_y": n_y, "coef": coef,
+            "cov": cov, "root": root, "basis": bx}
+
+
+def _evaluate(surf, rows):
+    """(value, variance) of a surface at ``rows`` (m, columns) of its columns."""
+    bx, n_y = surf["basis"], surf["n_y"]
+    nb = bx.shape[1]
+    u = (rows - surf["y0"]) / surf["y_scale"]
+    powers = [u**k for k in range(n_y)]
+    along = bx @ surf["coef"].reshape(nb, n_y)  # (columns, n_y)
+    val = along[None, :, 0] * powers[0]
+    for k in range(1, n_y):
+        val = val + along[None, :, k] * powers[k]
+    # the covariance of (value at a column, its row slope, ...): bx C bxᵀ per column
+    c4 = surf["cov"].reshape(nb, n_y * nb * n_y)
+    m = np.einsum("ckml,cm->ckl", (bx @ c4).reshape(-1, n_y, nb, n_y), bx)
+    var = np.zeros(u.shape)
+    for k in range(2 * n_y - 1):  # Σ_(i+j=k) m_ij u^k
+        term = sum(m[:, i, k - i] for i in range(max(0, k - n_y + 1), min(k, n_y - 1) + 1))
+        var = var + term[None, :] * (u**k if k else 1.0)
+    return val, var
 
 
 def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 3,
@@ -327,7 +368,7 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
     """
     n_cross, n = data.shape
     idx = np.broadcast_to(window_idx, (window_idx.shape[0], n))
-    bands = sideband_rows(idx, n_cross, gap=gap, width=width)
+    bands = _band_bases(idx, n_cross, gap=gap, width=width)
     if not bands:
         return None
     at = idx if rows is None else np.broadcast_to(rows, (np.shape(rows)[0], n))
@@ -339,7 +380,7 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
     level = {}
     surfaces = []
     for p in (0, 1):
-        pts = [_points(data, bad, band, p) for band in bands]
+        pts = [_points(data, bad, base, width, p) for base in bands]
         value = np.concatenate([v for v, _, _ in pts])
         count = np.concatenate([c for _, c, _ in pts])
         ypos = np.concatenate([r for _, _, r in pts])
@@ -347,22 +388,27 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
         degree_y = min(1 if len(bands) == 2 else 0, max(n_groups - 1, 0))
         for q in (0, 1):
             sel = slice(q, None, 2)
-            xs = np.broadcast_to(cols[sel], value[:, sel].shape)
-            target = (at % 2 == p) & ((np.arange(n) % 2 == q)[None, :])
-            xq = np.broadcast_to(cols, at.shape)[target]
-            yq = at[target].astype(float)
-            val, var, surf = _surface(xs.ravel(), ypos[:, sel].ravel(),
-                                      value[:, sel].ravel(), count[:, sel].ravel(), xq, yq,
-                                      smooth=float(smooth), degree_y=degree_y)
-            if surf is not None:
+            sub = at[:, sel]  # the rows wanted at this column parity; this row parity's:
+            target = sub % 2 == p
+            wanted = cols[sel][target.any(axis=0)]
+            surf = _surface(cols[sel], ypos[:, sel], value[:, sel], count[:, sel],
+                            (float(wanted.min()), float(wanted.max())) if wanted.size
+                            else None, smooth=float(smooth), degree_y=degree_y)
+            if surf is None:
+                points = value[:, sel]
+                flat = float(np.nanmedian(points)) if np.isfinite(points).any() else 0.0
+                val, var = np.full(int(target.sum()), flat), np.zeros(int(target.sum()))
+            else:
+                val, var = (item[target] for item in _evaluate(surf, sub))
+                surf = {k: v for k, v in surf.items() if k not in ("coef", "cov")}
                 surfaces.append(dict(surf, p=p, q=q))
             if floor is not None:
                 val, slope = uncensored_level(val, floor, gain=gain, read_noise=read_noise,
                                               step=step)
                 var = var * slope**2
-                slopes[target] = slope
-            per_pixel[target] = val
-            variance[target] = var
+                slopes[:, sel][target] = slope
+            per_pixel[:, sel][target] = val
+            variance[:, sel][target] = var
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
                 level[names[int(labels[p, q])]] = float(np.nanmedian(val)) if val.size \
