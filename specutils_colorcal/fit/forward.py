@@ -109,8 +109,9 @@ class ForwardProblem:
         mu = np.maximum(flux[None, :] * shapes.m + shapes.offset, 0.0)
         return mu / self.samples.gain + self.samples.read_var
 
-    def project(self, shapes, var):
-        """Whitened residual r, λ-derivative d, nuisance Jacobian, a, aa, flux."""
+    def _whiten(self, shapes, var):
+        """(s, a, aa, flux, r): the whitening, the whitened model and its square per
+        column (1 where 0), the best flux and the projected residual."""
         with np.errstate(divide="ignore", invalid="ignore"):  # excluded samples: var 0
             s = np.where(self.valid, 1.0 / np.sqrt(var), 0.0)
         a = shapes.m * s
@@ -119,16 +120,28 @@ class ForwardProblem:
         ok = aa > 0
         aa_safe = np.where(ok, aa, 1.0)
         flux = np.where(ok, np.sum(a * y, axis=0) / aa_safe, 0.0)
-        r = y - flux[None, :] * a
+        return s, a, aa_safe, flux, y - flux[None, :] * a
+
+    @staticmethod
+    def _lambda_derivative(shapes, s, a, aa, flux):
         da = shapes.dm * s
         ada = np.sum(a * da, axis=0)
-        d = -flux[None, :] * (da - a * (ada / aa_safe)[None, :])
-        jn = np.zeros_like(shapes.dm_nu)
-        for q in range(jn.shape[0]):
-            v = flux[None, :] * shapes.dm_nu[q] * s
-            if shapes.doffset_nu is not None:
-                v = v + shapes.doffset_nu[q] * s
-            jn[q] = -(v - a * (np.sum(a * v, axis=0) / aa_safe)[None, :])
+        return -flux[None, :] * (da - a * (ada / aa)[None, :])
+
+    @staticmethod
+    def _nuisance_derivative(shapes, s, flux):
+        """The whitened d(model)/dν before the projection, (P, K, n)."""
+        v = flux[None, None, :] * shapes.dm_nu * s[None]
+        if shapes.doffset_nu is not None:
+            v = v + shapes.doffset_nu * s[None]
+        return v
+
+    def project(self, shapes, var):
+        """Whitened residual r, λ-derivative d, nuisance Jacobian, a, aa, flux."""
+        s, a, aa_safe, flux, r = self._whiten(shapes, var)
+        d = self._lambda_derivative(shapes, s, a, aa_safe, flux)
+        v = self._nuisance_derivative(shapes, s, flux)
+        jn = -(v - a[None] * (np.sum(a[None] * v, axis=1) / aa_safe[None])[:, None, :])
         return r, d, jn, a, aa_safe, flux
 
     def normal_equations(self, params, r, d, jn):
@@ -151,9 +164,41 @@ class ForwardProblem:
         jtr = np.concatenate([jtr_t, flat @ r.ravel() + sm.prior_gradient(nu)])
         return jtj, jtr
 
+    def _system(self, params, shapes, var):
+        """(r, d, JᵀJ, Jᵀr, a, aa, flux): `project` and `normal_equations` in one, the
+        nuisance Jacobian never formed.
+
+        With ``V`` the whitened d(model)/dν and ``c = a·V / a·a`` per column, the
+        projected Jacobian is ``J = -(V - a c)``; hence ``JᵀJ = V·V - (a·V)(a·V)/a·a``,
+        ``dᵀJ = -(d·V - c d·a)`` and ``Jᵀr = -(V·r - c a·r)``: matrix products of
+        ``V`` alone.
+        """
+        s, a, aa, flux, r = self._whiten(shapes, var)
+        d = self._lambda_derivative(shapes, s, a, aa, flux)
+        B, p, sm = self.B, self.p, self.sample_model
+        jtj_tt = (B * np.sum(d * d, axis=0)[:, None]).T @ B
+        jtr_t = B.T @ np.sum(d * r, axis=0)
+        n_nu = sm.n_params
+        if n_nu == 0:
+            return r, d, jtj_tt, jtr_t, a, aa, flux
+        v = self._nuisance_derivative(shapes, s, flux)
+        av = np.sum(a[None] * v, axis=1)  # (P, n)
+        c = av / aa[None]
+        flat = v.reshape(n_nu, -1)
+        g = av / np.sqrt(aa)[None]
+        jtj = np.zeros((p + n_nu, p + n_nu))
+        jtj[:p, :p] = jtj_tt
+        jtj[:p, p:] = -(B.T @ (np.sum(d[None] * v, axis=1) - c * np.sum(d * a, axis=0)).T)
+        jtj[p:, :p] = jtj[:p, p:].T
+        jtj[p:, p:] = flat @ flat.T - g @ g.T + np.diag(sm.prior_weight)
+        jtr_n = -(flat @ r.ravel() - c @ np.sum(a * r, axis=0))
+        jtr = np.concatenate([jtr_t, jtr_n + sm.prior_gradient(params[p:])])
+        return r, d, jtj, jtr, a, aa, flux
+
     def chi2(self, params, var) -> float:
-        shapes = self.shapes(params)
-        r = self.project(shapes, var)[0]
+        shapes = self.sample_model.shapes(self.wavelength(params), params[self.p:],
+                                          derivatives=False)
+        r = self._whiten(shapes, var)[4]
         return float(np.sum(r * r)) + self.sample_model.prior_chi2(params[self.p:])
 
     # ------------------------------------------------------------- the driver's hooks
@@ -162,10 +207,9 @@ class ForwardProblem:
         if self.flux is None:  # first flux guess from data-based variances
             guess = np.maximum(self.samples.counts, 1.0) / self.samples.gain \
                 + self.samples.read_var
-            self.flux = self.project(shapes, guess)[5]
+            self.flux = self._whiten(shapes, guess)[3]
         var = self.variance(shapes, self.flux)
-        r, d, jn, _, _, flux_new = self.project(shapes, var)
-        jtj, jtr = self.normal_equations(params, r, d, jn)
+        r, _, jtj, jtr, _, _, flux_new = self._system(params, shapes, var)
         chi2 = float(np.sum(r * r)) + self.sample_model.prior_chi2(params[self.p:])
         return _Linearisation(self, var, jtj, jtr, chi2, flux_new)
 
@@ -182,18 +226,16 @@ class ForwardProblem:
         if self.flux is None:
             guess = np.maximum(self.samples.counts, 1e-9) / self.samples.gain \
                 + self.samples.read_var
-            self.flux = self.project(shapes, guess)[5]
+            self.flux = self._whiten(shapes, guess)[3]
         var = self.variance(shapes, self.flux)
-        r, d, jn, _, _, _ = self.project(shapes, var)
-        return self.normal_equations(params, r, d, jn)[0]
+        return self._system(params, shapes, var)[2]
 
     def result(self, params, iterations: int) -> FitResult:
         """The fit's products at the solution ``params``."""
         p = self.p
         shapes = self.shapes(params)
         var = self.variance(shapes, self.flux)
-        r, d, jn, a, aa, flux = self.project(shapes, var)
-        jtj, _ = self.normal_equations(params, r, d, jn)
+        r, d, jtj, _, a, aa, flux = self._system(params, shapes, var)
         cov_full = np.linalg.inv(jtj)
         sm = self.sample_model
         n_nu = sm.n_params

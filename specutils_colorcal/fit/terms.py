@@ -57,6 +57,9 @@ class NuisanceTerm:
     """
 
     name: str = "nuisance"
+    #: True when `offset`'s derivative is one array that never changes (the model may
+    #: then keep it, masked, from one call to the next).
+    constant_offset_derivative: bool = False
 
     def __init__(self, labels, initial, *, prior_mean=None, prior_sigma=None) -> None:
         self.labels = tuple(str(label) for label in labels)
@@ -181,6 +184,7 @@ class BackgroundLevels(NuisanceTerm):
     """
 
     name = "background"
+    constant_offset_derivative = True
 
     def __init__(self, n_channels: int, degree: int = 2, *, names=None, prior_sigma=None):
         self.n_channels = int(n_channels)
@@ -225,6 +229,7 @@ class MeasuredOffsets(NuisanceTerm):
     """
 
     name = "measured background"
+    constant_offset_derivative = True
 
     def __init__(self, n_modes: int):
         n_modes = int(n_modes)
@@ -293,6 +298,7 @@ class SampleModel:
         with np.errstate(divide="ignore"):
             self.prior_weight = np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
         self._channel_of_sample = samples.color_index
+        self._offset_cache = {}
 
     # ---------------------------------------------------------------- priors
     def prior_chi2(self, nu) -> float:
@@ -342,27 +348,33 @@ class SampleModel:
             raise CalibrationError(
                 f"the wavelength solution moved outside the sensor table ({lo:.1f} - {hi:.1f})")
         dnu = np.zeros((self.n_params,) + qe.shape)
+        acting = np.zeros(self.n_params, bool)  # the rows of dnu that may not be zero
         for sl, d in dshift:
             dnu[sl] -= d[:, :, None] * dqe[None, :, :]
+            acting[sl] = True
         for term, sl in zip(self.terms, self._slices):
             hook = term.response_offset(nu[sl], lam)
             if hook is not None:
                 qe, dqe = qe + hook[0], dqe + hook[1]
                 dnu[sl] = dnu[sl] + hook[2]
+                acting[sl] = True
         for term, sl in zip(self.terms, self._slices):
             hook = term.transform_at(nu[sl], qe, lam)
             if hook is None:
                 continue
             qe, dq_term, linear, extra = hook
             dqe = linear(dqe) if extra is None else linear(dqe) + extra
-            dnu = np.stack([linear(row) for row in dnu]) if self.n_params else dnu
+            for row in np.flatnonzero(acting):  # a linear map keeps the zero rows zero
+                dnu[row] = linear(dnu[row])
             dnu[sl] = dnu[sl] + dq_term
-        return qe, dqe, dnu
+            acting[sl] = True
+        return qe, dqe, dnu, acting
 
-    def shapes(self, lam, nu) -> Shapes:
-        """m, dm/dλ, dm/dν, o, do/dν at wavelengths ``lam`` (per column) and ``nu``."""
+    def shapes(self, lam, nu, *, derivatives: bool = True) -> Shapes:
+        """m, dm/dλ, dm/dν, o, do/dν at wavelengths ``lam`` (per column) and ``nu``
+        (``derivatives=False``: ``dm_nu`` and ``doffset_nu`` None, for a chi-square)."""
         nu = np.asarray(nu, dtype=float)
-        qe, dqe, dqe_nu = self._response(lam, nu)
+        qe, dqe, dqe_nu, acting = self._response(lam, nu)
         index = self._channel_of_sample
         w = np.where(self.valid, self.samples.weight, 0.0)
         factor = np.ones_like(w)
@@ -376,8 +388,15 @@ class SampleModel:
         r = np.take_along_axis(qe, index, axis=0)
         m = w * r
         dm = w * np.take_along_axis(dqe, index, axis=0)
+        if not derivatives:
+            offset = 0.0
+            for term, sl in zip(self.terms, self._slices):
+                hook = term.offset(nu[sl])
+                if hook is not None:
+                    offset = offset + np.where(self.valid, hook[0], 0.0)
+            return Shapes(m=m, dm=dm, dm_nu=None, offset=offset, doffset_nu=None)
         dm_nu = np.zeros((self.n_params,) + m.shape)
-        for p in range(self.n_params):
+        for p in np.flatnonzero(acting):
             if np.any(dqe_nu[p]):
                 dm_nu[p] = w * np.take_along_axis(dqe_nu[p], index, axis=0)
         for sl, relative in dfactor:
@@ -389,8 +408,19 @@ class SampleModel:
                 if doffset is None:
                     offset, doffset = np.zeros_like(m), np.zeros_like(dm_nu)
                 offset = offset + np.where(self.valid, hook[0], 0.0)
-                doffset[sl] = doffset[sl] + np.where(self.valid[None], hook[1], 0.0)
+                doffset[sl] = doffset[sl] + self._masked_offset_derivative(term, hook[1])
         return Shapes(m=m, dm=dm, dm_nu=dm_nu, offset=offset, doffset_nu=doffset)
+
+    def _masked_offset_derivative(self, term, derivative):
+        """``derivative`` zero at the invalid samples (kept for a term whose derivative
+        never changes)."""
+        cached = self._offset_cache.get(id(term))
+        if cached is not None and cached[0] is derivative:
+            return cached[1]
+        masked = np.where(self.valid[None], derivative, 0.0)
+        if term.constant_offset_derivative:
+            self._offset_cache[id(term)] = (derivative, masked)
+        return masked
 
 
 def default_terms(samples: Samples, fit_groups: bool, log_gain=None):
