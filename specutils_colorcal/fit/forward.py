@@ -65,6 +65,14 @@ class _Linearisation:
         return self.problem.chi2(params, self.var)
 
 
+def _sum_over_samples(x, v):
+    """Σ_k x[k] v[:, k]: x (K, n), v (P, K, n) -> (P, n)."""
+    out = x[0][None] * v[:, 0]
+    for k in range(1, x.shape[0]):
+        out += x[k][None] * v[:, k]
+    return out
+
+
 class ForwardProblem:
     """Residuals and Jacobian of the per-column forward model (for `minimise`).
 
@@ -91,6 +99,7 @@ class ForwardProblem:
         self.sample_model = SampleModel(samples, sensor, valid, terms)
         self.y_counts = np.where(valid, samples.counts, 0.0)
         self.flux = None
+        self._blocks = None
 
     @property
     def n_params(self) -> int:
@@ -181,19 +190,82 @@ class ForwardProblem:
         n_nu = sm.n_params
         if n_nu == 0:
             return r, d, jtj_tt, jtr_t, a, aa, flux
-        v = self._nuisance_derivative(shapes, s, flux)
-        av = np.sum(a[None] * v, axis=1)  # (P, n)
-        c = av / aa[None]
-        flat = v.reshape(n_nu, -1)
-        g = av / np.sqrt(aa)[None]
         jtj = np.zeros((p + n_nu, p + n_nu))
         jtj[:p, :p] = jtj_tt
-        jtj[:p, p:] = -(B.T @ (np.sum(d[None] * v, axis=1) - c * np.sum(d * a, axis=0)).T)
+        jtr_n = np.zeros(n_nu)
+        blocks = self._column_blocks(shapes)
+        if blocks is None:
+            blocks = [(np.arange(n_nu), slice(None),
+                       self._nuisance_derivative(shapes, s, flux), B)]
+        else:
+            blocks = [(idx, cols, self._block_derivative(shapes, s, flux, idx, cols, modes),
+                       b) for idx, cols, modes, b in blocks]
+        da, ar = np.sum(d * a, axis=0), np.sum(a * r, axis=0)
+        for idx, cols, v, b in blocks:  # the columns where these parameters act
+            a_c, aa_c = a[:, cols], aa[cols]
+            av = _sum_over_samples(a_c, v)  # (P_c, n_c)
+            c = av / aa_c[None]
+            flat = v.reshape(v.shape[0], -1)
+            g = av / np.sqrt(aa_c)[None]
+            jtj[p:, p:][np.ix_(idx, idx)] += flat @ flat.T - g @ g.T
+            jtj[:p, p:][:, idx] += -(b.T @ (_sum_over_samples(d[:, cols], v)
+                                            - c * da[cols]).T)
+            jtr_n[idx] += -(flat @ r[:, cols].ravel() - c @ ar[cols])
         jtj[p:, :p] = jtj[:p, p:].T
-        jtj[p:, p:] = flat @ flat.T - g @ g.T + np.diag(sm.prior_weight)
-        jtr_n = -(flat @ r.ravel() - c @ np.sum(a * r, axis=0))
+        jtj[p:, p:] += np.diag(sm.prior_weight)
         jtr = np.concatenate([jtr_t, jtr_n + sm.prior_gradient(params[p:])])
         return r, d, jtj, jtr, a, aa, flux
+
+    def _column_blocks(self, shapes):
+        """Classes of columns by the nuisance parameters acting there, [(parameters,
+        columns, their offset derivatives, rows of B)], or None (all act everywhere).
+
+        The error modes of a background measured per colour act at one column parity
+        each: the blocks skip the zeros. Kept while ``shapes.doffset_nu`` is the same
+        array (a constant derivative); found anew for another.
+        """
+        doffset = shapes.doffset_nu
+        if doffset is None or shapes.dm_nu_rows is None:
+            return None
+        key = (doffset, tuple(shapes.dm_nu_rows))
+        if self._blocks is not None and self._blocks[0][0] is doffset \
+                and self._blocks[0][1] == key[1]:
+            return self._blocks[1]
+        support = np.any(doffset != 0, axis=1)  # (P, n)
+        support[shapes.dm_nu_rows] = True
+        # the columns' signatures (which parameters act) as rows of 64-bit words
+        bits = np.packbits(support, axis=0)
+        bits = np.concatenate([bits, np.zeros((-bits.shape[0] % 8, bits.shape[1]), np.uint8)])
+        words = np.ascontiguousarray(bits.T).view(np.uint64)  # (n, words)
+        order = np.lexsort(words.T[::-1])
+        ordered = words[order]
+        starts = np.flatnonzero(np.r_[True, np.any(ordered[1:] != ordered[:-1], axis=1)])
+        blocks = []
+        for cols in np.split(order, starts[1:]):
+            cols = np.sort(cols)
+            idx = np.flatnonzero(support[:, cols[0]])
+            if idx.size:
+                blocks.append((idx, cols))
+        cost = sum(idx.size**2 * cols.size for idx, cols in blocks)
+        if cost < 0.5 * support.shape[0] ** 2 * support.shape[1]:  # worth the blocks
+            blocks = [(idx, cols, np.ascontiguousarray(doffset[idx][:, :, cols]),
+                       np.ascontiguousarray(self.B[cols]))
+                      for idx, cols in blocks]
+        else:
+            blocks = None
+        self._blocks = (key, blocks)
+        return blocks
+
+    @staticmethod
+    def _block_derivative(shapes, s, flux, idx, cols, modes):
+        """`_nuisance_derivative` of the parameters ``idx`` at the columns ``cols``."""
+        s_c = s[:, cols][None]
+        v = modes * s_c
+        rows = np.flatnonzero(np.isin(idx, shapes.dm_nu_rows))
+        if rows.size:
+            dm = shapes.dm_nu[idx[rows]][:, :, cols]
+            v[rows] = flux[cols][None, None, :] * dm * s_c + v[rows]
+        return v
 
     def chi2(self, params, var) -> float:
         shapes = self.sample_model.shapes(self.wavelength(params), params[self.p:],

@@ -254,6 +254,9 @@ class Shapes:
     ``m``, ``dm`` (dm/dλ) and ``offset`` have shape (K, n); ``dm_nu`` and ``doffset_nu``
     (P, K, n), P the free nuisance parameters (zeros where a term does not act).
     Without offset terms ``offset`` is the scalar 0 and ``doffset_nu`` None.
+    ``dm_nu_rows``: the parameters whose ``dm_nu`` may not be zero (None: any).
+    ``doffset_nu`` may be one array shared by successive calls, and ``dm_nu`` a read-only
+    view of zeros when no term acts through the model: never modify them.
     """
 
     m: np.ndarray
@@ -261,6 +264,7 @@ class Shapes:
     dm_nu: np.ndarray
     offset: np.ndarray
     doffset_nu: np.ndarray
+    dm_nu_rows: np.ndarray | None = None
 
 
 class SampleModel:
@@ -298,7 +302,11 @@ class SampleModel:
         with np.errstate(divide="ignore"):
             self.prior_weight = np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
         self._channel_of_sample = samples.color_index
-        self._offset_cache = {}
+        self._offset_cache = None
+        self._response_terms = any(
+            getattr(type(term), hook) is not getattr(NuisanceTerm, hook)
+            for term in self.terms
+            for hook in ("channel_shift", "response_offset", "transform", "transform_at"))
 
     # ---------------------------------------------------------------- priors
     def prior_chi2(self, nu) -> float:
@@ -347,8 +355,9 @@ class SampleModel:
             lo, hi = self.sensor.wavelength_range.value
             raise CalibrationError(
                 f"the wavelength solution moved outside the sensor table ({lo:.1f} - {hi:.1f})")
-        dnu = np.zeros((self.n_params,) + qe.shape)
         acting = np.zeros(self.n_params, bool)  # the rows of dnu that may not be zero
+        dnu = np.zeros((self.n_params,) + qe.shape) if self._response_terms \
+            else np.broadcast_to(0.0, (self.n_params,) + qe.shape)  # no term acts here
         for sl, d in dshift:
             dnu[sl] -= d[:, :, None] * dqe[None, :, :]
             acting[sl] = True
@@ -395,32 +404,40 @@ class SampleModel:
                 if hook is not None:
                     offset = offset + np.where(self.valid, hook[0], 0.0)
             return Shapes(m=m, dm=dm, dm_nu=None, offset=offset, doffset_nu=None)
-        dm_nu = np.zeros((self.n_params,) + m.shape)
+        dm_nu = np.zeros((self.n_params,) + m.shape) if acting.any() or dfactor \
+            else np.broadcast_to(0.0, (self.n_params,) + m.shape)  # (read-only) zeros
         for p in np.flatnonzero(acting):
             if np.any(dqe_nu[p]):
                 dm_nu[p] = w * np.take_along_axis(dqe_nu[p], index, axis=0)
         for sl, relative in dfactor:
             dm_nu[sl] = dm_nu[sl] + relative * m[None]
-        offset, doffset = 0.0, None
+            acting[sl] = True
+        offset, doffset, hooks = 0.0, None, []
         for term, sl in zip(self.terms, self._slices):
             hook = term.offset(nu[sl])
             if hook is not None:
-                if doffset is None:
-                    offset, doffset = np.zeros_like(m), np.zeros_like(dm_nu)
-                offset = offset + np.where(self.valid, hook[0], 0.0)
-                doffset[sl] = doffset[sl] + self._masked_offset_derivative(term, hook[1])
-        return Shapes(m=m, dm=dm, dm_nu=dm_nu, offset=offset, doffset_nu=doffset)
+                offset = (np.zeros_like(m) if not hooks else offset) \
+                    + np.where(self.valid, hook[0], 0.0)
+                hooks.append((term, sl, hook[1]))
+        if hooks:
+            doffset = self._offset_derivative(hooks)
+        return Shapes(m=m, dm=dm, dm_nu=dm_nu, offset=offset, doffset_nu=doffset,
+                      dm_nu_rows=np.flatnonzero(acting))
 
-    def _masked_offset_derivative(self, term, derivative):
-        """``derivative`` zero at the invalid samples (kept for a term whose derivative
-        never changes)."""
-        cached = self._offset_cache.get(id(term))
-        if cached is not None and cached[0] is derivative:
+    def _offset_derivative(self, hooks):
+        """d offset / dν (P, K, n), zero at the invalid samples; one array kept from call
+        to call when every offset term's derivative is constant."""
+        constant = all(term.constant_offset_derivative for term, _, _ in hooks)
+        cached = self._offset_cache
+        if constant and cached is not None and len(cached[0]) == len(hooks) and all(
+                a is b for a, (_, _, b) in zip(cached[0], hooks)):
             return cached[1]
-        masked = np.where(self.valid[None], derivative, 0.0)
-        if term.constant_offset_derivative:
-            self._offset_cache[id(term)] = (derivative, masked)
-        return masked
+        doffset = np.zeros((self.n_params,) + self.valid.shape)
+        for _, sl, derivative in hooks:
+            doffset[sl] = doffset[sl] + np.where(self.valid[None], derivative, 0.0)
+        if constant:
+            self._offset_cache = ([d for _, _, d in hooks], doffset)
+        return doffset
 
 
 def default_terms(samples: Samples, fit_groups: bool, log_gain=None):
