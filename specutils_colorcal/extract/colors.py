@@ -285,14 +285,19 @@ def _background_sigma(variance, used, parity, cols, cell) -> dict:
 def _adc_floor(data, bad) -> tuple[float, float, float]:
     """(the lowest value, the fraction of the usable pixels at that value, the ADC's step
     above it (the gap to the next value, at most 1)) of ``data`` (no copies made)."""
-    good = ~bad
-    n_good = int(np.count_nonzero(good))
+    n_good = data.size - int(np.count_nonzero(bad))
     if n_good == 0:
         return 0.0, 0.0, 0.0
-    floor = float(np.min(data, where=good, initial=np.inf))
-    at = (data == floor) & good
-    n_at = int(np.count_nonzero(at))
-    above = good & ~at
+    if n_good == data.size:  # every pixel usable (and finite): no masks to apply
+        floor = float(np.min(data))
+        n_at = int(np.count_nonzero(data == floor))
+        above = data > floor
+    else:
+        good = ~bad
+        floor = float(np.min(data, where=good, initial=np.inf))
+        at = (data == floor) & good
+        n_at = int(np.count_nonzero(at))
+        above = good & ~at
     step = (min(float(np.min(data, where=above, initial=np.inf)) - floor, 1.0)
             if n_at < n_good else 0.0)
     return floor, n_at / n_good, step
@@ -495,7 +500,7 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     gap, width = background_gap, background_width
     if background != "none":
         gap, width = _sideband_geometry(idx, n_cross, sigma, gap, width)
-        back = sideband_background(data, frame_bad | ~np.isfinite(data), idx, cell,
+        back = sideband_background(data, frame_bad, idx, cell,  # (non-finite: bad)
                                    rows=row_index, gap=gap, width=width,
                                    smooth=background_smooth,
                                    floor=floor if clipping else None, step=step,

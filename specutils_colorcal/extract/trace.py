@@ -162,6 +162,8 @@ def _pair_profile(data, centre, reach):
     """Colour-neutral pair sums d[r] + d[r+1] about the trace: (offsets on a 0.5-px grid,
     summed profile, the mean offset of each grid point's pairs)."""
     ny, nx = data.shape
+    if nx and np.all(centre == centre[0]):  # a trace along the rows: whole rows summed
+        return _flat_pair_profile(data, float(centre[0]), reach)
     base = np.rint(centre).astype(int)
     offsets = np.arange(-reach, reach)
     rows = base[None, :] + offsets[:, None]
@@ -178,6 +180,25 @@ def _pair_profile(data, centre, reach):
     total = np.bincount(index[good], pair[good], grid.size)
     count = np.bincount(index[good], None, grid.size)
     where = np.bincount(index[good], pos[good], grid.size)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return grid, total / count, np.where(count > 0, where / count, grid)
+
+
+def _flat_pair_profile(data, centre: float, reach):
+    """`_pair_profile` for one centre at every column: each offset is one grid point."""
+    ny = data.shape[0]
+    rows = int(np.rint(centre)) + np.arange(-reach, reach)
+    ok = (rows >= 0) & (rows + 1 < ny)
+    rows_c = np.clip(rows, 0, ny - 2)
+    pair = data[rows_c] + data[rows_c + 1]
+    good = np.isfinite(pair) & ok[:, None]
+    pos = rows + 0.5 - centre
+    grid = np.arange(-reach, reach + 0.5, 0.5)
+    index = np.clip(np.rint((pos - grid[0]) / 0.5).astype(int), 0, grid.size - 1)
+    n_good = np.count_nonzero(good, axis=1).astype(float)
+    total = np.bincount(index, np.sum(np.where(good, pair, 0.0), axis=1), grid.size)
+    count = np.bincount(index, n_good, grid.size)
+    where = np.bincount(index, pos * n_good, grid.size)
     with np.errstate(invalid="ignore", divide="ignore"):
         return grid, total / count, np.where(count > 0, where / count, grid)
 
