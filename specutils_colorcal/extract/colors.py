@@ -191,8 +191,8 @@ class ExtractedColors:
 
     def sample_labels(self) -> list[str]:
         """The colours of each column's two samples, e.g. ``"R/G1"``."""
-        names = np.array(LABELS)
-        return [f"{a}/{b}" for a, b in zip(names[self.label[0]], names[self.label[1]])]
+        pairs = np.array([f"{a}/{b}" for a in LABELS for b in LABELS])
+        return pairs[len(LABELS) * self.label[0] + self.label[1]].tolist()
 
 
 def pattern_cell(pattern: str, dispersion_axis: int = 1) -> np.ndarray:
