@@ -67,6 +67,14 @@ class _Linearisation:
         return self.problem.chi2(params, self.var)
 
 
+def _sum_over_samples(x, v):
+    """Σ_k x[k] v[:, k]: x (K, n), v (P, K, n) -> (P, n)."""
+    out = x[0][None] * v[:, 0]
+    for k in range(1, x.shape[0]):
+        out += x[k][None] * v[:, k]
+    return out
+
+
 class ForwardProblem:
     """Residuals and Jacobian of the per-column forward model (for `minimise`).
 
@@ -93,6 +101,7 @@ class ForwardProblem:
         self.sample_model = SampleModel(samples, sensor, valid, terms)
         self.y_counts = np.where(valid, samples.counts, 0.0)
         self.flux = None
+        self._blocks = None
 
     @property
     def n_params(self) -> int:
@@ -111,8 +120,9 @@ class ForwardProblem:
         mu = np.maximum(flux[None, :] * shapes.m + shapes.offset, 0.0)
         return mu / self.samples.gain + self.samples.read_var
 
-    def project(self, shapes, var):
-        """Whitened residual r, λ-derivative d, nuisance Jacobian, a, aa, flux."""
+    def _whiten(self, shapes, var):
+        """(s, a, aa, flux, r): the whitening, the whitened model and its square per
+        column (1 where 0), the best flux and the projected residual."""
         with np.errstate(divide="ignore", invalid="ignore"):  # excluded samples: var 0
             s = np.where(self.valid, 1.0 / np.sqrt(var), 0.0)
         a = shapes.m * s
@@ -121,16 +131,28 @@ class ForwardProblem:
         ok = aa > 0
         aa_safe = np.where(ok, aa, 1.0)
         flux = np.where(ok, np.sum(a * y, axis=0) / aa_safe, 0.0)
-        r = y - flux[None, :] * a
+        return s, a, aa_safe, flux, y - flux[None, :] * a
+
+    @staticmethod
+    def _lambda_derivative(shapes, s, a, aa, flux):
         da = shapes.dm * s
         ada = np.sum(a * da, axis=0)
-        d = -flux[None, :] * (da - a * (ada / aa_safe)[None, :])
-        jn = np.zeros_like(shapes.dm_nu)
-        for q in range(jn.shape[0]):
-            v = flux[None, :] * shapes.dm_nu[q] * s
-            if shapes.doffset_nu is not None:
-                v = v + shapes.doffset_nu[q] * s
-            jn[q] = -(v - a * (np.sum(a * v, axis=0) / aa_safe)[None, :])
+        return -flux[None, :] * (da - a * (ada / aa)[None, :])
+
+    @staticmethod
+    def _nuisance_derivative(shapes, s, flux):
+        """The whitened d(model)/dν before the projection, (P, K, n)."""
+        v = flux[None, None, :] * shapes.dm_nu * s[None]
+        if shapes.doffset_nu is not None:
+            v = v + shapes.doffset_nu * s[None]
+        return v
+
+    def project(self, shapes, var):
+        """Whitened residual r, λ-derivative d, nuisance Jacobian, a, aa, flux."""
+        s, a, aa_safe, flux, r = self._whiten(shapes, var)
+        d = self._lambda_derivative(shapes, s, a, aa_safe, flux)
+        v = self._nuisance_derivative(shapes, s, flux)
+        jn = -(v - a[None] * (np.sum(a[None] * v, axis=1) / aa_safe[None])[:, None, :])
         return r, d, jn, a, aa_safe, flux
 
     def normal_equations(self, params, r, d, jn):
@@ -153,9 +175,104 @@ class ForwardProblem:
         jtr = np.concatenate([jtr_t, flat @ r.ravel() + sm.prior_gradient(nu)])
         return jtj, jtr
 
+    def _system(self, params, shapes, var):
+        """(r, d, JᵀJ, Jᵀr, a, aa, flux): `project` and `normal_equations` in one, the
+        nuisance Jacobian never formed.
+
+        With ``V`` the whitened d(model)/dν and ``c = a·V / a·a`` per column, the
+        projected Jacobian is ``J = -(V - a c)``; hence ``JᵀJ = V·V - (a·V)(a·V)/a·a``,
+        ``dᵀJ = -(d·V - c d·a)`` and ``Jᵀr = -(V·r - c a·r)``: matrix products of
+        ``V`` alone.
+        """
+        s, a, aa, flux, r = self._whiten(shapes, var)
+        d = self._lambda_derivative(shapes, s, a, aa, flux)
+        B, p, sm = self.B, self.p, self.sample_model
+        jtj_tt = (B * np.sum(d * d, axis=0)[:, None]).T @ B
+        jtr_t = B.T @ np.sum(d * r, axis=0)
+        n_nu = sm.n_params
+        if n_nu == 0:
+            return r, d, jtj_tt, jtr_t, a, aa, flux
+        jtj = np.zeros((p + n_nu, p + n_nu))
+        jtj[:p, :p] = jtj_tt
+        jtr_n = np.zeros(n_nu)
+        blocks = self._column_blocks(shapes)
+        if blocks is None:
+            blocks = [(np.arange(n_nu), slice(None),
+                       self._nuisance_derivative(shapes, s, flux), B)]
+        else:
+            blocks = [(idx, cols, self._block_derivative(shapes, s, flux, idx, cols, modes),
+                       b) for idx, cols, modes, b in blocks]
+        da, ar = np.sum(d * a, axis=0), np.sum(a * r, axis=0)
+        for idx, cols, v, b in blocks:  # the columns where these parameters act
+            a_c, aa_c = a[:, cols], aa[cols]
+            av = _sum_over_samples(a_c, v)  # (P_c, n_c)
+            c = av / aa_c[None]
+            flat = v.reshape(v.shape[0], -1)
+            g = av / np.sqrt(aa_c)[None]
+            jtj[p:, p:][np.ix_(idx, idx)] += flat @ flat.T - g @ g.T
+            jtj[:p, p:][:, idx] += -(b.T @ (_sum_over_samples(d[:, cols], v)
+                                            - c * da[cols]).T)
+            jtr_n[idx] += -(flat @ r[:, cols].ravel() - c @ ar[cols])
+        jtj[p:, :p] = jtj[:p, p:].T
+        jtj[p:, p:] += np.diag(sm.prior_weight)
+        jtr = np.concatenate([jtr_t, jtr_n + sm.prior_gradient(params[p:])])
+        return r, d, jtj, jtr, a, aa, flux
+
+    def _column_blocks(self, shapes):
+        """Classes of columns by the nuisance parameters acting there, [(parameters,
+        columns, their offset derivatives, rows of B)], or None (all act everywhere).
+
+        The error modes of a background measured per colour act at one column parity
+        each: the blocks skip the zeros. Kept while ``shapes.doffset_nu`` is the same
+        array (a constant derivative); found anew for another.
+        """
+        doffset = shapes.doffset_nu
+        if doffset is None or shapes.dm_nu_rows is None:
+            return None
+        key = (doffset, tuple(shapes.dm_nu_rows))
+        if self._blocks is not None and self._blocks[0][0] is doffset \
+                and self._blocks[0][1] == key[1]:
+            return self._blocks[1]
+        support = np.any(doffset != 0, axis=1)  # (P, n)
+        support[shapes.dm_nu_rows] = True
+        # the columns' signatures (which parameters act) as rows of 64-bit words
+        bits = np.packbits(support, axis=0)
+        bits = np.concatenate([bits, np.zeros((-bits.shape[0] % 8, bits.shape[1]), np.uint8)])
+        words = np.ascontiguousarray(bits.T).view(np.uint64)  # (n, words)
+        order = np.lexsort(words.T[::-1])
+        ordered = words[order]
+        starts = np.flatnonzero(np.r_[True, np.any(ordered[1:] != ordered[:-1], axis=1)])
+        blocks = []
+        for cols in np.split(order, starts[1:]):
+            cols = np.sort(cols)
+            idx = np.flatnonzero(support[:, cols[0]])
+            if idx.size:
+                blocks.append((idx, cols))
+        cost = sum(idx.size**2 * cols.size for idx, cols in blocks)
+        if cost < 0.5 * support.shape[0] ** 2 * support.shape[1]:  # worth the blocks
+            blocks = [(idx, cols, np.ascontiguousarray(doffset[idx][:, :, cols]),
+                       np.ascontiguousarray(self.B[cols]))
+                      for idx, cols in blocks]
+        else:
+            blocks = None
+        self._blocks = (key, blocks)
+        return blocks
+
+    @staticmethod
+    def _block_derivative(shapes, s, flux, idx, cols, modes):
+        """`_nuisance_derivative` of the parameters ``idx`` at the columns ``cols``."""
+        s_c = s[:, cols][None]
+        v = modes * s_c
+        rows = np.flatnonzero(np.isin(idx, shapes.dm_nu_rows))
+        if rows.size:
+            dm = shapes.dm_nu[idx[rows]][:, :, cols]
+            v[rows] = flux[cols][None, None, :] * dm * s_c + v[rows]
+        return v
+
     def chi2(self, params, var) -> float:
-        shapes = self.shapes(params)
-        r = self.project(shapes, var)[0]
+        shapes = self.sample_model.shapes(self.wavelength(params), params[self.p:],
+                                          derivatives=False)
+        r = self._whiten(shapes, var)[4]
         return float(np.sum(r * r)) + self.sample_model.prior_chi2(params[self.p:])
 
     # ------------------------------------------------------------- the driver's hooks
@@ -164,10 +281,9 @@ class ForwardProblem:
         if self.flux is None:  # first flux guess from data-based variances
             guess = np.maximum(self.samples.counts, 1.0) / self.samples.gain \
                 + self.samples.read_var
-            self.flux = self.project(shapes, guess)[5]
+            self.flux = self._whiten(shapes, guess)[3]
         var = self.variance(shapes, self.flux)
-        r, d, jn, _, _, flux_new = self.project(shapes, var)
-        jtj, jtr = self.normal_equations(params, r, d, jn)
+        r, _, jtj, jtr, _, _, flux_new = self._system(params, shapes, var)
         chi2 = float(np.sum(r * r)) + self.sample_model.prior_chi2(params[self.p:])
         return _Linearisation(self, var, jtj, jtr, chi2, flux_new)
 
@@ -184,10 +300,9 @@ class ForwardProblem:
         if self.flux is None:
             guess = np.maximum(self.samples.counts, 1e-9) / self.samples.gain \
                 + self.samples.read_var
-            self.flux = self.project(shapes, guess)[5]
+            self.flux = self._whiten(shapes, guess)[3]
         var = self.variance(shapes, self.flux)
-        r, d, jn, _, _, _ = self.project(shapes, var)
-        return self.normal_equations(params, r, d, jn)[0]
+        return self._system(params, shapes, var)[2]
 
     def gradient(self, params, var) -> np.ndarray:
         """Jᵀr (the gradient of χ²/2, priors included) at ``params``, weights ``var``."""
@@ -208,8 +323,7 @@ class ForwardProblem:
         p = self.p
         shapes = self.shapes(params)
         var = self.variance(shapes, self.flux)
-        r, d, jn, a, aa, flux = self.project(shapes, var)
-        jtj, _ = self.normal_equations(params, r, d, jn)
+        r, d, jtj, _, a, aa, flux = self._system(params, shapes, var)
         cov_full = np.linalg.inv(jtj)
         sm = self.sample_model
         n_nu = sm.n_params

@@ -57,6 +57,9 @@ class NuisanceTerm:
     """
 
     name: str = "nuisance"
+    #: True when `offset`'s derivative is one array that never changes (the model may
+    #: then keep it, masked, from one call to the next).
+    constant_offset_derivative: bool = False
 
     def __init__(self, labels, initial, *, prior_mean=None, prior_sigma=None) -> None:
         self.labels = tuple(str(label) for label in labels)
@@ -181,6 +184,7 @@ class BackgroundLevels(NuisanceTerm):
     """
 
     name = "background"
+    constant_offset_derivative = True
 
     def __init__(self, n_channels: int, degree: int = 2, *, names=None, prior_sigma=None):
         self.n_channels = int(n_channels)
@@ -225,6 +229,7 @@ class MeasuredOffsets(NuisanceTerm):
     """
 
     name = "measured background"
+    constant_offset_derivative = True
 
     def __init__(self, n_modes: int):
         n_modes = int(n_modes)
@@ -249,6 +254,9 @@ class Shapes:
     ``m``, ``dm`` (dm/dλ) and ``offset`` have shape (K, n); ``dm_nu`` and ``doffset_nu``
     (P, K, n), P the free nuisance parameters (zeros where a term does not act).
     Without offset terms ``offset`` is the scalar 0 and ``doffset_nu`` None.
+    ``dm_nu_rows``: the parameters whose ``dm_nu`` may not be zero (None: any).
+    ``doffset_nu`` may be one array shared by successive calls, and ``dm_nu`` a read-only
+    view of zeros when no term acts through the model: never modify them.
     """
 
     m: np.ndarray
@@ -256,6 +264,7 @@ class Shapes:
     dm_nu: np.ndarray
     offset: np.ndarray
     doffset_nu: np.ndarray
+    dm_nu_rows: np.ndarray | None = None
 
 
 class SampleModel:
@@ -293,6 +302,11 @@ class SampleModel:
         with np.errstate(divide="ignore"):
             self.prior_weight = np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
         self._channel_of_sample = samples.color_index
+        self._offset_cache = None
+        self._response_terms = any(
+            getattr(type(term), hook) is not getattr(NuisanceTerm, hook)
+            for term in self.terms
+            for hook in ("channel_shift", "response_offset", "transform", "transform_at"))
 
     # ---------------------------------------------------------------- priors
     def prior_chi2(self, nu) -> float:
@@ -341,28 +355,35 @@ class SampleModel:
             lo, hi = self.sensor.wavelength_range.value
             raise CalibrationError(
                 f"the wavelength solution moved outside the sensor table ({lo:.1f} - {hi:.1f})")
-        dnu = np.zeros((self.n_params,) + qe.shape)
+        acting = np.zeros(self.n_params, bool)  # the rows of dnu that may not be zero
+        dnu = np.zeros((self.n_params,) + qe.shape) if self._response_terms \
+            else np.broadcast_to(0.0, (self.n_params,) + qe.shape)  # no term acts here
         for sl, d in dshift:
             dnu[sl] -= d[:, :, None] * dqe[None, :, :]
+            acting[sl] = True
         for term, sl in zip(self.terms, self._slices):
             hook = term.response_offset(nu[sl], lam)
             if hook is not None:
                 qe, dqe = qe + hook[0], dqe + hook[1]
                 dnu[sl] = dnu[sl] + hook[2]
+                acting[sl] = True
         for term, sl in zip(self.terms, self._slices):
             hook = term.transform_at(nu[sl], qe, lam)
             if hook is None:
                 continue
             qe, dq_term, linear, extra = hook
             dqe = linear(dqe) if extra is None else linear(dqe) + extra
-            dnu = np.stack([linear(row) for row in dnu]) if self.n_params else dnu
+            for row in np.flatnonzero(acting):  # a linear map keeps the zero rows zero
+                dnu[row] = linear(dnu[row])
             dnu[sl] = dnu[sl] + dq_term
-        return qe, dqe, dnu
+            acting[sl] = True
+        return qe, dqe, dnu, acting
 
-    def shapes(self, lam, nu) -> Shapes:
-        """m, dm/dλ, dm/dν, o, do/dν at wavelengths ``lam`` (per column) and ``nu``."""
+    def shapes(self, lam, nu, *, derivatives: bool = True) -> Shapes:
+        """m, dm/dλ, dm/dν, o, do/dν at wavelengths ``lam`` (per column) and ``nu``
+        (``derivatives=False``: ``dm_nu`` and ``doffset_nu`` None, for a chi-square)."""
         nu = np.asarray(nu, dtype=float)
-        qe, dqe, dqe_nu = self._response(lam, nu)
+        qe, dqe, dqe_nu, acting = self._response(lam, nu)
         index = self._channel_of_sample
         w = np.where(self.valid, self.samples.weight, 0.0)
         factor = np.ones_like(w)
@@ -376,21 +397,47 @@ class SampleModel:
         r = np.take_along_axis(qe, index, axis=0)
         m = w * r
         dm = w * np.take_along_axis(dqe, index, axis=0)
-        dm_nu = np.zeros((self.n_params,) + m.shape)
-        for p in range(self.n_params):
+        if not derivatives:
+            offset = 0.0
+            for term, sl in zip(self.terms, self._slices):
+                hook = term.offset(nu[sl])
+                if hook is not None:
+                    offset = offset + np.where(self.valid, hook[0], 0.0)
+            return Shapes(m=m, dm=dm, dm_nu=None, offset=offset, doffset_nu=None)
+        dm_nu = np.zeros((self.n_params,) + m.shape) if acting.any() or dfactor \
+            else np.broadcast_to(0.0, (self.n_params,) + m.shape)  # (read-only) zeros
+        for p in np.flatnonzero(acting):
             if np.any(dqe_nu[p]):
                 dm_nu[p] = w * np.take_along_axis(dqe_nu[p], index, axis=0)
         for sl, relative in dfactor:
             dm_nu[sl] = dm_nu[sl] + relative * m[None]
-        offset, doffset = 0.0, None
+            acting[sl] = True
+        offset, doffset, hooks = 0.0, None, []
         for term, sl in zip(self.terms, self._slices):
             hook = term.offset(nu[sl])
             if hook is not None:
-                if doffset is None:
-                    offset, doffset = np.zeros_like(m), np.zeros_like(dm_nu)
-                offset = offset + np.where(self.valid, hook[0], 0.0)
-                doffset[sl] = doffset[sl] + np.where(self.valid[None], hook[1], 0.0)
-        return Shapes(m=m, dm=dm, dm_nu=dm_nu, offset=offset, doffset_nu=doffset)
+                offset = (np.zeros_like(m) if not hooks else offset) \
+                    + np.where(self.valid, hook[0], 0.0)
+                hooks.append((term, sl, hook[1]))
+        if hooks:
+            doffset = self._offset_derivative(hooks)
+        return Shapes(m=m, dm=dm, dm_nu=dm_nu, offset=offset, doffset_nu=doffset,
+                      dm_nu_rows=np.flatnonzero(acting))
+
+    def _offset_derivative(self, hooks):
+        """d offset / dν (P, K, n), zero at the invalid samples; one array kept from call
+        to call when every offset term's derivative is constant."""
+        constant = all(term.constant_offset_derivative for term, _, _ in hooks)
+        cached = self._offset_cache
+        if constant and cached is not None and len(cached[0]) == len(hooks) and all(
+                a is b for a, (_, _, b) in zip(cached[0], hooks)):
+            return cached[1]
+        doffset = np.zeros((self.n_params,) + self.valid.shape)
+        for _, sl, derivative in hooks:
+            doffset[sl] = doffset[sl] + np.where(self.valid[None], derivative, 0.0)
+        if constant:
+            self._offset_cache = ([d for _, _, d in hooks], doffset)
+        return doffset
 
 
 def default_terms(samples: Samples, fit_groups: bool, log_gain=None):
