@@ -32,7 +32,6 @@ from ._warn import warn
 from .bayer.pattern import (cfa_labels, check_ccd, check_row_order, frame_pattern,
                             normalised_meta, pattern_after_crop, resolve_pattern,
                             validate_pattern)
-from .bayer.steps import crop_bayer
 from .detector import DETECTOR_KEYS, detector_keywords
 from .exceptions import FrameError, PatternError
 from .filter_frame import read_filter_frame
@@ -502,6 +501,8 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
         window = _row_range(rows, ccd.shape[0], str(path))
         if window is None:
             return ccd
+        from .bayer.steps import crop_bayer
+
         cropped = crop_bayer(ccd, window[0], window[1], 0, ccd.shape[1])
         cropped.meta["CROPY0"] = window[0]
         return cropped

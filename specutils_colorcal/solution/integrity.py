@@ -17,6 +17,7 @@ from pathlib import Path
 
 from .._fileio import atomic_output, check_input
 from ..exceptions import SolutionFileError
+from .plugins import solution_config
 
 __all__ = ["write_tree", "open_verified", "check_yaml_expansion", "check_solution_tree",
            "MAX_TREE_NODES", "MAX_TREE_BYTES", "MAX_PIXELS"]
@@ -37,7 +38,8 @@ def _sorted_history(first_pass: bytes) -> dict:
     """The ``history`` of a first-pass serialisation, its extensions in a fixed order."""
     import asdf
 
-    with asdf.open(io.BytesIO(first_pass), lazy_load=False, memmap=False) as af:
+    with solution_config(), asdf.open(io.BytesIO(first_pass), lazy_load=False,
+                                      memmap=False) as af:
         history = dict(af.tree.get("history") or {})
     extensions = list(history.get("extensions") or [])
     extensions.sort(key=lambda e: (str(e.get("extension_uri")), str(e.get("extension_class"))))
@@ -66,10 +68,14 @@ def write_tree(tree: dict, path: str | os.PathLike, *, overwrite: bool = False) 
     import asdf
 
     first = io.BytesIO()
-    asdf.AsdfFile(tree).write_to(first, all_array_storage="internal", write_checksums=True)
+    with solution_config():
+        asdf.AsdfFile(tree).write_to(first, all_array_storage="internal",
+                                     write_checksums=True)
     tree = dict(tree, history=_sorted_history(first.getvalue()))  # the caller's is kept
     buffer = io.BytesIO()
-    asdf.AsdfFile(tree).write_to(buffer, all_array_storage="internal", write_checksums=True)
+    with solution_config():
+        asdf.AsdfFile(tree).write_to(buffer, all_array_storage="internal",
+                                     write_checksums=True)
     with atomic_output(path, overwrite=overwrite) as tmp:
         with open(tmp, "xb") as fh:  # asdf would write a temporary of its own to a path
             fh.write(buffer.getvalue())
@@ -164,8 +170,9 @@ class _Verified:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:
-                self._af = asdf.open(path, lazy_load=False, memmap=False,
-                                     validate_checksums=True)
+                with solution_config():
+                    self._af = asdf.open(path, lazy_load=False, memmap=False,
+                                         validate_checksums=True)
             except ValueError as exc:
                 if "checksum" in str(exc):
                     raise SolutionFileError(

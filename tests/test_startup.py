@@ -1,0 +1,98 @@
+"""Start-up of the command line: what ``colorcal calibrate --rows`` imports, and the
+asdf plugins a solution file is written and read with (each in a fresh interpreter)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Packages the ``calibrate --rows`` path does not use.
+UNUSED = ("ccdproc", "matplotlib", "dask", "distributed", "ndcube", "specutils", "specreduce",
+          "pandas")
+
+
+def _run(code: str) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                            text=True, cwd=ROOT, timeout=300)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def test_calibrate_path_imports_no_unused_package():
+    loaded = _run(f"""
+import json, sys
+from specutils_colorcal.cli.main import build_parser
+args = build_parser().parse_args(["calibrate", "f.fits", "--sensor", "kai11002-like",
+                                  "--reference", "4700,7000", "--rows", "0:64"])
+assert args.command == "calibrate"
+import specutils_colorcal.calibrator, specutils_colorcal.io, specutils_colorcal.prepare
+import specutils_colorcal.solution, specutils_colorcal.bayer, specutils_colorcal.cli.calibrate
+print(json.dumps([m for m in {UNUSED!r} if m in sys.modules]))
+""")
+    assert loaded == []
+
+
+_WRITE = """
+import json, sys
+import numpy as np
+from astropy import units as u
+from astropy.modeling import models
+from gwcs import coordinate_frames as cf
+from gwcs.wcs import WCS
+from specutils_colorcal.solution.integrity import open_verified, write_tree
+
+wcs = WCS(forward_transform=models.Polynomial1D(1, c0=4000.0, c1=1.5),
+          input_frame=cf.CoordinateFrame(1, ["PIXEL"], [0], unit=[u.pix], name="detector"),
+          output_frame=cf.SpectralFrame(unit=[u.AA], name="spectral"))
+tree = {"wcs": wcs, "reference": [4700.0, 7000.0] * u.AA, "x": np.arange(5.0)}
+write_tree(tree, "restricted.asdf")
+with open_verified("restricted.asdf") as af:
+    value = float(af.tree["wcs"](2.0))
+loaded = [m for m in ("ndcube", "specutils", "matplotlib", "dask") if m in sys.modules]
+import asdf
+asdf.get_config().extensions  # every installed plugin, as a program using asdf has them
+write_tree(tree, "full.asdf")
+same = open("restricted.asdf", "rb").read() == open("full.asdf", "rb").read()
+print(json.dumps({"loaded": loaded, "same": same, "value": value}))
+"""
+
+
+def test_solution_file_written_without_unused_plugins(tmp_path):
+    pytest.importorskip("gwcs")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    result = subprocess.run([sys.executable, "-c", _WRITE], env=env, capture_output=True,
+                            text=True, cwd=tmp_path, timeout=300)
+    assert result.returncode == 0, result.stderr
+    out = json.loads(result.stdout.strip().splitlines()[-1])
+    assert out["loaded"] == []
+    assert out["same"]  # the same bytes as with every plugin loaded
+    assert out["value"] == pytest.approx(4003.0, abs=1e-12)
+
+
+def test_solution_config_keeps_asdf_config_once_loaded():
+    import asdf
+
+    from specutils_colorcal.solution.plugins import solution_config
+
+    everything = {e.package_name for e in asdf.get_config().extensions}
+    with solution_config() as config:
+        inside = {e.package_name for e in config.extensions}
+    assert inside == everything
+    assert "gwcs" in inside
+
+
+def test_bayer_steps_load_on_first_use():
+    import specutils_colorcal.bayer as bayer
+    from specutils_colorcal.bayer import crop_bayer, steps
+
+    assert crop_bayer is steps.crop_bayer
+    assert "crop_bayer" in dir(bayer) and "crop_bayer" in bayer.__all__
+    assert "add_keyword" in crop_bayer.__doc__  # ccdproc's logging, as before
+    with pytest.raises(AttributeError, match="no_such_step"):
+        bayer.no_such_step
