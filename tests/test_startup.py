@@ -96,3 +96,17 @@ def test_bayer_steps_load_on_first_use():
     assert "add_keyword" in crop_bayer.__doc__  # ccdproc's logging, as before
     with pytest.raises(AttributeError, match="no_such_step"):
         bayer.no_such_step
+
+
+@pytest.mark.parametrize("chosen, expected", [({}, "1"), ({"OMP_NUM_THREADS": "3"}, None),
+                                              ({"OPENBLAS_NUM_THREADS": "2"}, "2")])
+def test_command_line_uses_one_blas_thread_unless_chosen(chosen, expected):
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    env.update(chosen, PYTHONPATH=str(ROOT))
+    code = ("import json, os, specutils_colorcal.cli, numpy; "
+            "print(json.dumps(os.environ.get('OPENBLAS_NUM_THREADS')))")
+    result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                            text=True, cwd=ROOT, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout.strip().splitlines()[-1]) == expected
