@@ -15,7 +15,7 @@ Run from a checkout::
 
     python benchmarks/cli_startup.py [--repeats 5] [--keep DIR]
 
-Target: ``colorcal calibrate`` (with ``--rows``) <= 2 x the baseline.
+Target: ``colorcal calibrate`` <= 2 x the baseline (both ratios are printed).
 """
 
 from __future__ import annotations
@@ -91,9 +91,10 @@ def main() -> None:
         for name, values in times.items():
             t = statistics.median(values)
             print(f"  {name:<58} {t:6.2f} s   {t / base:5.2f} x baseline")
-        ratio = statistics.median(times["colorcal calibrate --rows"]) / base
-        print(f"target: calibrate <= 2 x baseline: {'met' if ratio <= 2 else 'NOT met'} "
-              f"({ratio:.2f} x)")
+        for name in ("colorcal calibrate --rows", "colorcal calibrate (whole frame)"):
+            ratio = statistics.median(times[name]) / base
+            print(f"target: {name[9:]} <= 2 x baseline: "
+                  f"{'met' if ratio <= 2 else 'NOT met'} ({ratio:.2f} x)")
     finally:
         if not args.keep:
             shutil.rmtree(directory, ignore_errors=True)
