@@ -74,7 +74,7 @@ def main() -> None:
     directory.mkdir(parents=True, exist_ok=True)
     try:
         frame, rows = write_frame(directory)
-        cli = [sys.executable, "-m", "specutils_colorcal.cli.main", "calibrate", frame,
+        cli = [sys.executable, "-m", "specutils_colorcal.cli", "calibrate", frame,
                "--sensor", "kai11002-like", "--reference", "4700,7000"]
         runs = {
             "baseline (import astropy.units, astropy.io.fits, asdf)":

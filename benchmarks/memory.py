@@ -128,7 +128,7 @@ def main() -> None:
         write_huge_sensor(huge, args.header_mb)
         frame_bytes = args.columns * args.rows * 2
         target = (3 * frame_bytes + 300e6) / MB
-        cli = [sys.executable, "-m", "specutils_colorcal.cli.main", "calibrate"]
+        cli = [sys.executable, "-m", "specutils_colorcal.cli", "calibrate"]
         opts = ["--sensor", "kai11002-like", "--reference", "4700,7000"]
         runs = [
             ("import astropy.units, astropy.io.fits, asdf (baseline)",

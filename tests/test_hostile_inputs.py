@@ -203,7 +203,7 @@ def test_cli_warnings_are_one_colorcal_line(tmp_path, small_frame):
     ccd = small_frame.ccd.copy()
     del ccd.meta["GAIN"]
     path = write_bayer_frame(ccd, tmp_path / "nogain.fits")
-    result = subprocess.run([sys.executable, "-m", "specutils_colorcal.cli.main",
+    result = subprocess.run([sys.executable, "-m", "specutils_colorcal.cli",
                              "calibrate", str(path), *_CAL, "--rows", "0:32"],
                             capture_output=True, text=True, timeout=300,
                             env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})

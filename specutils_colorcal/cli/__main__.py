@@ -1,0 +1,5 @@
+"""``python -m specutils_colorcal.cli ARGS`` runs ``colorcal ARGS``."""
+
+from . import main
+
+raise SystemExit(main())
