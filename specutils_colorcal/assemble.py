@@ -22,10 +22,12 @@ __all__ = ["assemble_solution", "assemble_paper_solution", "samples_table"]
 def samples_table(prepared, result) -> Table:
     """Per-column QA rows of a forward fit (the columns `ColorWavelengthSolution` needs).
 
-    ``fraction_observed``/``fraction_model`` are the first sample's share of the column,
-    each sample divided by its profile share and gain factor (so they compare with the
-    sensor's colour fractions); ``normalized_residual`` is one N(0, 1) number per column
-    (`~specutils_colorcal.fit.result.FitResult.column_residual`).
+    ``fractions_observed``/``fractions_model`` (shape (n, K)) are every sample's share
+    of its column, in the order of the column's ``colors`` label (``R/G1``,
+    ``B/G/R/I``), each sample divided by its profile share and gain factor (so they
+    compare with the sensor's colour fractions); ``fraction_observed``/``fraction_model``
+    are the first sample's share; ``normalized_residual`` is one N(0, 1) number per
+    column (`~specutils_colorcal.fit.result.FitResult.column_residual`).
     """
     samples = prepared.samples
     valid = np.isfinite(result.local_wavelength)
@@ -33,15 +35,17 @@ def samples_table(prepared, result) -> Table:
     with np.errstate(invalid="ignore", divide="ignore"):
         obs = samples.counts[:, valid] / scale[:, valid]
         mod = result.model_counts[:, valid] / scale[:, valid]
-        frac_obs = obs[0] / np.nansum(obs, axis=0)
-        frac_mod = mod[0] / np.nansum(mod, axis=0)
+        frac_obs = obs / np.nansum(obs, axis=0)
+        frac_mod = mod / np.nansum(mod, axis=0)
     table = Table()
     table["x"] = samples.x[valid]
     table["colors"] = [label for label, ok in zip(prepared.labels, valid) if ok]
     table["wavelength_estimate"] = result.local_wavelength[valid] * u.AA
     table["wavelength_estimate_err"] = result.local_sigma[valid] * u.AA
-    table["fraction_observed"] = frac_obs
-    table["fraction_model"] = frac_mod
+    table["fraction_observed"] = frac_obs[0]
+    table["fraction_model"] = frac_mod[0]
+    table["fractions_observed"] = frac_obs.T
+    table["fractions_model"] = frac_mod.T
     table["normalized_residual"] = result.column_residual()[valid]
     if samples.n_segments > 1:
         table["frame"] = samples.segment[valid]

@@ -31,7 +31,9 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
 
     Four panels sharing the pixel axis:
 
-    1. observed (points) and model (lines) colour fractions of each colour pair along x;
+    1. observed (points) and model (lines) colour fractions of each colour pair along x
+       (a Bayer frame: ``red / (red + green)``, ``blue / (blue + green)``), or of each
+       filter (sequential-filter mode: one curve per filter, its share of the column);
     2. normalized residuals of those fractions;
     3. the 1-sigma wavelength uncertainty of the solution along x (log scale): the
        statistical one and, for a characterised sensor, the total (with the sensor
@@ -77,6 +79,7 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
     ax_frac, ax_res, ax_sig, ax_dev = fig.subplots(4, 1, sharex=True)
     x = np.arange(solution.n_pixels, dtype=float)
     samples = solution.samples
+    filters = []
 
     if samples is None or len(samples) == 0:
         for ax in (ax_frac, ax_res):
@@ -85,22 +88,25 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
     else:
         sx = np.asarray(samples["x"], dtype=float)
         colors = np.asarray(samples["colors"]).astype(str)
-        for i, name in enumerate(dict.fromkeys(colors)):
-            sel = colors == name
-            order = np.argsort(sx[sel])
+        residual = np.asarray(samples["normalized_residual"], dtype=float)
+        for i, label in enumerate(dict.fromkeys(colors)):
+            sel = colors == label
+            ax_res.plot(sx[sel], residual[sel], ".", ms=2, color=f"C{i}",
+                        label=_plain(label))
+        curves, filters = _fraction_curves(samples)
+        for i, (name, (cx, obs, mod)) in enumerate(curves.items()):
+            order = np.argsort(cx)
             col = f"C{i}"
-            label = _plain(name)
-            ax_frac.plot(sx[sel], np.asarray(samples["fraction_observed"])[sel], ".",
-                         ms=2, color=col, alpha=0.5, label=f"{label} observed")
-            ax_frac.plot(sx[sel][order], np.asarray(samples["fraction_model"])[sel][order],
-                         "-", lw=1, color=col, label=f"{label} model")
-            ax_res.plot(sx[sel], np.asarray(samples["normalized_residual"])[sel], ".",
-                        ms=2, color=col, label=label)
+            ax_frac.plot(cx, obs, ".", ms=2, color=col, alpha=0.5, label=f"{name} observed")
+            ax_frac.plot(cx[order], mod[order], "-", lw=1, color=col, label=f"{name} model")
+        if filters:
+            ax_frac.set_title("each filter's share of the column's signal: filter / ("
+                              + " + ".join(filters) + ")", fontsize="small")
         ax_frac.legend(fontsize="small", ncols=2)
         ax_res.axhline(0.0, color="k", lw=0.8)
         for level in (-1.0, 1.0):
             ax_res.axhline(level, color="k", lw=0.5, ls=":")
-    ax_frac.set_ylabel("colour fraction")
+    ax_frac.set_ylabel("filter fraction" if filters else "colour fraction")
     lam_axis = solution.wavelength(x).to_value(u.AA)
     if x.size > 1 and (np.all(np.diff(lam_axis) > 0) or np.all(np.diff(lam_axis) < 0)):
         # linear beyond the ends (np.interp alone would clamp and misplace the ticks)
@@ -172,6 +178,41 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
     ax_dev.set_xlabel("pixel x")
     ax_dev.set_xlim(-0.5, solution.n_pixels - 0.5)
     return fig
+
+
+def _fraction_curves(samples):
+    """The top panel's curves: name -> (x, observed, model), and the filter names.
+
+    A column of two samples (a Bayer colour pair) gives one curve, the first sample's
+    share (the second is its complement); a column of more samples (filters inserted in
+    turn) gives one curve per filter, read from the ``fractions_*`` columns. Tables
+    without those (files of earlier releases) give the first sample's share only.
+    """
+    colors = np.asarray(samples["colors"]).astype(str)
+    sx = np.asarray(samples["x"], dtype=float)
+    shares = "fractions_observed" in samples.colnames
+    if shares:
+        obs_all = np.asarray(samples["fractions_observed"], dtype=float)
+        mod_all = np.asarray(samples["fractions_model"], dtype=float)
+    else:
+        obs_all = np.asarray(samples["fraction_observed"], dtype=float)[:, None]
+        mod_all = np.asarray(samples["fraction_model"], dtype=float)[:, None]
+    parts_of = {}
+    filters = []
+    for label in dict.fromkeys(colors):
+        parts = label.split("/")
+        if len(parts) > 2 and shares:
+            filters.extend(p for p in parts if p not in filters)
+            for k, part in enumerate(parts):
+                parts_of.setdefault(part, []).append((colors == label, k))
+        else:
+            parts_of.setdefault(_plain(label), []).append((colors == label, 0))
+    curves = {}
+    for name, pieces in parts_of.items():
+        curves[name] = tuple(np.concatenate([a[sel] if a.ndim == 1 else a[sel, k]
+                                             for sel, k in pieces])
+                             for a in (sx, obs_all, mod_all))
+    return curves, filters
 
 
 def _binned_estimates(x, value, err, width):

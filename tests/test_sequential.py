@@ -75,9 +75,37 @@ def test_qa_residuals_of_four_filters_are_standard_normal(filters, truth, calibr
     assert np.std(r) == pytest.approx(1.0, abs=0.08)
     near = np.mean(np.abs(r) < 0.3)  # 23.6 % for N(0, 1)
     assert 0.19 < near < 0.28
-    fig = sol.plot()
-    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
-    assert labels[0] == "B / (B + G + R + I) observed"
+
+
+def test_qa_top_panel_has_one_curve_per_filter(filters, truth, calibrator, tmp_path):
+    """The top panel shows each filter's share of the column (observed and model), named
+    by the filter; it showed one curve, the first filter's share, labelled 'B/G/R/I'.
+    The shares come from the samples table and survive the file."""
+    sim = simulate_sequential_frames(filters, truth, n_rows=16, drift=DRIFT, seed=3)
+    sol = calibrator.fit(sim.observation())
+    shares = np.asarray(sol.samples["fractions_observed"], dtype=float)
+    assert shares.shape == (len(sol.samples), 4)
+    np.testing.assert_allclose(np.nansum(shares, axis=1), 1.0, rtol=1e-12)
+    path = tmp_path / "seq.asdf"
+    sol.write(path)
+    back = ColorWavelengthSolution.read(path)
+    ax = back.plot().axes[0]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    names = list(filters.filter_names)
+    assert [label for label in lines if label.endswith(" observed")] == \
+        [f"{name} observed" for name in names]
+    assert [label for label in lines if label.endswith(" model")] == \
+        [f"{name} model" for name in names]
+    model = np.asarray(sol.samples["fractions_model"], dtype=float)
+    for k, name in enumerate(names):
+        x, y = lines[f"{name} model"].get_data()
+        order = np.argsort(np.asarray(sol.samples["x"], dtype=float))
+        np.testing.assert_allclose(y, model[order, k])
+    # each filter's model share peaks where that filter transmits: B bluest, I reddest
+    peaks = [float(np.asarray(sol.samples["x"])[np.nanargmax(model[:, k])])
+             for k in range(4)]
+    assert peaks == sorted(peaks)
+    assert ax.get_ylabel() == "filter fraction"
 
 
 def test_without_drift_fitting_the_bias_is_visible(filters, truth, calibrator):
@@ -256,3 +284,21 @@ def test_cli_errors(tmp_path, capsys, filters, truth):
     assert status == 2 and "both through filter 'B'" in err
     status = main(["calibrate", *paths, "--reference", "4700,7000"])
     assert status == 2 and "--sensor" in capsys.readouterr().err
+
+
+def test_qa_of_a_table_without_filter_shares(filters, truth, calibrator):
+    """Samples tables of earlier releases have only the first share: the figure still
+    draws it; the share columns must come together, each (rows, samples per column)."""
+    sim = simulate_sequential_frames(filters, truth, n_rows=16, drift=DRIFT, seed=3)
+    sol = calibrator.fit(sim.observation())
+    old = sol.samples
+    old.remove_columns(["fractions_observed", "fractions_model"])
+    legacy = ColorWavelengthSolution(sol.model, sol.covariance, n_pixels=sol.n_pixels,
+                                     samples=old, reference_model=sol.reference_model)
+    labels = [line.get_label() for line in legacy.plot().axes[0].get_lines()]
+    assert labels == ["B / (B + G + R + I) observed", "B / (B + G + R + I) model"]
+    half = sol.samples
+    half.remove_column("fractions_model")
+    with pytest.raises(ValueError, match="must come together"):
+        ColorWavelengthSolution(sol.model, sol.covariance, n_pixels=sol.n_pixels,
+                                samples=half)

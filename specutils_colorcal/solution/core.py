@@ -67,7 +67,10 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
     samples : `~astropy.table.Table`, optional
         Per-column QA rows with columns ``x``, ``colors``, ``wavelength_estimate`` and
         ``wavelength_estimate_err`` (spectral-length Quantities), ``fraction_observed``,
-        ``fraction_model`` and ``normalized_residual``.
+        ``fraction_model`` and ``normalized_residual``; optionally
+        ``fractions_observed`` and ``fractions_model`` of shape (n, K), every sample's
+        share of its column in the order of ``colors`` (the QA figure draws one curve
+        per filter from them).
     quality : dict, optional
         Scalars describing the fit (``converged``, ``iterations``, ``reduced_chi2``,
         ``masked_fraction``, ``misfit``, ``snr``, ``method``, ...).

@@ -17,10 +17,12 @@ from ..fit.models import design_matrix
 
 __all__ = ["plain", "as_pixels", "check_model", "check_samples", "check_drift",
            "models_equal", "values_equal", "tables_equal", "reference_wavelengths",
-           "SAMPLE_COLUMNS"]
+           "SAMPLE_COLUMNS", "SHARE_COLUMNS"]
 
 SAMPLE_COLUMNS = ("x", "colors", "wavelength_estimate", "wavelength_estimate_err",
                   "fraction_observed", "fraction_model", "normalized_residual")
+#: Optional columns: every sample's share of its column, shape (rows, K).
+SHARE_COLUMNS = ("fractions_observed", "fractions_model")
 
 
 def plain(value: Any, what: str) -> Any:
@@ -81,6 +83,10 @@ def check_samples(samples) -> Table | None:
         if unit is None or not u.Unit(unit).is_equivalent(u.AA, u.spectral()):
             raise u.UnitsError(f"samples column {name!r} must have a spectral length "
                                f"unit (convertible to {u.AA}), got {unit}")
+    shapes = [np.shape(samples[name]) for name in SHARE_COLUMNS if name in samples.colnames]
+    if shapes and (len(shapes) != 2 or shapes[0] != shapes[1] or len(shapes[0]) != 2):
+        raise ValueError(f"samples columns {SHARE_COLUMNS} must come together, each of "
+                         f"shape (rows, samples per column), got shapes {shapes}")
     return samples.copy(copy_data=True)
 
 
