@@ -65,6 +65,42 @@ def test_simulate_plots(tmp_path, capsys):
     assert len(names) == 5 and names[0].startswith("fig3")
 
 
+def test_simulate_plots_shows_progress_per_figure(tmp_path, capsys, monkeypatch):
+    """simulate --plots DIR creates DIR and steps a progress bar once per figure drawn
+    (the bar of the package's convention: tqdm on stderr, off for pipes and --json)."""
+    import specutils_colorcal.cli.simulate as simulate
+
+    bars = []
+
+    class Bar:
+        def __init__(self, total, desc, *, quiet=False):
+            self.total, self.desc, self.quiet = total, desc, quiet
+            self.steps, self.closed = [], False
+            bars.append(self)
+
+        def update_to(self, done):
+            self.steps.append(done)
+
+        def close(self):
+            self.closed = True
+
+    monkeypatch.setattr(simulate, "progress_bar", Bar)
+    plots = tmp_path / "new" / "plots"
+    status, out, err = run(capsys, "simulate", "--runs", "5", "--seed", "3", "--plots",
+                           str(plots))
+    assert status == 0, err
+    figures = [b for b in bars if b.desc == "figures"]
+    assert len(figures) == 1 and not figures[0].quiet
+    assert figures[0].total == 5 and figures[0].steps == [1, 2, 3, 4, 5]
+    assert figures[0].closed
+    assert len(list(plots.glob("fig*.png"))) == 5
+    bars.clear()
+    status, out, err = run(capsys, "simulate", "--runs", "5", "--seed", "3", "--plots",
+                           str(plots), "--overwrite", "--json")
+    assert status == 0, err
+    assert [b.quiet for b in bars if b.desc == "figures"] == [True]
+
+
 def test_calibrate_writes_solution(tmp_path, frame_file, small_truth, capsys):
     out_path = tmp_path / "sol.asdf"
     plot = tmp_path / "qa.png"

@@ -73,3 +73,29 @@ def test_figure_contents(kai_sensor):
     for name in FIG8_SENSORS:
         assert name in labels
         assert f"{name}, 4 exp. x 20 px" in labels
+
+
+def test_write_paper_figures_reports_each_figure(tmp_path, kai_sensor, kai_detector,
+                                                 small_result, monkeypatch):
+    """progress(done) once per figure, each after that figure is drawn, before any file
+    is written (a figure that fails leaves no partial set)."""
+    import specutils_colorcal.paper.figures as figures
+
+    steps = []
+
+    def record(done):
+        steps.append((done, sorted(p.name for p in tmp_path.iterdir())))
+
+    write_paper_figures(tmp_path, kai_sensor, small_result, kai_detector, progress=record)
+    assert steps == [(k, []) for k in range(1, len(_NAMES) + 1)]
+    assert list(figures.FIGURE_NAMES) == _NAMES
+
+    def broken(sensor, **kwargs):
+        raise RuntimeError("fig8 failed")
+
+    monkeypatch.setattr(figures, "figure_signal_sweep", broken)
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    with pytest.raises(RuntimeError, match="fig8 failed"):
+        write_paper_figures(fresh, kai_sensor, small_result, kai_detector)
+    assert list(fresh.iterdir()) == []

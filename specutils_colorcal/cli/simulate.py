@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -35,10 +36,22 @@ def _cmd_simulate(args) -> int:
         progress.close()
     summary = result.summary()
     if args.plots is not None:
-        from ..paper.figures import write_paper_figures
+        from ..paper.figures import FIGURE_NAMES, write_paper_figures
 
-        paths = write_paper_figures(args.plots, sensor, result, detector,
-                                    overwrite=args.overwrite, temperature=temperature)
+        created = not os.path.isdir(args.plots)
+        os.makedirs(args.plots, exist_ok=True)  # only now: every option has been checked
+        progress = progress_bar(len(FIGURE_NAMES), "figures", quiet=args.json)
+        try:
+            paths = write_paper_figures(args.plots, sensor, result, detector,
+                                        overwrite=args.overwrite, temperature=temperature,
+                                        progress=progress.update_to)
+        except BaseException:
+            if created:  # a directory made for figures that were not written goes again
+                with contextlib.suppress(OSError):
+                    os.rmdir(args.plots)
+            raise
+        finally:
+            progress.close()
         summary["plots"] = [str(p) for p in paths]
     if args.json:
         print_json(summary)
@@ -153,7 +166,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--temperature", default="6000K", help="lamp blackbody, e.g. 3200K")
     p.add_argument("--exposures", type=int, default=1)
     p.add_argument("--pixels-per-colour", type=int, default=1)
-    p.add_argument("--plots", default=None, metavar="DIR", help="write Figs. 3, 4, 6, 7, 8")
+    p.add_argument("--plots", default=None, metavar="DIR",
+                   help="write Figs. 3, 4, 6, 7, 8 into DIR (created if missing)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_simulate)

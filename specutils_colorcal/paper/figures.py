@@ -26,7 +26,7 @@ from .montecarlo import MonteCarloResult, signal_sweep
 
 __all__ = ["figure_color_fractions", "figure_observation", "figure_distortions",
            "figure_wavelength_errors", "figure_signal_sweep", "write_paper_figures",
-           "FIG8_SENSORS"]
+           "FIG8_SENSORS", "FIGURE_NAMES"]
 
 _COLOURS = {"R": "tab:red", "G": "tab:green", "B": "tab:blue", "G1": "tab:green",
             "G2": "darkgreen"}
@@ -165,32 +165,47 @@ def figure_signal_sweep(sensor: SensorResponse, *, improved_exposures: int = 4,
     return fig
 
 
-_FIGURE_NAMES = ("fig3_color_fractions.png", "fig4_observation.png", "fig6_distortions.png",
-                 "fig7_wavelength_errors.png", "fig8_signal_sweep.png")
+#: The files `write_paper_figures` writes, in order.
+FIGURE_NAMES = ("fig3_color_fractions.png", "fig4_observation.png", "fig6_distortions.png",
+                "fig7_wavelength_errors.png", "fig8_signal_sweep.png")
 
 
 def write_paper_figures(directory: str | os.PathLike, sensor: SensorResponse,
                         result: MonteCarloResult, detector: Detector | None = None, *,
-                        overwrite: bool = False, temperature=6000 * u.K) -> list[Path]:
-    """Write fig3.png, fig4.png, fig6.png, fig7.png and fig8.png into ``directory``."""
+                        overwrite: bool = False, temperature=6000 * u.K,
+                        progress=None) -> list[Path]:
+    """Write fig3.png, fig4.png, fig6.png, fig7.png and fig8.png into ``directory``.
+
+    Every figure is drawn and rendered before the first file is written, so a failure
+    leaves no partial set; ``progress(done)``, if given, is called after each figure
+    is drawn (``done`` = 1 .. ``len(FIGURE_NAMES)``).
+    """
+    import io
+
     directory = Path(directory)
     if not directory.is_dir():
         raise FileNotFoundError(f"plot directory {directory} does not exist; create it first")
     # Refuse before writing anything, so an existing file never leaves a partial set.
-    for name in _FIGURE_NAMES:
+    for name in FIGURE_NAMES:
         check_output(directory / name, overwrite=overwrite)
-    figures = dict(zip(_FIGURE_NAMES, (
-        figure_color_fractions(sensor),
-        figure_observation(sensor, detector, temperature=temperature),
-        figure_distortions(result),
-        figure_wavelength_errors(result, sensor.colors),
-        figure_signal_sweep(sensor),
-    )))
+    makers = (lambda: figure_color_fractions(sensor),
+              lambda: figure_observation(sensor, detector, temperature=temperature),
+              lambda: figure_distortions(result),
+              lambda: figure_wavelength_errors(result, sensor.colors),
+              lambda: figure_signal_sweep(sensor))
+    rendered = {}
+    for done, (name, make) in enumerate(zip(FIGURE_NAMES, makers), start=1):
+        buffer = io.BytesIO()
+        make().savefig(buffer, dpi=110, format="png")
+        rendered[name] = buffer.getvalue()
+        if progress is not None:
+            progress(done)
     written = []
-    for name, fig in figures.items():
+    for name, data in rendered.items():
         path = directory / name
         with atomic_output(path, overwrite=overwrite) as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
+            with open(tmp, "wb") as handle:
+                handle.write(data)
         written.append(path)
     return written
 
