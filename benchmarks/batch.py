@@ -11,12 +11,25 @@ Run from a checkout::
     python benchmarks/batch.py [--frames 64] [--workers 2] [--repeats 3] [--keep DIR]
 
 Targets: parallel >= 1.5 x faster than serial excluding start-up; < 2 GiB per worker.
+
+With ``--break-even`` it measures instead what a user of ``colorcal batch`` waits for:
+the whole command (start-up, frames, the cluster's start and shutdown) run as a new
+process with ``--serial`` and with ``--n-workers N`` side by side, alternating, at a few
+frame counts (``--counts 4,16,32,64``), fits a line (seconds against frames) to each,
+and prints the frame count from which the cluster is faster: the break-even that
+`specutils_colorcal.batch.plan.SERIAL_BELOW` is set from. It also counts the lines the
+cluster's shutdown printed besides colorcal's own::
+
+    python benchmarks/batch.py --break-even [--counts 4,16,32,64] [--workers 2]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -58,6 +71,62 @@ def write_frames(directory: Path, n_frames: int, seed: int = 1) -> tuple[list[st
     return paths, sim.trace_rows
 
 
+def _cli_batch(paths, rows, out: Path, mode: list[str]) -> tuple[float, list[str]]:
+    """Wall time of one ``colorcal batch`` process and the stderr lines not colorcal's."""
+    argv = [sys.executable, "-c", "import sys; from specutils_colorcal.cli import main; "
+            "sys.exit(main())", "batch", *paths,
+            "--sensor", "kai11002-like", "--reference", "4700,7000",
+            "--rows", f"{rows.start}:{rows.stop}", "--output-dir", str(out), *mode]
+    start = time.perf_counter()
+    done = subprocess.run(argv, capture_output=True, text=True, env=dict(os.environ))
+    elapsed = time.perf_counter() - start
+    if done.returncode != 0:
+        raise SystemExit(f"colorcal batch {' '.join(mode)} failed ({done.returncode}):\n"
+                         f"{done.stdout}{done.stderr}")
+    noise = [line for line in done.stderr.splitlines()
+             if line.strip() and not line.startswith("colorcal:")]
+    return elapsed, noise
+
+
+def break_even(paths, rows, tmp: Path, counts: list[int], workers: int,
+               repeats: int) -> None:
+    """Serial against a local cluster, whole commands side by side at ``counts`` frames."""
+    results = {n: {"serial": [], "cluster": []} for n in counts}
+    noise_lines: list[str] = []
+    for r in range(repeats):
+        for n in counts:
+            for name, mode in (("serial", ["--serial"]),
+                               ("cluster", ["--n-workers", str(workers)])):
+                out = tmp / f"{name}-{n}-{r}"
+                elapsed, noise = _cli_batch(paths[:n], rows, out, mode)
+                results[n][name].append(elapsed)
+                noise_lines += noise
+                shutil.rmtree(out, ignore_errors=True)
+                print(f"  pass {r + 1}: {n:3d} frames {name:<7} {elapsed:7.2f} s", flush=True)
+    print(f"\ncolorcal batch, whole command ({workers} workers for the cluster), "
+          f"median of {repeats} alternating passes:")
+    print("frames   serial [s]   cluster [s]   serial / cluster")
+    med = {name: np.array([np.median(results[n][name]) for n in counts])
+           for name in ("serial", "cluster")}
+    for i, n in enumerate(counts):
+        print(f"{n:6d}   {med['serial'][i]:10.2f}   {med['cluster'][i]:11.2f}   "
+              f"{med['serial'][i] / med['cluster'][i]:10.2f} x")
+    n_arr = np.asarray(counts, dtype=float)
+    (b_s, a_s), (b_c, a_c) = (np.polyfit(n_arr, med[k], 1) for k in ("serial", "cluster"))
+    print(f"serial  ≈ {a_s:6.2f} s + {b_s:5.3f} s per frame")
+    print(f"cluster ≈ {a_c:6.2f} s + {b_c:5.3f} s per frame (start, warm-up and shutdown "
+          "in the constant)")
+    if b_s > b_c:
+        n_star = (a_c - a_s) / (b_s - b_c)
+        print(f"break-even: the cluster is faster from {n_star:.1f} frames")
+    else:
+        print("break-even: none (the cluster is not faster per frame on this machine)")
+    print(f"stderr lines of the cluster runs not from colorcal (shutdown noise): "
+          f"{len(noise_lines)}")
+    for line in noise_lines[:5]:
+        print(f"  {line}")
+
+
 def main(argv=None) -> None:
     from specutils_colorcal.batch import calibrate_files
 
@@ -67,7 +136,16 @@ def main(argv=None) -> None:
     parser.add_argument("--repeats", type=int, default=3,
                         help="alternating serial and cluster passes")
     parser.add_argument("--keep", default=None, help="write the frames here and keep them")
+    parser.add_argument("--break-even", action="store_true",
+                        help="time whole 'colorcal batch' runs, serial vs cluster, at "
+                        "--counts frames and print the break-even")
+    parser.add_argument("--counts", default="4,16,32,64",
+                        help="frame counts of --break-even (default 4,16,32,64)")
     args = parser.parse_args(argv)
+    counts = sorted({int(c) for c in args.counts.split(",")})
+    if args.break_even:
+        args.frames = max(counts)
+        args.repeats = args.repeats if "--repeats" in (argv or sys.argv) else 2
 
     tmp = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="colorcal-bench-"))
     tmp.mkdir(parents=True, exist_ok=True)
@@ -77,6 +155,9 @@ def main(argv=None) -> None:
         size = sum(Path(p).stat().st_size for p in paths) / 2**30
         print(f"wrote {len(paths)} frames {N_COLUMNS} x {N_ROWS} uint16 ({size:.2f} GiB) in "
               f"{time.perf_counter() - start:.1f} s; trace rows {rows.start}:{rows.stop}")
+        if args.break_even:
+            break_even(paths, rows, tmp, counts, args.workers, args.repeats)
+            return
         reference = [4700, 7000] * u.AA
         common = dict(sensor="kai11002-like", reference=reference, rows=rows,
                       overwrite=True)

@@ -447,3 +447,38 @@ def test_batch_fits_what_calibrate_fits(tmp_path, kai_sensor, rows):
     np.testing.assert_allclose(batch.wavelength().value, direct.wavelength().value,
                                rtol=0, atol=1e-9)
     assert batch.rv_precision.value == pytest.approx(direct.rv_precision.value, rel=1e-9)
+
+
+# ---------------------------------------------------------------------- serial or Dask
+@pytest.mark.parametrize("kwargs, serial, message", [
+    ({}, True, "colorcal: 39 frames: calibrating them in this process"),
+    ({"n_frames": 40}, False, "starting a local Dask cluster of 3 worker processes for 40"),
+    ({"serial": True, "n_frames": 500}, True, ""),
+    ({"n_workers": 2}, False, "starting a local Dask cluster of 2 worker processes for 39"),
+    ({"scheduler": "tcp://host:8786"}, False,
+     "colorcal: sending 39 frames to the Dask scheduler tcp://host:8786"),
+    ({"verb": "measuring", "n_frames": 1}, True, "colorcal: 1 frames: measuring them"),
+], ids=["below", "at-break-even", "serial", "n-workers", "scheduler", "verb"])
+def test_plan_execution(kwargs, serial, message, monkeypatch):
+    """One rule for batch and rv: serial below SERIAL_BELOW frames unless told otherwise."""
+    from specutils_colorcal.batch.plan import SERIAL_BELOW, plan_execution
+
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    assert SERIAL_BELOW == 40  # the break-even measured (docs/benchmarks.rst)
+    kwargs = {"n_frames": SERIAL_BELOW - 1, "default_workers": 3, **kwargs}
+    plan = plan_execution(kwargs.pop("n_frames"), **kwargs)
+    assert plan.serial is serial
+    assert message in plan.message if message else plan.message == ""
+
+
+def test_plan_execution_follows_the_environment_and_refuses_bad_counts(monkeypatch):
+    from specutils_colorcal.batch.plan import plan_execution
+
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "tcp://env:8786")
+    plan = plan_execution(2)
+    assert not plan.serial and "tcp://env:8786" in plan.message
+    assert plan_execution(2, serial=True).serial
+    with pytest.raises(ValueError, match="n_frames must be a count"):
+        plan_execution(-1)
+    with pytest.raises(ValueError, match="n_frames must be a count"):
+        plan_execution(2.5)

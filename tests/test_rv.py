@@ -262,3 +262,29 @@ def test_cli_rv_reports_bad_frames_and_options(science_files, tmp_path, capsys):
     assert status == 2 and "per-position" in err
     status, _, err = run(capsys, "rv", *paths, *common, "--site", "north")
     assert status == 2 and "--site" in err
+
+
+def test_cli_rv_of_few_frames_starts_no_cluster(science_files, tmp_path, capsys,
+                                                monkeypatch):
+    """rv decides by batch's rule: two frames run in this process, and it says so."""
+    import specutils_colorcal.batch.run as run_module
+
+    def no_cluster(*args, **kwargs):  # pragma: no cover - the failure this test catches
+        raise AssertionError("a Dask cluster was started for two frames")
+
+    monkeypatch.setattr(run_module, "Cluster", no_cluster)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    paths, template_file = science_files
+    status, out, err = run(capsys, "rv", *paths, "--sensor", "kai11002-like", "--reference",
+                           "5500,6075", "--template", template_file, "--no-barycentric")
+    assert status == 0, err
+    assert "colorcal: 2 frames: measuring them in this process" in err
+    assert "--n-workers N to start one" in err
+    status, out, err = run(capsys, "rv", *paths, "--sensor", "kai11002-like", "--reference",
+                           "5500,6075", "--template", template_file, "--no-barycentric",
+                           "--json")
+    assert status == 0 and err == "" and json.loads(out)["n_ok"] == 2
+    status, out, err = run(capsys, "rv", *paths, "--sensor", "kai11002-like", "--reference",
+                           "5500,6075", "--template", template_file, "--scheduler",
+                           "tcp://127.0.0.1:1", "--scheduler-file", tmp_path / "s.json")
+    assert status == 2 and "not both" in err

@@ -96,6 +96,19 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def choose_serial(args, n_frames: int, scheduler, *, verb: str) -> bool:
+    """Whether a many-frame command (``batch``, ``rv``) runs in this process; says on
+    stderr what it starts (not with ``--json``). The rule:
+    `specutils_colorcal.batch.plan.plan_execution`."""
+    from ..batch.plan import plan_execution
+
+    plan = plan_execution(n_frames, serial=args.serial, scheduler=scheduler,
+                          n_workers=args.n_workers, default_workers=usable_cores(), verb=verb)
+    if plan.message and not args.json:
+        print(plan.message, file=sys.stderr, flush=True)
+    return plan.serial
+
+
 def check_n_workers(n_workers) -> None:
     """``--n-workers``: 1 .. 4 x the usable cores (more only add memory), or None."""
     if n_workers is None:

@@ -7,8 +7,8 @@ import sys
 import time
 
 from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
-                      calibrator_from_args, check_n_workers, check_paths, parse_reference,
-                      parse_rows, print_json, usable_cores, write_figure)
+                      calibrator_from_args, check_n_workers, check_paths, choose_serial,
+                      parse_reference, parse_rows, print_json, write_figure)
 
 from ._frames import add_frame_options, frame_settings
 from .calibrate import add_trace_options, calibrate_inputs, trace_options
@@ -47,39 +47,6 @@ class _BatchProgress:
             self._bar.close()
 
 
-#: Frames below which ``batch`` runs in this process unless told otherwise: a local
-#: cluster of 2 worker processes took 14.8 s to start (with its warm-up) and 4.2 s to
-#: close on a 2-core machine, while a frame takes about 0.5-1 s, so with N frames it
-#: pays off only above about 2 x 19 s / 1 s = 38 frames.
-SERIAL_BELOW = 40
-
-
-def _choose_serial(args, scheduler) -> bool:
-    """Whether to run in this process; says on stderr what is started."""
-    import os
-
-    if args.serial:
-        return True
-    external = scheduler is not None or os.environ.get("DASK_SCHEDULER_ADDRESS")
-    quiet = args.json
-    if external:
-        if not quiet:
-            print(f"colorcal: sending {len(args.frames)} frames to the Dask scheduler "
-                  f"{scheduler or os.environ.get('DASK_SCHEDULER_ADDRESS')}", file=sys.stderr)
-        return False
-    if args.n_workers is None and len(args.frames) < SERIAL_BELOW:
-        if not quiet:
-            print(f"colorcal: {len(args.frames)} frames: calibrating them in this process (a "
-                  f"local Dask cluster pays off from about {SERIAL_BELOW} frames; give "
-                  "--n-workers N to start one)", file=sys.stderr)
-        return True
-    if not quiet:
-        n = usable_cores() if args.n_workers is None else args.n_workers
-        print(f"colorcal: starting a local Dask cluster of {n} worker processes for "
-              f"{len(args.frames)} frames (this takes 10-20 s)", file=sys.stderr)
-    return False
-
-
 def _cmd_batch(args) -> int:
     import os
 
@@ -102,7 +69,7 @@ def _cmd_batch(args) -> int:
     check_n_workers(args.n_workers)
     scheduler = args.scheduler if args.scheduler is not None else args.scheduler_file
     calibrator = calibrator_from_args(args, args.sensor, reference)
-    serial = _choose_serial(args, scheduler)
+    serial = choose_serial(args, len(args.frames), scheduler, verb="calibrating")
     progress = _BatchProgress(len(args.frames), bar=sys.stderr.isatty() and not args.json)
     start = time.perf_counter()
     try:

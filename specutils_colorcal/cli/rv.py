@@ -5,9 +5,9 @@ from __future__ import annotations
 import sys
 
 from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
-                      calibrator_from_args, check_n_workers, check_paths, file_option,
-                      parse_quantity, parse_reference, parse_rows, print_json, progress_bar,
-                      write_figure)
+                      calibrator_from_args, check_n_workers, check_paths, choose_serial,
+                      file_option, parse_quantity, parse_reference, parse_rows, print_json,
+                      progress_bar, write_figure)
 
 __all__ = ["add_parsers"]
 
@@ -41,6 +41,8 @@ def _options(args):
         raise UsageError("give --site or --observatory, not both")
     if args.no_barycentric and (args.site is not None or args.observatory is not None):
         raise UsageError("--no-barycentric skips the correction; drop --site/--observatory")
+    if args.scheduler is not None and args.scheduler_file is not None:
+        raise UsageError("give --scheduler or --scheduler-file, not both")
     if args.serial and (args.scheduler is not None or args.scheduler_file is not None):
         raise UsageError("--serial runs in this process; drop --scheduler/--scheduler-file")
     if args.continuum_degree < 0:
@@ -72,15 +74,17 @@ def _cmd_rv(args) -> int:
                 outputs=[("--output", args.output), ("--plot", args.plot)])
     check_n_workers(args.n_workers)
     calibrator, template, options, location = _options(args)
+    scheduler = args.scheduler if args.scheduler is not None else args.scheduler_file
+    serial = choose_serial(args, len(args.frames), scheduler, verb="measuring")
     bar = progress_bar(len(args.frames), "frames", quiet=args.json)
     try:
         table = measure_rv_files(
             args.frames, calibrator=calibrator, template=template,
             rows=parse_rows(args.rows), dispersion_axis=args.dispersion_axis,
             pattern=args.pattern, barycentric=not args.no_barycentric, location=location,
-            observatory=args.observatory, rv_options=options, serial=args.serial,
-            scheduler=args.scheduler if args.scheduler is not None else args.scheduler_file,
-            n_workers=args.n_workers, progress=lambda done, total, row: bar.update_to(done))
+            observatory=args.observatory, rv_options=options, serial=serial,
+            scheduler=scheduler, n_workers=args.n_workers,
+            progress=lambda done, total, row: bar.update_to(done))
     finally:
         bar.close()
     if args.output is not None:
