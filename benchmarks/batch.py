@@ -93,6 +93,7 @@ def break_even(paths, rows, tmp: Path, counts: list[int], workers: int,
     """Serial against a local cluster, whole commands side by side at ``counts`` frames."""
     results = {n: {"serial": [], "cluster": []} for n in counts}
     noise_lines: list[str] = []
+    load_before = os.getloadavg()[0]
     for r in range(repeats):
         for n in counts:
             for name, mode in (("serial", ["--serial"]),
@@ -104,7 +105,9 @@ def break_even(paths, rows, tmp: Path, counts: list[int], workers: int,
                 shutil.rmtree(out, ignore_errors=True)
                 print(f"  pass {r + 1}: {n:3d} frames {name:<7} {elapsed:7.2f} s", flush=True)
     print(f"\ncolorcal batch, whole command ({workers} workers for the cluster), "
-          f"median of {repeats} alternating passes:")
+          f"median of {repeats} alternating passes (1-minute load average "
+          f"{load_before:.1f} before, {os.getloadavg()[0]:.1f} after, on "
+          f"{os.cpu_count()} cores):")
     print("frames   serial [s]   cluster [s]   serial / cluster")
     med = {name: np.array([np.median(results[n][name]) for n in counts])
            for name in ("serial", "cluster")}

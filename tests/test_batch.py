@@ -451,12 +451,12 @@ def test_batch_fits_what_calibrate_fits(tmp_path, kai_sensor, rows):
 
 # ---------------------------------------------------------------------- serial or Dask
 @pytest.mark.parametrize("kwargs, serial, message", [
-    ({}, True, "colorcal: 39 frames: calibrating them in this process"),
-    ({"n_frames": 40}, False, "starting a local Dask cluster of 3 worker processes for 40"),
+    ({}, True, "colorcal: 127 frames: calibrating them in this process"),
+    ({"n_frames": 128}, False, "starting a local Dask cluster of 3 worker processes for 128"),
     ({"serial": True, "n_frames": 500}, True, ""),
-    ({"n_workers": 2}, False, "starting a local Dask cluster of 2 worker processes for 39"),
+    ({"n_workers": 2}, False, "starting a local Dask cluster of 2 worker processes for 127"),
     ({"scheduler": "tcp://host:8786"}, False,
-     "colorcal: sending 39 frames to the Dask scheduler tcp://host:8786"),
+     "colorcal: sending 127 frames to the Dask scheduler tcp://host:8786"),
     ({"verb": "measuring", "n_frames": 1}, True, "colorcal: 1 frames: measuring them"),
 ], ids=["below", "at-break-even", "serial", "n-workers", "scheduler", "verb"])
 def test_plan_execution(kwargs, serial, message, monkeypatch):
@@ -464,7 +464,7 @@ def test_plan_execution(kwargs, serial, message, monkeypatch):
     from specutils_colorcal.batch.plan import SERIAL_BELOW, plan_execution
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
-    assert SERIAL_BELOW == 40  # the break-even measured (docs/benchmarks.rst)
+    assert SERIAL_BELOW == 128  # from the break-even measured (docs/benchmarks.rst)
     kwargs = {"n_frames": SERIAL_BELOW - 1, "default_workers": 3, **kwargs}
     plan = plan_execution(kwargs.pop("n_frames"), **kwargs)
     assert plan.serial is serial

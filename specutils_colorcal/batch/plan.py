@@ -15,12 +15,16 @@ import os
 __all__ = ["SERIAL_BELOW", "ExecutionPlan", "plan_execution"]
 
 #: Frames from which a command starts a local Dask cluster by itself (below it they run
-#: in this process). Set from ``python benchmarks/batch.py --break-even`` (whole
+#: in this process). Measured with ``python benchmarks/batch.py --break-even`` (whole
 #: ``colorcal batch`` commands, ``--serial`` against a local cluster of 2 worker
-#: processes, side by side at 4-64 frames on a shared 2-core machine; the numbers are in
-#: docs/benchmarks.rst, "Serial or a cluster"). ``rv`` uses the same rule: its frames take
-#: longer than a calibration alone, so it is at worst a little conservative there.
-SERIAL_BELOW = 40
+#: processes, side by side at 4-64 frames on a shared 2-core machine; docs/benchmarks.rst,
+#: "Serial or a cluster"): serial was faster at every count in three runs (0.29-0.73 x
+#: the cluster's time; fitted lines 0.93-0.99 s per frame serial, 1.2-1.9 s per frame and
+#: 22-40 s of start and shutdown for the cluster), so no break-even was found up to 64
+#: frames. A cluster starts by itself only from twice that; ``--n-workers N`` starts one
+#: for any count (on an idle machine with more cores it pays off sooner). ``rv`` uses the
+#: same rule (its frames take longer than a calibration alone).
+SERIAL_BELOW = 128
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,13 +92,14 @@ def plan_execution(n_frames: int, *, serial: bool = False, scheduler: str | None
                                     f"scheduler {address}")
     if n_workers is None and n_frames < SERIAL_BELOW:
         return ExecutionPlan(True, f"colorcal: {n_frames} frames: {verb} them in this "
-                                   f"process (a local Dask cluster pays off from about "
-                                   f"{SERIAL_BELOW} frames; give --n-workers N to start one)")
+                                   f"process (a local Dask cluster, slower below "
+                                   f"{SERIAL_BELOW} frames on a small machine, starts by "
+                                   "itself from there; give --n-workers N to start one)")
     if n_workers is None:
         n_workers = default_workers if default_workers is not None else _usable_cores()
     return ExecutionPlan(False, f"colorcal: starting a local Dask cluster of {n_workers} "
                                 f"worker processes for {n_frames} frames (its start and "
-                                "shutdown take 10-20 s)")
+                                "shutdown take 10-40 s)")
 
 
 def _usable_cores() -> int:
