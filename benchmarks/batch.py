@@ -73,8 +73,7 @@ def write_frames(directory: Path, n_frames: int, seed: int = 1) -> tuple[list[st
 
 def _cli_batch(paths, rows, out: Path, mode: list[str]) -> tuple[float, list[str]]:
     """Wall time of one ``colorcal batch`` process and the stderr lines not colorcal's."""
-    argv = [sys.executable, "-c", "import sys; from specutils_colorcal.cli import main; "
-            "sys.exit(main())", "batch", *paths,
+    argv = [sys.executable, "-m", "specutils_colorcal.cli", "batch", *paths,
             "--sensor", "kai11002-like", "--reference", "4700,7000",
             "--rows", f"{rows.start}:{rows.stop}", "--output-dir", str(out), *mode]
     start = time.perf_counter()

@@ -18,8 +18,8 @@ __all__ = ["SERIAL_BELOW", "ExecutionPlan", "plan_execution"]
 #: in this process). Measured with ``python benchmarks/batch.py --break-even`` (whole
 #: ``colorcal batch`` commands, ``--serial`` against a local cluster of 2 worker
 #: processes, side by side at 4-64 frames on a shared 2-core machine; docs/benchmarks.rst,
-#: "Serial or a cluster"): serial was faster at every count in three runs (0.29-0.73 x
-#: the cluster's time; fitted lines 0.93-0.99 s per frame serial, 1.2-1.9 s per frame and
+#: "Serial or a cluster"): serial was faster at every count in four runs (0.29-0.73 x
+#: the cluster's time; fitted lines 0.93-1.26 s per frame serial, 1.2-1.9 s per frame and
 #: 22-40 s of start and shutdown for the cluster), so no break-even was found up to 64
 #: frames. A cluster starts by itself only from twice that; ``--n-workers N`` starts one
 #: for any count (on an idle machine with more cores it pays off sooner). ``rv`` uses the
