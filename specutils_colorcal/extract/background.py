@@ -196,12 +196,11 @@ def _band_bases(window_idx, n_cross: int, *, gap: int, width: int):
     return bases
 
 
-def _quantiles(values, count, qs):
-    """The ``qs`` quantiles of every column of ``values`` (NaN where unusable; ``count``
-    finite values per column), interpolated linearly; NaN without values."""
-    ordered = np.sort(values, axis=0)  # NaN last
+def _quantiles(ordered, count, qs):
+    """The ``qs`` quantiles of every column of ``ordered`` (each column sorted, NaN last;
+    ``count`` finite values per column), interpolated linearly; NaN without values."""
     top = np.maximum(count - 1, 0)
-    cols = np.arange(values.shape[1])
+    cols = np.arange(ordered.shape[1])
     out = []
     for q in qs:
         pos = q * top
@@ -214,8 +213,10 @@ def _quantiles(values, count, qs):
 
 
 def _band_values(data, bad, base, width: int, parity: int):
-    """(values, rows) of a band's pixels of one row ``parity``, shape (ceil(w/2), n): NaN
-    where outside the frame or unusable (``base``: the band's first row per column)."""
+    """(values, rows, complete) of a band's pixels of one row ``parity``, shape
+    (ceil(w/2), n): NaN where outside the frame or unusable (``base``: the band's first
+    row per column); ``complete`` when every value is usable (``values`` may then be a
+    view of ``data``)."""
     n_cross = data.shape[0]
     first = (parity - base) % 2
     steps = 2 * np.arange((width + 1) // 2)
@@ -223,16 +224,20 @@ def _band_values(data, bad, base, width: int, parity: int):
         offset = int(first[0]) + steps
         rows = int(base[0]) + offset
         ok = (offset < width) & (rows >= 0) & (rows < n_cross)
+        if ok.all():
+            part = slice(int(rows[0]), int(rows[-1]) + 1, 2)
+            if not bad[part].any():
+                return data[part], np.broadcast_to(rows[:, None], data[part].shape), True
         safe = np.where(ok, rows, 0)
         values = np.where(ok[:, None] & ~bad[safe], data[safe], np.nan)
-        return values, np.broadcast_to(safe[:, None], values.shape)
+        return values, np.broadcast_to(safe[:, None], values.shape), False
     offset = first[None, :] + steps[:, None]
     rows = base[None, :] + offset
     ok = (offset < width) & (rows >= 0) & (rows < n_cross)
     safe = np.where(ok, rows, 0)
     cols = np.arange(data.shape[1])[None, :]
     values = np.where(ok & ~bad[safe, cols], data[safe, cols], np.nan)
-    return values, safe
+    return values, safe, False
 
 
 def _points(data, bad, base, width: int, parity: int):
@@ -243,22 +248,40 @@ def _points(data, bad, base, width: int, parity: int):
     hot pixels); sigma is the spread of the upper half (84th percentile less the
     median), which noise clipped at the ADC's floor does not shrink.
     """
-    values, safe = _band_values(data, bad, base, width, parity)
-    count = np.count_nonzero(np.isfinite(values), axis=0)
-    med, upper = _quantiles(values, count, (0.5, 0.8413))
+    values, safe, complete = _band_values(data, bad, base, width, parity)
+    n_values, n = values.shape
+    count = (np.full(n, n_values) if complete
+             else np.count_nonzero(np.isfinite(values), axis=0))
+    # values a float32 holds exactly (integer ADUs) sort faster so, in the same order
+    narrow = values.astype(np.float32)
+    ordered = np.sort(narrow if np.array_equal(narrow, values, equal_nan=True) else values,
+                      axis=0)  # NaN last
+    med, upper = _quantiles(ordered, count, (0.5, 0.8413))
     scale = np.maximum(np.nan_to_num(upper - med), 0.5)
+    cols = np.arange(n)
+    top = np.maximum(count - 1, 0)
     with np.errstate(invalid="ignore"):
-        keep = np.abs(values - med[None, :]) <= 5.0 * scale
-    kept = np.where(keep, values, 0.0)
-    rows = np.where(keep, safe, 0.0)
-    step = max(_ROWS_PER_POINT, int(np.ceil(values.shape[0] / 4)))
+        # a column keeps all its values when its least and greatest do (|v - med| is
+        # largest at one of them); the others (cosmic rays, hot pixels) are clipped
+        whole = (count == n_values) & (np.abs(ordered[0] - med) <= 5.0 * scale) \
+            & (np.abs(ordered[top, cols] - med) <= 5.0 * scale)
+    clip = np.nonzero(~whole)[0]
+    with np.errstate(invalid="ignore"):
+        keep = np.abs(values[:, clip] - med[None, clip]) <= 5.0 * scale[clip]
+    kept = np.where(keep, values[:, clip], 0.0)
+    rows = np.where(keep, safe[:, clip], 0.0)
+    step = max(_ROWS_PER_POINT, int(np.ceil(n_values / 4)))
     out = []
-    for start in range(0, values.shape[0], step):
+    for start in range(0, n_values, step):
         part = slice(start, start + step)
-        n_kept = np.count_nonzero(keep[part], axis=0)
+        n_kept = np.full(n, float(min(step, n_values - start)))
+        total = np.sum(values[part], axis=0)
+        row_sum = np.sum(safe[part], axis=0).astype(float)
+        n_kept[clip] = np.count_nonzero(keep[part], axis=0)
+        total[clip] = np.sum(kept[part], axis=0)
+        row_sum[clip] = np.sum(rows[part], axis=0)
         with np.errstate(invalid="ignore", divide="ignore"):  # none kept: NaN
-            out.append((np.sum(kept[part], axis=0) / n_kept, n_kept.astype(float),
-                        np.sum(rows[part], axis=0) / n_kept))
+            out.append((total / n_kept, n_kept, row_sum / n_kept))
     return [np.array(item) for item in zip(*out)]
 
 
@@ -399,7 +422,8 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
                 flat = float(np.nanmedian(points)) if np.isfinite(points).any() else 0.0
                 val, var = np.full(int(target.sum()), flat), np.zeros(int(target.sum()))
             else:
-                val, var = (item[target] for item in _evaluate(surf, sub))
+                some = target.any(axis=1)  # (the rows of this parity only)
+                val, var = (item[target[some]] for item in _evaluate(surf, sub[some]))
                 surf = {k: v for k, v in surf.items() if k not in ("coef", "cov")}
                 surfaces.append(dict(surf, p=p, q=q))
             if floor is not None:

@@ -290,20 +290,27 @@ def _background_sigma(variance, used, parity, cols, cell) -> dict:
 def _adc_floor(data, bad) -> tuple[float, float, float]:
     """(the lowest value, the fraction of the usable pixels at that value, the ADC's step
     above it (the gap to the next value, at most 1)) of ``data`` (no copies made)."""
-    n_good = data.size - int(np.count_nonzero(bad))
+    n_bad = int(np.count_nonzero(bad))
+    n_good = data.size - n_bad
     if n_good == 0:
         return 0.0, 0.0, 0.0
-    if n_good == data.size:  # every pixel usable (and finite): no masks to apply
-        floor = float(np.min(data))
-        n_at = int(np.count_nonzero(data == floor))
-        above = data > floor
-    else:
-        good = ~bad
-        floor = float(np.min(data, where=good, initial=np.inf))
-        at = (data == floor) & good
-        n_at = int(np.count_nonzero(at))
-        above = good & ~at
-    step = (min(float(np.min(data, where=above, initial=np.inf)) - floor, 1.0)
+    floor = float(np.min(data)) if n_bad == 0 else \
+        float(np.min(data, where=~bad, initial=np.inf))
+    if np.isfinite(floor) and (floor + 2.0) - floor == 2.0:
+        # only values below floor + 2 can be at the floor or set the step (at most 1)
+        low = data < floor + 2.0
+        if n_bad:
+            low &= ~bad
+        low = data[low]
+        n_at = int(np.count_nonzero(low == floor))
+        above = low[low > floor]
+        step = (min(float(above.min()) - floor, 1.0) if above.size else 1.0) \
+            if n_at < n_good else 0.0
+        return floor, n_at / n_good, step
+    good = ~bad
+    at = (data == floor) & good
+    n_at = int(np.count_nonzero(at))
+    step = (min(float(np.min(data, where=good & ~at, initial=np.inf)) - floor, 1.0)
             if n_at < n_good else 0.0)
     return floor, n_at / n_good, step
 
@@ -493,13 +500,13 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     if blockmask is not None:
         n_masked = int((blockmask & inside & ~bad).sum())
         bad = bad | (blockmask & inside)
-    parity = row_index % 2
+    parity = np.broadcast_to(grid[:, None] % 2, inside.shape)  # (a parity per row)
     raw_block = np.where(finite, block, 0.0)
     used = inside & ~bad
     # the ADC's floor, over the rows the window and its sidebands can use
     reach = int(idx.max() - idx.min()) + 2 * (256 + int(6 * (sigma or 0.0)) + 8)
-    lo_row = max(int(idx.min()) - reach, 0)
-    hi_row = min(int(idx.max()) + reach + 1, n_cross)
+    lo_row = max(int(idx.min()) - reach, 0, region.start)  # (beyond region: all bad)
+    hi_row = max(min(int(idx.max()) + reach + 1, n_cross, region.stop), lo_row)
     floor, at_floor, step = _adc_floor(data[lo_row:hi_row], frame_bad[lo_row:hi_row])
     clipping = CLIP_FRACTION < at_floor < 0.5  # a pile-up at the floor (a flat frame is not)
     g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))

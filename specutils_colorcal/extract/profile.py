@@ -32,6 +32,12 @@ _CLIP_ITERATIONS = 3
 
 
 def _slot_sums(values, parity):
+    """The sums over every column's pixels of each colour row (shape (2, n))."""
+    if parity.ndim == 2 and parity.strides[1] == 0:  # a parity per row (broadcast)
+        # the rows of a parity alone: the same sums, without the zeros of the others
+        values = np.broadcast_to(values, parity.shape)
+        rows = parity[:, 0]
+        return np.stack([np.sum(values[rows == s], axis=0, dtype=float) for s in (0, 1)])
     return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
 
 
@@ -43,7 +49,7 @@ def _binned_median(values, size: int, cols_out, cols_in):
     padded = np.full((h, n_bins * size), np.nan)
     padded[:, :m] = values
     ordered = np.sort(padded.reshape(h, n_bins, size), axis=2)  # NaN sort last
-    count = np.sum(np.isfinite(ordered), axis=2)
+    count = sum(np.isfinite(ordered[..., k]).astype(int) for k in range(size))
     lo = np.clip((count - 1) // 2, 0, size - 1)[..., None]
     hi = np.clip(count // 2, 0, size - 1)[..., None]
     med = 0.5 * (np.take_along_axis(ordered, lo, 2) + np.take_along_axis(ordered, hi, 2))[..., 0]
@@ -63,9 +69,11 @@ def _binned_median(values, size: int, cols_out, cols_in):
                         else 0.0)
     if n_bins == 1:
         return np.repeat(med, cols_out.size, axis=1)
-    pos = np.clip(np.searchsorted(centres, cols_out) - 1, 0, n_bins - 2)
-    t = np.clip((cols_out - centres[pos]) / (centres[pos + 1] - centres[pos]), 0.0, 1.0)
-    return med[:, pos] * (1 - t) + med[:, pos + 1] * t
+    # linear between the bins' centres, constant beyond the first and the last
+    out = np.empty((h, np.size(cols_out)))
+    for row in range(h):
+        out[row] = np.interp(cols_out, centres, med[row])
+    return out
 
 
 def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndarray:
@@ -99,9 +107,14 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
             continue
         prof = np.clip(np.nan_to_num(_binned_median(share[:, q::2], size, cols, sub)), 0.0,
                        None)
-        weight = np.clip(np.nan_to_num(_binned_median(
-            np.where(np.isfinite(share[:, q::2]), slot_sum[:, q::2], np.nan), size, cols,
-            sub)), 0.0, None)
+        # the slot totals repeat over a colour row's pixels: the medians of the rows
+        # that are alike are taken once
+        totals = np.where(np.isfinite(share[:, q::2]), slot_sum[:, q::2], np.nan)
+        first = {}
+        which = np.array([first.setdefault(row.tobytes(), i) for i, row in enumerate(totals)])
+        alike, which = np.unique(which, return_inverse=True)
+        weight = np.clip(np.nan_to_num(_binned_median(totals[alike], size, cols, sub)), 0.0,
+                         None)[which]
         estimate += weight * prof
         total_weight += weight
     with np.errstate(invalid="ignore", divide="ignore"):
