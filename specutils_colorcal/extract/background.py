@@ -98,9 +98,11 @@ class Background:
         for surf in self.surfaces:
             p, q, n_y = surf["p"], surf["q"], surf["n_y"]
             sel = cols[q::2]
-            take = used[:, q::2] & (row_index[:, q::2] % 2 == p)
-            u = (row_index[:, q::2] - surf["y0"]) / surf["y_scale"]
-            sums = np.stack([np.sum(np.where(take, slope[:, q::2] * u**k, 0.0), axis=0)
+            some = np.any(row_index[:, q::2] % 2 == p, axis=1)  # the rows of parity p
+            rows = row_index[some][:, q::2]
+            take = used[some][:, q::2] & (rows % 2 == p)
+            u = (rows - surf["y0"]) / surf["y_scale"]
+            sums = np.stack([np.sum(np.where(take, slope[some][:, q::2] * u**k, 0.0), axis=0)
                              for k in range(n_y)])  # (n_y, n_q)
             bx = surf.get("basis")  # (n_q, nb)
             if bx is None or bx.shape[0] != sel.size:
@@ -254,7 +256,7 @@ def _points(data, bad, base, width: int, parity: int):
              else np.count_nonzero(np.isfinite(values), axis=0))
     # values a float32 holds exactly (integer ADUs) sort faster so, in the same order
     narrow = values.astype(np.float32)
-    ordered = np.sort(narrow if np.array_equal(narrow, values, equal_nan=True) else values,
+    ordered = np.sort(narrow if complete and (narrow == values).all() else values,
                       axis=0)  # NaN last
     med, upper = _quantiles(ordered, count, (0.5, 0.8413))
     scale = np.maximum(np.nan_to_num(upper - med), 0.5)
@@ -285,12 +287,14 @@ def _points(data, bad, base, width: int, parity: int):
     return [np.array(item) for item in zip(*out)]
 
 
-def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int):
+def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int,
+             bases=None):
     """The clipped weighted LSQ surface through points on a grid (groups, columns): the
     points of column ``cols[c]`` at rows ``y[:, c]``; ``out_range`` the (first, last)
     column it is wanted at (None: the points'). A dict (``knots``, ``y0``, ``y_scale``,
     ``n_y``, ``coef``, ``cov``, ``root``: what `Background.slot_modes` needs, and the
-    spline ``basis`` at ``cols``) or, without enough points, None.
+    spline ``basis`` at ``cols``) or, without enough points, None. ``bases``: a dict
+    keeping the splines' bases for the surfaces that share columns and knots.
 
     The design is separable (the spline at a point's column times powers of its row),
     so the normal equations are sums over columns of small outer products.
@@ -305,7 +309,12 @@ def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int)
     n_inner = max(int((hi - lo) // max(smooth, 1.0)) - 1, 0)
     knots = np.concatenate([[lo] * 4, np.linspace(lo, hi, n_inner + 2)[1:-1], [hi] * 4])
     y0, y_scale = float(np.mean(y[ok])), max(float(np.ptp(y[ok])), 1.0)
-    bx = BSpline.design_matrix(np.clip(cols, knots[0], knots[-1]), knots, 3).toarray()
+    key = (cols.tobytes(), knots.tobytes())
+    bx = None if bases is None else bases.get(key)
+    if bx is None:
+        bx = BSpline.design_matrix(np.clip(cols, knots[0], knots[-1]), knots, 3).toarray()
+        if bases is not None:
+            bases[key] = bx
     nb, n_y = bx.shape[1], degree_y + 1
     n_coef = nb * n_y
     u = np.where(ok, (y - y0) / y_scale, 0.0)
@@ -402,6 +411,7 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
     names = ("R", "G1", "G2", "B")
     level = {}
     surfaces = []
+    bases = {}
     for p in (0, 1):
         pts = [_points(data, bad, base, width, p) for base in bands]
         value = np.concatenate([v for v, _, _ in pts])
@@ -416,7 +426,8 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
             wanted = cols[sel][target.any(axis=0)]
             surf = _surface(cols[sel], ypos[:, sel], value[:, sel], count[:, sel],
                             (float(wanted.min()), float(wanted.max())) if wanted.size
-                            else None, smooth=float(smooth), degree_y=degree_y)
+                            else None, smooth=float(smooth), degree_y=degree_y,
+                            bases=bases)
             if surf is None:
                 points = value[:, sel]
                 flat = float(np.nanmedian(points)) if np.isfinite(points).any() else 0.0

@@ -280,10 +280,11 @@ def _background_sigma(variance, used, parity, cols, cell) -> dict:
     """RMS uncertainty (per pixel) of the background estimate under the trace, per colour."""
     out = {}
     for p in (0, 1):
+        rows = np.any(parity == p, axis=1)  # (the rows of parity p: the same pixels, in order)
         for q in (0, 1):
-            sel = used & (parity == p) & ((cols % 2 == q)[None, :])
-            out[LABELS[int(cell[p, q])]] = float(np.sqrt(np.mean(variance[sel]))) \
-                if sel.any() else 0.0
+            sel = used[rows][:, q::2] & (parity[rows][:, q::2] == p)
+            out[LABELS[int(cell[p, q])]] = \
+                float(np.sqrt(np.mean(variance[rows][:, q::2][sel]))) if sel.any() else 0.0
     return out
 
 
@@ -565,16 +566,17 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     sigma = float(sigma) if np.isfinite(sigma) else 0.0
     used = inside & ~bad
     good = np.where(used, work, 0.0)
-    counts = np.stack([np.sum(np.where(parity == s, good, 0.0), axis=0) for s in (0, 1)])
-    npix = np.stack([np.sum((parity == s) & used, axis=0) for s in (0, 1)]).astype(float)
+    of = [parity[:, 0] == s for s in (0, 1)]  # the rows of each colour row (a parity a row)
+    counts = np.stack([np.sum(good[rows], axis=0) for rows in of])
+    npix = np.stack([np.sum(used[rows], axis=0) for rows in of]).astype(float)
     weight = slot_weights(fractions, bad, parity, row_index.astype(float), centre=centre,
                           sigma=sigma, inside=inside)
     counts = np.where(npix > 0, counts, np.nan)
     label = np.stack([cell[0, cols % 2], cell[1, cols % 2]])
     # the background's photon noise (its estimate's uncertainty, correlated along the
     # dispersion, is the calibrator's business: a background term with that prior)
-    extra = np.stack([np.sum(np.where((parity == s) & used, np.maximum(bg, 0.0) / g, 0.0),
-                             axis=0) for s in (0, 1)])
+    extra = np.stack([np.sum(np.where(used[rows], np.maximum(bg[rows], 0.0) / g, 0.0),
+                             axis=0) for rows in of])
     modes = None if back is None else back.slot_modes(used, row_index)
     record = {"method": "none"} if back is None else {
         "method": "sidebands", "level": back.level, "sigma": _background_sigma(
