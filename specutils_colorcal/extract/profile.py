@@ -41,6 +41,13 @@ def _slot_sums(values, parity):
     return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
 
 
+def _per_pixel(per_slot, parity):
+    """A value per slot (2, n) at every pixel of its slot."""
+    if parity.ndim == 2 and parity.strides[1] == 0:  # a parity per row (broadcast)
+        return per_slot[parity[:, 0]]
+    return np.where(parity == 0, per_slot[0][None, :], per_slot[1][None, :])
+
+
 def _binned_median(values, size: int, cols_out, cols_in):
     """Median of every row over bins of ``size`` samples, interpolated linearly to
     ``cols_out`` (the rows' samples sit at ``cols_in``); NaN samples are ignored."""
@@ -89,9 +96,9 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
     inside = np.ones(block.shape, bool) if inside is None else inside
     good = np.where(bad | ~inside, 0.0, block)
     sums = _slot_sums(good, parity)
-    slot_sum = np.where(parity == 0, sums[0][None, :], sums[1][None, :])
+    slot_sum = _per_pixel(sums, parity)
     n_bad = _slot_sums((bad & inside).astype(float), parity)
-    incomplete = np.where(parity == 0, n_bad[0][None, :], n_bad[1][None, :]) > 0
+    incomplete = _per_pixel(n_bad, parity) > 0
     with np.errstate(invalid="ignore", divide="ignore"):
         share = np.where(bad | ~inside | (slot_sum <= 0), np.nan, good / slot_sum)
     complete = np.where(incomplete, np.nan, share)
@@ -130,7 +137,7 @@ def predict(block, bad, parity, fractions) -> np.ndarray:
     den = _slot_sums(np.where(good, fractions, 0.0), parity)
     with np.errstate(invalid="ignore", divide="ignore"):
         total = np.where(den > 0, num / den, 0.0)
-    return fractions * np.where(parity == 0, total[0][None, :], total[1][None, :])
+    return fractions * _per_pixel(total, parity)
 
 
 def _sigma(pred, gain, read_noise, extra_var):
@@ -210,7 +217,7 @@ def clipping_bias(block, bad, parity, fractions, background, *, floor: float, ga
             if sub.size:
                 smooth[:, q::2] = _binned_median(total[:, q::2], 33, sub, sub)
         smooth = np.nan_to_num(smooth)
-        level = fractions * np.where(parity == 0, smooth[0][None, :], smooth[1][None, :]) \
+        level = fractions * _per_pixel(smooth, parity) \
             + background
         sigma = np.sqrt(read_noise**2 / gain**2 + np.maximum(level, 0.0) / gain + 1.0 / 12.0)
         excess = censored_mean(level, floor, sigma, step=step) - level
