@@ -1,0 +1,88 @@
+"""The extraction's fast paths give what the plain definitions give: the sidebands'
+clipped means (`specutils_colorcal.extract.background`), the ADC's floor
+(`specutils_colorcal.extract.colors`) and the local profile of a window whose colour
+rows are whole rows (`specutils_colorcal.extract.profile`)."""
+
+import numpy as np
+import pytest
+
+from specutils_colorcal.extract import background, colors
+from specutils_colorcal.extract.profile import slot_fractions, slot_weights
+
+
+def _clipped_means(values, rows):
+    """The definition: per column, the values within 5 robust sigma of the median
+    (sigma the 84th percentile less the median, at least 0.5), averaged over groups."""
+    med = np.nanquantile(values, 0.5, axis=0)
+    scale = np.maximum(np.nan_to_num(np.nanquantile(values, 0.8413, axis=0) - med), 0.5)
+    with np.errstate(invalid="ignore"):
+        keep = np.abs(values - med) <= 5.0 * scale
+    step = max(8, int(np.ceil(values.shape[0] / 4)))
+    out = []
+    for start in range(0, values.shape[0], step):
+        k = keep[start:start + step]
+        n = k.sum(axis=0)
+        out.append((np.where(k, values[start:start + step], 0).sum(axis=0) / n, n,
+                    np.where(k, rows[start:start + step], 0).sum(axis=0) / n))
+    return [np.array(item) for item in zip(*out)]
+
+
+@pytest.mark.parametrize("kind", ["integer", "float", "masked"])
+def test_sideband_points_match_the_definition(kind):
+    rng = np.random.default_rng(3)
+    data = np.round(rng.normal(100.0, 8.0, (80, 300)))
+    if kind == "float":
+        data = data + rng.uniform(0, 1e-3, data.shape)  # not a float32 value
+    data[rng.integers(0, 80, 40), rng.integers(0, 300, 40)] += 500.0  # cosmic rays
+    bad = np.zeros(data.shape, bool)
+    if kind == "masked":
+        bad[rng.integers(0, 80, 60), rng.integers(0, 300, 60)] = True
+    base = np.full(300, 10)
+    for parity in (0, 1):
+        got = background._points(data, bad, base, 64, parity)
+        rows = np.arange(10 + parity, 74, 2)
+        values = np.where(bad[rows], np.nan, data[rows])
+        want = _clipped_means(values, np.broadcast_to(rows[:, None], values.shape))
+        for g, w in zip(got, want):
+            np.testing.assert_allclose(g, w, rtol=1e-13)
+        assert np.any(want[1] < 32)  # some values were clipped
+
+
+@pytest.mark.parametrize("kind", ["integer", "float", "masked", "flat"])
+def test_adc_floor_matches_the_definition(kind):
+    rng = np.random.default_rng(5)
+    data = np.maximum(np.round(rng.normal(3.0, 4.0, (50, 60))), 0.0)
+    if kind == "float":
+        data = data * 0.37
+    if kind == "flat":
+        data = np.full((50, 60), 7.0)
+    bad = np.zeros(data.shape, bool)
+    if kind == "masked":
+        bad[rng.random(data.shape) < 0.2] = True
+        data[bad & (data == 0)] = -5.0  # masked values below the floor do not count
+    good = np.unique(data[~bad])
+    want = (good[0], np.mean(data[~bad] == good[0]),
+            min(good[1] - good[0], 1.0) if good.size > 1 else 0.0)
+    assert colors._adc_floor(data, bad) == pytest.approx(want, rel=1e-15, abs=0)
+
+
+def test_local_profile_of_whole_colour_rows_matches_the_general_case():
+    rng = np.random.default_rng(7)
+    h, n = 20, 240
+    grid = np.arange(31, 31 + h)
+    shape = np.exp(-0.5 * ((grid - 40.3) / 2.5) ** 2)[:, None]
+    block = 1e3 * shape * rng.uniform(0.5, 1.5, n) + rng.normal(0, 3.0, (h, n))
+    bad = rng.random((h, n)) < 0.02
+    inside = np.ones((h, n), bool)
+    row_parity = np.broadcast_to(grid[:, None] % 2, (h, n))  # a parity per row
+    full = np.array(row_parity)  # the same parities, as any (h, n) array
+    got = slot_fractions(block, bad, row_parity, inside=inside)
+    want = slot_fractions(block, bad, full, inside=inside)
+    np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-17)
+    assert np.ptp(want) > 0.1
+    row_index = np.broadcast_to(grid[:, None].astype(float), (h, n))
+    np.testing.assert_allclose(
+        slot_weights(want, bad, row_parity, row_index, centre=np.full(n, 40.3), sigma=2.5,
+                     inside=inside),
+        slot_weights(want, bad, full, row_index, centre=np.full(n, 40.3), sigma=2.5,
+                     inside=inside), rtol=1e-14)
