@@ -86,3 +86,18 @@ def test_local_profile_of_whole_colour_rows_matches_the_general_case():
                      inside=inside),
         slot_weights(want, bad, full, row_index, centre=np.full(n, 40.3), sigma=2.5,
                      inside=inside), rtol=1e-14)
+
+
+def test_background_modes_of_whole_rows_match_the_general_case():
+    rng = np.random.default_rng(11)
+    data = np.round(rng.normal(50.0, 5.0, (120, 200)))
+    bad = np.zeros(data.shape, bool)
+    window = np.arange(50, 70)[:, None]
+    back = background.sideband_background(data, bad, window, np.array([[0, 1], [2, 3]]),
+                                          gap=4, width=32, smooth=64)
+    used = rng.random((20, 200)) > 0.05
+    row_index = np.broadcast_to(window, (20, 200))  # a row index per row
+    got = back.slot_modes(used, row_index)
+    want = back.slot_modes(used, np.array(row_index))
+    np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14 * np.abs(want).max())
+    assert got.shape[0] > 4 and np.abs(want).max() > 0

@@ -94,16 +94,20 @@ class Background:
         slope = np.ones(used.shape) if self.slope is None else self.slope
         n = used.shape[1]
         cols = np.arange(n)
+        row_index = np.broadcast_to(row_index, used.shape)
+        # a row index per row (a window on whole rows): the rows' powers once per row
+        by_row = row_index[:, :1] if row_index.strides[1] == 0 else None
         blocks = []
         for surf in self.surfaces:
             p, q, n_y = surf["p"], surf["q"], surf["n_y"]
             sel = cols[q::2]
-            some = np.any(row_index[:, q::2] % 2 == p, axis=1)  # the rows of parity p
-            rows = row_index[some][:, q::2]
-            take = used[some][:, q::2] & (rows % 2 == p)
+            rows = by_row if by_row is not None else row_index[:, q::2]
+            some = np.any(rows % 2 == p, axis=1)  # the rows of parity p
+            rows = rows[some]
+            take = used[:, q::2][some] & (rows % 2 == p)
             u = (rows - surf["y0"]) / surf["y_scale"]
-            sums = np.stack([np.sum(np.where(take, slope[some][:, q::2] * u**k, 0.0), axis=0)
-                             for k in range(n_y)])  # (n_y, n_q)
+            w = np.where(take, slope[:, q::2][some], 0.0)
+            sums = np.stack([np.sum(w * u**k, axis=0) for k in range(n_y)])  # (n_y, n_q)
             bx = surf.get("basis")  # (n_q, nb)
             if bx is None or bx.shape[0] != sel.size:
                 bx = BSpline.design_matrix(np.clip(sel.astype(float), surf["knots"][0],
