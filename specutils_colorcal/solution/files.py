@@ -172,7 +172,7 @@ def fits_hdulist(solution, *, sampling: float = 1.0):
                                 "[m/s] velocity zero-point error of the solution")
     accuracy = solution.rv_accuracy
     primary.header["RVACC"] = (None if accuracy is None else accuracy.to_value(u.m / u.s),
-                               "[m/s] with sensor-file error; blank: unknown")  # fits any value
+                               "[m/s] incl. sensor file; blank: unknown")
     primary.header["CCFORMAT"] = (FORMAT_NAME, "file layout")
     primary.header["CCFMTVER"] = (FORMAT_VERSION, "file layout version")
     primary.header["CCVERS"] = (str(solution.meta.get("package_version")),
