@@ -280,30 +280,38 @@ def _background_sigma(variance, used, parity, cols, cell) -> dict:
     """RMS uncertainty (per pixel) of the background estimate under the trace, per colour."""
     out = {}
     for p in (0, 1):
+        rows = np.any(parity == p, axis=1)  # (the rows of parity p: the same pixels, in order)
         for q in (0, 1):
-            sel = used & (parity == p) & ((cols % 2 == q)[None, :])
-            out[LABELS[int(cell[p, q])]] = float(np.sqrt(np.mean(variance[sel]))) \
-                if sel.any() else 0.0
+            sel = used[rows][:, q::2] & (parity[rows][:, q::2] == p)
+            out[LABELS[int(cell[p, q])]] = \
+                float(np.sqrt(np.mean(variance[rows][:, q::2][sel]))) if sel.any() else 0.0
     return out
 
 
 def _adc_floor(data, bad) -> tuple[float, float, float]:
     """(the lowest value, the fraction of the usable pixels at that value, the ADC's step
     above it (the gap to the next value, at most 1)) of ``data`` (no copies made)."""
-    n_good = data.size - int(np.count_nonzero(bad))
+    n_bad = int(np.count_nonzero(bad))
+    n_good = data.size - n_bad
     if n_good == 0:
         return 0.0, 0.0, 0.0
-    if n_good == data.size:  # every pixel usable (and finite): no masks to apply
-        floor = float(np.min(data))
-        n_at = int(np.count_nonzero(data == floor))
-        above = data > floor
-    else:
-        good = ~bad
-        floor = float(np.min(data, where=good, initial=np.inf))
-        at = (data == floor) & good
-        n_at = int(np.count_nonzero(at))
-        above = good & ~at
-    step = (min(float(np.min(data, where=above, initial=np.inf)) - floor, 1.0)
+    floor = float(np.min(data)) if n_bad == 0 else \
+        float(np.min(data, where=~bad, initial=np.inf))
+    if np.isfinite(floor) and (floor + 2.0) - floor == 2.0:
+        # only values below floor + 2 can be at the floor or set the step (at most 1)
+        low = data < floor + 2.0
+        if n_bad:
+            low &= ~bad
+        low = data[low]
+        n_at = int(np.count_nonzero(low == floor))
+        above = low[low > floor]
+        step = (min(float(above.min()) - floor, 1.0) if above.size else 1.0) \
+            if n_at < n_good else 0.0
+        return floor, n_at / n_good, step
+    good = ~bad
+    at = (data == floor) & good
+    n_at = int(np.count_nonzero(at))
+    step = (min(float(np.min(data, where=good & ~at, initial=np.inf)) - floor, 1.0)
             if n_at < n_good else 0.0)
     return floor, n_at / n_good, step
 
@@ -493,13 +501,13 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     if blockmask is not None:
         n_masked = int((blockmask & inside & ~bad).sum())
         bad = bad | (blockmask & inside)
-    parity = row_index % 2
+    parity = np.broadcast_to(grid[:, None] % 2, inside.shape)  # (a parity per row)
     raw_block = np.where(finite, block, 0.0)
     used = inside & ~bad
     # the ADC's floor, over the rows the window and its sidebands can use
     reach = int(idx.max() - idx.min()) + 2 * (256 + int(6 * (sigma or 0.0)) + 8)
-    lo_row = max(int(idx.min()) - reach, 0)
-    hi_row = min(int(idx.max()) + reach + 1, n_cross)
+    lo_row = max(int(idx.min()) - reach, 0, region.start)  # (beyond region: all bad)
+    hi_row = max(min(int(idx.max()) + reach + 1, n_cross, region.stop), lo_row)
     floor, at_floor, step = _adc_floor(data[lo_row:hi_row], frame_bad[lo_row:hi_row])
     clipping = CLIP_FRACTION < at_floor < 0.5  # a pile-up at the floor (a flat frame is not)
     g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))
@@ -558,16 +566,17 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     sigma = float(sigma) if np.isfinite(sigma) else 0.0
     used = inside & ~bad
     good = np.where(used, work, 0.0)
-    counts = np.stack([np.sum(np.where(parity == s, good, 0.0), axis=0) for s in (0, 1)])
-    npix = np.stack([np.sum((parity == s) & used, axis=0) for s in (0, 1)]).astype(float)
+    of = [parity[:, 0] == s for s in (0, 1)]  # the rows of each colour row (a parity a row)
+    counts = np.stack([np.sum(good[rows], axis=0) for rows in of])
+    npix = np.stack([np.sum(used[rows], axis=0) for rows in of]).astype(float)
     weight = slot_weights(fractions, bad, parity, row_index.astype(float), centre=centre,
                           sigma=sigma, inside=inside)
     counts = np.where(npix > 0, counts, np.nan)
     label = np.stack([cell[0, cols % 2], cell[1, cols % 2]])
     # the background's photon noise (its estimate's uncertainty, correlated along the
     # dispersion, is the calibrator's business: a background term with that prior)
-    extra = np.stack([np.sum(np.where((parity == s) & used, np.maximum(bg, 0.0) / g, 0.0),
-                             axis=0) for s in (0, 1)])
+    extra = np.stack([np.sum(np.where(used[rows], np.maximum(bg[rows], 0.0) / g, 0.0),
+                             axis=0) for rows in of])
     modes = None if back is None else back.slot_modes(used, row_index)
     record = {"method": "none"} if back is None else {
         "method": "sidebands", "level": back.level, "sigma": _background_sigma(

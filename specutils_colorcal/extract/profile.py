@@ -32,7 +32,20 @@ _CLIP_ITERATIONS = 3
 
 
 def _slot_sums(values, parity):
+    """The sums over every column's pixels of each colour row (shape (2, n))."""
+    if parity.ndim == 2 and parity.strides[1] == 0:  # a parity per row (broadcast)
+        # the rows of a parity alone: the same sums, without the zeros of the others
+        values = np.broadcast_to(values, parity.shape)
+        rows = parity[:, 0]
+        return np.stack([np.sum(values[rows == s], axis=0, dtype=float) for s in (0, 1)])
     return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
+
+
+def _per_pixel(per_slot, parity):
+    """A value per slot (2, n) at every pixel of its slot."""
+    if parity.ndim == 2 and parity.strides[1] == 0:  # a parity per row (broadcast)
+        return per_slot[parity[:, 0]]
+    return np.where(parity == 0, per_slot[0][None, :], per_slot[1][None, :])
 
 
 def _binned_median(values, size: int, cols_out, cols_in):
@@ -43,7 +56,7 @@ def _binned_median(values, size: int, cols_out, cols_in):
     padded = np.full((h, n_bins * size), np.nan)
     padded[:, :m] = values
     ordered = np.sort(padded.reshape(h, n_bins, size), axis=2)  # NaN sort last
-    count = np.sum(np.isfinite(ordered), axis=2)
+    count = sum(np.isfinite(ordered[..., k]).astype(int) for k in range(size))
     lo = np.clip((count - 1) // 2, 0, size - 1)[..., None]
     hi = np.clip(count // 2, 0, size - 1)[..., None]
     med = 0.5 * (np.take_along_axis(ordered, lo, 2) + np.take_along_axis(ordered, hi, 2))[..., 0]
@@ -63,9 +76,11 @@ def _binned_median(values, size: int, cols_out, cols_in):
                         else 0.0)
     if n_bins == 1:
         return np.repeat(med, cols_out.size, axis=1)
-    pos = np.clip(np.searchsorted(centres, cols_out) - 1, 0, n_bins - 2)
-    t = np.clip((cols_out - centres[pos]) / (centres[pos + 1] - centres[pos]), 0.0, 1.0)
-    return med[:, pos] * (1 - t) + med[:, pos + 1] * t
+    # linear between the bins' centres, constant beyond the first and the last
+    out = np.empty((h, np.size(cols_out)))
+    for row in range(h):
+        out[row] = np.interp(cols_out, centres, med[row])
+    return out
 
 
 def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndarray:
@@ -81,9 +96,9 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
     inside = np.ones(block.shape, bool) if inside is None else inside
     good = np.where(bad | ~inside, 0.0, block)
     sums = _slot_sums(good, parity)
-    slot_sum = np.where(parity == 0, sums[0][None, :], sums[1][None, :])
+    slot_sum = _per_pixel(sums, parity)
     n_bad = _slot_sums((bad & inside).astype(float), parity)
-    incomplete = np.where(parity == 0, n_bad[0][None, :], n_bad[1][None, :]) > 0
+    incomplete = _per_pixel(n_bad, parity) > 0
     with np.errstate(invalid="ignore", divide="ignore"):
         share = np.where(bad | ~inside | (slot_sum <= 0), np.nan, good / slot_sum)
     complete = np.where(incomplete, np.nan, share)
@@ -99,9 +114,14 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
             continue
         prof = np.clip(np.nan_to_num(_binned_median(share[:, q::2], size, cols, sub)), 0.0,
                        None)
-        weight = np.clip(np.nan_to_num(_binned_median(
-            np.where(np.isfinite(share[:, q::2]), slot_sum[:, q::2], np.nan), size, cols,
-            sub)), 0.0, None)
+        # the slot totals repeat over a colour row's pixels: the medians of the rows
+        # that are alike are taken once
+        totals = np.where(np.isfinite(share[:, q::2]), slot_sum[:, q::2], np.nan)
+        first = {}
+        which = np.array([first.setdefault(row.tobytes(), i) for i, row in enumerate(totals)])
+        alike, which = np.unique(which, return_inverse=True)
+        weight = np.clip(np.nan_to_num(_binned_median(totals[alike], size, cols, sub)), 0.0,
+                         None)[which]
         estimate += weight * prof
         total_weight += weight
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -117,7 +137,7 @@ def predict(block, bad, parity, fractions) -> np.ndarray:
     den = _slot_sums(np.where(good, fractions, 0.0), parity)
     with np.errstate(invalid="ignore", divide="ignore"):
         total = np.where(den > 0, num / den, 0.0)
-    return fractions * np.where(parity == 0, total[0][None, :], total[1][None, :])
+    return fractions * _per_pixel(total, parity)
 
 
 def _sigma(pred, gain, read_noise, extra_var):
@@ -197,7 +217,7 @@ def clipping_bias(block, bad, parity, fractions, background, *, floor: float, ga
             if sub.size:
                 smooth[:, q::2] = _binned_median(total[:, q::2], 33, sub, sub)
         smooth = np.nan_to_num(smooth)
-        level = fractions * np.where(parity == 0, smooth[0][None, :], smooth[1][None, :]) \
+        level = fractions * _per_pixel(smooth, parity) \
             + background
         sigma = np.sqrt(read_noise**2 / gain**2 + np.maximum(level, 0.0) / gain + 1.0 / 12.0)
         excess = censored_mean(level, floor, sigma, step=step) - level
