@@ -101,3 +101,28 @@ def test_background_modes_of_whole_rows_match_the_general_case():
     want = back.slot_modes(used, np.array(row_index))
     np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14 * np.abs(want).max())
     assert got.shape[0] > 4 and np.abs(want).max() > 0
+
+
+def test_sidebands_beyond_the_rows_read_count_those_rows_as_unusable():
+    # Sidebands wider than 256 rows reach past the rows the extraction reads (the window
+    # +- 256 + gap + 48 rows: 93 - 1007 here); those rows are unusable whatever they hold.
+    from astropy.nddata import CCDData
+
+    rng = np.random.default_rng(4)
+    data = np.round(rng.normal(20.0, 3.0, (1200, 200)))
+    data[400:700] += 50.0 * np.exp(-0.5 * ((np.arange(400, 700) - 550) / 40.0) ** 2)[:, None]
+    nan_beyond, raised_beyond = data.copy(), data.copy()
+    nan_beyond[:93] = np.nan
+    raised_beyond[:93] += 4.0  # usable values would move the lower sideband's level
+
+    def extract(frame):
+        return colors.extract_colors(CCDData(frame, unit="adu"), pattern="RGGB",
+                                     rows=slice(400, 700), reject=False,
+                                     background_gap=3, background_width=390,
+                                     window_drift_limit=None)
+
+    a, b = extract(nan_beyond), extract(raised_beyond)
+    assert a.background["method"] == "sidebands" and a.background["sidebands"] == 2
+    assert a.background["level"] == b.background["level"]
+    np.testing.assert_array_equal(a.counts, b.counts)
+    assert a.n_excluded == b.n_excluded

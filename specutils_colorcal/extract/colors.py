@@ -459,14 +459,18 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         margin = 256 + (background_gap if background_gap is not None else 64) + 48
         region = slice(max(int(near.min()) - margin, 0),
                        min(int(near.max()) + margin + 1, n_cross))
-    frame_bad = np.ones(data.shape, bool)
-    frame_bad[region] = ~np.isfinite(data[region])
+    # Rows beyond the region are marked bad only where they are read (the sidebands may
+    # reach past it); the rest of these frame-sized masks is never written (np.zeros
+    # leaves it to the system's zeroed pages), so a large frame's masks cost their rows.
+    frame_bad = np.zeros(data.shape, bool)
+    np.logical_not(np.isfinite(data[region]), out=frame_bad[region])
     if mask is not None:
         frame_bad[region] |= mask[region]
     trace_bad = frame_bad
     if saturation is not None:
-        trace_bad = frame_bad.copy()
-        trace_bad[region] |= data[region] >= saturation  # NaN compares False
+        trace_bad = np.zeros(data.shape, bool)
+        np.logical_or(frame_bad[region], data[region] >= saturation,  # NaN compares False
+                      out=trace_bad[region])
     idx, centre, sigma, window = _find_window(data, trace_bad, rows, trace, trace_width)
     if centre is not None and sigma is None:  # a trace given: its width places the sidebands
         width = _width_about(data, frame_bad, centre)
@@ -517,6 +521,9 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     gap, width = background_gap, background_width
     if background != "none":
         gap, width = _sideband_geometry(idx, n_cross, sigma, gap, width)
+        # the rows beyond the region that the sidebands reach: unusable
+        frame_bad[max(int(idx.min()) - gap - width, 0):region.start] = True
+        frame_bad[region.stop:max(int(idx.max()) + gap + width + 1, region.stop)] = True
         back = sideband_background(data, frame_bad, idx, cell,  # (non-finite: bad)
                                    rows=row_index, gap=gap, width=width,
                                    smooth=background_smooth,
