@@ -330,17 +330,17 @@ def _sideband_geometry(idx, n_cross, sigma, gap, width):
     return int(gap), int(width)
 
 
-def _fixed_window_centre(block, bad, idx, data, data_bad):
+def _fixed_window_centre(block, bad, idx, data, data_bad, saturation=None):
     """The profile's centre (rows) per column inside a fixed window, and its width.
 
     The centre from the window's own pixels (refined per bin of columns when the window
     is contiguous and wide enough); the width from the whole frame about it, so that a
-    window cutting the profile's tails does not shrink it.
+    window cutting the profile's tails does not shrink it (saturated pixels left out).
     """
     rows = idx[:, 0]
     start = _global_centre(block, bad)
     centre = np.full(block.shape[1], rows[0] + start)
-    sigma = _width_about(data, data_bad, centre)
+    sigma = _width_about(data, data_bad, centre, saturation)
     if np.isfinite(sigma) and np.all(np.diff(rows) == 1) and block.shape[0] >= 8:
         refined = refine_trace(np.where(bad, np.nan, block), centre - rows[0],
                                max(sigma, 0.5), n_bins=8)
@@ -348,13 +348,14 @@ def _fixed_window_centre(block, bad, idx, data, data_bad):
     return centre, sigma
 
 
-def _width_about(data, bad, centre) -> float:
+def _width_about(data, bad, centre, saturation=None) -> float:
     """`profile_width` about ``centre`` from the rows it reaches (no full-frame copy)."""
     centre = np.asarray(centre, dtype=float)
     reach = int(min(40, data.shape[0] // 2 - 1))
     lo = max(int(np.floor(np.nanmin(centre))) - reach - 2, 0)
     hi = min(int(np.ceil(np.nanmax(centre))) + reach + 3, data.shape[0])
-    near = np.where(bad[lo:hi], np.nan, data[lo:hi])
+    near_bad = bad[lo:hi] if saturation is None else bad[lo:hi] | (data[lo:hi] >= saturation)
+    near = np.where(near_bad, np.nan, data[lo:hi])
     return profile_width(near, centre - lo, reach=reach)
 
 
@@ -459,15 +460,14 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         margin = 256 + (background_gap if background_gap is not None else 64) + 48
         region = slice(max(int(near.min()) - margin, 0),
                        min(int(near.max()) + margin + 1, n_cross))
-    # Rows beyond the region are marked bad only where they are read (the sidebands may
-    # reach past it); the rest of these frame-sized masks is never written (np.zeros
-    # leaves it to the system's zeroed pages), so a large frame's masks cost their rows.
+    # Rows beyond the region: marked bad only where read (wide sidebands), the rest never
+    # written (np.zeros leaves them to the system's zeroed pages: no cost but the rows').
     frame_bad = np.zeros(data.shape, bool)
     np.logical_not(np.isfinite(data[region]), out=frame_bad[region])
     if mask is not None:
         frame_bad[region] |= mask[region]
-    trace_bad = frame_bad
-    if saturation is not None:
+    trace_bad = frame_bad  # (and the saturated pixels: for the trace to be found)
+    if saturation is not None and region.stop - region.start == n_cross:
         trace_bad = np.zeros(data.shape, bool)
         np.logical_or(frame_bad[region], data[region] >= saturation,  # NaN compares False
                       out=trace_bad[region])
@@ -561,7 +561,7 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
              "assumes the noise model (GAIN, RDNOISE) is right; raise the camera's offset "
              "(bias level)")
     if centre is None:
-        centre, measured = _fixed_window_centre(work, bad, idx, data, trace_bad)
+        centre, measured = _fixed_window_centre(work, bad, idx, data, frame_bad, saturation)
         sigma = measured if sigma is None else sigma
         drift = max(float(np.ptp(centre)), centroid_drift(work, bad))
         if window_drift_limit is not None and rows is not None and drift > window_drift_limit:
