@@ -103,6 +103,28 @@ def test_background_modes_of_whole_rows_match_the_general_case():
     assert got.shape[0] > 4 and np.abs(want).max() > 0
 
 
+def test_local_profile_interpolation_of_all_rows_is_np_interp_of_each():
+    from specutils_colorcal.extract.profile import _binned_median
+
+    rng = np.random.default_rng(8)
+    values = rng.normal(1.0, 0.3, (6, 200))
+    values[2, 50:90] = np.nan  # an empty bin: filled from its neighbours
+    cols_in = np.arange(1.0, 400.0, 2.0)
+    cols_out = np.arange(400.0)
+    got = _binned_median(values, 11, cols_out, cols_in)
+    # the definition: a median per bin, np.interp of each row between the bins' centres
+    centres = cols_in[:198].reshape(18, 11).mean(axis=1)
+    centres = np.append(centres, cols_in[198:].mean())
+    bins = np.concatenate([values, np.full((6, 9), np.nan)], axis=1).reshape(6, 19, 11)
+    with pytest.warns(RuntimeWarning, match="All-NaN"):
+        med = np.nanmedian(bins, axis=2)
+    known = np.isfinite(med[2])
+    med[2] = np.interp(np.arange(19), np.arange(19)[known], med[2, known])
+    want = np.array([np.interp(cols_out, centres, row) for row in med])
+    np.testing.assert_array_equal(got, want)
+    assert np.ptp(got[0]) > 0.05
+
+
 def test_sidebands_beyond_the_rows_read_count_those_rows_as_unusable():
     # Sidebands wider than 256 rows reach past the rows the extraction reads (the window
     # +- 256 + gap + 48 rows: 93 - 1007 here); those rows are unusable whatever they hold.
