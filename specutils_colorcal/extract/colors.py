@@ -298,11 +298,11 @@ def _adc_floor(data, bad) -> tuple[float, float, float]:
     floor = float(np.min(data)) if n_bad == 0 else \
         float(np.min(data, where=~bad, initial=np.inf))
     if np.isfinite(floor) and (floor + 2.0) - floor == 2.0:
-        # only values below floor + 2 can be at the floor or set the step (at most 1)
-        low = data < floor + 2.0
-        if n_bad:
-            low &= ~bad
-        low = data[low]
+        # only values below floor + 2 can be at the floor or set the step (at most 1),
+        # gathered a few rows at a time (small temporaries)
+        rows = [slice(k, k + 64) for k in range(0, data.shape[0], 64)]
+        low = np.concatenate([data[r][(data[r] < floor + 2.0) & ~bad[r]] if n_bad
+                              else data[r][data[r] < floor + 2.0] for r in rows])
         n_at = int(np.count_nonzero(low == floor))
         above = low[low > floor]
         step = (min(float(above.min()) - floor, 1.0) if above.size else 1.0) \
@@ -463,7 +463,7 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     # Rows beyond the region: marked bad only where read (wide sidebands), the rest never
     # written (np.zeros leaves them to the system's zeroed pages: no cost but the rows').
     frame_bad = np.zeros(data.shape, bool)
-    np.logical_not(np.isfinite(data[region]), out=frame_bad[region])
+    np.logical_not(np.isfinite(data[region], out=frame_bad[region]), out=frame_bad[region])
     if mask is not None:
         frame_bad[region] |= mask[region]
     trace_bad = frame_bad  # (and the saturated pixels: for the trace to be found)
