@@ -1,6 +1,8 @@
 """Finding and following the trace (`specutils_colorcal.extract.trace`) and the forms a
 window may be given in (`specutils_colorcal.extract.window`)."""
 
+import warnings
+
 import astropy.units as u
 import numpy as np
 import pytest
@@ -9,9 +11,9 @@ from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.exceptions import ColorCalWarning, FrameError
 from specutils_colorcal.extract import extract_colors
 from specutils_colorcal.extract.trace import (centroid_drift, find_trace, profile_width,
-                                              refine_trace)
+                                              refine_trace, trace_start)
 from specutils_colorcal.extract.window import trace_centres, window_rows
-from specutils_colorcal.simulate import simulate_bayer_frame
+from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
 
 N_COLS, N_ROWS, SIGMA = 600, 120, 3.0
 TILT = np.tan(np.radians(0.5))  # 5.2 rows over the frame
@@ -188,3 +190,63 @@ def test_fit_takes_the_trace_in_every_documented_form(sensor, tilted):
     err = (lam - tilted.wavelength).to_value(u.AA)
     sigma = by_array.wavelength_uncertainty().to_value(u.AA)
     assert np.max(np.abs(err) / sigma) < 5.0
+
+
+# ------------------------------------------------- the start vs specreduce's FitTrace
+def _fittrace_start(cells, *, bins=16):
+    """The start `find_trace` used before: specreduce's FitTrace on the cell sums."""
+    from astropy.modeling import models
+    from astropy.nddata import NDData
+    from specreduce.tracing import FitTrace
+
+    image = NDData(np.nan_to_num(cells), mask=~np.isfinite(cells), unit="adu")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # astropy's fitters' chatter
+        fit = FitTrace(image, bins=bins, peak_method="gaussian",
+                       trace_model=models.Polynomial1D(2))
+    return np.ma.filled(np.ma.asarray(fit.trace, dtype=float), np.nan)
+
+
+def _frame(sensor, truth, kind):
+    centres = {"tilt 1 deg": 57.0 + np.tan(np.radians(1.0)) * np.arange(N_COLS),
+               "curved": lambda c: 52.0 + 6e-5 * (c - 300.0) ** 2}
+    if kind == "hot pixels + cosmic rays":
+        return simulate_bayer_frame(sensor, truth, n_rows=N_ROWS, trace_sigma=SIGMA,
+                                    trace_center=lambda c: 55.0 + 0.004 * c, seed=4,
+                                    temperature=3200 * u.K,
+                                    imperfections=Imperfections(hot_pixels=60,
+                                                                cosmic_rays=60))
+    return _sim(sensor, truth, centres.get(kind, 60.3), seed=5)
+
+
+@pytest.mark.parametrize("kind", ["tilt 1 deg", "curved", "flat", "hot pixels + cosmic rays"])
+def test_trace_agrees_with_the_one_from_a_fittrace_start(sensor, truth, kind, monkeypatch):
+    import specutils_colorcal.extract.trace as trace_module
+
+    sim = _frame(sensor, truth, kind)
+    data = np.asarray(sim.ccd.data, dtype=float)
+    ours = find_trace(data)
+    cells = 4.0 * data.reshape(N_ROWS // 2, 2, N_COLS // 2, 2).mean(axis=(1, 3))
+    ours_start = trace_start(cells, bins=8)
+    specreduce_start = _fittrace_start(cells, bins=8)
+    assert np.max(np.abs(ours_start - specreduce_start)) < 0.5  # cells (1 cell = 2 rows)
+    monkeypatch.setattr(trace_module, "trace_start", _fittrace_start)
+    theirs = find_trace(data)
+    # the two refinements from either start end within 0.05 px of each other (0.004 -
+    # 0.038 px on these frames; the refinements are not iterated to convergence), on
+    # average within 0.01 px, and ours no farther from the truth
+    assert np.max(np.abs(ours.centre - theirs.centre)) < 0.05, kind
+    assert abs(np.mean(ours.centre - theirs.centre)) < 0.01, kind
+    assert ours.sigma == pytest.approx(theirs.sigma, abs=0.005)
+    worst = np.max(np.abs(ours.centre - sim.trace_center))
+    assert worst < 0.1 and worst <= np.max(np.abs(theirs.centre - sim.trace_center)) + 0.005
+
+
+def test_trace_start_ignores_cosmic_rays_and_hot_columns():
+    rows, cols = np.mgrid[0:60, 0:400]
+    image = 10 + 500 * np.exp(-0.5 * ((rows - (25 + 0.01 * cols)) / 1.5) ** 2)
+    image[5, ::37] = 1e6  # cosmic rays far from the trace
+    image[50, 100:103] = 1e5  # a few hot columns in one bin
+    start = trace_start(image, bins=8)
+    assert np.max(np.abs(start - (25 + 0.01 * np.arange(400)))) < 0.3
+    assert np.all(np.isnan(trace_start(np.full((60, 400), 7.0), bins=8)))  # no peak

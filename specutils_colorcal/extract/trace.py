@@ -2,11 +2,20 @@
 
 The mosaic's rows alternate in colour (R/G, then G/B), so a cross-dispersion profile of
 raw pixels is a saw-tooth; the sum of every 2x2 cell is colour-neutral. `find_trace`
-runs specreduce's `~specreduce.tracing.FitTrace` (a Gaussian peak per bin of columns, a
-quadratic trace through them) on that half-resolution image and maps the trace back to
-the frame's own pixel coordinates; `profile_width` measures the profile's RMS width
-about any trace, and `centroid_drift` how far the profile's centre moves across a fixed
-window (for the warning that a fixed window does not follow a tilted trace).
+starts from the peaks of that half-resolution image (`trace_start`: per bin of columns
+the median profile's peak, a clipped quadratic through them), maps the start back to the
+frame's own pixel coordinates and refines it twice on the full-resolution rows
+(`refine_trace`); `profile_width` measures the profile's RMS width about any trace, and
+`centroid_drift` how far the profile's centre moves across a fixed window (for the
+warning that a fixed window does not follow a tilted trace).
+
+The start is written here, with numpy, rather than taken from specreduce's
+`~specreduce.tracing.FitTrace` (a Gaussian peak per bin, a quadratic through them), which
+it replaced: importing specreduce imports specutils, ndcube and matplotlib (about 1.3 s,
+more than the rest of a ``colorcal calibrate``), and the start is only where the two
+refinements begin. The traces found agree with those from a FitTrace start to about a
+hundredth of a pixel (``tests/test_extract_trace.py``). specreduce's trace objects are
+still accepted wherever a trace is given (``trace=``).
 """
 
 from __future__ import annotations
@@ -18,8 +27,8 @@ import numpy as np
 
 from ..exceptions import FrameError
 
-__all__ = ["TraceFit", "find_trace", "find_trace_in_rows", "refine_trace", "profile_width",
-           "centroid_drift"]
+__all__ = ["TraceFit", "find_trace", "find_trace_in_rows", "trace_start", "refine_trace",
+           "profile_width", "centroid_drift"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,31 +143,13 @@ def _band_rows(centre, reach: int, ny: int) -> tuple[int, int]:
 
 
 def _trace_from_cells(holder, shape, band, bins) -> TraceFit:
-    """FitTrace on the 2x2-cell sums (``holder``: a list holding them, emptied here so
-    that they are changed in place and freed), refined on the full-resolution rows
-    about the trace (``band(lo, hi)``: (an array holding rows lo:hi, the frame row of
-    its first row))."""
-    from astropy.modeling import models
-    from astropy.nddata import NDData
-    from specreduce.tracing import FitTrace
-
+    """`trace_start` on the 2x2-cell sums (``holder``: a list holding them, emptied here
+    so that they are freed), refined on the full-resolution rows about the trace
+    (``band(lo, hi)``: (an array holding rows lo:hi, the frame row of its first row))."""
     ny, nx = shape
     n_bins = int(np.clip(nx // 100, 8, 64)) if bins is None else int(bins)
-    cells = holder.pop()
-    mask = ~np.isfinite(cells)
-    image = NDData(np.nan_to_num(cells, copy=False), mask=mask, unit="adu")
-    del cells, mask
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # fit-quality chatter of astropy's fitters
-            fit = FitTrace(image, bins=n_bins, peak_method="gaussian",
-                           trace_model=models.Polynomial1D(2))
-    except Exception as exc:  # noqa: BLE001 - specreduce raises several types
-        raise FrameError(f"no trace found in the frame ({exc}); give the rows (rows=, "
-                         "--rows) or the trace (trace=, --trace)") from None
-    del image
+    half = trace_start(holder.pop(), bins=n_bins)
     u = (np.arange(nx, dtype=float) - 0.5) / 2.0  # half-resolution column of each column
-    half = np.ma.filled(np.ma.asarray(fit.trace, dtype=float), np.nan)
     known = np.isfinite(half)
     if not known.any():
         raise FrameError("no trace found in the frame; give the rows (rows=, --rows) or the "
@@ -178,11 +169,87 @@ def _trace_from_cells(holder, shape, band, bins) -> TraceFit:
     if not np.isfinite(sigma) or sigma <= 0:
         raise FrameError("the trace found has no measurable width; give the rows (rows=, "
                          "--rows)")
-    for _ in range(2):  # specreduce's peaks are a start; centroids with a local background
+    for _ in range(2):  # the peaks are a start; centroids with a local background
         data, lo = band(*_band_rows(centre, int(np.ceil(8 * sigma)) + 1, ny))
         centre = lo + refine_trace(data, centre - lo, sigma, n_bins=n_bins)
         sigma = width(centre)
     return TraceFit(centre=centre, sigma=sigma)
+
+
+def trace_start(cells, *, bins: int = 16) -> np.ndarray:
+    """A first trace through the peaks of an image's cross-dispersion profiles.
+
+    In each of ``bins`` bins of columns the median over the bin's columns is the profile
+    (a cosmic ray or a hot pixel in a few columns does not move it); its peak above the
+    profile's median (the background), centred on the rows above half its height, is
+    the bin's centre. A quadratic through the bins' centres, with 3-sigma clipping about
+    it, is the trace. This is only a start: `find_trace` refines it on the raw rows.
+
+    Parameters
+    ----------
+    cells : numpy.ndarray, shape (rows, columns)
+        The image (dispersion along axis 1; NaN where unusable), e.g. 2x2-cell sums.
+    bins : int, optional
+        Bins of columns (at least 3 must show a peak).
+
+    Returns
+    -------
+    numpy.ndarray
+        The trace's row at every column (NaN everywhere when no trace is seen).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal.extract.trace import trace_start
+    >>> rows, cols = np.mgrid[0:60, 0:400]
+    >>> image = 10 + 500 * np.exp(-0.5 * ((rows - (20 + 0.02 * cols)) / 1.5) ** 2)
+    >>> start = trace_start(image, bins=8)
+    >>> bool(np.max(np.abs(start - (20 + 0.02 * np.arange(400)))) < 0.3)
+    True
+    """
+    cells = np.asarray(cells, dtype=float)
+    ny, nx = cells.shape
+    nothing = np.full(nx, np.nan)
+    edges = np.linspace(0, nx, int(bins) + 1).astype(int)
+    rows = np.arange(ny, dtype=float)
+    xs, ys = [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows of a bin
+        for a, b in zip(edges[:-1], edges[1:]):
+            if b <= a:
+                continue
+            block = cells[:, a:b]
+            profile = (np.median(block, axis=1) if np.isfinite(block).all()
+                       else np.nanmedian(block, axis=1))
+            ok = np.isfinite(profile)
+            if ok.sum() < 3:
+                continue
+            excess = np.where(ok, profile - np.median(profile[ok]), 0.0)
+            peak = int(np.argmax(excess))
+            if not excess[peak] > 0:
+                continue
+            lo, hi = peak, peak  # the rows above half the peak, contiguous with it
+            while lo > 0 and excess[lo - 1] > 0.5 * excess[peak]:
+                lo -= 1
+            while hi < ny - 1 and excess[hi + 1] > 0.5 * excess[peak]:
+                hi += 1
+            w = excess[lo:hi + 1]
+            xs.append(0.5 * (a + b - 1))  # the bin's mean column
+            ys.append(float(np.sum(w * rows[lo:hi + 1]) / np.sum(w)))
+    if len(xs) < 3:
+        return nothing
+    xs, ys = np.array(xs), np.array(ys)
+    degree = min(2, xs.size - 1)
+    keep = np.ones(xs.size, bool)
+    for _ in range(5):
+        coef = np.polyfit(xs[keep], ys[keep], degree)
+        resid = ys - np.polyval(coef, xs)
+        scatter = 1.4826 * np.median(np.abs(resid[keep])) + 0.05
+        new = np.abs(resid) < 3 * scatter
+        if new.sum() <= degree + 1 or np.array_equal(new, keep):
+            break
+        keep = new
+    return np.polyval(coef, np.arange(nx, dtype=float))
 
 
 def refine_trace(data, centre, sigma: float, *, n_bins: int = 16) -> np.ndarray:
