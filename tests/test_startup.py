@@ -110,3 +110,84 @@ def test_command_line_uses_one_blas_thread_unless_chosen(chosen, expected):
                             text=True, cwd=ROOT, timeout=300)
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout.strip().splitlines()[-1]) == expected
+
+
+_EXTENSIONS = """
+import hashlib, json, re, sys
+import numpy as np
+import yaml
+from astropy import units as u
+from astropy.modeling import models
+from gwcs import coordinate_frames as cf
+from gwcs.wcs import WCS
+
+calls = []
+original = yaml.safe_load
+yaml.safe_load = lambda stream: calls.append(1) or original(stream)  # asdf's own parser
+
+import asdf
+from specutils_colorcal.solution.plugins import SOLUTION_PLUGIN_PACKAGES, solution_config
+from specutils_colorcal.solution.integrity import write_tree
+
+if sys.argv[1] == "asdf":  # every plugin, loaded by asdf itself
+    extensions = [e for e in asdf.get_config().extensions
+                  if re.sub(r"[-_.]+", "-", e.package_name).lower() in SOLUTION_PLUGIN_PACKAGES]
+with solution_config() as config:
+    if sys.argv[1] == "ours":
+        extensions = config.extensions
+    manifests = [uri for uri in config.resource_manager if "/manifests/" in uri]
+    same_parse = all(yaml.load(config.resource_manager[uri], Loader=yaml.CSafeLoader)
+                     == original(config.resource_manager[uri]) for uri in manifests)
+
+
+def name(t):
+    return t if isinstance(t, str) else f"{t.__module__}.{t.__qualname__}"
+
+
+described = [{"package": e.package_name, "uri": e.extension_uri,
+              "class": e.class_name, "standard": str(e.asdf_standard_requirement),
+              "legacy": list(e.legacy_class_names),
+              "tags": [[t.tag_uri, list(t.schema_uris), t.title, t.description]
+                       for t in e.tags],
+              "converters": [[sorted(name(t) for t in c.types), list(c.tags)]
+                             for c in e.converters],
+              "manifest": json.dumps(getattr(e.delegate, "_manifest", None), default=str,
+                                     sort_keys=True)}
+             for e in extensions]
+wcs = WCS(forward_transform=models.Chebyshev1D(3, c0=5000.0, c1=1200.0, c2=-3.0),
+          input_frame=cf.CoordinateFrame(1, ["PIXEL"], [0], unit=[u.pix], name="detector"),
+          output_frame=cf.SpectralFrame(unit=[u.AA], name="spectral"))
+write_tree({"wcs": wcs, "reference": [4700.0, 7000.0] * u.AA, "x": np.arange(5.0)},
+           "solution.asdf")
+print(json.dumps({"extensions": described, "manifests": len(manifests),
+                  "same_parse": same_parse, "python_parses": len(calls),
+                  "restored": asdf.extension._manifest.yaml is yaml,
+                  "sha256": hashlib.sha256(open("solution.asdf", "rb").read()).hexdigest()}))
+"""
+
+
+def test_solution_plugins_parsed_with_c_yaml_are_asdfs_own(tmp_path):
+    """The solution's plugins, their manifests parsed with libyaml, are the extensions
+    asdf builds itself (pure-Python ``yaml.safe_load``), and write the same bytes."""
+    pytest.importorskip("gwcs")
+    yaml = pytest.importorskip("yaml")
+    if not yaml.__with_libyaml__:
+        pytest.skip("PyYAML without libyaml: asdf's own path is used")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = {}
+    for mode in ("ours", "asdf"):
+        (tmp_path / mode).mkdir()
+        result = subprocess.run([sys.executable, "-c", _EXTENSIONS, mode], env=env,
+                                capture_output=True, text=True, cwd=tmp_path / mode,
+                                timeout=300)
+        assert result.returncode == 0, result.stderr
+        out[mode] = json.loads(result.stdout.strip().splitlines()[-1])
+    ours, theirs = out["ours"], out["asdf"]
+    assert ours["python_parses"] == 0  # no manifest went through the pure-Python parser
+    assert theirs["python_parses"] >= 40
+    assert ours["restored"] and theirs["restored"]
+    assert ours["manifests"] >= 30 and ours["same_parse"]  # every manifest, both parsers
+    assert len(ours["extensions"]) >= 40
+    assert {e["package"] for e in ours["extensions"]} >= {"asdf", "asdf-astropy", "gwcs"}
+    assert ours["extensions"] == theirs["extensions"]
+    assert ours["sha256"] == theirs["sha256"]

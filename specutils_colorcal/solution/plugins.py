@@ -13,6 +13,15 @@ the extensions a file uses.
 When asdf has already loaded its plugins in the process (another library used it),
 or when its configuration does not have the form this relies on, asdf's own
 configuration is used unchanged.
+
+Loading the plugins parses their manifests (asdf-astropy alone builds ~40 extensions
+from its manifests when imported), which asdf does with PyYAML's pure-Python
+``yaml.safe_load``: about 0.4 s. While `solution_config` loads them, asdf's manifest
+module is given PyYAML's C ``SafeLoader`` (libyaml) instead - the loader asdf itself
+reads schemas and files with - and its own is restored afterwards; a manifest the C
+loader fails on, or a PyYAML without libyaml, takes asdf's own path. The extensions are
+the same (``tests/test_startup.py`` compares their URIs, tags, legacy class names and
+converters' types, and the bytes of a solution file written, with asdf's own loading).
 """
 
 from __future__ import annotations
@@ -59,6 +68,43 @@ def _plugins(group: str, proxy_class) -> list:
     return proxies
 
 
+class _CSafeYaml:
+    """PyYAML as asdf's manifest module uses it (``yaml.safe_load``), parsing with the C
+    ``SafeLoader``; a document it fails on is parsed by PyYAML's own ``safe_load``."""
+
+    def __init__(self, yaml):
+        self._yaml = yaml
+
+    def safe_load(self, stream):
+        try:
+            return self._yaml.load(stream, Loader=self._yaml.CSafeLoader)  # noqa: S506
+        except Exception:  # noqa: BLE001 - asdf's own path, with its own errors
+            return self._yaml.safe_load(stream)
+
+    def __getattr__(self, name):
+        return getattr(self._yaml, name)
+
+
+@contextlib.contextmanager
+def _c_manifests():
+    """asdf's manifests parsed with PyYAML's C SafeLoader within the context (when
+    PyYAML has libyaml and asdf's manifest module reads them with ``yaml.safe_load``)."""
+    try:
+        import yaml
+        from asdf.extension import _manifest as manifest_module
+    except ImportError:
+        manifest_module = None
+    if (manifest_module is None or not getattr(yaml, "__with_libyaml__", False)
+            or getattr(manifest_module, "yaml", None) is not yaml):
+        yield
+        return
+    manifest_module.yaml = _CSafeYaml(yaml)
+    try:
+        yield
+    finally:
+        manifest_module.yaml = yaml
+
+
 @functools.lru_cache(maxsize=None)
 def _loaded() -> tuple[list, list]:
     """(resource mappings, extensions) of `SOLUTION_PLUGIN_PACKAGES`, loaded once."""
@@ -66,7 +112,7 @@ def _loaded() -> tuple[list, list]:
     from asdf.extension import ExtensionProxy
     from asdf.resource import ResourceMappingProxy
 
-    with asdf.config_context() as config:
+    with asdf.config_context() as config, _c_manifests():
         # extensions import their packages, which may read the resources: set those first
         config._resource_mappings = _plugins(_RESOURCES_GROUP, ResourceMappingProxy)
         config._resource_manager = None
