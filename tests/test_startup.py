@@ -38,6 +38,57 @@ print(json.dumps([m for m in {UNUSED!r} if m in sys.modules]))
     assert loaded == []
 
 
+#: Packages ``calibrate`` does not import at all, with ``--rows`` or without (the whole
+#: frame: the trace found without specreduce).
+NOT_RUN = ("specreduce", "specutils", "ndcube", "matplotlib", "dask", "ccdproc", "pandas")
+
+
+def test_import_of_the_calibrate_path_loads_no_interpolation_or_specreduce():
+    loaded = _run("""
+import json, sys
+import specutils_colorcal.cli, specutils_colorcal.calibrator, specutils_colorcal.partial_read
+import specutils_colorcal.cli.calibrate, specutils_colorcal.extract.trace
+print(json.dumps([m for m in ("specreduce", "specutils", "scipy.interpolate",
+                              "scipy.ndimage", "matplotlib", "ndcube") if m in sys.modules]))
+""")
+    assert loaded == []
+
+
+@pytest.fixture(scope="module")
+def frame_file(tmp_path_factory):
+    """A 144 x 1200 FITS frame, the trace in rows 40:104."""
+    import numpy as np
+    from astropy.io import fits
+
+    from specutils_colorcal import SensorResponse
+    from specutils_colorcal.detector import KAI11002
+    from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
+
+    sim = simulate_bayer_frame(SensorResponse.builtin("kai11002-like"),
+                               distorted_solutions(1, 1200, seed=3)[0], KAI11002, n_rows=64,
+                               seed=3)
+    data = np.full((144, 1200), 100.0)
+    data[40:104] = np.asarray(sim.ccd.data) + 100.0
+    header = fits.Header({"BAYERPAT": "RGGB", "GAIN": KAI11002.gain, "RDNOISE": 30.0,
+                          "BUNIT": "adu", "PEDESTAL": 100})
+    path = tmp_path_factory.mktemp("startup") / "frame.fits"
+    fits.PrimaryHDU(np.clip(data, 0, 65535).astype(np.uint16), header).writeto(path)
+    return path
+
+
+@pytest.mark.parametrize("rows", [None, "40:104"])
+def test_calibrate_run_imports_no_specreduce(frame_file, rows):
+    argv = ["calibrate", str(frame_file), "--sensor", "kai11002-like", "--reference",
+            "4700,7000"] + (["--rows", rows] if rows else [])
+    out = _run(f"""
+import json, sys
+from specutils_colorcal.cli.main import main
+status = main({argv!r})
+print(json.dumps([status] + [m for m in {NOT_RUN!r} if m in sys.modules]))
+""")
+    assert out == [0]
+
+
 _WRITE = """
 import json, sys
 import numpy as np

@@ -32,7 +32,6 @@ import dataclasses
 import warnings
 
 import numpy as np
-from scipy.interpolate import BSpline
 from scipy.special import ndtr
 
 __all__ = ["Background", "sideband_rows", "sideband_background", "censored_mean",
@@ -90,6 +89,8 @@ class Background:
         row_index : numpy.ndarray, shape (h, n)
             Their rows.
         """
+        from scipy.interpolate import BSpline
+
         used = np.asarray(used, bool)
         slope = np.ones(used.shape) if self.slope is None else self.slope
         n = used.shape[1]
@@ -303,6 +304,8 @@ def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int,
     The design is separable (the spline at a point's column times powers of its row),
     so the normal equations are sums over columns of small outer products.
     """
+    from scipy.interpolate import BSpline
+
     ok = np.isfinite(value) & np.isfinite(y) & (weight > 0)
     if ok.sum() < 8:
         return None

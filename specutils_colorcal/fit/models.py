@@ -26,7 +26,6 @@ import numpy as np
 from astropy.modeling import Model, models
 from astropy.modeling.spline import Spline1D
 from numpy.polynomial import Polynomial, chebyshev, legendre, polynomial
-from scipy.interpolate import BSpline
 
 from .._validation import as_quantity
 
@@ -117,6 +116,8 @@ def design_matrix(model: Model, x) -> np.ndarray:
     """
     x = np.atleast_1d(np.asarray(x, dtype=float))
     if isinstance(model, Spline1D):
+        from scipy.interpolate import BSpline
+
         lo, hi = model.t[0], model.t[-1]
         mat = BSpline.design_matrix(np.clip(x, lo, hi), model.t, model.degree,
                                     extrapolate=False)

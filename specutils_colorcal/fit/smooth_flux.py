@@ -22,7 +22,6 @@ import dataclasses
 
 import numpy as np
 from scipy import sparse
-from scipy.interpolate import BSpline
 from scipy.linalg import solveh_banded
 
 from ..exceptions import CalibrationError
@@ -37,6 +36,8 @@ __all__ = ["flux_basis", "fit_smooth_flux", "fisher_information_smooth",
 
 
 def _basis(x, knot_spacing: float):
+    from scipy.interpolate import BSpline
+
     lo, hi = float(x.min()), float(x.max())
     n_interior = max(int(np.floor((hi - lo) / knot_spacing)) - 1, 0)
     interior = np.linspace(lo, hi, n_interior + 2)[1:-1]

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import astropy.units as u
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 from .._validation import as_quantity
 
@@ -50,6 +49,8 @@ def convolved_response(sensor, sigma: u.Quantity):
     >>> blurred.meta["lsf_sigma_angstrom"], blurred.wavelength.size == s.wavelength.size
     (20.0, True)
     """
+    from scipy.ndimage import gaussian_filter1d
+
     from .response import SensorResponse
 
     width = float(as_quantity(sigma, u.AA, "sigma").value)

@@ -21,17 +21,19 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import astropy.units as u
 import numpy as np
-from astropy.table import Table
-from scipy.interpolate import PchipInterpolator
 
 from .._fileio import atomic_output, check_text_header
 from .._validation import as_wavelength_angstrom
 from ..exceptions import SensorFileError
 from . import library
 from .uncertainty import ERR_CORRELATION_KEY, SCALE_ERR_KEY, uncertainty_length
+
+if TYPE_CHECKING:
+    from astropy.table import Table
 
 __all__ = ["SensorResponse", "available_sensors", "resolve_sensor"]
 
@@ -152,6 +154,8 @@ class SensorResponse:
             self.meta["trimmed"] = note
         #: The file the response was read from (set by `read`), named in error messages.
         self.source: str | None = None
+        from scipy.interpolate import PchipInterpolator
+
         self._interp = PchipInterpolator(lam, np.vstack(list(self._qe.values())), axis=1,
                                          extrapolate=False)
         self._dinterp = self._interp.derivative()
@@ -364,6 +368,8 @@ class SensorResponse:
     # ------------------------------------------------------------------ I/O
     def to_table(self) -> Table:
         """The response as an `~astropy.table.Table` in the ECSV layout."""
+        from astropy.table import Table
+
         table = Table()
         table["wavelength"] = self._lam * u.AA
         for color, values in self._qe.items():
@@ -421,6 +427,8 @@ class SensorResponse:
         path = Path(path)
         if not path.is_file():
             raise SensorFileError(f"{path}: no such sensor file")
+        from astropy.table import Table
+
         try:
             check_text_header(path)
             table = Table.read(path, format="ascii.ecsv")
