@@ -6,16 +6,20 @@ then runs, side by side and alternately (so a busy machine slows both alike),
 
 * ``python -c "import astropy.units, astropy.io.fits, asdf"`` (the baseline), and
 * ``colorcal calibrate FRAME --sensor kai11002-like --reference 4700,7000 --rows A:B``
-  (read only the trace's rows) and the same without ``--rows`` (the whole frame),
+  (read only the trace's rows), the same without ``--rows`` (the whole frame), and the
+  ``--rows`` run writing its solution (``--output``, the asdf plugins loaded),
 
 each ``--repeats`` times in a fresh interpreter, and prints the median wall times and
-their ratios. The data are deleted afterwards.
+their ratios. With ``--against CHECKOUT`` the calibrate runs are also made with another
+checkout's package (e.g. the main branch's), alternately with this one's, for a before /
+after side by side. The data are deleted afterwards.
 
 Run from a checkout::
 
-    python benchmarks/cli_startup.py [--repeats 5] [--keep DIR]
+    python benchmarks/cli_startup.py [--repeats 5] [--keep DIR] [--against CHECKOUT]
 
-Target: ``colorcal calibrate`` <= 2 x the baseline (both ratios are printed).
+Target: ``colorcal calibrate`` <= 2 x the baseline, with ``--rows`` and on the whole
+frame (both ratios are printed; the ``--output`` run has no target of its own).
 """
 
 from __future__ import annotations
@@ -54,9 +58,9 @@ def write_frame(directory: Path) -> tuple[str, str]:
     return str(path), f"{y0}:{y0 + TRACE_ROWS}"
 
 
-def wall(argv: list[str], env: dict) -> float:
-    start = time.perf_counter()
-    result = subprocess.run(argv, env=env, capture_output=True, text=True)
+def wall(argv: list[str], env: dict, cwd: Path) -> float:
+    start = time.perf_counter()  # (run in the data's directory: PYTHONPATH names the package)
+    result = subprocess.run(argv, env=env, capture_output=True, text=True, cwd=cwd)
     elapsed = time.perf_counter() - start
     if result.returncode != 0:
         raise SystemExit(f"{' '.join(argv)} failed:\n{result.stderr}")
@@ -67,6 +71,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--keep", default=None, help="write the frame here and keep it")
+    parser.add_argument("--against", default=None, metavar="CHECKOUT",
+                        help="also run calibrate with this checkout's package")
     args = parser.parse_args()
     root = Path(__file__).resolve().parents[1]
     env = dict(os.environ, PYTHONPATH=str(root))
@@ -76,16 +82,22 @@ def main() -> None:
         frame, rows = write_frame(directory)
         cli = [sys.executable, "-m", "specutils_colorcal.cli", "calibrate", frame,
                "--sensor", "kai11002-like", "--reference", "4700,7000"]
+        output = ["--output", str(directory / "solution.asdf"), "--overwrite"]
         runs = {
             "baseline (import astropy.units, astropy.io.fits, asdf)":
-                [sys.executable, "-c", "import astropy.units, astropy.io.fits, asdf"],
-            "colorcal calibrate --rows": cli + ["--rows", rows],
-            "colorcal calibrate (whole frame)": cli,
+                ([sys.executable, "-c", "import astropy.units, astropy.io.fits, asdf"], env),
+            "colorcal calibrate --rows": (cli + ["--rows", rows], env),
+            "colorcal calibrate (whole frame)": (cli, env),
+            "colorcal calibrate --rows --output": (cli + ["--rows", rows] + output, env),
         }
+        if args.against:
+            other = dict(os.environ, PYTHONPATH=str(Path(args.against).resolve()))
+            for name in list(runs)[1:]:
+                runs[f"{name}, {Path(args.against).name}"] = (runs[name][0], other)
         times = {name: [] for name in runs}
         for _ in range(args.repeats):
-            for name, argv in runs.items():
-                times[name].append(wall(argv, env))
+            for name, (argv, run_env) in runs.items():
+                times[name].append(wall(argv, run_env, directory))
         base = statistics.median(times[next(iter(runs))])
         print(f"median wall time over {args.repeats} runs each, run alternately:")
         for name, values in times.items():

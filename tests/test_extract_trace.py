@@ -250,3 +250,19 @@ def test_trace_start_ignores_cosmic_rays_and_hot_columns():
     start = trace_start(image, bins=8)
     assert np.max(np.abs(start - (25 + 0.01 * np.arange(400)))) < 0.3
     assert np.all(np.isnan(trace_start(np.full((60, 400), 7.0), bins=8)))  # no peak
+
+
+def test_cell_sums_are_four_times_the_cells_nan_mean():
+    from specutils_colorcal.extract.trace import _cell_sums
+
+    rng = np.random.default_rng(3)
+    data = rng.lognormal(5.0, 2.0, (101, 257))  # odd sizes: the last row, column dropped
+    with_nan = data.copy()
+    with_nan[::7, ::5] = np.nan
+    with_nan[10:12, 20:22] = np.nan  # a whole cell
+    for d in (data, with_nan):
+        cells = d[:100, :256].reshape(50, 2, 128, 2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            expected = 4.0 * np.nanmean(cells, axis=(1, 3))
+        assert np.array_equal(_cell_sums(d), expected, equal_nan=True)  # bit for bit

@@ -43,7 +43,9 @@ def _cell_sums(data: np.ndarray) -> np.ndarray:
     """Sum of every 2x2 cell (NaN pixels count as missing: the cell mean times 4)."""
     ny, nx = (data.shape[0] // 2) * 2, (data.shape[1] // 2) * 2
     d = data[:ny, :nx]
-    cells = d.reshape(ny // 2, 2, nx // 2, 2)
+    cells = np.ascontiguousarray(d).reshape(ny // 2, 2, nx // 2, 2)
+    if not np.isnan(cells).any():  # the same sums as nanmean's, without its copies
+        return cells.sum(axis=(1, 3))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         return 4.0 * np.nanmean(cells, axis=(1, 3))
