@@ -11,11 +11,11 @@ warning that a fixed window does not follow a tilted trace).
 
 The start is written here, with numpy, rather than taken from specreduce's
 `~specreduce.tracing.FitTrace` (a Gaussian peak per bin, a quadratic through them), which
-it replaced: importing specreduce imports specutils, ndcube and matplotlib (about 1.3 s,
+it replaced: importing specreduce imports specutils, ndcube and matplotlib (about 1.4 s,
 more than the rest of a ``colorcal calibrate``), and the start is only where the two
-refinements begin. The traces found agree with those from a FitTrace start to about a
-hundredth of a pixel (``tests/test_extract_trace.py``). specreduce's trace objects are
-still accepted wherever a trace is given (``trace=``).
+refinements begin. The traces found agree with those from a FitTrace start within 0.04
+pixel, and are no farther from the truth (``tests/test_extract_trace.py``). specreduce's
+trace objects are still accepted wherever a trace is given (``trace=``).
 """
 
 from __future__ import annotations
