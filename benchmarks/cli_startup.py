@@ -4,7 +4,9 @@ it cannot avoid.
 Writes one full-size (4008 x 2672) simulated Bayer frame into a temporary directory,
 then runs, side by side and alternately (so a busy machine slows both alike),
 
-* ``python -c "import astropy.units, astropy.io.fits, asdf"`` (the baseline), and
+* ``python -c "import astropy.units, astropy.io.fits, asdf"`` (the baseline),
+* the baseline's imports with ``astropy.modeling`` and ``gwcs`` (the floor: a solution's
+  λ(x) is an astropy model inside a gwcs, so no calibrate can start faster), and
 * ``colorcal calibrate FRAME --sensor kai11002-like --reference 4700,7000 --rows A:B``
   (read only the trace's rows), the same without ``--rows`` (the whole frame), and the
   ``--rows`` run writing its solution (``--output``, the asdf plugins loaded),
@@ -86,13 +88,17 @@ def main() -> None:
         runs = {
             "baseline (import astropy.units, astropy.io.fits, asdf)":
                 ([sys.executable, "-c", "import astropy.units, astropy.io.fits, asdf"], env),
+            # what a solution needs at all: its lambda(x) is an astropy model in a gwcs
+            "floor (the baseline + astropy.modeling, gwcs)":
+                ([sys.executable, "-c", "import astropy.units, astropy.io.fits, asdf, "
+                  "astropy.modeling, gwcs"], env),
             "colorcal calibrate --rows": (cli + ["--rows", rows], env),
             "colorcal calibrate (whole frame)": (cli, env),
             "colorcal calibrate --rows --output": (cli + ["--rows", rows] + output, env),
         }
         if args.against:
             other = dict(os.environ, PYTHONPATH=str(Path(args.against).resolve()))
-            for name in list(runs)[1:]:
+            for name in list(runs)[2:]:
                 runs[f"{name}, {Path(args.against).name}"] = (runs[name][0], other)
         times = {name: [] for name in runs}
         for _ in range(args.repeats):
@@ -105,8 +111,10 @@ def main() -> None:
             print(f"  {name:<58} {t:6.2f} s   {t / base:5.2f} x baseline")
         for name in ("colorcal calibrate --rows", "colorcal calibrate (whole frame)"):
             ratio = statistics.median(times[name]) / base
+            floor = statistics.median(times[name]) / statistics.median(times[list(runs)[1]])
             print(f"target: {name[9:]} <= 2 x baseline: "
-                  f"{'met' if ratio <= 2 else 'NOT met'} ({ratio:.2f} x)")
+                  f"{'met' if ratio <= 2 else 'NOT met'} ({ratio:.2f} x; "
+                  f"{floor:.2f} x the floor)")
     finally:
         if not args.keep:
             shutil.rmtree(directory, ignore_errors=True)
