@@ -148,3 +148,58 @@ def test_sidebands_beyond_the_rows_read_count_those_rows_as_unusable():
     assert a.background["level"] == b.background["level"]
     np.testing.assert_array_equal(a.counts, b.counts)
     assert a.n_excluded == b.n_excluded
+
+
+def _plain_slot_fractions(block, bad, parity, inside, half=5):
+    """The local profile as plain expressions (no arrays written in place)."""
+    from specutils_colorcal.extract.profile import _binned_median
+
+    def sums(values):
+        return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
+
+    def per_pixel(per_slot):
+        return np.where(parity == 0, per_slot[0][None, :], per_slot[1][None, :])
+
+    good = np.where(bad | ~inside, 0.0, block)
+    slot_sum = per_pixel(sums(good))
+    incomplete = per_pixel(sums((bad & inside).astype(float))) > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.where(bad | ~inside | (slot_sum <= 0), np.nan, good / slot_sum)
+    complete = np.where(incomplete, np.nan, share)
+    share = np.where(np.isfinite(complete).any(axis=1)[:, None], complete, share)
+    cols = np.arange(share.shape[1], dtype=float)
+    estimate, total_weight = np.zeros_like(share), np.zeros_like(share)
+    for q in (0, 1):
+        sub = cols[q::2]
+        prof = np.clip(np.nan_to_num(_binned_median(share[:, q::2], 2 * half + 1, cols, sub)),
+                       0.0, None)
+        totals = np.where(np.isfinite(share[:, q::2]), slot_sum[:, q::2], np.nan)
+        weight = np.clip(np.nan_to_num(_binned_median(totals, 2 * half + 1, cols, sub)), 0.0,
+                         None)
+        estimate += weight * prof
+        total_weight += weight
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total_weight > 0, estimate / total_weight, 0.0)
+
+
+@pytest.mark.parametrize("first", [0, 1])
+def test_local_profile_written_in_place_is_the_plain_definition(first):
+    from specutils_colorcal.extract import profile
+
+    rng = np.random.default_rng(12 + first)
+    h, n = 16, 180
+    grid = np.arange(first, first + h)
+    shape = np.exp(-0.5 * ((grid - first - 7.6) / 2.0) ** 2)[:, None]
+    block = 1e3 * shape * rng.uniform(0.5, 1.5, n) + rng.normal(0, 3.0, (h, n))
+    bad = rng.random((h, n)) < 0.03
+    bad[2, :] = True  # no complete slot in these rows: their shares from incomplete ones
+    inside = np.ones((h, n), bool)
+    inside[:, 60:90] = np.arange(h)[:, None] > 1  # a window that steps
+    row_parity = np.broadcast_to(grid[:, None] % 2, (h, n))
+    want = _plain_slot_fractions(block, bad, np.array(row_parity), inside)
+    for parity in (row_parity, np.array(row_parity)):  # the rows sliced, or any parities
+        np.testing.assert_array_equal(profile.slot_fractions(block, bad, parity,
+                                                             inside=inside), want)
+    assert np.ptp(want) > 0.1
+    assert [s.start for s in profile._rows_of(row_parity[:, 0])] == [first, 1 - first]
+    np.testing.assert_array_equal(profile._rows_of(np.array([1, 1, 0]))[0], [False, False, True])

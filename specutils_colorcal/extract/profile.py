@@ -36,9 +36,19 @@ def _slot_sums(values, parity):
     if parity.ndim == 2 and parity.strides[1] == 0:  # a parity per row (broadcast)
         # the rows of a parity alone: the same sums, without the zeros of the others
         values = np.broadcast_to(values, parity.shape)
-        rows = parity[:, 0]
-        return np.stack([np.sum(values[rows == s], axis=0, dtype=float) for s in (0, 1)])
+        return np.stack([np.sum(values[rows], axis=0, dtype=float)
+                         for rows in _rows_of(parity[:, 0])])
     return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
+
+
+def _rows_of(row_parity):
+    """The rows of parity 0 and of parity 1: slices (views, not copies) when the rows
+    alternate between the two parities, else boolean masks."""
+    row_parity = np.asarray(row_parity)
+    if row_parity.size >= 2 and np.all(row_parity[1:] != row_parity[:-1]):
+        first = int(row_parity[0])
+        return [slice(first, None, 2), slice(1 - first, None, 2)]
+    return [row_parity == s for s in (0, 1)]
 
 
 def _per_pixel(per_slot, parity):
@@ -55,7 +65,8 @@ def _binned_median(values, size: int, cols_out, cols_in):
     n_bins = max(1, int(np.ceil(m / size)))
     padded = np.full((h, n_bins * size), np.nan)
     padded[:, :m] = values
-    ordered = np.sort(padded.reshape(h, n_bins, size), axis=2)  # NaN sort last
+    ordered = padded.reshape(h, n_bins, size)
+    ordered.sort(axis=2)  # NaN sort last (in place: no second copy)
     count = sum(np.isfinite(ordered[..., k]).astype(int) for k in range(size))
     lo = np.clip((count - 1) // 2, 0, size - 1)[..., None]
     hi = np.clip(count // 2, 0, size - 1)[..., None]
@@ -93,17 +104,19 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
     both, and the brighter colour measures it better. ``inside`` marks the pixels that
     belong to the window (a window following a trace, on a grid of whole rows).
     """
-    inside = np.ones(block.shape, bool) if inside is None else inside
-    good = np.where(bad | ~inside, 0.0, block)
+    excluded = bad if inside is None else bad | ~inside
+    good = np.where(excluded, 0.0, block)
     sums = _slot_sums(good, parity)
     slot_sum = _per_pixel(sums, parity)
-    n_bad = _slot_sums((bad & inside).astype(float), parity)
-    incomplete = _per_pixel(n_bad, parity) > 0
+    n_bad = _slot_sums(bad if inside is None else bad & inside, parity)
+    incomplete = _per_pixel(n_bad > 0, parity)
+    # (written in place: the values of the plain expressions, fewer window-sized arrays)
     with np.errstate(invalid="ignore", divide="ignore"):
-        share = np.where(bad | ~inside | (slot_sum <= 0), np.nan, good / slot_sum)
-    complete = np.where(incomplete, np.nan, share)
-    usable_rows = np.isfinite(complete).any(axis=1)
-    share = np.where(usable_rows[:, None], complete, share)
+        share = np.divide(good, slot_sum, out=good)  # good / slot_sum
+    np.copyto(share, np.nan, where=excluded | (slot_sum <= 0))
+    # the rows with a complete slot take only complete slots' shares
+    usable_rows = np.any(np.isfinite(share) & ~incomplete, axis=1)
+    np.copyto(share, np.nan, where=incomplete & usable_rows[:, None])
     cols = np.arange(share.shape[1], dtype=float)
     estimate = np.zeros_like(share)
     total_weight = np.zeros_like(share)
@@ -112,20 +125,24 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
         sub = cols[q::2]
         if sub.size == 0:
             continue
-        prof = np.clip(np.nan_to_num(_binned_median(share[:, q::2], size, cols, sub)), 0.0,
-                       None)
+        prof = _binned_median(share[:, q::2], size, cols, sub)
+        np.clip(np.nan_to_num(prof, copy=False), 0.0, None, out=prof)
         # the slot totals repeat over a colour row's pixels: the medians of the rows
         # that are alike are taken once
         totals = np.where(np.isfinite(share[:, q::2]), slot_sum[:, q::2], np.nan)
         first = {}
         which = np.array([first.setdefault(row.tobytes(), i) for i, row in enumerate(totals)])
         alike, which = np.unique(which, return_inverse=True)
-        weight = np.clip(np.nan_to_num(_binned_median(totals[alike], size, cols, sub)), 0.0,
-                         None)[which]
-        estimate += weight * prof
+        weight = _binned_median(totals[alike], size, cols, sub)
+        np.clip(np.nan_to_num(weight, copy=False), 0.0, None, out=weight)
+        weight = weight[which]
+        estimate += np.multiply(weight, prof, out=prof)
         total_weight += weight
+    positive = total_weight > 0
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(total_weight > 0, estimate / total_weight, 0.0)
+        out = np.divide(estimate, total_weight, out=estimate)
+    out[~positive] = 0.0
+    return out
 
 
 def predict(block, bad, parity, fractions) -> np.ndarray:

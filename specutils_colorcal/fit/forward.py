@@ -75,6 +75,18 @@ def _sum_over_samples(x, v):
     return out
 
 
+def _single_sample_parts(modes):
+    """[(sample k, the parameters acting there, their derivatives (m_k, n_c))] when each
+    parameter of a block of offset derivatives (P, K, n_c) acts at one sample k only,
+    else None."""
+    acts = np.any(modes != 0, axis=2)  # (P, K)
+    if np.any(acts.sum(axis=1) > 1):
+        return None
+    k_of = np.argmax(acts, axis=1)
+    return [(k, pos, np.ascontiguousarray(modes[pos, k]))
+            for k in range(modes.shape[1]) for pos in [np.flatnonzero(k_of == k)] if pos.size]
+
+
 class ForwardProblem:
     """Residuals and Jacobian of the per-column forward model (for `minimise`).
 
@@ -196,13 +208,20 @@ class ForwardProblem:
         jtj[:p, :p] = jtj_tt
         jtr_n = np.zeros(n_nu)
         blocks = self._column_blocks(shapes)
+        da, ar = np.sum(d * a, axis=0), np.sum(a * r, axis=0)
         if blocks is None:
             blocks = [(np.arange(n_nu), slice(None),
                        self._nuisance_derivative(shapes, s, flux), B)]
         else:
-            blocks = [(idx, cols, self._block_derivative(shapes, s, flux, idx, cols, modes),
-                       b) for idx, cols, modes, b in blocks]
-        da, ar = np.sum(d * a, axis=0), np.sum(a * r, axis=0)
+            dense = []
+            for idx, cols, modes, b, parts in blocks:
+                if parts is not None and not np.isin(idx, shapes.dm_nu_rows).any():
+                    self._add_single_sample_block(jtj, jtr_n, idx, cols, b, parts,
+                                                  s, a, aa, d, r, da, ar)
+                else:
+                    dense.append((idx, cols, self._block_derivative(shapes, s, flux, idx,
+                                                                    cols, modes), b))
+            blocks = dense
         for idx, cols, v, b in blocks:  # the columns where these parameters act
             a_c, aa_c = a[:, cols], aa[cols]
             av = _sum_over_samples(a_c, v)  # (P_c, n_c)
@@ -253,10 +272,35 @@ class ForwardProblem:
             blocks = [(idx, cols, np.ascontiguousarray(doffset[idx][:, :, cols]),
                        np.ascontiguousarray(self.B[cols]))
                       for idx, cols in blocks]
+            blocks = [block + (_single_sample_parts(block[2]),) for block in blocks]
         else:
             blocks = None
         self._blocks = (key, blocks)
         return blocks
+
+    @staticmethod
+    def _add_single_sample_block(jtj, jtr_n, idx, cols, b, parts, s, a, aa, d, r, da, ar):
+        """A block's share of JᵀJ and Jᵀr when each of its parameters moves one sample
+        of a column only (a background mode acts at one colour row): the products of
+        each sample's modes alone (the others' are zeros), the same sums as the block's
+        dense form."""
+        p = b.shape[1]
+        aa_c = aa[cols]
+        av = np.empty((idx.size, aa_c.size))
+        dv = np.empty_like(av)
+        vv = np.zeros((idx.size, idx.size))
+        vr = np.empty(idx.size)
+        for k, pos, modes in parts:
+            v = modes * s[k, cols][None]  # the whitened derivatives at sample k
+            av[pos] = a[k, cols][None] * v
+            dv[pos] = d[k, cols][None] * v
+            vv[np.ix_(pos, pos)] = v @ v.T
+            vr[pos] = v @ r[k, cols]
+        c = av / aa_c[None]
+        g = av / np.sqrt(aa_c)[None]
+        jtj[p:, p:][np.ix_(idx, idx)] += vv - g @ g.T
+        jtj[:p, p:][:, idx] += -(b.T @ (dv - c * da[cols]).T)
+        jtr_n[idx] += -(vr - c @ ar[cols])
 
     @staticmethod
     def _block_derivative(shapes, s, flux, idx, cols, modes):
