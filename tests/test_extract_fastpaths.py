@@ -1,12 +1,12 @@
 """The extraction's fast paths give what the plain definitions give: the sidebands'
 clipped means (`specutils_colorcal.extract.background`), the ADC's floor
-(`specutils_colorcal.extract.colors`) and the local profile of a window whose colour
+(`specutils_colorcal.extract.floor`) and the local profile of a window whose colour
 rows are whole rows (`specutils_colorcal.extract.profile`)."""
 
 import numpy as np
 import pytest
 
-from specutils_colorcal.extract import background, colors
+from specutils_colorcal.extract import background, colors, floor
 from specutils_colorcal.extract.profile import slot_fractions, slot_weights
 
 
@@ -63,7 +63,7 @@ def test_adc_floor_matches_the_definition(kind):
     good = np.unique(data[~bad])
     want = (good[0], np.mean(data[~bad] == good[0]),
             min(good[1] - good[0], 1.0) if good.size > 1 else 0.0)
-    assert colors._adc_floor(data, bad) == pytest.approx(want, rel=1e-15, abs=0)
+    assert floor.adc_floor(data, bad) == pytest.approx(want, rel=1e-15, abs=0)
 
 
 def test_local_profile_of_whole_colour_rows_matches_the_general_case():

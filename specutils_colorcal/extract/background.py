@@ -411,7 +411,7 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
     cols = np.arange(n, dtype=float)
     per_pixel = np.zeros(at.shape)
     variance = np.zeros(at.shape)
-    slopes = np.ones(at.shape)
+    slopes = np.ones(at.shape) if floor is not None else np.broadcast_to(1.0, at.shape)
     names = ("R", "G1", "G2", "B")
     level = {}
     surfaces = []

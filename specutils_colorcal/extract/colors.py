@@ -30,6 +30,7 @@ from ..bayer.pattern import cell_labels, resolve_pattern, validate_pattern
 from ..exceptions import FrameError
 from ..fit.samples import Samples
 from .background import sideband_background
+from .floor import adc_floor
 from .profile import clipping_bias, reject_outliers, slot_fractions, slot_weights
 from .trace import TraceFit, centroid_drift, find_trace_in_rows, profile_width, refine_trace
 from .window import window_rows
@@ -288,34 +289,6 @@ def _background_sigma(variance, used, parity, cols, cell) -> dict:
     return out
 
 
-def _adc_floor(data, bad) -> tuple[float, float, float]:
-    """(the lowest value, the fraction of the usable pixels at that value, the ADC's step
-    above it (the gap to the next value, at most 1)) of ``data`` (no copies made)."""
-    n_bad = int(np.count_nonzero(bad))
-    n_good = data.size - n_bad
-    if n_good == 0:
-        return 0.0, 0.0, 0.0
-    floor = float(np.min(data)) if n_bad == 0 else \
-        float(np.min(data, where=~bad, initial=np.inf))
-    if np.isfinite(floor) and (floor + 2.0) - floor == 2.0:
-        # only values below floor + 2 can be at the floor or set the step (at most 1),
-        # gathered a few rows at a time (small temporaries)
-        rows = [slice(k, k + 64) for k in range(0, data.shape[0], 64)]
-        low = np.concatenate([data[r][(data[r] < floor + 2.0) & ~bad[r]] if n_bad
-                              else data[r][data[r] < floor + 2.0] for r in rows])
-        n_at = int(np.count_nonzero(low == floor))
-        above = low[low > floor]
-        step = (min(float(above.min()) - floor, 1.0) if above.size else 1.0) \
-            if n_at < n_good else 0.0
-        return floor, n_at / n_good, step
-    good = ~bad
-    at = (data == floor) & good
-    n_at = int(np.count_nonzero(at))
-    step = (min(float(np.min(data, where=good & ~at, initial=np.inf)) - floor, 1.0)
-            if n_at < n_good else 0.0)
-    return floor, n_at / n_good, step
-
-
 def _sideband_geometry(idx, n_cross, sigma, gap, width):
     """(gap, width) of the sidebands: clear of the trace's wings, as wide as there is room."""
     if gap is None:
@@ -506,13 +479,14 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         n_masked = int((blockmask & inside & ~bad).sum())
         bad = bad | (blockmask & inside)
     parity = np.broadcast_to(grid[:, None] % 2, inside.shape)  # (a parity per row)
-    raw_block = np.where(finite, block, 0.0)
+    raw_block = block  # (a copy of the rows: the non-finite values zeroed in place)
+    raw_block[~finite] = 0.0
     used = inside & ~bad
     # the ADC's floor, over the rows the window and its sidebands can use
     reach = int(idx.max() - idx.min()) + 2 * (256 + int(6 * (sigma or 0.0)) + 8)
     lo_row = max(int(idx.min()) - reach, 0, region.start)  # (beyond region: all bad)
     hi_row = max(min(int(idx.max()) + reach + 1, n_cross, region.stop), lo_row)
-    floor, at_floor, step = _adc_floor(data[lo_row:hi_row], frame_bad[lo_row:hi_row])
+    floor, at_floor, step = adc_floor(data[lo_row:hi_row], frame_bad[lo_row:hi_row])
     clipping = CLIP_FRACTION < at_floor < 0.5  # a pile-up at the floor (a flat frame is not)
     g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))
     rn = float(read_noise if read_noise is not None else (keyword(meta, "RDNOISE") or 0.0))
@@ -536,7 +510,7 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
                              "window or background='none' (--background none)")
     bg = np.zeros_like(raw_block) if back is None else back.per_pixel
     bg_var = np.zeros_like(raw_block) if back is None else back.variance
-    work = raw_block - bg
+    work = np.subtract(raw_block, bg, out=raw_block)
     fractions = slot_fractions(work, bad, parity, inside=inside)
     n_rejected = 0
     if reject:
