@@ -203,3 +203,39 @@ def test_local_profile_written_in_place_is_the_plain_definition(first):
     assert np.ptp(want) > 0.1
     assert [s.start for s in profile._rows_of(row_parity[:, 0])] == [first, 1 - first]
     np.testing.assert_array_equal(profile._rows_of(np.array([1, 1, 0]))[0], [False, False, True])
+
+
+@pytest.mark.parametrize("kind", ["integer", "float32", "float", "large", "nan"])
+def test_sideband_columns_sorted_as_integers_are_np_sort(kind):
+    rng = np.random.default_rng(21)
+    values = np.round(rng.normal(3.0, 8.0, (40, 70)))
+    values[5, 7] = -0.0
+    if kind == "float32":
+        values = values + 0.25  # a float32 holds it, an int32 does not
+    if kind == "float":
+        values = values + 1e-3
+    if kind == "large":
+        values[3, 3] = 3e9  # beyond an int32
+    complete = kind != "nan"
+    if not complete:
+        values[rng.random(values.shape) < 0.1] = np.nan
+    got = background._sorted_columns(values, complete)
+    want = np.sort(values, axis=0)
+    np.testing.assert_array_equal(got, want)
+    assert got.shape == values.shape and np.ptp(np.nan_to_num(want[:, 0])) > 0
+
+
+def test_background_of_whole_rows_is_evaluated_as_at_every_column():
+    rng = np.random.default_rng(22)
+    data = np.round(rng.normal(50.0, 5.0, (120, 200))) + np.linspace(0, 3, 200)
+    bad = np.zeros(data.shape, bool)
+    window = np.arange(50, 70)[:, None]
+    labels = np.array([[0, 1], [2, 3]])
+    rows = np.broadcast_to(window, (20, 200))  # a row index per row
+    got = background.sideband_background(data, bad, window, labels, rows=rows, gap=4,
+                                         width=32, smooth=64)
+    want = background.sideband_background(data, bad, window, labels, rows=np.array(rows),
+                                          gap=4, width=32, smooth=64)
+    np.testing.assert_array_equal(got.per_pixel, want.per_pixel)
+    np.testing.assert_array_equal(got.variance, want.variance)
+    assert np.ptp(want.per_pixel) > 0.5 and np.all(want.variance > 0)

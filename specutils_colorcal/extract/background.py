@@ -246,6 +246,27 @@ def _band_values(data, bad, base, width: int, parity: int):
     return values, safe, False
 
 
+def _sorted_columns(values, complete: bool):
+    """Every column of ``values`` (m, n) sorted, NaN last: ``np.sort(values, axis=0)``.
+
+    Integer values (ADUs) sort as 32-bit integers, the columns laid out contiguously
+    (the same order, a fraction of the work); other values a float32 holds exactly as
+    float32 (the same order); the rest as they are.
+    """
+    if complete:  # (no NaN)
+        with np.errstate(invalid="ignore"):  # (a value no int32 holds fails the check)
+            ints = values.astype(np.int32)
+        if np.array_equal(ints, values):
+            ints = np.ascontiguousarray(ints.T)
+            ints.sort(axis=1)
+            return ints.T
+        narrow = values.astype(np.float32)
+        if np.array_equal(narrow, values):
+            narrow.sort(axis=0)
+            return narrow
+    return np.sort(values, axis=0)
+
+
 def _points(data, bad, base, width: int, parity: int):
     """Clipped means over groups of a band's rows of one parity: (value, count, row), each
     of shape (groups, n); at most four groups per band.
@@ -258,10 +279,7 @@ def _points(data, bad, base, width: int, parity: int):
     n_values, n = values.shape
     count = (np.full(n, n_values) if complete
              else np.count_nonzero(np.isfinite(values), axis=0))
-    # values a float32 holds exactly (integer ADUs) sort faster so, in the same order
-    narrow = values.astype(np.float32)
-    ordered = np.sort(narrow if complete and (narrow == values).all() else values,
-                      axis=0)  # NaN last
+    ordered = _sorted_columns(values, complete)
     med, upper = _quantiles(ordered, count, (0.5, 0.8413))
     scale = np.maximum(np.nan_to_num(upper - med), 0.5)
     cols = np.arange(n)
@@ -282,7 +300,8 @@ def _points(data, bad, base, width: int, parity: int):
         part = slice(start, start + step)
         n_kept = np.full(n, float(min(step, n_values - start)))
         total = np.sum(values[part], axis=0)
-        row_sum = np.sum(safe[part], axis=0).astype(float)
+        row_sum = (np.full(n, float(np.sum(safe[part, 0]))) if safe.strides[1] == 0
+                   else np.sum(safe[part], axis=0).astype(float))  # (the same rows: once)
         n_kept[clip] = np.count_nonzero(keep[part], axis=0)
         total[clip] = np.sum(kept[part], axis=0)
         row_sum[clip] = np.sum(rows[part], axis=0)
@@ -438,7 +457,10 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
                 val, var = np.full(int(target.sum()), flat), np.zeros(int(target.sum()))
             else:
                 some = target.any(axis=1)  # (the rows of this parity only)
-                val, var = (item[target[some]] for item in _evaluate(surf, sub[some]))
+                # a row index per row (a window on whole rows): the surface's row terms
+                # once per row, spread along it
+                at_rows = sub[some][:, :1] if sub.strides[1] == 0 else sub[some]
+                val, var = (item[target[some]] for item in _evaluate(surf, at_rows))
                 surf = {k: v for k, v in surf.items() if k not in ("coef", "cov")}
                 surfaces.append(dict(surf, p=p, q=q))
             if floor is not None:
