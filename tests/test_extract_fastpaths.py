@@ -239,3 +239,27 @@ def test_background_of_whole_rows_is_evaluated_as_at_every_column():
     np.testing.assert_array_equal(got.per_pixel, want.per_pixel)
     np.testing.assert_array_equal(got.variance, want.variance)
     assert np.ptp(want.per_pixel) > 0.5 and np.all(want.variance > 0)
+
+
+@pytest.mark.parametrize("first", [0, 1])
+def test_rejection_of_whole_colour_rows_matches_the_general_case(first):
+    from specutils_colorcal.extract.profile import reject_outliers
+
+    rng = np.random.default_rng(30 + first)
+    h, n = 14, 150
+    grid = np.arange(first, first + h)
+    shape = np.exp(-0.5 * ((grid - first - 6.5) / 2.0) ** 2)[:, None]
+    expected = 2e3 * shape * rng.uniform(0.8, 1.2, n)
+    block = expected + rng.normal(0.0, np.sqrt(expected + 25.0))
+    hits = rng.integers(0, h, 12), rng.integers(0, n, 12)
+    block[hits] += 3e3  # cosmic rays
+    bad = rng.random((h, n)) < 0.02
+    row_parity = np.broadcast_to(grid[:, None] % 2, (h, n))
+    fractions = slot_fractions(block, bad, row_parity)
+    extra = rng.uniform(0.0, 4.0, (h, n))
+    got = reject_outliers(block, bad, row_parity, fractions, gain=1.0, read_noise=5.0,
+                          extra_var=extra)
+    want = reject_outliers(block, bad, np.array(row_parity), fractions, gain=1.0,
+                           read_noise=5.0, extra_var=extra)
+    np.testing.assert_array_equal(got[0], want[0])
+    assert got[1] == want[1] >= 10 and np.mean(got[0][hits]) > 0.8  # rays rejected

@@ -60,3 +60,18 @@ def test_modes_acting_at_both_colour_rows_take_the_dense_form():
     np.testing.assert_array_equal(parts[1][2], modes[[1], 1])
     modes[2, :, 0] = 1.0  # one parameter moving both samples of a column
     assert forward._single_sample_parts(modes) is None
+
+
+def test_the_sensor_response_kept_for_the_last_point_is_the_one_computed(problem):
+    sm = problem.sample_model
+    params = problem.initial_parameters()
+    lam, nu = problem.wavelength(params), params[problem.p:]
+    first = sm.shapes(lam, nu)
+    again = sm.shapes(lam.copy(), nu.copy())  # the same point: the response kept
+    moved = sm.shapes(lam + 0.5, nu)  # another point: computed anew
+    sm._response_cache = None
+    fresh = sm.shapes(lam + 0.5, nu)
+    for name in ("m", "dm", "dm_nu", "offset", "doffset_nu", "dm_nu_rows"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(first, name))
+        np.testing.assert_array_equal(getattr(moved, name), getattr(fresh, name))
+    assert np.abs(moved.m - first.m).max() > 0

@@ -107,19 +107,19 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
     excluded = bad if inside is None else bad | ~inside
     good = np.where(excluded, 0.0, block)
     sums = _slot_sums(good, parity)
-    slot_sum = _per_pixel(sums, parity)
     n_bad = _slot_sums(bad if inside is None else bad & inside, parity)
     incomplete = _per_pixel(n_bad > 0, parity)
     # (written in place: the values of the plain expressions, fewer window-sized arrays)
+    slot_sum = _per_pixel(sums, parity)
     with np.errstate(invalid="ignore", divide="ignore"):
         share = np.divide(good, slot_sum, out=good)  # good / slot_sum
     np.copyto(share, np.nan, where=excluded | (slot_sum <= 0))
+    del slot_sum  # (each colour's totals below from the sums)
     # the rows with a complete slot take only complete slots' shares
     usable_rows = np.any(np.isfinite(share) & ~incomplete, axis=1)
     np.copyto(share, np.nan, where=incomplete & usable_rows[:, None])
     cols = np.arange(share.shape[1], dtype=float)
-    estimate = np.zeros_like(share)
-    total_weight = np.zeros_like(share)
+    estimate = total_weight = None
     size = 2 * half + 1
     for q in (0, 1):
         sub = cols[q::2]
@@ -129,15 +129,23 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
         np.clip(np.nan_to_num(prof, copy=False), 0.0, None, out=prof)
         # the slot totals repeat over a colour row's pixels: the medians of the rows
         # that are alike are taken once
-        totals = np.where(np.isfinite(share[:, q::2]), slot_sum[:, q::2], np.nan)
+        totals = np.where(np.isfinite(share[:, q::2]),
+                          _per_pixel(sums[:, q::2], parity[:, q::2]), np.nan)
         first = {}
         which = np.array([first.setdefault(row.tobytes(), i) for i, row in enumerate(totals)])
         alike, which = np.unique(which, return_inverse=True)
         weight = _binned_median(totals[alike], size, cols, sub)
         np.clip(np.nan_to_num(weight, copy=False), 0.0, None, out=weight)
         weight = weight[which]
-        estimate += np.multiply(weight, prof, out=prof)
-        total_weight += weight
+        np.multiply(weight, prof, out=prof)
+        if estimate is None:  # Σ over the colours of weight x profile, and of weight
+            estimate, total_weight = prof, weight
+            estimate += 0.0  # (0 + x: a -0 is 0, as summed from zeros)
+        else:
+            estimate += prof
+            total_weight += weight
+    if estimate is None:
+        return np.zeros(share.shape)
     positive = total_weight > 0
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.divide(estimate, total_weight, out=estimate)
@@ -158,8 +166,16 @@ def predict(block, bad, parity, fractions) -> np.ndarray:
 
 
 def _sigma(pred, gain, read_noise, extra_var):
-    return np.sqrt(np.maximum(pred, 0.0) / gain + read_noise**2 / gain**2 + 1.0 / 12.0
-                   + extra_var + (PROFILE_ERROR * pred) ** 2)
+    """sqrt(max(pred, 0) / gain + read_noise² / gain² + 1/12 + extra_var
+    + (PROFILE_ERROR pred)²), summed in that order in one array."""
+    out = np.maximum(pred, 0.0)
+    out /= gain
+    out += read_noise**2 / gain**2
+    out += 1.0 / 12.0
+    out += extra_var
+    spread = PROFILE_ERROR * pred
+    out += np.multiply(spread, spread, out=spread)
+    return np.sqrt(out, out=out)
 
 
 def reject_outliers(block, bad, parity, fractions, *, gain: float, read_noise: float,
@@ -185,17 +201,22 @@ def reject_outliers(block, bad, parity, fractions, *, gain: float, read_noise: f
     """
     bad = bad.copy()
     rejected = 0
+    cols = np.arange(block.shape[1])
+    # a parity per row: each colour row's rows taken as they are (no masking of the other)
+    by_row = parity.ndim == 2 and parity.strides[1] == 0
     for _ in range(max_rounds):
         pred = predict(block, bad, parity, fractions)
-        z = np.abs(block - pred) / _sigma(pred, gain, read_noise, extra_var)
-        z = np.where(bad, -np.inf, z)
+        sigma = _sigma(pred, gain, read_noise, extra_var)
+        z = np.abs(np.subtract(block, pred, out=pred), out=pred)
+        z /= sigma  # |block - pred| / sigma
+        np.copyto(z, -np.inf, where=bad)
         flagged = np.zeros_like(bad)
-        for s in (0, 1):
-            zs = np.where(parity == s, z, -np.inf)
+        for s, rows in enumerate(_rows_of(parity[:, 0]) if by_row else (None, None)):
+            zs = np.where(parity == s, z, -np.inf) if rows is None else z[rows]
             worst = np.argmax(zs, axis=0)
-            cols = np.arange(zs.shape[1])
             hit = zs[worst, cols] > threshold
-            flagged[worst[hit], cols[hit]] = True
+            at = worst[hit] if rows is None else np.arange(z.shape[0])[rows][worst[hit]]
+            flagged[at, cols[hit]] = True
         n_new = int(flagged.sum())
         if not n_new:
             break

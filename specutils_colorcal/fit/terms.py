@@ -303,6 +303,7 @@ class SampleModel:
             self.prior_weight = np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
         self._channel_of_sample = samples.color_index
         self._offset_cache = None
+        self._response_cache = None
         self._response_terms = any(
             getattr(type(term), hook) is not getattr(NuisanceTerm, hook)
             for term in self.terms
@@ -329,7 +330,20 @@ class SampleModel:
 
     # ---------------------------------------------------------------- the model
     def _response(self, lam, nu):
-        """Channel responses (Ch, n), d/dλ, d/dν (P, Ch, n)."""
+        """Channel responses (Ch, n), d/dλ, d/dν (P, Ch, n), and the rows of d/dν that
+        may not be zero; kept for the last (λ, ν) asked (a fit's trial step is the next
+        linearisation's point: the same numbers, not computed twice). The arrays are
+        shared: callers read them only."""
+        cached = self._response_cache
+        if cached is not None and np.array_equal(cached[0], lam) \
+                and np.array_equal(cached[1], nu):
+            qe, dqe, dnu, acting = cached[2]
+            return qe, dqe, dnu, acting.copy()
+        qe, dqe, dnu, acting = self._response_at(lam, nu)
+        self._response_cache = (np.array(lam), np.array(nu), (qe, dqe, dnu, acting.copy()))
+        return qe, dqe, dnu, acting
+
+    def _response_at(self, lam, nu):
         colors = self.samples.colors
         n_ch = len(colors)
         shift = np.zeros(n_ch)
