@@ -39,7 +39,7 @@ def samples_table(prepared, result) -> Table:
         frac_mod = mod / np.nansum(mod, axis=0)
     table = Table()
     table["x"] = samples.x[valid]
-    table["colors"] = [label for label, ok in zip(prepared.labels, valid) if ok]
+    table["colors"] = np.asarray(prepared.labels)[valid]
     table["wavelength_estimate"] = result.local_wavelength[valid] * u.AA
     table["wavelength_estimate_err"] = result.local_sigma[valid] * u.AA
     table["fraction_observed"] = frac_obs[0]

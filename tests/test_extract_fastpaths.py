@@ -201,8 +201,8 @@ def test_local_profile_written_in_place_is_the_plain_definition(first):
         np.testing.assert_array_equal(profile.slot_fractions(block, bad, parity,
                                                              inside=inside), want)
     assert np.ptp(want) > 0.1
-    assert [s.start for s in profile._rows_of(row_parity[:, 0])] == [first, 1 - first]
-    np.testing.assert_array_equal(profile._rows_of(np.array([1, 1, 0]))[0], [False, False, True])
+    assert [s.start for s in profile.parity_rows(row_parity[:, 0])] == [first, 1 - first]
+    np.testing.assert_array_equal(profile.parity_rows(np.array([1, 1, 0]))[0], [False, False, True])
 
 
 @pytest.mark.parametrize("kind", ["integer", "float32", "float", "large", "nan"])
@@ -263,3 +263,28 @@ def test_rejection_of_whole_colour_rows_matches_the_general_case(first):
                            read_noise=5.0, extra_var=extra)
     np.testing.assert_array_equal(got[0], want[0])
     assert got[1] == want[1] >= 10 and np.mean(got[0][hits]) > 0.8  # rays rejected
+
+
+@pytest.mark.parametrize("whole", [True, False])
+def test_slot_weights_written_in_place_are_the_plain_definition(whole):
+    rng = np.random.default_rng(40)
+    h, n = 12, 90
+    fractions = rng.uniform(0.0, 0.2, (h, n))
+    bad = rng.random((h, n)) < 0.05
+    inside = np.ones((h, n), bool) if whole else rng.random((h, n)) < 0.9
+    parity = np.broadcast_to(np.arange(h)[:, None] % 2, (h, n))
+    rows = np.broadcast_to(np.arange(h, dtype=float)[:, None], (h, n))
+    centre = 5.5 + 0.3 * np.sin(np.arange(n) / 9.0)
+
+    def sums(values):
+        return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
+
+    full = sums(np.where(inside, fractions, 0.0))
+    kept = sums(np.where(bad | ~inside, 0.0, fractions))
+    n_all, n_kept = sums(inside.astype(float)), sums((inside & ~bad).astype(float))
+    want = np.where(full > 0, kept / full, np.where(n_all > 0, n_kept / n_all, 0.0))
+    share = sums(np.where(inside, np.exp(-0.5 * ((rows - centre[None, :]) / 2.5) ** 2), 0.0))
+    want = want * share / share.mean(axis=0, keepdims=True)
+    got = slot_weights(fractions, bad, parity, rows, centre=centre, sigma=2.5, inside=inside)
+    np.testing.assert_allclose(got, want, rtol=1e-14)
+    assert np.ptp(want) > 0.05

@@ -31,7 +31,7 @@ from ..exceptions import FrameError
 from ..fit.samples import Samples
 from .background import sideband_background
 from .floor import adc_floor
-from .profile import clipping_bias, reject_outliers, slot_fractions, slot_weights
+from .profile import clipping_bias, parity_rows, reject_outliers, slot_fractions, slot_weights
 from .trace import TraceFit, centroid_drift, find_trace_in_rows, profile_width, refine_trace
 from .window import window_rows
 
@@ -280,8 +280,10 @@ def _find_window(data, bad, rows, trace, trace_width):
 def _background_sigma(variance, used, parity, cols, cell) -> dict:
     """RMS uncertainty (per pixel) of the background estimate under the trace, per colour."""
     out = {}
+    by_row = parity.strides[1] == 0 and parity_rows(parity[:, 0])  # (slices: no copies)
     for p in (0, 1):
-        rows = np.any(parity == p, axis=1)  # (the rows of parity p: the same pixels, in order)
+        # the rows of parity p: the same pixels, in order
+        rows = by_row[p] if by_row else np.any(parity == p, axis=1)
         for q in (0, 1):
             sel = used[rows][:, q::2] & (parity[rows][:, q::2] == p)
             out[LABELS[int(cell[p, q])]] = \
@@ -547,10 +549,11 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     sigma = float(sigma) if np.isfinite(sigma) else 0.0
     used = inside & ~bad
     good = np.where(used, work, 0.0)
-    of = [parity[:, 0] == s for s in (0, 1)]  # the rows of each colour row (a parity a row)
+    of = parity_rows(parity[:, 0])  # the rows of each colour row (a parity a row)
     counts = np.stack([np.sum(good[rows], axis=0) for rows in of])
     npix = np.stack([np.sum(used[rows], axis=0) for rows in of]).astype(float)
-    weight = slot_weights(fractions, bad, parity, row_index.astype(float), centre=centre,
+    rows_float = np.broadcast_to(grid[:, None].astype(float), inside.shape)  # (no copy)
+    weight = slot_weights(fractions, bad, parity, rows_float, centre=centre,
                           sigma=sigma, inside=inside)
     counts = np.where(npix > 0, counts, np.nan)
     label = np.stack([cell[0, cols % 2], cell[1, cols % 2]])

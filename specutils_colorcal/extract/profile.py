@@ -37,11 +37,11 @@ def _slot_sums(values, parity):
         # the rows of a parity alone: the same sums, without the zeros of the others
         values = np.broadcast_to(values, parity.shape)
         return np.stack([np.sum(values[rows], axis=0, dtype=float)
-                         for rows in _rows_of(parity[:, 0])])
+                         for rows in parity_rows(parity[:, 0])])
     return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
 
 
-def _rows_of(row_parity):
+def parity_rows(row_parity):
     """The rows of parity 0 and of parity 1: slices (views, not copies) when the rows
     alternate between the two parities, else boolean masks."""
     row_parity = np.asarray(row_parity)
@@ -211,7 +211,7 @@ def reject_outliers(block, bad, parity, fractions, *, gain: float, read_noise: f
         z /= sigma  # |block - pred| / sigma
         np.copyto(z, -np.inf, where=bad)
         flagged = np.zeros_like(bad)
-        for s, rows in enumerate(_rows_of(parity[:, 0]) if by_row else (None, None)):
+        for s, rows in enumerate(parity_rows(parity[:, 0]) if by_row else (None, None)):
             zs = np.where(parity == s, z, -np.inf) if rows is None else z[rows]
             worst = np.argmax(zs, axis=0)
             hit = zs[worst, cols] > threshold
@@ -273,17 +273,23 @@ def slot_weights(fractions, bad, parity, row_index, *, centre, sigma,
     pixels ``inside`` the window.
     """
     inside = np.ones(np.shape(fractions), bool) if inside is None else inside
-    full = _slot_sums(np.where(inside, fractions, 0.0), parity)
-    kept = _slot_sums(np.where(bad | ~inside, 0.0, fractions), parity)
-    n_all = _slot_sums(inside.astype(float), parity)
-    n_kept = _slot_sums((inside & ~bad).astype(float), parity)
+    every = bool(inside.all())  # (a window on whole rows: nothing to mask)
+    full = _slot_sums(fractions if every else np.where(inside, fractions, 0.0), parity)
+    kept = _slot_sums(np.where(bad if every else bad | ~inside, 0.0, fractions), parity)
+    n_all = _slot_sums(inside, parity)
+    n_kept = _slot_sums(inside & ~bad, parity)
     with np.errstate(invalid="ignore", divide="ignore"):
         # without a profile (no signal) a slot's pixels count alike
         weight = np.where(full > 0, kept / full, np.where(n_all > 0, n_kept / n_all, 0.0))
     if sigma >= 2.0:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            share = np.exp(-0.5 * ((row_index - np.asarray(centre)[None, :]) / sigma) ** 2)
-        slot_share = _slot_sums(np.where(inside, share, 0.0), parity)
+            # exp(-0.5 ((row - centre) / sigma)²), written in one array
+            share = np.subtract(row_index, np.asarray(centre)[None, :])
+            share /= sigma
+            np.multiply(share, share, out=share)
+            share *= -0.5
+            np.exp(share, out=share)
+        slot_share = _slot_sums(share if every else np.where(inside, share, 0.0), parity)
         weight = weight * slot_share / slot_share.mean(axis=0, keepdims=True)
     return weight
