@@ -97,7 +97,8 @@ class Background:
         row_index = np.broadcast_to(row_index, used.shape)
         # a row index per row (a window on whole rows): the rows' powers once per row
         by_row = row_index[:, :1] if row_index.strides[1] == 0 else None
-        blocks = []
+        out = np.zeros((sum(surf["root"].shape[1] for surf in self.surfaces), 2, n))
+        start = 0  # (each surface's modes in their rows of one array)
         for surf in self.surfaces:
             p, q, n_y = surf["p"], surf["q"], surf["n_y"]
             sel = cols[q::2]
@@ -115,10 +116,9 @@ class Background:
                                            surf["knots"], 3).toarray()
             design = (bx[:, :, None] * sums.T[:, None, :]).reshape(sel.size, -1)
             modes = design @ surf["root"]  # (n_q, m)
-            out = np.zeros((modes.shape[1], 2, n))
-            out[:, p, q::2] = modes.T
-            blocks.append(out)
-        return np.concatenate(blocks) if blocks else np.zeros((0, 2, n))
+            out[start:start + modes.shape[1], p, q::2] = modes.T
+            start += modes.shape[1]
+        return out
 
 
 def censored_mean(level, floor: float, sigma, *, step: float = 0.0):

@@ -269,7 +269,8 @@ class ForwardProblem:
                 blocks.append((idx, cols))
         cost = sum(idx.size**2 * cols.size for idx, cols in blocks)
         if cost < 0.5 * support.shape[0] ** 2 * support.shape[1]:  # worth the blocks
-            blocks = [(idx, cols, np.ascontiguousarray(doffset[idx][:, :, cols]),
+            samples = np.arange(doffset.shape[1])
+            blocks = [(idx, cols, doffset[np.ix_(idx, samples, cols)],  # (one copy)
                        np.ascontiguousarray(self.B[cols]))
                       for idx, cols in blocks]
             blocks = [block + (_single_sample_parts(block[2]),) for block in blocks]

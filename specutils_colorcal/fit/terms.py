@@ -447,8 +447,8 @@ class SampleModel:
                 a is b for a, (_, _, b) in zip(cached[0], hooks)):
             return cached[1]
         doffset = np.zeros((self.n_params,) + self.valid.shape)
-        for _, sl, derivative in hooks:
-            doffset[sl] = doffset[sl] + np.where(self.valid[None], derivative, 0.0)
+        for _, sl, derivative in hooks:  # (added in place: no second array of this size)
+            np.add(doffset[sl], np.where(self.valid[None], derivative, 0.0), out=doffset[sl])
         if constant:
             self._offset_cache = ([d for _, _, d in hooks], doffset)
         return doffset
