@@ -445,7 +445,8 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
         for q in (0, 1):
             sel = slice(q, None, 2)
             sub = at[:, sel]  # the rows wanted at this column parity; this row parity's:
-            target = sub % 2 == p
+            target = (np.broadcast_to(sub[:, :1] % 2 == p, sub.shape) if sub.strides[1] == 0
+                      else sub % 2 == p)  # (a row index per row: the parity once per row)
             wanted = cols[sel][target.any(axis=0)]
             surf = _surface(cols[sel], ypos[:, sel], value[:, sel], count[:, sel],
                             (float(wanted.min()), float(wanted.max())) if wanted.size
@@ -474,6 +475,7 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
                 warnings.simplefilter("ignore", RuntimeWarning)
                 level[names[int(labels[p, q])]] = float(np.nanmedian(val)) if val.size \
                     else float(np.nanmedian(value[:, sel]))
-    return Background(per_pixel=np.nan_to_num(per_pixel), variance=np.nan_to_num(variance),
+    return Background(per_pixel=np.nan_to_num(per_pixel, copy=False),
+                      variance=np.nan_to_num(variance, copy=False),
                       level=level, n_bands=len(bands), surfaces=tuple(surfaces),
                       slope=slopes)
