@@ -288,3 +288,17 @@ def test_slot_weights_written_in_place_are_the_plain_definition(whole):
     got = slot_weights(fractions, bad, parity, rows, centre=centre, sigma=2.5, inside=inside)
     np.testing.assert_allclose(got, want, rtol=1e-14)
     assert np.ptp(want) > 0.05
+
+
+def test_spline_basis_kept_between_fits_is_the_one_computed():
+    from scipy.interpolate import BSpline
+
+    cols = np.arange(1.0, 900.0, 2.0)
+    knots = np.concatenate([[1.0] * 4, [300.0, 600.0], [899.0] * 4])
+    first = background.spline_basis(cols, knots)
+    again = background.spline_basis(cols.copy(), knots.copy())
+    want = BSpline.design_matrix(np.clip(cols, 1.0, 899.0), knots, 3).toarray()
+    assert again is first and not first.flags.writeable  # kept, and safe from writes
+    np.testing.assert_array_equal(first, want)
+    other = background.spline_basis(cols[:-1], knots)  # other columns: computed anew
+    np.testing.assert_array_equal(other, want[:-1])

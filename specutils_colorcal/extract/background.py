@@ -310,6 +310,26 @@ def _points(data, bad, base, width: int, parity: int):
     return [np.array(item) for item in zip(*out)]
 
 
+#: The cubic splines' bases of the last few (columns, knots) asked: a frame of the same
+#: size and knot spacing has the same basis from fit to fit (kept read-only).
+_BASES: dict = {}
+
+
+def spline_basis(cols, knots) -> np.ndarray:
+    """The cubic B-spline basis (dense, read-only) at ``cols`` (clipped to the knots)."""
+    key = (np.asarray(cols, float).tobytes(), np.asarray(knots, float).tobytes())
+    bx = _BASES.get(key)
+    if bx is None:
+        from scipy.interpolate import BSpline
+
+        bx = BSpline.design_matrix(np.clip(cols, knots[0], knots[-1]), knots, 3).toarray()
+        bx.setflags(write=False)
+        if len(_BASES) >= 8:
+            _BASES.pop(next(iter(_BASES)))
+        _BASES[key] = bx
+    return bx
+
+
 def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int,
              bases=None):
     """The clipped weighted LSQ surface through points on a grid (groups, columns): the
@@ -335,7 +355,7 @@ def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int,
     key = (cols.tobytes(), knots.tobytes())
     bx = None if bases is None else bases.get(key)
     if bx is None:
-        bx = BSpline.design_matrix(np.clip(cols, knots[0], knots[-1]), knots, 3).toarray()
+        bx = spline_basis(cols, knots)
         if bases is not None:
             bases[key] = bx
     nb, n_y = bx.shape[1], degree_y + 1

@@ -517,9 +517,12 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     n_rejected = 0
     if reject:
         # a pixel's noise holds the background's photon noise too (and its estimate's)
+        noise = np.maximum(bg, 0.0)  # bg_var + max(bg, 0) / g, in one array
+        noise /= g
+        noise += bg_var
         excluded, n_rejected = reject_outliers(work, bad | ~inside, parity, fractions, gain=g,
                                                read_noise=rn,
-                                               extra_var=bg_var + np.maximum(bg, 0.0) / g,
+                                               extra_var=noise,
                                                threshold=threshold)
         bad = excluded & inside
         if n_rejected:
