@@ -324,8 +324,8 @@ def spline_basis(cols, knots) -> np.ndarray:
 
         bx = BSpline.design_matrix(np.clip(cols, knots[0], knots[-1]), knots, 3).toarray()
         bx.setflags(write=False)
-        if len(_BASES) >= 8:
-            _BASES.pop(next(iter(_BASES)))
+        for oldest in list(_BASES)[:max(len(_BASES) - 7, 0)]:
+            _BASES.pop(oldest, None)  # (another thread may have taken it out)
         _BASES[key] = bx
     return bx
 
