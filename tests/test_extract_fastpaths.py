@@ -1,12 +1,12 @@
 """The extraction's fast paths give what the plain definitions give: the sidebands'
 clipped means (`specutils_colorcal.extract.background`), the ADC's floor
-(`specutils_colorcal.extract.colors`) and the local profile of a window whose colour
+(`specutils_colorcal.extract.floor`) and the local profile of a window whose colour
 rows are whole rows (`specutils_colorcal.extract.profile`)."""
 
 import numpy as np
 import pytest
 
-from specutils_colorcal.extract import background, colors
+from specutils_colorcal.extract import background, colors, floor
 from specutils_colorcal.extract.profile import slot_fractions, slot_weights
 
 
@@ -63,7 +63,7 @@ def test_adc_floor_matches_the_definition(kind):
     good = np.unique(data[~bad])
     want = (good[0], np.mean(data[~bad] == good[0]),
             min(good[1] - good[0], 1.0) if good.size > 1 else 0.0)
-    assert colors._adc_floor(data, bad) == pytest.approx(want, rel=1e-15, abs=0)
+    assert floor.adc_floor(data, bad) == pytest.approx(want, rel=1e-15, abs=0)
 
 
 def test_local_profile_of_whole_colour_rows_matches_the_general_case():
@@ -148,3 +148,157 @@ def test_sidebands_beyond_the_rows_read_count_those_rows_as_unusable():
     assert a.background["level"] == b.background["level"]
     np.testing.assert_array_equal(a.counts, b.counts)
     assert a.n_excluded == b.n_excluded
+
+
+def _plain_slot_fractions(block, bad, parity, inside, half=5):
+    """The local profile as plain expressions (no arrays written in place)."""
+    from specutils_colorcal.extract.profile import _binned_median
+
+    def sums(values):
+        return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
+
+    def per_pixel(per_slot):
+        return np.where(parity == 0, per_slot[0][None, :], per_slot[1][None, :])
+
+    good = np.where(bad | ~inside, 0.0, block)
+    slot_sum = per_pixel(sums(good))
+    incomplete = per_pixel(sums((bad & inside).astype(float))) > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.where(bad | ~inside | (slot_sum <= 0), np.nan, good / slot_sum)
+    complete = np.where(incomplete, np.nan, share)
+    share = np.where(np.isfinite(complete).any(axis=1)[:, None], complete, share)
+    cols = np.arange(share.shape[1], dtype=float)
+    estimate, total_weight = np.zeros_like(share), np.zeros_like(share)
+    for q in (0, 1):
+        sub = cols[q::2]
+        prof = np.clip(np.nan_to_num(_binned_median(share[:, q::2], 2 * half + 1, cols, sub)),
+                       0.0, None)
+        totals = np.where(np.isfinite(share[:, q::2]), slot_sum[:, q::2], np.nan)
+        weight = np.clip(np.nan_to_num(_binned_median(totals, 2 * half + 1, cols, sub)), 0.0,
+                         None)
+        estimate += weight * prof
+        total_weight += weight
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total_weight > 0, estimate / total_weight, 0.0)
+
+
+@pytest.mark.parametrize("first", [0, 1])
+def test_local_profile_written_in_place_is_the_plain_definition(first):
+    from specutils_colorcal.extract import profile
+
+    rng = np.random.default_rng(12 + first)
+    h, n = 16, 180
+    grid = np.arange(first, first + h)
+    shape = np.exp(-0.5 * ((grid - first - 7.6) / 2.0) ** 2)[:, None]
+    block = 1e3 * shape * rng.uniform(0.5, 1.5, n) + rng.normal(0, 3.0, (h, n))
+    bad = rng.random((h, n)) < 0.03
+    bad[2, :] = True  # no complete slot in these rows: their shares from incomplete ones
+    inside = np.ones((h, n), bool)
+    inside[:, 60:90] = np.arange(h)[:, None] > 1  # a window that steps
+    row_parity = np.broadcast_to(grid[:, None] % 2, (h, n))
+    want = _plain_slot_fractions(block, bad, np.array(row_parity), inside)
+    for parity in (row_parity, np.array(row_parity)):  # the rows sliced, or any parities
+        np.testing.assert_array_equal(profile.slot_fractions(block, bad, parity,
+                                                             inside=inside), want)
+    assert np.ptp(want) > 0.1
+    assert [s.start for s in profile.parity_rows(row_parity[:, 0])] == [first, 1 - first]
+    np.testing.assert_array_equal(profile.parity_rows(np.array([1, 1, 0]))[0], [False, False, True])
+
+
+@pytest.mark.parametrize("kind", ["integer", "float32", "float", "large", "nan"])
+def test_sideband_columns_sorted_as_integers_are_np_sort(kind):
+    rng = np.random.default_rng(21)
+    values = np.round(rng.normal(3.0, 8.0, (40, 70)))
+    values[5, 7] = -0.0
+    if kind == "float32":
+        values = values + 0.25  # a float32 holds it, an int32 does not
+    if kind == "float":
+        values = values + 1e-3
+    if kind == "large":
+        values[3, 3] = 3e9  # beyond an int32
+    complete = kind != "nan"
+    if not complete:
+        values[rng.random(values.shape) < 0.1] = np.nan
+    got = background._sorted_columns(values, complete)
+    want = np.sort(values, axis=0)
+    np.testing.assert_array_equal(got, want)
+    assert got.shape == values.shape and np.ptp(np.nan_to_num(want[:, 0])) > 0
+
+
+def test_background_of_whole_rows_is_evaluated_as_at_every_column():
+    rng = np.random.default_rng(22)
+    data = np.round(rng.normal(50.0, 5.0, (120, 200))) + np.linspace(0, 3, 200)
+    bad = np.zeros(data.shape, bool)
+    window = np.arange(50, 70)[:, None]
+    labels = np.array([[0, 1], [2, 3]])
+    rows = np.broadcast_to(window, (20, 200))  # a row index per row
+    got = background.sideband_background(data, bad, window, labels, rows=rows, gap=4,
+                                         width=32, smooth=64)
+    want = background.sideband_background(data, bad, window, labels, rows=np.array(rows),
+                                          gap=4, width=32, smooth=64)
+    np.testing.assert_array_equal(got.per_pixel, want.per_pixel)
+    np.testing.assert_array_equal(got.variance, want.variance)
+    assert np.ptp(want.per_pixel) > 0.5 and np.all(want.variance > 0)
+
+
+@pytest.mark.parametrize("first", [0, 1])
+def test_rejection_of_whole_colour_rows_matches_the_general_case(first):
+    from specutils_colorcal.extract.profile import reject_outliers
+
+    rng = np.random.default_rng(30 + first)
+    h, n = 14, 150
+    grid = np.arange(first, first + h)
+    shape = np.exp(-0.5 * ((grid - first - 6.5) / 2.0) ** 2)[:, None]
+    expected = 2e3 * shape * rng.uniform(0.8, 1.2, n)
+    block = expected + rng.normal(0.0, np.sqrt(expected + 25.0))
+    hits = rng.integers(0, h, 12), rng.integers(0, n, 12)
+    block[hits] += 3e3  # cosmic rays
+    bad = rng.random((h, n)) < 0.02
+    row_parity = np.broadcast_to(grid[:, None] % 2, (h, n))
+    fractions = slot_fractions(block, bad, row_parity)
+    extra = rng.uniform(0.0, 4.0, (h, n))
+    got = reject_outliers(block, bad, row_parity, fractions, gain=1.0, read_noise=5.0,
+                          extra_var=extra)
+    want = reject_outliers(block, bad, np.array(row_parity), fractions, gain=1.0,
+                           read_noise=5.0, extra_var=extra)
+    np.testing.assert_array_equal(got[0], want[0])
+    assert got[1] == want[1] >= 10 and np.mean(got[0][hits]) > 0.8  # rays rejected
+
+
+@pytest.mark.parametrize("whole", [True, False])
+def test_slot_weights_written_in_place_are_the_plain_definition(whole):
+    rng = np.random.default_rng(40)
+    h, n = 12, 90
+    fractions = rng.uniform(0.0, 0.2, (h, n))
+    bad = rng.random((h, n)) < 0.05
+    inside = np.ones((h, n), bool) if whole else rng.random((h, n)) < 0.9
+    parity = np.broadcast_to(np.arange(h)[:, None] % 2, (h, n))
+    rows = np.broadcast_to(np.arange(h, dtype=float)[:, None], (h, n))
+    centre = 5.5 + 0.3 * np.sin(np.arange(n) / 9.0)
+
+    def sums(values):
+        return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
+
+    full = sums(np.where(inside, fractions, 0.0))
+    kept = sums(np.where(bad | ~inside, 0.0, fractions))
+    n_all, n_kept = sums(inside.astype(float)), sums((inside & ~bad).astype(float))
+    want = np.where(full > 0, kept / full, np.where(n_all > 0, n_kept / n_all, 0.0))
+    share = sums(np.where(inside, np.exp(-0.5 * ((rows - centre[None, :]) / 2.5) ** 2), 0.0))
+    want = want * share / share.mean(axis=0, keepdims=True)
+    got = slot_weights(fractions, bad, parity, rows, centre=centre, sigma=2.5, inside=inside)
+    np.testing.assert_allclose(got, want, rtol=1e-14)
+    assert np.ptp(want) > 0.05
+
+
+def test_spline_basis_kept_between_fits_is_the_one_computed():
+    from scipy.interpolate import BSpline
+
+    cols = np.arange(1.0, 900.0, 2.0)
+    knots = np.concatenate([[1.0] * 4, [300.0, 600.0], [899.0] * 4])
+    first = background.spline_basis(cols, knots)
+    again = background.spline_basis(cols.copy(), knots.copy())
+    want = BSpline.design_matrix(np.clip(cols, 1.0, 899.0), knots, 3).toarray()
+    assert again is first and not first.flags.writeable  # kept, and safe from writes
+    np.testing.assert_array_equal(first, want)
+    other = background.spline_basis(cols[:-1], knots)  # other columns: computed anew
+    np.testing.assert_array_equal(other, want[:-1])

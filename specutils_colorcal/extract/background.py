@@ -98,7 +98,8 @@ class Background:
         row_index = np.broadcast_to(row_index, used.shape)
         # a row index per row (a window on whole rows): the rows' powers once per row
         by_row = row_index[:, :1] if row_index.strides[1] == 0 else None
-        blocks = []
+        out = np.zeros((sum(surf["root"].shape[1] for surf in self.surfaces), 2, n))
+        start = 0  # (each surface's modes in their rows of one array)
         for surf in self.surfaces:
             p, q, n_y = surf["p"], surf["q"], surf["n_y"]
             sel = cols[q::2]
@@ -116,10 +117,9 @@ class Background:
                                            surf["knots"], 3).toarray()
             design = (bx[:, :, None] * sums.T[:, None, :]).reshape(sel.size, -1)
             modes = design @ surf["root"]  # (n_q, m)
-            out = np.zeros((modes.shape[1], 2, n))
-            out[:, p, q::2] = modes.T
-            blocks.append(out)
-        return np.concatenate(blocks) if blocks else np.zeros((0, 2, n))
+            out[start:start + modes.shape[1], p, q::2] = modes.T
+            start += modes.shape[1]
+        return out
 
 
 def censored_mean(level, floor: float, sigma, *, step: float = 0.0):
@@ -247,6 +247,27 @@ def _band_values(data, bad, base, width: int, parity: int):
     return values, safe, False
 
 
+def _sorted_columns(values, complete: bool):
+    """Every column of ``values`` (m, n) sorted, NaN last: ``np.sort(values, axis=0)``.
+
+    Integer values (ADUs) sort as 32-bit integers, the columns laid out contiguously
+    (the same order, a fraction of the work); other values a float32 holds exactly as
+    float32 (the same order); the rest as they are.
+    """
+    if complete:  # (no NaN)
+        with np.errstate(invalid="ignore"):  # (a value no int32 holds fails the check)
+            ints = values.astype(np.int32)
+        if np.array_equal(ints, values):
+            ints = np.ascontiguousarray(ints.T)
+            ints.sort(axis=1)
+            return ints.T
+        narrow = values.astype(np.float32)
+        if np.array_equal(narrow, values):
+            narrow.sort(axis=0)
+            return narrow
+    return np.sort(values, axis=0)
+
+
 def _points(data, bad, base, width: int, parity: int):
     """Clipped means over groups of a band's rows of one parity: (value, count, row), each
     of shape (groups, n); at most four groups per band.
@@ -259,10 +280,7 @@ def _points(data, bad, base, width: int, parity: int):
     n_values, n = values.shape
     count = (np.full(n, n_values) if complete
              else np.count_nonzero(np.isfinite(values), axis=0))
-    # values a float32 holds exactly (integer ADUs) sort faster so, in the same order
-    narrow = values.astype(np.float32)
-    ordered = np.sort(narrow if complete and (narrow == values).all() else values,
-                      axis=0)  # NaN last
+    ordered = _sorted_columns(values, complete)
     med, upper = _quantiles(ordered, count, (0.5, 0.8413))
     scale = np.maximum(np.nan_to_num(upper - med), 0.5)
     cols = np.arange(n)
@@ -283,13 +301,34 @@ def _points(data, bad, base, width: int, parity: int):
         part = slice(start, start + step)
         n_kept = np.full(n, float(min(step, n_values - start)))
         total = np.sum(values[part], axis=0)
-        row_sum = np.sum(safe[part], axis=0).astype(float)
+        row_sum = (np.full(n, float(np.sum(safe[part, 0]))) if safe.strides[1] == 0
+                   else np.sum(safe[part], axis=0).astype(float))  # (the same rows: once)
         n_kept[clip] = np.count_nonzero(keep[part], axis=0)
         total[clip] = np.sum(kept[part], axis=0)
         row_sum[clip] = np.sum(rows[part], axis=0)
         with np.errstate(invalid="ignore", divide="ignore"):  # none kept: NaN
             out.append((total / n_kept, n_kept, row_sum / n_kept))
     return [np.array(item) for item in zip(*out)]
+
+
+#: The cubic splines' bases of the last few (columns, knots) asked: a frame of the same
+#: size and knot spacing has the same basis from fit to fit (kept read-only).
+_BASES: dict = {}
+
+
+def spline_basis(cols, knots) -> np.ndarray:
+    """The cubic B-spline basis (dense, read-only) at ``cols`` (clipped to the knots)."""
+    key = (np.asarray(cols, float).tobytes(), np.asarray(knots, float).tobytes())
+    bx = _BASES.get(key)
+    if bx is None:
+        from scipy.interpolate import BSpline
+
+        bx = BSpline.design_matrix(np.clip(cols, knots[0], knots[-1]), knots, 3).toarray()
+        bx.setflags(write=False)
+        for oldest in list(_BASES)[:max(len(_BASES) - 7, 0)]:
+            _BASES.pop(oldest, None)  # (another thread may have taken it out)
+        _BASES[key] = bx
+    return bx
 
 
 def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int,
@@ -319,7 +358,7 @@ def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int,
     key = (cols.tobytes(), knots.tobytes())
     bx = None if bases is None else bases.get(key)
     if bx is None:
-        bx = BSpline.design_matrix(np.clip(cols, knots[0], knots[-1]), knots, 3).toarray()
+        bx = spline_basis(cols, knots)
         if bases is not None:
             bases[key] = bx
     nb, n_y = bx.shape[1], degree_y + 1
@@ -414,7 +453,7 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
     cols = np.arange(n, dtype=float)
     per_pixel = np.zeros(at.shape)
     variance = np.zeros(at.shape)
-    slopes = np.ones(at.shape)
+    slopes = np.ones(at.shape) if floor is not None else np.broadcast_to(1.0, at.shape)
     names = ("R", "G1", "G2", "B")
     level = {}
     surfaces = []
@@ -429,7 +468,8 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
         for q in (0, 1):
             sel = slice(q, None, 2)
             sub = at[:, sel]  # the rows wanted at this column parity; this row parity's:
-            target = sub % 2 == p
+            target = (np.broadcast_to(sub[:, :1] % 2 == p, sub.shape) if sub.strides[1] == 0
+                      else sub % 2 == p)  # (a row index per row: the parity once per row)
             wanted = cols[sel][target.any(axis=0)]
             surf = _surface(cols[sel], ypos[:, sel], value[:, sel], count[:, sel],
                             (float(wanted.min()), float(wanted.max())) if wanted.size
@@ -441,7 +481,10 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
                 val, var = np.full(int(target.sum()), flat), np.zeros(int(target.sum()))
             else:
                 some = target.any(axis=1)  # (the rows of this parity only)
-                val, var = (item[target[some]] for item in _evaluate(surf, sub[some]))
+                # a row index per row (a window on whole rows): the surface's row terms
+                # once per row, spread along it
+                at_rows = sub[some][:, :1] if sub.strides[1] == 0 else sub[some]
+                val, var = (item[target[some]] for item in _evaluate(surf, at_rows))
                 surf = {k: v for k, v in surf.items() if k not in ("coef", "cov")}
                 surfaces.append(dict(surf, p=p, q=q))
             if floor is not None:
@@ -455,6 +498,7 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
                 warnings.simplefilter("ignore", RuntimeWarning)
                 level[names[int(labels[p, q])]] = float(np.nanmedian(val)) if val.size \
                     else float(np.nanmedian(value[:, sel]))
-    return Background(per_pixel=np.nan_to_num(per_pixel), variance=np.nan_to_num(variance),
+    return Background(per_pixel=np.nan_to_num(per_pixel, copy=False),
+                      variance=np.nan_to_num(variance, copy=False),
                       level=level, n_bands=len(bands), surfaces=tuple(surfaces),
                       slope=slopes)

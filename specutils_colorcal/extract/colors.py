@@ -30,7 +30,8 @@ from ..bayer.pattern import cell_labels, resolve_pattern, validate_pattern
 from ..exceptions import FrameError
 from ..fit.samples import Samples
 from .background import sideband_background
-from .profile import clipping_bias, reject_outliers, slot_fractions, slot_weights
+from .floor import adc_floor
+from .profile import clipping_bias, parity_rows, reject_outliers, slot_fractions, slot_weights
 from .trace import TraceFit, centroid_drift, find_trace_in_rows, profile_width, refine_trace
 from .window import window_rows
 
@@ -279,41 +280,15 @@ def _find_window(data, bad, rows, trace, trace_width):
 def _background_sigma(variance, used, parity, cols, cell) -> dict:
     """RMS uncertainty (per pixel) of the background estimate under the trace, per colour."""
     out = {}
+    by_row = parity.strides[1] == 0 and parity_rows(parity[:, 0])  # (slices: no copies)
     for p in (0, 1):
-        rows = np.any(parity == p, axis=1)  # (the rows of parity p: the same pixels, in order)
+        # the rows of parity p: the same pixels, in order
+        rows = by_row[p] if by_row else np.any(parity == p, axis=1)
         for q in (0, 1):
             sel = used[rows][:, q::2] & (parity[rows][:, q::2] == p)
             out[LABELS[int(cell[p, q])]] = \
                 float(np.sqrt(np.mean(variance[rows][:, q::2][sel]))) if sel.any() else 0.0
     return out
-
-
-def _adc_floor(data, bad) -> tuple[float, float, float]:
-    """(the lowest value, the fraction of the usable pixels at that value, the ADC's step
-    above it (the gap to the next value, at most 1)) of ``data`` (no copies made)."""
-    n_bad = int(np.count_nonzero(bad))
-    n_good = data.size - n_bad
-    if n_good == 0:
-        return 0.0, 0.0, 0.0
-    floor = float(np.min(data)) if n_bad == 0 else \
-        float(np.min(data, where=~bad, initial=np.inf))
-    if np.isfinite(floor) and (floor + 2.0) - floor == 2.0:
-        # only values below floor + 2 can be at the floor or set the step (at most 1),
-        # gathered a few rows at a time (small temporaries)
-        rows = [slice(k, k + 64) for k in range(0, data.shape[0], 64)]
-        low = np.concatenate([data[r][(data[r] < floor + 2.0) & ~bad[r]] if n_bad
-                              else data[r][data[r] < floor + 2.0] for r in rows])
-        n_at = int(np.count_nonzero(low == floor))
-        above = low[low > floor]
-        step = (min(float(above.min()) - floor, 1.0) if above.size else 1.0) \
-            if n_at < n_good else 0.0
-        return floor, n_at / n_good, step
-    good = ~bad
-    at = (data == floor) & good
-    n_at = int(np.count_nonzero(at))
-    step = (min(float(np.min(data, where=good & ~at, initial=np.inf)) - floor, 1.0)
-            if n_at < n_good else 0.0)
-    return floor, n_at / n_good, step
 
 
 def _sideband_geometry(idx, n_cross, sigma, gap, width):
@@ -506,13 +481,14 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
         n_masked = int((blockmask & inside & ~bad).sum())
         bad = bad | (blockmask & inside)
     parity = np.broadcast_to(grid[:, None] % 2, inside.shape)  # (a parity per row)
-    raw_block = np.where(finite, block, 0.0)
+    raw_block = block  # (a copy of the rows: the non-finite values zeroed in place)
+    raw_block[~finite] = 0.0
     used = inside & ~bad
     # the ADC's floor, over the rows the window and its sidebands can use
     reach = int(idx.max() - idx.min()) + 2 * (256 + int(6 * (sigma or 0.0)) + 8)
     lo_row = max(int(idx.min()) - reach, 0, region.start)  # (beyond region: all bad)
     hi_row = max(min(int(idx.max()) + reach + 1, n_cross, region.stop), lo_row)
-    floor, at_floor, step = _adc_floor(data[lo_row:hi_row], frame_bad[lo_row:hi_row])
+    floor, at_floor, step = adc_floor(data[lo_row:hi_row], frame_bad[lo_row:hi_row])
     clipping = CLIP_FRACTION < at_floor < 0.5  # a pile-up at the floor (a flat frame is not)
     g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))
     rn = float(read_noise if read_noise is not None else (keyword(meta, "RDNOISE") or 0.0))
@@ -536,14 +512,17 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
                              "window or background='none' (--background none)")
     bg = np.zeros_like(raw_block) if back is None else back.per_pixel
     bg_var = np.zeros_like(raw_block) if back is None else back.variance
-    work = raw_block - bg
+    work = np.subtract(raw_block, bg, out=raw_block)
     fractions = slot_fractions(work, bad, parity, inside=inside)
     n_rejected = 0
     if reject:
         # a pixel's noise holds the background's photon noise too (and its estimate's)
+        noise = np.maximum(bg, 0.0)  # bg_var + max(bg, 0) / g, in one array
+        noise /= g
+        noise += bg_var
         excluded, n_rejected = reject_outliers(work, bad | ~inside, parity, fractions, gain=g,
                                                read_noise=rn,
-                                               extra_var=bg_var + np.maximum(bg, 0.0) / g,
+                                               extra_var=noise,
                                                threshold=threshold)
         bad = excluded & inside
         if n_rejected:
@@ -573,10 +552,11 @@ def extract_colors(ccd, *, pattern: str | None = None, rows=None, trace=None,
     sigma = float(sigma) if np.isfinite(sigma) else 0.0
     used = inside & ~bad
     good = np.where(used, work, 0.0)
-    of = [parity[:, 0] == s for s in (0, 1)]  # the rows of each colour row (a parity a row)
+    of = parity_rows(parity[:, 0])  # the rows of each colour row (a parity a row)
     counts = np.stack([np.sum(good[rows], axis=0) for rows in of])
     npix = np.stack([np.sum(used[rows], axis=0) for rows in of]).astype(float)
-    weight = slot_weights(fractions, bad, parity, row_index.astype(float), centre=centre,
+    rows_float = np.broadcast_to(grid[:, None].astype(float), inside.shape)  # (no copy)
+    weight = slot_weights(fractions, bad, parity, rows_float, centre=centre,
                           sigma=sigma, inside=inside)
     counts = np.where(npix > 0, counts, np.nan)
     label = np.stack([cell[0, cols % 2], cell[1, cols % 2]])

@@ -36,9 +36,19 @@ def _slot_sums(values, parity):
     if parity.ndim == 2 and parity.strides[1] == 0:  # a parity per row (broadcast)
         # the rows of a parity alone: the same sums, without the zeros of the others
         values = np.broadcast_to(values, parity.shape)
-        rows = parity[:, 0]
-        return np.stack([np.sum(values[rows == s], axis=0, dtype=float) for s in (0, 1)])
+        return np.stack([np.sum(values[rows], axis=0, dtype=float)
+                         for rows in parity_rows(parity[:, 0])])
     return np.stack([np.sum(np.where(parity == s, values, 0.0), axis=0) for s in (0, 1)])
+
+
+def parity_rows(row_parity):
+    """The rows of parity 0 and of parity 1: slices (views, not copies) when the rows
+    alternate between the two parities, else boolean masks."""
+    row_parity = np.asarray(row_parity)
+    if row_parity.size >= 2 and np.all(row_parity[1:] != row_parity[:-1]):
+        first = int(row_parity[0])
+        return [slice(first, None, 2), slice(1 - first, None, 2)]
+    return [row_parity == s for s in (0, 1)]
 
 
 def _per_pixel(per_slot, parity):
@@ -55,7 +65,8 @@ def _binned_median(values, size: int, cols_out, cols_in):
     n_bins = max(1, int(np.ceil(m / size)))
     padded = np.full((h, n_bins * size), np.nan)
     padded[:, :m] = values
-    ordered = np.sort(padded.reshape(h, n_bins, size), axis=2)  # NaN sort last
+    ordered = padded.reshape(h, n_bins, size)
+    ordered.sort(axis=2)  # NaN sort last (in place: no second copy)
     count = sum(np.isfinite(ordered[..., k]).astype(int) for k in range(size))
     lo = np.clip((count - 1) // 2, 0, size - 1)[..., None]
     hi = np.clip(count // 2, 0, size - 1)[..., None]
@@ -93,39 +104,53 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
     both, and the brighter colour measures it better. ``inside`` marks the pixels that
     belong to the window (a window following a trace, on a grid of whole rows).
     """
-    inside = np.ones(block.shape, bool) if inside is None else inside
-    good = np.where(bad | ~inside, 0.0, block)
+    excluded = bad if inside is None else bad | ~inside
+    good = np.where(excluded, 0.0, block)
     sums = _slot_sums(good, parity)
+    n_bad = _slot_sums(bad if inside is None else bad & inside, parity)
+    incomplete = _per_pixel(n_bad > 0, parity)
+    # (written in place: the values of the plain expressions, fewer window-sized arrays)
     slot_sum = _per_pixel(sums, parity)
-    n_bad = _slot_sums((bad & inside).astype(float), parity)
-    incomplete = _per_pixel(n_bad, parity) > 0
     with np.errstate(invalid="ignore", divide="ignore"):
-        share = np.where(bad | ~inside | (slot_sum <= 0), np.nan, good / slot_sum)
-    complete = np.where(incomplete, np.nan, share)
-    usable_rows = np.isfinite(complete).any(axis=1)
-    share = np.where(usable_rows[:, None], complete, share)
+        share = np.divide(good, slot_sum, out=good)  # good / slot_sum
+    np.copyto(share, np.nan, where=excluded | (slot_sum <= 0))
+    del slot_sum  # (each colour's totals below from the sums)
+    # the rows with a complete slot take only complete slots' shares
+    usable_rows = np.any(np.isfinite(share) & ~incomplete, axis=1)
+    np.copyto(share, np.nan, where=incomplete & usable_rows[:, None])
     cols = np.arange(share.shape[1], dtype=float)
-    estimate = np.zeros_like(share)
-    total_weight = np.zeros_like(share)
+    estimate = total_weight = None
     size = 2 * half + 1
     for q in (0, 1):
         sub = cols[q::2]
         if sub.size == 0:
             continue
-        prof = np.clip(np.nan_to_num(_binned_median(share[:, q::2], size, cols, sub)), 0.0,
-                       None)
+        prof = _binned_median(share[:, q::2], size, cols, sub)
+        np.clip(np.nan_to_num(prof, copy=False), 0.0, None, out=prof)
         # the slot totals repeat over a colour row's pixels: the medians of the rows
         # that are alike are taken once
-        totals = np.where(np.isfinite(share[:, q::2]), slot_sum[:, q::2], np.nan)
+        totals = np.where(np.isfinite(share[:, q::2]),
+                          _per_pixel(sums[:, q::2], parity[:, q::2]), np.nan)
         first = {}
         which = np.array([first.setdefault(row.tobytes(), i) for i, row in enumerate(totals)])
         alike, which = np.unique(which, return_inverse=True)
-        weight = np.clip(np.nan_to_num(_binned_median(totals[alike], size, cols, sub)), 0.0,
-                         None)[which]
-        estimate += weight * prof
-        total_weight += weight
+        weight = _binned_median(totals[alike], size, cols, sub)
+        np.clip(np.nan_to_num(weight, copy=False), 0.0, None, out=weight)
+        weight = weight[which]
+        np.multiply(weight, prof, out=prof)
+        if estimate is None:  # Σ over the colours of weight x profile, and of weight
+            estimate, total_weight = prof, weight
+            estimate += 0.0  # (0 + x: a -0 is 0, as summed from zeros)
+        else:
+            estimate += prof
+            total_weight += weight
+    if estimate is None:
+        return np.zeros(share.shape)
+    positive = total_weight > 0
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(total_weight > 0, estimate / total_weight, 0.0)
+        out = np.divide(estimate, total_weight, out=estimate)
+    out[~positive] = 0.0
+    return out
 
 
 def predict(block, bad, parity, fractions) -> np.ndarray:
@@ -141,8 +166,16 @@ def predict(block, bad, parity, fractions) -> np.ndarray:
 
 
 def _sigma(pred, gain, read_noise, extra_var):
-    return np.sqrt(np.maximum(pred, 0.0) / gain + read_noise**2 / gain**2 + 1.0 / 12.0
-                   + extra_var + (PROFILE_ERROR * pred) ** 2)
+    """sqrt(max(pred, 0) / gain + read_noise² / gain² + 1/12 + extra_var
+    + (PROFILE_ERROR pred)²), summed in that order in one array."""
+    out = np.maximum(pred, 0.0)
+    out /= gain
+    out += read_noise**2 / gain**2
+    out += 1.0 / 12.0
+    out += extra_var
+    spread = PROFILE_ERROR * pred
+    out += np.multiply(spread, spread, out=spread)
+    return np.sqrt(out, out=out)
 
 
 def reject_outliers(block, bad, parity, fractions, *, gain: float, read_noise: float,
@@ -168,17 +201,22 @@ def reject_outliers(block, bad, parity, fractions, *, gain: float, read_noise: f
     """
     bad = bad.copy()
     rejected = 0
+    cols = np.arange(block.shape[1])
+    # a parity per row: each colour row's rows taken as they are (no masking of the other)
+    by_row = parity.ndim == 2 and parity.strides[1] == 0
     for _ in range(max_rounds):
         pred = predict(block, bad, parity, fractions)
-        z = np.abs(block - pred) / _sigma(pred, gain, read_noise, extra_var)
-        z = np.where(bad, -np.inf, z)
+        sigma = _sigma(pred, gain, read_noise, extra_var)
+        z = np.abs(np.subtract(block, pred, out=pred), out=pred)
+        z /= sigma  # |block - pred| / sigma
+        np.copyto(z, -np.inf, where=bad)
         flagged = np.zeros_like(bad)
-        for s in (0, 1):
-            zs = np.where(parity == s, z, -np.inf)
+        for s, rows in enumerate(parity_rows(parity[:, 0]) if by_row else (None, None)):
+            zs = np.where(parity == s, z, -np.inf) if rows is None else z[rows]
             worst = np.argmax(zs, axis=0)
-            cols = np.arange(zs.shape[1])
             hit = zs[worst, cols] > threshold
-            flagged[worst[hit], cols[hit]] = True
+            at = worst[hit] if rows is None else np.arange(z.shape[0])[rows][worst[hit]]
+            flagged[at, cols[hit]] = True
         n_new = int(flagged.sum())
         if not n_new:
             break
@@ -235,17 +273,23 @@ def slot_weights(fractions, bad, parity, row_index, *, centre, sigma,
     pixels ``inside`` the window.
     """
     inside = np.ones(np.shape(fractions), bool) if inside is None else inside
-    full = _slot_sums(np.where(inside, fractions, 0.0), parity)
-    kept = _slot_sums(np.where(bad | ~inside, 0.0, fractions), parity)
-    n_all = _slot_sums(inside.astype(float), parity)
-    n_kept = _slot_sums((inside & ~bad).astype(float), parity)
+    every = bool(inside.all())  # (a window on whole rows: nothing to mask)
+    full = _slot_sums(fractions if every else np.where(inside, fractions, 0.0), parity)
+    kept = _slot_sums(np.where(bad if every else bad | ~inside, 0.0, fractions), parity)
+    n_all = _slot_sums(inside, parity)
+    n_kept = _slot_sums(inside & ~bad, parity)
     with np.errstate(invalid="ignore", divide="ignore"):
         # without a profile (no signal) a slot's pixels count alike
         weight = np.where(full > 0, kept / full, np.where(n_all > 0, n_kept / n_all, 0.0))
     if sigma >= 2.0:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            share = np.exp(-0.5 * ((row_index - np.asarray(centre)[None, :]) / sigma) ** 2)
-        slot_share = _slot_sums(np.where(inside, share, 0.0), parity)
+            # exp(-0.5 ((row - centre) / sigma)²), written in one array
+            share = np.subtract(row_index, np.asarray(centre)[None, :])
+            share /= sigma
+            np.multiply(share, share, out=share)
+            share *= -0.5
+            np.exp(share, out=share)
+        slot_share = _slot_sums(share if every else np.where(inside, share, 0.0), parity)
         weight = weight * slot_share / slot_share.mean(axis=0, keepdims=True)
     return weight
