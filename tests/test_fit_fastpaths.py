@@ -75,3 +75,13 @@ def test_the_sensor_response_kept_for_the_last_point_is_the_one_computed(problem
         np.testing.assert_array_equal(getattr(again, name), getattr(first, name))
         np.testing.assert_array_equal(getattr(moved, name), getattr(fresh, name))
     assert np.abs(moved.m - first.m).max() > 0
+
+
+@pytest.mark.parametrize("cols", [[1, 3, 5, 7], [0, 2, 3, 7], [4], [2, 5, 8]])
+def test_block_of_offset_derivatives_is_the_plain_fancy_index(cols):
+    doffset = np.random.default_rng(1).normal(size=(5, 2, 9))
+    idx, cols = np.array([0, 2, 3]), np.array(cols)
+    want = doffset[np.ix_(idx, np.arange(2), cols)]
+    got = forward._take_block(doffset, idx, cols)
+    np.testing.assert_array_equal(got, want)
+    assert got.shape == want.shape and not np.shares_memory(got, doffset)

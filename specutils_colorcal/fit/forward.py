@@ -87,6 +87,16 @@ def _single_sample_parts(modes):
             for k in range(modes.shape[1]) for pos in [np.flatnonzero(k_of == k)] if pos.size]
 
 
+def _take_block(doffset, idx, cols):
+    """``doffset[np.ix_(idx, samples, cols)]`` (a copy), the columns taken as a strided
+    slice when they are evenly spaced (one colour column parity: a fraction of the
+    work)."""
+    step = int(cols[1] - cols[0]) if cols.size > 1 else 1
+    if step > 0 and np.all(np.diff(cols) == step):
+        return doffset[:, :, cols[0]:cols[-1] + 1:step][idx]
+    return doffset[np.ix_(idx, np.arange(doffset.shape[1]), cols)]
+
+
 class ForwardProblem:
     """Residuals and Jacobian of the per-column forward model (for `minimise`).
 
@@ -269,8 +279,7 @@ class ForwardProblem:
                 blocks.append((idx, cols))
         cost = sum(idx.size**2 * cols.size for idx, cols in blocks)
         if cost < 0.5 * support.shape[0] ** 2 * support.shape[1]:  # worth the blocks
-            samples = np.arange(doffset.shape[1])
-            blocks = [(idx, cols, doffset[np.ix_(idx, samples, cols)],  # (one copy)
+            blocks = [(idx, cols, _take_block(doffset, idx, cols),  # (one copy)
                        np.ascontiguousarray(self.B[cols]))
                       for idx, cols in blocks]
             blocks = [block + (_single_sample_parts(block[2]),) for block in blocks]
@@ -287,21 +296,23 @@ class ForwardProblem:
         dense form."""
         p = b.shape[1]
         aa_c = aa[cols]
-        av = np.empty((idx.size, aa_c.size))
-        dv = np.empty_like(av)
+        # with v = modes·s_k at sample k and c = a_k v / a·a: (d_k v - c da) = v e_k,
+        # c·ar = v·(a_k ar / a·a), g = v (a_k / √a·a) - row vectors (n_c) applied to v
+        rda, rar, ga = da[cols] / aa_c, ar[cols] / aa_c, 1.0 / np.sqrt(aa_c)
+        g = np.empty((idx.size, aa_c.size))
+        jtj_ba = np.empty((idx.size, p))
+        jtr_b = np.empty(idx.size)
         vv = np.zeros((idx.size, idx.size))
-        vr = np.empty(idx.size)
         for k, pos, modes in parts:
+            a_k = a[k, cols]
             v = modes * s[k, cols][None]  # the whitened derivatives at sample k
-            av[pos] = a[k, cols][None] * v
-            dv[pos] = d[k, cols][None] * v
+            g[pos] = v * (a_k * ga)[None]
             vv[np.ix_(pos, pos)] = v @ v.T
-            vr[pos] = v @ r[k, cols]
-        c = av / aa_c[None]
-        g = av / np.sqrt(aa_c)[None]
+            jtj_ba[pos] = v @ (b * (d[k, cols] - a_k * rda)[:, None])
+            jtr_b[pos] = v @ (r[k, cols] - a_k * rar)
         jtj[p:, p:][np.ix_(idx, idx)] += vv - g @ g.T
-        jtj[:p, p:][:, idx] += -(b.T @ (dv - c * da[cols]).T)
-        jtr_n[idx] += -(vr - c @ ar[cols])
+        jtj[:p, p:][:, idx] -= jtj_ba.T
+        jtr_n[idx] -= jtr_b
 
     @staticmethod
     def _block_derivative(shapes, s, flux, idx, cols, modes):
