@@ -125,6 +125,24 @@ def test_local_profile_interpolation_of_all_rows_is_np_interp_of_each():
     assert np.ptp(got[0]) > 0.05
 
 
+@pytest.mark.parametrize("case", ["inner", "knots and ends", "not finite"])
+def test_interpolation_of_all_rows_at_once_is_np_interp_of_each(case):
+    from specutils_colorcal.extract.profile import interp_rows
+
+    rng = np.random.default_rng(5)
+    xp = np.cumsum(rng.uniform(0.5, 3.0, 12))
+    fp = rng.normal(0.0, 1.0, (5, 12)) * 10.0 ** rng.integers(-3, 4, (5, 1))
+    x = np.sort(rng.uniform(xp[0], xp[-1], 300))
+    if case != "inner":
+        x = np.concatenate([[xp[0] - 5.0, xp[0]], x, xp[3:6], [xp[-1], xp[-1] + 1.0]])
+    if case == "not finite":
+        fp[1, 4] = np.inf
+    got = interp_rows(x, xp, fp)
+    want = np.array([np.interp(x, xp, row) for row in fp])
+    np.testing.assert_array_equal(got, want)
+    assert got.shape == (5, x.size) and np.ptp(got[0]) > 0
+
+
 def test_sidebands_beyond_the_rows_read_count_those_rows_as_unusable():
     # Sidebands wider than 256 rows reach past the rows the extraction reads (the window
     # +- 256 + gap + 48 rows: 93 - 1007 here); those rows are unusable whatever they hold.

@@ -67,7 +67,7 @@ def _binned_median(values, size: int, cols_out, cols_in):
     padded[:, :m] = values
     ordered = padded.reshape(h, n_bins, size)
     ordered.sort(axis=2)  # NaN sort last (in place: no second copy)
-    count = sum(np.isfinite(ordered[..., k]).astype(int) for k in range(size))
+    count = np.count_nonzero(np.isfinite(ordered), axis=2)
     lo = np.clip((count - 1) // 2, 0, size - 1)[..., None]
     hi = np.clip(count // 2, 0, size - 1)[..., None]
     med = 0.5 * (np.take_along_axis(ordered, lo, 2) + np.take_along_axis(ordered, hi, 2))[..., 0]
@@ -88,9 +88,26 @@ def _binned_median(values, size: int, cols_out, cols_in):
     if n_bins == 1:
         return np.repeat(med, cols_out.size, axis=1)
     # linear between the bins' centres, constant beyond the first and the last
-    out = np.empty((h, np.size(cols_out)))
-    for row in range(h):
-        out[row] = np.interp(cols_out, centres, med[row])
+    return interp_rows(cols_out, centres, med)
+
+
+def interp_rows(x, xp, fp) -> np.ndarray:
+    """``np.interp(x, xp, row)`` for every row of ``fp`` (h, len(xp)) at once: the same
+    values (numpy's formula ``slope (x - xp[j]) + fp[j]``, ``fp[j]`` at a knot and
+    beyond the ends); ``xp`` increasing, ``x`` and ``fp`` finite (else row by row)."""
+    x, xp, fp = np.asarray(x, float), np.asarray(xp, float), np.asarray(fp, float)
+    if not (np.isfinite(fp).all() and np.isfinite(x).all()) or xp.size < 2:
+        return np.array([np.interp(x, xp, row) for row in fp]).reshape(fp.shape[0], x.size)
+    j = np.searchsorted(xp, x, side="right") - 1  # xp[j] <= x < xp[j + 1]
+    inner = (j >= 0) & (j < xp.size - 1)
+    inner[inner] = xp[j[inner]] != x[inner]
+    jj = np.clip(j, 0, xp.size - 2)
+    slopes = np.diff(fp, axis=1) / np.diff(xp)[None]
+    out = np.take(slopes, jj, axis=1)
+    out *= (x - xp[jj])[None]
+    out += np.take(fp, jj, axis=1)
+    outer = np.flatnonzero(~inner)  # at a knot or beyond the ends: fp there
+    out[:, outer] = fp[:, np.clip(j[outer], 0, xp.size - 1)]
     return out
 
 
