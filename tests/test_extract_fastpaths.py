@@ -320,3 +320,27 @@ def test_spline_basis_kept_between_fits_is_the_one_computed():
     np.testing.assert_array_equal(first, want)
     other = background.spline_basis(cols[:-1], knots)  # other columns: computed anew
     np.testing.assert_array_equal(other, want[:-1])
+
+
+@pytest.mark.parametrize("n_y", [1, 2, 3])
+def test_sideband_surface_normal_equations_are_the_separable_definition(n_y):
+    rng = np.random.default_rng(n_y)
+    bx = rng.uniform(0.0, 1.0, (300, 7)) * (rng.random((300, 7)) < 0.5)
+    s = rng.uniform(0.1, 2.0, (300, n_y, n_y))
+    s = s + s.transpose(0, 2, 1)  # (as the powers' products are)
+    got = background._separable_normal(bx, s)
+    want = np.einsum("ci,ckl,cj->ikjl", bx, s, bx).reshape(7 * n_y, 7 * n_y)
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=0)
+    assert np.abs(got - got.T).max() <= 1e-13 * np.abs(got).max()
+
+
+@pytest.mark.parametrize("n_y", [1, 2])
+def test_sideband_surface_variance_terms_are_the_plain_quadratic_form(n_y):
+    rng = np.random.default_rng(10 + n_y)
+    bx = rng.uniform(0.0, 1.0, (200, 6)) * (rng.random((200, 6)) < 0.6)
+    root = rng.normal(size=(6 * n_y, 6 * n_y))
+    cov = (root @ root.T).reshape(6, n_y, 6, n_y)
+    got = background._basis_quadratic(bx, cov)
+    want = np.einsum("ci,ikjl,cj->ckl", bx, cov, bx)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-13 * np.abs(want).max())
+    assert got.shape == (200, n_y, n_y) and np.abs(want).max() > 0

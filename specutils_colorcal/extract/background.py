@@ -331,6 +331,17 @@ def spline_basis(cols, knots) -> np.ndarray:
     return bx
 
 
+def _separable_normal(bx, s):
+    """``Σ_c bx[c, i] s[c, k, l] bx[c, j]`` as the (i k, j l) matrix: one product of the
+    basis with itself per (k, l), weighted by ``s[:, k, l]`` (the same sums)."""
+    nb, n_y = bx.shape[1], s.shape[1]
+    out = np.empty((nb, n_y, nb, n_y))
+    for k in range(n_y):
+        for m in range(n_y):
+            out[:, k, :, m] = (bx * s[:, k, m][:, None]).T @ bx
+    return out.reshape(nb * n_y, nb * n_y)
+
+
 def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int,
              bases=None):
     """The clipped weighted LSQ surface through points on a grid (groups, columns): the
@@ -343,8 +354,6 @@ def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int,
     The design is separable (the spline at a point's column times powers of its row),
     so the normal equations are sums over columns of small outer products.
     """
-    from scipy.interpolate import BSpline
-
     ok = np.isfinite(value) & np.isfinite(y) & (weight > 0)
     if ok.sum() < 8:
         return None
@@ -374,8 +383,7 @@ def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int,
         # Σ over a column's points of w u^k u^l and of w y u^k
         s = np.einsum("kgc,lgc,gc->ckl", powers, powers, wu)
         t = np.einsum("kgc,gc->ck", powers, wu * yv)
-        normal = ((bx[:, :, None, None] * s[:, None]).reshape(bx.shape[0], -1).T @ bx
-                  ).reshape(nb, n_y, n_y, nb).transpose(0, 1, 3, 2).reshape(n_coef, n_coef)
+        normal = _separable_normal(bx, s)
         normal += 1e-9 * np.trace(normal) / n_coef * np.eye(n_coef)
         coef = np.linalg.solve(normal, (bx.T @ t).ravel())
         along = bx @ coef.reshape(nb, n_y)  # (columns, n_y)
@@ -396,6 +404,17 @@ def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int,
             "cov": cov, "root": root, "basis": bx}
 
 
+def _basis_quadratic(bx, cov):
+    """``m[c, k, l] = Σ_ij bx[c, i] cov[i, k, j, l] bx[c, j]`` (``bx C bxᵀ`` per column
+    and pair of row powers): a product with the basis per pair."""
+    n_y = cov.shape[1]
+    m = np.empty((bx.shape[0], n_y, n_y))
+    for k in range(n_y):
+        for m_ in range(n_y):
+            m[:, k, m_] = np.einsum("cj,cj->c", bx @ cov[:, k, :, m_], bx)
+    return m
+
+
 def _evaluate(surf, rows):
     """(value, variance) of a surface at ``rows`` (m, columns) of its columns."""
     bx, n_y = surf["basis"], surf["n_y"]
@@ -407,8 +426,7 @@ def _evaluate(surf, rows):
     for k in range(1, n_y):
         val = val + along[None, :, k] * powers[k]
     # the covariance of (value at a column, its row slope, ...): bx C bxᵀ per column
-    c4 = surf["cov"].reshape(nb, n_y * nb * n_y)
-    m = np.einsum("ckml,cm->ckl", (bx @ c4).reshape(-1, n_y, nb, n_y), bx)
+    m = _basis_quadratic(bx, surf["cov"].reshape(nb, n_y, nb, n_y))
     var = np.zeros(u.shape)
     for k in range(2 * n_y - 1):  # Σ_(i+j=k) m_ij u^k
         term = sum(m[:, i, k - i] for i in range(max(0, k - n_y + 1), min(k, n_y - 1) + 1))
