@@ -266,3 +266,41 @@ def test_cell_sums_are_four_times_the_cells_nan_mean():
             warnings.simplefilter("ignore", RuntimeWarning)
             expected = 4.0 * np.nanmean(cells, axis=(1, 3))
         assert np.array_equal(_cell_sums(d), expected, equal_nan=True)  # bit for bit
+
+
+def _plain_centroid_drift(block, bad, n_bins=16):
+    data = np.where(bad, 0.0, block)
+    pair = data[:-1] + data[1:]
+    pos = np.arange(pair.shape[0]) + 0.5
+    edges = np.linspace(0, pair.shape[1], n_bins + 1).astype(int)
+    centres = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        prof = np.clip(pair[:, a:b].sum(axis=1) - np.median(pair[:, a:b].sum(axis=1)), 0, None)
+        if prof.sum() > 0:
+            centres.append(np.sum(prof * pos) / prof.sum())
+    return float(np.ptp(centres)) if len(centres) > 1 else 0.0
+
+
+@pytest.mark.parametrize("empty", [False, True])
+def test_centroid_drift_of_all_bins_at_once_is_the_per_bin_definition(tilted, empty):
+    block = np.array(tilted.ccd.data[25:89], float)
+    bad = np.zeros(block.shape, bool)
+    bad[5:9, 100:140] = True
+    if empty:  # a bin without signal above its median is left out
+        block[:, :block.shape[1] // 16] = 7.0
+    got = centroid_drift(block, bad)
+    assert got == _plain_centroid_drift(block, bad)
+    assert got > 0.5
+
+
+def test_refine_trace_on_a_flat_start_is_the_per_bin_profiles(tilted, monkeypatch):
+    from specutils_colorcal.extract import trace as trace_mod
+
+    block = np.array(tilted.ccd.data[25:89], float)
+    block[3:6, 200:260] = np.nan
+    start = np.full(block.shape[1], 31.7)
+    got = refine_trace(block, start, 3.0, n_bins=8)
+    monkeypatch.setattr(trace_mod, "_flat_pair_bins", lambda *a: None)  # per bin as before
+    want = refine_trace(block, start, 3.0, n_bins=8)
+    np.testing.assert_array_equal(got, want)
+    assert np.ptp(got) > 0.5

@@ -267,8 +267,11 @@ def refine_trace(data, centre, sigma: float, *, n_bins: int = 16) -> np.ndarray:
     reach = int(np.ceil(8 * sigma)) + 1
     edges = np.linspace(0, nx, n_bins + 1).astype(int)
     xs, cs = [], []
-    for a, b in zip(edges[:-1], edges[1:]):
-        grid, prof, offset = _pair_profile(data[:, a:b], centre[a:b], reach)
+    flat = (_flat_pair_bins(data, float(centre[0]), reach, edges)
+            if nx and np.all(centre == centre[0]) else None)
+    for i, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        grid, prof, offset = (_pair_profile(data[:, a:b], centre[a:b], reach)
+                              if flat is None else flat[i])
         ok = np.isfinite(prof)
         outer = ok & (np.abs(grid) >= 4 * sigma)
         if outer.sum() < 4 or ok.sum() < 8:
@@ -347,6 +350,30 @@ def _flat_pair_profile(data, centre: float, reach):
         return grid, total / count, np.where(count > 0, where / count, grid)
 
 
+def _flat_pair_bins(data, centre: float, reach, edges):
+    """`_flat_pair_profile` of each bin of columns ``edges[i]:edges[i + 1]`` (the pair
+    sums formed once for all bins; each bin's sums over its own columns)."""
+    ny = data.shape[0]
+    rows = int(np.rint(centre)) + np.arange(-reach, reach)
+    ok = (rows >= 0) & (rows + 1 < ny)
+    rows_c = np.clip(rows, 0, ny - 2)
+    pair = data[rows_c] + data[rows_c + 1]
+    good = np.isfinite(pair) & ok[:, None]
+    kept = np.where(good, pair, 0.0)
+    pos = rows + 0.5 - centre
+    grid = np.arange(-reach, reach + 0.5, 0.5)
+    index = np.clip(np.rint((pos - grid[0]) / 0.5).astype(int), 0, grid.size - 1)
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        n_good = np.count_nonzero(good[:, a:b], axis=1).astype(float)
+        total = np.bincount(index, np.sum(kept[:, a:b], axis=1), grid.size)
+        count = np.bincount(index, n_good, grid.size)
+        where = np.bincount(index, pos * n_good, grid.size)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out.append((grid, total / count, np.where(count > 0, where / count, grid)))
+    return out
+
+
 def profile_width(data, centre, *, reach: int | None = None) -> float:
     """RMS width (pixels) of the cross-dispersion profile about the trace ``centre``.
 
@@ -391,10 +418,9 @@ def centroid_drift(block, bad, *, n_bins: int = 16) -> float:
     pair = data[:-1] + data[1:]
     pos = np.arange(pair.shape[0]) + 0.5
     edges = np.linspace(0, pair.shape[1], n_bins + 1).astype(int)
-    centres = []
-    for a, b in zip(edges[:-1], edges[1:]):
-        prof = pair[:, a:b].sum(axis=1)
-        prof = np.clip(prof - np.median(prof), 0.0, None)
-        if prof.sum() > 0:
-            centres.append(np.sum(prof * pos) / prof.sum())
+    # every bin's profile at once (each one's sums and median as on its own)
+    prof = np.stack([pair[:, a:b].sum(axis=1) for a, b in zip(edges[:-1], edges[1:])])
+    prof = np.clip(prof - np.median(prof, axis=1)[:, None], 0.0, None)
+    total = prof.sum(axis=1)
+    centres = (np.sum(prof * pos[None], axis=1) / np.where(total > 0, total, 1.0))[total > 0]
     return float(np.ptp(centres)) if len(centres) > 1 else 0.0
