@@ -344,3 +344,16 @@ def test_sideband_surface_variance_terms_are_the_plain_quadratic_form(n_y):
     want = np.einsum("ci,ikjl,cj->ckl", bx, cov, bx)
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-13 * np.abs(want).max())
     assert got.shape == (200, n_y, n_y) and np.abs(want).max() > 0
+
+
+@pytest.mark.parametrize("bad", [None, np.nan, np.inf, -np.inf])
+def test_profile_values_made_finite_are_nan_to_num(bad):
+    from specutils_colorcal.extract.profile import _finite
+
+    values = np.random.default_rng(3).normal(size=(4, 9))
+    if bad is not None:
+        values[1, 2] = bad
+    want = np.nan_to_num(values)
+    got = _finite(values.copy())
+    np.testing.assert_array_equal(got, want)
+    assert np.isfinite(got).all()

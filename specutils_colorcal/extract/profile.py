@@ -58,6 +58,11 @@ def _per_pixel(per_slot, parity):
     return np.where(parity == 0, per_slot[0][None, :], per_slot[1][None, :])
 
 
+def _finite(values):
+    """``np.nan_to_num(values, copy=False)`` (one check when all are finite already)."""
+    return values if np.isfinite(values).all() else np.nan_to_num(values, copy=False)
+
+
 def _binned_median(values, size: int, cols_out, cols_in):
     """Median of every row over bins of ``size`` samples, interpolated linearly to
     ``cols_out`` (the rows' samples sit at ``cols_in``); NaN samples are ignored."""
@@ -143,7 +148,7 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
         if sub.size == 0:
             continue
         prof = _binned_median(share[:, q::2], size, cols, sub)
-        np.clip(np.nan_to_num(prof, copy=False), 0.0, None, out=prof)
+        np.clip(_finite(prof), 0.0, None, out=prof)
         # the slot totals repeat over a colour row's pixels: the medians of the rows
         # that are alike are taken once
         totals = np.where(np.isfinite(share[:, q::2]),
@@ -152,7 +157,7 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
         which = np.array([first.setdefault(row.tobytes(), i) for i, row in enumerate(totals)])
         alike, which = np.unique(which, return_inverse=True)
         weight = _binned_median(totals[alike], size, cols, sub)
-        np.clip(np.nan_to_num(weight, copy=False), 0.0, None, out=weight)
+        np.clip(_finite(weight), 0.0, None, out=weight)
         weight = weight[which]
         np.multiply(weight, prof, out=prof)
         if estimate is None:  # Σ over the colours of weight x profile, and of weight
