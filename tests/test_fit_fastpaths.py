@@ -85,3 +85,19 @@ def test_block_of_offset_derivatives_is_the_plain_fancy_index(cols):
     got = forward._take_block(doffset, idx, cols)
     np.testing.assert_array_equal(got, want)
     assert got.shape == want.shape and not np.shares_memory(got, doffset)
+
+
+def test_the_offsets_kept_for_the_last_point_are_the_ones_computed(problem):
+    sm = problem.sample_model
+    params = problem.initial_parameters()
+    lam, nu = problem.wavelength(params), params[problem.p:]
+    other = nu + np.linspace(-0.3, 0.3, nu.size)
+    for point in (nu, nu.copy(), other, other.copy(), nu):
+        got = sm.shapes(lam, point, derivatives=False).offset
+        again = sm.shapes(lam, point).offset
+        want = sum(np.where(sm.valid, term.offset(point[sl])[0], 0.0)
+                   for term, sl in zip(sm.terms, sm._slices)
+                   if term.offset(point[sl]) is not None)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(again, want)
+    assert np.abs(sm.shapes(lam, other).offset - sm.shapes(lam, nu).offset).max() > 0

@@ -303,6 +303,7 @@ class SampleModel:
             self.prior_weight = np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
         self._channel_of_sample = samples.color_index
         self._offset_cache = None
+        self._offsets_cache = None
         self._response_cache = None
         self._response_terms = any(
             getattr(type(term), hook) is not getattr(NuisanceTerm, hook)
@@ -411,12 +412,8 @@ class SampleModel:
         r = np.take_along_axis(qe, index, axis=0)
         m = w * r
         dm = w * np.take_along_axis(dqe, index, axis=0)
+        offset, hooks = self._offsets(nu)
         if not derivatives:
-            offset = 0.0
-            for term, sl in zip(self.terms, self._slices):
-                hook = term.offset(nu[sl])
-                if hook is not None:
-                    offset = offset + np.where(self.valid, hook[0], 0.0)
             return Shapes(m=m, dm=dm, dm_nu=None, offset=offset, doffset_nu=None)
         dm_nu = np.zeros((self.n_params,) + m.shape) if acting.any() or dfactor \
             else np.broadcast_to(0.0, (self.n_params,) + m.shape)  # (read-only) zeros
@@ -426,17 +423,25 @@ class SampleModel:
         for sl, relative in dfactor:
             dm_nu[sl] = dm_nu[sl] + relative * m[None]
             acting[sl] = True
-        offset, doffset, hooks = 0.0, None, []
+        doffset = self._offset_derivative(hooks) if hooks else None
+        return Shapes(m=m, dm=dm, dm_nu=dm_nu, offset=offset, doffset_nu=doffset,
+                      dm_nu_rows=np.flatnonzero(acting))
+
+    def _offsets(self, nu):
+        """(the summed offset (K, n), zero at the invalid samples, or the scalar 0; the
+        terms' [(term, slice, d offset / d params)]) at ``nu``, kept for the last ``nu``
+        asked (a trial step is the next linearisation's point). Shared: read only."""
+        cached = self._offsets_cache
+        if cached is not None and np.array_equal(cached[0], nu):
+            return cached[1], list(cached[2])
+        offset, hooks = 0.0, []
         for term, sl in zip(self.terms, self._slices):
             hook = term.offset(nu[sl])
             if hook is not None:
-                offset = (np.zeros_like(m) if not hooks else offset) \
-                    + np.where(self.valid, hook[0], 0.0)
+                offset = offset + np.where(self.valid, hook[0], 0.0)
                 hooks.append((term, sl, hook[1]))
-        if hooks:
-            doffset = self._offset_derivative(hooks)
-        return Shapes(m=m, dm=dm, dm_nu=dm_nu, offset=offset, doffset_nu=doffset,
-                      dm_nu_rows=np.flatnonzero(acting))
+        self._offsets_cache = (np.array(nu), offset, list(hooks))
+        return offset, hooks
 
     def _offset_derivative(self, hooks):
         """d offset / dν (P, K, n), zero at the invalid samples; one array kept from call
