@@ -347,13 +347,14 @@ def test_sideband_surface_variance_terms_are_the_plain_quadratic_form(n_y):
 
 
 @pytest.mark.parametrize("bad", [None, np.nan, np.inf, -np.inf])
-def test_profile_values_made_finite_are_nan_to_num(bad):
-    from specutils_colorcal.extract.profile import _finite
+def test_values_made_finite_are_nan_to_num(bad):
+    from specutils_colorcal.extract import profile
 
     values = np.random.default_rng(3).normal(size=(4, 9))
     if bad is not None:
         values[1, 2] = bad
     want = np.nan_to_num(values)
-    got = _finite(values.copy())
-    np.testing.assert_array_equal(got, want)
-    assert np.isfinite(got).all()
+    for finite in (profile._finite, background._finite):
+        got = finite(values.copy())
+        np.testing.assert_array_equal(got, want)
+        assert np.isfinite(got).all()

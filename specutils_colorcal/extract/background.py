@@ -203,6 +203,11 @@ def _band_bases(window_idx, n_cross: int, *, gap: int, width: int):
     return bases
 
 
+def _finite(values):
+    """``np.nan_to_num(values, copy=False)`` (one check when all are finite already)."""
+    return values if np.isfinite(values).all() else np.nan_to_num(values, copy=False)
+
+
 def _quantiles(ordered, count, qs):
     """The ``qs`` quantiles of every column of ``ordered`` (each column sorted, NaN last;
     ``count`` finite values per column), interpolated linearly; NaN without values."""
@@ -516,7 +521,6 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
                 warnings.simplefilter("ignore", RuntimeWarning)
                 level[names[int(labels[p, q])]] = float(np.nanmedian(val)) if val.size \
                     else float(np.nanmedian(value[:, sel]))
-    return Background(per_pixel=np.nan_to_num(per_pixel, copy=False),
-                      variance=np.nan_to_num(variance, copy=False),
+    return Background(per_pixel=_finite(per_pixel), variance=_finite(variance),
                       level=level, n_bands=len(bands), surfaces=tuple(surfaces),
                       slope=slopes)
