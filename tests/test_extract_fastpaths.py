@@ -125,6 +125,24 @@ def test_local_profile_interpolation_of_all_rows_is_np_interp_of_each():
     assert np.ptp(got[0]) > 0.05
 
 
+@pytest.mark.parametrize("case", ["inner", "knots and ends", "not finite"])
+def test_interpolation_of_all_rows_at_once_is_np_interp_of_each(case):
+    from specutils_colorcal.extract.profile import interp_rows
+
+    rng = np.random.default_rng(5)
+    xp = np.cumsum(rng.uniform(0.5, 3.0, 12))
+    fp = rng.normal(0.0, 1.0, (5, 12)) * 10.0 ** rng.integers(-3, 4, (5, 1))
+    x = np.sort(rng.uniform(xp[0], xp[-1], 300))
+    if case != "inner":
+        x = np.concatenate([[xp[0] - 5.0, xp[0]], x, xp[3:6], [xp[-1], xp[-1] + 1.0]])
+    if case == "not finite":
+        fp[1, 4] = np.inf
+    got = interp_rows(x, xp, fp)
+    want = np.array([np.interp(x, xp, row) for row in fp])
+    np.testing.assert_array_equal(got, want)
+    assert got.shape == (5, x.size) and np.ptp(got[0]) > 0
+
+
 def test_sidebands_beyond_the_rows_read_count_those_rows_as_unusable():
     # Sidebands wider than 256 rows reach past the rows the extraction reads (the window
     # +- 256 + gap + 48 rows: 93 - 1007 here); those rows are unusable whatever they hold.
@@ -302,3 +320,41 @@ def test_spline_basis_kept_between_fits_is_the_one_computed():
     np.testing.assert_array_equal(first, want)
     other = background.spline_basis(cols[:-1], knots)  # other columns: computed anew
     np.testing.assert_array_equal(other, want[:-1])
+
+
+@pytest.mark.parametrize("n_y", [1, 2, 3])
+def test_sideband_surface_normal_equations_are_the_separable_definition(n_y):
+    rng = np.random.default_rng(n_y)
+    bx = rng.uniform(0.0, 1.0, (300, 7)) * (rng.random((300, 7)) < 0.5)
+    s = rng.uniform(0.1, 2.0, (300, n_y, n_y))
+    s = s + s.transpose(0, 2, 1)  # (as the powers' products are)
+    got = background._separable_normal(bx, s)
+    want = np.einsum("ci,ckl,cj->ikjl", bx, s, bx).reshape(7 * n_y, 7 * n_y)
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=0)
+    assert np.abs(got - got.T).max() <= 1e-13 * np.abs(got).max()
+
+
+@pytest.mark.parametrize("n_y", [1, 2])
+def test_sideband_surface_variance_terms_are_the_plain_quadratic_form(n_y):
+    rng = np.random.default_rng(10 + n_y)
+    bx = rng.uniform(0.0, 1.0, (200, 6)) * (rng.random((200, 6)) < 0.6)
+    root = rng.normal(size=(6 * n_y, 6 * n_y))
+    cov = (root @ root.T).reshape(6, n_y, 6, n_y)
+    got = background._basis_quadratic(bx, cov)
+    want = np.einsum("ci,ikjl,cj->ckl", bx, cov, bx)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-13 * np.abs(want).max())
+    assert got.shape == (200, n_y, n_y) and np.abs(want).max() > 0
+
+
+@pytest.mark.parametrize("bad", [None, np.nan, np.inf, -np.inf])
+def test_values_made_finite_are_nan_to_num(bad):
+    from specutils_colorcal.extract import profile
+
+    values = np.random.default_rng(3).normal(size=(4, 9))
+    if bad is not None:
+        values[1, 2] = bad
+    want = np.nan_to_num(values)
+    for finite in (profile._finite, background._finite):
+        got = finite(values.copy())
+        np.testing.assert_array_equal(got, want)
+        assert np.isfinite(got).all()

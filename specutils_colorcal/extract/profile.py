@@ -58,6 +58,11 @@ def _per_pixel(per_slot, parity):
     return np.where(parity == 0, per_slot[0][None, :], per_slot[1][None, :])
 
 
+def _finite(values):
+    """``np.nan_to_num(values, copy=False)`` (one check when all are finite already)."""
+    return values if np.isfinite(values).all() else np.nan_to_num(values, copy=False)
+
+
 def _binned_median(values, size: int, cols_out, cols_in):
     """Median of every row over bins of ``size`` samples, interpolated linearly to
     ``cols_out`` (the rows' samples sit at ``cols_in``); NaN samples are ignored."""
@@ -67,7 +72,7 @@ def _binned_median(values, size: int, cols_out, cols_in):
     padded[:, :m] = values
     ordered = padded.reshape(h, n_bins, size)
     ordered.sort(axis=2)  # NaN sort last (in place: no second copy)
-    count = sum(np.isfinite(ordered[..., k]).astype(int) for k in range(size))
+    count = np.count_nonzero(np.isfinite(ordered), axis=2)
     lo = np.clip((count - 1) // 2, 0, size - 1)[..., None]
     hi = np.clip(count // 2, 0, size - 1)[..., None]
     med = 0.5 * (np.take_along_axis(ordered, lo, 2) + np.take_along_axis(ordered, hi, 2))[..., 0]
@@ -88,9 +93,26 @@ def _binned_median(values, size: int, cols_out, cols_in):
     if n_bins == 1:
         return np.repeat(med, cols_out.size, axis=1)
     # linear between the bins' centres, constant beyond the first and the last
-    out = np.empty((h, np.size(cols_out)))
-    for row in range(h):
-        out[row] = np.interp(cols_out, centres, med[row])
+    return interp_rows(cols_out, centres, med)
+
+
+def interp_rows(x, xp, fp) -> np.ndarray:
+    """``np.interp(x, xp, row)`` for every row of ``fp`` (h, len(xp)) at once: the same
+    values (numpy's formula ``slope (x - xp[j]) + fp[j]``, ``fp[j]`` at a knot and
+    beyond the ends); ``xp`` increasing, ``x`` and ``fp`` finite (else row by row)."""
+    x, xp, fp = np.asarray(x, float), np.asarray(xp, float), np.asarray(fp, float)
+    if not (np.isfinite(fp).all() and np.isfinite(x).all()) or xp.size < 2:
+        return np.array([np.interp(x, xp, row) for row in fp]).reshape(fp.shape[0], x.size)
+    j = np.searchsorted(xp, x, side="right") - 1  # xp[j] <= x < xp[j + 1]
+    inner = (j >= 0) & (j < xp.size - 1)
+    inner[inner] = xp[j[inner]] != x[inner]
+    jj = np.clip(j, 0, xp.size - 2)
+    slopes = np.diff(fp, axis=1) / np.diff(xp)[None]
+    out = np.take(slopes, jj, axis=1)
+    out *= (x - xp[jj])[None]
+    out += np.take(fp, jj, axis=1)
+    outer = np.flatnonzero(~inner)  # at a knot or beyond the ends: fp there
+    out[:, outer] = fp[:, np.clip(j[outer], 0, xp.size - 1)]
     return out
 
 
@@ -126,7 +148,7 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
         if sub.size == 0:
             continue
         prof = _binned_median(share[:, q::2], size, cols, sub)
-        np.clip(np.nan_to_num(prof, copy=False), 0.0, None, out=prof)
+        np.clip(_finite(prof), 0.0, None, out=prof)
         # the slot totals repeat over a colour row's pixels: the medians of the rows
         # that are alike are taken once
         totals = np.where(np.isfinite(share[:, q::2]),
@@ -135,7 +157,7 @@ def slot_fractions(block, bad, parity, *, inside=None, half: int = 5) -> np.ndar
         which = np.array([first.setdefault(row.tobytes(), i) for i, row in enumerate(totals)])
         alike, which = np.unique(which, return_inverse=True)
         weight = _binned_median(totals[alike], size, cols, sub)
-        np.clip(np.nan_to_num(weight, copy=False), 0.0, None, out=weight)
+        np.clip(_finite(weight), 0.0, None, out=weight)
         weight = weight[which]
         np.multiply(weight, prof, out=prof)
         if estimate is None:  # Σ over the colours of weight x profile, and of weight
