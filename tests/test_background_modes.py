@@ -86,3 +86,13 @@ def test_background_uncertainty_reaches_the_solution(sensor, frame):
                                     background="none").fit(known)
     assert measured.meta["background"]["method"] == "sidebands"
     assert 1.01 < measured.rv_precision / exact.rv_precision < 1.5
+
+
+def test_background_modes_take_no_degree_of_freedom(sensor, frame):
+    """Each mode has a unit prior whose chi-square is in the fit's: a parameter and a
+    pseudo-observation, no degree of freedom. The dof are those of the fit without the
+    modes (two samples a column less its flux, less the 4 polynomial coefficients);
+    counting the modes would lift a correct fit's reduced chi-square by m / dof."""
+    solution = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA).fit(frame)
+    assert extract_colors(frame).background_modes.shape[0] >= 8
+    assert solution.quality["dof"] == 2 * 600 - 600 - 4

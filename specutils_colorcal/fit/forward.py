@@ -387,7 +387,10 @@ class ForwardProblem:
         valid = self.valid
         n_used = int(valid.sum())
         n_cols = int(np.sum(valid.any(axis=0)))
-        dof = max(n_used - n_cols - p - n_nu, 1)
+        # a nuisance with a prior brings its own pseudo-observation (its prior chi2 is in
+        # chi2): it takes no degree of freedom (the sidebands' 80 background modes would
+        # otherwise lift a correct fit's reduced chi-square by 80/4004 = 2 %)
+        dof = max(n_used - n_cols - p - n_nu + sm.n_with_prior, 1)
         if chi2 / dof > chi2_limit(dof):  # the model does not describe the data
             cov_full = self.misfit_covariance(params, var, jtj, cov_full)
         info = np.sum(d * d, axis=0)

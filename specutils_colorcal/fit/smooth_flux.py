@@ -234,7 +234,8 @@ class SmoothFluxProblem:
         nu = self.split(params)[2]
         chi2 = float(np.sum(r * r)) + self.sample_model.prior_chi2(nu)
         n_used = int(self.valid.sum())
-        dof = max(n_used - self.p - self.nb - self.n_nu, 1)
+        # (a nuisance with a prior takes no degree of freedom: its prior chi2 is in chi2)
+        dof = max(n_used - self.p - self.nb - self.n_nu + self.sample_model.n_with_prior, 1)
         lam = self.wavelength(params)
         info = np.sum(d_lam * d_lam, axis=0)
         cols = self.valid.any(axis=0) & (info > 0)

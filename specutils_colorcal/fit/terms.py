@@ -311,6 +311,13 @@ class SampleModel:
             for hook in ("channel_shift", "response_offset", "transform", "transform_at"))
 
     # ---------------------------------------------------------------- priors
+    @property
+    def n_with_prior(self) -> int:
+        """Nuisance parameters with a (finite) prior: each adds its prior's
+        pseudo-observation to the chi-square as well as a parameter, so it takes no
+        degree of freedom."""
+        return int(np.count_nonzero(self.prior_weight > 0))
+
     def prior_chi2(self, nu) -> float:
         """Σ ((ν - ν₀)/σ)² over the nuisance parameters with a prior."""
         if not self.n_params:
