@@ -44,8 +44,8 @@ from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.characterize import characterize_sensor
 from specutils_colorcal.detector import Detector
 from specutils_colorcal.exceptions import ColorCalWarning
-from specutils_colorcal.linelists import line_list
-from specutils_colorcal.precision import C_M_S
+from specutils_colorcal.lamps.linelists import line_list
+from specutils_colorcal.fit.zero_point import C_M_S
 from specutils_colorcal.simulate import (Imperfections, linear_reference, simulate_arc_frame,
                                          simulate_bayer_frame)
 

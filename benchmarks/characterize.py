@@ -35,11 +35,11 @@ import astropy.units as u
 import numpy as np
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
-from specutils_colorcal.calibrator import velocity_zero_point
+from specutils_colorcal.calibrate.calibrator import velocity_zero_point
 from specutils_colorcal.characterize import characterize_sensor
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
-from specutils_colorcal.linelists import line_list
+from specutils_colorcal.lamps.linelists import line_list
 from specutils_colorcal.simulate import (distorted_solutions, linear_reference,
                                          simulate_arc_frame, simulate_bayer_frame)
 

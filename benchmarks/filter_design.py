@@ -41,7 +41,7 @@ from specutils_colorcal import ColorFractionCalibrator
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.fit.models import design_matrix
 from specutils_colorcal.planner import make_setup
-from specutils_colorcal.precision import velocity_zero_point
+from specutils_colorcal.fit.zero_point import velocity_zero_point
 from specutils_colorcal.sequential import (FilterSet, SequentialFilterObservation,
                                            default_catalogue, design_filter_set,
                                            foveon_filters)

@@ -20,7 +20,7 @@ from astropy.nddata import CCDData
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.bayer import cfa_labels, flat_correct_bayer
-from specutils_colorcal.calibrator import velocity_zero_point
+from specutils_colorcal.calibrate.calibrator import velocity_zero_point
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
 

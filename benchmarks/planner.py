@@ -35,7 +35,7 @@ from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.fit.models import design_matrix
 from specutils_colorcal.planner import predict_precision
-from specutils_colorcal.precision import velocity_zero_point
+from specutils_colorcal.fit.zero_point import velocity_zero_point
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
 
 CAMERAS = ("canon-eos-5d-mark-iii", "sony-ilce-7m3", "nikon-d850")

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
-from specutils_colorcal.calibrator import velocity_zero_point
+from specutils_colorcal.calibrate.calibrator import velocity_zero_point
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.exceptions import ColorCalWarning
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame

@@ -34,9 +34,9 @@ import numpy as np
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
-from specutils_colorcal.pattern_check import PatternMismatchError
-from specutils_colorcal.diagnostics import chi2_limit
-from specutils_colorcal.precision import velocity_zero_point
+from specutils_colorcal.calibrate.pattern_check import PatternMismatchError
+from specutils_colorcal.fit.misfit import chi2_limit
+from specutils_colorcal.fit.zero_point import velocity_zero_point
 from specutils_colorcal.simulate import Imperfections, distorted_solutions, simulate_bayer_frame
 
 SENSOR = "nikon-d5100"

@@ -43,7 +43,7 @@ from specutils import Spectrum
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse, write_bayer_frame
 from specutils_colorcal.detector import KAI11002
-from specutils_colorcal.precision import C_M_S, velocity_zero_point
+from specutils_colorcal.fit.zero_point import C_M_S, velocity_zero_point
 from specutils_colorcal.rv import (Template, apply_barycentric_correction, barycentric_correction,
                                    measure_radial_velocity, measure_rv_files, plot_rv_series)
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame, synthetic_star

@@ -31,7 +31,7 @@ import astropy.units as u
 import numpy as np
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
-from specutils_colorcal.calibrator import velocity_zero_point
+from specutils_colorcal.calibrate.calibrator import velocity_zero_point
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.exceptions import ColorCalWarning
 from specutils_colorcal.sequential import sequential_cramer_rao_bound

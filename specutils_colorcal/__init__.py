@@ -11,6 +11,7 @@ stays light (the command line starts quickly).
 
 from importlib import import_module
 
+from ._moved import install as _install_moved_modules
 from ._version import __version__
 
 _EXPORTS = {
@@ -18,14 +19,14 @@ _EXPORTS = {
     "available_sensors": "sensor",
     "Detector": "detector",
     "error_budget": "paper.budget",
-    "ColorFractionCalibrator": "calibrator",
+    "ColorFractionCalibrator": "calibrate",
     "FilterSet": "sequential",
     "SequentialFilterObservation": "sequential",
     "ColorWavelengthSolution": "solution",
-    "read_bayer_frame": "io",
-    "write_bayer_frame": "io",
+    "read_bayer_frame": "frames",
+    "write_bayer_frame": "frames",
     "characterize_sensor": "characterize",
-    "line_list": "linelists",
+    "line_list": "lamps",
     "calibrate_files": "batch",
     "get_calibrator": "registry",
     "available_calibrators": "registry",
@@ -34,6 +35,9 @@ _EXPORTS = {
 }
 
 __all__ = ["__version__", *_EXPORTS]
+
+
+_install_moved_modules()
 
 
 def __getattr__(name):

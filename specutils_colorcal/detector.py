@@ -14,9 +14,9 @@ import astropy.units as u
 import numpy as np
 from astropy.io import fits
 
-from ._meta import keyword
-from ._validation import positive_float, positive_int
-from ._warn import warn
+from ._utils.header import keyword
+from ._utils.validation import positive_float, positive_int
+from ._utils.warn import warn
 from .exceptions import FrameError
 
 __all__ = ["Detector", "KAI11002", "detector_keywords", "frame_noise_model", "DETECTOR_KEYS",

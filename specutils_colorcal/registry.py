@@ -26,7 +26,7 @@ from __future__ import annotations
 from importlib import import_module, metadata
 from typing import Any
 
-from ._warn import warn
+from ._utils.warn import warn
 
 
 __all__ = ["ENTRY_POINT_GROUP", "available_calibrators", "get_calibrator"]

@@ -13,7 +13,7 @@ from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import ColorCalWarning, SensorFileError
 from specutils_colorcal.fit.models import design_matrix
-from specutils_colorcal.io import write_bayer_frame
+from specutils_colorcal.frames.io import write_bayer_frame
 from specutils_colorcal.sensor.uncertainty import error_modes
 from specutils_colorcal.simulate import simulate_bayer_frame
 from specutils_colorcal.solution import FORMAT_VERSION, ColorWavelengthSolution

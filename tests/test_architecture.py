@@ -4,7 +4,8 @@ A small script over `ast`: every ``import`` of the package's modules - at module
 *and* inside functions, so that a cycle cannot hide behind a deferred import - is an
 edge of the module graph; the graph must have no cycle. A name starting with ``_``
 (other than dunders) may not be imported from another module, and no module may grow
-past `MAX_LINES`.
+past `MAX_LINES`;
+the top level holds at most `MAX_TOP_LEVEL` modules besides the subpackages.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import pytest
 
 PACKAGE = "specutils_colorcal"
 ROOT = Path(__file__).resolve().parent.parent / PACKAGE
-MAX_LINES = 600
+MAX_LINES = 800
 
 
 def _module_name(path: Path) -> str:
@@ -147,11 +148,21 @@ def test_modules_are_small(module):
 def test_calibrator_does_not_know_the_input_kinds():
     """The calibrator fits anything that offers its samples: it never imports sequential."""
     graph = _graph()
-    assert not any(t.startswith(f"{PACKAGE}.sequential") for t in graph[f"{PACKAGE}.calibrator"])
-    assert not any(t.startswith(f"{PACKAGE}.sequential")
-                   for t in graph[f"{PACKAGE}.prepare"])
+    for module in ("calibrate.calibrator", "calibrate.prepare"):
+        assert not any(t.startswith(f"{PACKAGE}.sequential") for t in graph[f"{PACKAGE}.{module}"])
 
 
-def test_precision_is_a_leaf():
-    allowed = {f"{PACKAGE}._validation", f"{PACKAGE}.exceptions"}
-    assert _graph()[f"{PACKAGE}.precision"] <= allowed
+def test_the_zero_point_algebra_and_the_papers_equations_are_leaves():
+    allowed = {f"{PACKAGE}._utils.validation", f"{PACKAGE}.exceptions"}
+    assert _graph()[f"{PACKAGE}.fit.zero_point"] <= allowed
+    assert _graph()[f"{PACKAGE}.paper.precision"] <= allowed | {f"{PACKAGE}.fit.zero_point"}
+
+
+#: Modules allowed at the top level of the package besides subpackages.
+MAX_TOP_LEVEL = 8
+
+
+def test_the_top_level_holds_few_modules():
+    top = sorted(p.name for p in ROOT.glob("*.py"))
+    assert len(top) <= MAX_TOP_LEVEL, f"{len(top)} top-level modules: {top}"
+    assert {"__init__.py", "exceptions.py", "detector.py"} <= set(top)

@@ -19,7 +19,7 @@ from specutils_colorcal.batch import (SUMMARY_NAME, calibrate_files, drift_serie
                                       read_summary)
 from specutils_colorcal.cli import EXIT_OK, EXIT_PARTIAL, EXIT_USAGE, main
 from specutils_colorcal.detector import Detector
-from specutils_colorcal.io import read_bayer_frame, write_bayer_frame
+from specutils_colorcal.frames.io import read_bayer_frame, write_bayer_frame
 from specutils_colorcal.simulate import linear_reference, simulate_bayer_frame
 
 C_M_S = 299792458.0

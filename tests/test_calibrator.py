@@ -7,7 +7,7 @@ from astropy.nddata import CCDData
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.bayer import PATTERNS
-from specutils_colorcal.calibrator import velocity_zero_point
+from specutils_colorcal.calibrate.calibrator import velocity_zero_point
 from specutils_colorcal.exceptions import (CalibrationError, ConvergenceError,
                                            SensorFileError)
 from specutils_colorcal.extract import extract_colors

@@ -12,7 +12,7 @@ import pytest
 from ccdproc import Combiner, ImageFileCollection, subtract_bias, subtract_dark
 
 from specutils_colorcal.bayer import color_mask, flat_correct_bayer, split_bayer
-from specutils_colorcal.io import read_bayer_frame, write_bayer_frame
+from specutils_colorcal.frames.io import read_bayer_frame, write_bayer_frame
 
 from _bayer_helpers import header_twin, write_camera_fits
 

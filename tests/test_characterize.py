@@ -12,9 +12,9 @@ from astropy.tests.helper import assert_quantity_allclose
 from specutils_colorcal.characterize import CharacterizationResult, characterize_sensor
 from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning, FrameError
-from specutils_colorcal.io import write_bayer_frame
-from specutils_colorcal.linelists import (air_to_vacuum, available_line_lists, line_list,
-                                          vacuum_to_air)
+from specutils_colorcal.frames.io import write_bayer_frame
+from specutils_colorcal.lamps.linelists import (air_to_vacuum, available_line_lists, line_list,
+                                                vacuum_to_air)
 from specutils_colorcal.sensor import SensorResponse
 from specutils_colorcal.simulate import (line_positions, linear_reference, simulate_arc_frame,
                                          simulate_bayer_frame)

@@ -7,7 +7,7 @@ import pytest
 from astropy.io import fits
 
 from specutils_colorcal.cli import main
-from specutils_colorcal.io import write_bayer_frame
+from specutils_colorcal.frames.io import write_bayer_frame
 from specutils_colorcal.solution import ColorWavelengthSolution
 
 

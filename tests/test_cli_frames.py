@@ -10,12 +10,12 @@ from astropy.io import fits
 from astropy.nddata import CCDData
 
 from specutils_colorcal import SensorResponse
-from specutils_colorcal.calibration_files import read_mask, read_reduced_frame
+from specutils_colorcal.frames.calibration import read_mask, read_reduced_frame
 from specutils_colorcal.cli import main
 from specutils_colorcal.detector import Detector
-from specutils_colorcal.io import read_bayer_frame
-from specutils_colorcal.precision import velocity_zero_point
-from specutils_colorcal.reduce import bad_pixel_mask, reduce_frame, remove_pedestal
+from specutils_colorcal.frames.io import read_bayer_frame
+from specutils_colorcal.fit.zero_point import velocity_zero_point
+from specutils_colorcal.frames.reduce import bad_pixel_mask, reduce_frame, remove_pedestal
 from specutils_colorcal.simulate import simulate_bayer_frame
 from specutils_colorcal.solution import ColorWavelengthSolution
 

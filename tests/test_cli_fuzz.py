@@ -13,7 +13,7 @@ from astropy.io import fits
 
 from specutils_colorcal import ColorWavelengthSolution
 from specutils_colorcal.cli import main
-from specutils_colorcal.io import write_bayer_frame
+from specutils_colorcal.frames.io import write_bayer_frame
 
 RUNS = 250           # commands tried
 LIMIT_S = 60         # per command: past this it counts as a hang

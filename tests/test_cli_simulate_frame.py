@@ -139,7 +139,7 @@ def test_the_qa_figure_has_a_wavelength_axis_the_truth_and_a_plain_title():
     import numpy as np
     from astropy.modeling import models
 
-    from specutils_colorcal.plotting import plot_solution_qa
+    from specutils_colorcal.solution.qa_plot import plot_solution_qa
 
     sol = ColorWavelengthSolution(models.Polynomial1D(1, c0=4700.0, c1=0.5),
                                   np.diag([1e-4, 1e-9]), n_pixels=100,

@@ -15,13 +15,13 @@ import pytest
 from astropy.modeling import models
 
 from specutils_colorcal import ColorWavelengthSolution
-from specutils_colorcal._fileio import (LOCK_NAME, atomic_output, check_distinct, check_input,
-                                        check_output, directory_lock)
+from specutils_colorcal._utils.files import (LOCK_NAME, atomic_output, check_distinct, check_input,
+                                             check_output, directory_lock)
 from specutils_colorcal.batch import calibrate_files, read_summary
 from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import (OutputExistsError, OutputLockedError,
                                            SolutionFileError, UnsafePathError)
-from specutils_colorcal.io import write_bayer_frame
+from specutils_colorcal.frames.io import write_bayer_frame
 from specutils_colorcal.simulate import linear_reference, simulate_bayer_frame
 
 REFERENCE = "4700,7000"
@@ -376,7 +376,7 @@ _SLOW_WRITER = textwrap.dedent("""
     # raises KeyboardInterrupt, so make it do so here whatever started the tests
     signal.signal(signal.SIGINT, signal.default_int_handler)
     import specutils_colorcal.cli.simulate as cli_simulate
-    from specutils_colorcal._fileio import atomic_output
+    from specutils_colorcal._utils.files import atomic_output
     from specutils_colorcal.cli import main
 
     def slow(args):

@@ -200,7 +200,7 @@ def test_the_solution_records_the_background_per_colour():
     import astropy.units as u
 
     from specutils_colorcal import ColorFractionCalibrator, SensorResponse
-    from specutils_colorcal.precision import velocity_zero_point
+    from specutils_colorcal.fit.zero_point import velocity_zero_point
     from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
 
     sensor = SensorResponse.builtin("nikon-d5100")

@@ -9,12 +9,12 @@ import pytest
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import Detector
-from specutils_colorcal.diagnostics import chi2_limit
+from specutils_colorcal.fit.misfit import chi2_limit
 from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
 from specutils_colorcal.extract.background import censored_mean
 from specutils_colorcal.extract.profile import (clipping_bias, predict, reject_outliers,
                                                 slot_fractions)
-from specutils_colorcal.precision import velocity_zero_point
+from specutils_colorcal.fit.zero_point import velocity_zero_point
 from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
 
 H, N = 16, 400

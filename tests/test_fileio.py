@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from specutils_colorcal._fileio import atomic_output, check_output
+from specutils_colorcal._utils.files import atomic_output, check_output
 from specutils_colorcal.exceptions import OutputExistsError
 
 
@@ -63,7 +63,7 @@ def test_check_output(tmp_path):
 
 def test_unwritable_directory(tmp_path, monkeypatch):
     # Simulated: permission bits do not stop the root user this suite may run as.
-    import specutils_colorcal._fileio as fileio
+    import specutils_colorcal._utils.files as fileio
 
     monkeypatch.setattr(fileio.os, "access", lambda path, mode: False)
     with pytest.raises(PermissionError, match=f"{tmp_path} is not writable"):

@@ -11,7 +11,7 @@ import pytest
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.fit import forward
-from specutils_colorcal.prepare import prepare_input
+from specutils_colorcal.calibrate.prepare import prepare_input
 from specutils_colorcal.simulate import Imperfections, linear_reference, simulate_bayer_frame
 
 

@@ -14,7 +14,7 @@ from astropy.table import Table
 from specutils_colorcal import ColorWavelengthSolution, SensorResponse
 from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import FrameError, SensorFileError, SolutionFileError
-from specutils_colorcal.io import read_bayer_frame, write_bayer_frame
+from specutils_colorcal.frames.io import read_bayer_frame, write_bayer_frame
 
 REFERENCE = "4700,7000"
 _CAL = ["--sensor", "kai11002-like", "--reference", REFERENCE]

@@ -13,7 +13,7 @@ from numpy.testing import assert_array_equal
 from specutils_colorcal.bayer import cfa_labels, crop_bayer, flip_bayer
 from specutils_colorcal.exceptions import (ColorCalWarning, FrameError, OutputExistsError,
                                            PatternError)
-from specutils_colorcal.io import _frame_from_raw, detector_keywords, read_bayer_frame, \
+from specutils_colorcal.frames.io import _frame_from_raw, detector_keywords, read_bayer_frame, \
     write_bayer_frame
 
 from _bayer_helpers import (PATTERNS, header_twin, make_dng, reference_labels,

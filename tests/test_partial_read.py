@@ -1,4 +1,4 @@
-"""Reading only the rows the calibrator uses (`specutils_colorcal.partial_read`): the
+"""Reading only the rows the calibrator uses (`specutils_colorcal.frames.partial`): the
 same solution as of the whole frame, fewer rows read, no HDU's pixels loaded whole."""
 
 import astropy.units as u
@@ -7,11 +7,11 @@ import pytest
 from astropy.io import fits
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
-from specutils_colorcal.calibration_files import read_reduced_frame
+from specutils_colorcal.frames.calibration import read_reduced_frame
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.extract.trace import TraceFit, find_trace, find_trace_in_rows
-from specutils_colorcal.io import read_bayer_frame
-from specutils_colorcal.partial_read import read_for_fit
+from specutils_colorcal.frames.io import read_bayer_frame
+from specutils_colorcal.frames.partial import read_for_fit
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
 
 N_COLS, N_ROWS, TRACE_ROWS, Y0 = 600, 3000, 48, 1500

@@ -1,5 +1,5 @@
-"""The CFA-pattern check (`specutils_colorcal.pattern_check`) and the chi-square limit
-of the poor-fit warning (`specutils_colorcal.diagnostics.chi2_limit`)."""
+"""The CFA-pattern check (`specutils_colorcal.calibrate.pattern_check`) and the chi-square limit
+of the poor-fit warning (`specutils_colorcal.fit.misfit.chi2_limit`)."""
 
 import pickle
 
@@ -9,10 +9,11 @@ import pytest
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import Detector
-from specutils_colorcal.diagnostics import CHI2_LIMIT, chi2_limit, quality_warnings
+from specutils_colorcal.calibrate.diagnostics import quality_warnings
+from specutils_colorcal.fit.misfit import CHI2_LIMIT, chi2_limit
 from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
 from specutils_colorcal.extract import extract_colors
-from specutils_colorcal.pattern_check import PATTERNS, PatternMismatchError
+from specutils_colorcal.calibrate.pattern_check import PATTERNS, PatternMismatchError
 from specutils_colorcal.simulate import simulate_bayer_frame
 
 WRONG = ("GRBG", "GBRG", "BGGR")

@@ -14,8 +14,8 @@ from specutils_colorcal.fit.models import design_matrix, model_wavelengths
 from specutils_colorcal.planner import (make_setup, predict_precision, rank_sensors,
                                         stationary_points)
 from specutils_colorcal.planner.rank import signal_sweep
-from specutils_colorcal.precision import (crlb_wavelength_sigma, velocity_zero_point,
-                                          zero_point_sigma)
+from specutils_colorcal.paper.precision import crlb_wavelength_sigma
+from specutils_colorcal.fit.zero_point import velocity_zero_point, zero_point_sigma
 from specutils_colorcal.sequential import FilterSet, sequential_cramer_rao_bound
 from specutils_colorcal.simulate import (distorted_solutions, linear_reference,
                                          simulate_bayer_frame, simulate_sequential_frames)

@@ -11,7 +11,7 @@ from numpy.testing import assert_allclose
 from specutils_colorcal.detector import Detector
 from specutils_colorcal.exceptions import SensorFileError
 from specutils_colorcal.paper.budget import error_budget
-from specutils_colorcal.precision import (
+from specutils_colorcal.paper.precision import (
     color_fraction_sigma,
     combined_rv_sigma,
     crlb_wavelength_sigma,

@@ -1,5 +1,5 @@
-"""Calibration frames (`specutils_colorcal.reduce`) and a raw frame read from disk with
-them applied (`specutils_colorcal.calibration_files`)."""
+"""Calibration frames (`specutils_colorcal.frames.reduce`) and a raw frame read from disk with
+them applied (`specutils_colorcal.frames.calibration`)."""
 
 import astropy.units as u
 import numpy as np
@@ -7,9 +7,9 @@ import pytest
 from astropy.io import fits
 from astropy.nddata import CCDData
 
-from specutils_colorcal.calibration_files import read_mask, read_reduced_frame
+from specutils_colorcal.frames.calibration import read_mask, read_reduced_frame
 from specutils_colorcal.exceptions import FrameError
-from specutils_colorcal.reduce import bad_pixel_mask, reduce_frame, remove_pedestal
+from specutils_colorcal.frames.reduce import bad_pixel_mask, reduce_frame, remove_pedestal
 
 SHAPE = (20, 30)
 BIAS, DARK_RATE = 1000.0, 3.0  # ADU, ADU/s

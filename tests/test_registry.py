@@ -42,7 +42,7 @@ def test_installed_entry_point_lists_color_fraction():
 
 
 def test_color_fraction_loads():
-    from specutils_colorcal.calibrator import ColorFractionCalibrator
+    from specutils_colorcal.calibrate.calibrator import ColorFractionCalibrator
 
     assert get_calibrator("color-fraction") is ColorFractionCalibrator
     assert "color-fraction" in available_calibrators(load=True)

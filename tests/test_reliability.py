@@ -40,12 +40,12 @@ from specutils_colorcal import ColorFractionCalibrator, ColorWavelengthSolution,
 from specutils_colorcal.batch import SUMMARY_NAME, calibrate_files, read_summary
 from specutils_colorcal.bayer import (bayer_plane, crop_bayer, flat_correct_bayer, flip_bayer,
                                       merge_bayer, split_bayer)
-from specutils_colorcal.diagnostics import LINE_FRACTION_LIMIT, line_fraction
+from specutils_colorcal.calibrate.diagnostics import LINE_FRACTION_LIMIT, line_fraction
 from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import (ColorCalError, ColorCalWarning, ConvergenceError,
                                            FrameError, SolutionFileError)
 from specutils_colorcal.extract import extract_colors
-from specutils_colorcal.io import _frame_from_raw, read_bayer_frame, write_bayer_frame
+from specutils_colorcal.frames.io import _frame_from_raw, read_bayer_frame, write_bayer_frame
 from specutils_colorcal.simulate import (distorted_solutions, linear_reference,
                                          simulate_bayer_frame)
 from specutils_colorcal.solution import FORMAT_VERSION
@@ -613,7 +613,7 @@ def test_solution_and_sensor_functions_do_not_modify_their_arrays(kai_sensor):
 
 _SLOW_WRITER = textwrap.dedent("""
     import sys, time
-    from specutils_colorcal._fileio import atomic_output
+    from specutils_colorcal._utils.files import atomic_output
     with atomic_output(sys.argv[1]) as tmp:
         with open(tmp, "wb") as stream:
             for i in range(100000):
@@ -811,7 +811,7 @@ CLI_ERRORS = [
 def test_cli_error_paths(argv, needle, status, tmp_path, files, bad, capsys, monkeypatch):
     if "{readonly}" in " ".join(argv) and os.access(bad["readonly"], os.W_OK):
         # permission bits do not stop root (as in test_fileio.py::test_unwritable_directory)
-        import specutils_colorcal._fileio as fileio
+        import specutils_colorcal._utils.files as fileio
 
         access = os.access
         monkeypatch.setattr(fileio.os, "access", lambda path, mode: False if Path(path) ==

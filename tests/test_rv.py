@@ -18,8 +18,8 @@ from specutils_colorcal import ColorFractionCalibrator
 from specutils_colorcal.cli import main
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.exceptions import ColorCalWarning, FrameError
-from specutils_colorcal.io import write_bayer_frame
-from specutils_colorcal.precision import C_M_S
+from specutils_colorcal.frames.io import write_bayer_frame
+from specutils_colorcal.fit.zero_point import C_M_S
 from specutils_colorcal.rv import (Template, apply_barycentric_correction,
                                    barycentric_correction, measure_radial_velocity,
                                    read_template)

@@ -16,7 +16,7 @@ from specutils_colorcal.fit.sensor_terms import (ChannelGains, ChannelShifts, Ch
                                                  Crosstalk, check_nuisances)
 from specutils_colorcal.fit.systematics import SensorErrorModes
 from specutils_colorcal.fit.terms import SampleModel
-from specutils_colorcal.io import write_bayer_frame
+from specutils_colorcal.frames.io import write_bayer_frame
 from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
 
 REF = [4700.0, 7000.0] * u.AA
@@ -161,7 +161,7 @@ def test_fast_sensitivity_equals_the_mode_terms(nikon):
     from specutils_colorcal.fit.forward import ForwardProblem
     from specutils_colorcal.fit.models import free_parameters
     from specutils_colorcal.fit.systematics import sensor_sensitivity
-    from specutils_colorcal.prepare import prepare_input
+    from specutils_colorcal.calibrate.prepare import prepare_input
     from specutils_colorcal.sensor.uncertainty import error_modes
 
     char = SensorResponse(nikon.wavelength, {c: nikon.qe_table(c) for c in nikon.colors},

@@ -10,7 +10,7 @@ from astropy.nddata import CCDData
 from astropy.table import Table
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
-from specutils_colorcal.calibrator import velocity_zero_point
+from specutils_colorcal.calibrate.calibrator import velocity_zero_point
 from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import FrameError, SensorFileError
 from specutils_colorcal.sequential import sequential_cramer_rao_bound

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from specutils_colorcal import ColorFractionCalibrator
-from specutils_colorcal.calibrator import velocity_zero_point
+from specutils_colorcal.calibrate.calibrator import velocity_zero_point
 from specutils_colorcal.exceptions import ColorCalWarning
 from specutils_colorcal.simulate import simulate_bayer_frame
 from specutils_colorcal.fit.smooth_flux import flux_basis

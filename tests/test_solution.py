@@ -20,7 +20,7 @@ from specutils import Spectrum, Spectrum1D
 from specutils_colorcal.fit.models import design_matrix, free_parameters, with_parameters
 from specutils_colorcal.exceptions import (ColorCalWarning, OutputExistsError,
                                            SolutionFileError)
-from specutils_colorcal.precision import C_M_S
+from specutils_colorcal.fit.zero_point import C_M_S
 from specutils_colorcal.solution import (FORMAT_NAME, FORMAT_VERSION,
                                          ColorWavelengthSolution)
 

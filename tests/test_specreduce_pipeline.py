@@ -4,7 +4,7 @@ import astropy.units as u
 import numpy as np
 import pytest
 
-from specutils_colorcal.linelists import line_list
+from specutils_colorcal.lamps.linelists import line_list
 from specutils_colorcal.simulate import (distorted_solutions, simulate_arc_frame,
                                          simulate_bayer_frame)
 
@@ -73,7 +73,7 @@ def _page_block():
 
 @pytest.mark.parametrize("name", ["arc-lines", "color-fraction"])
 def test_page_block_runs_as_shown(name, frames, kai_sensor, tmp_path, monkeypatch):
-    from specutils_colorcal.io import write_bayer_frame
+    from specutils_colorcal.frames.io import write_bayer_frame
 
     truth, science, lamp, arc, _ = frames
     monkeypatch.chdir(tmp_path)

@@ -8,10 +8,10 @@ import pytest
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import Detector
-from specutils_colorcal.diagnostics import chi2_limit
+from specutils_colorcal.fit.misfit import chi2_limit
 from specutils_colorcal.exceptions import CalibrationError, FrameError
-from specutils_colorcal.pattern_check import PatternMismatchError, stack_text
-from specutils_colorcal.precision import velocity_zero_point
+from specutils_colorcal.calibrate.pattern_check import PatternMismatchError, stack_text
+from specutils_colorcal.fit.zero_point import velocity_zero_point
 from specutils_colorcal.simulate import simulate_bayer_frame
 
 N_COLS = 500

@@ -31,7 +31,8 @@ from specutils_colorcal.cli.main import build_parser
 args = build_parser().parse_args(["calibrate", "f.fits", "--sensor", "kai11002-like",
                                   "--reference", "4700,7000", "--rows", "0:64"])
 assert args.command == "calibrate"
-import specutils_colorcal.calibrator, specutils_colorcal.io, specutils_colorcal.prepare
+import specutils_colorcal.calibrate.calibrator, specutils_colorcal.frames.io, \
+    specutils_colorcal.calibrate.prepare
 import specutils_colorcal.solution, specutils_colorcal.bayer, specutils_colorcal.cli.calibrate
 print(json.dumps([m for m in {UNUSED!r} if m in sys.modules]))
 """)
@@ -46,7 +47,8 @@ NOT_RUN = ("specreduce", "specutils", "ndcube", "matplotlib", "dask", "ccdproc",
 def test_import_of_the_calibrate_path_loads_no_interpolation_or_specreduce():
     loaded = _run("""
 import json, sys
-import specutils_colorcal.cli, specutils_colorcal.calibrator, specutils_colorcal.partial_read
+import specutils_colorcal.cli, specutils_colorcal.calibrate.calibrator, \
+    specutils_colorcal.frames.partial
 import specutils_colorcal.cli.calibrate, specutils_colorcal.extract.trace
 print(json.dumps([m for m in ("specreduce", "specutils", "scipy.interpolate",
                               "scipy.ndimage", "matplotlib", "ndcube") if m in sys.modules]))

@@ -27,10 +27,10 @@ from typing import Any
 
 import astropy.units as u
 
-from .._fileio import check_distinct, check_output, directory_lock
+from .._utils.files import check_distinct, check_output, directory_lock
 from ..exceptions import OutputExistsError, UnsafePathError
-from ..calibrator import ColorFractionCalibrator
-from ..calibration_files import CALIBRATION_KEYS
+from ..calibrate.calibrator import ColorFractionCalibrator
+from ..frames.calibration import CALIBRATION_KEYS
 from ..solution import ColorWavelengthSolution
 from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
                       read_summary, relative_row, summary_table, write_summary)
@@ -58,11 +58,11 @@ def read_task_frame(path: str, settings: dict[str, Any], calibrator):
     """(frame, rows, trace, dispersion axis) to fit for a batch task's ``settings``.
 
     Only the rows the fit uses are read, as ``colorcal calibrate`` does
-    (`~specutils_colorcal.partial_read.read_for_fit`): the trace's window and its
+    (`~specutils_colorcal.frames.partial.read_for_fit`): the trace's window and its
     sidebands, the trace found first when no ``rows`` are given; the solution is the one
     of the whole frame.
     """
-    from ..partial_read import read_for_fit
+    from ..frames.partial import read_for_fit
 
     axis = settings.get("dispersion_axis", 1)
     pattern = settings.get("pattern")
@@ -350,7 +350,7 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
     calibration : dict, optional
         Calibration files applied to every frame: ``bias``, ``dark``, ``flat``, ``mask``
         (paths) and ``linearity_limit`` (counts), as
-        `~specutils_colorcal.calibration_files.read_reduced_frame` takes them.
+        `~specutils_colorcal.frames.calibration.read_reduced_frame` takes them.
     degree : int, optional
         With ``sensor``/``reference``: degree of the fitted model (default 3).
     method : {"forward", "paper"}, optional

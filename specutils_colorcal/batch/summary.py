@@ -11,7 +11,7 @@ import astropy.units as u
 import numpy as np
 from astropy.table import Column, Table
 
-from .._fileio import atomic_output, check_text_header
+from .._utils.files import atomic_output, check_text_header
 from ..fit.models import design_matrix, model_wavelengths
 
 __all__ = ["SUMMARY_NAME", "SUMMARY_COLUMNS", "RELATIVE_COLUMNS", "relative_row",

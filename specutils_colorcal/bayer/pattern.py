@@ -15,7 +15,7 @@ camera reads it out), ``XBAYROFF``/``YBAYROFF`` shift it (the pixel at top-down
 the stored array is the top-down image flipped along axis 0. `resolve_pattern` turns
 these into the pattern of ``data[0, 0]``.
 
-Every frame this module (and `specutils_colorcal.io`) returns is normalised: its
+Every frame this module (and `specutils_colorcal.frames.io`) returns is normalised: its
 ``BAYERPAT`` names ``data[0:2, 0:2]`` exactly as held in memory, ``XBAYROFF`` and
 ``YBAYROFF`` are 0 and ``ROWORDER`` is ``'TOP-DOWN'``, so a consumer may use
 ``cfa_labels(meta["BAYERPAT"], data.shape)`` directly.
@@ -33,7 +33,7 @@ import numpy as np
 from astropy.io import fits
 from astropy.nddata import CCDData
 
-from .._meta import delete_keyword, keyword, meta_copy, set_keyword
+from .._utils.header import delete_keyword, keyword, meta_copy, set_keyword
 from ..exceptions import FrameError, PatternError
 
 __all__ = [
@@ -304,7 +304,7 @@ def resolve_pattern(header, *, shape: tuple[int, int], pattern: str | None = Non
         still apply.
     as_stored : bool, optional
         If false (default), the pattern of the top-down array, i.e. after a
-        ``BOTTOM-UP`` frame's rows have been flipped (what `~specutils_colorcal.io.
+        ``BOTTOM-UP`` frame's rows have been flipped (what `~specutils_colorcal.frames.io.
         read_bayer_frame` returns). If true, the pattern of the array as stored.
 
     Returns

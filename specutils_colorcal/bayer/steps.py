@@ -17,8 +17,8 @@ from astropy import units as u
 from astropy.nddata import CCDData, StdDevUncertainty
 from ccdproc.log_meta import log_to_metadata
 
-from .._meta import delete_keyword, keyword, meta_copy, set_keyword
-from .._warn import warn
+from .._utils.header import delete_keyword, keyword, meta_copy, set_keyword
+from .._utils.warn import warn
 from ..exceptions import FrameError, PatternError
 from .pattern import (COLORS, PATTERN_KEYS, check_axis, check_ccd, check_color, check_integer,
                       color_mask, frame_pattern, normalised_meta, pattern_after_crop,

@@ -22,7 +22,7 @@ import astropy.units as u
 import numpy as np
 from scipy.optimize import least_squares
 
-from .._validation import as_quantity
+from .._utils.validation import as_quantity
 from ..exceptions import CalibrationError
 from ..extract import ExtractedColors
 

@@ -16,10 +16,10 @@ import astropy.units as u
 import numpy as np
 from scipy.interpolate import BSpline
 
-from .._validation import as_quantity, positive_float, positive_int
-from .._warn import warn
+from .._utils.validation import as_quantity, positive_float, positive_int
+from .._utils.warn import warn
 from ..exceptions import CalibrationError, FrameError
-from ..lamps import blackbody_photons
+from ..lamps.photons import blackbody_photons
 from ..sensor import SensorResponse
 from ..sensor.uncertainty import ERR_CORRELATION_KEY, SCALE_ERR_KEY
 from .arc import COLORS, ArcSolution, flat_samples, sorted_by_wavelength

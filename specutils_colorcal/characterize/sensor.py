@@ -64,12 +64,12 @@ import warnings
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity, positive_float, positive_int
+from .._utils.validation import as_quantity, positive_float, positive_int
 from ..bayer.pattern import resolve_pattern, validate_pattern
 from ..detector import frame_noise_model
 from ..exceptions import FrameError
 from ..extract import extract_colors
-from ..linelists import line_list as read_line_list
+from ..lamps.linelists import line_list as read_line_list
 from .arc import arc_spectrum, final_arc_fit, refine_centres, solve_arc
 from .response import (CharacterizationResult, continuum_samples, from_continuum, from_lines,
                        lamp_function)
@@ -140,7 +140,7 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
         average-combined with ccdproc's `~ccdproc.Combiner`. Without it the
         arc-lines-only fallback is used.
     line_list : `~astropy.table.Table`, path or str
-        The lamp's lines (see `specutils_colorcal.linelists.line_list`; e.g. ``"neon"``).
+        The lamp's lines (see `specutils_colorcal.lamps.linelists.line_list`; e.g. ``"neon"``).
     lamp_temperature : `~astropy.units.Quantity`, optional
         Blackbody temperature of the continuum lamp: the output is relative QE.
     lamp_spectrum : callable, optional
@@ -185,7 +185,7 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
     --------
     >>> import astropy.units as u
     >>> from specutils_colorcal import SensorResponse
-    >>> from specutils_colorcal.linelists import line_list
+    >>> from specutils_colorcal.lamps.linelists import line_list
     >>> from specutils_colorcal.simulate import (linear_reference, simulate_arc_frame,
     ...                                          simulate_bayer_frame)
     >>> from specutils_colorcal.characterize import characterize_sensor

@@ -51,11 +51,11 @@ def check_paths(args=None, *, inputs=(), outputs=(), overwrite=None) -> None:
 
     ``inputs`` and ``outputs`` are ``(option, path)`` pairs (``None`` paths skipped).
     Every input must be an existing regular file (not a directory, FIFO or device);
-    every output must be writable (`~specutils_colorcal._fileio.check_output`: absent,
+    every output must be writable (`~specutils_colorcal._utils.files.check_output`: absent,
     or a regular file with ``--overwrite``) and may not resolve to an input or to
     another output of the same command (symbolic and hard links included).
     """
-    from .._fileio import check_distinct, check_input, check_output
+    from .._utils.files import check_distinct, check_input, check_output
 
     if overwrite is None:
         overwrite = bool(getattr(args, "overwrite", False))
@@ -220,7 +220,7 @@ def show_warning(message, category, filename, lineno, file=None, line=None):
 
 def write_figure(figure, path: str, *, overwrite: bool) -> None:
     """Save a matplotlib figure as PNG to ``path``, atomically."""
-    from .._fileio import atomic_output
+    from .._utils.files import atomic_output
 
     with atomic_output(path, overwrite=overwrite) as tmp:
         figure.savefig(tmp, dpi=110, format="png")
@@ -269,7 +269,7 @@ def calibrator_from_args(args, sensor, reference):
     """The `~specutils_colorcal.ColorFractionCalibrator` the options describe."""
     import astropy.units as u
 
-    from ..calibrator import ColorFractionCalibrator
+    from ..calibrate.calibrator import ColorFractionCalibrator
 
     check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
     if args.method == "paper" and args.flux != "per-position":

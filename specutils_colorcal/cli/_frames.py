@@ -22,7 +22,7 @@ def add_frame_options(parser) -> None:
 
 
 def frame_settings(args) -> dict:
-    """The `~specutils_colorcal.calibration_files.read_reduced_frame` keywords of the
+    """The `~specutils_colorcal.frames.calibration.read_reduced_frame` keywords of the
     options (file paths made absolute, for batch workers in other directories)."""
     import os
 

@@ -9,7 +9,7 @@ __all__ = ["add_parsers"]
 
 def _read_dark(path: str, pattern: str | None):
     from ..exceptions import FrameError
-    from ..io import read_bayer_frame
+    from ..frames.io import read_bayer_frame
 
     try:
         return read_bayer_frame(path, pattern=pattern)
@@ -23,8 +23,8 @@ def _cmd_badpix(args) -> int:
     import numpy as np
     from astropy.io import fits
 
-    from .._fileio import atomic_output
-    from ..reduce import bad_pixel_mask
+    from .._utils.files import atomic_output
+    from ..frames.reduce import bad_pixel_mask
 
     check_paths(args, inputs=[("DARK", d) for d in args.darks],
                 outputs=[("--output", args.output)])

@@ -38,10 +38,10 @@ def _cmd_calibrate(args) -> int:
 
 def _read_frames(args, calibrator, rows, trace, settings):
     """(frame or frames, rows, trace) to fit: of each frame only the rows the fit uses
-    (`~specutils_colorcal.partial_read.read_for_fit`: the solution of the whole frames)."""
-    from ..calibration_files import read_reduced_frame
+    (`~specutils_colorcal.frames.partial.read_for_fit`: the solution of the whole frames)."""
+    from ..frames.calibration import read_reduced_frame
     from ..extract.trace import TraceFit
-    from ..partial_read import read_for_fit
+    from ..frames.partial import read_for_fit
 
     pattern = read_pattern(args.pattern)
     read = [read_for_fit(f, calibrator, pattern=pattern, rows=rows, trace=trace,
@@ -274,7 +274,7 @@ def _cmd_apply(args) -> int:
     from astropy.nddata import StdDevUncertainty
     from specutils import Spectrum
 
-    from .._fileio import atomic_output
+    from .._utils.files import atomic_output
     from ..exceptions import ColorCalWarning
     from ..solution import ColorWavelengthSolution
 

@@ -27,7 +27,7 @@ def read_lamp_spectrum(path):
     import numpy as np
     from astropy.table import Table
 
-    from .._fileio import check_text_header
+    from .._utils.files import check_text_header
 
     try:
         check_text_header(path)
@@ -60,7 +60,7 @@ def _cmd_characterize(args) -> int:
     import astropy.units as u
 
     from ..characterize import characterize_sensor
-    from ..io import read_bayer_frame
+    from ..frames.io import read_bayer_frame
 
     if args.lamp_temperature is not None and args.lamp_spectrum is not None:
         raise UsageError("give --lamp-temperature or --lamp-spectrum, not both")

@@ -23,7 +23,7 @@ import threading
 import traceback
 import warnings
 
-from .._fileio import remove_temporaries
+from .._utils.files import remove_temporaries
 from .._version import __version__
 from . import badpix, batch, calibrate, characterize, rv, sensors, simulate, simulate_frame
 from ._common import EXIT_OK, EXIT_USAGE, Parser, is_user_error, one_line, show_warning

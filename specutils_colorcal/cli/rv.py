@@ -65,7 +65,7 @@ def _options(args):
 def _cmd_rv(args) -> int:
     import numpy as np
 
-    from .._fileio import atomic_output
+    from .._utils.files import atomic_output
     from ..rv import measure_rv_files, plot_rv_series
 
     check_paths(args, inputs=[*(("SCIENCE", f) for f in args.frames),

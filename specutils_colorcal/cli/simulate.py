@@ -80,11 +80,11 @@ def _cmd_demo(args) -> int:
     import astropy.units as u
     import numpy as np
 
-    from .._fileio import check_output
-    from ..calibrator import ColorFractionCalibrator
+    from .._utils.files import check_output
+    from ..calibrate.calibrator import ColorFractionCalibrator
     from ..detector import KAI11002
-    from ..io import read_bayer_frame, write_bayer_frame
-    from ..precision import velocity_zero_point
+    from ..frames.io import read_bayer_frame, write_bayer_frame
+    from ..fit.zero_point import velocity_zero_point
     from ..sensor import SensorResponse
     from ..simulate import distorted_solutions, simulate_bayer_frame
 
@@ -117,7 +117,7 @@ def _cmd_demo(args) -> int:
     calibrator = ColorFractionCalibrator(sensor, reference, flux="smooth")
     solution = calibrator.fit(ccd, source=str(frame_path.resolve()))
     solution.write(sol_path, overwrite=args.overwrite)
-    from ..plotting import plot_solution_qa
+    from ..solution.qa_plot import plot_solution_qa
 
     write_figure(plot_solution_qa(solution, truth=truth), str(qa_path),
                  overwrite=args.overwrite)

@@ -43,7 +43,7 @@ def _cmd_simulate_frame(args) -> int:
     from astropy.io import fits
     from astropy.table import QTable
 
-    from .._fileio import atomic_output
+    from .._utils.files import atomic_output
 
     check_range(args.pixels, "--pixels", 16, 20000, what="a number of pixels")
     check_range(args.rows, "--rows", 8, 4096, what="a number of rows")
@@ -110,7 +110,7 @@ def _simulate(args, truth, temperature) -> list:
         return [(f"frame {f.meta['FILTER']}", f) for f in sim.frames]
     sensor = resolve_sensor(args.sensor)
     if args.kind == "arc":
-        from ..linelists import line_list
+        from ..lamps.linelists import line_list
         from ..simulate import simulate_arc_frame
 
         lines = u.Quantity(line_list(args.lines)["wavelength"]).to(u.AA)

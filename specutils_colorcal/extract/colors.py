@@ -23,9 +23,9 @@ from typing import Literal
 
 import numpy as np
 
-from .._meta import keyword
-from .._validation import positive_float, positive_int
-from .._warn import warn
+from .._utils.header import keyword
+from .._utils.validation import positive_float, positive_int
+from .._utils.warn import warn
 from ..bayer.pattern import cell_labels, resolve_pattern, validate_pattern
 from ..exceptions import FrameError
 from ..fit.samples import Samples

@@ -15,7 +15,7 @@ import numbers
 
 import numpy as np
 
-from .._validation import positive_int
+from .._utils.validation import positive_int
 from ..exceptions import FrameError
 
 __all__ = ["trace_centres", "window_rows"]

@@ -36,7 +36,7 @@ import dataclasses
 
 import numpy as np
 
-from ..diagnostics import chi2_limit
+from .misfit import chi2_limit
 from ..exceptions import CalibrationError
 from .lm import check_information, run_fit
 from .misfit import misfit_covariance

@@ -29,7 +29,30 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["misfit_covariance", "MISFIT_STEP"]
+__all__ = ["misfit_covariance", "MISFIT_STEP", "CHI2_LIMIT", "chi2_limit"]
+
+#: Reduced chi-square beyond which a fit is far from its data whatever its degrees of
+#: freedom (the other CFA patterns are then tried; see `chi2_limit` for the warning).
+CHI2_LIMIT = 4.0
+
+
+def chi2_limit(dof: int) -> float:
+    """Reduced chi-square above which a fit is reported as poor: ``1 + 5 sqrt(2 / dof)``.
+
+    A correct model's reduced chi-square scatters by ``sqrt(2 / dof)`` about 1 (0.02
+    for a 4000-column frame), so 5 of those flag a misfit of a few per cent in variance
+    that a fixed limit would let through, while a fit of a clean frame with the right
+    noise model almost never warns (probability 1e-5 at 100 degrees of freedom,
+    5e-7 at 8000).
+
+    Examples
+    --------
+    >>> from specutils_colorcal.fit.misfit import chi2_limit
+    >>> round(chi2_limit(8000), 3)
+    1.079
+    """
+    return 1.0 + 5.0 * float(np.sqrt(2.0 / max(int(dof), 1)))
+
 
 #: Finite-difference step of each parameter, in units of its ``F⁻¹`` standard deviation.
 MISFIT_STEP = 0.1

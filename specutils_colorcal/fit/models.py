@@ -27,7 +27,7 @@ from astropy.modeling import Model, models
 from astropy.modeling.spline import Spline1D
 from numpy.polynomial import Polynomial, chebyshev, legendre, polynomial
 
-from .._validation import as_quantity
+from .._utils.validation import as_quantity
 
 __all__ = ["KINDS", "ModelKind", "initial_model", "design_matrix", "free_parameters",
            "with_parameters", "derivative_model", "power_series", "polynomial_family",

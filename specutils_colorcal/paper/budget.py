@@ -1,6 +1,6 @@
 """The paper's error budget of a configuration: Eqs. 10-14 and the Cramér-Rao bound.
 
-`error_budget` evaluates the paper's chain (`specutils_colorcal.precision`) for a
+`error_budget` evaluates the paper's chain (`specutils_colorcal.paper.precision`) for a
 sensor, a detector and a blackbody lamp seen along a linear reference solution, the
 paper's Section 3 set-up, and beside it the exact per-location Cramér-Rao bound.
 """
@@ -12,11 +12,11 @@ import dataclasses
 import astropy.units as u
 import numpy as np
 
-from .._validation import positive_float, positive_int
+from .._utils.validation import positive_float, positive_int
 from ..detector import Detector
-from ..lamps import lamp_photons
-from ..precision import (color_fraction_sigma, combined_rv_sigma, crlb_wavelength_sigma,
-                         rv_sigma, wavelength_sigma)
+from ..lamps.photons import lamp_photons
+from .precision import (color_fraction_sigma, combined_rv_sigma, crlb_wavelength_sigma,
+                        rv_sigma, wavelength_sigma)
 from ..sensor import resolve_sensor
 from ..simulate.solutions import linear_reference
 

@@ -17,10 +17,11 @@ import dataclasses
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity, as_wavelength_angstrom, positive_int
+from .._utils.validation import as_quantity, as_wavelength_angstrom, positive_int
 from ..exceptions import CalibrationError
 from ..fit.models import design_matrix, model_wavelengths, with_parameters
-from ..precision import C_M_S, color_fraction_sigma
+from ..fit.zero_point import C_M_S
+from .precision import color_fraction_sigma
 from .systematics import paper_sensitivity
 
 __all__ = ["PaperEstimate", "paper_estimate", "PaperCellFit", "fit_paper_cells"]

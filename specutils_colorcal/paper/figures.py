@@ -16,7 +16,7 @@ import astropy.units as u
 import numpy as np
 from matplotlib.figure import Figure
 
-from .._fileio import atomic_output, check_output
+from .._utils.files import atomic_output, check_output
 from ..detector import Detector
 from ..sensor import SensorResponse
 from ..simulate.paper import simulate_paper_observation

@@ -15,7 +15,7 @@ import time
 import astropy.units as u
 import numpy as np
 
-from .._validation import positive_int
+from .._utils.validation import positive_int
 from ..detector import Detector
 from ..sensor import resolve_sensor
 from ..simulate.paper import simulate_paper_observation
@@ -34,7 +34,7 @@ class MonteCarloResult:
     ----------
     rv_errors : `~astropy.units.Quantity`
         The perceived RV error of each run (m/s).
-    budget : `~specutils_colorcal.precision.ErrorBudget`
+    budget : `~specutils_colorcal.paper.precision.ErrorBudget`
         Eq. 10-14 prediction and Cramér-Rao bound of the configuration.
     elapsed : `~astropy.units.Quantity`
         Wall time of the runs.

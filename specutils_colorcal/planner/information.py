@@ -5,7 +5,7 @@
 position, or `~specutils_colorcal.fit.smooth_flux.fisher_information_smooth` with a
 smooth flux) for the noise-free samples of a `~specutils_colorcal.planner.instrument.Setup`,
 with the nuisances it fits (row balance, lamp drift) marginalised, and turns it into
-the bound on the velocity zero point with `~specutils_colorcal.precision.zero_point_sigma`
+the bound on the velocity zero point with `~specutils_colorcal.fit.zero_point.zero_point_sigma`
 and the bound on λ at every pixel. A range where the data carry no (or degenerate)
 information on λ(x) - the calibrator's own check, `~specutils_colorcal.fit.lm.
 check_information`, would refuse it - gives an infinite bound and the reason instead of
@@ -24,7 +24,7 @@ from ..fit.forward import ForwardProblem, fisher_information
 from ..fit.lm import check_information
 from ..fit.models import design_matrix, model_wavelengths
 from ..fit.smooth_flux import fisher_information_smooth
-from ..precision import zero_point_sigma
+from ..fit.zero_point import zero_point_sigma
 
 __all__ = ["Bound", "zero_point_bound", "local_information"]
 

@@ -33,13 +33,13 @@ from typing import Literal
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity, positive_float, positive_int
+from .._utils.validation import as_quantity, positive_float, positive_int
 from ..detector import KAI11002, Detector
 from ..extract import LABELS
 from ..fit.models import KINDS, initial_model, project_onto
 from ..fit.samples import Samples
 from ..fit.terms import GroupGains
-from ..lamps import lamp_photons, source_photons
+from ..lamps.photons import lamp_photons, source_photons
 
 __all__ = ["Setup", "make_setup", "GEOMETRIES", "Geometry"]
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from scipy.ndimage import uniform_filter1d
 
-from ..precision import color_fraction_sigma, wavelength_sigma
+from ..paper.precision import color_fraction_sigma, wavelength_sigma
 from ..sensor import resolve_sensor
 from .information import Bound, local_information, zero_point_bound
 from .instrument import Setup, make_setup

@@ -29,10 +29,10 @@ import dataclasses
 import astropy.units as u
 import numpy as np
 
-from .._meta import keyword
-from .._validation import as_quantity
+from .._utils.header import keyword
+from .._utils.validation import as_quantity
 from ..exceptions import FrameError
-from ..precision import C_M_S
+from ..fit.zero_point import C_M_S
 
 __all__ = ["BarycentricCorrection", "barycentric_correction", "apply_barycentric_correction",
            "observation_midpoint", "target_coordinates", "site_location"]

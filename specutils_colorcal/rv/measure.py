@@ -22,7 +22,7 @@ Errors (all in m/s):
   star's lines see it*: the velocity the fit inherits from an error δλ(x) is the
   ``W``-weighted mean of ``c δλ/λ``, so its variance is ``gᵀ C g`` with
   ``g = c Σ W_i B(x_i)/λ_i / Σ W_i`` (``B`` the solution's design matrix, ``C`` its
-  covariance; `~specutils_colorcal.precision.velocity_gradient` with weights) - not
+  covariance; `~specutils_colorcal.fit.zero_point.velocity_gradient` with weights) - not
   the uniform weighting of the lamp's zero point (the paper's Eq. 14);
 * ``rv_err`` - both in quadrature (the fit's flux and λ come from the same photons
   but from orthogonal parts of them: each column's flux is its samples' projection on
@@ -36,10 +36,10 @@ import dataclasses
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity, positive_float, positive_int
+from .._utils.validation import as_quantity, positive_float, positive_int
 from ..exceptions import CalibrationError
 from ..fit.models import design_matrix, model_wavelengths
-from ..precision import C_M_S, gradient_sigma, velocity_gradient
+from ..fit.zero_point import C_M_S, gradient_sigma, velocity_gradient
 from .template import Template, band_mask, continuum_fit, spectrum_arrays
 
 __all__ = ["measure_radial_velocity", "RadialVelocity", "TELLURIC_BANDS"]

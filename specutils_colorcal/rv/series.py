@@ -217,7 +217,7 @@ def measure_rv_files(paths: Iterable[str | os.PathLike], *, calibrator, template
     ('failed', 'FileNotFoundError')
     """
     from ..batch.run import Cluster, run_tasks
-    from ..calibrator import ColorFractionCalibrator
+    from ..calibrate.calibrator import ColorFractionCalibrator
     from .template import Template
 
     if not isinstance(calibrator, ColorFractionCalibrator):

@@ -22,7 +22,7 @@ from pathlib import Path
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity, positive_int
+from .._utils.validation import as_quantity, positive_int
 
 __all__ = ["read_template", "normalize_continuum", "continuum_fit", "Template",
            "spectrum_arrays"]

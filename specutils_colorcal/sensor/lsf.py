@@ -15,7 +15,7 @@ from __future__ import annotations
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity
+from .._utils.validation import as_quantity
 
 __all__ = ["FWHM_PER_SIGMA", "convolved_response"]
 

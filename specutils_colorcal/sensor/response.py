@@ -26,8 +26,8 @@ from typing import TYPE_CHECKING
 import astropy.units as u
 import numpy as np
 
-from .._fileio import atomic_output, check_text_header
-from .._validation import as_wavelength_angstrom
+from .._utils.files import atomic_output, check_text_header
+from .._utils.validation import as_wavelength_angstrom
 from ..exceptions import SensorFileError
 from . import library
 from .uncertainty import ERR_CORRELATION_KEY, SCALE_ERR_KEY, uncertainty_length

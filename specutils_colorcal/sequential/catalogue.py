@@ -28,7 +28,7 @@ import os
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity, positive_float
+from .._utils.validation import as_quantity, positive_float
 from ..exceptions import SensorFileError
 from .filters import FilterSet, model_monochrome_qe, resolve_filters
 

@@ -41,7 +41,7 @@ from typing import Literal
 import astropy.units as u
 import numpy as np
 
-from .._validation import positive_int
+from .._utils.validation import positive_int
 from ..planner.information import Bound, zero_point_bound
 from ..planner.predict import predict_setup
 from ..planner.instrument import Setup, make_setup

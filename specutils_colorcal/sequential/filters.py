@@ -10,8 +10,8 @@ import numpy as np
 from astropy.table import Table
 from scipy.interpolate import PchipInterpolator
 
-from .._fileio import check_text_header
-from .._validation import as_quantity
+from .._utils.files import check_text_header
+from .._utils.validation import as_quantity
 from ..exceptions import SensorFileError
 from ..sensor.response import SensorResponse
 

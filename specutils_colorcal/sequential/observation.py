@@ -34,8 +34,8 @@ from collections.abc import Sequence
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity
-from .._warn import warn
+from .._utils.validation import as_quantity
+from .._utils.warn import warn
 from ..detector import detector_keywords, frame_noise_model
 from ..exceptions import FrameError, SensorFileError
 from ..fit.samples import Samples

@@ -8,7 +8,7 @@ Everything here is deterministic given ``rng`` (a `numpy.random.Generator`) or `
   quadratic through the three points;
 * `lamp_photons` - photons per pixel from a blackbody lamp, scaled so the brightest
   pixel of one exposure fills ``fill_fraction`` of the well
-  (`specutils_colorcal.lamps`);
+  (`specutils_colorcal.lamps.photons`);
 * `simulate_paper_observation` - the paper's idealisation, one pixel of each colour
   at every location, all at that location's wavelength;
 * `simulate_bayer_frame` - a raw colour-filter-array mosaic with a Gaussian
@@ -23,7 +23,7 @@ Everything here is deterministic given ``rng`` (a `numpy.random.Generator`) or `
   lines at the spectrograph's resolution), Doppler-shifted, for self-calibrated RVs.
 """
 
-from ..lamps import blackbody_photons, lamp_photons
+from ..lamps.photons import blackbody_photons, lamp_photons
 from .effects import Imperfections
 from .frames import SimulatedFrame, line_positions, simulate_arc_frame, simulate_bayer_frame
 from .paper import PaperObservation, simulate_paper_observation

@@ -5,7 +5,7 @@ from __future__ import annotations
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity, as_wavelength_angstrom, positive_float, positive_int
+from .._utils.validation import as_quantity, as_wavelength_angstrom, positive_float, positive_int
 from ..bayer.pattern import cfa_labels, validate_pattern
 
 __all__ = ["make_rng", "mosaic_geometry", "trace_profile", "trace_slice", "mosaic", "record",

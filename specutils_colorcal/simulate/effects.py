@@ -28,7 +28,7 @@ import dataclasses
 
 import numpy as np
 
-from .._validation import positive_float
+from .._utils.validation import positive_float
 
 __all__ = ["Imperfections", "apply_crosstalk", "scattered_light_field", "defect_field",
            "compress"]

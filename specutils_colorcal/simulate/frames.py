@@ -15,9 +15,9 @@ import dataclasses
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_wavelength_angstrom, positive_float
+from .._utils.validation import as_wavelength_angstrom, positive_float
 from ..detector import Detector
-from ..lamps import lamp_photons
+from ..lamps.photons import lamp_photons
 from ._common import (frame_meta, make_rng, mosaic, mosaic_geometry, record, trace_profile,
                       trace_slice)
 from .effects import (Imperfections, apply_crosstalk, compress, defect_field,

@@ -7,9 +7,9 @@ import dataclasses
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_wavelength_angstrom, positive_int
+from .._utils.validation import as_wavelength_angstrom, positive_int
 from ..detector import Detector
-from ..lamps import lamp_photons, source_photons
+from ..lamps.photons import lamp_photons, source_photons
 from ._common import make_rng
 
 __all__ = ["PaperObservation", "simulate_paper_observation"]

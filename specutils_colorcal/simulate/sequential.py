@@ -7,9 +7,9 @@ import dataclasses
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity, as_wavelength_angstrom, positive_float, positive_int
+from .._utils.validation import as_quantity, as_wavelength_angstrom, positive_float, positive_int
 from ..detector import Detector
-from ..lamps import lamp_photons
+from ..lamps.photons import lamp_photons
 from ..sequential.observation import SequentialFilterObservation, drift_factors
 from ._common import make_rng
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity, positive_int
+from .._utils.validation import as_quantity, positive_int
 from ._common import make_rng
 
 __all__ = ["linear_reference", "distorted_solutions"]

@@ -7,7 +7,7 @@ and `SyntheticStar` evaluates it at the spectrograph's resolution: each Gaussian
 convolved with a Gaussian line-spread function of ``fwhm`` keeps its equivalent
 width, so its observed depth is ``d · σ_line / sqrt(σ_line² + σ_LSF²)``; the lines
 multiply. ``photons(velocity)`` is the relative photon spectrum
-(`~specutils_colorcal.lamps.blackbody_photons` times the lines) seen at a radial
+(`~specutils_colorcal.lamps.photons.blackbody_photons` times the lines) seen at a radial
 velocity, the callable that `simulate_bayer_frame`'s ``lamp_spectrum`` takes;
 ``template()`` the normalised rest-frame spectrum an RV fit uses.
 """
@@ -19,9 +19,9 @@ import dataclasses
 import astropy.units as u
 import numpy as np
 
-from .._validation import as_quantity, as_wavelength_angstrom, positive_int
-from ..lamps import blackbody_photons
-from ..precision import C_M_S
+from .._utils.validation import as_quantity, as_wavelength_angstrom, positive_int
+from ..lamps.photons import blackbody_photons
+from ..fit.zero_point import C_M_S
 from ._common import make_rng
 
 __all__ = ["SyntheticStar", "synthetic_star", "STRONG_LINES"]

@@ -18,7 +18,7 @@ from astropy.modeling.models import Identity, Mapping
 from astropy.modeling.spline import Spline1D
 from numpy.polynomial import Polynomial, chebyshev
 
-from .._warn import warn
+from .._utils.warn import warn
 from ..fit.models import polynomial_family, power_series
 
 __all__ = ["inverse_grid", "build_gwcs", "apply_to_spectrum", "to_specreduce",

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..fit.models import design_matrix, model_wavelengths
 from ..fit.systematics import SensorSensitivity
-from ..precision import gradient_sigma, velocity_gradient
+from ..fit.zero_point import gradient_sigma, velocity_gradient
 
 __all__ = ["BudgetMixin", "KINDS", "UNKNOWN"]
 

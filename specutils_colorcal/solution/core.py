@@ -35,7 +35,7 @@ from astropy.table import Table
 
 from .._version import __version__
 from ..fit.models import derivative_model, free_parameters
-from ..precision import velocity_zero_point
+from ..fit.zero_point import velocity_zero_point
 from .budget import BudgetMixin, check_nuisances, check_sensitivity, check_systematic
 from .adapters import apply_to_spectrum, build_gwcs, inverse_grid, to_specreduce
 from .files import FORMAT_NAME, FORMAT_VERSION, fits_hdulist, read_asdf, write_asdf, write_fits
@@ -552,13 +552,13 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
 
     # ------------------------------------------------------------------ QA and dunders
     def plot(self, *, figure=None):
-        """The QA figure of `~specutils_colorcal.plotting.plot_solution_qa`.
+        """The QA figure of `~specutils_colorcal.solution.qa_plot.plot_solution_qa`.
 
         Returns
         -------
         `matplotlib.figure.Figure`
         """
-        from ..plotting import plot_solution_qa
+        from .qa_plot import plot_solution_qa
 
         return plot_solution_qa(self, figure=figure)
 

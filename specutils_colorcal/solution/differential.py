@@ -24,7 +24,7 @@ import astropy.units as u
 import numpy as np
 
 from ..fit.models import design_matrix, free_parameters, model_wavelengths
-from ..precision import C_M_S, gradient_sigma
+from ..fit.zero_point import C_M_S, gradient_sigma
 from .budget import KINDS, UNKNOWN
 from .values import as_pixels
 

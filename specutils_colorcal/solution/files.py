@@ -29,7 +29,7 @@ import astropy.units as u
 import numpy as np
 from astropy.table import Table
 
-from .._fileio import atomic_output
+from .._utils.files import atomic_output
 from .._version import __version__
 from ..exceptions import SolutionFileError
 from .integrity import check_solution_tree, open_verified, write_tree

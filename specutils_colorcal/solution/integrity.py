@@ -15,7 +15,7 @@ import os
 import warnings
 from pathlib import Path
 
-from .._fileio import atomic_output, check_input
+from .._utils.files import atomic_output, check_input
 from ..exceptions import SolutionFileError
 from .plugins import solution_config
 

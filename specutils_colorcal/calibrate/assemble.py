@@ -11,10 +11,10 @@ import astropy.units as u
 import numpy as np
 from astropy.table import Table
 
-from ._version import __version__
+from .._version import __version__
 from .diagnostics import column_line_fraction, line_fraction, quality_warnings
-from .solution import ColorWavelengthSolution
-from .solution.spectrum import flux_per_pixel
+from ..solution import ColorWavelengthSolution
+from ..solution.spectrum import flux_per_pixel
 
 __all__ = ["assemble_solution", "assemble_paper_solution", "samples_table"]
 

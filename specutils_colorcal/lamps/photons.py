@@ -12,8 +12,8 @@ import astropy.units as u
 import numpy as np
 from astropy.modeling.physical_models import BlackBody
 
-from ._validation import as_quantity, as_wavelength_angstrom, positive_float
-from .detector import Detector
+from .._utils.validation import as_quantity, as_wavelength_angstrom, positive_float
+from ..detector import Detector
 
 __all__ = ["blackbody_photons", "source_photons", "lamp_photons"]
 

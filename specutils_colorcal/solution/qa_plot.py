@@ -65,7 +65,7 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
     >>> import numpy as np
     >>> from astropy.modeling import models
     >>> from specutils_colorcal.solution import ColorWavelengthSolution
-    >>> from specutils_colorcal.plotting import plot_solution_qa
+    >>> from specutils_colorcal.solution.qa_plot import plot_solution_qa
     >>> sol = ColorWavelengthSolution(models.Polynomial1D(1, c0=4700.0, c1=0.5),
     ...                               np.diag([1e-4, 1e-9]), n_pixels=100,
     ...                               reference_model=models.Polynomial1D(1, c0=4700.0, c1=0.5))

@@ -13,11 +13,12 @@ import os
 import sys
 import warnings
 
-from .exceptions import ColorCalWarning
+from ..exceptions import ColorCalWarning
 
 __all__ = ["warn"]
 
-_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__)) + os.sep
+# The package root (this module lives in its ``_utils`` folder).
+_PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
 # Decorators that wrap public functions of the package: frames of theirs right above
 # the package's outermost frame are passed too.
 _WRAPPERS = (os.path.join("ccdproc", "log_meta.py"), "contextlib.py", "functools.py")

@@ -2,12 +2,12 @@
 
 A calibration runs in three separate steps, as photutils' PSF photometry does:
 
-1. **prepare** (`specutils_colorcal.prepare`): the input - a raw Bayer frame, samples
+1. **prepare** (`specutils_colorcal.calibrate.prepare`): the input - a raw Bayer frame, samples
    already extracted, a sequential-filter observation - becomes the
    `~specutils_colorcal.fit.samples.Samples` every fit takes;
 2. **fit** (`specutils_colorcal.fit`): λ(x) and the nuisances, by the one
    damped Gauss-Newton driver;
-3. **assemble** (`specutils_colorcal.assemble`): the result becomes a
+3. **assemble** (`specutils_colorcal.calibrate.assemble`): the result becomes a
    `~specutils_colorcal.ColorWavelengthSolution`, with the same QA samples, quality
    numbers, provenance and warnings for every path.
 
@@ -40,25 +40,25 @@ from typing import Literal
 import astropy.units as u
 import numpy as np
 
-from ._warn import warn
-from ._validation import as_quantity, positive_float, positive_int
+from .._utils.warn import warn
+from .._utils.validation import as_quantity, positive_float, positive_int
 from .assemble import assemble_paper_solution, assemble_solution
-from .detector import Detector
+from ..detector import Detector
 from .diagnostics import line_fraction, reference_reversed
-from .exceptions import CalibrationError, ConvergenceError
-from .fit.forward import fisher_information, fit_forward
-from .fit.models import (KINDS, design_matrix, initial_model, model_wavelengths, project_onto,
-                         reference_model)
-from .fit.sensor_terms import check_nuisances, fitted_nuisances, sensor_terms
-from .fit.systematics import sensor_sensitivity
-from .fit.smooth_flux import fisher_information_smooth, fit_smooth_flux
-from .fit.terms import BackgroundLevels, MeasuredOffsets, default_terms, group_factors
-from .paper.estimator import fit_paper_cells
+from ..exceptions import CalibrationError, ConvergenceError
+from ..fit.forward import fisher_information, fit_forward
+from ..fit.models import (KINDS, design_matrix, initial_model, model_wavelengths, project_onto,
+                          reference_model)
+from ..fit.sensor_terms import check_nuisances, fitted_nuisances, sensor_terms
+from ..fit.systematics import sensor_sensitivity
+from ..fit.smooth_flux import fisher_information_smooth, fit_smooth_flux
+from ..fit.terms import BackgroundLevels, MeasuredOffsets, default_terms, group_factors
+from ..paper.estimator import fit_paper_cells
 from .pattern_check import POOR_FIT_CHI2, best_pattern, check_pattern, check_stack, stack_text
-from .precision import velocity_zero_point, zero_point_sigma
+from ..fit.zero_point import velocity_zero_point, zero_point_sigma
 from .prepare import prepare_input
-from .sensor import resolve_sensor
-from .sensor.lsf import FWHM_PER_SIGMA, convolved_response
+from ..sensor import resolve_sensor
+from ..sensor.lsf import FWHM_PER_SIGMA, convolved_response
 
 __all__ = ["ColorFractionCalibrator", "line_fraction", "velocity_zero_point"]
 
@@ -307,7 +307,7 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
             offsets and ``ROWORDER``). ``"auto"``: the best-fitting of the four patterns
             (a warning when it is not ``BAYERPAT``'s). A fit that fails or fits poorly
             tries the other patterns and raises
-            `~specutils_colorcal.pattern_check.PatternMismatchError` naming the one that
+            `~specutils_colorcal.calibrate.pattern_check.PatternMismatchError` naming the one that
             fits; the calibrator never switches pattern silently.
         rows, trace, trace_width :
             Cross-dispersion window (see `~specutils_colorcal.extract.extract_colors`):
@@ -331,7 +331,7 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
             Frame too faint (the SNR found is reported), no usable pixels, no
             wavelength information, no convergence (`ConvergenceError`), or colours
             that fit another CFA pattern
-            (`~specutils_colorcal.pattern_check.PatternMismatchError`).
+            (`~specutils_colorcal.calibrate.pattern_check.PatternMismatchError`).
         """
         auto = isinstance(pattern, str) and pattern.strip().lower() == "auto"
         if auto:
@@ -381,7 +381,7 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
 
     def _checked_run(self, prepared, run, lam_ref):
         """The fit, with the other CFA patterns and the mirrored reference tried when it
-        fails or fits poorly (`~specutils_colorcal.pattern_check`)."""
+        fails or fits poorly (`~specutils_colorcal.calibrate.pattern_check`)."""
         bayer = prepared.mode == "bayer" and bool(prepared.frames)
         try:
             result = run(prepared)

@@ -25,9 +25,9 @@ import astropy.units as u
 import numpy as np
 from astropy.nddata import CCDData
 
-from ._meta import keyword
-from ._validation import positive_float
-from .exceptions import FrameError
+from .._utils.header import keyword
+from .._utils.validation import positive_float
+from ..exceptions import FrameError
 
 __all__ = ["remove_pedestal", "reduce_frame", "bad_pixel_mask"]
 
@@ -59,7 +59,7 @@ def remove_pedestal(ccd: CCDData) -> CCDData:
     Examples
     --------
     >>> from astropy.nddata import CCDData
-    >>> from specutils_colorcal.reduce import remove_pedestal
+    >>> from specutils_colorcal.frames.reduce import remove_pedestal
     >>> frame = CCDData([[110.0, 120.0]], unit="adu",
     ...                 meta={"PEDESTAL": -100, "SATURATE": 65535})
     >>> out = remove_pedestal(frame)
@@ -158,7 +158,7 @@ def reduce_frame(ccd: CCDData, *, bias: CCDData | None = None, dark: CCDData | N
     --------
     >>> import numpy as np
     >>> from astropy.nddata import CCDData
-    >>> from specutils_colorcal.reduce import reduce_frame
+    >>> from specutils_colorcal.frames.reduce import reduce_frame
     >>> raw = CCDData(np.full((2, 4), 1150, dtype=np.uint16), unit="adu",
     ...               meta={"BAYERPAT": "RGGB", "EXPTIME": 20.0})
     >>> bias = CCDData(np.full((2, 4), 1000.0), unit="adu")
@@ -184,7 +184,7 @@ def reduce_frame(ccd: CCDData, *, bias: CCDData | None = None, dark: CCDData | N
         frame = ccdproc.subtract_dark(frame, dark, exposure_time=exposure_key,
                                       exposure_unit=u.s, scale=True)
     if flat is not None:
-        from .bayer import flat_correct_bayer
+        from ..bayer import flat_correct_bayer
 
         _same_shape(frame, flat, "flat")
         frame = flat_correct_bayer(frame, remove_pedestal(_float_copy(flat, "the flat")))
@@ -219,7 +219,7 @@ def bad_pixel_mask(darks: Sequence[CCDData], *, threshold: float = 5.0) -> np.nd
     --------
     >>> import numpy as np
     >>> from astropy.nddata import CCDData
-    >>> from specutils_colorcal.reduce import bad_pixel_mask
+    >>> from specutils_colorcal.frames.reduce import bad_pixel_mask
     >>> rng = np.random.default_rng(1)
     >>> darks = [CCDData(rng.normal(100, 5, (40, 40)), unit="adu") for _ in range(5)]
     >>> for d in darks:

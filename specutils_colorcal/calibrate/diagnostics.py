@@ -10,35 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._warn import warn
+from .._utils.warn import warn
+from ..fit.misfit import CHI2_LIMIT, chi2_limit
 
 __all__ = ["line_fraction", "LINE_FRACTION_LIMIT", "column_line_fraction",
-           "quality_warnings", "reference_reversed", "CHI2_LIMIT", "chi2_limit"]
+           "quality_warnings", "reference_reversed"]
 
 #: `line_fraction` above which a lamp is reported as a line source.
 LINE_FRACTION_LIMIT = 0.01
-
-#: Reduced chi-square beyond which a fit is far from its data whatever its degrees of
-#: freedom (the other CFA patterns are then tried; see `chi2_limit` for the warning).
-CHI2_LIMIT = 4.0
-
-
-def chi2_limit(dof: int) -> float:
-    """Reduced chi-square above which a fit is reported as poor: ``1 + 5 sqrt(2 / dof)``.
-
-    A correct model's reduced chi-square scatters by ``sqrt(2 / dof)`` about 1 (0.02
-    for a 4000-column frame), so 5 of those flag a misfit of a few per cent in variance
-    that a fixed limit would let through, while a fit of a clean frame with the right
-    noise model almost never warns (probability 1e-5 at 100 degrees of freedom,
-    5e-7 at 8000).
-
-    Examples
-    --------
-    >>> from specutils_colorcal.diagnostics import chi2_limit
-    >>> round(chi2_limit(8000), 3)
-    1.079
-    """
-    return 1.0 + 5.0 * float(np.sqrt(2.0 / max(int(dof), 1)))
 
 
 def line_fraction(flux) -> float:
@@ -58,7 +37,7 @@ def line_fraction(flux) -> float:
     Examples
     --------
     >>> import numpy as np
-    >>> from specutils_colorcal.diagnostics import line_fraction
+    >>> from specutils_colorcal.calibrate.diagnostics import line_fraction
     >>> x = np.arange(1000.)
     >>> line_fraction(1000 + x)
     0.0

@@ -18,10 +18,10 @@ import warnings
 
 import numpy as np
 
-from .calibration_files import read_reduced_frame
-from .detector import frame_noise_model
-from .exceptions import FrameError
-from .extract.trace import TraceFit, find_trace_in_rows
+from .calibration import read_reduced_frame
+from ..detector import frame_noise_model
+from ..exceptions import FrameError
+from ..extract.trace import TraceFit, find_trace_in_rows
 from .io import fits_frame_shape
 
 __all__ = ["read_for_fit", "rows_to_read"]
@@ -97,7 +97,7 @@ def read_for_fit(path: str | os.PathLike, calibrator, *, pattern: str | None = N
     calibrator : `~specutils_colorcal.ColorFractionCalibrator`
         Its detector (the saturation level) and sideband settings are used.
     pattern : str, optional
-        As for `~specutils_colorcal.calibration_files.read_reduced_frame`.
+        As for `~specutils_colorcal.frames.calibration.read_reduced_frame`.
     rows : slice, optional
         The trace's rows (of the whole frame); default: the trace is found.
     trace : optional

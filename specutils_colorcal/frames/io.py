@@ -26,15 +26,15 @@ from astropy import units as u
 from astropy.io import fits
 from astropy.nddata import CCDData
 
-from ._fileio import atomic_output
-from ._meta import keyword, set_keyword
-from ._warn import warn
-from .bayer.pattern import (cfa_labels, check_ccd, check_row_order, frame_pattern,
-                            normalised_meta, pattern_after_crop, resolve_pattern,
-                            validate_pattern)
-from .detector import DETECTOR_KEYS, detector_keywords
-from .exceptions import FrameError, PatternError
-from .filter_frame import read_filter_frame
+from .._utils.files import atomic_output
+from .._utils.header import keyword, set_keyword
+from .._utils.warn import warn
+from ..bayer.pattern import (cfa_labels, check_ccd, check_row_order, frame_pattern,
+                             normalised_meta, pattern_after_crop, resolve_pattern,
+                             validate_pattern)
+from ..detector import DETECTOR_KEYS, detector_keywords
+from ..exceptions import FrameError, PatternError
+from .monochrome import read_filter_frame
 from .reduce import remove_pedestal
 
 __all__ = ["read_bayer_frame", "write_bayer_frame", "read_filter_frame", "detector_keywords",
@@ -197,7 +197,7 @@ def ascii_name(name: str) -> str:
 
     Examples
     --------
-    >>> from specutils_colorcal.io import ascii_name
+    >>> from specutils_colorcal.frames.io import ascii_name
     >>> print(ascii_name("lämp é.fits"))
     l\xe4mp \xe9.fits
     """
@@ -461,7 +461,7 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
     `~astropy.nddata.CCDData`
         float64 data in top-down row order (a ``ROWORDER = 'BOTTOM-UP'`` file's rows
         are flipped), less the offset a ``PEDESTAL`` keyword records
-        (`~specutils_colorcal.reduce.remove_pedestal`); NaN and infinite pixels masked
+        (`~specutils_colorcal.frames.reduce.remove_pedestal`); NaN and infinite pixels masked
         (with a warning that counts them); ``MASK``/``UNCERT`` extensions as written by
         `write_bayer_frame` or `~astropy.nddata.CCDData.write` are read back. ``meta``
         is the header (less structural keywords) with ``BAYERPAT`` naming ``data[0:2, 0:2]``,
@@ -485,7 +485,7 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
     --------
     >>> import numpy as np, warnings
     >>> from astropy.io import fits
-    >>> from specutils_colorcal.io import read_bayer_frame
+    >>> from specutils_colorcal.frames.io import read_bayer_frame
     >>> hdr = fits.Header({"BAYERPAT": "RGGB", "ROWORDER": "BOTTOM-UP", "BUNIT": "adu"})
     >>> path = getfixture("tmp_path") / "frame.fits"
     >>> fits.PrimaryHDU(np.arange(12, dtype=np.uint16).reshape(4, 3), hdr).writeto(path)
@@ -501,7 +501,7 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
         window = _row_range(rows, ccd.shape[0], str(path))
         if window is None:
             return ccd
-        from .bayer.steps import crop_bayer
+        from ..bayer.steps import crop_bayer
 
         cropped = crop_bayer(ccd, window[0], window[1], 0, ccd.shape[1])
         cropped.meta["CROPY0"] = window[0]
@@ -517,7 +517,7 @@ def fits_frame_shape(path: str | os.PathLike, *, hdu: int | str | None = None):
     --------
     >>> import numpy as np
     >>> from astropy.io import fits
-    >>> from specutils_colorcal.io import fits_frame_shape
+    >>> from specutils_colorcal.frames.io import fits_frame_shape
     >>> path = getfixture("tmp_path") / "frame.fits"
     >>> fits.PrimaryHDU(np.zeros((4, 6), np.uint16)).writeto(path)
     >>> fits_frame_shape(path)
@@ -565,7 +565,7 @@ def write_bayer_frame(ccd: CCDData, path: str | os.PathLike, *, overwrite: bool 
     --------
     >>> import numpy as np
     >>> from astropy.nddata import CCDData
-    >>> from specutils_colorcal.io import read_bayer_frame, write_bayer_frame
+    >>> from specutils_colorcal.frames.io import read_bayer_frame, write_bayer_frame
     >>> ccd = CCDData(np.arange(12.).reshape(3, 4), unit="adu",
     ...               meta={"BAYERPAT": "GBRG", "GAIN": 1.5})
     >>> path = write_bayer_frame(ccd, getfixture("tmp_path") / "out.fits",

@@ -36,8 +36,8 @@ import astropy.units as u
 import numpy as np
 from astropy.table import Table
 
-from ._fileio import check_text_header
-from ._warn import warn
+from .._utils.files import check_text_header
+from .._utils.warn import warn
 
 
 __all__ = ["air_to_vacuum", "vacuum_to_air", "line_list", "available_line_lists"]
@@ -62,7 +62,7 @@ def vacuum_to_air(wavelength: u.Quantity) -> u.Quantity:
     Examples
     --------
     >>> import astropy.units as u
-    >>> from specutils_colorcal.linelists import vacuum_to_air
+    >>> from specutils_colorcal.lamps.linelists import vacuum_to_air
     >>> print(vacuum_to_air(6564.614 * u.AA).round(3))
     6562.801 Angstrom
     """
@@ -78,7 +78,7 @@ def air_to_vacuum(wavelength: u.Quantity) -> u.Quantity:
     Examples
     --------
     >>> import astropy.units as u
-    >>> from specutils_colorcal.linelists import air_to_vacuum, vacuum_to_air
+    >>> from specutils_colorcal.lamps.linelists import air_to_vacuum, vacuum_to_air
     >>> print(air_to_vacuum(6562.801 * u.AA).round(3))
     6564.614 Angstrom
     >>> lam = [4000.0, 5500.0, 7500.0] * u.AA
@@ -148,7 +148,7 @@ def line_list(source, *, medium: str | None = None) -> Table:
 
     Examples
     --------
-    >>> from specutils_colorcal.linelists import line_list
+    >>> from specutils_colorcal.lamps.linelists import line_list
     >>> neon = line_list("neon")
     >>> neon.meta["original_medium"], neon.meta["medium"], len(neon)
     ('air', 'vacuum', 51)

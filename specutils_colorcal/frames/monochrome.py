@@ -10,7 +10,7 @@ from astropy import units as u
 from astropy.io import fits
 from astropy.nddata import CCDData
 
-from .exceptions import FrameError
+from ..exceptions import FrameError
 
 __all__ = ["read_filter_frame"]
 

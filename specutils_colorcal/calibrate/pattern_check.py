@@ -15,8 +15,8 @@ import dataclasses
 
 import numpy as np
 
-from .diagnostics import CHI2_LIMIT
-from .exceptions import CalibrationError
+from ..fit.misfit import CHI2_LIMIT
+from ..exceptions import CalibrationError
 from .prepare import relabel, single_frames
 
 __all__ = ["PATTERNS", "PatternMismatchError", "PatternTrial", "try_patterns",

@@ -21,7 +21,7 @@ import time
 from collections.abc import Iterable
 from pathlib import Path
 
-from .exceptions import OutputExistsError, OutputLockedError, UnsafePathError
+from ..exceptions import OutputExistsError, OutputLockedError, UnsafePathError
 
 __all__ = ["atomic_output", "check_output", "check_input", "check_distinct",
            "remove_temporaries", "directory_lock", "check_text_header", "LOCK_NAME",

@@ -1,8 +1,8 @@
 """A raw frame read from disk with its calibration frames applied (CLI and batch).
 
-`read_reduced_frame` reads the frame (`~specutils_colorcal.io.read_bayer_frame`) and the
+`read_reduced_frame` reads the frame (`~specutils_colorcal.frames.io.read_bayer_frame`) and the
 bias, dark, flat and bad-pixel mask files named, the same rows of each when only the
-trace's rows are read, and applies them (`~specutils_colorcal.reduce.reduce_frame`).
+trace's rows are read, and applies them (`~specutils_colorcal.frames.reduce.reduce_frame`).
 Calibration frames read once are kept for the next frame of a batch (read again when
 the file has changed since).
 """
@@ -15,8 +15,8 @@ import os
 import numpy as np
 from astropy.io import fits
 
-from ._validation import positive_float
-from .exceptions import FrameError
+from .._utils.validation import positive_float
+from ..exceptions import FrameError
 from .io import read_bayer_frame
 from .reduce import reduce_frame
 

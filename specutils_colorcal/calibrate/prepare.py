@@ -24,11 +24,11 @@ import dataclasses
 
 import numpy as np
 
-from .detector import frame_noise_model
-from .exceptions import CalibrationError
-from .extract import ExtractedColors, extract_colors
-from .extract.trace import TraceFit
-from .fit.samples import Samples
+from ..detector import frame_noise_model
+from ..exceptions import CalibrationError
+from ..extract import ExtractedColors, extract_colors
+from ..extract.trace import TraceFit
+from ..fit.samples import Samples
 
 __all__ = ["PreparedInput", "prepare_input", "relabel", "median_snr"]
 
