@@ -20,7 +20,6 @@ import math
 import os
 import sys
 import time
-import warnings
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,7 @@ from typing import Any
 import astropy.units as u
 
 from .._utils.files import check_distinct, check_output, directory_lock
+from .._utils.warn import collect_warnings
 from ..exceptions import OutputExistsError, UnsafePathError
 from ..calibrate.calibrator import ColorFractionCalibrator
 from ..frames.calibration import CALIBRATION_KEYS
@@ -110,8 +110,7 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
     start = time.perf_counter()
     row = empty_row(path, "")
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
+        with collect_warnings() as caught:  # this frame's own, whatever other threads do
             calibrator = settings.get("calibrator")
             if calibrator is None:
                 calibrator = ColorFractionCalibrator(settings["sensor"], settings["reference"])
@@ -189,8 +188,7 @@ def _warm_up() -> bool:
     from ..sensor import SensorResponse
     from ..simulate import distorted_solutions, simulate_bayer_frame
 
-    with warnings.catch_warnings():  # the warm-up frame's own warnings are no news
-        warnings.simplefilter("ignore")
+    with collect_warnings():  # dropped: the warm-up frame's own warnings are no news
         sensor = SensorResponse.builtin("kai11002-like")
         truth = distorted_solutions(1, 64, seed=0)[0]
         sim = simulate_bayer_frame(sensor, truth, n_rows=8, noise=False)

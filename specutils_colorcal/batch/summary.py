@@ -26,7 +26,7 @@ SUMMARY_COLUMNS: dict[str, tuple[str, str | None, str]] = {
     "solution": ("U", None, "solution file written (empty when failed)"),
     "status": ("U", None, "'ok' or 'failed'"),
     "error": ("U", None, "why the frame failed (empty when ok)"),
-    "warnings": ("U", None, "warnings raised while reading and fitting the frame"),
+    "warnings": ("U", None, "the package's warnings while reading and fitting the frame"),
     "date_obs": ("U", None, "DATE-OBS of the frame (ISO, UTC; empty when missing)"),
     "zero_point": ("f8", "m / s", "velocity zero point of the solution vs the reference"),
     "rv_precision": ("f8", "m / s", "1-sigma error of the zero point"),

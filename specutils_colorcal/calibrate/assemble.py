@@ -11,6 +11,7 @@ import astropy.units as u
 import numpy as np
 from astropy.table import Table
 
+from .._utils.warn import collected_messages
 from .._version import __version__
 from .diagnostics import column_line_fraction, line_fraction, quality_warnings
 from ..solution import ColorWavelengthSolution
@@ -92,6 +93,7 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
                                   else 1.0)
         estimator = f"forward ({kind}, degree {degree}, {flux_model} flux)"
     quality_warnings(quality)
+    quality["warnings"] = collected_messages() or []
     flux = sigma = None
     samples = prepared.samples
     if samples.n_segments == 1:  # one exposure: one flux per pixel (the source spectrum)
@@ -115,6 +117,7 @@ def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,
                "method": "paper", "flux": "per-position", "row_balance": 1.0,
                "line_fraction": column_line_fraction(prepared.samples.counts)}
     quality_warnings(quality)
+    quality["warnings"] = collected_messages() or []
     estimator = f"paper ({calibrator.model_kind}, degree {calibrator.degree})"
     return ColorWavelengthSolution(
         cell_fit.model, cell_fit.covariance, n_pixels=prepared.n_dispersion,

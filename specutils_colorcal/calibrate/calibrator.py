@@ -28,8 +28,10 @@ Two estimators:
     per-pixel wavelengths. On a real mosaic the colours of a cell sit at different
     wavelengths, which biases it.
 
-The calibrator holds only its configuration: ``fit`` keeps no state between calls, so
-one configured calibrator can serve many frames (and threads, and Dask workers).
+The calibrator holds only its configuration: ``fit`` keeps no state between calls and
+changes nothing it is given, so one configured calibrator can serve many frames, threads
+at once and Dask workers; each solution's ``quality["warnings"]`` lists the warnings of
+its own fit (see the thread-safety section of the calibration docs).
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from typing import Literal
 import astropy.units as u
 import numpy as np
 
-from .._utils.warn import warn
+from .._utils.warn import attributed_warnings, warn
 from .._utils.validation import as_quantity, positive_float, positive_int
 from .assemble import assemble_paper_solution, assemble_solution
 from ..detector import Detector
@@ -287,6 +289,7 @@ class ColorFractionCalibrator:
         return "per-position" if prepared.mode == "sequential" else self.flux
 
     # ------------------------------------------------------------------ fitting
+    @attributed_warnings
     def fit(self, data, *, pattern: str | None = None, rows=None, trace=None,
             trace_width: int | None = None, dispersion_axis: int = 1,
             source: str | None = None, fit_drift: bool = True):
@@ -324,6 +327,9 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
         Returns
         -------
         `~specutils_colorcal.ColorWavelengthSolution`
+            Its ``quality["warnings"]`` lists the messages of the
+            `~specutils_colorcal.exceptions.ColorCalWarning` s of this fit, which are
+            also issued (once each, when the fit returns or raises) in the calling thread.
 
         Raises
         ------

@@ -14,10 +14,10 @@ trace cannot be found or fills it) is read whole, as before.
 from __future__ import annotations
 
 import os
-import warnings
 
 import numpy as np
 
+from .._utils.warn import collect_warnings
 from .calibration import read_reduced_frame
 from ..detector import frame_noise_model
 from ..exceptions import FrameError
@@ -56,8 +56,7 @@ def _row_reader(path, calibrator, pattern, calibration, n_columns):
     state = {"saturation": False, "range": [np.inf, -np.inf]}
 
     def read(start, stop):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the rows used are read again, with warnings
+        with collect_warnings():  # dropped: the rows used are read again, with warnings
             try:
                 ccd = read_reduced_frame(path, pattern=pattern, rows=slice(start, stop),
                                          **calibration)

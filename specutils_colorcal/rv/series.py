@@ -25,11 +25,12 @@ from __future__ import annotations
 import math
 import os
 import time
-import warnings
 from collections.abc import Callable, Iterable
 from typing import Any
 
 import astropy.units as u
+
+from .._utils.warn import collect_warnings
 
 __all__ = ["RV_COLUMNS", "measure_rv_frame", "measure_rv_files", "rv_table"]
 
@@ -55,7 +56,7 @@ RV_COLUMNS: dict[str, tuple[str, str | None, str]] = {
     "n_pixels": ("i8", None, "pixels in the RV fit"),
     "n_clipped": ("i8", None, "pixels clipped as outliers in the RV fit"),
     "flags": ("U", None, "quality flags, comma-separated (see the documentation)"),
-    "warnings": ("U", None, "warnings raised while reading, calibrating and measuring"),
+    "warnings": ("U", None, "the package's warnings while reading, calibrating, measuring"),
     "elapsed": ("f8", "s", "time spent on the frame"),
 }
 
@@ -113,8 +114,7 @@ def measure_rv_frame(path: str, settings: dict[str, Any]) -> dict[str, Any]:
     start = time.perf_counter()
     row = _empty_row(path)
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
+        with collect_warnings() as caught:  # this frame's own, whatever other threads do
             ccd, rows, trace, axis = read_task_frame(path, settings, settings["calibrator"])
             if settings.get("barycentric", True):
                 correction = barycentric_correction(ccd.meta,

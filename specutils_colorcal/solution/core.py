@@ -203,8 +203,8 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
 
     @property
     def quality(self) -> dict:
-        """Fit-quality scalars (a copy)."""
-        return dict(self._quality)
+        """Fit-quality numbers and the fit's ``warnings`` (a deep copy)."""
+        return copy.deepcopy(self._quality)
 
     @property
     def meta(self) -> dict:
