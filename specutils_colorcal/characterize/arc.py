@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import threading
 import warnings
 
 import astropy.units as u
@@ -31,6 +32,12 @@ __all__ = ["ArcSolution", "COLORS", "COLOR_OF_LABEL", "sorted_by_wavelength", "f
 
 COLORS = ("R", "G", "B")
 COLOR_OF_LABEL = np.array([0, 1, 1, 2])  # LABELS R, G1, G2, B -> R, G, B
+
+#: specreduce's steps here change process-wide state - numpy's global random state (its
+#: line search takes no seed) and the warning filters (its and specutils' chatter) - so
+#: characterisations in several threads take them one at a time. (Not thread-safe
+#: against other code that uses that state meanwhile: see the docs' thread safety.)
+_PROCESS_STATE = threading.RLock()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,7 +197,7 @@ def solve_arc(ex_arc, flux, err, catalog, *, degree, reference, fwhm, noise_fact
                     uncertainty=StdDevUncertainty(err))
     wc = WavelengthCalibration1D(arc_spectra=spec, line_lists=np.asarray(catalog, float),
                                  unit=u.AA)
-    with warnings.catch_warnings():
+    with _PROCESS_STATE, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # specutils' threshold and fit chatter
         try:
             wc.find_lines(fwhm, noise_factor=noise_factor)
@@ -229,7 +236,7 @@ def solve_arc(ex_arc, flux, err, catalog, *, degree, reference, fwhm, noise_fact
         # NaN for a wavelength decreasing with x: give them explicitly (same formula on |d|).
         scale = np.log10(abs(float(np.mean(disp_b))))
         limits = [10 ** (scale - 2 * i) for i in range(2, search_degree + 1)]
-        with warnings.catch_warnings(), _global_numpy_seed(20261213):
+        with _PROCESS_STATE, warnings.catch_warnings(), _global_numpy_seed(20261213):
             warnings.simplefilter("ignore")
             sol = wc.fit_dispersion(wav_b, disp_b, degree=search_degree, popsize=20,
                                     higher_order_limits=limits or None,
@@ -340,7 +347,7 @@ def final_arc_fit(wc, model, found, refined, catalog, disp_abs, degree, n, n_fou
             "or lower degree=")
     clipped = np.zeros(pix.size, dtype=bool)
     for _ in range(5):
-        with warnings.catch_warnings():
+        with _PROCESS_STATE, warnings.catch_warnings():
             warnings.simplefilter("ignore")
             sol = wc.fit_lines(pix[~clipped], wav[~clipped], degree=degree,
                                refine_fit=False)

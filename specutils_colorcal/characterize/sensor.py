@@ -59,7 +59,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import warnings
 
 import astropy.units as u
 import numpy as np
@@ -112,9 +111,13 @@ def _combine(frames):
             mask |= np.asarray(f.mask, dtype=bool)
         prepared.append(CCDData(np.where(mask, 0.0, data), unit=f.unit or u.adu,
                                 mask=mask, meta=f.meta.copy()))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        combined = Combiner(prepared).average_combine()
+    # numpy.ma's mean and std (ccdproc's nanmean and nanstd warn for a pixel masked in
+    # every exposure, which only the process-wide filters could silence; the same values
+    # elsewhere); errstate, per thread, for ccdproc's division by the pixels kept
+    with np.errstate(divide="ignore", invalid="ignore"):
+        combined = Combiner(prepared).average_combine(scale_func=np.ma.mean,
+                                                      uncertainty_func=np.ma.std)
+    combined.data[np.all([p.mask for p in prepared], axis=0)] = np.nan  # as nanmean's
     combined.meta = frames[0].meta.copy()
     # A pixel masked in any exposure is masked in the average (no rescaled sums).
     combined.mask = np.any([p.mask for p in prepared], axis=0)

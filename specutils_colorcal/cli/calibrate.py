@@ -223,42 +223,45 @@ def _read_spectrum_fits(path: str):
     """(flux, uncertainty or None, header, old wavelength axis or None) of a 1-D spectrum
     FITS file: the first 1-D image HDU (an ``UNCERT`` image of the same length is its
     1-sigma uncertainty) or table with a ``flux`` column (``uncertainty`` column)."""
-    import warnings
+    import os
 
     from astropy.io import fits
 
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            with fits.open(path) as hdul:
-                truncated = [str(w.message) for w in caught if "truncated" in str(w.message)]
-                if truncated:
-                    raise ValueError(truncated[0])
-                for hdu in hdul:
-                    if hdu.data is None:
-                        continue
-                    header = hdu.header.copy()
-                    if isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU)) and hdu.data.ndim == 1:
-                        unit = _flux_unit(header.get("BUNIT", "adu"), path, "BUNIT")
-                        flux = _numeric(hdu.data, path, "image") * unit
-                        unc = None
-                        if "UNCERT" in hdul and hdul["UNCERT"].data is not None \
-                                and hdul["UNCERT"].data.shape == hdu.data.shape:
-                            unc = _numeric(hdul["UNCERT"].data, path, "UNCERT image")
-                        axis = next((k for k in ("CTYPE1", "CRVAL1", "CDELT1", "CD1_1")
-                                     if k in header), None)
-                        return flux, unc, header, axis
-                    if isinstance(hdu, fits.BinTableHDU) and "flux" in hdu.columns.names:
-                        col = hdu.columns["flux"]
-                        unit = _flux_unit(col.unit or "adu", path, "the flux column's unit")
-                        flux = _numeric(hdu.data["flux"], path, "flux column") * unit
-                        unc = None
-                        if "uncertainty" in hdu.columns.names:
-                            unc = _numeric(hdu.data["uncertainty"], path, "uncertainty column")
-                        axis = next((c for c in hdu.columns.names
-                                     if c.lower() in _AXIS_COLUMNS), None)
-                        return flux, unc, header, axis
-    except (OSError, ValueError, TypeError, IndexError) as exc:
+        # astropy's own warnings (a truncated file too) go to the process's filters; the
+        # truncation is refused from the HDUs' extents
+        with fits.open(path, lazy_load_hdus=False) as hdul:
+            size = os.path.getsize(path)
+            expected = max((info["datLoc"] + info["datSpan"]
+                            for info in (hdu.fileinfo() for hdu in hdul) if info), default=0)
+            if expected > size:
+                raise ValueError(f"the file is truncated: it holds {size} bytes, its headers "
+                                 f"announce {expected}")
+            for hdu in hdul:
+                if hdu.data is None:
+                    continue
+                header = hdu.header.copy()
+                if isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU)) and hdu.data.ndim == 1:
+                    unit = _flux_unit(header.get("BUNIT", "adu"), path, "BUNIT")
+                    flux = _numeric(hdu.data, path, "image") * unit
+                    unc = None
+                    if "UNCERT" in hdul and hdul["UNCERT"].data is not None \
+                            and hdul["UNCERT"].data.shape == hdu.data.shape:
+                        unc = _numeric(hdul["UNCERT"].data, path, "UNCERT image")
+                    axis = next((k for k in ("CTYPE1", "CRVAL1", "CDELT1", "CD1_1")
+                                 if k in header), None)
+                    return flux, unc, header, axis
+                if isinstance(hdu, fits.BinTableHDU) and "flux" in hdu.columns.names:
+                    col = hdu.columns["flux"]
+                    unit = _flux_unit(col.unit or "adu", path, "the flux column's unit")
+                    flux = _numeric(hdu.data["flux"], path, "flux column") * unit
+                    unc = None
+                    if "uncertainty" in hdu.columns.names:
+                        unc = _numeric(hdu.data["uncertainty"], path, "uncertainty column")
+                    axis = next((c for c in hdu.columns.names
+                                 if c.lower() in _AXIS_COLUMNS), None)
+                    return flux, unc, header, axis
+    except (OSError, ValueError, TypeError, IndexError, Warning) as exc:  # (Warning: as error)
         if isinstance(exc, UsageError):
             raise
         reason = " ".join(str(exc).split())[:200]

@@ -29,7 +29,7 @@ differ (each pixel sees the scattered light through its own filter), hence this 
 from __future__ import annotations
 
 import dataclasses
-import warnings
+import threading
 
 import numpy as np
 from scipy.special import ndtr
@@ -316,9 +316,18 @@ def _points(data, bad, base, width: int, parity: int):
     return [np.array(item) for item in zip(*out)]
 
 
+def _nanmedian(values) -> float:
+    """`numpy.nanmedian` of all ``values``, NaN when none is a number (without numpy's
+    warning, which only the process-wide filters could silence)."""
+    values = np.asarray(values, dtype=float)
+    return float(np.nanmedian(values)) if (~np.isnan(values)).any() else float("nan")
+
+
 #: The cubic splines' bases of the last few (columns, knots) asked: a frame of the same
-#: size and knot spacing has the same basis from fit to fit (kept read-only).
+#: size and knot spacing has the same basis from fit to fit (kept read-only, so fits in
+#: several threads share them; the lock keeps the eviction of one from another's insert).
 _BASES: dict = {}
+_BASES_LOCK = threading.Lock()
 
 
 def spline_basis(cols, knots) -> np.ndarray:
@@ -330,9 +339,10 @@ def spline_basis(cols, knots) -> np.ndarray:
 
         bx = BSpline.design_matrix(np.clip(cols, knots[0], knots[-1]), knots, 3).toarray()
         bx.setflags(write=False)
-        for oldest in list(_BASES)[:max(len(_BASES) - 7, 0)]:
-            _BASES.pop(oldest, None)  # (another thread may have taken it out)
-        _BASES[key] = bx
+        with _BASES_LOCK:
+            for oldest in list(_BASES)[:max(len(_BASES) - 7, 0)]:
+                del _BASES[oldest]
+            _BASES[key] = bx
     return bx
 
 
@@ -517,10 +527,7 @@ def sideband_background(data, bad, window_idx, labels, *, rows=None, gap: int = 
                 slopes[:, sel][target] = slope
             per_pixel[:, sel][target] = val
             variance[:, sel][target] = var
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                level[names[int(labels[p, q])]] = float(np.nanmedian(val)) if val.size \
-                    else float(np.nanmedian(value[:, sel]))
+            level[names[int(labels[p, q])]] = _nanmedian(val if val.size else value[:, sel])
     return Background(per_pixel=_finite(per_pixel), variance=_finite(variance),
                       level=level, n_bands=len(bands), surfaces=tuple(surfaces),
                       slope=slopes)

@@ -18,7 +18,6 @@ predicts every pixel from its slot's total, which gives:
 
 from __future__ import annotations
 
-import warnings
 
 import numpy as np
 
@@ -77,10 +76,10 @@ def _binned_median(values, size: int, cols_out, cols_in):
     hi = np.clip(count // 2, 0, size - 1)[..., None]
     med = 0.5 * (np.take_along_axis(ordered, lo, 2) + np.take_along_axis(ordered, hi, 2))[..., 0]
     med = np.where(count > 0, med, np.nan)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        centres = np.nanmean(np.append(cols_in, np.full(n_bins * size - m, np.nan))
-                             .reshape(n_bins, size), axis=1)
+    binned = np.append(cols_in, np.full(n_bins * size - m, np.nan)).reshape(n_bins, size)
+    known = ~np.isnan(binned)
+    with np.errstate(invalid="ignore", divide="ignore"):  # nanmean's, without its warning
+        centres = np.where(known, binned, 0.0).sum(axis=1) / known.sum(axis=1)
     if np.isnan(med).any():
         # a row's empty bins take the values of its nearest bins (interpolated between
         # them): a row that a tilted window holds over part of the frame only has a
@@ -304,8 +303,7 @@ def slot_weights(fractions, bad, parity, row_index, *, centre, sigma,
         # without a profile (no signal) a slot's pixels count alike
         weight = np.where(full > 0, kept / full, np.where(n_all > 0, n_kept / n_all, 0.0))
     if sigma >= 2.0:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
+        with np.errstate(over="ignore", invalid="ignore"):
             # exp(-0.5 ((row - centre) / sigma)²), written in one array
             share = np.subtract(row_index, np.asarray(centre)[None, :])
             share /= sigma

@@ -21,7 +21,6 @@ trace objects are still accepted wherever a trace is given (``trace=``).
 from __future__ import annotations
 
 import dataclasses
-import warnings
 
 import numpy as np
 
@@ -46,9 +45,21 @@ def _cell_sums(data: np.ndarray) -> np.ndarray:
     cells = np.ascontiguousarray(d).reshape(ny // 2, 2, nx // 2, 2)
     if not np.isnan(cells).any():  # the same sums as nanmean's, without its copies
         return cells.sum(axis=(1, 3))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return 4.0 * np.nanmean(cells, axis=(1, 3))
+    # nanmean's sums; a cell of NaN only is NaN (without nanmean's warning: the filters
+    # are the process's, numpy's errstate the thread's)
+    known = ~np.isnan(cells)
+    total = np.where(known, cells, 0.0).sum(axis=(1, 3))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return 4.0 * (total / known.sum(axis=(1, 3)))
+
+
+def _nanmedian_rows(block: np.ndarray) -> np.ndarray:
+    """`numpy.nanmedian` along axis 1, NaN for a row without a number (and no warning)."""
+    out = np.full(block.shape[0], np.nan)
+    some = ~np.isnan(block).all(axis=1)
+    if some.any():
+        out[some] = np.nanmedian(block[some], axis=1)
+    return out
 
 
 def find_trace(data, *, bins: int | None = None) -> TraceFit:
@@ -215,29 +226,27 @@ def trace_start(cells, *, bins: int = 16) -> np.ndarray:
     edges = np.linspace(0, nx, int(bins) + 1).astype(int)
     rows = np.arange(ny, dtype=float)
     xs, ys = [], []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows of a bin
-        for a, b in zip(edges[:-1], edges[1:]):
-            if b <= a:
-                continue
-            block = cells[:, a:b]
-            profile = (np.median(block, axis=1) if np.isfinite(block).all()
-                       else np.nanmedian(block, axis=1))
-            ok = np.isfinite(profile)
-            if ok.sum() < 3:
-                continue
-            excess = np.where(ok, profile - np.median(profile[ok]), 0.0)
-            peak = int(np.argmax(excess))
-            if not excess[peak] > 0:
-                continue
-            lo, hi = peak, peak  # the rows above half the peak, contiguous with it
-            while lo > 0 and excess[lo - 1] > 0.5 * excess[peak]:
-                lo -= 1
-            while hi < ny - 1 and excess[hi + 1] > 0.5 * excess[peak]:
-                hi += 1
-            w = excess[lo:hi + 1]
-            xs.append(0.5 * (a + b - 1))  # the bin's mean column
-            ys.append(float(np.sum(w * rows[lo:hi + 1]) / np.sum(w)))
+    for a, b in zip(edges[:-1], edges[1:]):
+        if b <= a:
+            continue
+        block = cells[:, a:b]
+        profile = (np.median(block, axis=1) if np.isfinite(block).all()
+                   else _nanmedian_rows(block))
+        ok = np.isfinite(profile)
+        if ok.sum() < 3:
+            continue
+        excess = np.where(ok, profile - np.median(profile[ok]), 0.0)
+        peak = int(np.argmax(excess))
+        if not excess[peak] > 0:
+            continue
+        lo, hi = peak, peak  # the rows above half the peak, contiguous with it
+        while lo > 0 and excess[lo - 1] > 0.5 * excess[peak]:
+            lo -= 1
+        while hi < ny - 1 and excess[hi + 1] > 0.5 * excess[peak]:
+            hi += 1
+        w = excess[lo:hi + 1]
+        xs.append(0.5 * (a + b - 1))  # the bin's mean column
+        ys.append(float(np.sum(w * rows[lo:hi + 1]) / np.sum(w)))
     if len(xs) < 3:
         return nothing
     xs, ys = np.array(xs), np.array(ys)

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import numbers
 import os
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -94,26 +93,39 @@ def _unit(unit, header, source: str):
 def _open_fits(path: Path):
     """HDUList of ``path`` with every header read (a truncated file is refused) and no
     data loaded yet: only the HDUs used are (a file with hundreds of extensions costs
-    their headers, not their data)."""
-    hdul = None
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            hdul = fits.open(path, memmap=False, lazy_load_hdus=False)
-        except Exception as exc:  # astropy raises OSError, ValueError, TypeError, ...
-            if hdul is not None:
-                hdul.close()
-            truncated = any("truncated" in str(item.message) for item in caught)
-            what = "the FITS file is truncated" if truncated else "not a readable FITS file"
-            raise FrameError(f"{path}: {what} ({exc}); the file is incomplete or corrupt, "
-                             "copy it again from the camera") from None
-    for item in caught:
-        if "truncated" in str(item.message):
-            hdul.close()
-            raise FrameError(f"{path}: the FITS file is truncated ({item.message}); copy it "
-                             "again from the camera")
-    for item in caught:
-        warn(f"{path}: {item.message}")
+    their headers, not their data).
+
+    astropy's own warnings while it opens the file (a truncated file, extra bytes after
+    the last HDU) are left to the caller's filters: recording them would take
+    `warnings.catch_warnings`, which is not thread-safe. The truncation is found from
+    the HDUs' extents instead (the numbers astropy's warning compares), also when the
+    filters turn that warning into an error. An uncompressed file is opened here, so that
+    it is closed also when astropy stops half way (it would leave its own file open); a
+    compressed one (no ``SIMPLE`` card at its start) is left to astropy.
+    """
+    handle = None
+    try:
+        handle = open(path, "rb")
+        plain = handle.read(6) == b"SIMPLE"
+        handle.seek(0)
+        if not plain:
+            handle.close()
+        hdul = fits.open(handle if plain else path, memmap=False, lazy_load_hdus=False)
+    except Exception as exc:  # astropy raises OSError, ValueError, TypeError, ...
+        if handle is not None:
+            handle.close()
+        what = ("the FITS file is truncated" if "truncated" in str(exc)
+                else "not a readable FITS file")
+        raise FrameError(f"{path}: {what} ({exc}); the file is incomplete or corrupt, "
+                         "copy it again from the camera") from None
+    size = os.path.getsize(path)
+    # (each HDU's own fileinfo: the HDUList's checks the cards, which warns for bad ones)
+    expected = max((info["datLoc"] + info["datSpan"]
+                    for info in (hdu.fileinfo() for hdu in hdul) if info), default=0)
+    if plain and expected > size:
+        hdul.close()
+        raise FrameError(f"{path}: the FITS file is truncated (it holds {size} bytes, its "
+                         f"headers announce {expected}); copy it again from the camera")
     return hdul
 
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 import copy
 import numbers
 import os
-import warnings
 from pathlib import Path
 
 import astropy.units as u
@@ -158,14 +157,20 @@ def read_asdf(cls, path: str | os.PathLike):
 def fits_hdulist(solution, *, sampling: float = 1.0):
     """The FITS ``-TAB`` export of a solution (see ``ColorWavelengthSolution.to_fits``)."""
     from astropy.io import fits
+    from gwcs import coordinate_frames as cf
+    from gwcs import wcs as gwcs_wcs
 
-    with warnings.catch_warnings():
-        # gwcs names the unit with the VOUnit formatter, which deprecates 'Angstrom';
-        # FITS itself accepts 'Angstrom'.
-        warnings.filterwarnings("ignore", message=".*Angstrom.*deprecated.*",
-                                category=u.UnitsWarning)
-        header, tables = solution.gwcs.to_fits(bounding_box=(0, solution.n_pixels - 1),
-                                               sampling=sampling)
+    # gwcs names the unit with the VOUnit formatter, which deprecates 'Angstrom' (a
+    # warning only the process-wide filters could silence); FITS itself accepts it. The
+    # -TAB table holds the transform's numbers whatever the frame's unit is called: export
+    # a copy whose frame says 0.1 nm, then name it 'Angstrom'.
+    wcs = solution.gwcs
+    world = cf.SpectralFrame(unit=u.Unit("0.1 nm"), axes_names=wcs.output_frame.axes_names,
+                             name=wcs.output_frame.name)
+    export = gwcs_wcs.WCS(wcs.forward_transform, input_frame=wcs.input_frame,
+                          output_frame=world)
+    header, tables = export.to_fits(bounding_box=(0, solution.n_pixels - 1), sampling=sampling)
+    header["CUNIT1"] = "Angstrom"
     primary = fits.PrimaryHDU(solution.wavelength_uncertainty().to_value(u.AA), header=header)
     primary.header["BUNIT"] = ("Angstrom", "1-sigma wavelength uncertainty")
     primary.header["RVPREC"] = (solution.rv_precision.to_value(u.m / u.s),

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import io
 import os
-import warnings
 from pathlib import Path
 
 from .._utils.files import atomic_output, check_input
@@ -167,30 +166,22 @@ class _Verified:
         path = self._path
         check_input(path, what="solution file")
         check_yaml_expansion(_yaml_text(path), where=f"{path}: the YAML tree")
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            try:
-                with solution_config():
-                    self._af = asdf.open(path, lazy_load=False, memmap=False,
-                                         validate_checksums=True)
-            except ValueError as exc:
-                if "checksum" in str(exc):
-                    raise SolutionFileError(
-                        f"{path} is damaged: a data block does not match its checksum "
-                        f"({exc}); the file was altered or cut short, write it again") \
-                        from None
-                raise self._not_asdf(exc) from exc
-            except Exception as exc:  # asdf raises several types for a non-ASDF file
-                raise self._not_asdf(exc) from exc
-        failed = [str(w.message) for w in caught if "failed to convert" in str(w.message)]
-        for w in caught:
-            if "failed to convert" not in str(w.message):
-                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        if failed:
-            self._af.close()
-            reason = " ".join(failed[0].split())[:200]
-            raise SolutionFileError(f"{path} is damaged or truncated: a part of it cannot be "
-                                    f"read ({reason}); write it again")
+        try:
+            # a part that fails to convert raises (asdf's default warns and keeps a raw
+            # node, which only warnings.catch_warnings - not thread-safe - could record);
+            # asdf's configuration is per thread
+            with solution_config() as config:
+                config.warn_on_failed_conversion = False
+                self._af = asdf.open(path, lazy_load=False, memmap=False,
+                                     validate_checksums=True)
+        except ValueError as exc:
+            if "checksum" in str(exc):
+                raise SolutionFileError(
+                    f"{path} is damaged: a data block does not match its checksum "
+                    f"({exc}); the file was altered or cut short, write it again") from None
+            raise self._not_asdf(exc) from exc
+        except Exception as exc:  # asdf raises several types for a non-ASDF file
+            raise self._not_asdf(exc) from exc
         return self._af
 
     def _not_asdf(self, exc) -> SolutionFileError:
