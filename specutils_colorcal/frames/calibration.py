@@ -40,16 +40,25 @@ def _stamp(path: str):
     return info.st_mtime_ns, info.st_size
 
 
+def _read_only(ccd):
+    """``ccd`` with its arrays made read-only: a cached frame is shared by every caller
+    (and thread); `reduce_frame` copies what it uses, and a change would raise."""
+    for array in (ccd.data, ccd.mask, getattr(ccd.uncertainty, "array", None)):
+        if isinstance(array, np.ndarray):
+            array.setflags(write=False)
+    return ccd
+
+
 @functools.lru_cache(maxsize=8)
 def _calibration_frame(path: str, pattern, fallback, rows_key, stamp=None):
     rows = None if rows_key is None else slice(*rows_key)
     try:
-        return read_bayer_frame(path, pattern=pattern, rows=rows)
+        return _read_only(read_bayer_frame(path, pattern=pattern, rows=rows))
     except FrameError as exc:
         # a bias or dark written without BAYERPAT: it shares the frame's layout
         if pattern is not None or fallback is None or "BAYERPAT" not in str(exc):
             raise
-        return read_bayer_frame(path, pattern=fallback, rows=rows)
+        return _read_only(read_bayer_frame(path, pattern=fallback, rows=rows))
 
 
 def _file_pattern(path) -> str | None:
@@ -66,7 +75,9 @@ def _file_pattern(path) -> str | None:
 
 @functools.lru_cache(maxsize=4)
 def _mask_file(path: str, rows_key, stamp=None):
-    return read_mask(path, rows=None if rows_key is None else slice(*rows_key))
+    mask = read_mask(path, rows=None if rows_key is None else slice(*rows_key))
+    mask.setflags(write=False)  # shared by every caller, as the frames above
+    return mask
 
 
 def read_mask(path: str | os.PathLike, *, rows: slice | None = None) -> np.ndarray:
