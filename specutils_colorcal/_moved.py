@@ -23,7 +23,7 @@ _PACKAGE = __name__.rpartition(".")[0]
 
 #: Old module (below the package) -> the module(s) that now hold its names.
 MOVED: dict[str, tuple[str, ...]] = {
-    "io": ("frames.io",),
+    "io": ("frames.io", "frames.monochrome", "frames.raw", "frames.reading", "detector"),
     "filter_frame": ("frames.monochrome",),
     "reduce": ("frames.reduce",),
     "calibration_files": ("frames.calibration",),

@@ -11,10 +11,11 @@ from astropy.nddata import CCDData, StdDevUncertainty
 from numpy.testing import assert_array_equal
 
 from specutils_colorcal.bayer import cfa_labels, crop_bayer, flip_bayer
+from specutils_colorcal.detector import detector_keywords
 from specutils_colorcal.exceptions import (ColorCalWarning, FrameError, OutputExistsError,
                                            PatternError)
-from specutils_colorcal.frames.io import _frame_from_raw, detector_keywords, read_bayer_frame, \
-    write_bayer_frame
+from specutils_colorcal.frames.io import read_bayer_frame, write_bayer_frame
+from specutils_colorcal.frames.raw import _frame_from_raw
 
 from _bayer_helpers import (PATTERNS, header_twin, make_dng, reference_labels,
                             write_camera_fits)

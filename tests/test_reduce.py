@@ -211,7 +211,7 @@ def test_read_mask(files, tmp_path):
     assert mask.dtype == bool and mask[2, 3] and mask.sum() == 1
     assert read_mask(paths["mask"], rows=slice(2, 4))[0, 3]
     (tmp_path / "not.fits").write_text("no FITS here")
-    with pytest.raises(FrameError, match="not a readable FITS mask"):
+    with pytest.raises(FrameError, match="not.fits: not a readable FITS file"):
         read_mask(tmp_path / "not.fits")
     fits.HDUList([fits.PrimaryHDU()]).writeto(tmp_path / "empty.fits")
     with pytest.raises(FrameError, match="no 2-D image HDU"):

@@ -45,7 +45,8 @@ from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import (ColorCalError, ColorCalWarning, ConvergenceError,
                                            FrameError, SolutionFileError)
 from specutils_colorcal.extract import extract_colors
-from specutils_colorcal.frames.io import _frame_from_raw, read_bayer_frame, write_bayer_frame
+from specutils_colorcal.frames.io import read_bayer_frame, write_bayer_frame
+from specutils_colorcal.frames.raw import _frame_from_raw
 from specutils_colorcal.simulate import (distorted_solutions, linear_reference,
                                          simulate_bayer_frame)
 from specutils_colorcal.solution import FORMAT_VERSION

@@ -1,4 +1,4 @@
-"""Reading and writing raw colour-camera frames as `~astropy.nddata.CCDData`.
+"""Colour-camera frames (FITS with ``BAYERPAT``, DSLR raw) in and out as `~astropy.nddata.CCDData`.
 
 `read_bayer_frame` reads
 
@@ -6,19 +6,21 @@
   Siril): a 2-D image in the primary or first image HDU with ``BAYERPAT`` and
   optionally ``XBAYROFF``, ``YBAYROFF``, ``ROWORDER``, ``GAIN``, ``RDNOISE``,
   ``SATURATE``, ``EXPTIME``, ``BUNIT``;
-* DSLR raw files (CR2, NEF, ARW, DNG, ...) through rawpy (the optional ``raw`` extra).
+* DSLR raw files (CR2, NEF, ARW, DNG, ...) through rawpy (the optional ``raw`` extra,
+  `~specutils_colorcal.frames.raw`).
 
 and always returns a float64 frame in top-down row order whose ``BAYERPAT`` names
 ``data[0:2, 0:2]`` (offsets applied and reset to 0, ``ROWORDER = 'TOP-DOWN'``), the
 convention of `specutils_colorcal.bayer`. `write_bayer_frame` writes such a frame
-back, top-down or bottom-up, so crops and flips survive a round trip.
+back, top-down or bottom-up, so crops and flips survive a round trip. Files are opened
+and checked by the reading core every reader shares
+(`~specutils_colorcal.frames.reading`: the same errors for a missing, unreadable,
+truncated or non-FITS file, or one without a 2-D image of numbers).
 """
 
 from __future__ import annotations
 
-import numbers
 import os
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -29,137 +31,28 @@ from astropy.nddata import CCDData
 from .._utils.files import atomic_output
 from .._utils.header import keyword, set_keyword
 from .._utils.warn import warn
-from ..bayer.pattern import (cfa_labels, check_ccd, check_row_order, frame_pattern,
-                             normalised_meta, pattern_after_crop, resolve_pattern,
-                             validate_pattern)
+from ..bayer.pattern import (check_ccd, check_row_order, frame_pattern, normalised_meta,
+                             pattern_after_crop, resolve_pattern)
 from ..detector import DETECTOR_KEYS, detector_keywords
 from ..exceptions import FrameError, PatternError
-from .monochrome import read_filter_frame
+from .raw import is_raw, read_raw_frame
+from .reading import (FitsImage, ascii_name, checked_path, fits_unit, has_image,
+                      mask_nonfinite, row_range)
 from .reduce import remove_pedestal
 
-__all__ = ["read_bayer_frame", "write_bayer_frame", "read_filter_frame", "detector_keywords",
-           "RAW_SUFFIXES", "ascii_name", "fits_frame_shape"]
-
-#: File name suffixes read through rawpy (anything else is read as FITS).
-RAW_SUFFIXES = (".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2",
-                ".raf", ".orf", ".rw2", ".pef", ".srw", ".3fr", ".erf", ".kdc", ".dcr",
-                ".mrw", ".mef", ".mos", ".iiq", ".x3f", ".raw", ".rwl")
+__all__ = ["read_bayer_frame", "write_bayer_frame", "fits_frame_shape"]
 
 _STRUCTURAL = ("SIMPLE", "BITPIX", "NAXIS", "NAXIS1", "NAXIS2", "NAXIS3", "EXTEND",
                "BZERO", "BSCALE", "BLANK", "XTENSION", "PCOUNT", "GCOUNT", "EXTNAME",
                "EXTVER", "CHECKSUM", "DATASUM", "ZIMAGE", "ZBITPIX", "ZNAXIS")
 
+#: What `read_bayer_frame` tells `~specutils_colorcal.frames.reading.FitsImage`.
+_CFA_IMAGE = {"what": "CFA frame", "cfa": True, "hint": "pass a raw CFA frame"}
+
 
 # --------------------------------------------------------------------------------------
 # reading
 # --------------------------------------------------------------------------------------
-def _as_path(path) -> Path:
-    if not isinstance(path, (str, os.PathLike)):
-        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file; check the path")
-    return path
-
-
-def _is_raw(path: Path) -> bool:
-    if path.suffix.lower() in RAW_SUFFIXES:
-        return True
-    with open(path, "rb") as stream:
-        head = stream.read(6)
-    # FITS starts with 'SIMPLE'; TIFF-based raw formats with 'II*' or 'MM*'
-    return head[:4] in (b"II*\x00", b"MM\x00*")
-
-
-def _unit(unit, header, source: str):
-    if unit is not None:
-        if not isinstance(unit, (str, u.UnitBase)):
-            raise TypeError(f"unit must be a str or astropy unit, got {type(unit).__name__}")
-        try:
-            return u.Unit(unit)
-        except ValueError:
-            raise ValueError(f"unit={unit!r} is not a unit astropy knows") from None
-    bunit = header.get("BUNIT") if header is not None else None
-    if bunit is None or (isinstance(bunit, str) and not bunit.strip()):
-        warn(f"{source}: no BUNIT keyword; assuming the data are in adu "
-             "(pass unit= to say otherwise)")
-        return u.adu
-    try:
-        return u.Unit(str(bunit).strip(), parse_strict="raise")
-    except ValueError:
-        raise FrameError(f"{source}: keyword BUNIT = {bunit!r} is not a unit astropy knows; "
-                         "fix the header or pass unit=") from None
-
-
-def _open_fits(path: Path):
-    """HDUList of ``path`` with every header read (a truncated file is refused) and no
-    data loaded yet: only the HDUs used are (a file with hundreds of extensions costs
-    their headers, not their data)."""
-    hdul = None
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            hdul = fits.open(path, memmap=False, lazy_load_hdus=False)
-        except Exception as exc:  # astropy raises OSError, ValueError, TypeError, ...
-            if hdul is not None:
-                hdul.close()
-            truncated = any("truncated" in str(item.message) for item in caught)
-            what = "the FITS file is truncated" if truncated else "not a readable FITS file"
-            raise FrameError(f"{path}: {what} ({exc}); the file is incomplete or corrupt, "
-                             "copy it again from the camera") from None
-    for item in caught:
-        if "truncated" in str(item.message):
-            hdul.close()
-            raise FrameError(f"{path}: the FITS file is truncated ({item.message}); copy it "
-                             "again from the camera")
-    for item in caught:
-        warn(f"{path}: {item.message}")
-    return hdul
-
-
-def _is_image(hdu) -> bool:
-    return isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU, fits.CompImageHDU))
-
-
-def _has_image(hdu) -> bool:
-    """An image HDU with pixels (from its header: no data read)."""
-    return _is_image(hdu) and len(hdu.shape) >= 1 and min(hdu.shape) > 0
-
-
-def _pick_hdu(hdul, hdu, path: Path):
-    """The image HDU to read and its index."""
-    if hdu is not None:
-        if isinstance(hdu, bool) or not isinstance(hdu, (numbers.Integral, str)):
-            raise TypeError(f"hdu must be an HDU index or EXTNAME, got {hdu!r}")
-        try:
-            index = hdul.index_of(hdu)
-        except (KeyError, IndexError):
-            raise FrameError(f"{path}: has no HDU {hdu!r} ({len(hdul)} HDUs)") from None
-        if not _has_image(hdul[index]):
-            raise FrameError(f"{path}: HDU {hdu!r} is not an image with data")
-        return hdul[index], index
-    for index, item in enumerate(hdul):
-        if _has_image(item):
-            return item, index
-    raise FrameError(f"{path}: no 2-D image HDU (HDUs: "
-                     f"{', '.join(type(h).__name__ for h in hdul)}); pass a raw CFA frame")
-
-
-def _check_image_array(shape, dtype, source: str) -> None:
-    shape, ndim = tuple(shape), len(shape)
-    if ndim == 3 and 3 in (shape[0], shape[-1]):
-        raise FrameError(f"{source}: shape {shape} is an already-demosaiced RGB image; "
-                         "save the raw CFA mosaic instead (turn debayering off)")
-    if ndim != 2:
-        raise FrameError(f"{source}: the image has shape {shape} ({ndim}-D); a CFA "
-                         "frame is one 2-D mosaic - extract a single frame of the cube")
-    kind = np.dtype(dtype).kind
-    if kind == "b" or kind == "c" or kind not in "uif":
-        raise FrameError(f"{source}: {dtype} data cannot be a CFA frame of counts")
-    if min(shape) < 2:
-        raise FrameError(f"{source}: shape {shape} is smaller than one 2x2 CFA cell")
-
-
 def _clean_header(header: fits.Header) -> fits.Header:
     out = header.copy()
     for key in _STRUCTURAL:
@@ -191,30 +84,15 @@ def _parsable_header(header: fits.Header, source: str) -> fits.Header:
     return header
 
 
-def ascii_name(name: str) -> str:
-    """``name`` in printable ASCII, as a FITS header value must be: other characters as
-    Python escapes (``lämp.fits`` -> ``l\\xe4mp.fits``).
-
-    Examples
-    --------
-    >>> from specutils_colorcal.frames.io import ascii_name
-    >>> print(ascii_name("lämp é.fits"))
-    l\xe4mp \xe9.fits
-    """
-    text = str(name).encode("ascii", "backslashreplace").decode("ascii")
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
-
-
-def _mask_nonfinite(data: np.ndarray, mask, source: str):
-    bad = ~np.isfinite(data)
-    count = int(bad.sum())
-    if count == data.size:
-        raise FrameError(f"{source}: every pixel is NaN or infinite")
-    if count:
-        warn(f"{source}: {count} NaN or infinite pixel{'s' if count > 1 else ''} "
-             "masked")
-        mask = bad if mask is None else (mask | bad)
-    return mask
+def _frame_header(image: FitsImage) -> fits.Header:
+    """The image's header, less structural keywords, over the primary header's."""
+    header = _parsable_header(_clean_header(image.header), image.source)
+    hdul = image.hdul
+    if image.index > 0 and isinstance(hdul[0], fits.PrimaryHDU):
+        merged = _parsable_header(_clean_header(hdul[0].header), f"{image.path} HDU 0")
+        merged.update(header)
+        header = merged
+    return header
 
 
 _UNCERTAINTY_TYPES = ("StdDevUncertainty", "VarianceUncertainty", "InverseVariance")
@@ -222,7 +100,7 @@ _UNCERTAINTY_TYPES = ("StdDevUncertainty", "VarianceUncertainty", "InverseVarian
 
 def _extension(hdul, name: str, shape, flip: bool, stored: slice):
     """The ``stored`` rows (as on disk) of extension ``name``, top-down (None if absent)."""
-    if name not in hdul or not _has_image(hdul[name]):
+    if name not in hdul or not has_image(hdul[name]):
         return None
     found = tuple(hdul[name].shape)
     if found != tuple(shape):
@@ -230,32 +108,6 @@ def _extension(hdul, name: str, shape, flip: bool, stored: slice):
                          f"belongs to another frame; remove it or write the frame again")
     values = np.array(hdul[name].section[stored])
     return values[::-1] if flip else values
-
-
-def _read_rows(item, stored: slice, flip: bool) -> np.ndarray:
-    """The ``stored`` rows of image HDU ``item`` as float64, top-down, read in chunks of
-    rows from the file (never the whole image at once in its own type)."""
-    n = stored.stop - stored.start
-    data = np.empty((n, item.shape[1]), dtype=np.float64)
-    step = max(2, 2**21 // max(item.shape[1], 1))
-    for a in range(0, n, step):
-        b = min(a + step, n)
-        rows = np.asarray(item.section[stored.start + a:stored.start + b])
-        if flip:
-            data[n - b:n - a] = rows[::-1]
-        else:
-            data[a:b] = rows
-    return data
-
-
-def _readable(read, args, path):
-    """``read[args]`` (a section) or ``read(*args)``; a FrameError if the file's data
-    cannot be read."""
-    try:
-        return read(*args) if callable(read) else read[args]
-    except (OSError, ValueError) as exc:
-        raise FrameError(f"{path}: not a readable FITS file ({exc}); the file is "
-                         "incomplete or corrupt, copy it again from the camera") from None
 
 
 def _uncertainty(hdul, shape, flip: bool, stored: slice):
@@ -274,32 +126,10 @@ def _uncertainty(hdul, shape, flip: bool, stored: slice):
     return cls(values.astype(np.float64))
 
 
-def _row_range(rows, ny: int, source: str) -> tuple[int, int] | None:
-    """(first, stop) top-down rows selected by ``rows``, or None for all."""
-    if rows is None:
-        return None
-    if not isinstance(rows, slice):
-        raise TypeError(f"rows must be a slice of top-down rows, got {rows!r}")
-    selected = range(ny)[rows]
-    if selected.step != 1 or len(selected) < 2:
-        raise ValueError(f"{source}: rows={rows!r} must select at least 2 consecutive rows "
-                         f"of the {ny} in the frame, with step 1")
-    return selected.start, selected.stop
-
-
 def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
-    hdul = _open_fits(path)
-    with hdul:
-        item, index = _pick_hdu(hdul, hdu, path)
-        source = f"{path} HDU {index}"
-        _check_image_array(item.shape, _readable(item.section, (slice(0, 1),) * len(item.shape),
-                                                 path).dtype, source)
-        header = _parsable_header(_clean_header(item.header), source)
-        if index > 0 and isinstance(hdul[0], fits.PrimaryHDU):
-            merged = _parsable_header(_clean_header(hdul[0].header), f"{path} HDU 0")
-            merged.update(header)
-            header = merged
-        shape = tuple(item.shape)
+    with FitsImage(path, hdu=hdu, **_CFA_IMAGE) as image:
+        source, shape, index = image.source, image.shape, image.index
+        header = _frame_header(image)
         try:
             top_pattern = resolve_pattern(header, shape=shape, pattern=pattern)
             order = header.get("ROWORDER")
@@ -309,24 +139,24 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
         except FrameError as exc:
             raise FrameError(f"{source}: {exc}") from None
         ny = shape[0]
-        window = _row_range(rows, ny, source)
+        window = row_range(rows, ny, source)
         y0, y1 = (0, ny) if window is None else window
-        stored = slice(ny - y1, ny - y0) if flip else slice(y0, y1)
-        data = _readable(_read_rows, (item, stored, flip), path)  # float before arithmetic
+        data = image.read(window, flip=flip)  # float before arithmetic
+        stored = image.stored_rows(window, flip)
         try:
-            mask = _extension(hdul, "MASK", shape, flip, stored)
-            uncertainty = _uncertainty(hdul, shape, flip, stored)
+            mask = _extension(image.hdul, "MASK", shape, flip, stored)
+            uncertainty = _uncertainty(image.hdul, shape, flip, stored)
         except FrameError as exc:
             raise FrameError(f"{source}: {exc}") from None
         mask = None if mask is None else mask.astype(bool)
-        the_unit = _unit(unit, header, source)
+        the_unit = fits_unit(unit, header, source)
         if window is not None:
             top_pattern = pattern_after_crop(top_pattern, y0, 0)
     try:
         detector_keywords(header)
     except FrameError as exc:
         raise FrameError(f"{source}: {exc}") from None
-    mask = _mask_nonfinite(data, mask, source)
+    mask = mask_nonfinite(data, mask, source)
     meta = normalised_meta(header, top_pattern)
     meta["HISTORY"] = (f"read_bayer_frame: {ascii_name(path.name)} HDU {index}, BAYERPAT "
                        f"{top_pattern} at data[0,0] top-down"
@@ -340,96 +170,6 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
     return remove_pedestal(frame) if keyword(meta, "PEDESTAL") else frame
 
 
-# --------------------------------------------------------------------------------------
-# DSLR raw
-# --------------------------------------------------------------------------------------
-def _raw_pattern(raw, source: str) -> tuple[str, np.ndarray]:
-    """CFA pattern of ``raw_image_visible[0, 0]`` and the 2x2 colour-index cell."""
-    cell = raw.raw_pattern
-    if cell is None:
-        raise FrameError(f"{source}: the raw file has no colour filter array "
-                         "(a monochrome camera); colour calibration needs a Bayer sensor")
-    cell = np.asarray(cell)
-    if cell.shape != (2, 2):
-        raise PatternError(f"{source}: a {cell.shape[0]}x{cell.shape[1]} colour filter array "
-                           "(e.g. Fuji X-Trans) is not supported: only 2x2 Bayer patterns are")
-    desc = raw.color_desc
-    desc = desc.decode("ascii") if isinstance(desc, bytes) else str(desc)
-    try:
-        letters = "".join(desc[int(i)] for i in cell.ravel())
-    except IndexError:
-        raise PatternError(f"{source}: raw_pattern {cell.tolist()} does not index "
-                           f"color_desc {desc!r}") from None
-    try:
-        return validate_pattern(letters), cell
-    except PatternError as exc:
-        raise PatternError(f"{source}: colours {desc!r} at {cell.tolist()} give {exc}") \
-            from None
-
-
-def _check_raw_colors(raw, cell: np.ndarray, shape, source: str) -> None:
-    colors = getattr(raw, "raw_colors_visible", None)
-    if colors is None:
-        return
-    colors = np.asarray(colors)
-    expected = np.tile(cell, ((shape[0] + 1) // 2, (shape[1] + 1) // 2))[:shape[0], :shape[1]]
-    if colors.shape != tuple(shape) or not np.array_equal(colors, expected):
-        raise PatternError(f"{source}: the colour of the visible pixels does not repeat with "
-                           "a 2x2 period; this mosaic is not supported")
-
-
-def _frame_from_raw(raw, source: str, pattern, unit) -> CCDData:
-    """CCDData from an open rawpy object (or anything with its attributes)."""
-    visible = np.asarray(raw.raw_image_visible)
-    _check_image_array(visible.shape, visible.dtype, source)
-    file_pattern, cell = _raw_pattern(raw, source)
-    _check_raw_colors(raw, cell, visible.shape, source)
-    black = np.asarray(raw.black_level_per_channel, dtype=np.float64)
-    white = float(raw.white_level)
-    index = np.tile(cell, ((visible.shape[0] + 1) // 2,
-                           (visible.shape[1] + 1) // 2))[:visible.shape[0], :visible.shape[1]]
-    data = np.array(visible, dtype=np.float64) - black[index]  # copies out of the file
-    use = file_pattern
-    if pattern is not None:
-        use = validate_pattern(pattern)
-        if use != file_pattern:
-            warn(f"{source}: pattern={use!r} overrides the file's {file_pattern}")
-    meta = fits.Header()
-    labels = cfa_labels(file_pattern, (2, 2))
-    cell_black = black[cell]
-    for label, value in zip(labels.ravel(), cell_black.ravel()):
-        meta[f"BLACK{label}"] = (float(value), f"black level of {label} subtracted (ADU)")
-    meta["WHITELVL"] = (white, "raw white level (ADU, before black subtraction)")
-    meta["SATURATE"] = (white - float(black.max()), "saturation after black subtraction")
-    sizes = getattr(raw, "sizes", None)
-    if sizes is not None:
-        meta["RAWYOFF"] = (int(sizes.top_margin), "first visible row in the raw image")
-        meta["RAWXOFF"] = (int(sizes.left_margin), "first visible column in the raw image")
-    meta = normalised_meta(meta, use)
-    meta["FILENAME"] = ascii_name(Path(source).name)
-    meta["HISTORY"] = (f"read_bayer_frame: raw {ascii_name(Path(source).name)}, "
-                       "raw_image_visible, "
-                       f"black level subtracted per channel, BAYERPAT {use}")
-    the_unit = u.adu if unit is None else _unit(unit, None, source)
-    mask = _mask_nonfinite(data, None, source)
-    return CCDData(data, unit=the_unit, mask=mask, meta=meta)
-
-
-def _read_raw(path: Path, pattern, unit) -> CCDData:
-    try:
-        import rawpy
-    except ImportError:
-        raise ImportError(f"{path}: reading DSLR raw files needs rawpy; install it with "
-                          "pip install 'specutils-colorcal[raw]'") from None
-    try:
-        raw = rawpy.imread(str(path))
-    except (rawpy.LibRawError, OSError, ValueError) as exc:
-        raise FrameError(f"{path}: rawpy cannot read this raw file ({exc}); it is corrupt "
-                         "or of an unsupported camera") from None
-    with raw:
-        return _frame_from_raw(raw, str(path), pattern, unit)
-
-
 def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
                      pattern: str | None = None,
                      unit: str | u.UnitBase | None = None, rows: slice | None = None) -> CCDData:
@@ -438,7 +178,8 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
     Parameters
     ----------
     path : str or os.PathLike
-        A FITS file, or a DSLR raw file (suffix in `RAW_SUFFIXES`, read with rawpy).
+        A FITS file, or a DSLR raw file (suffix in
+        `~specutils_colorcal.frames.raw.RAW_SUFFIXES`, read with rawpy).
     hdu : int or str, optional
         FITS HDU index or EXTNAME; default the primary HDU if it holds an image, else
         the first image extension.
@@ -474,12 +215,19 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
     Raises
     ------
     FrameError
-        Truncated or corrupt file, no 2-D image, a cube or demosaiced RGB image, a
-        monochrome frame, no ``BAYERPAT`` and no ``pattern``, malformed keywords.
+        Truncated or corrupt file, not FITS, no 2-D image, a cube or demosaiced RGB
+        image, a monochrome frame, no ``BAYERPAT`` and no ``pattern``, malformed keywords.
     PatternError
         Unknown pattern, or a non-2x2 mosaic (X-Trans).
     FileNotFoundError
         No such file.
+    UnsafePathError
+        A directory, FIFO or device, not a regular file.
+    PermissionError
+        A file this process may not read.
+
+    The file errors are those of every frame reader
+    (`~specutils_colorcal.frames.reading`).
 
     Examples
     --------
@@ -493,12 +241,12 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
     >>> ccd.data[0], ccd.data.dtype, ccd.meta["BAYERPAT"], ccd.meta["ROWORDER"]
     (array([ 9., 10., 11.]), dtype('float64'), 'RGGB', 'TOP-DOWN')
     """
-    path = _as_path(path)
-    if _is_raw(path):
+    path = checked_path(path)
+    if is_raw(path):
         if hdu is not None:
             raise ValueError(f"{path}: hdu= applies to FITS files only, not raw files")
-        ccd = _read_raw(path, pattern, unit)
-        window = _row_range(rows, ccd.shape[0], str(path))
+        ccd = read_raw_frame(path, pattern, unit)
+        window = row_range(rows, ccd.shape[0], str(path))
         if window is None:
             return ccd
         from ..bayer.steps import crop_bayer
@@ -523,11 +271,11 @@ def fits_frame_shape(path: str | os.PathLike, *, hdu: int | str | None = None):
     >>> fits_frame_shape(path)
     (4, 6)
     """
-    path = _as_path(path)
-    if _is_raw(path):
+    path = checked_path(path)
+    if is_raw(path):
         return None
-    with _open_fits(path) as hdul:
-        return tuple(_pick_hdu(hdul, hdu, path)[0].shape)
+    with FitsImage(path, hdu=hdu, **_CFA_IMAGE) as image:
+        return image.shape
 
 
 # --------------------------------------------------------------------------------------

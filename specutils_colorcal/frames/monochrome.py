@@ -1,56 +1,61 @@
-"""Reading a monochrome FITS frame (sequential-filter mode) as `~astropy.nddata.CCDData`."""
+"""Reading a monochrome FITS frame (sequential-filter mode) as `~astropy.nddata.CCDData`.
+
+The file is opened and checked by the reading core every frame reader shares
+(`~specutils_colorcal.frames.reading`), so a missing, unreadable, truncated or
+non-FITS file, or one without a 2-D image of numbers, gets the answer it gets from
+`~specutils_colorcal.frames.io.read_bayer_frame`.
+"""
 
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import numpy as np
-from astropy import units as u
-from astropy.io import fits
 from astropy.nddata import CCDData
 
-from ..exceptions import FrameError
+from .reading import FitsImage, fits_unit
 
 __all__ = ["read_filter_frame"]
 
 
-def read_filter_frame(path: str | os.PathLike, *, hdu: int | None = None):
+def read_filter_frame(path: str | os.PathLike, *, hdu: int | str | None = None) -> CCDData:
     """Read a monochrome FITS frame as a float `~astropy.nddata.CCDData`.
 
-    The image is the primary HDU, or the first image HDU with data; its header becomes
-    the meta (``FILTER``, ``EXPTIME``, ``GAIN``, ``RDNOISE``, ``SATURATE``); the unit is
-    ``BUNIT`` (default ADU). Non-finite pixels are masked.
+    The image is the primary HDU, or the first image HDU with data (or ``hdu``, an index
+    or EXTNAME); its header becomes the meta (``FILTER``, ``EXPTIME``, ``GAIN``,
+    ``RDNOISE``, ``SATURATE``; less ``BUNIT``, ``BZERO`` and ``BSCALE``); the unit is
+    ``BUNIT`` (default adu). The rows are returned as stored; non-finite pixels are
+    masked.
 
     Raises
     ------
+    FileNotFoundError
+        No such file.
+    UnsafePathError
+        A directory, FIFO or device, not a regular file.
+    PermissionError
+        A file this process may not read.
     FrameError
-        Missing file, no 2-D image, or an unreadable file (the message names it).
+        Not FITS, truncated or corrupt, no image HDU, an image that is not 2-D or not of
+        numbers, a ``BUNIT`` astropy does not know (each message names the file).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from astropy.io import fits
+    >>> from specutils_colorcal.frames import read_filter_frame
+    >>> path = getfixture("tmp_path") / "g.fits"
+    >>> header = fits.Header({"FILTER": "G", "EXPTIME": 30.0})
+    >>> fits.PrimaryHDU(np.arange(6, dtype=np.uint16).reshape(2, 3), header).writeto(path)
+    >>> frame = read_filter_frame(path)
+    >>> frame.data[1], frame.unit, frame.meta["FILTER"]
+    (array([3., 4., 5.]), Unit("adu"), 'G')
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FrameError(f"{path}: no such frame file")
-    try:
-        with fits.open(path, memmap=False) as hdul:
-            if hdu is None:
-                found = [h for h in hdul if getattr(h, "data", None) is not None
-                         and getattr(h, "is_image", False)]
-                if not found:
-                    raise FrameError(f"{path}: no image HDU with data")
-                image = found[0]
-            else:
-                image = hdul[hdu]
-            data = np.array(image.data, dtype=float)
-            header = image.header.copy()
-    except OSError as exc:
-        raise FrameError(f"{path}: not a readable FITS file ({exc})") from None
-    if data.ndim != 2:
-        raise FrameError(f"{path}: the image has {data.ndim} dimensions; a 2-D frame is needed")
-    bunit = str(header.get("BUNIT", "adu")).strip() or "adu"
-    try:
-        unit = u.Unit(bunit)
-    except ValueError:
-        raise FrameError(f"{path}: BUNIT {bunit!r} is not a unit") from None
+    with FitsImage(path, hdu=hdu, what="frame", hint="give a monochrome FITS frame") as image:
+        data = image.read()
+        header = image.header.copy()
+        unit = fits_unit(None, header, image.source, warn_missing=False,
+                         fix="fix the header")
     for key in ("BUNIT", "BZERO", "BSCALE"):
         header.remove(key, ignore_missing=True)
     mask = ~np.isfinite(data)

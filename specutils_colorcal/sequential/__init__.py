@@ -7,7 +7,7 @@ times the sensor's QE), `specutils_colorcal.sequential.observation` the observat
 and `specutils_colorcal.sequential.design` the filter-set designer.
 """
 
-from ..frames.io import read_filter_frame
+from ..frames.monochrome import read_filter_frame
 from .catalogue import (combine_candidates, default_catalogue, edge_filters,
                         gaussian_filters, tophat_filters)
 from .design import FilterDesign, compare_filter_sets, design_filter_set, foveon_filters
