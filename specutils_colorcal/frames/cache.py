@@ -63,19 +63,33 @@ def file_state(path: str) -> tuple[int, int, int, int] | None:
 def _arrays(value) -> list[np.ndarray]:
     if isinstance(value, np.ndarray):
         return [value]
-    arrays = [value.data]
-    if value.mask is not None and np.ndim(value.mask):
-        arrays.append(value.mask)
+    arrays = [value.data, value.mask]
     if value.uncertainty is not None:
         arrays.append(value.uncertainty.array)
     return [a for a in arrays if isinstance(a, np.ndarray)]
 
 
+def _frozen(array):
+    """``array`` read-only, owning its memory (a view of a buffer that is writable
+    elsewhere could be made writable again)."""
+    if array is None:
+        return None
+    array = np.asarray(array)
+    if array.base is not None:
+        array = array.copy()
+    array.flags.writeable = False
+    return array
+
+
 def _freeze(value):
-    """``value`` (an ndarray or CCDData) with every array read-only."""
-    for array in _arrays(value):
-        array.flags.writeable = False
-    return value
+    """What the cache stores of ``value`` (an ndarray or CCDData): its arrays read-only."""
+    if isinstance(value, np.ndarray):
+        return _frozen(value)
+    unc = value.uncertainty
+    return CCDData(_frozen(value.data), unit=value.unit, mask=_frozen(value.mask),
+                   uncertainty=None if unc is None
+                   else unc.__class__(_frozen(unc.array), unit=unc.unit),
+                   meta=value.meta, wcs=value.wcs)
 
 
 def _hand_out(value):
@@ -85,7 +99,7 @@ def _hand_out(value):
         return value.view()
     unc = value.uncertainty
     return CCDData(value.data.view(), unit=value.unit,
-                   mask=None if value.mask is None else np.asarray(value.mask).view(),
+                   mask=None if value.mask is None else value.mask.view(),
                    uncertainty=None if unc is None else unc.__class__(unc.array.view(),
                                                                       unit=unc.unit),
                    meta=value.meta.copy(), wcs=value.wcs)
