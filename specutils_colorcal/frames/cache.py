@@ -231,7 +231,7 @@ def set_cache_limit(nbytes: int) -> int:
     Examples
     --------
     >>> from specutils_colorcal.frames import set_cache_limit
-    >>> previous = set_cache_limit(2 * 2**30)  # 2 GiB: a 40-megapixel bias, dark and flat
+    >>> previous = set_cache_limit(2 * 2**30)  # 2 GiB: a 60-megapixel bias, dark and flat
     >>> _ = set_cache_limit(previous)
     """
     return CALIBRATION_FILES.set_limit(nbytes)
