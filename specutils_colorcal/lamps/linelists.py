@@ -15,15 +15,18 @@ Built-in lists (`available_line_lists`):
 
 Air/vacuum conversion
 ---------------------
-The refractive index of standard dry air is the IAU standard formula of Morton
-(2000, ApJS 130, 403, his Eq. 8, from Edlén 1953 and Birch & Downs 1994, consistent
-with Ciddor 1996 to better than 1e-8 in the visible)::
+specutils' `specutils.utils.wcs_utils.vac_to_air` and
+`~specutils.utils.wcs_utils.air_to_vac`, with the refractive index of standard dry
+air of Morton (2000, ApJS 130, 403, his Eq. 8; the IAU standard, from Edlén 1953 and
+Birch & Downs 1994)::
 
     n(σ) - 1 = 8.34254e-5 + 2.406147e-2 / (130 - σ²) + 1.5998e-4 / (38.9 - σ²)
 
 with σ = 10⁴ / λ_vac (λ in Å, σ in µm⁻¹); ``λ_air = λ_vac / n``. The inverse,
-`air_to_vacuum`, uses the inverted fit of N. Piskunov (VALD3, as given on the VALD
-web pages), accurate to ~1e-8 relative in the visible, i.e. 0.1 mÅ.
+`air_to_vacuum`, is N. Piskunov's inverted fit of the same formula (VALD3; specutils'
+``scheme="Piskunov"``): a round trip returns the wavelength to better than 1e-8 Å
+over 2000-25000 Å. Below 2000 Å wavelengths are vacuum by convention and returned
+unchanged.
 """
 
 from __future__ import annotations
@@ -44,6 +47,8 @@ __all__ = ["air_to_vacuum", "vacuum_to_air", "line_list", "available_line_lists"
 
 _BUILTIN = ("neon",)
 MEDIA = ("vacuum", "air")
+#: Below this (Å) wavelengths are vacuum by convention (and Morton's formula not valid).
+_UV_LIMIT = 2000.0
 
 
 def _angstrom(wavelength, name):
@@ -56,8 +61,9 @@ def _angstrom(wavelength, name):
 def vacuum_to_air(wavelength: u.Quantity) -> u.Quantity:
     """Air wavelength of vacuum ``wavelength`` (Morton 2000 standard air).
 
-    Valid above 2000 Å; shorter wavelengths are returned unchanged (they are
-    quoted in vacuum by convention).
+    specutils' `~specutils.utils.wcs_utils.vac_to_air` with ``method="Morton2000"``.
+    Valid above 2000 Å; shorter wavelengths are returned unchanged (they are quoted in
+    vacuum by convention).
 
     Examples
     --------
@@ -66,14 +72,18 @@ def vacuum_to_air(wavelength: u.Quantity) -> u.Quantity:
     >>> print(vacuum_to_air(6564.614 * u.AA).round(3))
     6562.801 Angstrom
     """
+    from specutils.utils.wcs_utils import vac_to_air
+
     lam = _angstrom(wavelength, "wavelength")
-    s2 = (1e4 / lam) ** 2
-    n = 1.0 + 8.34254e-5 + 2.406147e-2 / (130.0 - s2) + 1.5998e-4 / (38.9 - s2)
-    return np.where(lam > 2000.0, lam / n, lam) * u.AA
+    air = vac_to_air(np.maximum(lam, _UV_LIMIT) * u.AA, method="Morton2000").to_value(u.AA)
+    return np.where(lam > _UV_LIMIT, air, lam) * u.AA
 
 
 def air_to_vacuum(wavelength: u.Quantity) -> u.Quantity:
     """Vacuum wavelength of air ``wavelength`` (inverse of `vacuum_to_air`).
+
+    specutils' `~specutils.utils.wcs_utils.air_to_vac` with ``scheme="Piskunov"``, the
+    inversion of Morton's formula; wavelengths up to 2000 Å are returned unchanged.
 
     Examples
     --------
@@ -82,14 +92,14 @@ def air_to_vacuum(wavelength: u.Quantity) -> u.Quantity:
     >>> print(air_to_vacuum(6562.801 * u.AA).round(3))
     6564.614 Angstrom
     >>> lam = [4000.0, 5500.0, 7500.0] * u.AA
-    >>> bool(abs(vacuum_to_air(air_to_vacuum(lam)) - lam).max() < 1e-4 * u.AA)
+    >>> bool(abs(vacuum_to_air(air_to_vacuum(lam)) - lam).max() < 1e-8 * u.AA)
     True
     """
+    from specutils.utils.wcs_utils import air_to_vac
+
     lam = _angstrom(wavelength, "wavelength")
-    s2 = (1e4 / lam) ** 2
-    n = (1.0 + 8.336624212083e-5 + 2.408926869968e-2 / (130.1065924522 - s2)
-         + 1.599740894897e-4 / (38.92568793293 - s2))
-    return np.where(lam > 2000.0, lam * n, lam) * u.AA
+    vac = air_to_vac(np.maximum(lam, _UV_LIMIT) * u.AA, scheme="Piskunov").to_value(u.AA)
+    return np.where(lam > _UV_LIMIT, vac, lam) * u.AA
 
 
 def available_line_lists() -> list[str]:
