@@ -1,7 +1,7 @@
 """Closing the loop: characterise a sensor on spectrograph A, calibrate spectrograph B.
 
 Spectrograph A (4500-7200 Angstrom over 3000 columns, 32 rows) observes a neon arc
-(the built-in NIST list, PSF sigma 1.3 px) and one 3200 K continuum exposure at 90 %
+(the built-in neon list, PSF sigma 1.3 px) and one 3200 K continuum exposure at 90 %
 of the well, on the kai11002-like sensor (60,000 e-, 30 e-, 14 bit). The sensor is
 characterised twice: from arc + continuum (relative QE) and from the arc alone (the
 paper's arc-lines variant, colour fractions).

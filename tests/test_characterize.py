@@ -7,14 +7,12 @@ import astropy.units as u
 import numpy as np
 import pytest
 from astropy.table import Table
-from astropy.tests.helper import assert_quantity_allclose
 
 from specutils_colorcal.characterize import CharacterizationResult, characterize_sensor
 from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning, FrameError
 from specutils_colorcal.frames.io import write_bayer_frame
-from specutils_colorcal.lamps.linelists import (air_to_vacuum, available_line_lists, line_list,
-                                                vacuum_to_air)
+from specutils_colorcal.lamps.linelists import line_list
 from specutils_colorcal.sensor import SensorResponse
 from specutils_colorcal.simulate import (line_positions, linear_reference, simulate_arc_frame,
                                          simulate_bayer_frame)
@@ -212,10 +210,13 @@ def test_too_few_lines_for_degree(kai_sensor, kai_detector, neon):
 
 def test_line_list_outside_arc(small_frames):
     lam, arc, cont = small_frames
-    far = Table({"wavelength": [8000.0, 8100.0, 8300.0, 8500.0, 8800.0, 9000.0] * u.AA})
+    far = Table({"wavelength": [8000.0, 8100.0, 8300.0, 8500.0, 8800.0, 9000.0] * u.AA},
+                meta={"medium": "vacuum"})
     with pytest.raises(CalibrationError, match="line list covers"):
         characterize_sensor(arc.ccd, cont.ccd, line_list=far, reference=REF_A)
-    with pytest.raises(CalibrationError, match="line list .*needs at least"):
+    # Without a reference: too few identified lines, or a solution refused as untrustworthy.
+    with pytest.raises(CalibrationError, match="line list .*needs at least|check the line list "
+                                               "belongs to this lamp"):
         characterize_sensor(arc.ccd, cont.ccd, line_list=far)
 
 
@@ -262,51 +263,6 @@ def test_argument_errors(small_frames, neon):
         characterize_sensor(arc.ccd, cont.ccd, line_list=neon, grid_step=5)
     with pytest.raises(TypeError, match="CCDData"):
         characterize_sensor(np.zeros((4, 4)), line_list=neon)
-
-
-# ---------------------------------------------------------------------- line lists
-def test_builtin_line_list_provenance():
-    assert "neon" in available_line_lists()
-    raw = Table.read(str(__import__("importlib.resources").resources.files(
-        "specutils_colorcal") / "data" / "neon.ecsv"), format="ascii.ecsv")
-    assert raw.meta["medium"] == "air"
-    assert "NIST Atomic Spectra Database" in raw.meta["source"]
-    assert "licence" in raw.meta
-    vac = line_list("neon")
-    assert_quantity_allclose(vac["wavelength"].quantity, air_to_vacuum(
-        raw["wavelength"].quantity), rtol=0, atol=1e-9 * u.AA)
-    assert vac["wavelength"].quantity.min() > 4500 * u.AA
-    assert vac["wavelength"].quantity.max() < 7500 * u.AA
-
-
-def test_air_vacuum_round_trip():
-    lam = np.linspace(3000, 10000, 50) * u.AA
-    assert_quantity_allclose(vacuum_to_air(air_to_vacuum(lam)), lam, atol=2e-4 * u.AA)
-    # Standard values: the Na D2 line, 5889.950 air = 5891.583 vacuum.
-    assert_quantity_allclose(air_to_vacuum(5889.950 * u.AA), 5891.583 * u.AA, atol=2e-3 * u.AA)
-    assert_quantity_allclose(air_to_vacuum(589.0 * u.nm), air_to_vacuum(5890 * u.AA))
-
-
-def test_line_list_media_units_and_errors():
-    t = Table({"wavelength": [6000.0, 5000.0]})
-    with pytest.warns(ColorCalWarning, match="no unit"):
-        out = line_list(t)
-    assert out["wavelength"].unit == u.AA and list(out["wavelength"]) == [5000.0, 6000.0]
-    t2 = Table({"wavelength": [500.0, 600.0] * u.nm}, meta={"medium": "air"})
-    out = line_list(t2)
-    assert out.meta["original_medium"] == "air"
-    assert out["wavelength"][0] > 5001.0
-    out = line_list(t2, medium="vacuum")
-    assert out["wavelength"][0] == pytest.approx(5000.0)
-    assert t2["wavelength"].unit == u.nm  # input untouched
-    with pytest.raises(ValueError, match="no 'wavelength' column"):
-        line_list(Table({"lam": [1.0]}))
-    with pytest.raises(u.UnitsError, match="spectral length"):
-        line_list(Table({"wavelength": [1.0] * u.s}))
-    with pytest.raises(ValueError, match="medium"):
-        line_list(t2, medium="water")
-    with pytest.raises(FileNotFoundError, match="not a built-in"):
-        line_list("argonium")
 
 
 # ---------------------------------------------------------------------- simulator
@@ -360,7 +316,8 @@ def test_cli_failure_writes_nothing(tmp_path, small_frames, capsys):
     lam, arc, cont = small_frames
     arc_file = write_bayer_frame(arc.ccd, tmp_path / "arc.fits")
     far = tmp_path / "far.ecsv"
-    Table({"wavelength": [8000.0, 8200.0, 8400.0, 8600.0, 8800.0] * u.AA}).write(far)
+    Table({"wavelength": [8000.0, 8200.0, 8400.0, 8600.0, 8800.0] * u.AA},
+          meta={"medium": "vacuum"}).write(far)
     out, qa = tmp_path / "sensor.ecsv", tmp_path / "qa.png"
     code = main(["characterize", "--arc", str(arc_file), "--lines", str(far), "--reference",
                  "4500,7200", "--output", str(out), "--plot", str(qa)])

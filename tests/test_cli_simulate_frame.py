@@ -95,10 +95,11 @@ def test_every_option_of_every_subcommand_has_help():
 
 
 def test_an_arc_solution_without_a_reference_that_does_not_fit_is_refused(tmp_path, capsys):
-    # 1000 pixels over 4700-7000 Angstrom: without --reference the global search settles
-    # on a wrong dispersion that fits a few lines badly; it must not become a sensor.
+    # 1000 pixels over 4700-7000 Angstrom (noise of seed 2): without --reference the global
+    # search settles on a wrong dispersion that fits a few lines badly; it must not become
+    # a sensor.
     code, _, err = _run(capsys, "simulate-frame", "--kind", "arc", "--output",
-                        tmp_path / "arc.fits")
+                        tmp_path / "arc.fits", "--seed", "2")
     assert code == 0, err
     code, _, err = _run(capsys, "characterize", "--arc", tmp_path / "arc.fits", "--lines",
                         "neon", "--output", tmp_path / "s.ecsv")

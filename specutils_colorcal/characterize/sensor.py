@@ -140,7 +140,8 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
         average-combined with ccdproc's `~ccdproc.Combiner`. Without it the
         arc-lines-only fallback is used.
     line_list : `~astropy.table.Table`, path or str
-        The lamp's lines (see `specutils_colorcal.lamps.linelists.line_list`; e.g. ``"neon"``).
+        The lamp's lines (see `specutils_colorcal.lamps.linelists.line_list`; e.g. ``"neon"``
+        or ``"neon+mercury"``).
     lamp_temperature : `~astropy.units.Quantity`, optional
         Blackbody temperature of the continuum lamp: the output is relative QE.
     lamp_spectrum : callable, optional
@@ -160,7 +161,8 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
     grid_step : `~astropy.units.Quantity`
         Step of the output wavelength grid.
     medium : {"vacuum", "air"}, optional
-        Medium of the line list (default its meta, else vacuum). Output is vacuum.
+        Medium of a line list that does not state it in its meta; one that does (every
+        built-in list: vacuum) must agree (else ValueError). Output is vacuum.
     line_fwhm : float
         Approximate FWHM of the arc lines in pixels (line finding).
     noise_factor : float

@@ -61,6 +61,7 @@ def _cmd_characterize(args) -> int:
 
     from ..characterize import characterize_sensor
     from ..frames.io import read_bayer_frame
+    from ..lamps.linelists import line_list_parts
 
     if args.lamp_temperature is not None and args.lamp_spectrum is not None:
         raise UsageError("give --lamp-temperature or --lamp-spectrum, not both")
@@ -69,7 +70,7 @@ def _cmd_characterize(args) -> int:
         raise UsageError("--lamp-temperature/--lamp-spectrum describe the continuum lamp; "
                          "give --continuum too")
     check_paths(args, inputs=[("--arc", args.arc), *(("--continuum", c) for c in args.continuum),
-                              ("--lines", file_option(args.lines)),
+                              *(("--lines", file_option(p)) for p in line_list_parts(args.lines)),
                               ("--lamp-spectrum", args.lamp_spectrum)],
                 outputs=[("--output", args.output), ("--plot", args.plot)])
     check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
@@ -117,9 +118,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    "only)")
     p.add_argument("--lines", required=True, metavar="LIST",
                    help="line list (ECSV with a 'wavelength' column) or built-in name "
-                   "(neon)")
+                   "(neon, mercury, argon, krypton, xenon, helium, cadmium, zinc, thar, "
+                   "hydrogen); lamps combine with '+': neon+mercury")
     p.add_argument("--medium", default=None, choices=("vacuum", "air"),
-                   help="medium of the line list (default: its meta, else vacuum)")
+                   help="medium of an --lines file that does not state it in its meta "
+                   "(built-in lists are vacuum; a contradiction is an error)")
     p.add_argument("--lamp-temperature", default=None, metavar="T",
                    help="continuum lamp blackbody temperature, e.g. 3200K")
     p.add_argument("--lamp-spectrum", default=None, metavar="FILE",

@@ -2,11 +2,13 @@
 
 ``colorcal simulate-frame --kind lamp|arc|filters --output NAME.fits [--sensor S]
 [--reference L0,L1] [--pixels N] [--rows N] [--seed N] [--pattern P] [--temperature T]
-[--lines LIST] [--distorted] [--overwrite] [--json]``
+[--lines LIST [--medium M]] [--distorted] [--overwrite] [--json]``
 
 ``lamp`` writes one raw Bayer frame of a blackbody lamp (``calibrate``, ``batch``,
 ``characterize --continuum``), ``arc`` one of an emission-line lamp (``characterize
---arc``), ``filters`` one monochrome frame per filter of the built-in broadband set
+--arc``; the lines of ``--lines``, e.g. ``mercury`` or ``neon+mercury``, at their
+wavelengths and with their relative intensities when the list gives one for every
+line), ``filters`` one monochrome frame per filter of the built-in broadband set
 (``NAME-<filter>.fits``) and that set (``NAME-filters.ecsv``) for ``calibrate
 --filters``. The true wavelength of every pixel goes to ``NAME-truth.ecsv``.
 """
@@ -49,8 +51,10 @@ def _cmd_simulate_frame(args) -> int:
     check_range(args.rows, "--rows", 8, 4096, what="a number of rows")
     check_range(args.seed, "--seed", 0, 2**32 - 1, what="a seed")
     outputs = _outputs(args)
+    from ..lamps.linelists import line_list_parts
+
     check_paths(args, inputs=[("--sensor", file_option(args.sensor)),
-                              ("--lines", file_option(args.lines))],
+                              *(("--lines", file_option(p)) for p in line_list_parts(args.lines))],
                 outputs=list(outputs.items()))
     reference = parse_reference(args.reference)
     temperature = parse_quantity(args.temperature, u.K, "--temperature")
@@ -110,11 +114,18 @@ def _simulate(args, truth, temperature) -> list:
         return [(f"frame {f.meta['FILTER']}", f) for f in sim.frames]
     sensor = resolve_sensor(args.sensor)
     if args.kind == "arc":
+        import numpy as np
+
         from ..lamps.linelists import line_list
         from ..simulate import simulate_arc_frame
 
-        lines = u.Quantity(line_list(args.lines)["wavelength"]).to(u.AA)
-        sim = simulate_arc_frame(sensor, truth, KAI11002, lines=lines, n_rows=args.rows,
+        table = line_list(args.lines, medium=args.medium)
+        lines = u.Quantity(table["wavelength"]).to(u.AA)
+        intensities = None  # equal, unless the list gives every line an intensity
+        if "intensity" in table.colnames and not np.ma.is_masked(table["intensity"]):
+            intensities = np.asarray(table["intensity"], dtype=float)
+        sim = simulate_arc_frame(sensor, truth, KAI11002, lines=lines,
+                                 intensities=intensities, n_rows=args.rows,
                                  pattern=args.pattern, seed=args.seed)
     else:
         from ..simulate import simulate_bayer_frame
@@ -149,8 +160,13 @@ def add_parsers(sub) -> None:
                    "(lamp, arc; default RGGB)")
     p.add_argument("--temperature", default="6000K", help="lamp blackbody temperature "
                    "(lamp, filters; default 6000K)")
-    p.add_argument("--lines", default="neon", help="line list of the arc: built-in name or "
-                   "ECSV file (default neon)")
+    p.add_argument("--lines", default="neon", help="line list of the arc: built-in name "
+                   "(neon, mercury, argon, ...; lamps combine with '+': neon+mercury) or ECSV "
+                   "file (default neon); lines at their relative intensities when the list "
+                   "gives them")
+    p.add_argument("--medium", default=None, choices=("vacuum", "air"),
+                   help="medium of an --lines file that does not state it in its meta "
+                   "(built-in lists are vacuum; a contradiction is an error)")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -2,7 +2,7 @@
 
 =================  ==============================================================
 ``photons``        a lamp's photon spectrum (astropy's BlackBody, or a table)
-``linelists``      line lists of arc lamps, air and vacuum wavelengths
+``linelists``      line lists of arc lamps (ten built in, combined with +), air/vacuum
 =================  ==============================================================
 """
 

@@ -1,17 +1,35 @@
-"""Arc-lamp line lists: reading, air/vacuum conversion, and the built-in lists.
+"""Arc-lamp line lists: reading, combining, air/vacuum conversion, and the built-in lists.
 
 A line list is an astropy `~astropy.table.Table` (or an ECSV file holding one) with a
-``wavelength`` column. Wavelengths are taken as **vacuum** unless the table's meta
-says ``medium: air`` or the caller passes ``medium="air"``; air wavelengths are
-converted to vacuum with `air_to_vacuum`. A column without a unit is taken as Å,
-with a `~specutils_colorcal.exceptions.ColorCalWarning`.
+``wavelength`` column; `line_list` returns it in **vacuum** wavelengths, sorted. The
+medium of the wavelengths given is the list's own ``meta["medium"]`` (``air`` or
+``vacuum``); a list that does not state it needs ``medium=`` (``--medium``). A
+``medium=`` that contradicts the list's own is an error, not an override (a 1.6 Å
+shift at 6000 Å that would otherwise pass unnoticed). A column without a unit is
+taken as Å, with a `~specutils_colorcal.exceptions.ColorCalWarning`.
 
-Built-in lists (`available_line_lists`):
+Built-in lists (`available_line_lists`), vacuum wavelengths with relative intensities,
+in ``specutils_colorcal/lamps/data/`` (its README and LICENSE give source and licence):
 
-``neon``
-    51 bright Ne I lines between 4537 and 7439 Å, observed **air** wavelengths from
-    the NIST Atomic Spectra Database (public-domain physical data); the file
-    ``specutils_colorcal/data/neon.ecsv`` records the source and licence in its meta.
+============  =======  ===============  ===================================================
+name          lines    range (Å, vac)   source
+============  =======  ===============  ===================================================
+``neon``      63       4539-9537        PypeIt 2.0.1 ``NeI_lines.dat`` + 15 NIST lines
+``mercury``   11       3022-10143       PypeIt ``HgI_lines.dat``
+``argon``     155      3950-10884       PypeIt ``ArI_lines.dat``
+``krypton``   20       4275-9859        PypeIt ``KrI_lines.dat``
+``xenon``     28       4080-10841       PypeIt ``XeI_lines.dat``
+``helium``    9        3890-7067        PypeIt ``HeI_lines.dat``
+``cadmium``   9        3134-6440        PypeIt ``CdI_lines.dat``
+``zinc``      25       3019-7802        PypeIt ``ZnI_lines.dat``
+``thar``      6462     3000-10993       PypeIt ``ThAr_lines.dat`` (amplitude >= 100)
+``hydrogen``  8        3799-6565        Balmer Hα-H10, computed (see the file's meta)
+============  =======  ===============  ===================================================
+
+PypeIt's lists are BSD-3-Clause (Copyright (c) 2018-2023, PypeIt Developers) and keep a
+line only when its vacuum wavelength is in the NIST Atomic Spectra Database. Names
+combine with ``+`` (``"neon+mercury"``; the ``lamp`` column says which lamp each line
+is from); the chemical symbols (``"Ne+Hg"``) are accepted too.
 
 Air/vacuum conversion
 ---------------------
@@ -32,20 +50,25 @@ unchanged.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from importlib.resources import files
 from pathlib import Path
 
 import astropy.units as u
 import numpy as np
-from astropy.table import Table
+from astropy.table import Table, vstack
 
 from .._utils.files import check_text_header
 from .._utils.warn import warn
 
 
-__all__ = ["air_to_vacuum", "vacuum_to_air", "line_list", "available_line_lists"]
+__all__ = ["air_to_vacuum", "vacuum_to_air", "line_list", "available_line_lists",
+           "line_list_parts"]
 
-_BUILTIN = ("neon",)
+_BUILTIN = ("neon", "mercury", "argon", "krypton", "xenon", "helium", "cadmium", "zinc",
+            "thar", "hydrogen")
+_SYMBOLS = {"ne": "neon", "hg": "mercury", "ar": "argon", "kr": "krypton", "xe": "xenon",
+            "he": "helium", "cd": "cadmium", "zn": "zinc", "th-ar": "thar", "h": "hydrogen"}
 MEDIA = ("vacuum", "air")
 #: Below this (Å) wavelengths are vacuum by convention (and Morton's formula not valid).
 _UV_LIMIT = 2000.0
@@ -103,75 +126,102 @@ def air_to_vacuum(wavelength: u.Quantity) -> u.Quantity:
 
 
 def available_line_lists() -> list[str]:
-    """Names of the built-in line lists (accepted by `line_list`)."""
-    return list(_BUILTIN)
-
-
-def _read(source) -> tuple[Table, str]:
-    if isinstance(source, Table):
-        return source, source.meta.get("name", "line list")
-    if isinstance(source, (str, os.PathLike)):
-        text = os.fspath(source)
-        if text.lower() in _BUILTIN:
-            path = files("specutils_colorcal") / "data" / f"{text.lower()}.ecsv"
-            return Table.read(str(path), format="ascii.ecsv"), text.lower()
-        path = Path(text)
-        if not path.is_file():
-            raise FileNotFoundError(f"line list {text!r}: no such file and not a built-in "
-                                    f"list ({', '.join(_BUILTIN)})")
-        try:
-            check_text_header(path)
-            fmt = "ascii.ecsv" if path.suffix.lower() == ".ecsv" else None
-            table = Table.read(path, format=fmt) if fmt else Table.read(path)
-        except Exception as exc:  # noqa: BLE001 - any parse failure is a bad file
-            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise ValueError(f"{path}: not a readable line-list table ({reason})") from None
-        return table, str(path)
-    raise TypeError(f"line_list takes a Table, a file path or a built-in name "
-                    f"({', '.join(_BUILTIN)}), got {type(source).__name__}")
-
-
-def line_list(source, *, medium: str | None = None) -> Table:
-    """A line list as a new Table of **vacuum** wavelengths, sorted.
-
-    Parameters
-    ----------
-    source : `~astropy.table.Table`, path or str
-        A table with a ``wavelength`` column, an ECSV (or other astropy-readable)
-        file holding one, or a built-in name (`available_line_lists`).
-    medium : {"vacuum", "air"}, optional
-        Medium of the wavelengths given; default the table's ``meta["medium"]``,
-        else vacuum.
-
-    Returns
-    -------
-    `~astropy.table.Table`
-        A copy (the input is not modified) with ``wavelength`` in vacuum Å, sorted,
-        duplicates removed; meta ``medium: vacuum``, ``original_medium`` and ``source``.
-
-    Raises
-    ------
-    ValueError
-        No ``wavelength`` column, non-positive or non-finite values, an unknown medium.
-    astropy.units.UnitsError
-        A ``wavelength`` unit that is not a spectral length.
+    """Names of the built-in line lists (accepted by `line_list`, combined with ``+``).
 
     Examples
     --------
-    >>> from specutils_colorcal.lamps.linelists import line_list
-    >>> neon = line_list("neon")
-    >>> neon.meta["original_medium"], neon.meta["medium"], len(neon)
-    ('air', 'vacuum', 51)
-    >>> print(neon["wavelength"][25].round(2))  # Ne I 5852.49 (air)
-    5854.11
+    >>> from specutils_colorcal.lamps.linelists import available_line_lists
+    >>> available_line_lists()[:3]
+    ['neon', 'mercury', 'argon']
     """
-    table, label = _read(source)
+    return list(_BUILTIN)
+
+
+def _builtin_name(text: str) -> str | None:
+    key = text.strip().lower()
+    key = _SYMBOLS.get(key, key)
+    return key if key in _BUILTIN else None
+
+
+def line_list_parts(source: str | os.PathLike) -> list[str]:
+    """The lists a line-list name or path stands for: ``"neon+mercury"`` gives
+    ``["neon", "mercury"]``; an existing file is one part even if its name holds ``+``.
+
+    Examples
+    --------
+    >>> from specutils_colorcal.lamps.linelists import line_list_parts
+    >>> line_list_parts("neon+mercury")
+    ['neon', 'mercury']
+    """
+    text = os.fspath(source)
+    if os.path.lexists(text) or "+" not in text:
+        return [text]
+    parts = [p.strip() for p in text.split("+")]
+    if any(not p for p in parts):
+        raise ValueError(f"line list {text!r}: an empty name between '+' signs; give names "
+                         f"such as 'neon+mercury' ({', '.join(_BUILTIN)})")
+    return parts
+
+
+def _read(source) -> tuple[Table, str, str, bool]:
+    """(table, label, lamp name, built in) of one list."""
+    if isinstance(source, Table):
+        name = str(source.meta.get("name", "table"))
+        return source, name, name, False
+    if not isinstance(source, (str, os.PathLike)):
+        raise TypeError(f"line_list takes a Table, a file path or a built-in name "
+                        f"({', '.join(_BUILTIN)}), got {type(source).__name__}")
+    text = os.fspath(source)
+    name = None if os.path.lexists(text) else _builtin_name(text)
+    if name is not None:
+        path = files("specutils_colorcal.lamps") / "data" / f"{name}.ecsv"
+        return Table.read(str(path), format="ascii.ecsv"), name, name, True
+    path = Path(text)
+    if not path.is_file():
+        raise FileNotFoundError(f"line list {text!r}: no such file and not a built-in "
+                                f"list ({', '.join(_BUILTIN)})")
+    try:
+        check_text_header(path)
+        fmt = "ascii.ecsv" if path.suffix.lower() == ".ecsv" else None
+        table = Table.read(path, format=fmt) if fmt else Table.read(path)
+    except Exception as exc:  # noqa: BLE001 - any parse failure is a bad file
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"{path}: not a readable line-list table ({reason})") from None
+    return table, str(path), path.stem, False
+
+
+def _medium(table: Table, label: str, builtin: bool, medium: str | None) -> str:
+    """The medium of ``table``'s wavelengths: its own, checked against ``medium``."""
+    if medium is not None and (not isinstance(medium, str) or medium.lower() not in MEDIA):
+        raise ValueError(f"medium must be 'vacuum' or 'air', got {medium!r}")
+    stated = table.meta.get("medium")
+    if stated is not None:
+        stated = str(stated).lower()
+        if stated not in MEDIA:
+            raise ValueError(f"{label}: meta['medium'] must be 'vacuum' or 'air', got "
+                             f"{table.meta['medium']!r}")
+    medium = None if medium is None else medium.lower()
+    if stated is not None and medium is not None and medium != stated:
+        if builtin:
+            fix = ("leave medium out (--medium): a built-in list knows its own medium "
+                   "and is converted to vacuum as needed")
+        else:
+            fix = ("correct the list's meta['medium'] if it is wrong, else leave medium "
+                   "out (--medium)")
+        raise ValueError(f"line list {label!r} has {stated} wavelengths (its meta says "
+                         f"medium: {stated}) but medium={medium!r} was given; {fix}")
+    if stated is None and medium is None:
+        raise ValueError(f"{label}: the list does not say whether its wavelengths are in "
+                         "air or vacuum (no meta['medium']); give medium='air' or "
+                         "'vacuum' (--medium air|vacuum), or write 'medium: air' (or "
+                         "vacuum) in its meta")
+    return stated or medium
+
+
+def _vacuum_table(table: Table, label: str, lamp: str, medium: str) -> Table:
+    """A copy of ``table`` with ``wavelength`` in vacuum Å (unsorted)."""
     if "wavelength" not in table.colnames:
         raise ValueError(f"{label}: no 'wavelength' column (columns: {table.colnames})")
-    if medium is None:
-        medium = str(table.meta.get("medium", "vacuum")).lower()
-    if medium not in MEDIA:
-        raise ValueError(f"{label}: medium must be 'vacuum' or 'air', got {medium!r}")
     col = table["wavelength"]
     if col.unit is None:
         warn(f"{label}: the 'wavelength' column has no unit; taking Angstrom")
@@ -191,9 +241,79 @@ def line_list(source, *, medium: str | None = None) -> Table:
         lam = air_to_vacuum(lam)
     out = Table(table, copy=True)
     out["wavelength"] = lam.to(u.AA)
-    out.sort("wavelength")
+    if "lamp" not in out.colnames:
+        out["lamp"] = [lamp] * len(out)
+    return out
+
+
+def line_list(source, *, medium: str | None = None) -> Table:
+    """A line list as a new Table of **vacuum** wavelengths, sorted.
+
+    Parameters
+    ----------
+    source : `~astropy.table.Table`, path, str or sequence of them
+        A table with a ``wavelength`` column, an ECSV (or other astropy-readable)
+        file holding one, a built-in name (`available_line_lists`), or several of
+        these: ``"neon+mercury"`` or a list such as ``["neon", table]``.
+    medium : {"vacuum", "air"}, optional
+        Medium of the wavelengths of a list that does not state it in its
+        ``meta["medium"]``. A list that states it (every built-in list: vacuum) must
+        agree: a contradiction is an error, not an override.
+
+    Returns
+    -------
+    `~astropy.table.Table`
+        A copy (the inputs are not modified) with ``wavelength`` in vacuum Å, sorted,
+        duplicates removed, and a ``lamp`` column naming each line's list (unless the
+        list has one); meta ``medium: vacuum``, ``original_medium`` and
+        ``source_name`` (with ``parts`` for a combination).
+
+    Raises
+    ------
+    ValueError
+        No ``wavelength`` column, non-positive or non-finite values, an unknown
+        medium, a medium that contradicts the list's own, or none at all.
+    astropy.units.UnitsError
+        A ``wavelength`` unit that is not a spectral length.
+
+    Examples
+    --------
+    >>> from specutils_colorcal.lamps.linelists import line_list
+    >>> neon = line_list("neon")
+    >>> neon.meta["original_medium"], len(neon)
+    ('vacuum', 63)
+    >>> print(neon["wavelength"][22].round(2), neon["ion"][22])  # Ne I 5852.49 (air)
+    5854.11 Ne I
+    >>> both = line_list("neon+mercury")
+    >>> len(both), sorted(set(map(str, both["lamp"])))
+    (74, ['mercury', 'neon'])
+    """
+    if isinstance(source, (str, os.PathLike)):
+        sources = line_list_parts(source)
+    elif isinstance(source, Sequence):
+        sources = list(source)
+        if not sources:
+            raise ValueError("line_list got an empty sequence; give at least one list")
+    else:
+        sources = [source]
+    parts, info = [], []
+    for item in sources:
+        table, label, lamp, builtin = _read(item)
+        part_medium = _medium(table, label, builtin, medium)
+        parts.append(_vacuum_table(table, label, lamp, part_medium))
+        info.append({"name": label, "medium": part_medium,
+                     "source": str(table.meta.get("source", label))})
+    if len(parts) == 1:
+        out = parts[0]
+        out.meta = dict(out.meta)
+    else:
+        out = vstack(parts, join_type="outer", metadata_conflicts="silent")
+        out.meta = {"name": "+".join(i["name"] for i in info), "parts": info}
+    out.sort("wavelength", kind="stable")
     _, first = np.unique(np.asarray(out["wavelength"]), return_index=True)
     out = out[np.sort(first)]
-    out.meta = dict(table.meta)
-    out.meta.update({"medium": "vacuum", "original_medium": medium, "source_name": label})
+    media = {i["medium"] for i in info}
+    out.meta.update({"medium": "vacuum",
+                     "original_medium": media.pop() if len(media) == 1 else "mixed",
+                     "source_name": "+".join(i["name"] for i in info)})
     return out
