@@ -175,6 +175,8 @@ def test_user_lists_take_their_medium_from_meta_or_need_it():
         line_list(Table({"wavelength": [5000.0] * u.AA}, meta={"medium": "water"}))
     with pytest.raises(ValueError, match="medium must be"):
         line_list(bare, medium="water")
+    with pytest.raises(TypeError, match="medium must be"):
+        line_list(bare, medium=1)
 
 
 def test_line_list_units_and_errors():
@@ -183,7 +185,7 @@ def test_line_list_units_and_errors():
         out = line_list(t)
     assert out["wavelength"].unit == u.AA and list(out["wavelength"]) == [5000.0, 6000.0]
     with pytest.raises(ValueError, match="no 'wavelength' column"):
-        line_list(Table({"lam": [1.0]}, meta={"medium": "vacuum"}))
+        line_list(Table({"lam": [1.0]}))  # said before the medium is asked for
     with pytest.raises(u.UnitsError, match="spectral length"):
         line_list(Table({"wavelength": [1.0] * u.s}, meta={"medium": "vacuum"}))
     with pytest.raises(FileNotFoundError, match="not a built-in"):

@@ -166,8 +166,8 @@ def line_list_parts(source: str | os.PathLike) -> list[str]:
 def _read(source) -> tuple[Table, str, str, bool]:
     """(table, label, lamp name, built in) of one list."""
     if isinstance(source, Table):
-        name = str(source.meta.get("name", "table"))
-        return source, name, name, False
+        name = source.meta.get("name")
+        return source, str(name or "line-list table"), str(name or "table"), False
     if not isinstance(source, (str, os.PathLike)):
         raise TypeError(f"line_list takes a Table, a file path or a built-in name "
                         f"({', '.join(_BUILTIN)}), got {type(source).__name__}")
@@ -192,7 +192,10 @@ def _read(source) -> tuple[Table, str, str, bool]:
 
 def _medium(table: Table, label: str, builtin: bool, medium: str | None) -> str:
     """The medium of ``table``'s wavelengths: its own, checked against ``medium``."""
-    if medium is not None and (not isinstance(medium, str) or medium.lower() not in MEDIA):
+    if medium is not None and not isinstance(medium, str):
+        raise TypeError(f"medium must be 'vacuum' or 'air' (a str), got "
+                        f"{type(medium).__name__}")
+    if medium is not None and medium.lower() not in MEDIA:
         raise ValueError(f"medium must be 'vacuum' or 'air', got {medium!r}")
     stated = table.meta.get("medium")
     if stated is not None:
@@ -220,8 +223,6 @@ def _medium(table: Table, label: str, builtin: bool, medium: str | None) -> str:
 
 def _vacuum_table(table: Table, label: str, lamp: str, medium: str) -> Table:
     """A copy of ``table`` with ``wavelength`` in vacuum Å (unsorted)."""
-    if "wavelength" not in table.colnames:
-        raise ValueError(f"{label}: no 'wavelength' column (columns: {table.colnames})")
     col = table["wavelength"]
     if col.unit is None:
         warn(f"{label}: the 'wavelength' column has no unit; taking Angstrom")
@@ -299,6 +300,8 @@ def line_list(source, *, medium: str | None = None) -> Table:
     parts, info = [], []
     for item in sources:
         table, label, lamp, builtin = _read(item)
+        if "wavelength" not in table.colnames:
+            raise ValueError(f"{label}: no 'wavelength' column (columns: {table.colnames})")
         part_medium = _medium(table, label, builtin, medium)
         parts.append(_vacuum_table(table, label, lamp, part_medium))
         info.append({"name": label, "medium": part_medium,
