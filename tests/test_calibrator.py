@@ -8,8 +8,8 @@ from astropy.nddata import CCDData
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.bayer import PATTERNS
 from specutils_colorcal.calibrate.calibrator import velocity_zero_point
-from specutils_colorcal.exceptions import (CalibrationError, ConvergenceError,
-                                           SensorFileError)
+from specutils_colorcal.exceptions import (CalibrationError, ColorCalWarning,
+                                           ConvergenceError, SensorFileError)
 from specutils_colorcal.extract import extract_colors
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
 
@@ -62,6 +62,36 @@ def test_paper_method_is_biased_on_a_real_mosaic(kai_sensor, kai_detector, small
     err = np.abs((sol.wavelength() - small_truth).value)
     assert err.max() > 0.01  # the 2x2-cell simplification costs more than 0.01 Å
     assert sol.quality["method"] == "paper"
+
+
+def _green_off_by(sensor, factor):
+    """The sensor file of a lab whose green is ``factor`` too high (a file that does not
+    match the camera)."""
+    scale = {c: factor if c == "G" else 1.0 for c in sensor.colors}
+    return SensorResponse(sensor.wavelength,
+                          {c: sensor.qe_table(c) * scale[c] for c in sensor.colors})
+
+
+def test_paper_method_checks_its_chi_square(kai_sensor, reference):
+    # A bright frame with a steep dispersion (2.3 Å/pixel): the paper's one wavelength
+    # per 2x2 cell leaves a residual of its own (uncorrected, the cells' chi-square is
+    # ~1.3 here, above the limit); the check removes it, so the clean frame does not
+    # warn (filterwarnings=error) and scatters about 1 ...
+    truth = distorted_solutions(1, 1000, seed=1003, crossover_width=500)[0]
+    sim = simulate_bayer_frame(kai_sensor, truth, n_rows=64, seed=5003)
+    sol = ColorFractionCalibrator(kai_sensor, reference, method="paper").fit(sim.ccd)
+    quality = sol.quality
+    assert quality["dof"] == 2 * 500 - 4 and "iterations" not in quality
+    assert abs(quality["reduced_chi2"] - 1) < 4 * np.sqrt(2 / quality["dof"])
+    assert quality["misfit"] == pytest.approx(np.sqrt(quality["reduced_chi2"]))
+    # ... while a sensor file whose green is 5 % off warns, as the forward fit does
+    bad = ColorFractionCalibrator(_green_off_by(kai_sensor, 1.05), reference, method="paper")
+    with pytest.warns(ColorCalWarning, match=r"paper method's cell model .* fits the data "
+                                             r"poorly .* above 1.22 for 996 degrees"):
+        poor = bad.fit(sim.ccd)
+    assert poor.quality["reduced_chi2"] > 3
+    with pytest.warns(ColorCalWarning, match="colour-fraction model fits the data poorly"):
+        ColorFractionCalibrator(_green_off_by(kai_sensor, 1.05), reference).fit(sim.ccd)
 
 
 def test_flux_scale_and_exposure_time_do_not_change_the_solution(kai_sensor, kai_detector,

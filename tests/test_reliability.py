@@ -189,8 +189,10 @@ def test_line_source_lamp_is_flagged(kai_sensor, fluorescent_frame, reference):
         sol = cal.fit(fluorescent_frame.ccd)
     assert record[0].filename == __file__
     assert sol.quality["line_fraction"] > LINE_FRACTION_LIMIT
-    # the paper's estimator flags it too
-    with pytest.warns(ColorCalWarning, match="line source"):
+    # the paper's estimator flags it too; its cells (one flux for two columns) also do not
+    # fit the lamp's narrow lines
+    with pytest.warns(ColorCalWarning, match="line source"), \
+            pytest.warns(ColorCalWarning, match="paper method's cell model .* fits the data"):
         paper = ColorFractionCalibrator(kai_sensor, reference, method="paper").fit(
             fluorescent_frame.ccd)
     assert paper.quality["line_fraction"] > LINE_FRACTION_LIMIT

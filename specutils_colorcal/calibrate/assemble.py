@@ -107,9 +107,10 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
 
 def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,
                             source) -> ColorWavelengthSolution:
-    """The solution of the paper's estimator (no per-column samples)."""
+    """The solution of the paper's estimator (no per-column samples; no iterations: its
+    inversions take a fixed number of Newton steps, its fit is linear)."""
     red_chi2 = cell_fit.reduced_chi2
-    quality = {"converged": True, "iterations": 1, "reduced_chi2": red_chi2,
+    quality = {"reduced_chi2": float(red_chi2), "dof": int(cell_fit.dof),
                "masked_fraction": float(prepared.samples.masked_fraction),
                "misfit": float(np.sqrt(red_chi2)), "snr": float(prepared.snr),
                "method": "paper", "flux": "per-position", "row_balance": 1.0,

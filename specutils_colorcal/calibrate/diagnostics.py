@@ -73,15 +73,22 @@ def column_line_fraction(counts) -> float:
 def quality_warnings(quality: dict) -> None:
     """The warnings of a fit's quality numbers (one place for every calibration path).
 
-    * reduced chi-square above `chi2_limit` of the fit's degrees of freedom (forward
-      fits; ``quality["dof"]``, else `CHI2_LIMIT`): the model does not fit;
+    * reduced chi-square above `chi2_limit` of the fit's degrees of freedom
+      (``quality["dof"]``, else `CHI2_LIMIT`): the model does not fit. For
+      ``method="forward"`` the samples against the forward model; for ``method="paper"``
+      the 2x2 cells' colour fractions against the fitted λ(x), the cell approximation's
+      own residual removed (`~specutils_colorcal.paper.estimator.fit_paper_cells`);
     * `line_fraction` above `LINE_FRACTION_LIMIT`: a line lamp, not a continuum;
     * more than 20 % of the trace pixels excluded.
     """
     dof = quality.get("dof")
     limit = CHI2_LIMIT if dof is None else chi2_limit(dof)
-    if quality.get("method") == "forward" and quality["reduced_chi2"] > limit:
-        warn(f"the colour-fraction model fits the data poorly (reduced chi-square "
+    method = quality.get("method")
+    if method in ("forward", "paper") and quality["reduced_chi2"] > limit:
+        what = ("the colour-fraction model" if method == "forward" else
+                "the paper method's cell model (the sensor's colour fractions at the fitted "
+                "solution, one wavelength per 2x2 cell)")
+        warn(f"{what} fits the data poorly (reduced chi-square "
              f"{quality['reduced_chi2']:.3g}, above {limit:.3g} for {dof} degrees of "
              "freedom): likely a background or offset left in the frame (bias, dark, "
              "scattered light: background='auto', --background, --bias, --dark), "

@@ -159,13 +159,139 @@ def paper_estimate(sensor, adu, reference_wavelength, *, gain: float = 1.0,
 
 @dataclasses.dataclass(frozen=True)
 class PaperCellFit:
-    """The paper's estimator run on a Bayer mosaic's 2x2 cells, then a smooth fit."""
+    """The paper's estimator run on a Bayer mosaic's 2x2 cells, then a smooth fit.
+
+    ``reduced_chi2`` and ``dof``: the cells' colour fractions against the fitted λ(x),
+    the cell approximation's own residual removed (two numbers per cell, less the
+    parameters; see `fit_paper_cells`).
+    """
 
     model: object
     covariance: np.ndarray
     reduced_chi2: float
     #: How the parameters move with the sensor file's error modes (None: uncharacterised).
     sensitivity: object = None
+    #: Degrees of freedom of ``reduced_chi2`` (two per cell, less the parameters).
+    dof: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class _Cells:
+    """A mosaic's 2x2 cells: mean counts per colour, their variance, the pixels' columns."""
+
+    counts: np.ndarray       # (K, n_cells): mean of counts / profile share per colour
+    variance: np.ndarray     # (K, n_cells): variance of that mean (Poisson + additive)
+    columns: list            # (colour row, cell, pixel column) of every pixel used
+    centre: np.ndarray       # (n_cells,): the cell centre (the location of the estimate)
+
+
+def _cells(samples, column_of_channel, n_dispersion: int, k: int) -> _Cells:
+    n_cells = n_dispersion // 2
+    cell_sum = np.zeros((k, n_cells))
+    cell_var = np.zeros((k, n_cells))
+    cell_n = np.zeros((k, n_cells))
+    cells = np.arange(n_cells)
+    pixels = []
+    for slot in (0, 1):
+        for parity in (0, 1):
+            cols = cells * 2 + parity
+            ci = column_of_channel[samples.color_index[slot, cols]]
+            w = samples.weight[slot, cols]
+            counts = samples.counts[slot, cols]
+            use = (w > 0) & np.isfinite(counts)
+            safe_w = np.where(use, w, 1.0)
+            vals = np.where(use, counts / safe_w, np.nan)
+            var = (np.clip(np.nan_to_num(counts), 0.0, None) / samples.gain
+                   + samples.read_var[slot, cols]) / safe_w**2
+            np.add.at(cell_sum, (ci, cells), np.nan_to_num(vals))
+            np.add.at(cell_var, (ci, cells), np.where(use, var, 0.0))
+            np.add.at(cell_n, (ci, cells), use)
+            pixels.append((ci[use], cells[use], cols[use]))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return _Cells(cell_sum / cell_n, cell_var / cell_n**2, pixels,
+                      np.arange(n_cells) * 2 + 0.5)
+
+
+def _weighted_fit(model0, x, lam, w):
+    """θ of the weighted least-squares fit of ``model0``'s family to λ at ``x``."""
+    B = design_matrix(model0, x)
+    ata = (B * w[:, None]).T @ B
+    return np.linalg.solve(ata, (B * w[:, None]).T @ lam), B, ata
+
+
+def _fraction_chi2(residual, counts, variance):
+    """Σ rᵀ C⁻¹ r per cell of fraction residuals (K = 3, summing to 0) with the
+    fractions' covariance ``C = J V Jᵀ``, ``J = (I - f 1ᵀ)/T``; rank 2, so two
+    colours carry it (the first and the last). Returns the cells' values (NaN: unusable).
+    """
+    total = counts.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = counts / total
+        vsum = variance.sum(axis=0)
+        pair = (0, counts.shape[0] - 1)
+        cov = np.empty((counts.shape[1], 2, 2))
+        for a, i in enumerate(pair):
+            for b, j in enumerate(pair):
+                cov[:, a, b] = ((i == j) * variance[i] - f[i] * variance[j]
+                                - f[j] * variance[i] + f[i] * f[j] * vsum) / total**2
+        r = np.stack([residual[pair[0]], residual[pair[1]]], axis=-1)
+        det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] ** 2
+        good = np.isfinite(det) & (det > 0) & np.all(np.isfinite(r), axis=-1)
+        det = np.where(good, det, 1.0)
+        chi2 = (cov[:, 1, 1] * r[:, 0] ** 2 - 2 * cov[:, 0, 1] * r[:, 0] * r[:, 1]
+                + cov[:, 0, 0] * r[:, 1] ** 2) / det
+    return np.where(good, chi2, np.nan)
+
+
+def _cell_chi2(cells: _Cells, sensor, model0, model, refit) -> tuple[float, int]:
+    """Reduced chi-square of the paper's solution: the cells against the fitted λ(x).
+
+    Each cell's observed colour fractions ``f = ADU_c / Σ ADU`` are compared with the
+    sensor's fractions at the fitted wavelength of the cell centre, ``F_c(λ̂(x))``, with
+    the fractions' covariance from the counts' Poisson and additive variance (two
+    numbers per cell: the three fractions sum to 1). The estimator's one wavelength per
+    cell leaves a residual of its own (the cell's pixels sit at different wavelengths;
+    `~specutils_colorcal.ColorFractionCalibrator` with ``method="forward"`` has none):
+    the same estimator run on the noise-free cells of the fitted λ(x) gives it, and it
+    is subtracted, so that a frame matching the sensor scatters about 1 with
+    ``sqrt(2/dof)`` whatever its signal and dispersion, and a sensor file that does not
+    match the camera shows.
+
+    Parameters
+    ----------
+    cells : _Cells
+    sensor : `~specutils_colorcal.SensorResponse`
+        The three columns inverted, in the cells' colour order.
+    model0, model : astropy models
+        The λ(x) family and the fitted solution.
+    refit : callable
+        ``refit(counts) -> model``: the estimator (inversion and weighted fit, the
+        data's weights) applied to other cell counts.
+
+    Returns
+    -------
+    reduced_chi2, dof : float, int
+    """
+    lam_px = model_wavelengths(model, np.arange(2 * cells.centre.size, dtype=float))
+    qe_px, _ = sensor.evaluate_angstrom(lam_px)
+    expected = np.zeros_like(cells.counts)
+    n_px = np.zeros_like(cells.counts)
+    for ci, cell, cols in cells.columns:
+        np.add.at(expected, (ci, cell), qe_px[ci, cols])
+        np.add.at(n_px, (ci, cell), 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        expected = expected / n_px
+        expected = expected / expected.sum(axis=0) * cells.counts.sum(axis=0)
+    own = refit(expected)  # the cell approximation alone, at the fitted solution
+    frac, _ = sensor.color_fraction_angstrom(model_wavelengths(model, cells.centre))
+    frac_own, _ = sensor.color_fraction_angstrom(model_wavelengths(own, cells.centre))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        residual = (cells.counts / cells.counts.sum(axis=0) - frac) - (
+            expected / expected.sum(axis=0) - frac_own)
+    per_cell = _fraction_chi2(residual, cells.counts, cells.variance)
+    used = np.isfinite(per_cell)
+    dof = max(2 * int(used.sum()) - len(model0.parameters), 1)
+    return float(np.sum(per_cell[used]) / dof), dof
 
 
 def fit_paper_cells(samples, sensor, model0, reference, *, n_dispersion: int,
@@ -176,6 +302,13 @@ def fit_paper_cells(samples, sensor, model0, reference, *, n_dispersion: int,
     cell, the two greens averaged (the paper's one pixel of each colour per location),
     each colour fraction inverted alone (`paper_estimate`), and the model family of
     ``model0`` fitted to those per-pixel wavelengths with weights 1/σ².
+
+    The misfit (``reduced_chi2``) compares each cell's observed colour fractions with
+    the sensor's at the fitted wavelength of the cell centre, with the fractions'
+    covariance from the counts' Poisson and additive variance; the residual the
+    one-wavelength-per-cell approximation leaves on the noise-free cells of the fitted
+    solution is subtracted first, so a frame that matches the sensor scatters about 1 by
+    ``sqrt(2 / dof)`` and a sensor file that does not match the camera shows.
 
     Parameters
     ----------
@@ -195,38 +328,28 @@ def fit_paper_cells(samples, sensor, model0, reference, *, n_dispersion: int,
         raise CalibrationError("method='paper' needs a sensor with R, G and B columns")
     full_sensor, sensor = sensor, sensor.select(columns)
     column_of_channel = np.array([columns.index(c) for c in samples.colors])
-    n_cells = n_dispersion // 2
     k = len(columns)
-    cell_sum = np.zeros((k, n_cells))
-    cell_n = np.zeros((k, n_cells))
-    cells = np.arange(n_cells)
-    for slot in (0, 1):
-        for parity in (0, 1):
-            cols = cells * 2 + parity
-            ci = column_of_channel[samples.color_index[slot, cols]]
-            w = samples.weight[slot, cols]
-            vals = np.where(w > 0, samples.counts[slot, cols] / np.where(w > 0, w, 1.0),
-                            np.nan)
-            np.add.at(cell_sum, (ci, cells), np.nan_to_num(vals))
-            np.add.at(cell_n, (ci, cells), np.isfinite(vals))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cell_counts = cell_sum / cell_n
-    xc = np.arange(n_cells) * 2 + 0.5
+    cells = _cells(samples, column_of_channel, n_dispersion, k)
+    xc = cells.centre
     lam_c = model_wavelengths(reference, xc)
-    est = paper_estimate(sensor, cell_counts, lam_c * u.AA, gain=samples.gain,
+    est = paper_estimate(sensor, cells.counts, lam_c * u.AA, gain=samples.gain,
                          search_range=search_range)
     lam_k = est.wavelength.to_value(u.AA)
     sig_k = est.sigma_wavelength.to_value(u.AA)
     ok = np.isfinite(lam_k) & np.isfinite(sig_k) & (sig_k > 0)
     xs = np.broadcast_to(xc, lam_k.shape)[ok]
     w = 1.0 / sig_k[ok] ** 2
-    B = design_matrix(model0, xs)
-    ata = (B * w[:, None]).T @ B
-    theta = np.linalg.solve(ata, (B * w[:, None]).T @ lam_k[ok])
-    resid = (lam_k[ok] - B @ theta) / sig_k[ok]
-    red_chi2 = float(np.sum(resid**2) / max(resid.size - theta.size, 1))
+    theta, B, ata = _weighted_fit(model0, xs, lam_k[ok], w)
     model = with_parameters(model0, theta)
+
+    def refit(counts):
+        lam = paper_estimate(sensor, counts, lam_c * u.AA, gain=samples.gain,
+                             search_range=search_range).wavelength.to_value(u.AA)[ok]
+        use = np.isfinite(lam)
+        return with_parameters(model0, _weighted_fit(model0, xs[use], lam[use], w[use])[0])
+
+    red_chi2, dof = _cell_chi2(cells, sensor, model0, model, refit)
     color_row = np.broadcast_to(np.arange(k)[:, None], lam_k.shape)[ok]
     sensitivity = paper_sensitivity(full_sensor, columns, lam_k[ok], color_row, B, w, ata,
                                     model, n_dispersion)
-    return PaperCellFit(model, np.linalg.inv(ata), red_chi2, sensitivity)
+    return PaperCellFit(model, np.linalg.inv(ata), red_chi2, sensitivity, dof)
