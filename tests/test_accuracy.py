@@ -176,14 +176,14 @@ def test_rv_accuracy_covers_the_sensor_file_error(kai_sensor):
 # ----------------------------------------------------------------- files, CLI, plot
 def test_file_keeps_the_budget(tmp_path, fits_pair):
     plain, char = fits_pair
-    assert FORMAT_VERSION == 3
+    assert FORMAT_VERSION >= 3
     for sol in (plain, char):
         path = tmp_path / f"{sol.sensor_uncertainty}.asdf"
         sol.write(path)
         back = ColorWavelengthSolution.read(path)
         assert back == sol
         with asdf.open(path) as af:
-            assert af.tree["meta"]["format_version"] == 3
+            assert af.tree["meta"]["format_version"] == FORMAT_VERSION
             assert af.tree["sensor_uncertainty"] == sol.sensor_uncertainty
             if sol.rv_accuracy is None:
                 assert af.tree["rv_accuracy"] is None

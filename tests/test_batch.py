@@ -58,6 +58,7 @@ def frames(tmp_path, kai_sensor):
 
 def _check_solutions(summary, out):
     assert list(summary["status"]) == ["ok"] * len(summary)
+    assert "converged" not in summary.colnames  # "ok" rows converged; failures say why
     for row in summary:
         sol = ColorWavelengthSolution.read(row["solution"])
         assert Path(row["solution"]) == out / (Path(row["file"]).stem + ".asdf")
@@ -67,7 +68,7 @@ def _check_solutions(summary, out):
                                    rtol=1e-9)
         # the truth is the reference: the zero point is consistent with zero
         assert abs(row["zero_point"]) < 5 * row["rv_precision"]
-        assert row["degree"] == 3 and row["converged"]
+        assert row["degree"] == 3 and row["reduced_chi2"] > 0
         assert row["date_obs"].startswith("2026-02-01T")
 
 

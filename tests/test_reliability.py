@@ -262,7 +262,7 @@ def test_solution_files_of_incompatible_versions(tmp_path, version, words):
 
 
 # ===================================================================== 2. quality flags
-QUALITY_KEYS = {"converged", "iterations", "reduced_chi2", "masked_fraction", "misfit", "snr",
+QUALITY_KEYS = {"iterations", "reduced_chi2", "dof", "masked_fraction", "misfit", "snr",
                 "line_fraction"}
 
 
@@ -289,9 +289,9 @@ def test_quality_flags_are_in_the_batch_summary(tmp_path, kai_sensor):
                               output_dir=tmp_path / "out", serial=True)
     assert list(summary["status"]) == ["ok", "ok"], list(summary["error"])
     back = read_summary(tmp_path / "out" / SUMMARY_NAME)
-    for name in ("converged", "reduced_chi2", "masked_fraction", "misfit", "snr",
-                 "line_fraction"):
+    for name in ("reduced_chi2", "masked_fraction", "misfit", "snr", "line_fraction"):
         assert name in back.colnames
+    assert "converged" not in back.colnames  # every row "ok" converged; see "status"
     assert np.all(np.isfinite(back["snr"])) and np.all(back["snr"] > 10)
     assert back["line_fraction"][0] < LINE_FRACTION_LIMIT < back["line_fraction"][1]
     assert "line source" in back["warnings"][1] and "line source" not in back["warnings"][0]
@@ -318,7 +318,8 @@ def _random_solution(rng, n_pixels=None, *, with_quality=True):
     cov = 10 ** rng.uniform(-8, -2) * (a @ a.T / 4 + 0.1 * np.eye(4))
     quality = None
     if with_quality:
-        quality = {"converged": bool(rng.integers(2)), "iterations": int(rng.integers(1, 50)),
+        quality = {"drift_fitted": bool(rng.integers(2)),
+                   "iterations": int(rng.integers(1, 50)),
                    "reduced_chi2": float(rng.uniform(0.5, 3)), "masked_fraction":
                    float(rng.uniform(0, 0.5)), "misfit": float(rng.uniform(0.5, 2)),
                    "snr": float(rng.uniform(10, 1e3)), "line_fraction": float(rng.uniform()),

@@ -1,5 +1,7 @@
 """Tests of ColorWavelengthSolution: evaluation, uncertainty, gwcs, spectra, files, QA."""
 
+from pathlib import Path
+
 import asdf
 import astropy.units as u
 import numpy as np
@@ -88,7 +90,7 @@ def full_solution():
     model = _chebyshev()
     reference = models.Polynomial1D(1, c0=4700.0, c1=2300.0 / (N - 1))
     return _solution(model, samples=_samples(model), reference_model=reference,
-                     quality={"converged": np.bool_(True), "iterations": np.int64(7),
+                     quality={"drift_fitted": np.bool_(True), "iterations": np.int64(7),
                               "reduced_chi2": 1.02, "masked_fraction": 0.001,
                               "misfit": 0.3, "snr": 250.0, "method": "forward"},
                      meta={"sensor": "kai11002-like", "reference": "4700,7000",
@@ -327,7 +329,7 @@ def test_asdf_round_trip(full_solution, tmp_path):
     assert np.max(np.abs(back.wavelength(X) - full_solution.wavelength(X))) < WAVE_TOL * u.AA
     assert_quantity_allclose(back.wavelength_uncertainty(), full_solution.wavelength_uncertainty())
     assert_quantity_allclose(back.rv_precision, full_solution.rv_precision)
-    assert back.quality == full_solution.quality and back.quality["converged"] is True
+    assert back.quality == full_solution.quality and back.quality["drift_fitted"] is True
     assert back.drift == {"F1": (1.001, 0.0005), "F2": (0.999, 0.0004)}
     assert back.meta["sensor"] == "kai11002-like" and "package_version" in back.meta
     assert "format" not in back.meta
@@ -428,6 +430,33 @@ def test_fits_tab_round_trip(solution, tmp_path):
         w = WCS(hdul[0].header, hdul)
         lam = np.asarray(w.pixel_to_world_values(X)) * u.Unit(w.wcs.cunit[0])
     assert np.max(np.abs(lam.to_value(u.AA) - solution.model(X))) < WAVE_TOL
+
+
+def test_fits_export_names_the_method_and_claims_no_convergence_flag(full_solution,
+                                                                     tmp_path):
+    # Every solution returned has converged (a fit that does not raises
+    # ConvergenceError): format 4 has no `converged` flag and no CCCONV card.
+    path = tmp_path / "solution.fits"
+    full_solution.write_fits(path)
+    with fits.open(path) as hdul:
+        assert hdul[0].header["CCMETHOD"] == "forward"
+        assert hdul[0].header["CCFMTVER"] == FORMAT_VERSION == 4
+        assert "CCCONV" not in hdul[0].header
+
+
+def test_reads_a_version_3_file(tmp_path):
+    """A file written by the release before format 4 (tests/data/solution_v3.asdf)."""
+    path = Path(__file__).parent / "data" / "solution_v3.asdf"
+    with asdf.open(path) as af:
+        assert af.tree["meta"]["format_version"] == 3
+        assert af.tree["quality"]["converged"] is True
+    sol = ColorWavelengthSolution.read(path)
+    assert sol.quality["converged"] is True and sol.quality["iterations"] == 6  # as written
+    assert sol.n_pixels == 120 and sol.has_spectrum
+    sol.write(tmp_path / "again.asdf")
+    with asdf.open(tmp_path / "again.asdf") as af:
+        assert af.tree["meta"]["format_version"] == FORMAT_VERSION
+    assert ColorWavelengthSolution.read(tmp_path / "again.asdf") == sol
 
 
 def test_fits_tab_half_pixel_sampling(tmp_path):

@@ -138,7 +138,6 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
             degree=int(getattr(solution.model, "degree", -1)),
             reduced_chi2=float(quality.get("reduced_chi2", math.nan)),
             masked_fraction=float(quality.get("masked_fraction", math.nan)),
-            converged=bool(quality.get("converged", False)),
             misfit=float(quality.get("misfit", math.nan)),
             snr=float(quality.get("snr", math.nan)),
             line_fraction=float(quality.get("line_fraction", math.nan)),

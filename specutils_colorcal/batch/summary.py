@@ -47,7 +47,6 @@ SUMMARY_COLUMNS: dict[str, tuple[str, str | None, str]] = {
     "degree": ("i8", None, "degree of the fitted model (-1 when failed)"),
     "reduced_chi2": ("f8", None, "reduced chi-square of the fit"),
     "masked_fraction": ("f8", None, "fraction of trace pixels excluded"),
-    "converged": ("bool", None, "whether the fit converged"),
     "misfit": ("f8", None, "colour-fraction model misfit, sqrt(reduced chi-square)"),
     "snr": ("f8", None, "median signal-to-noise ratio per position along the trace"),
     "line_fraction": ("f8", None, "fraction of positions in emission lines (> 0.01: the "
@@ -116,7 +115,7 @@ def empty_row(path: str, solution: str) -> dict[str, Any]:
             "dispersion": math.nan, "dispersion_err": math.nan,
             "dispersion_change_ppm": math.nan, "warnings": "", "degree": -1,
             "reduced_chi2": math.nan,
-            "masked_fraction": math.nan, "converged": False, "misfit": math.nan,
+            "masked_fraction": math.nan, "misfit": math.nan,
             "snr": math.nan, "line_fraction": math.nan, "elapsed": math.nan,
             "peak_rss": math.nan, "pid": os.getpid()}
 

@@ -71,7 +71,7 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
     table = samples_table(prepared, result)
     valid = np.isfinite(result.local_wavelength)
     red_chi2 = result.reduced_chi2
-    quality = {"converged": True, "iterations": int(result.iterations),
+    quality = {"iterations": int(result.iterations),
                "reduced_chi2": float(red_chi2), "dof": int(result.dof),
                "excluded": {k: int(v) for k, v in prepared.excluded.items()},
                "masked_fraction": float(prepared.samples.masked_fraction),

@@ -72,8 +72,8 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
         share of its column in the order of ``colors`` (the QA figure draws one curve
         per filter from them).
     quality : dict, optional
-        Scalars describing the fit (``converged``, ``iterations``, ``reduced_chi2``,
-        ``masked_fraction``, ``misfit``, ``snr``, ``method``, ...).
+        Scalars describing the fit (``reduced_chi2``, ``dof``, ``masked_fraction``,
+        ``misfit``, ``snr``, ``method``, ``iterations`` of a forward fit, ...).
     meta : dict, optional
         Provenance (sensor, reference, estimator, input file, ...). ``package_version``
         is added if missing.

@@ -13,8 +13,14 @@ sensor is uncharacterised), ``systematic_covariance`` (the sensor file's share o
 parameter covariance, or None: unknown), ``sensor_sensitivity`` (how the parameters
 move with the file's error modes: ``matrix``, ``modes``, ``sensor``; or None),
 ``sensor_uncertainty`` (``"characterised"`` or ``"uncharacterised"``) and ``nuisances``
-(fitted sensor nuisances, label -> [value, sigma], or None). Files of versions 1 and 2
-still read (systematic unknown, no nuisances; version 1 without a spectrum).
+(fitted sensor nuisances, label -> [value, sigma], or None); 4 drops
+``quality["converged"]`` (always true: a fit that does not converge raises
+`~specutils_colorcal.exceptions.ConvergenceError` and writes nothing) and, for
+``method="paper"``, ``quality["iterations"]`` (no iterative fit), and gives the paper
+method's ``quality["reduced_chi2"]`` and ``quality["dof"]`` of its cell check
+(`~specutils_colorcal.paper.estimator.fit_paper_cells`). Files of versions 1 to 3
+still read (systematic unknown and no nuisances before 3, no spectrum in 1; their
+``quality`` as written, ``converged`` included).
 """
 
 from __future__ import annotations
@@ -40,7 +46,7 @@ __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "solution_tree", "write_asdf", "read
 #: Value of ``meta["format"]`` in every solution file this package writes.
 FORMAT_NAME = "specutils-colorcal solution"
 #: Version of the solution-file layout; readers refuse files with a larger number.
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 
 _FORMAT_KEYS = ("format", "format_version")
 
@@ -178,10 +184,9 @@ def fits_hdulist(solution, *, sampling: float = 1.0):
     primary.header["CCVERS"] = (str(solution.meta.get("package_version")),
                                 "specutils-colorcal version")
     quality = solution.quality
-    for key, hdr_key in (("method", "CCMETHOD"), ("converged", "CCCONV")):
-        value = quality.get(key)
-        if isinstance(value, (str, bool, int, float)):
-            primary.header[hdr_key] = value
+    method = quality.get("method")
+    if isinstance(method, str):
+        primary.header["CCMETHOD"] = (method, "estimator")
     tables = tables if isinstance(tables, list) else [tables]
     return fits.HDUList([primary, *tables])
 
