@@ -1,8 +1,8 @@
 """Wavelength calibrators by name: this package's registry.
 
 `get_calibrator` is the documented way to choose a calibrator by name. Any installed
-distribution can offer a calibrator by declaring an entry point in the group
-``specreduce.wavelength_calibrators``; this package declares
+distribution can offer a calibrator by declaring an entry point in this package's group
+``specutils_colorcal.calibrators`` (`ENTRY_POINT_GROUP`); this package declares
 ``color-fraction = specutils_colorcal:ColorFractionCalibrator``. specreduce's arc-lamp
 calibrator, `specreduce.wavecal1d.WavelengthCalibration1D`, is always offered under the
 name ``arc-lines``, so a pipeline that asks this registry switches method by changing
@@ -10,9 +10,12 @@ one name::
 
     Calibrator = get_calibrator("arc-lines")        # or "color-fraction"
 
-specreduce itself does not read the group (as of specreduce 1.9): the name is this
-package's convention, so the switch works through `get_calibrator`, not inside
-specreduce.
+The registry is this package's: specreduce reads no entry-point group for calibrators
+(as of specreduce 1.9), so the switch works through `get_calibrator`, not inside
+specreduce. Release 0.1 used the group ``specreduce.wavelength_calibrators``
+(`LEGACY_ENTRY_POINT_GROUP`), a name in specreduce's namespace; it is still read for
+one release, and a plugin found only there is offered with a `DeprecationWarning`
+that asks its package to move to `ENTRY_POINT_GROUP`.
 
 Nothing is imported until a calibrator is requested: `available_calibrators` reads only
 the entry-point metadata (unless asked to load), and `get_calibrator` imports just the
@@ -29,18 +32,54 @@ from typing import Any
 from ._utils.warn import warn
 
 
-__all__ = ["ENTRY_POINT_GROUP", "available_calibrators", "get_calibrator"]
+__all__ = ["ENTRY_POINT_GROUP", "LEGACY_ENTRY_POINT_GROUP", "available_calibrators",
+           "get_calibrator"]
 
 #: Entry-point group holding the wavelength calibrators.
-ENTRY_POINT_GROUP = "specreduce.wavelength_calibrators"
+ENTRY_POINT_GROUP = "specutils_colorcal.calibrators"
+#: The group of release 0.1, in specreduce's namespace: read for one more release.
+LEGACY_ENTRY_POINT_GROUP = "specreduce.wavelength_calibrators"
+#: This package's distribution (its own entry of the legacy group, left by an install
+#: of 0.1, is read without a warning).
+_DISTRIBUTION = "specutils-colorcal"
 
 # Always available, whatever is installed: name -> "module:attribute".
 _BUILTIN = {"arc-lines": "specreduce.wavecal1d:WavelengthCalibration1D"}
 
 
-def _entry_points():
-    """The installed entry points of the group (separate so tests can substitute it)."""
-    return metadata.entry_points(group=ENTRY_POINT_GROUP)
+def _entry_points(group: str = ENTRY_POINT_GROUP):
+    """The installed entry points of ``group`` (separate so tests can substitute it)."""
+    return metadata.entry_points(group=group)
+
+
+def _distribution(entry_point) -> str:
+    dist = getattr(entry_point, "dist", None)
+    name = getattr(dist, "name", None) if dist is not None else None
+    return "an unknown distribution" if not name else str(name)
+
+
+def _legacy(found: dict) -> None:
+    """Add the plugins of the 0.1 group whose names the new one does not hold, with a
+    DeprecationWarning each (none for this package's own entry, which an install of
+    0.1 leaves until the package is reinstalled)."""
+    try:
+        entry_points = list(_entry_points(LEGACY_ENTRY_POINT_GROUP))
+    except Exception:  # the legacy group is a courtesy: unreadable metadata is ignored
+        return
+    for ep in entry_points:
+        try:
+            target = _target(ep)
+        except Exception:
+            continue
+        if ep.name in found:
+            continue
+        if _distribution(ep).lower() != _DISTRIBUTION:  # 0.1's own metadata: silent
+            warn(f"the wavelength-calibrator plugin {ep.name!r} ({target}, from "
+                 f"{_distribution(ep)}) is declared in the entry-point group "
+                 f"{LEGACY_ENTRY_POINT_GROUP!r}, which specreduce does not read and which "
+                 "this registry reads only until its next release: declare it in "
+                 f"{ENTRY_POINT_GROUP!r} instead", DeprecationWarning)
+        found[ep.name] = (target, ep)
 
 
 def _target(entry_point) -> str:
@@ -73,6 +112,7 @@ def _plugins() -> dict[str, tuple[str, Any]]:
                      f"{target}: the name is already taken by {found[ep.name][0]}")
             continue
         found[ep.name] = (target, ep)
+    _legacy(found)
     return found
 
 
