@@ -5,12 +5,15 @@ A small script over `ast`: every ``import`` of the package's modules - at module
 edge of the module graph; the graph must have no cycle. A name starting with ``_``
 (other than dunders) may not be imported from another module, and no module may grow
 past `MAX_LINES`;
-the top level holds at most `MAX_TOP_LEVEL` modules besides the subpackages.
+the top level holds at most `MAX_TOP_LEVEL` modules besides the subpackages; and every
+module (private ones included) has its row in the module tables of
+``docs/architecture.rst``, which names no module that does not exist.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -166,3 +169,37 @@ def test_the_top_level_holds_few_modules():
     top = sorted(p.name for p in ROOT.glob("*.py"))
     assert len(top) <= MAX_TOP_LEVEL, f"{len(top)} top-level modules: {top}"
     assert {"__init__.py", "exceptions.py", "detector.py"} <= set(top)
+
+
+ARCHITECTURE = ROOT.parent / "docs" / "architecture.rst"
+
+
+def _documented_modules(text: str) -> set[str]:
+    """The modules named in the first column of the tables of the "Modules" section
+    (relative to the package; the package itself by its name)."""
+    section = re.search(r"^Modules\n-+\n(.*?)^\S[^\n]*\n-+\n", text, re.S | re.M)
+    assert section, "docs/architecture.rst has no 'Modules' section"
+    names = set()
+    for line in section.group(1).splitlines():
+        found = re.match(r"``([A-Za-z_][\w.]*)``(\s|$)", line)
+        if found:
+            name = found.group(1)
+            names.add(name if name == PACKAGE else f"{PACKAGE}.{name}")
+    return names
+
+
+@pytest.mark.skipif(not ARCHITECTURE.is_file(), reason="documentation sources not present")
+def test_every_module_is_in_the_architecture_page():
+    documented = _documented_modules(ARCHITECTURE.read_text())
+    short = len(PACKAGE) + 1
+    missing = sorted(m if m == PACKAGE else m[short:] for m in set(MODULES) - documented)
+    assert missing == [], ("modules without a row in docs/architecture.rst (section "
+                           f"'Modules'; {len(missing)}): {', '.join(missing)}")
+    stale = sorted(m[short:] for m in documented - set(MODULES))
+    assert stale == [], f"docs/architecture.rst lists modules that do not exist: {stale}"
+
+
+def test_the_module_check_finds_a_missing_and_a_stale_row():
+    text = ("Modules\n-------\n\n=====  ===\n``fit.lm``  the driver\n``fit.nope``  gone\n"
+            "=====  ===\n\nNext\n----\n``fit.forward`` in prose\n")
+    assert _documented_modules(text) == {f"{PACKAGE}.fit.lm", f"{PACKAGE}.fit.nope"}

@@ -346,6 +346,8 @@ def fit_paper_cells(samples, sensor, model0, reference, *, n_dispersion: int,
         lam = paper_estimate(sensor, counts, lam_c * u.AA, gain=samples.gain,
                              search_range=search_range).wavelength.to_value(u.AA)[ok]
         use = np.isfinite(lam)
+        if use.sum() <= len(theta):  # nothing to refit: no correction
+            return model
         return with_parameters(model0, _weighted_fit(model0, xs[use], lam[use], w[use])[0])
 
     red_chi2, dof = _cell_chi2(cells, sensor, model0, model, refit)
