@@ -15,7 +15,9 @@ The measured reasons of the "written by hand" table in ``docs/architecture.rst``
 ``banded``
     The smooth-flux fit's step (`specutils_colorcal.fit.smooth_flux`: the flux block
     banded, eliminated by a banded Cholesky solve) against `numpy.linalg.solve` of the
-    same system assembled dense (4008 x 200 frame, sidebands, knots every 16 pixels).
+    same system assembled dense (4008 x 200 frame, sidebands, knots every 16 pixels),
+    wall time (median of 50); run it with ``OPENBLAS_NUM_THREADS=1`` (as ``colorcal``
+    runs) and without.
 ``trace``
     Importing what `~specutils_colorcal.extract.trace.trace_start` needs (numpy)
     against importing specreduce's ``FitTrace``, each in a fresh interpreter (median
@@ -306,12 +308,23 @@ def run_banded(repeats):
         full[dense.shape[0] + idx, dense.shape[0] + idx + k] = banded[3 - k, k:]
         full[dense.shape[0] + idx + k, dense.shape[0] + idx] = banded[3 - k, k:]
     rhs = np.concatenate([g_dense, g_flux])
-    t_ours, (a, b, _) = best_time(lambda: _schur_solve(dense, cross, banded, g_dense,
-                                                       g_flux), repeats)
-    t_np, c = best_time(lambda: np.linalg.solve(full, rhs), repeats)
+
+    def median_wall(func, n=50):
+        times = []
+        for _ in range(n):
+            start = time.perf_counter()
+            out = func()
+            times.append(time.perf_counter() - start)
+        return statistics.median(times), out
+
+    t_ours, (a, b, _) = median_wall(lambda: _schur_solve(dense, cross, banded, g_dense,
+                                                         g_flux))
+    t_np, c = median_wall(lambda: np.linalg.solve(full, rhs))
     diff = np.max(np.abs(np.concatenate([a, b]) - c)) / np.max(np.abs(c))
-    print(f"the smooth-flux step ({dense.shape[0]} dense + {nb} banded unknowns): banded "
-          f"Schur solve {t_ours * 1e3:.2f} ms, dense np.linalg.solve {t_np * 1e3:.2f} ms "
+    threads = os.environ.get("OPENBLAS_NUM_THREADS", "unset")
+    print(f"the smooth-flux step ({dense.shape[0]} dense + {nb} banded unknowns; "
+          f"OPENBLAS_NUM_THREADS={threads}; wall time, median of 50): banded Schur solve "
+          f"{t_ours * 1e3:.2f} ms, dense np.linalg.solve {t_np * 1e3:.2f} ms "
           f"({t_np / t_ours:.1f} x); relative difference {diff:.1e}", flush=True)
 
 
