@@ -122,38 +122,92 @@ def test_resume_recalibrates_a_kept_solution_that_no_longer_opens(
 
 
 # ---------------------------------------------------------------------- 2: lock, no clobber
-def test_a_held_lock_is_refused_with_its_pid(tmp_path, kai_sensor, batch_kwargs, capsys):
+_LOCK_HOLDER = textwrap.dedent("""
+    import os, sys
+    from specutils_colorcal._utils.files import directory_lock
+
+    with directory_lock(sys.argv[1]):
+        print("held", flush=True)
+        if sys.argv[2] == "crash":
+            os._exit(1)  # no release, no clean-up: what SIGKILL or a crash leaves
+        sys.stdin.readline()
+""")
+
+
+def _hold_lock(directory, how="hold"):
+    """A second process holding the directory lock (it ends on a line of stdin)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-c", _LOCK_HOLDER, str(directory), how],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_lock_held_by_another_process_is_refused_with_its_pid(
+        tmp_path, kai_sensor, batch_kwargs, capsys):
     frames = _frames(tmp_path / "f", kai_sensor, 1)
     out = tmp_path / "out"
     out.mkdir()
-    (out / LOCK_NAME).write_text(f"{os.getpid()} {socket.gethostname()}\n")
-    with pytest.raises(OutputLockedError, match=rf"in use by another colorcal run \(PID "
-                       rf"{os.getpid()} .*delete .*{LOCK_NAME}"):
-        calibrate_files(frames, output_dir=out, **batch_kwargs)
-    assert main(["batch", *frames, *_CAL, "--output-dir", str(out), "--serial"]) == 2
-    assert f"PID {os.getpid()}" in capsys.readouterr().err
-    assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]  # nothing written
+    proc = _hold_lock(out)
+    try:
+        with pytest.raises(OutputLockedError, match=rf"in use by another colorcal run \(PID "
+                           rf"{proc.pid} on {socket.gethostname()}, since .*wait for it"):
+            calibrate_files(frames, output_dir=out, **batch_kwargs)
+        assert main(["batch", *frames, *_CAL, "--output-dir", str(out), "--serial"]) == 2
+        assert f"PID {proc.pid}" in capsys.readouterr().err
+        assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]  # nothing written
+    finally:
+        proc.communicate("\n", timeout=60)
+    assert proc.returncode == 0
+    assert not (out / LOCK_NAME).exists()  # released and removed by its holder
+    summary = calibrate_files(frames, output_dir=out, **batch_kwargs)  # free again
+    assert list(summary["status"]) == ["ok"]
 
 
-def test_a_stale_lock_is_taken_over_and_released(tmp_path, kai_sensor, batch_kwargs):
+def test_the_lock_of_a_crashed_run_does_not_block_the_next(tmp_path, kai_sensor, batch_kwargs):
     frames = _frames(tmp_path / "f", kai_sensor, 1)
     out = tmp_path / "out"
     out.mkdir()
-    dead = subprocess.Popen([sys.executable, "-c", "pass"])
-    dead.wait()
-    (out / LOCK_NAME).write_text(f"{dead.pid} {socket.gethostname()}\n")
+    proc = _hold_lock(out, "crash")
+    proc.communicate(timeout=60)
+    assert proc.returncode == 1
+    assert (out / LOCK_NAME).read_text().split()[0] == str(proc.pid)  # left behind
     summary = calibrate_files(frames, output_dir=out, **batch_kwargs)
     assert list(summary["status"]) == ["ok"]
     assert not (out / LOCK_NAME).exists()
 
 
-def test_lock_is_exclusive_while_held(tmp_path):
-    with directory_lock(tmp_path) as lock:
+def test_a_lock_file_naming_a_live_process_is_not_a_lock(tmp_path):
+    (tmp_path / LOCK_NAME).write_text(f"{os.getpid()} {socket.gethostname()}\n")
+    with directory_lock(tmp_path) as lock:  # only the operating system's lock counts
         assert lock.read_text().split()[0] == str(os.getpid())
-        with pytest.raises(OutputLockedError):
+    assert not lock.exists()
+
+
+def test_lock_is_exclusive_between_threads_while_held(tmp_path):
+    import threading
+
+    errors = []
+
+    def second():
+        try:
+            with directory_lock(tmp_path):
+                errors.append(None)  # pragma: no cover - the failure this test catches
+        except OutputLockedError as exc:
+            errors.append(exc)
+
+    with directory_lock(tmp_path) as lock:
+        assert lock.read_text().split() == [str(os.getpid()), socket.gethostname()]
+        thread = threading.Thread(target=second)
+        thread.start()
+        thread.join(60)
+        with pytest.raises(OutputLockedError, match=f"PID {os.getpid()} "):
             with directory_lock(tmp_path):
                 pass  # pragma: no cover
+    assert len(errors) == 1 and isinstance(errors[0], OutputLockedError)
     assert not lock.exists()
+    with directory_lock(tmp_path):  # released: the next run takes it
+        pass
 
 
 def test_no_clobber_when_the_output_appears_during_the_write(tmp_path):

@@ -226,19 +226,8 @@ def atomic_output(path: str | os.PathLike, *, overwrite: bool = False):
             os.unlink(tmp)
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    except (OSError, OverflowError, ValueError):
-        return False
-    return True
-
-
 def _read_lock(lock: Path) -> tuple[int | None, str]:
+    """The PID and host a lock's holder wrote into it (None, "" when unreadable)."""
     try:
         text = lock.read_text(encoding="utf-8", errors="replace")[:200]
     except OSError:
@@ -251,42 +240,55 @@ def _read_lock(lock: Path) -> tuple[int | None, str]:
     return pid, parts[1] if len(parts) > 1 else ""
 
 
+def _write_holder(lock: Path, content: str) -> None:
+    """Write the holder's PID and host into the (held) lock file, for the message a
+    refused process shows; best effort (Windows locks the file's first byte)."""
+    flags = os.O_WRONLY | getattr(os, "O_NOFOLLOW", 0)
+    with contextlib.suppress(OSError):
+        fd = os.open(lock, flags)
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, content.encode("utf-8"))
+        finally:
+            os.close(fd)
+
+
 @contextlib.contextmanager
 def directory_lock(directory: str | os.PathLike):
-    """Hold ``directory/.colorcal.lock`` (created exclusively, holding the PID and host)
-    while the body runs.
+    """Hold an operating-system lock on ``directory/.colorcal.lock`` while the body runs.
 
-    Raises `OutputLockedError` naming the PID when another live process holds it; a
-    lock left by a process that no longer runs (on this host) is taken over.
+    The lock is `filelock.FileLock` (``flock`` on Unix, ``LockFileEx`` on Windows):
+    the operating system releases it when its process ends, however it ends, so a lock
+    left by a crashed or killed run never blocks the next one (no stale-lock takeover
+    is needed). The holder writes its PID and host into the file. Another process or
+    thread is refused at once with `OutputLockedError` naming that PID; the file is
+    removed on release.
     """
+    from filelock import FileLock, Timeout
+
     lock = Path(directory) / LOCK_NAME
-    host = socket.gethostname()
-    content = f"{os.getpid()} {host}\n"
-    for attempt in range(2):
-        try:
-            fd = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-        except FileExistsError:
-            pid, lock_host = _read_lock(lock)
-            stale = pid is not None and lock_host == host and not _pid_alive(pid)
-            if attempt == 0 and stale:
-                with contextlib.suppress(FileNotFoundError):
-                    os.unlink(lock)
-                continue
-            try:
-                since = time.strftime("%Y-%m-%d %H:%M:%S",
-                                      time.localtime(lock.stat().st_mtime))
-            except OSError:
-                since = "an unknown time"
-            who = f"PID {pid} on {lock_host or 'an unknown host'}" if pid else "another process"
-            raise OutputLockedError(
-                f"{directory} is in use by another colorcal run ({who}, since {since}); "
-                f"wait for it to finish, or delete {lock} if no colorcal is running") from None
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(content)
-        break
+    holder = FileLock(lock, timeout=0)
     try:
+        holder.acquire()
+    except Timeout:
+        pid, lock_host = _read_lock(lock)
+        try:
+            since = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(lock.stat().st_mtime))
+        except OSError:
+            since = "an unknown time"
+        who = f"PID {pid} on {lock_host or 'an unknown host'}" if pid else "another process"
+        raise OutputLockedError(
+            f"{directory} is in use by another colorcal run ({who}, since {since}); "
+            "wait for it to finish or stop it (its lock is released when that process "
+            "ends)") from None
+    try:
+        _write_holder(lock, f"{os.getpid()} {socket.gethostname()}\n")
         yield lock
     finally:
-        with contextlib.suppress(OSError):
-            if lock.read_text(encoding="utf-8") == content:
+        try:
+            # removed while still held: a process that opened the file before the removal
+            # and locks it after the release finds it unlinked and does not count it held
+            with contextlib.suppress(OSError):
                 os.unlink(lock)
+        finally:
+            holder.release()
