@@ -33,6 +33,7 @@ import warnings
 
 import astropy.units as u
 import numpy as np
+from astropy.stats import mad_std
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.calibrate.calibrator import velocity_zero_point
@@ -136,7 +137,7 @@ def main(argv=None):
         means = np.asarray(means)
         means = means[np.isfinite(means)]
         # Robust spread (1.4826 MAD): a few redrawn responses give wild solutions.
-        budgets[name] = float(1.4826 * np.median(np.abs(means - np.median(means))))
+        budgets[name] = float(mad_std(means))
         budgets[name + " std"] = float(np.std(means, ddof=1))
     t2 = time.perf_counter()
     std_true = np.nanstd(rv_true, ddof=1)

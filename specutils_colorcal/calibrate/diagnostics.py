@@ -28,7 +28,7 @@ def line_fraction(flux) -> float:
     continuum is a running median over 1/20 of the positions (at least 9); a
     position counts as a line when its flux exceeds twice that continuum *and* the
     continuum by more than 5 robust standard deviations of the flux about it
-    (1.4826 x MAD, so noise alone does not count). A smooth continuum -- a
+    (astropy's ``mad_std``, so noise alone does not count). A smooth continuum -- a
     blackbody, a halogen lamp, vignetting, even a sharp step (the median keeps
     edges) -- scores ~0; a fluorescent or arc lamp, whose light is concentrated in
     emission lines on a weak continuum, scores the fraction of positions in its
@@ -45,6 +45,7 @@ def line_fraction(flux) -> float:
     >>> 0.01 < line_fraction(lines) < 0.1
     True
     """
+    from astropy.stats import mad_std
     from scipy.ndimage import median_filter
 
     values = np.asarray(flux, dtype=float).ravel()
@@ -53,7 +54,7 @@ def line_fraction(flux) -> float:
         return float("nan")
     base = median_filter(values, size=max(9, (values.size // 20) | 1), mode="nearest")
     excess = values - base
-    sigma = 1.4826 * float(np.median(np.abs(excess - np.median(excess))))
+    sigma = float(mad_std(excess))  # values are finite here
     return float(np.mean(excess > np.maximum(base, 5.0 * sigma)))
 
 

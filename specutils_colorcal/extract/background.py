@@ -394,6 +394,8 @@ def _surface(cols, y, value, weight, out_range, *, smooth: float, degree_y: int,
         along = bx @ coef.reshape(nb, n_y)  # (columns, n_y)
         model = np.sum(along.T[:, None, :] * powers, axis=0)
         resid = np.where(ok, (yv - model) * sqrt_w, 0.0)
+        # 1.4826 MAD about the model (zero), not about the residuals' median as
+        # astropy's mad_std takes it
         scale = 1.4826 * np.median(np.abs(resid[use])) + 1e-12
         new = ok & (np.abs(resid) < 4.0 * scale)
         if np.array_equal(new, use) or new.sum() < n_coef + 2:

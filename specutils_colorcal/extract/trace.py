@@ -246,6 +246,8 @@ def trace_start(cells, *, bins: int = 16) -> np.ndarray:
     for _ in range(5):
         coef = np.polyfit(xs[keep], ys[keep], degree)
         resid = ys - np.polyval(coef, xs)
+        # 1.4826 MAD about the fit (zero), not about the residuals' median as
+        # astropy's mad_std takes it
         scatter = 1.4826 * np.median(np.abs(resid[keep])) + 0.05
         new = np.abs(resid) < 3 * scatter
         if new.sum() <= degree + 1 or np.array_equal(new, keep):
@@ -297,6 +299,8 @@ def refine_trace(data, centre, sigma: float, *, n_bins: int = 16) -> np.ndarray:
     for _ in range(3):
         coef = np.polyfit(xs[keep], cs[keep], 2)
         resid = cs - np.polyval(coef, xs)
+        # 1.4826 MAD about the fit (zero), not about the residuals' median as
+        # astropy's mad_std takes it
         scatter = 1.4826 * np.median(np.abs(resid[keep])) + 1e-3
         new = np.abs(resid) < 3 * scatter
         if new.sum() < 4 or np.array_equal(new, keep):

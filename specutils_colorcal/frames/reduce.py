@@ -228,6 +228,7 @@ def bad_pixel_mask(darks: Sequence[CCDData], *, threshold: float = 5.0) -> np.nd
     >>> int(mask.sum()), bool(mask[3, 7])
     (1, True)
     """
+    from astropy.stats import mad_std
     from ccdproc import Combiner
 
     threshold = positive_float(threshold, "threshold")
@@ -242,7 +243,7 @@ def bad_pixel_mask(darks: Sequence[CCDData], *, threshold: float = 5.0) -> np.nd
     level = (np.asarray(Combiner(frames).median_combine().data, float) if len(frames) > 1
              else frames[0].data)
     centre = np.nanmedian(level)
-    spread = 1.4826 * np.nanmedian(np.abs(level - centre))
+    spread = mad_std(level, ignore_nan=True)  # 1.4826 MAD about the median, centre
     if not np.isfinite(spread) or spread <= 0:
         spread = float(np.nanstd(level)) or 1.0
     bad = ~np.isfinite(level) | (level - centre > threshold * spread)
