@@ -17,7 +17,7 @@ from specutils import Spectrum
 from specutils_colorcal import ColorFractionCalibrator
 from specutils_colorcal.cli import main
 from specutils_colorcal.detector import KAI11002
-from specutils_colorcal.exceptions import ColorCalWarning, FrameError
+from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning, FrameError
 from specutils_colorcal.frames.io import write_bayer_frame
 from specutils_colorcal.fit.zero_point import C_M_S
 from specutils_colorcal.rv import (Template, apply_barycentric_correction,
@@ -130,6 +130,20 @@ def test_rv_input_errors(star, star_solution, template, rng):
     far = Template.from_spectrum(star.template(4600 * u.AA, 5000 * u.AA), normalize=False)
     with pytest.raises(ValueError, match="does not cover"):
         measure_radial_velocity(spec, far)
+
+
+def test_fine_fit_reaches_the_same_minimum_from_a_distant_start(star, template, rng):
+    v = 2500.0 * u.m / u.s
+    spec = _noisy_spectrum(star, v, rng)
+    near = measure_radial_velocity(spec, template)
+    start = v + 15 * u.km / u.s  # half a pixel: no cross-correlation, the fit alone
+    far = measure_radial_velocity(spec, template, initial_velocity=start)
+    assert far.initial_velocity == start
+    assert abs(far.rv - near.rv) < 0.05 * u.m / u.s  # against an error of ~250 m/s
+    assert abs(far.rv - v) < 4 * far.rv_err
+    assert far.iterations >= near.iterations >= 2
+    with pytest.raises(CalibrationError, match="did not converge in 2 evaluations"):
+        measure_radial_velocity(spec, template, initial_velocity=start, max_iterations=2)
 
 
 def test_smooth_flux_solution_is_refused(kai_sensor, star, template):

@@ -8,8 +8,9 @@
    parabola, starts the fit (it serves well here: a robust global search);
 2. **fine** - a direct least-squares fit of the Doppler-shifted template,
    ``F(x) = P(x) · T(λ(x) / (1 + v/c))`` with a Chebyshev continuum ``P`` in the pixel
-   index fitted jointly, weighted by the spectrum's uncertainties, by Gauss-Newton
-   steps with sigma clipping of outlying pixels (written here: template_correlate's
+   index fitted jointly, weighted by the spectrum's uncertainties, by
+   `scipy.optimize.least_squares` (trust-region reflective, analytic Jacobian), with
+   sigma clipping of outlying pixels (the model is written here: template_correlate's
    lag grid is the pixel, ~30 km/s on a small spectrograph, and it has no error).
 
 Errors (all in m/s):
@@ -50,6 +51,9 @@ TELLURIC_BANDS = [[6270.0, 6330.0], [6860.0, 6960.0], [7160.0, 7340.0],
                   [7590.0, 7710.0], [8120.0, 8350.0], [8950.0, 9800.0]] * u.AA
 
 _FIT_MARGIN = 100e3  # m/s the fine fit may move from the coarse velocity
+#: Tolerances of the fine fit (`scipy.optimize.least_squares`): the velocity ends
+#: within 0.02 m/s of the least-squares minimum (``benchmarks/rv_fine_fit.py``).
+FINE_FIT_TOLERANCES = {"xtol": 1e-10, "ftol": 1e-10, "gtol": 1e-10}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -80,6 +84,8 @@ class RadialVelocity:
         through the line's slope (about 1 when template, noise and solution describe
         the spectrum).
     iterations : int
+        Iterations (Jacobian evaluations) of the least-squares fit, summed over the
+        clipping rounds.
     initial_velocity : `~astropy.units.Quantity`
         The coarse (cross-correlation or given) velocity the fit started from.
     weights : numpy.ndarray
@@ -201,27 +207,28 @@ class _Fit:
                             rcond=None)[0]
         return np.append(a, v0)
 
-    def solve(self, params, max_iterations: int):
-        chi2 = self.chi2(params)
-        for iteration in range(1, max_iterations + 1):
-            jw, rw, _ = self.jacobian(params)
-            scale = np.linalg.norm(jw, axis=0)
-            scale[scale == 0] = 1.0
-            step = np.linalg.lstsq(jw / scale, rw, rcond=None)[0] / scale
-            factor = 1.0
-            for _ in range(30):
-                trial = params + factor * step
-                trial_chi2 = self.chi2(trial)
-                if np.isfinite(trial_chi2) and trial_chi2 <= chi2 * (1 + 1e-12):
-                    break
-                factor *= 0.5
-            else:
-                return params, chi2, iteration, False
-            moved = abs(factor * step[-1])
-            params, chi2 = trial, trial_chi2
-            if moved < 1e-4:  # 0.1 mm/s
-                return params, chi2, iteration, True
-        return params, chi2, max_iterations, False
+    def residuals(self, params) -> np.ndarray:
+        return (self.parts(params)[0] - self.flux) * self.w
+
+    def weighted_jacobian(self, params) -> np.ndarray:
+        return self.jacobian(params)[0]
+
+    def solve(self, params, max_evaluations: int):
+        """Least squares from ``params``: (params, chi2, iterations, converged).
+
+        scipy's trust-region reflective solver with the analytic Jacobian, each
+        parameter scaled by its Jacobian column; it shrinks its step where the template
+        ends (NaN residuals), as the former hand-written loop halved it
+        (``benchmarks/rv_fine_fit.py`` compares the two).
+        """
+        from scipy.optimize import least_squares
+
+        if not np.isfinite(self.chi2(params)):
+            return params, float("nan"), 0, False
+        result = least_squares(self.residuals, params, jac=self.weighted_jacobian,
+                               method="trf", x_scale="jac", max_nfev=max_evaluations,
+                               **FINE_FIT_TOLERANCES)
+        return result.x, 2.0 * float(result.cost), int(result.njev), result.status > 0
 
 
 def measure_radial_velocity(spectrum, template, *, solution=None, initial_velocity=None,
@@ -258,7 +265,8 @@ def measure_radial_velocity(spectrum, template, *, solution=None, initial_veloci
         λ uncertainty there times the line's slope, so the flanks of strong lines are
         not clipped for the calibration's error.
     max_iterations : int
-        Gauss-Newton iterations per clipping round.
+        Evaluations of the model allowed to the least-squares fit per clipping round
+        (`scipy.optimize.least_squares`' ``max_nfev``; a fit takes about 5).
 
     Returns
     -------
@@ -355,7 +363,7 @@ def measure_radial_velocity(spectrum, template, *, solution=None, initial_veloci
         n_clipped += int(bad.sum())
         v0 = float(params[-1])
     if not converged:
-        raise CalibrationError(f"the RV fit did not converge in {max_iterations} iterations "
+        raise CalibrationError(f"the RV fit did not converge in {max_iterations} evaluations "
                                f"(at {params[-1]:.1f} m/s); check the template")
     jw, _, dv = fit.jacobian(params)
     cov = np.linalg.pinv(jw.T @ jw)
