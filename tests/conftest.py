@@ -18,6 +18,21 @@ from specutils_colorcal.sensor import SensorResponse  # noqa: E402
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame  # noqa: E402
 
 
+def pytest_addoption(parser):
+    parser.addoption("--fast", action="store_true",
+                     help="leave out the tests marked slow (more than 5 s each), for a quick "
+                          "local run; a plain run (and CI) runs them all")
+
+
+def pytest_collection_modifyitems(config, items):
+    if not config.getoption("--fast"):
+        return
+    slow = [item for item in items if item.get_closest_marker("slow")]
+    if slow:
+        config.hook.pytest_deselected(items=slow)
+        items[:] = [item for item in items if not item.get_closest_marker("slow")]
+
+
 @pytest.fixture(scope="session")
 def kai_sensor():
     """The built-in kai11002-like response."""

@@ -64,8 +64,8 @@ def test_paper_method_is_biased_on_a_real_mosaic(kai_sensor, kai_detector, small
     assert sol.quality["method"] == "paper"
 
 
-def test_flux_scale_and_exposure_time_do_not_change_the_solution(kai_sensor, kai_detector,
-                                                                 small_truth, reference):
+def test_flux_scale_and_gain_do_not_change_the_solution(kai_sensor, kai_detector,
+                                                        small_truth, reference):
     cal = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector)
     bright = simulate_bayer_frame(kai_sensor, small_truth, kai_detector, n_rows=32, seed=5)
     faint = simulate_bayer_frame(kai_sensor, small_truth, kai_detector, n_rows=32, seed=6,
@@ -78,10 +78,20 @@ def test_flux_scale_and_exposure_time_do_not_change_the_solution(kai_sensor, kai
     assert b.rv_precision > a.rv_precision  # fainter is less precise ...
     ratio = float(b.rv_precision / a.rv_precision)
     assert 1.4 < ratio < 2.2  # ... by about sqrt(0.9 / 0.3) = 1.73
-    longer = bright.ccd.copy()
-    longer.meta["EXPTIME"] = 2 * bright.ccd.meta["EXPTIME"]
-    c = cal.fit(longer, rows=bright.trace_rows)
+    # The same electrons in ADU of half the gain (the noise model from GAIN, RDNOISE and
+    # SATURATE in the header): the same solution and precision, which a fit reading ADU
+    # as electrons, or ignoring GAIN, would not give (its precision moves by sqrt(2)).
+    from_header = ColorFractionCalibrator(kai_sensor, reference)
+    meta = dict(bright.ccd.meta)
+    finer = CCDData(2.0 * bright.ccd.data, unit="adu",
+                    meta={**meta, "GAIN": meta["GAIN"] / 2, "SATURATE": 2 * meta["SATURATE"]})
+    c = from_header.fit(bright.ccd, rows=bright.trace_rows)
+    d = from_header.fit(finer, rows=bright.trace_rows)
     np.testing.assert_allclose(c.wavelength().value, a.wavelength().value, atol=1e-9)
+    np.testing.assert_allclose(d.wavelength().value, c.wavelength().value, atol=1e-6)
+    # up to the quantisation noise (1/12 ADU², a finer ADU at half the gain): 1.4e-4
+    assert d.rv_precision.value == pytest.approx(c.rv_precision.value, rel=1e-3)
+    assert d.quality["reduced_chi2"] == pytest.approx(c.quality["reduced_chi2"], rel=1e-3)
 
 
 def test_mirrored_frame_gives_mirrored_solution(kai_sensor, small_frame, reference):

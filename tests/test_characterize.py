@@ -69,6 +69,7 @@ def _band(result, lo=4800.0, hi=6900.0):
 
 
 # ---------------------------------------------------------------------- acceptance
+@pytest.mark.slow
 def test_continuum_matches_truth_within_0p2_percent(result_a, kai_sensor):
     sel = _band(result_a)
     truth = kai_sensor.color_fraction(result_a.wavelength)
@@ -79,6 +80,7 @@ def test_continuum_matches_truth_within_0p2_percent(result_a, kai_sensor):
     assert np.abs(got - truth[:, sel]).max() < 0.002
 
 
+@pytest.mark.slow
 def test_uncertainty_band_covers_truth(result_a, kai_sensor):
     sel = _band(result_a)
     truth = kai_sensor.color_fraction(result_a.wavelength)
@@ -88,6 +90,7 @@ def test_uncertainty_band_covers_truth(result_a, kai_sensor):
     assert np.mean(z < 2) > 0.85
 
 
+@pytest.mark.slow
 def test_arc_solution_and_rms(result_a, spectrograph_a):
     arc = result_a.arc_solution
     assert arc.n_lines >= 30
@@ -97,6 +100,7 @@ def test_arc_solution_and_rms(result_a, spectrograph_a):
     assert result_a.summary()["arc"]["rms_angstrom"] == pytest.approx(arc.rms.value)
 
 
+@pytest.mark.slow
 def test_absolute_qe_and_metadata(result_a, kai_sensor):
     sensor = result_a.sensor
     assert result_a.absolute and sensor.meta["quantity"] == "relative_qe"
@@ -112,6 +116,7 @@ def test_absolute_qe_and_metadata(result_a, kai_sensor):
     assert result_a.smoothing["knot_spacing"].unit == u.AA
 
 
+@pytest.mark.slow
 def test_written_errors_are_what_the_calibrator_reads(result_a, tmp_path):
     """characterize writes <colour>_err, their correlation length (below the spline's
     knot spacing) and the arc's wavelength-scale error; read back, the file is a
@@ -132,6 +137,7 @@ def test_written_errors_are_what_the_calibrator_reads(result_a, tmp_path):
     assert back.wavelength_scale_uncertainty.to_value(u.AA) == pytest.approx(scale, rel=1e-5)
 
 
+@pytest.mark.slow
 def test_fractions_only_without_lamp(small_frames, neon, kai_sensor):
     lam, arc, cont = small_frames
     res = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, reference=REF_A, degree=2)
@@ -142,6 +148,7 @@ def test_fractions_only_without_lamp(small_frames, neon, kai_sensor):
     assert np.abs(res.fraction - kai_sensor.color_fraction(res.wavelength))[:, sel].max() < 0.004
 
 
+@pytest.mark.slow
 def test_arc_lines_only_fallback(frames_a, neon, kai_sensor, result_a):
     arc, _ = frames_a
     res = characterize_sensor(arc.ccd, line_list=neon, reference=REF_A)
@@ -160,6 +167,7 @@ def test_arc_lines_only_fallback(frames_a, neon, kai_sensor, result_a):
     assert np.median(res.fraction_uncertainty) > np.median(result_a.fraction_uncertainty)
 
 
+@pytest.mark.slow
 def test_two_exposures_combined(small_frames, kai_sensor, kai_detector, neon):
     lam, arc, cont = small_frames
     cont2 = simulate_bayer_frame(kai_sensor, lam, kai_detector, n_rows=16, temperature=LAMP,
@@ -175,19 +183,34 @@ def test_two_exposures_combined(small_frames, kai_sensor, kai_detector, neon):
     assert two.smoothing["criterion"] == "user"
 
 
-def test_sample_responses_and_plot(result_a):
-    draws = result_a.sample_responses(3, seed=1)
-    assert len(draws) == 3 and all(isinstance(d, SensorResponse) for d in draws)
-    lam = 6000 * u.AA
-    spread = np.std([d.color_fraction(lam, "G") for d in draws])
-    assert 0 < spread < 10 * np.interp(6000, result_a.wavelength.value,
-                                       result_a.fraction_uncertainty[1])
+@pytest.mark.slow
+def test_sample_responses_scatter_as_the_reported_uncertainty_and_plot(result_a):
+    draws = result_a.sample_responses(4, seed=1)
+    assert len(draws) == 4 and all(isinstance(d, SensorResponse) for d in draws)
+    lam = result_a.wavelength
+    band = _band(result_a)
+    # each draw's colour fractions about the result, in units of its reported 1 sigma
+    z = np.array([[(d.color_fraction(lam[band], c) - result_a.fraction[i, band])
+                   / result_a.fraction_uncertainty[i, band] for i, c in enumerate("RGB")]
+                  for d in draws])
+    # ~100 error correlation lengths (22 Å) per colour and draw: the RMS is 1 within
+    # ~5 % (0.89 for these draws); an error scaled by 0.7 or 1.4 is out
+    assert 0.75 < np.sqrt(np.mean(z**2)) < 1.25
+    assert abs(np.mean(z)) < 0.2
+    # correlated along λ as the splines' errors are: alike 5 Å apart, not 200 Å apart
+    step = float(np.diff(lam.value)[0])
+    near, far = int(round(5 / step)), int(round(200 / step))
+    assert np.mean(z[..., :-near] * z[..., near:]) / np.mean(z**2) > 0.9
+    assert abs(np.mean(z[..., :-far] * z[..., far:]) / np.mean(z**2)) < 0.3
+    again = result_a.sample_responses(1, seed=1)[0]  # seeded
+    np.testing.assert_array_equal(again.color_fraction(lam, "G"), draws[0].color_fraction(lam, "G"))
     from matplotlib.figure import Figure
 
     fig = result_a.plot()
     assert isinstance(fig, Figure) and len(fig.axes) == 3
 
 
+@pytest.mark.slow
 def test_inputs_not_modified(small_frames, neon):
     lam, arc, cont = small_frames
     before_arc, before_cont = arc.ccd.data.copy(), cont.ccd.data.copy()
@@ -210,6 +233,7 @@ def test_too_few_lines_for_degree(kai_sensor, kai_detector, neon):
         characterize_sensor(arc.ccd, line_list=neon, reference=[5000, 6000] * u.AA, degree=3)
 
 
+@pytest.mark.slow
 def test_line_list_outside_arc(small_frames):
     lam, arc, cont = small_frames
     far = Table({"wavelength": [8000.0, 8100.0, 8300.0, 8500.0, 8800.0, 9000.0] * u.AA})
@@ -219,6 +243,7 @@ def test_line_list_outside_arc(small_frames):
         characterize_sensor(arc.ccd, cont.ccd, line_list=far)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["saturated", "nan"])
 def test_continuum_bad_columns_masked(small_frames, neon, kai_sensor, kind):
     lam, arc, cont = small_frames
@@ -332,6 +357,7 @@ def test_simulate_arc_frame_geometry(kai_sensor, kai_detector):
 
 
 # ---------------------------------------------------------------------- command line
+@pytest.mark.slow
 def test_cli_end_to_end(tmp_path, small_frames, capsys):
     lam, arc, cont = small_frames
     arc_file = write_bayer_frame(arc.ccd, tmp_path / "arc.fits")
@@ -373,6 +399,7 @@ def test_cli_failure_writes_nothing(tmp_path, small_frames, capsys):
     assert "--continuum" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_result_type(result_a):
     assert isinstance(result_a, CharacterizationResult)
     with warnings.catch_warnings():

@@ -500,6 +500,7 @@ def test_a_yaml_alias_bomb_is_refused_without_expanding_it(tmp_path):
 
 
 # ---------------------------------------------------------------------- 16: reproducible
+@pytest.mark.slow
 def test_asdf_outputs_are_byte_reproducible_across_processes(tmp_path):
     code = textwrap.dedent("""
         import sys

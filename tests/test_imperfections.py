@@ -100,12 +100,27 @@ def test_defect_field_counts_and_ranges():
     assert np.count_nonzero(hot) == 120 and not cosmic.any()
     assert hot[hot > 0].min() >= 300.0 and hot.max() <= 3e4
     hot, cosmic = defect_field(shape, 0, 80, np.random.default_rng(4))
-    assert not hot.any()
-    n_hit = np.count_nonzero(cosmic)
-    assert 80 * 0.8 <= n_hit <= 80 * 4  # 1-4 pixels each (a few overlap or leave the frame)
-    assert 80 * 1e3 * 0.5 < cosmic.sum() < 80 * 5e4
-    assert cosmic.max() <= 5e4
-    assert cosmic.min() == 0.0
+    assert not hot.any() and cosmic.min() == 0.0 and cosmic.max() <= 5e4
+
+
+def test_cosmic_rays_are_log_uniform_1e3_to_5e4_electrons_over_1_to_4_pixels():
+    from scipy import stats
+
+    # one ray per field: its electrons are the field's sum (rays at the last row or
+    # column lose the part that leaves the frame: 1 % of them here)
+    rng = np.random.default_rng(5)
+    totals, sizes = [], []
+    for _ in range(400):
+        cosmic = defect_field((200, 200), 0, 1, rng)[1]
+        totals.append(cosmic.sum())
+        sizes.append(np.count_nonzero(cosmic))
+    totals, sizes = np.array(totals), np.array(sizes)
+    assert totals.max() <= 5e4 * (1 + 1e-12)
+    assert np.mean(totals >= 1e3) > 0.97
+    u01 = np.log(totals[totals >= 1e3] / 1e3) / np.log(50.0)  # uniform on [0, 1]
+    assert stats.kstest(u01, "uniform").pvalue > 1e-3
+    assert set(sizes) <= {1, 2, 3, 4} and abs(np.mean(sizes) - 2.5) < 0.25
+    assert all(np.mean(sizes == k) > 0.15 for k in (1, 2, 3, 4))
 
 
 # ------------------------------------------------------------------ non-linearity

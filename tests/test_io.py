@@ -167,8 +167,12 @@ def test_first_image_extension_and_hdu_choice(tmp_path):
 
 def test_unknown_suffix_is_sniffed(tmp_path):
     path = tmp_path / "frame.img"
-    write_camera_fits(path, _camera_frame((4, 4)), BAYERPAT="RGGB", BUNIT="adu")
-    assert read_bayer_frame(path).shape == (4, 4)
+    data = _camera_frame((4, 6))
+    write_camera_fits(path, data, BAYERPAT="GBRG", BUNIT="adu", **DETECTOR)
+    ccd = read_bayer_frame(path)  # FITS by its first bytes, not by its name
+    assert_array_equal(ccd.data, data)
+    assert ccd.meta["BAYERPAT"] == "GBRG" and ccd.meta["GAIN"] == DETECTOR["GAIN"]
+    assert "HDU 0" in "".join(ccd.meta["HISTORY"])
 
 
 # -------------------------------------------------------------------------- bad input
@@ -345,6 +349,16 @@ def test_dng_frames(tmp_path, dng_tools, pattern, margin, shape):
     assert ccd.unit == u.adu
     assert sorted(ccd.meta[f"BLACK{c}"] for c in ("R", "G1", "G2", "B")) == list(black)
     assert "raw_image_visible" in "".join(ccd.meta["HISTORY"])
+
+
+def test_raw_with_an_unknown_suffix_is_sniffed(tmp_path, dng_tools):
+    make_dng(tmp_path / "f.dng", "GRBG", (24, 26), (1, 0))
+    (tmp_path / "f.img").write_bytes((tmp_path / "f.dng").read_bytes())
+    named, sniffed = read_bayer_frame(tmp_path / "f.dng"), read_bayer_frame(tmp_path / "f.img")
+    assert_array_equal(sniffed.data, named.data)  # through rawpy (TIFF magic), not FITS
+    for key in ("BAYERPAT", "RAWXOFF", "RAWYOFF", "SATURATE", "WHITELVL"):
+        assert sniffed.meta[key] == named.meta[key]
+    assert "raw_image_visible" in "".join(sniffed.meta["HISTORY"])
 
 
 def test_dng_pattern_override_warns(tmp_path, dng_tools):

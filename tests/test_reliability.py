@@ -341,6 +341,7 @@ def test_property_gwcs_pixel_world_pixel(seed):
     assert np.max(np.abs(back - x)) < 1e-6
 
 
+@pytest.mark.slow
 @given(seed=seeds)
 def test_property_asdf_round_trip_of_solutions(seed):
     sol = _random_solution(np.random.default_rng(seed))
@@ -384,11 +385,13 @@ def noise_free(kai_sensor, kai_detector):
     return sim.ccd.data, meta, calibrator, base
 
 
-@given(log_k=st.floats(-2.0, 3.0), exptime=st.floats(1e-3, 1e4))
-def test_property_calibrator_invariant_to_flux_scale_and_exposure_time(noise_free, log_k,
-                                                                       exptime):
+# The extremes of the range and one between (not 30 draws of the same property): a
+# threshold in ADU (a background or rejection level, a minimum signal) shows at 1 % of
+# the signal or at 1000 x it. EXPTIME is not varied: the fit does not read it.
+@pytest.mark.parametrize("log_k", [-2.0, 0.37, 3.0])
+def test_calibrator_invariant_to_flux_scale(noise_free, log_k):
     data, meta, calibrator, base = noise_free
-    scaled = CCDData(data * 10**log_k, unit="adu", meta={**meta, "EXPTIME": exptime})
+    scaled = CCDData(data * 10**log_k, unit="adu", meta=meta)
     sol = calibrator.fit(scaled)
     # exact up to the fit's convergence tolerance (a small fraction of its own sigma)
     np.testing.assert_allclose(sol.wavelength().value, base.wavelength().value, rtol=0,
@@ -484,6 +487,7 @@ def files(tmp_path_factory, small_frame, kai_sensor):
     return paths
 
 
+@pytest.mark.slow
 def test_cli_commands_never_modify_their_inputs(tmp_path, files, capsys):
     out = tmp_path / "out"
     (out / "plots").mkdir(parents=True)

@@ -83,17 +83,24 @@ def solution(request):
     return _solution(make(direction == "up"))
 
 
+def _full_solution(**changes):
+    """The fixture's solution, built afresh, with ``changes`` to its arguments."""
+    model = changes.pop("model", _chebyshev())
+    kwargs = {"samples": _samples(model),
+              "reference_model": models.Polynomial1D(1, c0=4700.0, c1=2300.0 / (N - 1)),
+              "quality": {"converged": np.bool_(True), "iterations": np.int64(7),
+                          "reduced_chi2": 1.02, "masked_fraction": 0.001,
+                          "misfit": 0.3, "snr": 250.0, "method": "forward"},
+              "meta": {"sensor": "kai11002-like", "reference": "4700,7000",
+                       "estimator": "forward", "input_file": "frame.fits"},
+              "drift": {"F1": (1.001, 0.0005), "F2": (0.999, 0.0004)}}
+    kwargs.update(changes)
+    return _solution(model, **kwargs)
+
+
 @pytest.fixture
 def full_solution():
-    model = _chebyshev()
-    reference = models.Polynomial1D(1, c0=4700.0, c1=2300.0 / (N - 1))
-    return _solution(model, samples=_samples(model), reference_model=reference,
-                     quality={"converged": np.bool_(True), "iterations": np.int64(7),
-                              "reduced_chi2": 1.02, "masked_fraction": 0.001,
-                              "misfit": 0.3, "snr": 250.0, "method": "forward"},
-                     meta={"sensor": "kai11002-like", "reference": "4700,7000",
-                           "estimator": "forward", "input_file": "frame.fits"},
-                     drift={"F1": (1.001, 0.0005), "F2": (0.999, 0.0004)})
+    return _full_solution()
 
 
 # ---------------------------------------------------------------------- evaluation
@@ -130,6 +137,7 @@ def test_wavelength_uncertainty_matches_monte_carlo(solution):
     assert solution.wavelength_uncertainty().shape == (N,)
 
 
+@pytest.mark.slow
 def test_wavelength_uncertainty_monte_carlo_through_the_model():
     """Evaluate the drawn models themselves, independent of the design matrix."""
     sol = _solution(_chebyshev(), n=500, scale=0.01)
@@ -141,6 +149,7 @@ def test_wavelength_uncertainty_monte_carlo_through_the_model():
                                lam.std(axis=0, ddof=1), rtol=0.05)
 
 
+@pytest.mark.slow
 def test_rv_precision_matches_independent_computation():
     n = 400
     sol = _solution(_chebyshev(n=n), n=n, scale=0.01)
@@ -504,10 +513,46 @@ def test_repr(full_solution):
     assert "m/s" in text and "forward" in text
 
 
-def test_equality(full_solution):
-    assert full_solution == full_solution
-    assert full_solution != _solution(_chebyshev())
-    assert (full_solution == 3) is False
+def _one_sample_changed():
+    samples = _samples(_chebyshev())
+    samples["normalized_residual"][5] += 1e-9
+    return samples
+
+
+# one argument of the solution changed by a little, each a field __eq__ must compare
+_CHANGES = {
+    "model": lambda: {"model": models.Chebyshev1D(3, c0=5850.0, c1=1150.0, c2=0.6,
+                                                  c3=-0.15 + 1e-9, domain=(0, N - 1))},
+    "covariance": lambda: {"seed": 2},
+    "n_pixels": lambda: {"n": N + 1},
+    "dispersion_axis": lambda: {"dispersion_axis": 0},
+    "samples": lambda: {"samples": _one_sample_changed()},
+    "quality": lambda: {"quality": {"converged": np.bool_(True), "iterations": np.int64(8),
+                                    "reduced_chi2": 1.02, "masked_fraction": 0.001,
+                                    "misfit": 0.3, "snr": 250.0, "method": "forward"}},
+    "meta": lambda: {"meta": {"sensor": "kai11002-like", "reference": "4700,7000",
+                              "estimator": "forward", "input_file": "frame2.fits"}},
+    "reference_model": lambda: {"reference_model": models.Polynomial1D(
+        1, c0=4700.0 + 1e-9, c1=2300.0 / (N - 1))},
+    "no reference_model": lambda: {"reference_model": None},
+    "drift": lambda: {"drift": {"F1": (1.001, 0.0005), "F2": (0.999, 0.0005)}},
+    "systematic_covariance": lambda: {"systematic_covariance": 1e-8 * np.eye(4)},
+    "spectrum": lambda: {"spectrum_flux": np.ones(N) * u.electron,
+                         "spectrum_uncertainty": np.ones(N) * u.electron},
+}
+
+
+def test_equality_compares_content_not_identity():
+    a, b = _full_solution(), _full_solution()
+    assert a is not b and a == b and b == a
+    assert not (a != b)
+    assert (a == 3) is False and a != 3
+
+
+@pytest.mark.parametrize("field", sorted(_CHANGES))
+def test_equality_sees_every_field(full_solution, field):
+    other = _full_solution(**_CHANGES[field]())
+    assert full_solution != other and other != full_solution
 
 
 # ---------------------------------------------------------------------- QA figure
