@@ -10,8 +10,8 @@ DOCS = Path(__file__).resolve().parent.parent / "docs"
 # Pages whose examples are self-contained (the Bayer page reads the user's own files);
 # those whose examples take more than 5 s are marked slow (pytest --fast leaves them out).
 _SLOW = pytest.mark.slow
-PAGES = [pytest.param("calibrate.rst", marks=_SLOW), "simulate.rst", "sensors.rst",
-         "sequential.rst", "cli.rst", "specreduce_pipeline.rst",
+PAGES = [pytest.param("calibrate.rst", marks=_SLOW), pytest.param("simulate.rst", marks=_SLOW),
+         "sensors.rst", "sequential.rst", "cli.rst", "specreduce_pipeline.rst",
          pytest.param("planner.rst", marks=_SLOW), "filter_design.rst",
          pytest.param("rv.rst", marks=_SLOW), "real_frames.rst", "accuracy.rst"]
 
