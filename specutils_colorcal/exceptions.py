@@ -18,6 +18,7 @@ __all__ = [
     "FrameError",
     "CalibrationError",
     "ConvergenceError",
+    "UncharacterisedSensorWarning",
     "SolutionFileError",
     "OutputExistsError",
     "UnsafePathError",
@@ -27,6 +28,17 @@ __all__ = [
 
 class ColorCalWarning(AstropyUserWarning):
     """A result was computed but something about it is suspicious; the text says what."""
+
+
+class UncharacterisedSensorWarning(ColorCalWarning):
+    """A calibration rests on a sensor curve measured on another unit of the camera model.
+
+    Issued once per sensor and process by `~specutils_colorcal.ColorFractionCalibrator`:
+    absolute wavelengths can then be off by many Å (see
+    `~specutils_colorcal.calibrate.diagnostics.ABSOLUTE_ACCURACY_NOTE`); differential
+    results are not affected. Silence it with ``warnings.filterwarnings("ignore",
+    category=UncharacterisedSensorWarning)`` once you know.
+    """
 
 
 class ColorCalError(Exception):

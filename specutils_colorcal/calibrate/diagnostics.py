@@ -10,14 +10,64 @@ from __future__ import annotations
 
 import numpy as np
 
+import threading
+
 from .._utils.warn import warn
+from ..exceptions import UncharacterisedSensorWarning
 from ..fit.misfit import CHI2_LIMIT, chi2_limit
 
-__all__ = ["line_fraction", "LINE_FRACTION_LIMIT", "column_line_fraction",
+__all__ = ["ABSOLUTE_ACCURACY_NOTE", "warn_uncharacterised",
+           "line_fraction", "LINE_FRACTION_LIMIT", "column_line_fraction",
            "quality_warnings", "reference_reversed"]
 
 #: `line_fraction` above which a lamp is reported as a line source.
 LINE_FRACTION_LIMIT = 0.01
+
+#: What a built-in (uncharacterised) curve means for absolute wavelengths, measured:
+#: raw frames simulated with one laboratory's curves of a camera model, calibrated with
+#: the built-in curve of the same model (4008 columns, 4700-7000 Å, 3200 K lamp).
+ABSOLUTE_ACCURACY_NOTE = (
+    "its curve was measured on another unit of the camera model, and two units (or two "
+    "laboratories) differ: absolute wavelengths can be off by 10-14 Å rms (up to 26-43 Å; "
+    "zero point off by hundreds of km/s) with an error bar that does not know it "
+    "(rv_accuracy stays unknown). Differential results (relative_to, drift) are not "
+    "affected. For absolute wavelengths, measure your own unit once: colorcal "
+    "characterize (docs: 'Characterise your camera')")
+
+_WARNED: set[str] = set()
+_WARNED_LOCK = threading.Lock()
+
+
+def warn_uncharacterised(sensor) -> bool:
+    """Warn once per process and sensor that ``sensor`` is not the user's own unit.
+
+    An `UncharacterisedSensorWarning` (text: `ABSOLUTE_ACCURACY_NOTE`) when ``sensor``
+    has no 1-sigma errors (`SensorResponse.characterised
+    <specutils_colorcal.sensor.SensorResponse.characterised>` is False: every built-in
+    curve), the first time this sensor is seen; True when it warned.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from specutils_colorcal import SensorResponse
+    >>> from specutils_colorcal.calibrate.diagnostics import warn_uncharacterised
+    >>> sensor = SensorResponse.builtin("canon-eos-600d")
+    >>> with warnings.catch_warnings(record=True):
+    ...     warnings.simplefilter("always")
+    ...     warned = [warn_uncharacterised(sensor) for _ in range(3)]
+    >>> warned[1:]          # at most the first call warns (none if one did before)
+    [False, False]
+    """
+    if sensor.characterised:
+        return False
+    key = sensor.name or f"<unnamed sensor {id(sensor)}>"
+    with _WARNED_LOCK:
+        if key in _WARNED:
+            return False
+        _WARNED.add(key)
+    warn(f"sensor {sensor.name!r} is not characterised: {ABSOLUTE_ACCURACY_NOTE}",
+         UncharacterisedSensorWarning)
+    return True
 
 
 def line_fraction(flux) -> float:

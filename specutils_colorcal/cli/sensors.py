@@ -111,6 +111,7 @@ def _cmd_show(args) -> int:
     import astropy.units as u
     import numpy as np
 
+    from ..calibrate.diagnostics import ABSOLUTE_ACCURACY_NOTE
     from ..planner import stationary_points
     from ..sensor import resolve_sensor
 
@@ -124,6 +125,8 @@ def _cmd_show(args) -> int:
     info = {"name": sensor.name, "colors": list(sensor.colors),
             "range_angstrom": [float(lo), float(hi)], "samples": int(sensor.wavelength.size),
             "peak_wavelength_angstrom": peaks, "stationary": points,
+            "characterised": sensor.characterised,
+            "absolute_accuracy": (None if sensor.characterised else ABSOLUTE_ACCURACY_NOTE),
             "meta": {str(k): str(v) for k, v in sensor.meta.items()}}
     from ..planner.figures import figure_sensor
 
@@ -133,6 +136,10 @@ def _cmd_show(args) -> int:
           f"{sensor.wavelength.size} samples")
     print("  QE peaks: " + ", ".join(f"{c} {w:.0f} Å" for c, w in peaks.items()))
     print(f"  stationary colour fractions: {', '.join(points) if points else 'none'}")
+    if sensor.characterised:
+        print("  characterised: the curves carry 1-sigma errors (rv_accuracy is computed)")
+    else:
+        print(f"  not characterised: {ABSOLUTE_ACCURACY_NOTE}")
     for key, value in sensor.meta.items():
         print(f"  {key}: {value}")
     if args.plot is not None:
