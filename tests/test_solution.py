@@ -463,10 +463,10 @@ def test_accessors_return_copies_and_inputs_are_untouched():
     got.c0 = 2.0
     c = sol.covariance
     c[:] = 0
-    m = sol.meta
-    m["sensor"] = "changed"
     assert sol.model.c0.value == params[0] and sol.covariance[0, 0] == cov_before[0, 0]
-    assert sol.meta["sensor"] == "x"
+    sol.meta["sensor"] = "changed"  # meta is the solution's own (as CCDData.meta) ...
+    assert sol.meta["sensor"] == "changed"
+    assert meta["sensor"] == "x"  # ... the input dict is not
     assert "package_version" in sol.meta and "package_version" not in meta
 
 

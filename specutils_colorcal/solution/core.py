@@ -23,9 +23,9 @@ bounding box is ``(-0.5, n_pixels - 0.5)``. Wavelength may increase or decrease 
 
 from __future__ import annotations
 
-import copy
 import numbers
 import os
+from collections.abc import Mapping
 from functools import cached_property
 
 import astropy.units as u
@@ -40,8 +40,8 @@ from .budget import BudgetMixin, check_nuisances, check_sensitivity, check_syste
 from .adapters import apply_to_spectrum, build_gwcs, inverse_grid, to_specreduce
 from .files import FORMAT_NAME, FORMAT_VERSION, fits_hdulist, read_asdf, write_asdf, write_fits
 from .spectrum import SpectrumMixin
-from .values import (as_pixels, check_drift, check_model, check_samples, models_equal, plain,
-                     reference_wavelengths, tables_equal, values_equal)
+from .values import (as_pixels, check_drift, check_meta, check_model, check_samples,
+                     models_equal, plain, reference_wavelengths, tables_equal, values_equal)
 
 __all__ = ["ColorWavelengthSolution", "FORMAT_NAME", "FORMAT_VERSION"]
 
@@ -75,8 +75,8 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
         Scalars describing the fit (``converged``, ``iterations``, ``reduced_chi2``,
         ``masked_fraction``, ``misfit``, ``snr``, ``method``, ...).
     meta : dict, optional
-        Provenance (sensor, reference, estimator, input file, ...). ``package_version``
-        is added if missing.
+        Provenance (sensor, reference, estimator, input file, ...), copied; see `meta`.
+        ``package_version`` is added if missing.
     reference_model : `~astropy.modeling.Model`, optional
         The nominal solution (pixel -> Å), used by `zero_point` and the QA figure.
     drift : dict, optional
@@ -97,8 +97,9 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
 
     Notes
     -----
-    The inputs are copied; the object does not change after construction, and every
-    accessor returns a copy.
+    The inputs are copied. The solution itself does not change after construction and
+    every other accessor returns a copy; `meta` is the exception, a dict of the
+    solution's own that may be changed (as ``CCDData.meta``) and is written by `write`.
 
     Examples
     --------
@@ -153,10 +154,7 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
         if quality is not None and not isinstance(quality, dict):
             raise TypeError(f"quality must be a dict or None, got {type(quality).__name__}")
         self._quality = plain(dict(quality or {}), "quality")
-        if meta is not None and not isinstance(meta, dict):
-            raise TypeError(f"meta must be a dict or None, got {type(meta).__name__}")
-        self._meta = plain(dict(meta or {}), "meta")
-        self._meta.setdefault("package_version", __version__)
+        self.meta = meta
         self._reference_model = (None if reference_model is None
                                  else check_model(reference_model, "reference_model",
                                                   supported=False))
@@ -208,8 +206,39 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
 
     @property
     def meta(self) -> dict:
-        """Provenance metadata (a deep copy)."""
-        return copy.deepcopy(self._meta)
+        """Provenance metadata: the solution's own dict, written by `write` and read back.
+
+        Like ``CCDData.meta`` and ``Spectrum.meta`` it can be changed in place
+        (``solution.meta["note"] = "..."``) or replaced by another mapping (copied);
+        ``package_version`` is added when missing. Keys and values must be what ASDF
+        writes (strings, numbers, booleans, None, lists and dicts of them, arrays,
+        Quantities); ``format`` and ``format_version`` are the file's own and refused.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from astropy.modeling import models
+        >>> from specutils_colorcal.solution import ColorWavelengthSolution
+        >>> sol = ColorWavelengthSolution(models.Polynomial1D(1, c0=4000.0, c1=2.0),
+        ...                               np.eye(2) * 1e-6, n_pixels=100)
+        >>> sol.meta["observer"] = "A. N. Other"
+        >>> path = getfixture("tmp_path") / "solution.asdf"
+        >>> sol.write(path)
+        >>> ColorWavelengthSolution.read(path).meta["observer"]
+        'A. N. Other'
+        """
+        return self._meta
+
+    @meta.setter
+    def meta(self, value) -> None:
+        if value is not None and not isinstance(value, Mapping):
+            raise TypeError(f"meta must be a mapping (dict) or None, got "
+                            f"{type(value).__name__}")
+        meta = dict(value or {})
+        check_meta(meta)
+        meta = plain(meta, "meta")
+        meta.setdefault("package_version", __version__)
+        self._meta = meta
 
     @property
     def samples(self) -> Table | None:

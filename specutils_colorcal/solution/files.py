@@ -33,6 +33,7 @@ from .._utils.files import atomic_output
 from .._version import __version__
 from ..exceptions import SolutionFileError
 from .integrity import check_solution_tree, open_verified, write_tree
+from .values import RESERVED_META_KEYS, check_meta, plain
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "solution_tree", "write_asdf", "read_asdf",
            "fits_hdulist", "write_fits"]
@@ -42,12 +43,12 @@ FORMAT_NAME = "specutils-colorcal solution"
 #: Version of the solution-file layout; readers refuse files with a larger number.
 FORMAT_VERSION = 3
 
-_FORMAT_KEYS = ("format", "format_version")
 
 
 def solution_tree(solution) -> dict:
     """The ASDF tree of a `~specutils_colorcal.ColorWavelengthSolution`."""
-    meta = solution.meta
+    check_meta(solution.meta)  # changed in place since construction, perhaps
+    meta = plain(solution.meta, "meta")  # a copy: the solution's own is not touched
     meta["format"] = FORMAT_NAME
     meta["format_version"] = FORMAT_VERSION
     drift = solution.drift
@@ -132,7 +133,7 @@ def read_asdf(cls, path: str | os.PathLike):
             raise SolutionFileError(f"{path} lacks the solution keys {missing}; the file "
                                     "is damaged, write it again")
         check_solution_tree(path, tree)
-        meta = {k: v for k, v in meta.items() if k not in _FORMAT_KEYS}
+        meta = {k: v for k, v in meta.items() if k not in RESERVED_META_KEYS}
         samples = tree.get("samples")
         try:
             return cls(

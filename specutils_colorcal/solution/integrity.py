@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import warnings
 from pathlib import Path
 
@@ -32,6 +33,10 @@ MAX_TREE_BYTES = 64 * 2**20
 MAX_PIXELS = 2**20
 
 _BLOCK_MAGIC = b"\xd3BLK"
+#: What the tag of an ASDF array holds (``tag:stsci.edu:asdf/core/ndarray-1.1.0``, ...).
+_ARRAY_TAG = "/ndarray-"
+_YAML_INT = "tag:yaml.org,2002:int"
+_INTEGER = re.compile(r"-?[0-9]+")
 
 
 def _sorted_history(first_pass: bytes) -> dict:
@@ -92,23 +97,47 @@ def _yaml_text(path: Path) -> bytes:
     return text
 
 
+def _is_block_index(event) -> bool:
+    """Whether a YAML event is a plain integer scalar (a block index, as asdf writes it)."""
+    import yaml
+
+    if not isinstance(event, yaml.ScalarEvent):
+        return False
+    plain = event.tag is None and event.implicit[0]
+    return (plain or event.tag == _YAML_INT) and _INTEGER.fullmatch(event.value) is not None
+
+
 def check_yaml_expansion(text: bytes | str, *, limit: int = MAX_TREE_NODES,
                          where: str = "the tree") -> int:
     """The number of nodes the YAML ``text`` expands to, aliases followed; a
-    `SolutionFileError` past ``limit`` (without expanding anything).
+    `SolutionFileError` past ``limit`` (without expanding anything), or for an array
+    whose data are in another file.
+
+    An ASDF array (a mapping tagged ``core/ndarray-*``) names its binary block with
+    ``source: N``; a string there (or a YAML alias, a collection or a merge key ``<<``)
+    would make asdf read another file. Only those mappings are checked: a ``source`` key
+    anywhere else (the provenance in a ``meta``, say) is data like any other.
 
     Examples
     --------
     >>> from specutils_colorcal.solution.integrity import check_yaml_expansion
     >>> check_yaml_expansion("a: &x [1, 2, 3]\\nb: [*x, *x]\\n")
     16
+    >>> check_yaml_expansion("meta: {source: a camera database}\\n")
+    5
+    >>> check_yaml_expansion("%TAG ! tag:stsci.edu:asdf/\\n--- !core/ndarray-1.1.0\\n"
+    ...                      "{source: other.asdf, shape: [3]}\\n")
+    Traceback (most recent call last):
+    ...
+    specutils_colorcal.exceptions.SolutionFileError: the tree refers to data in another \
+file (source: 'other.asdf'); a solution holds all its data itself: write it again
     """
     import yaml
 
     loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     sizes: dict[str, int] = {}
-    stack: list[list] = [[None, 0]]
-    mappings: list[list] = []  # per open mapping: [expecting a key, the last key]
+    # per open collection: [anchor, nodes, is a mapping, is an array, expecting a key, key]
+    stack: list[list] = [[None, 0, False, False, False, None]]
 
     def add(n: int) -> None:
         stack[-1][1] += n
@@ -117,27 +146,35 @@ def check_yaml_expansion(text: bytes | str, *, limit: int = MAX_TREE_NODES,
                 f"{where} expands to more than {limit} nodes through YAML aliases "
                 "(an alias bomb?); refused without expanding it")
 
+    def check_array_entry(event) -> None:
+        parent = stack[-1]
+        if not parent[2]:
+            return
+        if parent[4]:  # a key
+            parent[5] = event.value if isinstance(event, yaml.ScalarEvent) else None
+            if parent[3] and parent[5] == "<<":
+                raise SolutionFileError(f"{where} merges a YAML mapping into an array "
+                                        "(<<); the file is not one this package wrote, "
+                                        "write it again")
+        elif parent[3] and parent[5] == "source" and not _is_block_index(event):
+            shown = getattr(event, "value", None) if isinstance(event, yaml.ScalarEvent) \
+                else type(event).__name__.replace("Event", "").lower()
+            raise SolutionFileError(
+                f"{where} refers to data in another file (source: {shown!r}); "
+                "a solution holds all its data itself: write it again")
+        parent[4] = not parent[4]
+
     try:
         for event in yaml.parse(text, Loader=loader):
-            in_mapping = bool(mappings) and len(stack) - 1 == mappings[-1][2]
-            if isinstance(event, yaml.ScalarEvent) and in_mapping and not mappings[-1][0]:
-                if mappings[-1][1] == "source" and not event.value.lstrip("-").isdigit():
-                    raise SolutionFileError(
-                        f"{where} refers to data in another file (source: {event.value!r}); "
-                        "a solution holds all its data itself: write it again")
-            if in_mapping and not isinstance(event, (yaml.MappingEndEvent,)):
-                entry = mappings[-1]
-                entry[1] = event.value if entry[0] and isinstance(event, yaml.ScalarEvent) \
-                    else None if entry[0] else entry[1]
-                entry[0] = not entry[0]
+            if isinstance(event, (yaml.ScalarEvent, yaml.AliasEvent,
+                                  yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+                check_array_entry(event)
             if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
-                stack.append([event.anchor, 1])
-                if isinstance(event, yaml.MappingStartEvent):
-                    mappings.append([True, None, len(stack) - 1])
+                mapping = isinstance(event, yaml.MappingStartEvent)
+                array = mapping and _ARRAY_TAG in (event.tag or "")
+                stack.append([event.anchor, 1, mapping, array, True, None])
             elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
-                if isinstance(event, yaml.MappingEndEvent):
-                    mappings.pop()
-                anchor, n = stack.pop()
+                anchor, n = stack.pop()[:2]
                 if anchor is not None:
                     sizes[anchor] = n
                 add(n)

@@ -15,7 +15,8 @@ from astropy.table import Table
 
 from ..fit.models import design_matrix
 
-__all__ = ["plain", "as_pixels", "check_model", "check_samples", "check_drift",
+__all__ = ["plain", "check_meta", "RESERVED_META_KEYS", "as_pixels", "check_model",
+           "check_samples", "check_drift",
            "models_equal", "values_equal", "tables_equal", "reference_wavelengths",
            "SAMPLE_COLUMNS", "SHARE_COLUMNS"]
 
@@ -23,6 +24,8 @@ SAMPLE_COLUMNS = ("x", "colors", "wavelength_estimate", "wavelength_estimate_err
                   "fraction_observed", "fraction_model", "normalized_residual")
 #: Optional columns: every sample's share of its column, shape (rows, K).
 SHARE_COLUMNS = ("fractions_observed", "fractions_model")
+#: Keys of a solution file's ``meta`` that the file itself fills (its layout).
+RESERVED_META_KEYS = ("format", "format_version")
 
 
 def plain(value: Any, what: str) -> Any:
@@ -42,6 +45,28 @@ def plain(value: Any, what: str) -> Any:
     if isinstance(value, np.ndarray):
         return value.copy()
     return copy.deepcopy(value)
+
+
+def check_meta(meta: dict, what: str = "meta") -> None:
+    """Refuse a solution ``meta`` with a key that is not a string, at any depth
+    (`TypeError`), or with a key of `RESERVED_META_KEYS` (`ValueError`)."""
+    def keys(value, where):
+        if isinstance(value, dict):
+            for key, item in value.items():
+                if not isinstance(key, str):
+                    raise TypeError(f"{where} has the key {key!r} ({type(key).__name__}); "
+                                    "a solution file keeps string keys only: use "
+                                    f"{str(key)!r}")
+                keys(item, f"{where}[{key!r}]")
+        elif isinstance(value, (list, tuple)):
+            for item in value:
+                keys(item, where)
+
+    keys(meta, what)
+    reserved = [key for key in RESERVED_META_KEYS if key in meta]
+    if reserved:
+        raise ValueError(f"{what}[{reserved[0]!r}] is reserved: the solution file writes "
+                         "its layout there; keep the value under another key")
 
 
 def as_pixels(x) -> tuple[np.ndarray, bool]:
