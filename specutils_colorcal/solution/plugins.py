@@ -10,28 +10,29 @@ configuration with the plugins of those packages only (`SOLUTION_PLUGIN_PACKAGES
 in the order asdf itself would use. The bytes written are the same: asdf records only
 the extensions a file uses.
 
-When asdf has already loaded its plugins in the process (another library used it),
-or when its configuration does not have the form this relies on, asdf's own
-configuration is used unchanged.
-
-Loading the plugins parses their manifests (asdf-astropy alone builds ~40 extensions
-from its manifests when imported), which asdf does with PyYAML's pure-Python
-``yaml.safe_load``: about 0.4 s. While `solution_config` loads them, asdf's manifest
-module is given PyYAML's C ``SafeLoader`` (libyaml) instead - the loader asdf itself
-reads schemas and files with - and its own is restored afterwards; a manifest the C
-loader fails on, or a PyYAML without libyaml, takes asdf's own path. The extensions are
-the same (``tests/test_startup.py`` compares their URIs, tags, legacy class names and
-converters' types, and the bytes of a solution file written, with asdf's own loading).
+The configuration is asdf's public `asdf.config_context` (thread-local, gone at the
+end of the context); the plugins are read from the entry points with
+`importlib.metadata` and wrapped in asdf's public ``ExtensionProxy`` and
+``ResourceMappingProxy``, as asdf does. Giving them to the configuration, and parsing
+their manifests with PyYAML's C loader while they load (0.4 s less), uses private
+parts of asdf: those are in `~specutils_colorcal.solution.asdf_internals` alone, each
+checked first. When asdf has already loaded its plugins in the process (another
+library used it), when its internals are not those expected (another major version,
+other fields, another manifest parser) or when loading the subset fails, asdf's own
+configuration and loading are used unchanged, and the file written is the same
+(``tests/test_startup.py`` compares the extensions and the bytes both ways).
 """
 
 from __future__ import annotations
 
 import contextlib
-import functools
 import re
+import threading
 from importlib import metadata
 
-__all__ = ["SOLUTION_PLUGIN_PACKAGES", "solution_config"]
+from .asdf_internals import c_manifests, install_plugins, internals_differ
+
+__all__ = ["SOLUTION_PLUGIN_PACKAGES", "solution_config", "loaded_plugins"]
 
 #: Distributions whose asdf plugins solution files need (names normalised as in
 #: packaging: lower case, runs of ``-_.`` as one ``-``).
@@ -68,60 +69,40 @@ def _plugins(group: str, proxy_class) -> list:
     return proxies
 
 
-class _CSafeYaml:
-    """PyYAML as asdf's manifest module uses it (``yaml.safe_load``), parsing with the C
-    ``SafeLoader``; a document it fails on is parsed by PyYAML's own ``safe_load``."""
-
-    def __init__(self, yaml):
-        self._yaml = yaml
-
-    def safe_load(self, stream):
-        try:
-            return self._yaml.load(stream, Loader=self._yaml.CSafeLoader)  # noqa: S506
-        except Exception:  # noqa: BLE001 - asdf's own path, with its own errors
-            return self._yaml.safe_load(stream)
-
-    def __getattr__(self, name):
-        return getattr(self._yaml, name)
+#: The loaded subset: None before the first load, False when it failed.
+_LOADED = None
+_LOAD_LOCK = threading.Lock()
 
 
-@contextlib.contextmanager
-def _c_manifests():
-    """asdf's manifests parsed with PyYAML's C SafeLoader within the context (when
-    PyYAML has libyaml and asdf's manifest module reads them with ``yaml.safe_load``)."""
-    try:
-        import yaml
-        from asdf.extension import _manifest as manifest_module
-    except ImportError:
-        manifest_module = None
-    if (manifest_module is None or not getattr(yaml, "__with_libyaml__", False)
-            or getattr(manifest_module, "yaml", None) is not yaml):
-        yield
-        return
-    manifest_module.yaml = _CSafeYaml(yaml)
-    try:
-        yield
-    finally:
-        manifest_module.yaml = yaml
-
-
-@functools.lru_cache(maxsize=None)
-def _loaded() -> tuple[list, list]:
-    """(resource mappings, extensions) of `SOLUTION_PLUGIN_PACKAGES`, loaded once."""
+def _load() -> tuple[list, list]:
     import asdf
     from asdf.extension import ExtensionProxy
     from asdf.resource import ResourceMappingProxy
 
-    with asdf.config_context() as config, _c_manifests():
-        # extensions import their packages, which may read the resources: set those first
-        config._resource_mappings = _plugins(_RESOURCES_GROUP, ResourceMappingProxy)
-        config._resource_manager = None
-        return config._resource_mappings, _plugins(_EXTENSIONS_GROUP, ExtensionProxy)
+    mappings = _plugins(_RESOURCES_GROUP, ResourceMappingProxy)
+    with asdf.config_context() as config:
+        config.reset_extensions()  # public: the fields unset, whatever the caller's
+        config.reset_resources()
+        # the extensions import their packages, which may read the resources: set those
+        if not install_plugins(config, mappings, []):
+            raise RuntimeError(internals_differ(config) or "asdf's configuration differs")
+        with c_manifests():
+            extensions = _plugins(_EXTENSIONS_GROUP, ExtensionProxy)
+    return mappings, extensions
 
 
-def _replaceable(config) -> bool:
-    return all(getattr(config, name, 0) is None
-               for name in ("_extensions", "_resource_mappings", "_resource_manager"))
+def loaded_plugins() -> tuple[list, list] | None:
+    """(resource mappings, extensions) of `SOLUTION_PLUGIN_PACKAGES`, loaded once per
+    process (thread-safe); None when they cannot be (asdf's own loading then)."""
+    global _LOADED
+    if _LOADED is None:
+        with _LOAD_LOCK:
+            if _LOADED is None:
+                try:
+                    _LOADED = _load()
+                except Exception:  # noqa: BLE001 - asdf loads (and warns about) them itself
+                    _LOADED = False
+    return _LOADED or None
 
 
 @contextlib.contextmanager
@@ -140,11 +121,8 @@ def solution_config():
     import asdf
 
     with asdf.config_context() as config:
-        if _replaceable(config):
-            try:
-                mappings, extensions = _loaded()
-            except Exception:  # noqa: BLE001 - asdf loads (and warns about) them itself
-                pass
-            else:
-                config._resource_mappings, config._extensions = mappings, list(extensions)
+        if internals_differ(config) is None:
+            plugins = loaded_plugins()
+            if plugins is not None:
+                install_plugins(config, *plugins)
         yield config
