@@ -2,7 +2,6 @@
 internals are not what `specutils_colorcal.solution.asdf_internals` expects, asdf's own
 loading is used and the file written is the same."""
 
-import hashlib
 import json
 import os
 import subprocess
@@ -73,7 +72,7 @@ def test_another_asdf_major_version_is_not_touched(unloaded, some_plugins, monke
 
 
 def test_a_configuration_without_the_fields_is_not_touched(unloaded, some_plugins,
-                                                          monkeypatch):
+                                                           monkeypatch):
     monkeypatch.delattr(unloaded, "_resource_manager")
     assert internals_differ(unloaded) == "asdf's configuration has no _resource_manager"
     assert not install_plugins(unloaded, *some_plugins)
@@ -81,7 +80,7 @@ def test_a_configuration_without_the_fields_is_not_touched(unloaded, some_plugin
 
 
 def test_fields_the_public_properties_do_not_read_are_put_back(unloaded, some_plugins,
-                                                              every_extension, monkeypatch):
+                                                               every_extension, monkeypatch):
     """asdf keeping its extensions elsewhere: the fields are set, the public property
     does not return them, so they are reset and asdf loads its own."""
     everything = every_extension
@@ -234,7 +233,7 @@ def test_the_subset_loads_once_for_threads_writing_at_once(as_expected):
 
 @pytest.mark.parametrize("change", ["fields renamed", "manifest parser moved"])
 def test_changed_internals_fall_back_to_asdf_with_the_same_file(change, as_expected,
-                                                                 tmp_path):
+                                                                tmp_path):
     pytest.importorskip("gwcs")
     out = _write(change, tmp_path / "changed")
     assert out["digests"] == as_expected["digests"]  # the same bytes either way

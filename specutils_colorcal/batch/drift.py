@@ -177,8 +177,9 @@ def plot_drift(summary, ax=None):
     data = summary if (isinstance(summary, Table) and "hours" in summary.colnames) \
         else drift_series(summary)
     if ax is None:
-        from matplotlib.figure import Figure
+        from .._utils.optional import figure_class
 
+        Figure = figure_class("plot_drift")
         fig = Figure(figsize=(7.5, 5.5), layout="constrained")
         axes = list(fig.subplots(2, 1, sharex=True))
     else:

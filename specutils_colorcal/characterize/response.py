@@ -151,8 +151,9 @@ class CharacterizationResult:
         -------
         `matplotlib.figure.Figure`
         """
-        from matplotlib.figure import Figure
+        from .._utils.optional import figure_class
 
+        Figure = figure_class("the characterisation figure (CharacterizationResult.plot)")
         fig = Figure(figsize=(8, 9)) if figure is None else figure
         ax1, ax2, ax3 = fig.subplots(3, 1)
         arc = self.arc_solution

@@ -9,7 +9,8 @@ import sys
 __all__ = ["EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "UsageError", "Parser", "parse_reference",
            "parse_rows", "parse_quantity", "print_json", "progress_bar", "is_user_error",
            "one_line", "show_warning", "write_figure", "add_calibrator_options",
-           "calibrator_from_args", "check_paths", "file_option", "check_range",
+           "calibrator_from_args", "check_paths", "check_plotting", "PLOT_OPTIONS",
+           "file_option", "check_range",
            "check_n_workers", "usable_cores",
            "MAX_DEGREE"]
 
@@ -53,7 +54,9 @@ def check_paths(args=None, *, inputs=(), outputs=(), overwrite=None) -> None:
     Every input must be an existing regular file (not a directory, FIFO or device);
     every output must be writable (`~specutils_colorcal._utils.files.check_output`: absent,
     or a regular file with ``--overwrite``) and may not resolve to an input or to
-    another output of the same command (symbolic and hard links included).
+    another output of the same command (symbolic and hard links included). A figure
+    (``--plot``, ``--plots``) needs matplotlib: without it, a `UsageError` saying how to
+    install it (`check_plotting`).
     """
     from .._utils.files import check_distinct, check_input, check_output
 
@@ -61,6 +64,9 @@ def check_paths(args=None, *, inputs=(), outputs=(), overwrite=None) -> None:
         overwrite = bool(getattr(args, "overwrite", False))
     inputs = [(label, path) for label, path in inputs if path is not None]
     outputs = [(label, path) for label, path in outputs if path is not None]
+    for label, path in outputs:
+        if label in PLOT_OPTIONS:
+            check_plotting(label, path)
     for label, path in inputs:
         check_input(path, what=f"input ({label})")
     check_distinct(inputs, outputs)
@@ -68,6 +74,19 @@ def check_paths(args=None, *, inputs=(), outputs=(), overwrite=None) -> None:
         if str(path) == "":
             raise UsageError(f"{label} '': give a file name")
         check_output(path, overwrite=overwrite)
+
+
+#: Options whose value is a figure to write.
+PLOT_OPTIONS = ("--plot", "--plots")
+
+
+def check_plotting(option: str, value) -> None:
+    """A `UsageError` when ``option value`` asks for a figure and matplotlib is missing."""
+    from .._utils.optional import PLOT_INSTALL, plotting_available
+
+    if value is not None and not plotting_available():
+        raise UsageError(f"{option} {value}: figures need matplotlib, which is not "
+                         f"installed; install it with: {PLOT_INSTALL} (or leave out {option})")
 
 
 def check_range(value, option: str, low, high, *, what: str = "") -> None:

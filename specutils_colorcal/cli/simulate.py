@@ -6,8 +6,8 @@ import contextlib
 import os
 from pathlib import Path
 
-from ._common import (EXIT_OK, UsageError, check_paths, file_option, parse_quantity, print_json,
-                      progress_bar, write_figure)
+from ._common import (EXIT_OK, UsageError, check_paths, check_plotting, file_option,
+                      parse_quantity, print_json, progress_bar, write_figure)
 
 __all__ = ["add_parsers"]
 
@@ -20,6 +20,7 @@ def _cmd_simulate(args) -> int:
     from ..sensor import resolve_sensor
 
     check_paths(args, inputs=[("--sensor", file_option(args.sensor))])
+    check_plotting("--plots", args.plots)
     if args.plots is not None and os.path.exists(args.plots) and not os.path.isdir(args.plots):
         raise UsageError(f"--plots {args.plots} is a file, not a directory; give a directory "
                          "(created if missing)")
@@ -81,6 +82,8 @@ def _cmd_demo(args) -> int:
     import numpy as np
 
     from .._utils.files import check_output
+    from .._utils.optional import PLOT_INSTALL, plotting_available
+    from .._utils.warn import warn
     from ..calibrate.calibrator import ColorFractionCalibrator
     from ..detector import KAI11002
     from ..frames.io import read_bayer_frame, write_bayer_frame
@@ -97,6 +100,9 @@ def _cmd_demo(args) -> int:
         raise UsageError(f"--output-dir {out} is a file, not a directory; give a directory "
                          "(created if missing)")
     frame_path, sol_path, qa_path = out / "frame.fits", out / "solution.asdf", out / "qa.png"
+    if not plotting_available():  # the frame and the solution all the same, and a note
+        qa_path = None
+    outputs = [p for p in (frame_path, sol_path, qa_path) if p is not None]
     if out.is_dir():
         check_paths(args, outputs=[("frame", frame_path), ("solution", sol_path),
                                    ("plot", qa_path)])
@@ -104,7 +110,7 @@ def _cmd_demo(args) -> int:
     truth = distorted_solutions(1, seed=args.seed)[0]
     sim = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=64, seed=args.seed)
     out.mkdir(parents=True, exist_ok=True)  # only now: nothing is created on a bad option
-    for p in (frame_path, sol_path, qa_path):
+    for p in outputs:
         check_output(p, overwrite=args.overwrite)
     write_bayer_frame(sim.ccd, frame_path, overwrite=args.overwrite)
     if not args.json:
@@ -117,14 +123,19 @@ def _cmd_demo(args) -> int:
     calibrator = ColorFractionCalibrator(sensor, reference, flux="smooth")
     solution = calibrator.fit(ccd, source=str(frame_path.resolve()))
     solution.write(sol_path, overwrite=args.overwrite)
-    from ..solution.qa_plot import plot_solution_qa
+    if qa_path is not None:
+        from ..solution.qa_plot import plot_solution_qa
 
-    write_figure(plot_solution_qa(solution, truth=truth), str(qa_path),
-                 overwrite=args.overwrite)
+        write_figure(plot_solution_qa(solution, truth=truth), str(qa_path),
+                     overwrite=args.overwrite)
+    else:
+        warn(f"the QA figure {out / 'qa.png'} is not drawn: figures need matplotlib, which "
+             f"is not installed; install it with: {PLOT_INSTALL}")
     err = solution.wavelength() - truth
     zp = velocity_zero_point(solution.wavelength(), truth)
     summary = {
-        "output": str(sol_path), "plot": str(qa_path), "frame": str(frame_path),
+        "output": str(sol_path), "plot": None if qa_path is None else str(qa_path),
+        "frame": str(frame_path),
         "rv_precision_m_s": float(solution.rv_precision.to_value(u.m / u.s)),
         "zero_point_error_m_s": float(zp.to_value(u.m / u.s)),
         "rms_error_angstrom": float(np.sqrt(np.mean(err.to_value(u.AA) ** 2))),
@@ -142,7 +153,7 @@ def _cmd_demo(args) -> int:
           f"{summary['zero_point_error_m_s']:.0f} m/s")
     print(f"  RMS wavelength error: {summary['rms_error_angstrom']:.4f} Angstrom "
           f"(predicted {summary['rms_predicted_angstrom']:.4f})")
-    print(f"  wrote {sol_path} and {qa_path}")
+    print(f"  wrote {sol_path}" + ("" if qa_path is None else f" and {qa_path}"))
     return EXIT_OK
 
 

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import astropy.units as u
 import numpy as np
-from matplotlib.figure import Figure
 
 from .._utils.files import atomic_output, check_output
+from .._utils.optional import figure_class
 from ..detector import Detector
 from ..sensor import SensorResponse
 from ..simulate.paper import simulate_paper_observation
@@ -49,7 +49,7 @@ def figure_color_fractions(sensor: SensorResponse, *, start=4000 * u.AA, end=750
     hi = min(end.to_value(u.AA), sensor.wavelength_range[1].value)
     lam = np.linspace(lo, hi, 1000)
     frac = sensor.color_fraction(lam * u.AA)
-    fig = Figure(figsize=(7, 4), layout="constrained")
+    fig = figure_class("the paper's figures")(figsize=(7, 4), layout="constrained")
     ax = fig.add_subplot()
     for i, c in enumerate(sensor.colors):
         ax.plot(lam, frac[i], color=_colour(c, i), label=c)
@@ -70,7 +70,7 @@ def figure_observation(sensor: SensorResponse, detector: Detector | None = None,
     x = np.arange(lam.size)
     electrons = obs.adu * detector.gain
     frac = obs.adu / obs.adu.sum(axis=0)
-    fig = Figure(figsize=(7, 6), layout="constrained")
+    fig = figure_class("the paper's figures")(figsize=(7, 6), layout="constrained")
     top, bottom = fig.subplots(2, 1, sharex=True)
     for i, c in enumerate(sensor.colors):
         top.plot(x, electrons[i] / detector.well_depth, color=_colour(c, i), lw=0.6, label=c)
@@ -87,7 +87,7 @@ def figure_distortions(result: MonteCarloResult):
     """Fig. 6: distorted solutions minus reference (solid) and recovery errors (dashed)."""
     ex = result.examples
     x = np.arange(ex["reference"].size)
-    fig = Figure(figsize=(7, 4), layout="constrained")
+    fig = figure_class("the paper's figures")(figsize=(7, 4), layout="constrained")
     ax = fig.add_subplot()
     for i in range(ex["true"].shape[0]):
         dev = (ex["true"][i] - ex["reference"]).to_value(u.AA)
@@ -117,7 +117,7 @@ def figure_wavelength_errors(result: MonteCarloResult, colors):
     est = ex["estimates"][:, 0].to_value(u.AA)
     sig = ex["sigma"][:, 0].to_value(u.AA)
     k = len(colors)
-    fig = Figure(figsize=(7, 2.2 * (k + 1)), layout="constrained")
+    fig = figure_class("the paper's figures")(figsize=(7, 2.2 * (k + 1)), layout="constrained")
     axes = fig.subplots(k + 1, 1, sharex=True)
     for i, c in enumerate(colors):
         axes[i].plot(x, est[i] - true, ",", color=_colour(c, i))
@@ -141,7 +141,7 @@ def figure_signal_sweep(sensor: SensorResponse, *, improved_exposures: int = 4,
                         improved_pixels: int = 20):
     """Fig. 8: RV error against signal, with the paper's sensors single and improved."""
     single = signal_sweep(sensor)
-    fig = Figure(figsize=(7, 5), layout="constrained")
+    fig = figure_class("the paper's figures")(figsize=(7, 5), layout="constrained")
     ax = fig.add_subplot()
     ax.loglog(single["signal"], single["rv_predicted"].to_value(u.m / u.s), "k-",
               label="Eq. 14 prediction")

@@ -6,9 +6,15 @@ matplotlib's object interface (no pyplot state), so they work headless.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import astropy.units as u
 import numpy as np
-from matplotlib.figure import Figure
+
+from .._utils.optional import figure_class
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["figure_sensor", "figure_prediction", "figure_signal_sweep"]
 
@@ -26,7 +32,7 @@ def figure_sensor(sensor) -> Figure:
     lam = np.linspace(lo, hi, 1200)
     qe = sensor.qe(lam * u.AA)
     frac = sensor.color_fraction(lam * u.AA)
-    fig = Figure(figsize=(7, 6), layout="constrained")
+    fig = figure_class("the planner's figures")(figsize=(7, 6), layout="constrained")
     top, bottom = fig.subplots(2, 1, sharex=True)
     for i, c in enumerate(sensor.colors):
         top.plot(lam, qe[i], color=_colour(c, i), label=c)
@@ -60,7 +66,7 @@ def figure_prediction(prediction) -> Figure:
     s = p.setup
     lam = s.wavelength
     sensor = p.sensor
-    fig = Figure(figsize=(8, 8), layout="constrained")
+    fig = figure_class("the planner's figures")(figsize=(8, 8), layout="constrained")
     top, mid, bottom = fig.subplots(3, 1, sharex=True, height_ratios=[1, 1.3, 1])
     frac, _ = sensor.color_fraction_angstrom(lam)
     for i, c in enumerate(sensor.colors):
@@ -108,7 +114,7 @@ def figure_signal_sweep(sweep) -> Figure:
 
     ``sweep`` is the result of `~specutils_colorcal.planner.signal_sweep`.
     """
-    fig = Figure(figsize=(7, 5), layout="constrained")
+    fig = figure_class("the planner's figures")(figsize=(7, 5), layout="constrained")
     ax = fig.add_subplot()
     signal = sweep["signal"]
     for i, (name, values) in enumerate(sweep["bounds"].items()):

@@ -41,8 +41,9 @@ def plot_rv_series(table, *, truth=None, figure=None):
     2
     """
     if figure is None:
-        from matplotlib.figure import Figure
+        from .._utils.optional import figure_class
 
+        Figure = figure_class("plot_rv_series")
         figure = Figure(figsize=(7.5, 5.5), layout="constrained")
     ok = np.array([str(s) == "ok" for s in table["status"]], dtype=bool)
     data = table[ok]

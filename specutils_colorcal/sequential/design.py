@@ -113,8 +113,9 @@ class FilterDesign:
 
     def plot(self):
         """The chosen filters' curves and colour fractions over the range."""
-        from matplotlib.figure import Figure
+        from .._utils.optional import figure_class
 
+        Figure = figure_class("the filter-design figure")
         s = self.setup
         lo, hi = sorted((s.start, s.end))
         lam = np.linspace(lo - 300, hi + 300, 1500)

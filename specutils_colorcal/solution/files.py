@@ -44,7 +44,6 @@ FORMAT_NAME = "specutils-colorcal solution"
 FORMAT_VERSION = 3
 
 
-
 def solution_tree(solution) -> dict:
     """The ASDF tree of a `~specutils_colorcal.ColorWavelengthSolution`."""
     check_meta(solution.meta)  # changed in place since construction, perhaps

@@ -73,8 +73,9 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
     >>> len(fig.axes)
     4
     """
-    from matplotlib.figure import Figure
+    from .._utils.optional import figure_class
 
+    Figure = figure_class("the QA figure (plot_solution_qa)")
     fig = Figure(figsize=(8, 10), layout="constrained") if figure is None else figure
     ax_frac, ax_res, ax_sig, ax_dev = fig.subplots(4, 1, sharex=True)
     x = np.arange(solution.n_pixels, dtype=float)
