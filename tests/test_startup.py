@@ -27,7 +27,7 @@ def _run(code: str) -> dict:
 def test_calibrate_path_imports_no_unused_package():
     loaded = _run(f"""
 import json, sys
-from specutils_colorcal.cli.main import build_parser
+from specutils_colorcal.cli.app import build_parser
 args = build_parser().parse_args(["calibrate", "f.fits", "--sensor", "kai11002-like",
                                   "--reference", "4700,7000", "--rows", "0:64"])
 assert args.command == "calibrate"
@@ -84,7 +84,7 @@ def test_calibrate_run_imports_no_specreduce(frame_file, rows):
             "4700,7000"] + (["--rows", rows] if rows else [])
     out = _run(f"""
 import json, sys
-from specutils_colorcal.cli.main import main
+from specutils_colorcal.cli import main
 status = main({argv!r})
 print(json.dumps([status] + [m for m in {NOT_RUN!r} if m in sys.modules]))
 """)
@@ -151,18 +151,62 @@ def test_bayer_steps_load_on_first_use():
         bayer.no_such_step
 
 
-@pytest.mark.parametrize("chosen, expected", [({}, "1"), ({"OMP_NUM_THREADS": "3"}, None),
-                                              ({"OPENBLAS_NUM_THREADS": "2"}, "2")])
-def test_command_line_uses_one_blas_thread_unless_chosen(chosen, expected):
+def _fresh(code: str, env_update: dict) -> object:
     env = {k: v for k, v in os.environ.items()
            if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-    env.update(chosen, PYTHONPATH=str(ROOT))
-    code = ("import json, os, specutils_colorcal.cli, numpy; "
-            "print(json.dumps(os.environ.get('OPENBLAS_NUM_THREADS')))")
+    env.update(env_update, PYTHONPATH=str(ROOT))
     result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                             text=True, cwd=ROOT, timeout=300)
     assert result.returncode == 0, result.stderr
-    assert json.loads(result.stdout.strip().splitlines()[-1]) == expected
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("chosen, expected", [({}, "1"), ({"OMP_NUM_THREADS": "3"}, None),
+                                              ({"OPENBLAS_NUM_THREADS": "2"}, "2")])
+def test_command_line_uses_one_blas_thread_unless_chosen(chosen, expected):
+    code = ("import json, os, sys\n"
+            "from specutils_colorcal.cli import main\n"
+            "assert 'numpy' not in sys.modules\n"
+            "status = main(['--version'])\n"
+            "assert status == 0 and 'numpy' in sys.modules\n"
+            "print(json.dumps(os.environ.get('OPENBLAS_NUM_THREADS')))")
+    assert _fresh(code, chosen) == expected
+
+
+def test_importing_the_command_line_leaves_the_environment_alone():
+    code = ("import json, os, sys\n"
+            "before = dict(os.environ)\n"
+            "import specutils_colorcal.cli\n"
+            "light = 'numpy' not in sys.modules\n"
+            "import specutils_colorcal.cli.app, specutils_colorcal.cli.calibrate\n"
+            "from specutils_colorcal.cli import EXIT_USAGE, build_parser\n"
+            "build_parser()\n"
+            "print(json.dumps([light, dict(os.environ) == before, EXIT_USAGE]))")
+    assert _fresh(code, {}) == [True, True, 2]
+
+
+def test_main_keeps_the_blas_of_a_program_that_imported_numpy():
+    code = ("import json, os, numpy\n"
+            "from specutils_colorcal.cli import main\n"
+            "main(['--version'])\n"
+            "print(json.dumps(os.environ.get('OPENBLAS_NUM_THREADS')))")
+    assert _fresh(code, {}) is None
+
+
+def test_cli_main_is_the_command_and_app_the_module():
+    import importlib
+    import inspect
+    import tomllib
+
+    import specutils_colorcal.cli as cli
+
+    assert inspect.isfunction(cli.main) and cli.main.__module__ == "specutils_colorcal.cli"
+    app = importlib.import_module("specutils_colorcal.cli.app")
+    assert inspect.ismodule(app) and cli.build_parser is app.build_parser
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    assert scripts == {"colorcal": "specutils_colorcal.cli:main"}
+    with pytest.raises(AttributeError, match="no_such_name"):
+        cli.no_such_name
 
 
 _EXTENSIONS = """

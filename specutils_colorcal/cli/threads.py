@@ -6,8 +6,9 @@ spreads them over all cores anyway, and its threads wait for each other actively
 machine busy with other work, ``colorcal calibrate --rows`` on a 4008 x 2672 frame took
 12.6 s with two threads and 3.6 s with one (the same file written). The thread count
 is read when numpy loads, so `single_blas_thread` acts only before that, and not when
-``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS`` or ``MKL_NUM_THREADS`` is set. Programs
-that import numpy before the command line keep their BLAS as it is.
+``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS`` or ``MKL_NUM_THREADS`` is set. It is
+called by `specutils_colorcal.cli.main` (the ``colorcal`` command) when it starts, never
+on import; programs that import numpy before calling it keep their BLAS as it is.
 """
 
 from __future__ import annotations

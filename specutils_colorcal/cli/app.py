@@ -1,4 +1,5 @@
-"""The ``colorcal`` command line: the parser and ``main``.
+"""The ``colorcal`` command line: the parser and the run (``colorcal`` itself is
+`specutils_colorcal.cli.main`, which calls `main` here).
 
 Each subcommand lives in a module of its own (`specutils_colorcal.cli.simulate`:
 ``demo``, ``simulate``; `specutils_colorcal.cli.calibrate`: ``calibrate``, ``apply``;
@@ -87,7 +88,11 @@ def _fill_help(parser, name) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``colorcal`` with ``argv`` (default ``sys.argv[1:]``); return the exit status."""
+    """Run ``colorcal`` with ``argv`` (default ``sys.argv[1:]``); return the exit status.
+
+    `specutils_colorcal.cli.main` (the ``colorcal`` command) chooses the BLAS threads
+    first, then calls this.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.version:
@@ -161,7 +166,3 @@ def _signals_as_exceptions():
     finally:
         for signum, old in previous.items():
             signal.signal(signum, old)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
