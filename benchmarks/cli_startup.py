@@ -10,6 +10,9 @@ then runs, side by side and alternately (so a busy machine slows both alike),
 * ``colorcal calibrate FRAME --sensor kai11002-like --reference 4700,7000 --rows A:B``
   (read only the trace's rows), the same without ``--rows`` (the whole frame), and the
   ``--rows`` run writing its solution (``--output``, the asdf plugins loaded),
+* the minimal writer: a script importing the libraries ``calibrate --output`` uses
+  (numpy, scipy, astropy, gwcs, asdf) that writes a 1-D gwcs to ASDF with asdf's own
+  configuration (every installed plugin loaded, as any program using asdf has them),
 
 each ``--repeats`` times in a fresh interpreter, and prints the median wall times and
 their ratios. With ``--against CHECKOUT`` the calibrate runs are also made with another
@@ -20,8 +23,10 @@ Run from a checkout::
 
     python benchmarks/cli_startup.py [--repeats 5] [--keep DIR] [--against CHECKOUT]
 
-Target: ``colorcal calibrate`` <= 2 x the baseline, with ``--rows`` and on the whole
-frame (both ratios are printed; the ``--output`` run has no target of its own).
+Targets: ``colorcal calibrate`` <= 2 x the baseline, with ``--rows`` and on the whole
+frame; ``calibrate --rows --output`` <= 1 x the minimal writer (a whole calibration
+that writes its solution starts no slower than writing a gwcs at all). The ratios are
+printed.
 """
 
 from __future__ import annotations
@@ -37,6 +42,23 @@ import time
 from pathlib import Path
 
 N_COLUMNS, N_ROWS, TRACE_ROWS = 4008, 2672, 64
+
+#: The minimal writer: the libraries of ``calibrate --output``, a 1-D gwcs, asdf as is.
+MINIMAL_WRITER = """
+import sys
+import numpy, scipy.linalg, scipy.interpolate, scipy.special
+import astropy.units as u, astropy.io.fits, astropy.table
+import asdf
+from astropy.modeling import models
+from gwcs import coordinate_frames as cf
+from gwcs.wcs import WCS
+
+wcs = WCS(forward_transform=models.Chebyshev1D(3, c0=5850.0, c1=-1150.0, c2=0.6,
+                                               domain=(0, 4007)),
+          input_frame=cf.CoordinateFrame(1, ["PIXEL"], [0], unit=[u.pix], name="detector"),
+          output_frame=cf.SpectralFrame(unit=[u.AA], name="world"))
+asdf.AsdfFile({"wcs": wcs, "x": numpy.arange(4008.0)}).write_to(sys.argv[1])
+"""
 
 
 def write_frame(directory: Path) -> tuple[str, str]:
@@ -95,10 +117,13 @@ def main() -> None:
             "colorcal calibrate --rows": (cli + ["--rows", rows], env),
             "colorcal calibrate (whole frame)": (cli, env),
             "colorcal calibrate --rows --output": (cli + ["--rows", rows] + output, env),
+            "minimal writer (the same libraries, a 1-D gwcs to ASDF)":
+                ([sys.executable, "-c", MINIMAL_WRITER, str(directory / "minimal.asdf")],
+                 env),
         }
         if args.against:
             other = dict(os.environ, PYTHONPATH=str(Path(args.against).resolve()))
-            for name in list(runs)[2:]:
+            for name in list(runs)[2:5]:
                 runs[f"{name}, {Path(args.against).name}"] = (runs[name][0], other)
         times = {name: [] for name in runs}
         for _ in range(args.repeats):
@@ -115,6 +140,12 @@ def main() -> None:
             print(f"target: {name[9:]} <= 2 x baseline: "
                   f"{'met' if ratio <= 2 else 'NOT met'} ({ratio:.2f} x; "
                   f"{floor:.2f} x the floor)")
+        writer = [n for n in runs if n.startswith("minimal writer")][0]
+        output_run = statistics.median(times["colorcal calibrate --rows --output"])
+        ratio = output_run / statistics.median(times[writer])
+        print(f"target: calibrate --rows --output <= 1 x the minimal writer: "
+              f"{'met' if ratio <= 1 else 'NOT met'} ({output_run:.2f} s against "
+              f"{statistics.median(times[writer]):.2f} s, {ratio:.2f} x)")
     finally:
         if not args.keep:
             shutil.rmtree(directory, ignore_errors=True)
