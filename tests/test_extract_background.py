@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from specutils_colorcal.exceptions import FrameError
-from specutils_colorcal.extract import extract_colors
+from specutils_colorcal.extract import ExtractionOptions, extract_colors
 from specutils_colorcal.extract.background import (Background, censored_mean,
                                                    sideband_background, sideband_rows,
                                                    uncensored_level)
@@ -96,8 +96,9 @@ def test_no_room_for_sidebands_is_a_frame_error_naming_the_fix(kai_sensor):
     ccd = CCDData(_frame(1)[30:70], unit="adu", meta={"BAYERPAT": "RGGB", "GAIN": GAIN,
                                                       "RDNOISE": READ_NOISE})
     with pytest.raises(FrameError, match="no room for background sidebands.*--background"):
-        extract_colors(ccd, rows=slice(4, 37), background="sidebands", background_gap=3)
-    ex = extract_colors(ccd, rows=slice(4, 37), background="auto", background_gap=3)
+        extract_colors(ccd, ExtractionOptions(background="sidebands", background_gap=3),
+                       rows=slice(4, 37))
+    ex = extract_colors(ccd, ExtractionOptions(background_gap=3), rows=slice(4, 37))
     assert ex.background["method"] == "none"  # auto: nothing, quietly
 
 

@@ -6,7 +6,7 @@ rows are whole rows (`specutils_colorcal.extract.profile`)."""
 import numpy as np
 import pytest
 
-from specutils_colorcal.extract import background, colors, floor
+from specutils_colorcal.extract import ExtractionOptions, background, colors, floor
 from specutils_colorcal.extract.profile import slot_fractions, slot_weights
 
 
@@ -156,10 +156,9 @@ def test_sidebands_beyond_the_rows_read_count_those_rows_as_unusable():
     raised_beyond[:93] += 4.0  # usable values would move the lower sideband's level
 
     def extract(frame):
-        return colors.extract_colors(CCDData(frame, unit="adu"), pattern="RGGB",
-                                     rows=slice(400, 700), reject=False,
-                                     background_gap=3, background_width=390,
-                                     window_drift_limit=None)
+        return colors.extract_colors(CCDData(frame, unit="adu"), ExtractionOptions(
+            pattern="RGGB", rows=slice(400, 700), reject=False, background_gap=3,
+            background_width=390, window_drift_limit=None))
 
     a, b = extract(nan_beyond), extract(raised_beyond)
     assert a.background["method"] == "sidebands" and a.background["sidebands"] == 2

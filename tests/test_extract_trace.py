@@ -9,7 +9,7 @@ import pytest
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.exceptions import ColorCalWarning, FrameError
-from specutils_colorcal.extract import extract_colors
+from specutils_colorcal.extract import ExtractionOptions, extract_colors
 from specutils_colorcal.extract.trace import (centroid_drift, find_trace, profile_width,
                                               refine_trace, trace_start)
 from specutils_colorcal.extract.window import trace_centres, window_rows
@@ -120,7 +120,8 @@ def test_a_fixed_window_on_a_tilted_trace_warns(sensor, tilted, flat):
     with pytest.warns(ColorCalWarning, match=r"the trace moves by [4-6]\.\d\d pixels"):
         cal.fit(tilted.ccd, rows=slice(40, 90))
     cal.fit(flat.ccd, rows=slice(40, 81))  # no warning (filterwarnings = error)
-    ex = extract_colors(tilted.ccd, rows=slice(40, 90), window_drift_limit=None)
+    ex = extract_colors(tilted.ccd, ExtractionOptions(window_drift_limit=None),
+                        rows=slice(40, 90))
     assert ex.trace_center is None  # rows given: no trace recorded
     found = extract_colors(tilted.ccd)  # the trace found and followed: no warning
     assert "trace found" in found.window

@@ -204,16 +204,16 @@ def test_each_effect_keeps_its_own_random_stream(kai_sensor, truth):
 
 
 def test_the_declared_linearity_limit_excludes_pixels_like_saturation(kai_sensor, truth):
-    from specutils_colorcal.extract import extract_colors
+    from specutils_colorcal.extract import ExtractionOptions, extract_colors
 
     effects = Imperfections(nonlinearity=0.03, linear_fraction=0.7,
                             declare_linearity_limit=True)
     ccd = _frame(kai_sensor, truth, imperfections=effects).ccd
     rows = slice(10, 38)
-    ex = extract_colors(ccd, rows=rows, background="none")
+    ex = extract_colors(ccd, ExtractionOptions(background="none"), rows=rows)
     above = int(np.sum(ccd.data[rows] >= ccd.meta["LINLIMIT"]))
     assert above > 0 and ex.n_excluded["saturated"] == above
     undeclared = ccd.copy()
     del undeclared.meta["LINLIMIT"]
-    assert extract_colors(undeclared, rows=rows, background="none").n_excluded[
-        "saturated"] == int(np.sum(ccd.data[rows] >= ccd.meta["SATURATE"]))
+    plain = extract_colors(undeclared, ExtractionOptions(background="none"), rows=rows)
+    assert plain.n_excluded["saturated"] == int(np.sum(ccd.data[rows] >= ccd.meta["SATURATE"]))

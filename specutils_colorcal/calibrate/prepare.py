@@ -26,7 +26,7 @@ import numpy as np
 
 from ..detector import frame_noise_model
 from ..exceptions import CalibrationError
-from ..extract import ExtractedColors, extract_colors
+from ..extract import ExtractedColors, ExtractionOptions, extract_colors
 from ..extract.trace import TraceFit
 from ..fit.samples import Samples
 
@@ -241,14 +241,12 @@ sequence of them, or an object with ``forward_data`` \
                         f"SequentialFilterObservation, got {type(data).__name__}")
     gain, read_noise, saturation = frame_noise_model(data, calibrator.detector)
     background = calibrator.background
-    ex = extract_colors(data, pattern=pattern, rows=rows, trace=trace,
+    options = ExtractionOptions(
+        background="none" if background == "fit" else background,
+        background_gap=calibrator.background_gap, background_width=calibrator.background_width,
+        background_smooth=calibrator.background_smooth, reject=calibrator.reject,
+        rejection_threshold=calibrator.rejection_threshold)
+    ex = extract_colors(data, options, pattern=pattern, rows=rows, trace=trace,
                         trace_width=trace_width, dispersion_axis=dispersion_axis,
-                        saturation=saturation,
-                        background="none" if background == "fit" else background,
-                        background_gap=calibrator.background_gap,
-                        background_width=calibrator.background_width,
-                        background_smooth=calibrator.background_smooth,
-                        reject=calibrator.reject,
-                        rejection_threshold=calibrator.rejection_threshold,
-                        gain=gain, read_noise=read_noise)
+                        saturation=saturation, gain=gain, read_noise=read_noise)
     return _from_extracted(ex, calibrator, gain, read_noise, check=check)

@@ -68,7 +68,7 @@ from .._utils.validation import as_quantity, positive_float, positive_int
 from ..bayer.pattern import resolve_pattern, validate_pattern
 from ..detector import frame_noise_model
 from ..exceptions import FrameError
-from ..extract import extract_colors
+from ..extract import ExtractionOptions, extract_colors
 from ..lamps.linelists import line_list as read_line_list
 from .arc import arc_spectrum, final_arc_fit, refine_centres, solve_arc
 from .response import (CharacterizationResult, continuum_samples, from_continuum, from_lines,
@@ -234,16 +234,17 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
     fwhm = positive_float(line_fwhm, "line_fwhm")
     # The characterisation's frames are summed over the given rows (default all), as
     # they are: no trace search, background or rejection.
-    window = dict(rows=slice(None) if rows is None else rows, background="none",
-                  reject=False, dispersion_axis=dispersion_axis, window_drift_limit=None)
-    ex_arc = extract_colors(arc, pattern=arc_pattern, **window)
+    window = ExtractionOptions(pattern=arc_pattern, rows=slice(None) if rows is None else rows,
+                               background="none", reject=False,
+                               dispersion_axis=dispersion_axis, window_drift_limit=None)
+    ex_arc = extract_colors(arc, window)
     ex_cont, n_exp = None, 0
     cont_gain, cont_rn = gain, rn
     if frames:
         cont_gain, cont_rn, _ = frame_noise_model(frames[0], what="the continuum frame")
         combined = _combine(frames)
         n_exp = len(frames)
-        ex_cont = extract_colors(combined, pattern=arc_pattern, **window)
+        ex_cont = extract_colors(combined, window)
         samples = continuum_samples(ex_cont)
     flux, err = arc_spectrum(ex_arc, ex_cont, gain, rn)
     wc, found, model, disp_abs, n_found = solve_arc(
