@@ -130,6 +130,7 @@ def break_even(paths, rows, tmp: Path, counts: list[int], workers: int,
 
 
 def main(argv=None) -> None:
+    from specutils_colorcal import ColorFractionCalibrator, ExtractionOptions
     from specutils_colorcal.batch import calibrate_files
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -161,8 +162,8 @@ def main(argv=None) -> None:
             break_even(paths, rows, tmp, counts, args.workers, args.repeats)
             return
         reference = [4700, 7000] * u.AA
-        common = dict(sensor="kai11002-like", reference=reference, rows=rows,
-                      overwrite=True)
+        common = dict(calibrator=ColorFractionCalibrator(
+            "kai11002-like", reference, extraction=ExtractionOptions(rows=rows)), overwrite=True)
         from specutils_colorcal.batch.run import Cluster, _warm_up
 
         # The machine is shared and noisy: alternate serial and cluster passes over the

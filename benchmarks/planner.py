@@ -37,6 +37,7 @@ from specutils_colorcal.fit.models import design_matrix
 from specutils_colorcal.planner import predict_precision
 from specutils_colorcal.fit.zero_point import velocity_zero_point
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
+from specutils_colorcal.fit import FitOptions
 
 CAMERAS = ("canon-eos-5d-mark-iii", "sony-ilce-7m3", "nikon-d850")
 LAMPS = (3200 * u.K, 6000 * u.K)
@@ -61,7 +62,7 @@ def study(name: str, temperature, n_frames: int, seed: int) -> dict:
     x = np.arange(N_PIX, dtype=float)
     B = design_matrix(prediction.setup.truth(), x)
     for flux in FLUX:
-        cal = ColorFractionCalibrator(sensor, REFERENCE, flux=flux)
+        cal = ColorFractionCalibrator(sensor, REFERENCE, fit=FitOptions(flux=flux))
         own = cal.cramer_rao_bound(expected.ccd, truths[0], rows=rows)
         bound = prediction.bounds[flux]
         inv = np.linalg.inv(bound.covariance)

@@ -31,6 +31,7 @@ from specutils_colorcal.calibrate.calibrator import velocity_zero_point
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.exceptions import ColorCalWarning
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
+from specutils_colorcal.fit import FitOptions
 
 REFERENCE = [4700.0, 7000.0] * u.AA
 
@@ -39,8 +40,8 @@ def run(sensor, temperature, n_frames, seed, n_rows=64):
     rng = np.random.default_rng(seed)
     truths = distorted_solutions(n_frames, 4008, rng=rng)
     forward = ColorFractionCalibrator(sensor, REFERENCE)
-    paper = ColorFractionCalibrator(sensor, REFERENCE, method="paper")
-    smooth = ColorFractionCalibrator(sensor, REFERENCE, flux="smooth")
+    paper = ColorFractionCalibrator(sensor, REFERENCE, fit=FitOptions(method="paper"))
+    smooth = ColorFractionCalibrator(sensor, REFERENCE, fit=FitOptions(flux="smooth"))
     out = {"zp": [], "zp_paper": [], "zp_smooth": [], "err": [], "err_paper": [],
            "err_smooth": [], "pred_rms": [], "rv_precision": [], "fit_s": []}
     bound = bound_smooth = None

@@ -20,6 +20,8 @@ _EXPORTS = {
     "Detector": "detector",
     "error_budget": "paper.budget",
     "ColorFractionCalibrator": "calibrate",
+    "ExtractionOptions": "extract",
+    "FitOptions": "fit",
     "FilterSet": "sequential",
     "SequentialFilterObservation": "sequential",
     "ColorWavelengthSolution": "solution",

@@ -18,6 +18,7 @@ from specutils_colorcal.sensor.uncertainty import error_modes
 from specutils_colorcal.simulate import simulate_bayer_frame
 from specutils_colorcal.solution import FORMAT_VERSION, ColorWavelengthSolution
 from specutils_colorcal.solution.files import solution_tree
+from specutils_colorcal.fit import FitOptions
 
 REF = [4700.0, 7000.0] * u.AA
 
@@ -334,7 +335,7 @@ def test_sensitivity_predicts_a_changed_sensor_file(kai_sensor, char_sensor, met
     of its σ: a sign or scale error, or no propagation, fails this)."""
     truth = (4700.0 + 2300.0 * np.arange(1000) / 999) * u.AA
     sim = simulate_bayer_frame(kai_sensor, truth, n_rows=16, seed=1, noise=False)
-    cal = ColorFractionCalibrator(char_sensor, REF, method=method)
+    cal = ColorFractionCalibrator(char_sensor, REF, fit=FitOptions(method=method))
     sol = cal.fit(sim.ccd, rows=sim.trace_rows)
     assert sol.rv_accuracy > 1.05 * sol.rv_precision
     sens = sol.sensor_sensitivity
@@ -349,7 +350,7 @@ def test_sensitivity_predicts_a_changed_sensor_file(kai_sensor, char_sensor, met
                               for k, c in enumerate(char_sensor.colors)})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ColorCalWarning)  # the file no longer matches
-        moved = ColorFractionCalibrator(changed, REF, method=method).fit(
+        moved = ColorFractionCalibrator(changed, REF, fit=FitOptions(method=method)).fit(
             sim.ccd, rows=sim.trace_rows)
     actual = float(np.mean((moved.wavelength() - sol.wavelength()).to_value(u.AA)))
     predicted = float(g @ z)

@@ -9,6 +9,7 @@ from specutils_colorcal.extract import extract_colors
 from specutils_colorcal.fit.samples import Samples
 from specutils_colorcal.fit.terms import MeasuredOffsets
 from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
+from specutils_colorcal.extract import ExtractionOptions
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +84,7 @@ def test_background_uncertainty_reaches_the_solution(sensor, frame):
     known = frame.copy()
     known.data = frame.data - 5.0
     exact = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA,
-                                    background="none").fit(known)
+                                    extraction=ExtractionOptions(background="none")).fit(known)
     assert measured.meta["background"]["method"] == "sidebands"
     assert 1.01 < measured.rv_precision / exact.rv_precision < 1.5
 

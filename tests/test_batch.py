@@ -14,13 +14,21 @@ import numpy as np
 import pytest
 from astropy.io import fits
 
-from specutils_colorcal import ColorWavelengthSolution, SensorResponse
+from specutils_colorcal import ColorFractionCalibrator, ColorWavelengthSolution, SensorResponse
 from specutils_colorcal.batch import (SUMMARY_NAME, calibrate_files, drift_series, plot_drift,
                                       read_summary)
 from specutils_colorcal.cli import EXIT_OK, EXIT_PARTIAL, EXIT_USAGE, main
 from specutils_colorcal.detector import Detector
 from specutils_colorcal.frames.io import read_bayer_frame, write_bayer_frame
+from specutils_colorcal.extract import ExtractionOptions
 from specutils_colorcal.simulate import linear_reference, simulate_bayer_frame
+
+
+def kai_calibrator(sensor, **window):
+    """The calibrator of these tests (the window's options given)."""
+    return ColorFractionCalibrator(sensor, [4700, 7000] * u.AA,
+                                   extraction=ExtractionOptions(**window))
+
 
 C_M_S = 299792458.0
 N_COLUMNS, N_ROWS = 400, 16
@@ -74,7 +82,7 @@ def _check_solutions(summary, out):
 # ---------------------------------------------------------------------- serial, cluster
 def test_serial(frames, tmp_path, kai_sensor):
     out = tmp_path / "out"
-    summary = calibrate_files(frames, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+    summary = calibrate_files(frames, kai_calibrator(kai_sensor),
                               output_dir=out, serial=True)
     _check_solutions(summary, out)
     on_disk = read_summary(out / SUMMARY_NAME)
@@ -85,8 +93,8 @@ def test_serial(frames, tmp_path, kai_sensor):
 
 def test_relative_paths_are_resolved(frames, tmp_path, kai_sensor, monkeypatch):
     monkeypatch.chdir(Path(frames[0]).parent)
-    summary = calibrate_files([Path(f).name for f in frames[:1]], sensor=kai_sensor,
-                              reference=[4700, 7000] * u.AA, output_dir="../rel",
+    summary = calibrate_files([Path(f).name for f in frames[:1]], kai_calibrator(kai_sensor),
+                              output_dir="../rel",
                               serial=True)
     assert summary["file"][0] == frames[0]
     assert (tmp_path / "rel" / "frame00.asdf").is_file()
@@ -96,7 +104,7 @@ def test_relative_paths_are_resolved(frames, tmp_path, kai_sensor, monkeypatch):
 @pytest.mark.filterwarnings(*DASK_SHUTDOWN_WARNINGS)
 def test_local_cluster(frames, tmp_path, kai_sensor):
     out = tmp_path / "out"
-    summary = calibrate_files(frames, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+    summary = calibrate_files(frames, kai_calibrator(kai_sensor),
                               output_dir=out, n_workers=1)
     _check_solutions(summary, out)
     assert len(set(summary["pid"])) == 1 and summary["pid"][0] != os.getpid()
@@ -168,7 +176,7 @@ def test_faults(faulty_batch, tmp_path, capsys):
 def test_resume_redoes_only_missing(tmp_path, kai_sensor):
     paths = _write_frames(tmp_path / "frames", kai_sensor, 6)
     out = tmp_path / "out"
-    common = dict(sensor=kai_sensor, reference=[4700, 7000] * u.AA, output_dir=out,
+    common = dict(calibrator=kai_calibrator(kai_sensor), output_dir=out,
                   serial=True)
     calibrate_files(paths, **common)
     kept = out / "frame00.asdf"
@@ -187,7 +195,7 @@ def test_resume_redoes_only_missing(tmp_path, kai_sensor):
 def test_interrupted_batch_leaves_no_partial_output_and_resumes(tmp_path, kai_sensor):
     paths = _write_frames(tmp_path / "frames", kai_sensor, 6)
     out = tmp_path / "out"
-    common = dict(sensor=kai_sensor, reference=[4700, 7000] * u.AA, output_dir=out,
+    common = dict(calibrator=kai_calibrator(kai_sensor), output_dir=out,
                   serial=True)
 
     def interrupt(done, total, row):
@@ -217,7 +225,7 @@ def test_failure_while_writing_leaves_nothing(frames, tmp_path, kai_sensor, monk
 
     monkeypatch.setattr(asdf.AsdfFile, "write_to", broken_write)
     out = tmp_path / "out"
-    summary = calibrate_files(frames, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+    summary = calibrate_files(frames, kai_calibrator(kai_sensor),
                               output_dir=out, serial=True)
     assert set(summary["status"]) == {"failed"}
     assert all("disk full" in e for e in summary["error"])
@@ -308,7 +316,7 @@ def test_killed_worker_still_completes(dask_cluster, tmp_path, kai_sensor):
             if done == 1:
                 os.kill(victim, signal.SIGKILL)
 
-        summary = calibrate_files(paths, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+        summary = calibrate_files(paths, kai_calibrator(kai_sensor),
                                   output_dir=tmp_path / "out", client=client,
                                   progress=kill_once)
     assert list(summary["status"]) == ["ok"] * 10, list(summary["error"])
@@ -326,7 +334,7 @@ def test_drift_recovered(tmp_path, kai_sensor, capsys):
     for i, p in enumerate(paths):  # one frame an hour
         fits.setval(p, "DATE-OBS", value=f"2026-02-{1 + i // 24:02d}T{i % 24:02d}:00:00")
     out = tmp_path / "out"
-    summary = calibrate_files(paths, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+    summary = calibrate_files(paths, kai_calibrator(kai_sensor),
                               output_dir=out, serial=True)
     assert list(summary["status"]) == ["ok"] * n, list(summary["error"])
     series = drift_series(out / SUMMARY_NAME)
@@ -412,7 +420,7 @@ def test_batch_relative_columns_and_drift_reference(tmp_path, kai_sensor, capsys
     assert abs(series["relative_zero_point"][1].value) < 1e-6
     # a summary without the relative columns: relative to the first frame
     plain = tmp_path / "plain"
-    calibrate_files(paths, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+    calibrate_files(paths, kai_calibrator(kai_sensor),
                     output_dir=plain, serial=True)
     series = drift_series(plain)
     assert series.meta["relative_to"].startswith("first frame")
@@ -429,16 +437,14 @@ def test_batch_fits_what_calibrate_fits(tmp_path, kai_sensor, rows):
     rows, their sidebands too (a +40 ADU offset is measured and removed), and without,
     the trace found in the whole frame; the solution equals the in-memory whole-frame
     fit's."""
-    from specutils_colorcal import ColorFractionCalibrator
-
     sim = simulate_bayer_frame(kai_sensor, linear_reference(N_COLUMNS), n_rows=120,
                                trace_center=60.0, trace_sigma=4.0, seed=5)
     ccd = sim.ccd.copy()
     ccd.data = ccd.data + 40.0
     path = str(write_bayer_frame(ccd, tmp_path / "frame.fits"))
     out = tmp_path / "out"
-    summary = calibrate_files([path], sensor=kai_sensor, reference=[4700, 7000] * u.AA,
-                              output_dir=out, rows=rows, serial=True)
+    summary = calibrate_files([path], kai_calibrator(kai_sensor, rows=rows), output_dir=out,
+                              serial=True)
     assert list(summary["status"]) == ["ok"]
     batch = ColorWavelengthSolution.read(summary["solution"][0])
     direct = ColorFractionCalibrator(kai_sensor, [4700, 7000] * u.AA).fit(

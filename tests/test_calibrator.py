@@ -12,6 +12,7 @@ from specutils_colorcal.exceptions import (CalibrationError, ConvergenceError,
                                            SensorFileError)
 from specutils_colorcal.extract import extract_colors
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
+from specutils_colorcal.fit import FitOptions
 
 
 def noiseless(sensor, truth, detector, **kw):
@@ -58,7 +59,7 @@ def test_paper_method_is_biased_on_a_real_mosaic(kai_sensor, kai_detector, small
                                                  reference):
     sim = noiseless(kai_sensor, small_truth, kai_detector, n_rows=16)
     sol = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector,
-                                  method="paper").fit(sim.ccd)
+                                  fit=FitOptions(method="paper")).fit(sim.ccd)
     err = np.abs((sol.wavelength() - small_truth).value)
     assert err.max() > 0.01  # the 2x2-cell simplification costs more than 0.01 Å
     assert sol.quality["method"] == "paper"
@@ -117,7 +118,7 @@ def test_narrow_trace_needs_the_row_balance(kai_sensor, kai_detector, small_trut
     np.testing.assert_allclose(auto.wavelength().value, small_truth.value, atol=1e-5)
     assert auto.quality["row_balance"] != pytest.approx(1.0, abs=1e-3)
     fixed = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector,
-                                    row_balance="fixed")
+                                    fit=FitOptions(row_balance="fixed"))
     # Ignoring the unequal sampling of the two colour rows drives the fit far away.
     with pytest.raises(ConvergenceError, match="edge of the search range"):
         fixed.fit(sim.ccd)
@@ -165,8 +166,8 @@ def test_spline_model_fits_a_high_order_distortion(kai_sensor, kai_detector, ref
     x = np.arange(1000.0)
     truth = (np.linspace(4700, 7000, 1000) + 0.8 * np.sin(x / 60.0)) * u.AA
     sim = noiseless(kai_sensor, truth, kai_detector, n_rows=16)
-    cal = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector, model="spline",
-                                  n_knots=40)
+    cal = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector,
+                                  fit=FitOptions(model="spline", n_knots=40))
     sol = cal.fit(sim.ccd)
     assert np.max(np.abs((sol.wavelength() - truth).value)) < 0.02
 
@@ -205,7 +206,7 @@ def test_trace_saturated_or_nan_throughout(kai_sensor, small_frame, reference, v
 def test_fit_that_cannot_converge(kai_sensor, kai_detector, small_truth):
     sim = noiseless(kai_sensor, small_truth + 30 * u.AA, kai_detector, n_rows=8)
     cal = ColorFractionCalibrator(kai_sensor, [4700, 7000] * u.AA, detector=kai_detector,
-                                  search_range=5 * u.AA)
+                                  fit=FitOptions(search_range=5 * u.AA))
     with pytest.raises(ConvergenceError, match="did not converge.*search range"):
         cal.fit(sim.ccd)
 
@@ -214,9 +215,9 @@ def test_bad_constructor_arguments(kai_sensor, reference):
     with pytest.raises(TypeError, match="reference must be"):
         ColorFractionCalibrator(kai_sensor, 4700)
     with pytest.raises(ValueError, match="method"):
-        ColorFractionCalibrator(kai_sensor, reference, method="arc")
+        ColorFractionCalibrator(kai_sensor, reference, fit=FitOptions(method="arc"))
     with pytest.raises(TypeError, match="Quantity"):
-        ColorFractionCalibrator(kai_sensor, reference, search_range=10)
+        ColorFractionCalibrator(kai_sensor, reference, fit=FitOptions(search_range=10))
     with pytest.raises(ValueError, match="equal"):
         ColorFractionCalibrator(kai_sensor, [5000, 5000] * u.AA)
 
@@ -246,5 +247,6 @@ def test_paper_method_does_not_call_a_continuum_a_line_lamp(kai_sensor, referenc
     # that alternation must not read as emission lines.
     truth = distorted_solutions(1, 4008, seed=2)[0]
     sim = simulate_bayer_frame(kai_sensor, truth, n_rows=64, seed=3)
-    sol = ColorFractionCalibrator(kai_sensor, reference, method="paper").fit(sim.ccd)
+    sol = ColorFractionCalibrator(kai_sensor, reference,
+                                  fit=FitOptions(method="paper")).fit(sim.ccd)
     assert sol.quality["line_fraction"] < 0.005

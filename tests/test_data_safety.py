@@ -52,7 +52,10 @@ def _solution(n=500):
 def batch_kwargs(kai_sensor):
     import astropy.units as u
 
-    return {"sensor": kai_sensor, "reference": [4700, 7000] * u.AA, "serial": True}
+    from specutils_colorcal import ColorFractionCalibrator
+
+    return {"calibrator": ColorFractionCalibrator(kai_sensor, [4700, 7000] * u.AA),
+            "serial": True}
 
 
 @pytest.fixture

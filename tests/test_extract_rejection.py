@@ -16,6 +16,8 @@ from specutils_colorcal.extract.profile import (clipping_bias, predict, reject_o
                                                 slot_fractions)
 from specutils_colorcal.fit.zero_point import velocity_zero_point
 from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
+from specutils_colorcal.fit import FitOptions
+from specutils_colorcal.extract import ExtractionOptions
 
 H, N = 16, 400
 GAIN, READ_NOISE = 2.0, 6.0
@@ -177,8 +179,9 @@ def test_the_solution_counts_the_rejected_pixels(defect_frames):
         err = (s.wavelength() - truth).to_value(u.AA)
         assert np.max(np.abs(err) / s.wavelength_uncertainty().to_value(u.AA)) < 5.0
     # without the rejection the same frame does not even converge
-    without = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, reject=False,
-                                      max_iterations=20)
+    without = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA,
+                                      extraction=ExtractionOptions(reject=False),
+                                      fit=FitOptions(max_iterations=20))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ColorCalWarning)
         with pytest.raises(CalibrationError):

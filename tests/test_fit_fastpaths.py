@@ -13,6 +13,7 @@ from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.fit import forward
 from specutils_colorcal.calibrate.prepare import prepare_input
 from specutils_colorcal.simulate import Imperfections, linear_reference, simulate_bayer_frame
+from specutils_colorcal.extract import ExtractionOptions
 
 
 @pytest.fixture(scope="module")
@@ -21,8 +22,9 @@ def problem():
     sim = simulate_bayer_frame(sensor, linear_reference(600), KAI11002, n_rows=160,
                                trace_center=80.0, trace_sigma=4.0, seed=3,
                                imperfections=Imperfections(offset=3.0))
-    cal = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, background_smooth=128)
-    prepared = prepare_input(cal, sim.ccd, rows=slice(64, 96))
+    cal = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA,
+                                  extraction=ExtractionOptions(background_smooth=128))
+    prepared = prepare_input(cal, sim.ccd, cal.extraction_options.with_window(rows=slice(64, 96)))
     assert prepared.samples.offset_modes.shape[0] > 8  # the background's modes
     model0 = cal.initial_model(prepared.n_dispersion)[0]
     return forward.ForwardProblem(prepared.samples, sensor, model0, cal._terms(prepared))

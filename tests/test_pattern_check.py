@@ -15,6 +15,7 @@ from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
 from specutils_colorcal.extract import extract_colors
 from specutils_colorcal.calibrate.pattern_check import PATTERNS, PatternMismatchError
 from specutils_colorcal.simulate import simulate_bayer_frame
+from specutils_colorcal.fit import FitOptions
 
 WRONG = ("GRBG", "GBRG", "BGGR")
 
@@ -29,7 +30,7 @@ def setup():
     # (a fit of the wrong pattern fails; 20 iterations, not 50, keep the tests fast: the
     # right one converges in about 8)
     cal = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, detector=detector,
-                                  max_iterations=20)
+                                  fit=FitOptions(max_iterations=20))
     return cal, sim, truth
 
 

@@ -19,6 +19,7 @@ from specutils_colorcal.fit.zero_point import velocity_zero_point, zero_point_si
 from specutils_colorcal.sequential import FilterSet, sequential_cramer_rao_bound
 from specutils_colorcal.simulate import (distorted_solutions, linear_reference,
                                          simulate_bayer_frame, simulate_sequential_frames)
+from specutils_colorcal.fit import FitOptions
 
 DET = Detector(well_depth=60000.0, read_noise=30.0, bits=14)
 
@@ -34,7 +35,7 @@ def test_bayer_bound_is_the_calibrators_bound_on_a_simulated_frame(sony, flux):
     truth = linear_reference(n, 5000 * u.AA, 6200 * u.AA)
     sim = simulate_bayer_frame(sony, truth, DET, n_rows=24, temperature=3200 * u.K,
                                noise=False)
-    cal = ColorFractionCalibrator(sony, [5000, 6200] * u.AA, flux=flux)
+    cal = ColorFractionCalibrator(sony, [5000, 6200] * u.AA, fit=FitOptions(flux=flux))
     own = cal.cramer_rao_bound(sim.ccd, truth, rows=sim.trace_rows)
     p = predict_precision(sony, [5000, 6200] * u.AA, lamp=3200 * u.K, detector=DET,
                           profile=sim.profile[sim.trace_rows], n_pixels=n, flux=flux)
@@ -144,7 +145,8 @@ def test_a_range_without_information_is_reported_not_raised(kai_sensor):
     sim = simulate_bayer_frame(canon, linear_reference(400, 7350 * u.AA, 7750 * u.AA), DET,
                                n_rows=16, seed=1)
     with pytest.raises(CalibrationError, match="no information"):  # what the planner foretold
-        ColorFractionCalibrator(canon, [7400, 7700] * u.AA, search_range=20 * u.AA).fit(sim.ccd)
+        ColorFractionCalibrator(canon, [7400, 7700] * u.AA,
+                                fit=FitOptions(search_range=20 * u.AA)).fit(sim.ccd)
 
 
 def test_stationary_points_are_where_the_slope_changes_sign(kai_sensor):

@@ -49,6 +49,7 @@ from specutils_colorcal.frames.io import _frame_from_raw, read_bayer_frame, writ
 from specutils_colorcal.simulate import (distorted_solutions, linear_reference,
                                          simulate_bayer_frame)
 from specutils_colorcal.solution import FORMAT_VERSION
+from specutils_colorcal.fit import FitOptions
 
 REFERENCE = "4700,7000"
 PY = sys.executable
@@ -191,7 +192,7 @@ def test_line_source_lamp_is_flagged(kai_sensor, fluorescent_frame, reference):
     assert sol.quality["line_fraction"] > LINE_FRACTION_LIMIT
     # the paper's estimator flags it too
     with pytest.warns(ColorCalWarning, match="line source"):
-        paper = ColorFractionCalibrator(kai_sensor, reference, method="paper").fit(
+        paper = ColorFractionCalibrator(kai_sensor, reference, fit=FitOptions(method="paper")).fit(
             fluorescent_frame.ccd)
     assert paper.quality["line_fraction"] > LINE_FRACTION_LIMIT
 
@@ -283,7 +284,7 @@ def test_quality_flags_are_in_the_batch_summary(tmp_path, kai_sensor):
     for i, lamp in enumerate((None, _fluorescent)):
         sim = simulate_bayer_frame(kai_sensor, ref, n_rows=16, seed=30 + i, lamp_spectrum=lamp)
         paths.append(str(write_bayer_frame(sim.ccd, tmp_path / f"f{i}.fits")))
-    summary = calibrate_files(paths, sensor=kai_sensor, reference=[4700, 7000] * u.AA,
+    summary = calibrate_files(paths, ColorFractionCalibrator(kai_sensor, [4700, 7000] * u.AA),
                               output_dir=tmp_path / "out", serial=True)
     assert list(summary["status"]) == ["ok", "ok"], list(summary["error"])
     back = read_summary(tmp_path / "out" / SUMMARY_NAME)
@@ -556,7 +557,7 @@ PUBLIC_CALLS = {
     "extract_colors": lambda c, f, s: extract_colors(c, rows=slice(4, 28)),
     "fit": lambda c, f, s: ColorFractionCalibrator(s, [4700, 7000] * u.AA).fit(c),
     "fit_paper": lambda c, f, s: ColorFractionCalibrator(s, [4700, 7000] * u.AA,
-                                                         method="paper").fit(c),
+                                                         fit=FitOptions(method="paper")).fit(c),
     "cramer_rao_bound": lambda c, f, s: ColorFractionCalibrator(s, [4700, 7000] * u.AA)
     .cramer_rao_bound(c, linear_reference(c.shape[1])),
 }

@@ -25,6 +25,7 @@ from specutils_colorcal.rv import (Template, apply_barycentric_correction,
                                    read_template)
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame, synthetic_star
 from specutils_colorcal.solution import ColorWavelengthSolution
+from specutils_colorcal.fit import FitOptions
 
 START, STOP = 5500 * u.AA, 6075 * u.AA  # 1000 pixels of 0.575 Angstrom, as the paper's
 REFERENCE = u.Quantity([START, STOP])
@@ -135,7 +136,7 @@ def test_rv_input_errors(star, star_solution, template, rng):
 def test_smooth_flux_solution_is_refused(kai_sensor, star, template):
     sim = _star_frame(kai_sensor, star, 0 * u.m / u.s, 50)
     with pytest.warns(ColorCalWarning, match="fits the data poorly"):  # the lines
-        smooth = ColorFractionCalibrator(kai_sensor, REFERENCE, flux="smooth").fit(
+        smooth = ColorFractionCalibrator(kai_sensor, REFERENCE, fit=FitOptions(flux="smooth")).fit(
             sim.ccd, rows=sim.trace_rows)
     with pytest.raises(ValueError, match="per-position"):
         measure_radial_velocity(smooth.spectrum(), template, solution=smooth)

@@ -18,6 +18,8 @@ from specutils_colorcal.fit.systematics import SensorErrorModes
 from specutils_colorcal.fit.terms import SampleModel
 from specutils_colorcal.frames.io import write_bayer_frame
 from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
+from specutils_colorcal.extract import ExtractionOptions
+from specutils_colorcal.fit import FitOptions
 
 REF = [4700.0, 7000.0] * u.AA
 TRUTH = (4700.0 + 2300.0 * np.arange(1000) / 999) * u.AA
@@ -107,7 +109,7 @@ def test_matching_nuisance_removes_the_bias(nikon, kind, nuisance, imperfections
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ColorCalWarning)  # the misfit without the nuisance
         plain = ColorFractionCalibrator(nikon, REF).fit(sim.ccd, rows=sim.trace_rows)
-    fitted = ColorFractionCalibrator(nikon, REF, nuisances=(nuisance,)).fit(
+    fitted = ColorFractionCalibrator(nikon, REF, fit=FitOptions(nuisances=(nuisance,))).fit(
         sim.ccd, rows=sim.trace_rows)
     bias0 = abs(plain.zero_point(TRUTH).to_value(u.m / u.s))
     bias = abs(fitted.zero_point(TRUTH).to_value(u.m / u.s))
@@ -129,14 +131,14 @@ def test_cost_of_each_nuisance_on_a_clean_frame(nikon):
     sim = simulate_bayer_frame(nikon, TRUTH, DETECTOR, n_rows=16, seed=6, noise=False)
     sigma = {}
     for nuisances in ((), ("gain",), ("crosstalk",), ("shift",)):
-        sol = ColorFractionCalibrator(nikon, REF, nuisances=nuisances).fit(
+        sol = ColorFractionCalibrator(nikon, REF, fit=FitOptions(nuisances=nuisances)).fit(
             sim.ccd, rows=sim.trace_rows)
         sigma[nuisances] = sol.rv_precision.to_value(u.m / u.s)
     base = sigma[()]
     assert sigma[("gain",)] < 1.2 * base and sigma[("crosstalk",)] < 1.2 * base
     assert sigma[("shift",)] > 3 * base
-    tight = ColorFractionCalibrator(nikon, REF, nuisances=("shift",),
-                                    nuisance_priors={"shift": 0.05 * u.AA}).fit(
+    tight = ColorFractionCalibrator(nikon, REF,
+                                    fit=FitOptions(nuisances={"shift": 0.05 * u.AA})).fit(
         sim.ccd, rows=sim.trace_rows)
     assert tight.rv_precision.to_value(u.m / u.s) < sigma[("shift",)]
 
@@ -169,12 +171,11 @@ def test_fast_sensitivity_equals_the_mode_terms(nikon):
                                        for c in nikon.colors},
                           meta={"err_correlation_length": "60 Angstrom"})
     sim = simulate_bayer_frame(nikon, TRUTH, DETECTOR, n_rows=16, seed=8, noise=False)
-    cal = ColorFractionCalibrator(char, REF, nuisances=("gain", "crosstalk"))
-    prepared = prepare_input(cal, sim.ccd, pattern=None, rows=sim.trace_rows, trace=None,
-                             trace_width=None, dispersion_axis=1, fit_drift=True)
+    cal = ColorFractionCalibrator(char, REF, fit=FitOptions(nuisances=("gain", "crosstalk")))
+    prepared = prepare_input(cal, sim.ccd, ExtractionOptions(rows=sim.trace_rows))
     model0, _, lam_ref = cal.initial_model(prepared.n_dispersion)
-    result = cal._run(prepared, model0, lam_ref, "per-position")
     terms, samples = cal._terms(prepared), prepared.samples
+    result = cal._run(prepared, model0, lam_ref, "per-position", terms)
     fast = sensor_sensitivity(samples, char, result.model, result.nuisance, terms, result.flux)
 
     theta = free_parameters(result.model)
@@ -226,7 +227,7 @@ def test_resolution_convolves_the_curves(nikon):
 def test_crosstalk_slope_finds_a_constant_crosstalk(nikon):
     sim = simulate_bayer_frame(nikon, TRUTH, DETECTOR, n_rows=16, seed=10, noise=False,
                                imperfections=Imperfections(crosstalk=0.002))
-    sol = ColorFractionCalibrator(nikon, REF, nuisances=("crosstalk-slope",)).fit(
+    sol = ColorFractionCalibrator(nikon, REF, fit=FitOptions(nuisances=("crosstalk-slope",))).fit(
         sim.ccd, rows=sim.trace_rows)
     (a0, s0), (a1, s1) = sol.nuisances["crosstalk fraction"], sol.nuisances["crosstalk slope"]
     assert abs(a0 - 0.002) < 3 * s0 + 1e-5 and abs(a1) < 3 * s1 + 1e-5

@@ -9,6 +9,7 @@ from specutils_colorcal.calibrate.calibrator import velocity_zero_point
 from specutils_colorcal.exceptions import ColorCalWarning
 from specutils_colorcal.simulate import simulate_bayer_frame
 from specutils_colorcal.fit.smooth_flux import flux_basis
+from specutils_colorcal.fit import FitOptions
 
 
 def test_flux_basis_partition_of_unity():
@@ -21,7 +22,8 @@ def test_flux_basis_partition_of_unity():
 
 def test_noiseless_frame_recovers_truth(kai_sensor, kai_detector, small_truth, reference):
     sim = simulate_bayer_frame(kai_sensor, small_truth, kai_detector, n_rows=16, noise=False)
-    cal = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector, flux="smooth")
+    cal = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector,
+                                  fit=FitOptions(flux="smooth"))
     sol = cal.fit(sim.ccd)
     np.testing.assert_allclose(sol.wavelength().value, small_truth.value, atol=1e-5)
     assert sol.quality["flux"] == "smooth"
@@ -33,7 +35,7 @@ def test_smooth_flux_is_more_precise_on_a_continuum(kai_sensor, small_frame, sma
                                                     reference):
     per = ColorFractionCalibrator(kai_sensor, reference).fit(small_frame.ccd,
                                                              rows=small_frame.trace_rows)
-    smooth = ColorFractionCalibrator(kai_sensor, reference, flux="smooth").fit(
+    smooth = ColorFractionCalibrator(kai_sensor, reference, fit=FitOptions(flux="smooth")).fit(
         small_frame.ccd, rows=small_frame.trace_rows)
     ratio = float(smooth.rv_precision / per.rv_precision)
     assert 0.55 < ratio < 0.85
@@ -57,7 +59,7 @@ def test_structure_narrower_than_the_knots_biases_only_the_smooth_model(
     per = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector).fit(sim.ccd)
     np.testing.assert_allclose(per.wavelength().value, small_truth.value, atol=1e-5)
     smooth = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector,
-                                     flux="smooth")
+                                     fit=FitOptions(flux="smooth"))
     # The narrow lines are read as colour: the solution is biased and the misfit says so.
     with pytest.warns(ColorCalWarning, match="fits the data poorly"):
         sol = smooth.fit(sim.ccd)
@@ -68,7 +70,7 @@ def test_structure_narrower_than_the_knots_biases_only_the_smooth_model(
 
 def test_bad_flux_option(kai_sensor, reference):
     with pytest.raises(ValueError, match="flux must be one of"):
-        ColorFractionCalibrator(kai_sensor, reference, flux="spline")
+        ColorFractionCalibrator(kai_sensor, reference, fit=FitOptions(flux="spline"))
 
 
 @pytest.mark.parametrize("decreasing", [False, True])
@@ -81,7 +83,8 @@ def test_both_axes_and_directions_with_the_row_balance(kai_sensor, kai_detector,
     reference = [7000, 4700] * u.AA if decreasing else [4700, 7000] * u.AA
     sim = simulate_bayer_frame(kai_sensor, truth, kai_detector, n_rows=12, noise=False,
                                dispersion_axis=axis)
-    cal = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector, flux="smooth")
+    cal = ColorFractionCalibrator(kai_sensor, reference, detector=kai_detector,
+                                  fit=FitOptions(flux="smooth"))
     sol = cal.fit(sim.ccd, dispersion_axis=axis)
     np.testing.assert_allclose(sol.wavelength().value, truth.value, atol=1e-5)
     assert sol.quality["iterations"] < 20
@@ -89,7 +92,7 @@ def test_both_axes_and_directions_with_the_row_balance(kai_sensor, kai_detector,
 
 def test_qa_residuals_are_standard_normal(kai_sensor, small_frame, reference):
     for flux in ("per-position", "smooth"):
-        sol = ColorFractionCalibrator(kai_sensor, reference, flux=flux).fit(
+        sol = ColorFractionCalibrator(kai_sensor, reference, fit=FitOptions(flux=flux)).fit(
             small_frame.ccd, rows=small_frame.trace_rows)
         res = np.asarray(sol.samples["normalized_residual"])
         assert abs(np.mean(res)) < 0.1

@@ -15,6 +15,7 @@ from specutils_colorcal import ColorFractionCalibrator
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame, synthetic_star
 from specutils_colorcal.solution import ColorWavelengthSolution
+from specutils_colorcal.fit import FitOptions
 
 DATA = Path(__file__).parent / "data"
 START, STOP = 5500 * u.AA, 6075 * u.AA
@@ -59,7 +60,7 @@ def test_spectrum_masks_unusable_columns(kai_sensor, star_frame):
 
 
 def test_paper_solution_has_no_spectrum(kai_sensor, small_frame, reference):
-    solution = ColorFractionCalibrator(kai_sensor, reference, method="paper").fit(
+    solution = ColorFractionCalibrator(kai_sensor, reference, fit=FitOptions(method="paper")).fit(
         small_frame.ccd)
     assert not solution.has_spectrum and solution.spectrum_flux is None
     with pytest.raises(ValueError, match="holds no spectrum"):

@@ -13,6 +13,7 @@ from specutils_colorcal.exceptions import CalibrationError, FrameError
 from specutils_colorcal.calibrate.pattern_check import PatternMismatchError, stack_text
 from specutils_colorcal.fit.zero_point import velocity_zero_point
 from specutils_colorcal.simulate import simulate_bayer_frame
+from specutils_colorcal.extract import ExtractionOptions
 
 N_COLS = 500
 DETECTOR = Detector(gain=2.0, read_noise=6.0, well_depth=30000.0, bits=16)
@@ -32,7 +33,8 @@ def truth():
 
 @pytest.fixture(scope="module")
 def cal(sensor):
-    return ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, background="none")
+    return ColorFractionCalibrator(sensor, [4700, 7000] * u.AA,
+                                   extraction=ExtractionOptions(background="none"))
 
 
 def _frame(sensor, truth, seed, **kwargs):

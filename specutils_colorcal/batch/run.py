@@ -30,6 +30,9 @@ import astropy.units as u
 from .._utils.files import check_distinct, check_output, directory_lock
 from ..exceptions import OutputExistsError, UnsafePathError
 from ..calibrate.calibrator import ColorFractionCalibrator
+from ..fit.options import FitOptions
+from .._utils.deprecation import deprecated_keywords
+from ..bayer.pattern import validate_pattern
 from ..frames.calibration import CALIBRATION_KEYS
 from ..solution import ColorWavelengthSolution
 from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
@@ -60,11 +63,14 @@ def read_task_frame(path: str, settings: dict[str, Any], calibrator):
     Only the rows the fit uses are read, as ``colorcal calibrate`` does
     (`~specutils_colorcal.frames.partial.read_for_fit`): the trace's window and its
     sidebands, the trace found first when no ``rows`` are given; the solution is the one
-    of the whole frame.
+    of the whole frame. The window is the calibrator's extraction options' unless
+    ``settings`` gives ``rows``, ``trace`` or ``dispersion_axis``; ``settings["pattern"]``
+    replaces the frames' ``BAYERPAT`` (``"auto"``: the calibrator finds it).
     """
     from ..frames.partial import read_for_fit
 
-    axis = settings.get("dispersion_axis", 1)
+    axis = settings.get("dispersion_axis")
+    axis = calibrator.extraction_options.dispersion_axis if axis is None else axis
     pattern = settings.get("pattern")
     pattern = None if pattern == "auto" else pattern
     ccd, rows, trace = read_for_fit(path, calibrator, pattern=pattern,
@@ -89,8 +95,11 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
         Absolute path of the solution file (ASDF) to write atomically.
     settings : dict
         ``calibrator`` (a configured `~specutils_colorcal.ColorFractionCalibrator`; or
-        ``sensor`` and ``reference`` to build a default one), ``rows``,
-        ``dispersion_axis``, ``pattern``, ``overwrite``.
+        ``sensor`` and ``reference`` to build a default one), ``calibration`` (how the
+        frame is read: `~specutils_colorcal.frames.calibration.read_reduced_frame`'s
+        keywords), ``pattern`` (replacing ``BAYERPAT``; ``"auto"``), ``overwrite``,
+        ``reference_solution``; ``rows``, ``trace``, ``trace_width``,
+        ``dispersion_axis`` replace the calibrator's window.
 
     Returns
     -------
@@ -194,7 +203,8 @@ def _warm_up() -> bool:
         sensor = SensorResponse.builtin("kai11002-like")
         truth = distorted_solutions(1, 64, seed=0)[0]
         sim = simulate_bayer_frame(sensor, truth, n_rows=8, noise=False)
-        solution = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA, degree=1).fit(sim.ccd)
+        solution = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA,
+                                           fit=FitOptions(degree=1)).fit(sim.ccd)
         with tempfile.TemporaryDirectory() as tmp:
             solution.write(os.path.join(tmp, "warm-up.asdf"))
     return True
@@ -204,12 +214,15 @@ class Cluster:
     """The Dask client of a batch and what to close afterwards.
 
     The ``client`` given; else one connected to ``scheduler`` (an address or a
-    scheduler file) or ``DASK_SCHEDULER_ADDRESS``; else an embedded
+    scheduler file, also given as ``client``) or ``DASK_SCHEDULER_ADDRESS``; else an
+    embedded
     `distributed.LocalCluster` of ``n_workers`` processes (one thread each, no
     dashboard). Every worker is warmed up (imports, caches) before the first frame.
     """
 
     def __init__(self, client=None, scheduler=None, n_workers=None):
+        if isinstance(client, (str, os.PathLike)):  # an address or a scheduler file
+            client, scheduler = None, os.fspath(client)
         self.client, self._owned, self.startup = client, [], 0.0
         if client is not None:
             return
@@ -265,12 +278,17 @@ class Cluster:
                 lg.setLevel(level)
 
 
-def _calibration_settings(calibration) -> dict:
+def _calibration_settings(calibration) -> tuple[dict, str | None]:
+    """(the calibration files as absolute paths and the linearity limit, the pattern
+    replacing ``BAYERPAT``) of ``calibrate_files(calibration=...)``."""
     calibration = dict(calibration or {})
-    unknown = sorted(set(calibration) - set(CALIBRATION_KEYS))
+    unknown = sorted(set(calibration) - set(CALIBRATION_KEYS) - {"pattern"})
     if unknown:
         raise ValueError(f"calibration has unknown keys {unknown}; use "
-                         f"{', '.join(CALIBRATION_KEYS)}")
+                         f"{', '.join(CALIBRATION_KEYS)} and pattern")
+    pattern = calibration.pop("pattern", None)
+    if pattern is not None:
+        pattern = validate_pattern(pattern)
     out = {}
     for key, value in calibration.items():
         if value is None:
@@ -282,22 +300,31 @@ def _calibration_settings(calibration) -> dict:
         if not os.path.isfile(path):
             raise FileNotFoundError(f"the {key} file {value} does not exist")
         out[key] = path
-    return out
+    return out, pattern
 
 
-def calibrate_files(paths: Iterable[str | os.PathLike], *,
-                    output_dir: str | os.PathLike,
-                    calibrator: ColorFractionCalibrator | None = None, sensor=None,
-                    reference=None, client=None, scheduler: str | None = None,
+#: The keywords of `calibrate_files` in 0.1 and their new spelling.
+_SPELLINGS = {
+    "sensor": "calibrate_files(frames, ColorFractionCalibrator(sensor, reference))",
+    "reference": "calibrate_files(frames, ColorFractionCalibrator(sensor, reference))",
+    "degree": "a calibrator with fit=FitOptions(degree=...)",
+    "method": "a calibrator with fit=FitOptions(method=...)",
+    **{k: f"a calibrator with extraction=ExtractionOptions({k}=...)"
+       for k in ("rows", "trace", "trace_width", "dispersion_axis")},
+    "pattern": "calibration={'pattern': ...} (replacing BAYERPAT), or a calibrator with "
+               "extraction=ExtractionOptions(pattern='auto')",
+    "scheduler": "client= (an address or a scheduler file)",
+}
+
+
+def calibrate_files(frames: Iterable[str | os.PathLike],
+                    calibrator: ColorFractionCalibrator | None = None, *,
+                    output_dir: str | os.PathLike, calibration: dict | None = None,
+                    reference_solution: str | os.PathLike | None = None, client=None,
                     n_workers: int | None = None, serial: bool = False,
-                    overwrite: bool = False, resume: bool = False, rows=None,
-                    dispersion_axis: int = 1, pattern: str | None = None,
-                    trace: float | None = None, trace_width: int | None = None,
-                    calibration: dict | None = None,
-                    degree: int | None = None, method: str | None = None,
-                    progress: Callable[[int, int, dict], None] | None = None,
-                    reference_solution: str | os.PathLike | None = None):
-    """Calibrate many frames, one Dask task each, and write a summary table.
+                    overwrite: bool = False, resume: bool = False,
+                    progress: Callable[[int, int, dict], None] | None = None, **deprecated):
+    """Calibrate many frames with one calibrator, one Dask task each, and write a summary.
 
     Each frame's solution is written atomically to ``output_dir/<stem>.asdf``; the
     summary (one row per frame, see `SUMMARY_COLUMNS`) to
@@ -307,26 +334,32 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
 
     Parameters
     ----------
-    paths : iterable of str or path-like
+    frames : iterable of str or path-like
         Frames (FITS or DSLR raw); resolved to absolute paths before submission.
         Their file stems must be distinct.
+    calibrator : `~specutils_colorcal.ColorFractionCalibrator`
+        The configured calibrator every frame is fitted with: all its options - the
+        extraction's (the window: rows, trace, dispersion axis, pattern; background,
+        rejection) and the fit's (model, degree, flux model, ...), the detector, the
+        resolution - reach the workers.
     output_dir : str or path-like
         Directory for the solutions and the summary (created if missing).
-    calibrator : `~specutils_colorcal.ColorFractionCalibrator`, optional
-        The configured calibrator every frame is fitted with: all its options (model
-        family, degree, flux model, row balance, detector, search range, ...) reach
-        the workers.
-    sensor, reference : optional
-        Instead of ``calibrator``: a default `~specutils_colorcal.ColorFractionCalibrator`
-        of this sensor (instance, built-in name or ECSV file) and reference, with
-        ``degree`` and ``method`` when given.
-    client : `distributed.Client`, optional
-        Use this client (not closed afterwards).
-    scheduler : str, optional
-        A scheduler address (``tcp://host:port``) or a scheduler file (JSON) of an
-        existing cluster. Default ``DASK_SCHEDULER_ADDRESS`` if set, else an
-        embedded `distributed.LocalCluster` of ``n_workers`` processes with one
-        thread each and no dashboard.
+    calibration : dict, optional
+        How every frame is read: calibration files ``bias``, ``dark``, ``flat``,
+        ``mask`` (paths) and ``linearity_limit`` (counts), as
+        `~specutils_colorcal.frames.calibration.read_reduced_frame` takes them, and
+        ``pattern``, a CFA pattern replacing the frames' ``BAYERPAT`` (their offsets and
+        ``ROWORDER`` still apply).
+    reference_solution : str or path-like, optional
+        A solution file (ASDF) of the reference epoch: each row then holds the frame's
+        change from it (the ``relative_*`` columns, `ColorWavelengthSolution.relative_to
+        <specutils_colorcal.ColorWavelengthSolution.relative_to>`), the sensor error
+        common to both removed.
+    client : `distributed.Client` or str, optional
+        Use this client (not closed afterwards), or connect to the scheduler at this
+        address (``tcp://host:port``) or of this scheduler file (JSON). Default
+        ``DASK_SCHEDULER_ADDRESS`` if set, else an embedded `distributed.LocalCluster`
+        of ``n_workers`` processes with one thread each and no dashboard.
     n_workers : int, optional
         Workers of the embedded cluster (default: the usable cores).
     serial : bool
@@ -337,52 +370,35 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
     resume : bool
         Skip frames that are ``ok`` in the existing summary and whose solution file
         exists; redo the others (replacing their outputs).
-    rows : slice, optional
-        Cross-dispersion rows of the trace.
-    trace, trace_width : float and int, optional
-        Instead of ``rows``: a straight trace at this row, summed over ``trace_width``
-        rows (default from the profile), as `ColorFractionCalibrator.fit` takes them.
-    dispersion_axis : int
-        1 (columns, default) or 0.
-    pattern : str, optional
-        CFA pattern replacing the frames' ``BAYERPAT``; ``"auto"``: the one each frame's
-        colours fit.
-    calibration : dict, optional
-        Calibration files applied to every frame: ``bias``, ``dark``, ``flat``, ``mask``
-        (paths) and ``linearity_limit`` (counts), as
-        `~specutils_colorcal.frames.calibration.read_reduced_frame` takes them.
-    degree : int, optional
-        With ``sensor``/``reference``: degree of the fitted model (default 3).
-    method : {"forward", "paper"}, optional
-        With ``sensor``/``reference``: the estimator (default ``"forward"``).
-    reference_solution : str or path-like, optional
-        A solution file (ASDF) of the reference epoch: each row then holds the frame's
-        change from it (the ``relative_*`` columns, `ColorWavelengthSolution.relative_to
-        <specutils_colorcal.ColorWavelengthSolution.relative_to>`), the sensor error
-        common to both removed.
     progress : callable, optional
         Called as ``progress(done, total, row)`` after each frame.
+    **deprecated
+        The keywords of 0.1 - ``sensor``, ``reference``, ``degree``, ``method`` (a
+        default calibrator), ``rows``, ``trace``, ``trace_width``, ``dispersion_axis``
+        (its window), ``pattern``, ``scheduler`` -, with a `DeprecationWarning` naming
+        the new spelling. Any other keyword is a `TypeError`.
 
     Returns
     -------
     `~astropy.table.Table`
-        The summary, in the order of ``paths``; ``meta['startup']`` and
+        The summary, in the order of ``frames``; ``meta['startup']`` and
         ``meta['shutdown']`` hold the seconds spent starting and closing the cluster
-        start-up time in seconds (0 for ``serial`` or an existing client).
+        (0 for ``serial`` or an existing client).
 
     Raises
     ------
     ValueError
         Duplicate stems, no frames, or bad settings.
     TypeError
-        Both ``calibrator`` and ``sensor``/``reference``, or neither.
+        No calibrator, or both a calibrator and ``sensor``/``reference``.
     OutputExistsError
         A solution exists and neither ``overwrite`` nor ``resume`` was given.
 
     Examples
     --------
     >>> import astropy.units as u
-    >>> from specutils_colorcal import SensorResponse, write_bayer_frame
+    >>> from specutils_colorcal import (ColorFractionCalibrator, SensorResponse,
+    ...                                 write_bayer_frame)
     >>> from specutils_colorcal.batch import calibrate_files
     >>> from specutils_colorcal.simulate import linear_reference, simulate_bayer_frame
     >>> sensor = SensorResponse.builtin("kai11002-like")
@@ -390,13 +406,15 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
     >>> paths = [write_bayer_frame(simulate_bayer_frame(sensor, linear_reference(400),
     ...                                                 n_rows=16, seed=i).ccd,
     ...                            tmp / f"frame{i}.fits") for i in range(2)]
-    >>> summary = calibrate_files(paths, sensor=sensor, reference=[4700, 7000] * u.AA,
-    ...                           output_dir=tmp / "out", serial=True)
+    >>> calibrator = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA)
+    >>> summary = calibrate_files(paths, calibrator, output_dir=tmp / "out", serial=True)
     >>> summary["status"].tolist(), sorted(p.name for p in (tmp / "out").iterdir())
     (['ok', 'ok'], ['frame0.asdf', 'frame1.asdf', 'summary.ecsv'])
     """
-    calibrator = _calibrator(calibrator, sensor, reference, degree, method)
-    files = [os.path.abspath(os.fspath(p)) for p in paths]
+    old = deprecated_keywords("calibrate_files", deprecated, _SPELLINGS)
+    calibrator = _calibrator(calibrator, old)
+    client = old.get("scheduler") if client is None else client
+    files = [os.path.abspath(os.fspath(p)) for p in frames]
     if not files:
         raise ValueError("no frames given")
     out = Path(output_dir).absolute()
@@ -412,7 +430,9 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
     if out.exists() and not out.is_dir():
         raise UnsafePathError(f"output directory {out} is a file, not a directory; "
                               "choose another path")
-    calibration = _calibration_settings(calibration)
+    calibration, pattern = _calibration_settings(calibration)
+    if old.get("pattern") is not None and old["pattern"] != "auto":
+        pattern = validate_pattern(old["pattern"])
     check_distinct([*(("frame", f) for f in files),
                     *((k, v) for k, v in calibration.items() if k != "linearity_limit"),
                     *((("reference solution", reference_solution),) if reference_solution
@@ -426,12 +446,9 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
     try:
         with directory_lock(out):
             return _run_batch(files, outputs, out, summary_path, client=client,
-                              scheduler=scheduler, n_workers=n_workers, serial=serial,
-                              overwrite=overwrite, resume=resume, progress=progress,
-                              settings={"calibrator": calibrator, "rows": rows,
-                                        "dispersion_axis": dispersion_axis,
-                                        "pattern": pattern, "trace": trace,
-                                        "trace_width": trace_width,
+                              n_workers=n_workers, serial=serial, overwrite=overwrite,
+                              resume=resume, progress=progress,
+                              settings={"calibrator": calibrator, "pattern": pattern,
                                         "overwrite": bool(overwrite or resume),
                                         "calibration": calibration,
                                         "reference_solution":
@@ -442,8 +459,8 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
                 out.rmdir()
 
 
-def _run_batch(files, outputs, out, summary_path, *, client, scheduler,
-               n_workers, serial, overwrite, resume, progress, settings):
+def _run_batch(files, outputs, out, summary_path, *, client, n_workers, serial, overwrite,
+               resume, progress, settings):
     """The body of `calibrate_files`, with the output directory locked."""
     if not (overwrite or resume):  # again, now that no other batch can write here
         for o in outputs + [str(summary_path)]:
@@ -485,7 +502,7 @@ def _run_batch(files, outputs, out, summary_path, *, client, scheduler,
             for f, o in todo:
                 record(calibrate_frame(f, o, settings))
         else:
-            cluster = Cluster(client=client, scheduler=scheduler, n_workers=n_workers)
+            cluster = Cluster(client=client, n_workers=n_workers)
             startup = cluster.startup
             try:
                 run_tasks(cluster.client, calibrate_frame,
@@ -555,23 +572,32 @@ def resume_state(summary_path: Path, files: list[str], outputs: list[str], *,
     return earlier, done, listed
 
 
-def _calibrator(calibrator, sensor, reference, degree, method) -> ColorFractionCalibrator:
-    """The calibrator of a batch: the one given, or a default one of sensor and reference."""
+def _calibrator(calibrator, old: dict) -> ColorFractionCalibrator:
+    """The calibrator of a batch: the one given, or (0.1) a default one of ``sensor`` and
+    ``reference``; the 0.1 window keywords applied to its extraction options."""
+    sensor, reference = old.get("sensor"), old.get("reference")
     if calibrator is not None:
-        if sensor is not None or reference is not None or degree is not None \
-                or method is not None:
+        if sensor is not None or reference is not None or "degree" in old or "method" in old:
             raise TypeError("give calibrator= or sensor=/reference= (with degree=, method=), "
                             "not both")
         if not isinstance(calibrator, ColorFractionCalibrator):
             raise TypeError(f"calibrator must be a ColorFractionCalibrator, got "
                             f"{type(calibrator).__name__}")
-        return calibrator
-    if sensor is None or reference is None:
-        raise TypeError("give calibrator= (a configured ColorFractionCalibrator) or both "
-                        "sensor= and reference=")
-    return ColorFractionCalibrator(sensor, reference,
-                                   degree=3 if degree is None else degree,
-                                   method="forward" if method is None else method)
+    elif sensor is None or reference is None:
+        raise TypeError("give calibrator (a configured ColorFractionCalibrator)")
+    else:
+        degree, method = old.get("degree"), old.get("method")
+        calibrator = ColorFractionCalibrator(sensor, reference, fit=FitOptions(
+            degree=3 if degree is None else degree,
+            method="forward" if method is None else method))
+    window = {k: old[k] for k in ("rows", "trace", "trace_width", "dispersion_axis")
+              if old.get(k) is not None}
+    if old.get("pattern") == "auto":
+        window["pattern"] = "auto"
+    if window:
+        calibrator = calibrator.replace(
+            extraction=calibrator.extraction_options.replace(**window))
+    return calibrator
 
 
 def run_tasks(client, task, jobs, record, failed_row) -> None:

@@ -79,7 +79,7 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
                "method": "forward", "flux": flux_model,
                "line_fraction": line_fraction(result.flux[valid])}
     drift = None
-    kind, degree = calibrator.model_kind, calibrator.degree
+    kind, degree = calibrator.fit_options.model, calibrator.fit_options.degree
     if prepared.mode == "sequential":
         quality.update(mode="sequential", drift_fitted=bool(prepared.fit_groups),
                        n_frames=int(prepared.samples.n_groups))
@@ -115,7 +115,8 @@ def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,
                "method": "paper", "flux": "per-position", "row_balance": 1.0,
                "line_fraction": column_line_fraction(prepared.samples.counts)}
     quality_warnings(quality)
-    estimator = f"paper ({calibrator.model_kind}, degree {calibrator.degree})"
+    fit = calibrator.fit_options
+    estimator = f"paper ({fit.model}, degree {fit.degree})"
     return ColorWavelengthSolution(
         cell_fit.model, cell_fit.covariance, n_pixels=prepared.n_dispersion,
         dispersion_axis=prepared.dispersion_axis, quality=quality,

@@ -28,28 +28,33 @@ Two estimators:
     per-pixel wavelengths. On a real mosaic the colours of a cell sit at different
     wavelengths, which biases it.
 
-The calibrator holds only its configuration: ``fit`` keeps no state between calls, so
-one configured calibrator can serve many frames (and threads, and Dask workers).
+The calibrator holds only its configuration - the sensor, the reference, the detector,
+the line-spread function, an `~specutils_colorcal.extract.ExtractionOptions` and a
+`~specutils_colorcal.fit.FitOptions` -: ``fit`` keeps no state between calls, so one
+configured calibrator can serve many frames (and threads, and Dask workers).
 """
 
 from __future__ import annotations
 
 import copy
-from typing import Literal
 
 import astropy.units as u
 import numpy as np
 
+from .._utils.deprecation import deprecated_keywords
 from .._utils.warn import warn
-from .._utils.validation import as_quantity, positive_float, positive_int
+from .._utils.validation import as_quantity, positive_float
 from .assemble import assemble_paper_solution, assemble_solution
 from ..detector import Detector
 from .diagnostics import line_fraction, reference_reversed
 from ..exceptions import CalibrationError, ConvergenceError
+from ..extract import ExtractionOptions
+from ..extract.trace import TraceFit
 from ..fit.forward import fisher_information, fit_forward
-from ..fit.models import (KINDS, design_matrix, initial_model, model_wavelengths, project_onto,
+from ..fit.models import (design_matrix, initial_model, model_wavelengths, project_onto,
                           reference_model)
-from ..fit.sensor_terms import check_nuisances, fitted_nuisances, sensor_terms
+from ..fit.options import FitOptions
+from ..fit.sensor_terms import fitted_nuisances, sensor_terms
 from ..fit.systematics import sensor_sensitivity
 from ..fit.smooth_flux import fisher_information_smooth, fit_smooth_flux
 from ..fit.terms import BackgroundLevels, MeasuredOffsets, default_terms, group_factors
@@ -62,15 +67,26 @@ from ..sensor.lsf import FWHM_PER_SIGMA, convolved_response
 
 __all__ = ["ColorFractionCalibrator", "line_fraction", "velocity_zero_point"]
 
-Method = Literal["forward", "paper"]
-FluxModel = Literal["per-position", "smooth"]
-RowBalance = Literal["auto", "fit", "fixed"]
-BackgroundMode = Literal["auto", "sidebands", "fit", "none"]
-
-METHODS: tuple[str, ...] = ("forward", "paper")
-FLUX_MODELS: tuple[str, ...] = ("per-position", "smooth")
-ROW_BALANCES: tuple[str, ...] = ("auto", "fit", "fixed")
-BACKGROUND_MODES: tuple[str, ...] = ("auto", "sidebands", "fit", "none")
+#: The calibrator's keywords of 0.1 that are now fields of the options objects.
+_FIT_KEYWORDS = ("method", "degree", "model", "n_knots", "search_range", "row_balance",
+                 "max_iterations", "flux", "flux_knot_spacing", "nuisances")
+_EXTRACTION_KEYWORDS = ("background_gap", "background_width", "background_smooth", "reject",
+                        "rejection_threshold")
+_SPELLINGS = {
+    **{k: f"fit=FitOptions({k}=...)" for k in _FIT_KEYWORDS},
+    **{k: f"extraction=ExtractionOptions({k}=...)" for k in _EXTRACTION_KEYWORDS},
+    "nuisance_priors": "fit=FitOptions(nuisances={name: prior, ...})",
+    "background": "extraction=ExtractionOptions(background=...); background='fit' is "
+                  "extraction=ExtractionOptions(background='none') with "
+                  "fit=FitOptions(background_degree=2)",
+    "background_degree": "fit=FitOptions(background_degree=...)",
+}
+#: The calibrator's attributes of 0.1 -> (options attribute, field).
+_OLD_ATTRIBUTES = {
+    **{k: ("fit_options", k) for k in _FIT_KEYWORDS if k != "model"},
+    **{k: ("extraction_options", k) for k in _EXTRACTION_KEYWORDS},
+    "model_kind": ("fit_options", "model"),
+}
 
 
 def _has_bayerpat(data) -> bool:
@@ -78,10 +94,35 @@ def _has_bayerpat(data) -> bool:
     return all((getattr(f, "meta", None) or {}).get("BAYERPAT") is not None for f in frames)
 
 
-def _choice(value, allowed, name: str) -> str:
-    if value not in allowed:
-        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
-    return value
+def _options(extraction, fit, deprecated) -> tuple[ExtractionOptions, FitOptions]:
+    """The options of a calibrator: those given, with the 0.1 keywords applied."""
+    extraction = ExtractionOptions() if extraction is None else extraction
+    fit = FitOptions() if fit is None else fit
+    if not isinstance(extraction, ExtractionOptions):
+        raise TypeError(f"extraction must be ExtractionOptions, got {type(extraction).__name__}")
+    if not isinstance(fit, FitOptions):
+        raise TypeError(f"fit must be FitOptions, got {type(fit).__name__}")
+    if not deprecated:
+        return extraction, fit
+    old = deprecated_keywords("ColorFractionCalibrator", deprecated, _SPELLINGS)
+    fit_changes = {k: old[k] for k in _FIT_KEYWORDS if k in old}
+    ex_changes = {k: old[k] for k in _EXTRACTION_KEYWORDS if k in old}
+    if "nuisance_priors" in old:
+        names = fit_changes.get("nuisances", tuple(fit.nuisances))
+        fit_changes["nuisances"] = FitOptions(nuisances=names).nuisances  # names checked
+        priors = old["nuisance_priors"]
+        if priors is not None and not isinstance(priors, dict):
+            raise TypeError(f"nuisance_priors must be a dict, got {type(priors).__name__}")
+        fit_changes["nuisances"] = {
+            n: (priors or {}).get("crosstalk" if n == "crosstalk-slope" else n)
+            for n in fit_changes["nuisances"]}
+    background = old.get("background")
+    if background == "fit":
+        ex_changes["background"] = "none"
+        fit_changes["background_degree"] = old.get("background_degree", 2)
+    elif background is not None:
+        ex_changes["background"] = background
+    return extraction.replace(**ex_changes), fit.replace(**fit_changes)
 
 
 class ColorFractionCalibrator:
@@ -97,79 +138,43 @@ class ColorFractionCalibrator:
     detector : `~specutils_colorcal.detector.Detector`, optional
         Gain, read noise and saturation; default from the frame's ``GAIN``,
         ``RDNOISE``, ``SATURATE`` keywords.
-    method : {"forward", "paper"}
-        Estimator (see the module documentation).
-    degree : int
-        Degree of the polynomial λ(x) (for ``model="spline"``: the spline degree).
-    model : {"chebyshev", "legendre", "polynomial", "spline"}
-        Family of λ(x).
-    n_knots : int, optional
-        Interior knots of the spline.
-    search_range : `~astropy.units.Quantity`
-        How far from the reference the solution may move.
-    row_balance : {"auto", "fit", "fixed"}
-        Whether to fit the relative weight of the two colour rows of the trace
-        (needed only for traces narrower than ~2 pixels RMS, where the two rows sample
-        the profile differently); ``auto`` fits it only then.
-    min_snr : float
-        Refuse a frame whose median signal-to-noise per position is lower.
-    max_iterations : int
-        Iterations of the fit before it is declared not converged.
-    flux : {"per-position", "smooth"}
-        How the lamp's unknown flux along the dispersion is handled. ``per-position``
-        (default) leaves it free at every position: nothing about the lamp is
-        assumed, so flux structure of any shape (absorption lines of the sky or the
-        Sun included) cannot bias λ. ``smooth`` models log flux as a cubic spline
-        with knots every ``flux_knot_spacing`` pixels
-        (`specutils_colorcal.fit.smooth_flux`), which lets neighbouring positions
-        compare all colours: for a continuum lamp about 30 % lower zero-point error,
-        but biased by flux structure narrower than the knot spacing.
-    flux_knot_spacing : float
-        Knot spacing (pixels) of the smooth flux model. (Sequential-filter
-        observations hold every filter at every position and always use
-        ``per-position``.)
-    background : {"auto", "sidebands", "fit", "none"}
-        The background under the trace (a residual bias offset, scattered light):
-        ``sidebands`` measures it per colour in rows on both sides of the trace window
-        and subtracts it, its variance carried into the noise model
-        (`specutils_colorcal.extract.background`); ``fit`` fits an additive level per
-        colour, a polynomial of degree ``background_degree`` along the dispersion, with
-        the solution (for frames without room for sidebands); ``auto`` (default) uses
-        sidebands when the frame has the rows for them, else nothing.
-    background_gap, background_width : int, optional
-        Rows between the trace window and each sideband (default: the sidebands start
-        6 profile widths from the trace) and rows per sideband (default: as many as
-        there is room for, up to 256).
-    background_smooth : int
-        Knot spacing (columns) of the sideband background's spline along the dispersion.
-    background_degree : int
-        Degree of the fitted background's polynomial (``background="fit"``).
-    reject : bool
-        Reject outlying pixels (cosmic rays, hot pixels) against the local
-        cross-dispersion profile, per colour row (optimal-extraction style).
-    rejection_threshold : float
-        The rejection threshold in sigma.
-    nuisances : sequence of {"gain", "tilt", "shift", "crosstalk"}
-        Sensor nuisances fitted with the solution, each with a Gaussian prior and
-        marginalised into its covariance (`specutils_colorcal.fit.sensor_terms`): a
-        relative gain per channel, its linear change across the sensor table, a
-        wavelength shift per sensor curve, the nearest-neighbour crosstalk fraction
-        (Bayer frames). Their fitted values and
-        sigmas are in the solution's `nuisances
-        <specutils_colorcal.ColorWavelengthSolution.nuisances>`. Default none.
-    nuisance_priors : dict, optional
-        1-sigma priors replacing the defaults (``gain`` 0.02 in log gain, ``tilt``
-        0.02, ``shift`` 0.5 Å, ``crosstalk`` 0.05); a shift prior may be a Quantity.
     resolution : float, optional
         FWHM of the spectrograph's line-spread function in pixels: the sensor's curves
         are convolved with that Gaussian (in Å through the reference's mean
         dispersion, `specutils_colorcal.sensor.lsf`) before the fit. Default none
         (a second-order effect for smooth curves).
+    min_snr : float
+        Refuse a frame whose median signal-to-noise per position is lower.
+    extraction : `~specutils_colorcal.extract.ExtractionOptions`, optional
+        How the colour samples are extracted from a Bayer frame: the window (a
+        ``fit`` call's own ``rows``, ``trace``, ... replace it), the background
+        sidebands, the outlier rejection. Default ``ExtractionOptions()``.
+    fit : `~specutils_colorcal.fit.FitOptions`, optional
+        How the solution is fitted: the estimator (``method``: the forward model or
+        the paper's, see the module documentation), the λ(x) model, the search range,
+        the flux model, the group gains, a fitted background, the sensor nuisances.
+        Default ``FitOptions()``.
+    **deprecated
+        The keywords of 0.1 (``method``, ``degree``, ``model``, ``n_knots``,
+        ``search_range``, ``row_balance``, ``max_iterations``, ``flux``,
+        ``flux_knot_spacing``, ``background``, ``background_gap``, ``background_width``,
+        ``background_smooth``, ``background_degree``, ``reject``,
+        ``rejection_threshold``, ``nuisances``, ``nuisance_priors``), now fields of
+        ``extraction`` and ``fit``: they still work, with a `DeprecationWarning`
+        naming the new spelling. Any other keyword is a `TypeError`.
+
+    Attributes
+    ----------
+    sensor, reference, detector, resolution, min_snr :
+        As given (the sensor resolved to a `~specutils_colorcal.SensorResponse`).
+    extraction_options : `~specutils_colorcal.extract.ExtractionOptions`
+    fit_options : `~specutils_colorcal.fit.FitOptions`
 
     Examples
     --------
     >>> import astropy.units as u
     >>> from specutils_colorcal import ColorFractionCalibrator, SensorResponse
+    >>> from specutils_colorcal.fit import FitOptions
     >>> from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
     >>> sensor = SensorResponse.builtin("kai11002-like")
     >>> truth = distorted_solutions(1, 1000, seed=2)[0]
@@ -179,54 +184,78 @@ class ColorFractionCalibrator:
     >>> err = solution.wavelength() - truth
     >>> bool(abs(err).max() < 5 * solution.wavelength_uncertainty().max())
     True
+
+    Every option is a field of one of two objects:
+
+    >>> smooth = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA,
+    ...                                  fit=FitOptions(flux="smooth", degree=4))
+    >>> smooth.fit_options.flux, smooth.extraction_options.background
+    ('smooth', 'auto')
     """
 
     def __init__(self, sensor, reference, *, detector: Detector | None = None,
-                 method: Method = "forward", degree: int = 3, model: str = "chebyshev",
-                 n_knots: int | None = None, search_range=50 * u.AA,
-                 row_balance: RowBalance = "auto", min_snr: float = 10.0,
-                 max_iterations: int = 50, flux: FluxModel = "per-position",
-                 flux_knot_spacing: float = 16.0, background: BackgroundMode = "auto",
-                 background_gap: int | None = None, background_width: int | None = None,
-                 background_smooth: int = 512, background_degree: int = 2,
-                 reject: bool = True, rejection_threshold: float = 5.0,
-                 nuisances=(), nuisance_priors: dict | None = None,
-                 resolution: float | None = None) -> None:
+                 resolution: float | None = None, min_snr: float = 10.0,
+                 extraction: ExtractionOptions | None = None, fit: FitOptions | None = None,
+                 **deprecated) -> None:
         self.sensor = resolve_sensor(sensor)
         self.reference = reference
         reference_model(reference, 2)  # validate the form early
         if detector is not None and not isinstance(detector, Detector):
             raise TypeError(f"detector must be a Detector, got {type(detector).__name__}")
         self.detector = detector
-        self.method = _choice(method, METHODS, "method")
-        self.degree = positive_int(degree, "degree", minimum=1)
-        self.model_kind = _choice(model, KINDS, "model")
-        self.n_knots = n_knots
-        self.search_range = as_quantity(search_range, u.AA, "search_range")
-        self.row_balance = _choice(row_balance, ROW_BALANCES, "row_balance")
-        self.min_snr = positive_float(min_snr, "min_snr", allow_zero=True)
-        self.max_iterations = positive_int(max_iterations, "max_iterations")
-        self.flux = _choice(flux, FLUX_MODELS, "flux")
-        self.flux_knot_spacing = positive_float(flux_knot_spacing, "flux_knot_spacing")
-        self.background = _choice(background, BACKGROUND_MODES, "background")
-        self.background_gap = (None if background_gap is None
-                               else positive_int(background_gap, "background_gap", minimum=0))
-        self.background_width = (None if background_width is None else
-                                 positive_int(background_width, "background_width", minimum=4))
-        self.background_smooth = positive_int(background_smooth, "background_smooth")
-        self.background_degree = positive_int(background_degree, "background_degree",
-                                              minimum=0)
-        if not isinstance(reject, (bool, np.bool_)):
-            raise TypeError(f"reject must be True or False, got {reject!r}")
-        self.reject = bool(reject)
-        self.rejection_threshold = positive_float(rejection_threshold, "rejection_threshold")
-        self.nuisances, self.nuisance_priors = check_nuisances(nuisances, nuisance_priors)
         self.resolution = (None if resolution is None
                            else positive_float(resolution, "resolution"))
+        self.min_snr = positive_float(min_snr, "min_snr", allow_zero=True)
+        self.extraction_options, self.fit_options = _options(extraction, fit, deprecated)
+
+    def replace(self, **changes) -> ColorFractionCalibrator:
+        """A new calibrator with some of the constructor's arguments changed (``sensor``,
+        ``reference``, ``detector``, ``resolution``, ``min_snr``, ``extraction``,
+        ``fit``).
+
+        Examples
+        --------
+        >>> import astropy.units as u
+        >>> from specutils_colorcal import ColorFractionCalibrator, FitOptions
+        >>> cal = ColorFractionCalibrator("kai11002-like", [4700, 7000] * u.AA)
+        >>> cal.replace(fit=FitOptions(degree=5)).fit_options.degree
+        5
+        """
+        now = {"sensor": self.sensor, "reference": self.reference, "detector": self.detector,
+               "resolution": self.resolution, "min_snr": self.min_snr,
+               "extraction": self.extraction_options, "fit": self.fit_options}
+        unknown = sorted(set(changes) - set(now))
+        if unknown:
+            raise TypeError(f"replace() got an unexpected keyword argument {unknown[0]!r}; "
+                            f"it takes {', '.join(now)}")
+        now.update(changes)
+        return ColorFractionCalibrator(now.pop("sensor"), now.pop("reference"), **now)
 
     def __repr__(self) -> str:
-        return (f"<ColorFractionCalibrator sensor={self.sensor.name!r} method={self.method!r} "
-                f"model={self.model_kind!r} degree={self.degree}>")
+        fit = self.fit_options
+        return (f"<ColorFractionCalibrator sensor={self.sensor.name!r} method={fit.method!r} "
+                f"model={fit.model!r} degree={fit.degree}>")
+
+    def __getattr__(self, name):
+        # the attributes of 0.1, now fields of the options (only reached when missing)
+        if name in _OLD_ATTRIBUTES or name in ("background", "background_degree",
+                                               "nuisance_priors"):
+            options = self.__dict__.get("fit_options"), self.__dict__.get("extraction_options")
+            if None not in options:
+                fit, extraction = options
+                warn(f"ColorFractionCalibrator.{name} is deprecated and will be removed in the "
+                     "next release; read it from .fit_options or .extraction_options",
+                     DeprecationWarning)
+                if name == "background":
+                    return "fit" if fit.background_degree is not None else extraction.background
+                if name == "background_degree":
+                    return 2 if fit.background_degree is None else fit.background_degree
+                if name == "nuisance_priors":
+                    return fit.nuisance_priors
+                where, field = _OLD_ATTRIBUTES[name]
+                value = getattr(self.__dict__[where], field)
+                return tuple(value) if name == "nuisances" else value
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     # ------------------------------------------------------------------ helpers
     def initial_model(self, n_pixels: int):
@@ -241,7 +270,7 @@ class ColorFractionCalibrator:
         lo, hi = float(lam_ref.min()), float(lam_ref.max())
         if not np.all(np.isfinite(lam_ref)) or lo <= 0:
             raise ValueError("the reference solution gives non-positive or NaN wavelengths")
-        span = self.search_range.value
+        span = self.fit_options.search_range.value
         self.sensor.check_covers(lo * u.AA, hi * u.AA, what="reference")
         table = self.sensor.wavelength.to_value(u.AA, equivalencies=u.spectral())
         t_lo, t_hi = float(np.min(table)), float(np.max(table))
@@ -251,28 +280,32 @@ class ColorFractionCalibrator:
             warn(f"the search range (±{span:g} Angstrom around the reference "
                  f"{lo:.1f}-{hi:.1f} Angstrom) reaches beyond the sensor table "
                  f"({t_lo:.1f}-{t_hi:.1f} Angstrom); the search is clipped to the table")
-        degree = 3 if self.model_kind == "spline" else self.degree
-        model0 = initial_model(self.model_kind, degree, (0.0, n_pixels - 1.0),
-                               n_knots=self.n_knots)
+        fit = self.fit_options
+        model0 = initial_model(fit.model, fit.model_degree, (0.0, n_pixels - 1.0),
+                               n_knots=fit.n_knots)
         return project_onto(model0, x, lam_ref), ref, lam_ref
 
     def _terms(self, prepared, log_gain=None) -> tuple:
         """The nuisance terms of a fit: the group gains, and what the options add."""
         samples = prepared.samples
+        fit = self.fit_options
         terms = default_terms(samples, prepared.fit_groups, log_gain)
-        if self.background == "fit" and prepared.mode == "bayer":
-            terms = terms + (BackgroundLevels(len(samples.channels), self.background_degree,
+        if fit.background_degree is not None and prepared.mode == "bayer":
+            terms = terms + (BackgroundLevels(len(samples.channels), fit.background_degree,
                                               names=samples.channels),)
-        terms = terms + sensor_terms(samples, self.nuisances, self.nuisance_priors,
+        terms = terms + sensor_terms(samples, tuple(fit.nuisances), fit.nuisance_priors,
                                      tuple(self.sensor.wavelength_range.value))
         if samples.offset_modes is not None and samples.offset_modes.shape[0]:
             # the sidebands' estimate, already subtracted: its uncertainty as modes
             terms = terms + (MeasuredOffsets(samples.offset_modes.shape[0]),)
         return terms
 
-    def _with_lsf(self, n: int) -> ColorFractionCalibrator:
-        """A copy whose sensor is convolved with the line-spread function (and no
-        ``resolution`` left to apply), for ``n`` pixels along the dispersion."""
+    def _for_frames(self, n: int) -> ColorFractionCalibrator:
+        """The calibrator that fits frames of ``n`` pixels along the dispersion: this one,
+        or (with a ``resolution``) a copy whose sensor is convolved with the line-spread
+        function, in Å through the reference's mean dispersion."""
+        if self.resolution is None:
+            return self
         ref = reference_model(self.reference, n)
         lam = model_wavelengths(ref, np.array([0.0, n - 1.0]))
         dispersion = abs(float(lam[1] - lam[0])) / (n - 1)
@@ -284,12 +317,30 @@ class ColorFractionCalibrator:
 
     def _flux_model(self, prepared) -> str:
         # Sequential-filter observations hold every filter at every position.
-        return "per-position" if prepared.mode == "sequential" else self.flux
+        return "per-position" if prepared.mode == "sequential" else self.fit_options.flux
+
+    def _prepare(self, data, *, pattern, rows, trace, trace_width, dispersion_axis,
+                 fit_drift, check: bool = True):
+        """(prepared input, whether the pattern is to be found) of a call's window."""
+        traces = None
+        if isinstance(trace, (list, tuple)) and trace and \
+                all(isinstance(t, TraceFit) for t in trace):  # the trace found in each frame
+            traces, trace = list(trace), None
+        options = self.extraction_options.with_window(
+            pattern=pattern, rows=rows, trace=trace, trace_width=trace_width,
+            dispersion_axis=dispersion_axis)
+        auto = options.pattern == "auto"
+        if auto:  # the frame's pattern first (relabelled below), or any
+            options = options.replace(pattern=None if _has_bayerpat(data) else "RGGB")
+        fit_drift = self.fit_options.fit_drift if fit_drift is None else fit_drift
+        prepared = prepare_input(self, data, options, traces=traces, fit_drift=fit_drift,
+                                 check=check)
+        return prepared, auto
 
     # ------------------------------------------------------------------ fitting
     def fit(self, data, *, pattern: str | None = None, rows=None, trace=None,
-            trace_width: int | None = None, dispersion_axis: int = 1,
-            source: str | None = None, fit_drift: bool = True):
+            trace_width: int | None = None, dispersion_axis: int | None = None,
+            source: str | None = None, fit_drift: bool | None = None):
         """Fit the wavelength solution of a broadband exposure.
 
         Parameters
@@ -303,23 +354,25 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
             (sequential-filter mode; the sensor is then the filter set and only
             ``rows``, ``dispersion_axis``, ``source`` and ``fit_drift`` apply).
         pattern : str, optional
-            CFA pattern of ``data[0, 0]``; default the frame's ``BAYERPAT`` (with its
-            offsets and ``ROWORDER``). ``"auto"``: the best-fitting of the four patterns
-            (a warning when it is not ``BAYERPAT``'s). A fit that fails or fits poorly
-            tries the other patterns and raises
-            `~specutils_colorcal.calibrate.pattern_check.PatternMismatchError` naming the one that
-            fits; the calibrator never switches pattern silently.
+            CFA pattern of ``data[0, 0]``; default the extraction options' (by default
+            the frame's ``BAYERPAT``, with its offsets and ``ROWORDER``). ``"auto"``: the
+            best-fitting of the four patterns (a warning when it is not ``BAYERPAT``'s).
+            A fit that fails or fits poorly tries the other patterns and raises
+            `~specutils_colorcal.calibrate.pattern_check.PatternMismatchError` naming the
+            one that fits; the calibrator never switches pattern silently.
         rows, trace, trace_width :
-            Cross-dispersion window (see `~specutils_colorcal.extract.extract_colors`):
-            fixed rows, a trace to follow, or - with neither - the trace is found and
-            followed.
-        dispersion_axis : int
-            1 (columns, default) or 0.
+            This frame's cross-dispersion window, replacing the extraction options'
+            (see `~specutils_colorcal.extract.ExtractionOptions`): fixed rows, a trace to
+            follow, or - with neither - the trace is found and followed. For a sequence
+            of frames ``trace`` may be a sequence of
+            `~specutils_colorcal.extract.trace.TraceFit`, the trace found in each.
+        dispersion_axis : int, optional
+            1 (columns) or 0; default the extraction options' (1).
         source : str, optional
             Name of the input (file) recorded in the solution's meta.
-        fit_drift : bool
-            Sequential-filter mode only: fit one lamp-drift factor per exposure
-            jointly with λ(x) (default); False fixes them at 1.
+        fit_drift : bool, optional
+            Sequential-filter mode only: fit one lamp-drift factor per exposure jointly
+            with λ(x); default the fit options' (True); False fixes them at 1.
 
         Returns
         -------
@@ -333,40 +386,45 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
             that fit another CFA pattern
             (`~specutils_colorcal.calibrate.pattern_check.PatternMismatchError`).
         """
-        auto = isinstance(pattern, str) and pattern.strip().lower() == "auto"
-        if auto:
-            pattern = None if _has_bayerpat(data) else "RGGB"  # relabelled below
-        prepared = prepare_input(self, data, pattern=pattern, rows=rows, trace=trace,
-                                 trace_width=trace_width, dispersion_axis=dispersion_axis,
-                                 fit_drift=fit_drift)
-        if self.resolution is not None:  # the same fit with the convolved sensor
-            return self._with_lsf(prepared.n_dispersion).fit(
-                data, pattern="auto" if auto else pattern, rows=rows, trace=trace,
-                trace_width=trace_width, dispersion_axis=dispersion_axis, source=source,
-                fit_drift=fit_drift)
+        prepared, auto = self._prepare(data, pattern=pattern, rows=rows, trace=trace,
+                                       trace_width=trace_width,
+                                       dispersion_axis=dispersion_axis, fit_drift=fit_drift)
+        # the line-spread function convolves the sensor, not the samples: one extraction
+        return self._for_frames(prepared.n_dispersion)._fit_prepared(prepared, auto, source)
+
+    def _fit_prepared(self, prepared, auto: bool, source):
+        """The solution of a prepared input (`fit` after the extraction)."""
+        fit = self.fit_options
         model0, ref_model, lam_ref = self.initial_model(prepared.n_dispersion)
-        if self.method == "paper":
+        if fit.method == "paper":
             if prepared.mode != "bayer":
-                raise CalibrationError(f"method={self.method!r} has no sequential-filter "
+                raise CalibrationError(f"method={fit.method!r} has no sequential-filter "
                                        "form; use method='forward'")
             cells = fit_paper_cells(prepared.samples, self.sensor, model0, ref_model,
                                     n_dispersion=prepared.n_dispersion,
-                                    search_range=self.search_range)
+                                    search_range=fit.search_range)
             return assemble_paper_solution(self, prepared, cells, ref_model, source)
         flux_model = self._flux_model(prepared)
+        built = {}  # the nuisance terms of each input fitted, built once
+
+        def terms_of(candidate):
+            if id(candidate) not in built:
+                built[id(candidate)] = (candidate, self._terms(candidate))
+            return built[id(candidate)][1]
 
         def run(candidate):
-            return self._run(candidate, model0, lam_ref, flux_model)
+            return self._run(candidate, model0, lam_ref, flux_model, terms_of(candidate))
 
         if auto and prepared.mode == "bayer":
             prepared, result = self._auto_pattern(prepared, run)
         else:
             result = self._checked_run(prepared, run, lam_ref)
+        terms = terms_of(prepared)
         sensitivity = sensor_sensitivity(prepared.samples, self.sensor, result.model,
-                                         result.nuisance, self._terms(prepared), result.flux)
+                                         result.nuisance, terms, result.flux)
         return assemble_solution(self, prepared, result, ref_model, source,
                                  flux_model=flux_model, sensitivity=sensitivity,
-                                 nuisances=fitted_nuisances(result, self._terms(prepared)))
+                                 nuisances=fitted_nuisances(result, terms))
 
     def _auto_pattern(self, prepared, run):
         """The best-fitting pattern's (prepared, result), with a warning when it is not
@@ -397,16 +455,17 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                                            model=exc.model, iterations=exc.iterations) from None
                 raise CalibrationError(f"{exc}. {found}") from exc
             if isinstance(exc, ConvergenceError):
-                if bayer and self.background != "fit" and all(
+                if bayer and self.fit_options.background_degree is None and all(
                         ex.background.get("method") == "none" for ex, _, _ in prepared.frames):
                     raise ConvergenceError(
                         f"{exc}. No background was subtracted (background="
-                        f"{self.background!r}; the frame has no room for sidebands beside "
-                        "the trace window, or they were turned off): a frame that still "
-                        "holds an offset (bias or dark not subtracted, scattered light) "
-                        "fails like this; subtract them (--bias, --dark), give rows that "
-                        "leave sidebands, or fit the offset (background='fit', "
-                        "--background fit)", params=exc.params, model=exc.model,
+                        f"{self.extraction_options.background!r}; the frame has no room for "
+                        "sidebands beside the trace window, or they were turned off): a "
+                        "frame that still holds an offset (bias or dark not subtracted, "
+                        "scattered light) fails like this; subtract them (--bias, --dark), "
+                        "give rows that leave sidebands, or fit the offset "
+                        "(FitOptions(background_degree=2), --background fit)",
+                        params=exc.params, model=exc.model,
                         iterations=exc.iterations) from None
             raise
         if bayer and result.reduced_chi2 > POOR_FIT_CHI2:
@@ -423,21 +482,21 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                 f"{lam_ref[0]:g},{lam_ref[-1]:g}) or flip the frame", params=exc.params,
                 model=exc.model, iterations=exc.iterations) from None
 
-    def _run(self, prepared, model0, lam_ref, flux_model):
+    def _run(self, prepared, model0, lam_ref, flux_model, terms):
         samples = prepared.samples
+        fit = self.fit_options
         kwargs = dict(reference_wavelength=lam_ref[samples.x.astype(int)],
-                      search_range=self.search_range.value,
-                      max_iterations=self.max_iterations,
-                      terms=self._terms(prepared))
+                      search_range=fit.search_range.value,
+                      max_iterations=fit.max_iterations, terms=terms)
         if flux_model == "smooth":
             return fit_smooth_flux(samples, self.sensor, model0,
-                                   knot_spacing=self.flux_knot_spacing, **kwargs)
+                                   knot_spacing=fit.flux_knot_spacing, **kwargs)
         return fit_forward(samples, self.sensor, model0, **kwargs)
 
     # ------------------------------------------------------------------ error budget
     def cramer_rao_bound(self, expected, true_wavelength, *, rows=None, trace=None,
-                         trace_width: int | None = None, dispersion_axis: int = 1,
-                         pattern: str | None = None, fit_drift: bool = True,
+                         trace_width: int | None = None, dispersion_axis: int | None = None,
+                         pattern: str | None = None, fit_drift: bool | None = None,
                          drift=None) -> dict:
         """The Cramér-Rao bound of this calibrator's model for a noise-free input.
 
@@ -451,8 +510,9 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
             The true λ at every pixel along the dispersion.
         rows, trace, trace_width, dispersion_axis, pattern :
             As for `fit`.
-        fit_drift : bool
-            Sequential-filter mode: include the drift nuisances (default).
+        fit_drift : bool, optional
+            Sequential-filter mode: include the drift nuisances (default the fit
+            options').
         drift : mapping or sequence of float, optional
             Sequential-filter mode: the true drift factors (default 1).
 
@@ -465,15 +525,14 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
             sequential-filter observation also ``drift_sigma`` (filter -> bound on the
             relative factor).
         """
-        prepared = prepare_input(self, expected, pattern=pattern, rows=rows, trace=trace,
-                                 trace_width=trace_width, dispersion_axis=dispersion_axis,
-                                 fit_drift=fit_drift, check=False)
+        prepared, _ = self._prepare(expected, pattern=pattern, rows=rows, trace=trace,
+                                    trace_width=trace_width, dispersion_axis=dispersion_axis,
+                                    fit_drift=fit_drift, check=False)
+        return self._for_frames(prepared.n_dispersion)._bound(prepared, true_wavelength, drift)
+
+    def _bound(self, prepared, true_wavelength, drift) -> dict:
+        """`cramer_rao_bound` of a prepared input."""
         n = prepared.n_dispersion
-        if self.resolution is not None:
-            return self._with_lsf(n).cramer_rao_bound(
-                expected, true_wavelength, rows=rows, trace=trace, trace_width=trace_width,
-                dispersion_axis=dispersion_axis, pattern=pattern, fit_drift=fit_drift,
-                drift=drift)
         model0, _, _ = self.initial_model(n)
         lam_true = as_quantity(true_wavelength, u.AA, "true_wavelength").value
         if lam_true.shape != (n,):
@@ -489,7 +548,7 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
         terms = self._terms(prepared, log_gain)
         if self._flux_model(prepared) == "smooth":
             info = fisher_information_smooth(samples, self.sensor, truth, terms=terms,
-                                             knot_spacing=self.flux_knot_spacing)
+                                             knot_spacing=self.fit_options.flux_knot_spacing)
         else:
             info = fisher_information(samples, self.sensor, truth, terms=terms)
         full = np.linalg.inv(info)

@@ -27,7 +27,6 @@ import numpy as np
 from ..detector import frame_noise_model
 from ..exceptions import CalibrationError
 from ..extract import ExtractedColors, ExtractionOptions, extract_colors
-from ..extract.trace import TraceFit
 from ..fit.samples import Samples
 
 __all__ = ["PreparedInput", "prepare_input", "relabel", "median_snr"]
@@ -128,10 +127,8 @@ def _from_extracted(ex: ExtractedColors, calibrator, gain, read_noise, *, check:
     snr = median_snr(samples)
     if check:
         _check_snr(snr, calibrator.min_snr, "frame", samples)
-    if calibrator.row_balance == "auto":
-        fit_groups = ex.profile_sigma < 2.0
-    else:
-        fit_groups = calibrator.row_balance == "fit"
+    row_balance = calibrator.fit_options.row_balance
+    fit_groups = ex.profile_sigma < 2.0 if row_balance == "auto" else row_balance == "fit"
     return PreparedInput(samples=samples, n_dispersion=ex.n_dispersion,
                          dispersion_axis=ex.dispersion_axis, mode="bayer", snr=snr,
                          fit_groups=fit_groups, group_names=("even rows", "odd rows"),
@@ -182,8 +179,7 @@ def relabel(prepared: PreparedInput, calibrator, pattern: str) -> PreparedInput:
     return parts[0] if len(parts) == 1 else _stack(parts, False, calibrator.min_snr)
 
 
-def prepare_input(calibrator, data, *, pattern=None, rows=None, trace=None,
-                  trace_width: int | None = None, dispersion_axis: int = 1,
+def prepare_input(calibrator, data, options: ExtractionOptions, *, traces=None,
                   fit_drift: bool = True, check: bool = True) -> PreparedInput:
     """The `PreparedInput` of any input the calibrator accepts (see the module table).
 
@@ -194,10 +190,11 @@ def prepare_input(calibrator, data, *, pattern=None, rows=None, trace=None,
     data : `~astropy.nddata.CCDData`, `~specutils_colorcal.extract.ExtractedColors`, a \
 sequence of them, or an object with ``forward_data`` \
 (`~specutils_colorcal.sequential.SequentialFilterObservation`)
-    pattern, rows, trace, trace_width, dispersion_axis :
-        The extraction (Bayer frames; sequential observations take ``rows`` and
-        ``dispersion_axis``). For a sequence of frames ``trace`` may be a sequence of
-        `~specutils_colorcal.extract.trace.TraceFit`, the trace found in each.
+    options : `~specutils_colorcal.extract.ExtractionOptions`
+        The extraction of Bayer frames, with this call's window (sequential
+        observations take its ``rows`` and ``dispersion_axis``).
+    traces : sequence of `~specutils_colorcal.extract.trace.TraceFit`, optional
+        For a sequence of frames: the trace found in each (replacing the options').
     fit_drift : bool
         Sequential-filter mode: fit the lamp drift between exposures.
     check : bool
@@ -206,47 +203,38 @@ sequence of them, or an object with ``forward_data`` \
     if isinstance(data, (list, tuple)):
         if not data:
             raise ValueError("an empty sequence of frames; give at least one")
-        traces = [trace] * len(data)
-        if isinstance(trace, (list, tuple)) and trace and \
-                all(isinstance(t, TraceFit) for t in trace):  # the trace found in each
-            if len(trace) != len(data):
-                raise ValueError(f"{len(trace)} traces found for {len(data)} frames; give "
+        each = [options] * len(data)
+        if traces is not None:
+            if len(traces) != len(data):
+                raise ValueError(f"{len(traces)} traces found for {len(data)} frames; give "
                                  "one per frame")
-            traces = list(trace)
-        parts = [prepare_input(calibrator, item, pattern=pattern, rows=rows, trace=one,
-                               trace_width=trace_width, dispersion_axis=dispersion_axis,
-                               fit_drift=fit_drift, check=check)
-                 for item, one in zip(data, traces)]
+            each = [options.with_window(trace=t) for t in traces]
+        parts = [prepare_input(calibrator, item, one, fit_drift=fit_drift, check=check)
+                 for item, one in zip(data, each)]
         if any(p.mode != "bayer" for p in parts):
             raise TypeError("a sequence of inputs must hold Bayer frames (CCDData or "
                             "ExtractedColors); fit sequential-filter observations one by one")
         return parts[0] if len(parts) == 1 else _stack(parts, check, calibrator.min_snr)
+    if traces is not None:
+        raise TypeError("a sequence of traces found is for a sequence of frames")
     if isinstance(data, ExtractedColors):
         gain, read_noise, _ = frame_noise_model(data, calibrator.detector)
         return _from_extracted(data, calibrator, gain, read_noise, check=check)
     if hasattr(data, "forward_data"):
-        samples = data.forward_data(calibrator.sensor, rows=rows,
-                                    dispersion_axis=dispersion_axis,
+        samples = data.forward_data(calibrator.sensor, rows=options.rows,
+                                    dispersion_axis=options.dispersion_axis,
                                     detector=calibrator.detector)
         snr = median_snr(samples)
         if check:
             _check_snr(snr, calibrator.min_snr, "frames")
         names = tuple(samples.channels)
         return PreparedInput(samples=samples, n_dispersion=samples.n_columns,
-                             dispersion_axis=dispersion_axis, mode="sequential", snr=snr,
-                             fit_groups=bool(fit_drift), group_names=names,
+                             dispersion_axis=options.dispersion_axis, mode="sequential",
+                             snr=snr, fit_groups=bool(fit_drift), group_names=names,
                              labels=["/".join(names)] * samples.n_columns)
     if not hasattr(data, "data"):
         raise TypeError("fit() takes a CCDData frame, ExtractedColors or a "
                         f"SequentialFilterObservation, got {type(data).__name__}")
     gain, read_noise, saturation = frame_noise_model(data, calibrator.detector)
-    background = calibrator.background
-    options = ExtractionOptions(
-        background="none" if background == "fit" else background,
-        background_gap=calibrator.background_gap, background_width=calibrator.background_width,
-        background_smooth=calibrator.background_smooth, reject=calibrator.reject,
-        rejection_threshold=calibrator.rejection_threshold)
-    ex = extract_colors(data, options, pattern=pattern, rows=rows, trace=trace,
-                        trace_width=trace_width, dispersion_axis=dispersion_axis,
-                        saturation=saturation, gain=gain, read_noise=read_noise)
+    ex = extract_colors(data, options, saturation=saturation, gain=gain, read_noise=read_noise)
     return _from_extracted(ex, calibrator, gain, read_noise, check=check)

@@ -9,7 +9,8 @@ import sys
 __all__ = ["EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "UsageError", "Parser", "parse_reference",
            "parse_rows", "parse_quantity", "print_json", "progress_bar", "is_user_error",
            "one_line", "show_warning", "write_figure", "add_calibrator_options",
-           "calibrator_from_args", "check_paths", "file_option", "check_range",
+           "options_from_args", "calibrator_from_args", "trace_options",
+           "check_paths", "file_option", "check_range",
            "check_n_workers", "usable_cores",
            "MAX_DEGREE"]
 
@@ -227,7 +228,24 @@ def write_figure(figure, path: str, *, overwrite: bool) -> None:
 
 
 def add_calibrator_options(parser) -> None:
-    """The options of a `~specutils_colorcal.ColorFractionCalibrator` (calibrate, batch)."""
+    """Every option of a `~specutils_colorcal.ColorFractionCalibrator`, each defined here
+    once (``calibrate``, ``batch``, ``rv``): the window (``--rows``, ``--trace``,
+    ``--trace-width``, ``--dispersion-axis``, ``--pattern``), the rest of the extraction
+    (``--background*``, ``--no-reject``, ``--rejection-threshold``), the fit
+    (``--degree``, ``--model``, ``--method``, ``--flux``, ``--search-range``,
+    ``--nuisance``) and ``--resolution``; `options_from_args` turns them into the
+    options objects."""
+    parser.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
+    parser.add_argument("--trace", default=None, metavar="ROW",
+                        help="a straight trace along the dispersion at this row (instead of "
+                        "finding it, or of --rows)")
+    parser.add_argument("--trace-width", type=int, default=None, metavar="ROWS",
+                        help="full width of the window summed about --trace (default: from "
+                        "the profile)")
+    parser.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
+    parser.add_argument("--pattern", default=None,
+                        help="CFA pattern replacing BAYERPAT, or 'auto': the one the colours "
+                        "fit")
     parser.add_argument("--degree", type=int, default=3,
                         help="degree of the λ(x) polynomial (default 3)")
     parser.add_argument("--model", default="chebyshev",
@@ -265,11 +283,41 @@ def add_calibrator_options(parser) -> None:
                         "are convolved with it before the fit (default none)")
 
 
-def calibrator_from_args(args, sensor, reference):
-    """The `~specutils_colorcal.ColorFractionCalibrator` the options describe."""
+def trace_options(args, rows):
+    """(trace, trace_width) of ``--trace ROW`` and ``--trace-width ROWS``."""
+    import math
+
+    if args.trace is None:
+        if args.trace_width is not None:
+            raise UsageError("--trace-width needs --trace ROW (or give --rows A:B)")
+        return None, None
+    if rows is not None:
+        raise UsageError("give --rows A:B or --trace ROW, not both")
+    try:
+        centre = float(args.trace)
+    except ValueError:
+        centre = math.nan
+    if not math.isfinite(centre) or centre < 0:
+        raise UsageError(f"--trace {args.trace!r}: give the row (cross-dispersion index) of "
+                         "the trace's centre, e.g. --trace 31.5")
+    if args.trace_width is not None and not 2 <= args.trace_width <= 100000:
+        raise UsageError(f"--trace-width {args.trace_width}: give a number of rows >= 2")
+    return centre, args.trace_width
+
+
+def options_from_args(args):
+    """(`~specutils_colorcal.extract.ExtractionOptions`,
+    `~specutils_colorcal.fit.FitOptions`) of the calibrator options, checked (a
+    `UsageError` naming the option).
+
+    ``--pattern auto`` is the extraction's ``pattern="auto"``; a pattern given replaces
+    the frames' ``BAYERPAT`` when they are read (their offsets and ``ROWORDER`` still
+    apply: `~specutils_colorcal.cli._frames.frame_settings`), not the extraction's.
+    """
     import astropy.units as u
 
-    from ..calibrate.calibrator import ColorFractionCalibrator
+    from ..extract import ExtractionOptions
+    from ..fit.options import FitOptions
 
     check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
     if args.method == "paper" and args.flux != "per-position":
@@ -283,15 +331,29 @@ def calibrator_from_args(args, sensor, reference):
             check_range(value, "--" + option.replace("_", "-"), 0 if option.endswith("gap")
                         else 1, 100000, what="a number of rows")
     search = parse_quantity(args.search_range, u.AA, "--search-range")
-    return ColorFractionCalibrator(sensor, reference, method=args.method, degree=args.degree,
-                                   model=args.model, flux=args.flux, search_range=search,
-                                   background=args.background,
-                                   background_gap=args.background_gap,
-                                   background_width=args.background_width,
-                                   reject=not args.no_reject,
-                                   rejection_threshold=args.rejection_threshold,
-                                   nuisances=_nuisances(args.nuisance),
-                                   resolution=args.resolution)
+    rows = parse_rows(args.rows)
+    trace, trace_width = trace_options(args, rows)
+    auto = args.pattern is not None and args.pattern.strip().lower() == "auto"
+    fit_background = args.background == "fit"
+    extraction = ExtractionOptions(
+        pattern="auto" if auto else None, rows=rows, trace=trace, trace_width=trace_width,
+        dispersion_axis=args.dispersion_axis,
+        background="none" if fit_background else args.background,
+        background_gap=args.background_gap, background_width=args.background_width,
+        reject=not args.no_reject, rejection_threshold=args.rejection_threshold)
+    fit = FitOptions(method=args.method, degree=args.degree, model=args.model, flux=args.flux,
+                     search_range=search, background_degree=2 if fit_background else None,
+                     nuisances=_nuisances(args.nuisance))
+    return extraction, fit
+
+
+def calibrator_from_args(args, sensor, reference):
+    """The `~specutils_colorcal.ColorFractionCalibrator` the options describe."""
+    from ..calibrate.calibrator import ColorFractionCalibrator
+
+    extraction, fit = options_from_args(args)
+    return ColorFractionCalibrator(sensor, reference, resolution=args.resolution,
+                                   extraction=extraction, fit=fit)
 
 
 def _nuisances(text) -> tuple[str, ...]:

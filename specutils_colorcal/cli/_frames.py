@@ -1,8 +1,9 @@
-"""Calibration-frame options of ``colorcal calibrate`` and ``colorcal batch``."""
+"""How ``colorcal calibrate`` and ``colorcal batch`` read frames: calibration frames, the
+pattern replacing ``BAYERPAT``."""
 
 from __future__ import annotations
 
-__all__ = ["add_frame_options", "frame_settings", "read_pattern", "fit_pattern"]
+__all__ = ["add_frame_options", "frame_settings"]
 
 
 def add_frame_options(parser) -> None:
@@ -23,23 +24,16 @@ def add_frame_options(parser) -> None:
 
 def frame_settings(args) -> dict:
     """The `~specutils_colorcal.frames.calibration.read_reduced_frame` keywords of the
-    options (file paths made absolute, for batch workers in other directories)."""
+    options (file paths made absolute, for batch workers in other directories), with the
+    ``--pattern`` that replaces the frames' ``BAYERPAT`` (``auto`` reads with the file's
+    and lets the calibrator find it)."""
     import os
 
-    out = {}
+    pattern = getattr(args, "pattern", None)
+    out = {"pattern": None if pattern is None or pattern.strip().lower() == "auto"
+           else pattern}
     for key in ("bias", "dark", "flat", "mask"):
         value = getattr(args, key, None)
         out[key] = None if value is None else os.path.abspath(value)
     out["linearity_limit"] = getattr(args, "linearity_limit", None)
     return out
-
-
-def read_pattern(pattern: str | None) -> str | None:
-    """The pattern to read frames with (``auto`` reads with the file's BAYERPAT)."""
-    return None if pattern is not None and pattern.strip().lower() == "auto" else pattern
-
-
-def fit_pattern(pattern: str | None) -> str | None:
-    """The pattern to fit with: ``auto`` asks the calibrator to find it; a pattern given
-    was applied when reading (it replaced BAYERPAT there)."""
-    return "auto" if pattern is not None and pattern.strip().lower() == "auto" else None

@@ -8,10 +8,10 @@ import time
 
 from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
                       calibrator_from_args, check_n_workers, check_paths, choose_serial,
-                      parse_reference, parse_rows, print_json, write_figure)
+                      parse_reference, parse_rows, print_json, trace_options, write_figure)
 
 from ._frames import add_frame_options, frame_settings
-from .calibrate import add_trace_options, calibrate_inputs, trace_options
+from .calibrate import calibrate_inputs
 
 __all__ = ["add_parsers"]
 
@@ -60,8 +60,8 @@ def _cmd_batch(args) -> int:
     if args.output_dir == "":
         raise UsageError("--output-dir '': give a directory (created if missing)")
     reference = parse_reference(args.reference)
-    rows = parse_rows(args.rows)
-    trace, trace_width = trace_options(args, rows)
+    parse_rows(args.rows)
+    trace_options(args, parse_rows(args.rows))
     if args.scheduler is not None and args.scheduler_file is not None:
         raise UsageError("give --scheduler or --scheduler-file, not both")
     if args.serial and (args.scheduler is not None or args.scheduler_file is not None):
@@ -74,13 +74,10 @@ def _cmd_batch(args) -> int:
     start = time.perf_counter()
     try:
         summary = calibrate_files(
-            args.frames, calibrator=calibrator, output_dir=args.output_dir,
-            scheduler=scheduler, n_workers=args.n_workers, serial=serial,
-            overwrite=args.overwrite, resume=args.resume, rows=rows,
-            dispersion_axis=args.dispersion_axis, pattern=args.pattern,
-            trace=trace, trace_width=trace_width,
-            calibration=frame_settings(args), progress=progress,
-            reference_solution=args.reference_solution)
+            args.frames, calibrator, output_dir=args.output_dir,
+            calibration=frame_settings(args), reference_solution=args.reference_solution,
+            client=scheduler, n_workers=args.n_workers, serial=serial,
+            overwrite=args.overwrite, resume=args.resume, progress=progress)
     finally:
         progress.close()
     elapsed = time.perf_counter() - start
@@ -186,13 +183,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    "last pixel")
     p.add_argument("--output-dir", required=True, metavar="DIR",
                    help="where to write <frame stem>.asdf and summary.ecsv")
-    p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
-    add_trace_options(p)
-    p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
-    p.add_argument("--pattern", default=None,
-                   help="CFA pattern replacing BAYERPAT, or 'auto': the one the colours fit")
-    add_frame_options(p)
     add_calibrator_options(p)
+    add_frame_options(p)
     p.add_argument("--scheduler", default=None, metavar="ADDR",
                    help="address of a running Dask scheduler, e.g. tcp://host:8786 "
                    "(default: DASK_SCHEDULER_ADDRESS, else a local cluster)")

@@ -7,7 +7,7 @@ import os
 from ._common import (EXIT_OK, UsageError, add_calibrator_options, calibrator_from_args,
                       check_paths, file_option, parse_reference, parse_rows, print_json,
                       write_figure)
-from ._frames import add_frame_options, fit_pattern, frame_settings, read_pattern
+from ._frames import add_frame_options, frame_settings
 
 __all__ = ["add_parsers", "calibrate_inputs", "WCS_KEYS"]
 
@@ -16,37 +16,30 @@ def _cmd_calibrate(args) -> int:
     import astropy.units as u
 
     reference = parse_reference(args.reference)
-    rows = parse_rows(args.rows)
+    parse_rows(args.rows)  # a malformed --rows is reported before the files are checked
     if args.filters is not None:
-        return _cmd_calibrate_sequential(args, reference, rows)
+        return _cmd_calibrate_sequential(args, reference)
     if args.sensor is None:
         raise UsageError("calibrate needs --sensor (a Bayer frame) or --filters "
                          "(monochrome frames through filters in turn)")
     check_paths(args, inputs=calibrate_inputs(args),
                 outputs=[("--output", args.output), ("--plot", args.plot)])
     calibrator = calibrator_from_args(args, args.sensor, reference)
-    settings = frame_settings(args)
-    trace, trace_width = trace_options(args, rows)
-    frames, rows, trace = _read_frames(args, calibrator, rows, trace, settings)
-    solution = calibrator.fit(frames, rows=rows,
-                              trace=trace, trace_width=trace_width,
-                              dispersion_axis=args.dispersion_axis,
-                              pattern=fit_pattern(args.pattern),
+    frames, rows, trace = _read_frames(args, calibrator, frame_settings(args))
+    solution = calibrator.fit(frames, rows=rows, trace=trace,
                               source=", ".join(os.path.abspath(f) for f in args.frames))
     return _report_solution(args, solution, reference, u)
 
 
-def _read_frames(args, calibrator, rows, trace, settings):
+def _read_frames(args, calibrator, settings):
     """(frame or frames, rows, trace) to fit: of each frame only the rows the fit uses
     (`~specutils_colorcal.frames.partial.read_for_fit`: the solution of the whole frames)."""
     from ..frames.calibration import read_reduced_frame
     from ..extract.trace import TraceFit
     from ..frames.partial import read_for_fit
 
-    pattern = read_pattern(args.pattern)
-    read = [read_for_fit(f, calibrator, pattern=pattern, rows=rows, trace=trace,
-                         dispersion_axis=args.dispersion_axis, **settings)
-            for f in args.frames]
+    rows, trace = calibrator.extraction_options.rows, calibrator.extraction_options.trace
+    read = [read_for_fit(f, calibrator, **settings) for f in args.frames]
     if len(read) == 1:
         return read[0]
     frames = [frame for frame, _, _ in read]
@@ -57,40 +50,7 @@ def _read_frames(args, calibrator, rows, trace, settings):
     if rows is not None and len({(r.start, r.stop) for _, r, _ in read}) == 1:
         return frames, read[0][1], None
     del frames, read  # frames read in different ways: all of them whole
-    return [read_reduced_frame(f, pattern=pattern, **settings) for f in args.frames], rows, \
-        trace
-
-
-def trace_options(args, rows):
-    """(trace, trace_width) of ``--trace ROW`` and ``--trace-width ROWS``."""
-    import math
-
-    if args.trace is None:
-        if args.trace_width is not None:
-            raise UsageError("--trace-width needs --trace ROW (or give --rows A:B)")
-        return None, None
-    if rows is not None:
-        raise UsageError("give --rows A:B or --trace ROW, not both")
-    try:
-        centre = float(args.trace)
-    except ValueError:
-        centre = math.nan
-    if not math.isfinite(centre) or centre < 0:
-        raise UsageError(f"--trace {args.trace!r}: give the row (cross-dispersion index) of "
-                         "the trace's centre, e.g. --trace 31.5")
-    if args.trace_width is not None and not 2 <= args.trace_width <= 100000:
-        raise UsageError(f"--trace-width {args.trace_width}: give a number of rows >= 2")
-    return centre, args.trace_width
-
-
-def add_trace_options(p) -> None:
-    """``--trace ROW`` and ``--trace-width ROWS`` (``calibrate`` and ``batch``)."""
-    p.add_argument("--trace", default=None, metavar="ROW",
-                   help="a straight trace along the dispersion at this row (instead of "
-                   "finding it, or of --rows)")
-    p.add_argument("--trace-width", type=int, default=None, metavar="ROWS",
-                   help="full width of the window summed about --trace (default: from the "
-                   "profile)")
+    return [read_reduced_frame(f, **settings) for f in args.frames], rows, trace
 
 
 def calibrate_inputs(args) -> list:
@@ -102,7 +62,7 @@ def calibrate_inputs(args) -> list:
     return inputs
 
 
-def _cmd_calibrate_sequential(args, reference, rows) -> int:
+def _cmd_calibrate_sequential(args, reference) -> int:
     """Sequential-filter mode: several monochrome frames, each FILTER a --filters column."""
     import astropy.units as u
 
@@ -122,7 +82,7 @@ def _cmd_calibrate_sequential(args, reference, rows) -> int:
     observation = SequentialFilterObservation([read_filter_frame(f) for f in args.frames],
                                               filters=filters)
     calibrator = calibrator_from_args(args, filters, reference)
-    solution = calibrator.fit(observation, rows=rows, dispersion_axis=args.dispersion_axis,
+    solution = calibrator.fit(observation,
                               source=", ".join(os.path.abspath(f) for f in args.frames))
     return _report_solution(args, solution, reference, u)
 
@@ -316,13 +276,8 @@ def add_parsers(sub) -> None:
                    "filter (its FILTER keyword names the column)")
     p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
                    "last pixel")
-    p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
-    add_trace_options(p)
-    p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
-    p.add_argument("--pattern", default=None,
-                   help="CFA pattern replacing BAYERPAT, or 'auto': the one the colours fit")
-    add_frame_options(p)
     add_calibrator_options(p)
+    add_frame_options(p)
     p.add_argument("--output", default=None, metavar="SOLUTION.asdf")
     p.add_argument("--plot", default=None, metavar="QA.png")
     p.add_argument("--overwrite", action="store_true")

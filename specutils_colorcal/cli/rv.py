@@ -6,8 +6,9 @@ import sys
 
 from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
                       calibrator_from_args, check_n_workers, check_paths, choose_serial,
-                      file_option, parse_quantity, parse_reference, parse_rows, print_json,
-                      progress_bar, write_figure)
+                      file_option, parse_quantity, parse_reference, print_json, progress_bar,
+                      write_figure)
+from ._frames import frame_settings
 
 __all__ = ["add_parsers"]
 
@@ -80,10 +81,9 @@ def _cmd_rv(args) -> int:
     try:
         table = measure_rv_files(
             args.frames, calibrator=calibrator, template=template,
-            rows=parse_rows(args.rows), dispersion_axis=args.dispersion_axis,
-            pattern=args.pattern, barycentric=not args.no_barycentric, location=location,
-            observatory=args.observatory, rv_options=options, serial=serial,
-            scheduler=scheduler, n_workers=args.n_workers,
+            calibration=frame_settings(args), barycentric=not args.no_barycentric,
+            site=location if location is not None else args.observatory,
+            rv_options=options, client=scheduler, n_workers=args.n_workers, serial=serial,
             progress=lambda done, total, row: bar.update_to(done))
     finally:
         bar.close()
@@ -139,9 +139,6 @@ def add_parsers(sub) -> None:
                    help="the template is continuum-normalised already")
     p.add_argument("--output", default=None, metavar="rv.ecsv")
     p.add_argument("--plot", default=None, metavar="rv.png")
-    p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
-    p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
-    p.add_argument("--pattern", default=None, help="CFA pattern (default: BAYERPAT)")
     add_calibrator_options(p)
     p.add_argument("--continuum-degree", type=int, default=5,
                    help="degree of the continuum fitted with the velocity (default 5)")

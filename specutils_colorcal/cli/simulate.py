@@ -83,6 +83,7 @@ def _cmd_demo(args) -> int:
     from .._utils.files import check_output
     from ..calibrate.calibrator import ColorFractionCalibrator
     from ..detector import KAI11002
+    from ..fit.options import FitOptions
     from ..frames.io import read_bayer_frame, write_bayer_frame
     from ..fit.zero_point import velocity_zero_point
     from ..sensor import SensorResponse
@@ -114,7 +115,7 @@ def _cmd_demo(args) -> int:
     ccd = read_bayer_frame(frame_path)
     reference = [4700, 7000] * u.AA
     # The demo's lamp is a smooth continuum: the smooth-flux model is the best estimator.
-    calibrator = ColorFractionCalibrator(sensor, reference, flux="smooth")
+    calibrator = ColorFractionCalibrator(sensor, reference, fit=FitOptions(flux="smooth"))
     solution = calibrator.fit(ccd, source=str(frame_path.resolve()))
     solution.write(sol_path, overwrite=args.overwrite)
     from ..solution.qa_plot import plot_solution_qa

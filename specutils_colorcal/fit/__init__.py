@@ -8,5 +8,10 @@
 ``forward``        flux free at every column (profiled out)
 ``smooth_flux``    flux a smooth spline along the dispersion
 ``result``         `FitResult`
+``options``        `FitOptions`: what the fit is told (estimator, model, flux, nuisances)
 =================  ==========================================================
 """
+
+from .options import FitOptions
+
+__all__ = ["FitOptions"]

@@ -1,8 +1,10 @@
 """Reading only the rows of a large frame that the calibrator uses (CLI).
 
 A whole frame as float64 is 4 x its 16-bit file; the extraction uses the trace's
-window, its sidebands and the rows about them. `read_for_fit` reads only those rows of
-a FITS frame (dispersion along the rows): for fixed ``rows`` directly, and when the
+window, its sidebands and the rows about them - the rows its own options reach
+(`~specutils_colorcal.extract.ExtractionOptions.rows_read`, the one place that geometry
+is written). `read_for_fit` reads only those rows of a FITS frame (dispersion along the
+rows): for fixed ``rows`` directly, and when the
 trace is to be found, after finding it (`~specutils_colorcal.extract.trace.
 find_trace_in_rows`) from the frame read a few rows at a time. It returns what
 `~specutils_colorcal.ColorFractionCalibrator.fit` then takes - the frame's rows, the
@@ -24,30 +26,7 @@ from ..exceptions import FrameError
 from ..extract.trace import TraceFit, find_trace_in_rows
 from .io import fits_frame_shape
 
-__all__ = ["read_for_fit", "rows_to_read"]
-
-#: Rows per sideband at most, and the rows the ADC-floor estimate reaches beyond them
-#: (`~specutils_colorcal.extract.extract_colors`).
-_SIDEBAND_ROWS, _FLOOR_EXTRA = 256, 8
-
-
-def rows_to_read(lo: int, hi: int, n_rows: int, *, sigma: float | None, half: int,
-                 gap: int | None = None, width: int | None = None) -> tuple[int, int]:
-    """(start, stop) of the rows `~specutils_colorcal.extract.extract_colors` reads for a
-    window of rows ``lo..hi`` (its sidebands, the region of its ADC floor and of its
-    bad-pixel map), the start even so that the CFA pattern stays that of the frame.
-
-    ``sigma`` is the profile's width when known (a trace found), ``half`` the window's
-    half height, ``gap`` and ``width`` the calibrator's sideband settings.
-    """
-    height = hi - lo
-    wing = 6.0 * sigma if sigma is not None and np.isfinite(sigma) else half + 3
-    gap_used = int(max(3, np.ceil(wing - half))) if gap is None else int(gap)
-    floor = height + 2 * (_SIDEBAND_ROWS + int(6 * (sigma or 0.0)) + _FLOOR_EXTRA)
-    region = _SIDEBAND_ROWS + (gap if gap is not None else 64) + 48
-    margin = max(floor, region, gap_used + (width or _SIDEBAND_ROWS) + 1) + 2
-    start = max(lo - margin, 0) // 2 * 2
-    return start, min(hi + margin + 1, n_rows)
+__all__ = ["read_for_fit"]
 
 
 def _row_reader(path, calibrator, pattern, calibration, n_columns):
@@ -86,7 +65,7 @@ def _row_reader(path, calibrator, pattern, calibration, n_columns):
 
 
 def read_for_fit(path: str | os.PathLike, calibrator, *, pattern: str | None = None,
-                 rows=None, trace=None, dispersion_axis: int = 1, **calibration):
+                 rows=None, trace=None, dispersion_axis: int | None = None, **calibration):
     """(frame, rows, trace) to give `~specutils_colorcal.ColorFractionCalibrator.fit`
     for the frame at ``path``: only the rows it uses read, when that can be done.
 
@@ -95,14 +74,15 @@ def read_for_fit(path: str | os.PathLike, calibrator, *, pattern: str | None = N
     path : str or os.PathLike
         The raw frame.
     calibrator : `~specutils_colorcal.ColorFractionCalibrator`
-        Its detector (the saturation level) and sideband settings are used.
+        Its detector (the saturation level) and extraction options (the window, the
+        sidebands and the rows they reach: `~specutils_colorcal.extract.ExtractionOptions.
+        rows_read`) are used.
     pattern : str, optional
-        As for `~specutils_colorcal.frames.calibration.read_reduced_frame`.
-    rows : slice, optional
-        The trace's rows (of the whole frame); default: the trace is found.
-    trace : optional
-        A trace given: the whole frame is read.
-    dispersion_axis : int
+        A pattern replacing the frame's ``BAYERPAT``, as for
+        `~specutils_colorcal.frames.calibration.read_reduced_frame`.
+    rows, trace, dispersion_axis : optional
+        The window, replacing the calibrator's extraction options' (``rows`` of the whole
+        frame; a trace given has the whole frame read); default theirs.
     **calibration
         ``bias``, ``dark``, ``flat``, ``mask``, ``linearity_limit`` (read for the same rows).
 
@@ -113,10 +93,15 @@ def read_for_fit(path: str | os.PathLike, calibrator, *, pattern: str | None = N
         only some rows were read), the rows and the trace to fit it with (in its rows;
         a `~specutils_colorcal.extract.trace.TraceFit` for a trace found).
     """
+    options = calibrator.extraction_options.with_window(rows=rows, trace=trace,
+                                                        dispersion_axis=dispersion_axis)
+    rows, trace = options.rows, options.trace
+
     def whole():
         return read_reduced_frame(path, pattern=pattern, **calibration), rows, trace
 
-    if dispersion_axis != 1 or trace is not None or calibration.get("flat") is not None \
+    if options.dispersion_axis != 1 or trace is not None \
+            or calibration.get("flat") is not None \
             or (rows is not None and not isinstance(rows, slice)):
         return whole()  # a flat is normalised over the rows read: read it whole
     try:
@@ -126,13 +111,12 @@ def read_for_fit(path: str | os.PathLike, calibrator, *, pattern: str | None = N
     if shape is None or len(shape) != 2 or shape[0] < 16:
         return whole()
     n_rows, n_columns = shape
-    gap, width = calibrator.background_gap, calibrator.background_width
     if rows is not None:
         chosen = range(n_rows)[rows]
         if chosen.step != 1 or len(chosen) < 2:
             return whole()  # the extraction refuses it
-        start, stop = rows_to_read(chosen.start, chosen.stop - 1, n_rows, sigma=None,
-                                   half=(len(chosen) - 1) // 2, gap=gap, width=width)
+        start, stop = options.rows_read(chosen.start, chosen.stop - 1, n_rows, sigma=None,
+                                        half=(len(chosen) - 1) // 2)
         frame = read_reduced_frame(path, pattern=pattern, rows=slice(start, stop),
                                    **calibration)
         return frame, slice(chosen.start - start, chosen.stop - start), None
@@ -144,12 +128,11 @@ def read_for_fit(path: str | os.PathLike, calibrator, *, pattern: str | None = N
     low, high = read.range
     if not np.isfinite(low) or high == low:
         return whole()
-    half = int(np.ceil(4.0 * found.sigma)) + 1
+    half = options.found_trace_half(found.sigma)
     lo = int(np.rint(found.centre).min()) - half
     hi = int(np.rint(found.centre).max()) + half
     if lo < 0 or hi >= n_rows:
         return whole()  # the trace fills the frame: every row is used
-    start, stop = rows_to_read(lo, hi, n_rows, sigma=found.sigma, half=half, gap=gap,
-                               width=width)
+    start, stop = options.rows_read(lo, hi, n_rows, sigma=found.sigma, half=half)
     frame = read_reduced_frame(path, pattern=pattern, rows=slice(start, stop), **calibration)
     return frame, None, TraceFit(centre=found.centre - start, sigma=found.sigma)

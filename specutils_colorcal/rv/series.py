@@ -31,6 +31,8 @@ from typing import Any
 
 import astropy.units as u
 
+from .._utils.deprecation import deprecated_keywords
+
 __all__ = ["RV_COLUMNS", "measure_rv_frame", "measure_rv_files", "rv_table"]
 
 #: Columns of the RV table: name -> (dtype, unit, description).
@@ -95,8 +97,9 @@ def measure_rv_frame(path: str, settings: dict[str, Any]) -> dict[str, Any]:
         Absolute path of the frame (FITS or DSLR raw).
     settings : dict
         ``calibrator`` (a configured `~specutils_colorcal.ColorFractionCalibrator`),
-        ``template`` (a `~specutils_colorcal.rv.Template`), and optionally ``rows``,
-        ``dispersion_axis``, ``pattern``, ``barycentric`` (default True),
+        ``template`` (a `~specutils_colorcal.rv.Template`), and optionally
+        ``calibration``, ``pattern``, ``rows``, ``dispersion_axis`` (as
+        `~specutils_colorcal.batch.calibrate_frame` takes them), ``barycentric`` (default True),
         ``location``, ``observatory`` and ``rv_options`` (keywords of
         `~specutils_colorcal.rv.measure_radial_velocity`).
 
@@ -168,12 +171,22 @@ def rv_table(rows: list[dict[str, Any]], *, barycentric: bool = True):
     return table
 
 
+#: The keywords of `measure_rv_files` in 0.1 and their new spelling.
+_SPELLINGS = {
+    "rows": "a calibrator with extraction=ExtractionOptions(rows=...)",
+    "dispersion_axis": "a calibrator with extraction=ExtractionOptions(dispersion_axis=...)",
+    "pattern": "calibration={'pattern': ...} (replacing BAYERPAT)",
+    "location": "site= (an EarthLocation)",
+    "observatory": "site= (an observatory name)",
+    "scheduler": "client= (an address or a scheduler file)",
+}
+
+
 def measure_rv_files(paths: Iterable[str | os.PathLike], *, calibrator, template,
-                     rows=None, dispersion_axis: int = 1, pattern: str | None = None,
-                     barycentric: bool = True, location=None, observatory: str | None = None,
-                     rv_options: dict | None = None, client=None, scheduler: str | None = None,
-                     n_workers: int | None = None, serial: bool = False,
-                     progress: Callable[[int, int, dict], None] | None = None):
+                     calibration: dict | None = None, barycentric: bool = True, site=None,
+                     rv_options: dict | None = None, client=None, n_workers: int | None = None,
+                     serial: bool = False,
+                     progress: Callable[[int, int, dict], None] | None = None, **deprecated):
     """Self-calibrated RVs of many science frames, one task per frame.
 
     Parameters
@@ -181,22 +194,30 @@ def measure_rv_files(paths: Iterable[str | os.PathLike], *, calibrator, template
     paths : iterable of str or path-like
         Science frames (FITS or DSLR raw), resolved to absolute paths.
     calibrator : `~specutils_colorcal.ColorFractionCalibrator`
-        Configured for the sensor and reference; ``flux`` must be ``"per-position"``.
+        Configured for the sensor and reference (its extraction options give the
+        window); its fit options' ``flux`` must be ``"per-position"``.
     template : `~specutils.Spectrum` or `~specutils_colorcal.rv.Template`
         The RV template (continuum-normalised once here when a Spectrum).
-    rows, dispersion_axis, pattern :
-        The extraction (as for `~specutils_colorcal.batch.calibrate_files`).
+    calibration : dict, optional
+        How every frame is read, as for `~specutils_colorcal.batch.calibrate_files`:
+        calibration files (``bias``, ``dark``, ``flat``, ``mask``), ``linearity_limit``
+        and ``pattern`` (replacing the frames' ``BAYERPAT``).
     barycentric : bool
         Correct to the barycentre from the headers (default); False gives topocentric
         velocities and MJD_UTC times.
-    location, observatory :
-        The site, instead of the headers' (`~specutils_colorcal.rv.barycentric_correction`).
+    site : `~astropy.coordinates.EarthLocation` or str, optional
+        The site (a location, or an observatory name of astropy's registry) instead of
+        the headers' (`~specutils_colorcal.rv.barycentric_correction`).
     rv_options : dict, optional
         More keywords of `~specutils_colorcal.rv.measure_radial_velocity`.
-    client, scheduler, n_workers, serial :
+    client, n_workers, serial :
         Where the tasks run (as for `~specutils_colorcal.batch.calibrate_files`).
     progress : callable, optional
         Called as ``progress(done, total, row)`` after each frame.
+    **deprecated
+        The keywords of 0.1 (``rows``, ``dispersion_axis``, ``pattern``, ``location``,
+        ``observatory``, ``scheduler``), with a `DeprecationWarning` naming the new
+        spelling. Any other keyword is a `TypeError`.
 
     Returns
     -------
@@ -220,12 +241,24 @@ def measure_rv_files(paths: Iterable[str | os.PathLike], *, calibrator, template
     from ..calibrate.calibrator import ColorFractionCalibrator
     from .template import Template
 
+    old = deprecated_keywords("measure_rv_files", deprecated, _SPELLINGS)
     if not isinstance(calibrator, ColorFractionCalibrator):
         raise TypeError(f"calibrator must be a ColorFractionCalibrator, got "
                         f"{type(calibrator).__name__}")
-    if calibrator.flux != "per-position" or calibrator.method != "forward":
+    fit = calibrator.fit_options
+    if fit.flux != "per-position" or fit.method != "forward":
         raise ValueError("self-calibrated RVs need method='forward' with flux='per-position' "
                          "(a smooth flux is biased by the star's lines and has none)")
+    window = {k: old[k] for k in ("rows", "dispersion_axis") if old.get(k) is not None}
+    if window:
+        calibrator = calibrator.replace(
+            extraction=calibrator.extraction_options.replace(**window))
+    calibration = dict(calibration or {})
+    pattern = calibration.pop("pattern", old.get("pattern"))
+    location, observatory = old.get("location"), old.get("observatory")
+    if site is not None:
+        location, observatory = (site, None) if not isinstance(site, str) else (None, site)
+    client = old.get("scheduler") if client is None else client
     if not isinstance(template, Template):
         template = Template.from_spectrum(template)
     files = [os.path.abspath(os.fspath(p)) for p in paths]
@@ -234,8 +267,8 @@ def measure_rv_files(paths: Iterable[str | os.PathLike], *, calibrator, template
     twice = sorted({f for f in files if files.count(f) > 1})
     if twice:
         raise ValueError(f"frame {twice[0]} is given more than once; give each frame once")
-    settings = {"calibrator": calibrator, "template": template, "rows": rows,
-                "dispersion_axis": dispersion_axis, "pattern": pattern,
+    settings = {"calibrator": calibrator, "template": template, "pattern": pattern,
+                "calibration": {k: v for k, v in calibration.items() if v is not None},
                 "barycentric": bool(barycentric), "location": location,
                 "observatory": observatory, "rv_options": dict(rv_options or {})}
     done: dict[int, dict[str, Any]] = {}
@@ -246,11 +279,11 @@ def measure_rv_files(paths: Iterable[str | os.PathLike], *, calibrator, template
         if progress is not None:
             progress(len(done), len(files), row)
 
-    if serial or len(files) == 1 and client is None and scheduler is None:
+    if serial or len(files) == 1 and client is None:
         for f in files:
             record(measure_rv_frame(f, settings))
     else:
-        cluster = Cluster(client=client, scheduler=scheduler, n_workers=n_workers)
+        cluster = Cluster(client=client, n_workers=n_workers)
         try:
             run_tasks(cluster.client, measure_rv_frame, [(f, settings) for f in files], record,
                       lambda job, error: dict(_empty_row(job[0]), error=error))
