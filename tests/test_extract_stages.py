@@ -1,16 +1,23 @@
-"""The extraction in stages gives the numbers of the extraction in one piece, bit for bit.
+"""The extraction in stages gives the numbers of the extraction in one piece (0fca7c7).
 
 Seeded frames of every kind the stages branch on - fixed rows, a trace given (a
 number, an array, a function, a specreduce trace), a trace found (and a
 `~specutils_colorcal.extract.trace.TraceFit`), no trace found, a trace that fills the
 frame, the dispersion along axis 0, masks, saturation and the linearity limit, hot
 pixels and cosmic rays, a residual offset, a camera whose ADC clips the noise, rows of a
-frame read in parts - through the old `extract_colors` (0fca7c7) and the staged one.
+frame read in parts. The staged extraction matched the one-piece `extract_colors` of
+0fca7c7 bit for bit on every case (the two ran side by side in this test until the old
+one was removed); `data/extract_colors_0fca7c7.json` keeps the old one's numbers - per
+array its shape, sum, sum of squares, NaN count and nine values spread over it (for the
+background's modes, their summed squares: the variance they carry), the warnings and
+the scalar fields - and the staged one must give them to 1e-12.
 """
 
 from __future__ import annotations
 
+import json
 import warnings
+from pathlib import Path
 
 import astropy.units as u
 import numpy as np
@@ -23,8 +30,8 @@ from specutils_colorcal.extract import ExtractionOptions, extract_colors
 from specutils_colorcal.extract.trace import TraceFit
 from specutils_colorcal.simulate import Imperfections, distorted_solutions, simulate_bayer_frame
 
-from _extract_old import extract_colors as old_extract_colors
-
+REFERENCE = json.loads((Path(__file__).parent / "data" / "extract_colors_0fca7c7.json")
+                       .read_text())
 FIELDS = ("x", "counts", "n_pixels", "weight", "label", "extra_var", "trace_center",
           "background_modes")
 
@@ -122,24 +129,60 @@ def _run(function, *args, **kwargs):
     return out, [str(w.message) for w in caught]
 
 
+def _stats(a):
+    """The numbers the reference keeps of an array (see the module docstring)."""
+    a = np.asarray(a, dtype=float)
+    flat = a.ravel()
+    idx = np.linspace(0, flat.size - 1, 9).astype(int)
+    return [list(a.shape), float(np.nansum(a)), float(np.nansum(a * a)),
+            int(np.isnan(a).sum()), [float(v) for v in flat[idx]]]
+
+
+def _close(a, b) -> bool:
+    return a == b or (isinstance(a, float) and isinstance(b, float)
+                      and np.isclose(a, b, rtol=1e-12, atol=1e-12, equal_nan=True))
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return isinstance(b, (list, tuple)) and len(a) == len(b) and \
+            all(_same(x, y) for x, y in zip(a, b))
+    return _close(a, b)
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_the_stages_give_the_old_numbers_bit_for_bit(case):
+def test_the_stages_give_the_one_piece_extractions_numbers(case):
     name, kwargs = CASES[case]
-    ccd = _ccd(name)
-    old, old_warnings = _run(old_extract_colors, ccd, **kwargs)
+    want = REFERENCE[case]
     options = ExtractionOptions(**{k: v for k, v in kwargs.items() if k in _OPTION_FIELDS})
     rest = {k: v for k, v in kwargs.items() if k not in _OPTION_FIELDS}
-    new, new_warnings = _run(extract_colors, ccd, options, **rest)
-    assert new_warnings == old_warnings
+    new, new_warnings = _run(extract_colors, _ccd(name), options, **rest)
+    assert new_warnings == want["warnings"]
     for field in FIELDS:
-        a, b = getattr(old, field), getattr(new, field)
-        if a is None:
-            assert b is None, field
+        value = getattr(new, field)
+        if field == "background_modes" and value is not None:
+            assert value.shape[0] == want["n_modes"]
+            value = np.sum(value**2, axis=0)
+        if want[field] is None:
+            assert value is None, field
         else:
-            np.testing.assert_array_equal(b, a, err_msg=field, strict=True)
+            assert _same(_stats(value), want[field]), field
     for field in ("pattern", "dispersion_axis", "n_dispersion", "profile_sigma", "n_excluded",
-                  "window", "background", "clipped_fraction", "pattern_source"):
-        assert getattr(new, field) == getattr(old, field), field
+                  "window", "clipped_fraction", "pattern_source"):
+        assert _same(getattr(new, field), want[field]), field
+    assert _same(json.loads(json.dumps(new.background, default=float)), want["background"])
+
+
+def test_a_changed_extraction_would_be_seen():
+    """The comparison fails for an extraction one count off in one sample."""
+    name, kwargs = CASES["plain rows"]
+    ex = extract_colors(_ccd(name), ExtractionOptions(**kwargs))
+    counts = ex.counts.copy()
+    assert _same(_stats(counts), REFERENCE["plain rows"]["counts"])
+    counts[1, 123] += 1.0
+    assert not _same(_stats(counts), REFERENCE["plain rows"]["counts"])
 
 
 def test_the_frames_reach_every_stage():
