@@ -9,6 +9,7 @@ from astropy.io import fits
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.frames.calibration import read_reduced_frame
 from specutils_colorcal.detector import KAI11002
+from specutils_colorcal.extract import ExtractionOptions
 from specutils_colorcal.extract.trace import TraceFit, find_trace, find_trace_in_rows
 from specutils_colorcal.frames.io import read_bayer_frame
 from specutils_colorcal.frames.partial import read_for_fit
@@ -79,6 +80,42 @@ def test_a_stack_takes_the_trace_found_in_each_frame(frame_path, calibrator):
     _same_solution(stacked, calibrator.fit([whole, whole]))
     with pytest.raises(ValueError, match="1 traces found for 2 frames"):
         calibrator.fit([f for f, _, _ in read], trace=[read[0][2]])
+
+
+@pytest.mark.parametrize("extraction", [
+    ExtractionOptions(background_gap=40, background_width=120),
+    ExtractionOptions(trace_width=24, background_gap=8, background_width=24),
+    ExtractionOptions(rows=slice(Y0 + 2, Y0 + TRACE_ROWS - 2), background_gap=200,
+                      background_width=256),
+    ExtractionOptions(rows=slice(Y0 + 6, Y0 + TRACE_ROWS - 6), background="sidebands",
+                      rejection_threshold=4.0),
+], ids=["wide sidebands", "narrow window", "far sidebands", "rows"])
+def test_a_non_default_geometry_reads_what_its_extraction_uses(frame_path, extraction):
+    """The rows read follow the extraction's own options (its window, gap and width):
+    the solution is the whole frame's, for geometries far from the defaults."""
+    cal = ColorFractionCalibrator("kai11002-like", [4700, 7000] * u.AA, extraction=extraction)
+    frame, rows, trace = read_for_fit(frame_path, cal)
+    assert "CROPY0" in frame.meta and frame.shape[0] < N_ROWS
+    part = cal.fit(frame, rows=rows, trace=trace)
+    whole = cal.fit(read_reduced_frame(frame_path))
+    _same_solution(whole, part)
+    if extraction.background_width is not None:
+        assert whole.meta["background"]["width"] == extraction.background_width
+    if extraction.rows is not None:  # exactly the rows the options say the extraction reads
+        chosen = range(N_ROWS)[extraction.rows]
+        start, stop = extraction.rows_read(chosen.start, chosen.stop - 1, N_ROWS, sigma=None,
+                                           half=(len(chosen) - 1) // 2)
+        assert (frame.meta["CROPY0"], frame.shape[0]) == (start, stop - start)
+    if extraction.trace_width is not None:
+        assert whole.meta["window"] == f"trace found ±{extraction.trace_width // 2}"
+
+
+def test_the_rows_read_grow_with_the_sidebands():
+    default = ExtractionOptions().rows_read(1500, 1548, N_ROWS, sigma=2.0, half=24)
+    far = ExtractionOptions(background_gap=600, background_width=256).rows_read(
+        1500, 1548, N_ROWS, sigma=2.0, half=24)
+    assert far[0] < default[0] and far[1] > default[1]
+    assert 1500 - far[0] >= 600 + 256 and far[1] - 1548 >= 600 + 256
 
 
 def test_what_cannot_be_read_in_part_is_read_whole(frame_path, calibrator, tmp_path):
