@@ -78,7 +78,7 @@ def test_sequential_bound_with_drift_is_the_calibrators():
                                           rows=sim.trace_rows, fit_drift=fit_drift)
         p = predict_precision(filters, [4700, 7000] * u.AA, detector=DET, n_pixels=n,
                               geometry="sequential", profile=sim.profile[sim.trace_rows],
-                              fit_drift=fit_drift)
+                              fit=FitOptions(fit_drift=fit_drift))
         assert_allclose(p.zero_point().value, own["rv_zero_point"].value, rtol=2e-3)
     drift = p.bounds["per-position"].drift_sigma
     assert drift is None  # drift known: no drift parameters
@@ -168,17 +168,16 @@ def test_signal_and_exposures_scale_the_bound(kai_sensor):
     four = predict_precision(kai_sensor, [4700, 7000] * u.AA, detector=quiet, n_pixels=500,
                              exposures=4, flux="per-position")
     assert_allclose(four.zero_point().value, one.zero_point().value / 2, rtol=5e-3)
-    deep = predict_precision(kai_sensor, [4700, 7000] * u.AA, detector=quiet, n_pixels=500,
-                             well=240000 * u.electron, flux="per-position")
+    deep = predict_precision(kai_sensor, [4700, 7000] * u.AA, n_pixels=500,
+                             detector=Detector(well_depth=240000.0, read_noise=0.0, bits=14),
+                             flux="per-position")
     assert_allclose(deep.zero_point().value, one.zero_point().value / 2, rtol=5e-3)
     by_dispersion = predict_precision(kai_sensor, [4700, 7000] * u.AA, detector=quiet,
                                       dispersion=2300 / 499 * u.AA, flux="per-position")
     assert by_dispersion.setup.n_pixels == 500
-    pitch = make_setup([4700, 7000] * u.AA, pixel_pitch=9 * u.um,
-                       linear_dispersion=2300 / 4007 / 0.009 * u.AA / u.mm)
+    pitch = make_setup([4700, 7000] * u.AA,
+                       dispersion=9 * u.um * (2300 / 4007 / 0.009 * u.AA / u.mm))
     assert pitch.n_pixels == 4008
-    with pytest.raises(TypeError, match="linear_dispersion"):
-        make_setup([4700, 7000] * u.AA, pixel_pitch=9 * u.um)
     sweep = signal_sweep(["kai11002-like"], [4700, 7000] * u.AA, wells=[1e4, 1e5, 1e6],
                          n_pixels=500, detector=quiet)
     values = sweep["bounds"]["kai11002-like"]
@@ -205,15 +204,41 @@ def test_bad_arguments():
         predict_precision("kai11002-like", [4700, 7000])
     with pytest.raises(u.UnitsError, match="s.*Angstrom"):
         predict_precision("kai11002-like", [4700, 7000] * u.s)
-    with pytest.raises(TypeError, match="Quantity"):
-        predict_precision("kai11002-like", [4700, 7000] * u.AA, well=60000)
+    with pytest.raises(TypeError, match="well_depth must be a real number"):
+        predict_precision("kai11002-like", [4700, 7000] * u.AA,
+                          detector=Detector(well_depth="60000"))
+    with pytest.raises(TypeError, match="predict_precision.*'wel'"):
+        predict_precision("kai11002-like", [4700, 7000] * u.AA, wel=60000)
     with pytest.raises(ValueError, match="two different positive"):
         make_setup([4700, 4700] * u.AA)
     with pytest.raises(ValueError, match="geometry"):
         make_setup([4700, 7000] * u.AA, geometry="mosaic")
-    with pytest.raises(TypeError, match="one of n_pixels"):
+    with pytest.raises(TypeError, match="n_pixels or dispersion"):
         make_setup([4700, 7000] * u.AA, n_pixels=100, dispersion=1 * u.AA)
     with pytest.raises(SensorFileError, match="covers 3500-10000"):
         predict_precision("kai11002-like", [3000, 7000] * u.AA)
     with pytest.raises(ValueError, match="threshold"):
         predict_precision("kai11002-like", [4700, 7000] * u.AA, threshold=2.0)
+
+
+def test_the_old_set_up_keywords_warn_and_give_the_same_prediction(kai_sensor):
+    """The 0.1 keywords of the set-up (the detector's well and read noise, the pixel pitch,
+    the fit's degree, model, row balance, knot spacing, drift) name their new spelling and
+    predict what the new spelling does."""
+    old_keywords = dict(well=30000 * u.electron, read_noise=10 * u.electron,
+                        pixel_pitch=9 * u.um, linear_dispersion=100 * u.AA / u.mm,
+                        degree=2, model="legendre", row_balance="fit", flux_knot_spacing=24.0)
+    with pytest.warns(DeprecationWarning) as caught:
+        old = predict_precision(kai_sensor, [4700, 7000] * u.AA, rows=4, **old_keywords)
+    assert {str(w.message).split("(")[1].split("=")[0] for w in caught} == set(old_keywords)
+    assert all("predict_precision(" in str(w.message) for w in caught)
+    new = predict_precision(
+        kai_sensor, [4700, 7000] * u.AA, rows=4,
+        detector=Detector(well_depth=30000.0, read_noise=10.0, bits=14),
+        dispersion=9e-3 * 100.0 * u.AA,
+        fit=FitOptions(degree=2, model="legendre", row_balance="fit", flux_knot_spacing=24.0))
+    assert new.setup.n_pixels == old.setup.n_pixels
+    for flux in ("per-position", "smooth"):
+        assert new.zero_point(flux) == old.zero_point(flux)
+    with pytest.warns(DeprecationWarning, match=r"make_setup\(fit_drift=...\)"):
+        assert make_setup([4700, 7000] * u.AA, fit_drift=False).fit.fit_drift is False

@@ -49,9 +49,12 @@ def _add_setup_options(p, *, geometry: bool = True) -> None:
 
 
 def _setup_kwargs(args) -> dict:
+    """The set-up keywords (`~specutils_colorcal.planner.instrument.make_setup`) of the
+    options: the detector and the calibrator's fit options as the objects they are."""
     import astropy.units as u
 
     from ..detector import Detector
+    from ..fit.options import FitOptions
 
     check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
     check_range(args.pixels, "--pixels", 8, 2**20, what="a number of pixels")
@@ -59,7 +62,7 @@ def _setup_kwargs(args) -> dict:
     detector = Detector(well_depth=args.well, read_noise=args.read_noise, bits=args.bits)
     kwargs = dict(lamp=parse_quantity(args.lamp, u.K, "--lamp"), detector=detector,
                   rows=args.rows, exposures=args.exposures, n_pixels=args.pixels,
-                  fill_fraction=args.fill, degree=args.degree)
+                  fill_fraction=args.fill, fit=FitOptions(degree=args.degree))
     if getattr(args, "geometry", None) is not None:
         kwargs["geometry"] = args.geometry
     return kwargs

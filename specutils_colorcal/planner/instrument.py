@@ -33,19 +33,21 @@ from typing import Literal
 import astropy.units as u
 import numpy as np
 
+from .._utils.deprecation import deprecated_keywords
 from .._utils.validation import as_quantity, positive_float, positive_int
 from ..detector import KAI11002, Detector
 from ..extract import LABELS
-from ..fit.models import KINDS, initial_model, project_onto
+from ..fit.models import initial_model, project_onto
+from ..fit.options import FitOptions
 from ..fit.samples import Samples
 from ..fit.terms import GroupGains
 from ..lamps.photons import lamp_photons, source_photons
 
-__all__ = ["Setup", "make_setup", "GEOMETRIES", "Geometry"]
+__all__ = ["Setup", "make_setup", "setup_keywords", "GEOMETRIES", "Geometry",
+           "SETUP_KEYWORDS"]
 
 Geometry = Literal["auto", "bayer", "stacked", "sequential"]
 GEOMETRIES: tuple[str, ...] = ("auto", "bayer", "stacked", "sequential")
-_ROW_BALANCES = ("auto", "fit", "fixed")
 # RGGB: even rows alternate R, G1 along the dispersion, odd rows G2, B.
 _RGGB = np.array([[LABELS.index("R"), LABELS.index("G1")],
                   [LABELS.index("G2"), LABELS.index("B")]])
@@ -74,16 +76,13 @@ class Setup:
         Brightest pixel of one exposure / full well.
     geometry : str
         ``auto``, ``bayer``, ``stacked`` or ``sequential`` (see the module notes).
-    degree : int
-    model : str
-        λ(x) family (as `~specutils_colorcal.ColorFractionCalibrator`).
-    row_balance : str
-        Bayer geometry: ``auto`` fits the even/odd row gains for traces narrower than 2
-        pixels RMS, as the calibrator does; ``fit`` / ``fixed`` force it.
-    flux_knot_spacing : float
-        Knot spacing (pixels) of the smooth-flux model.
-    fit_drift : bool
-        Sequential geometry: fit one lamp factor per exposure.
+    fit : `~specutils_colorcal.fit.FitOptions`
+        The calibrator's fit the bound is of: its λ(x) ``model`` and ``degree``,
+        ``row_balance`` (Bayer geometry: ``auto`` fits the even/odd row gains for traces
+        narrower than 2 pixels RMS, as the calibrator does), ``flux_knot_spacing`` (the
+        smooth-flux model) and ``fit_drift`` (sequential geometry: one lamp factor per
+        exposure); `degree`, `model`, `row_balance`, `flux_knot_spacing` and
+        `fit_drift` read them.
     """
 
     start: float
@@ -96,13 +95,35 @@ class Setup:
     exposures: float
     fill_fraction: float
     geometry: str
-    degree: int
-    model: str
-    row_balance: str
-    flux_knot_spacing: float
-    fit_drift: bool
+    fit: FitOptions
     _cache: dict = dataclasses.field(default_factory=dict, init=False, repr=False,
                                      compare=False)
+
+    # ------------------------------------------------------------------ the fit's options
+    @property
+    def degree(self) -> int:
+        """Degree of λ(x) (``fit.degree``)."""
+        return self.fit.degree
+
+    @property
+    def model(self) -> str:
+        """Family of λ(x) (``fit.model``)."""
+        return self.fit.model
+
+    @property
+    def row_balance(self) -> str:
+        """Whether the even/odd row gains are fitted (``fit.row_balance``)."""
+        return self.fit.row_balance
+
+    @property
+    def flux_knot_spacing(self) -> float:
+        """Knot spacing of the smooth-flux model (``fit.flux_knot_spacing``)."""
+        return self.fit.flux_knot_spacing
+
+    @property
+    def fit_drift(self) -> bool:
+        """Whether the lamp drift of sequential exposures is fitted (``fit.fit_drift``)."""
+        return self.fit.fit_drift
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -150,8 +171,7 @@ class Setup:
         """The set-up's λ(x) in the calibrator's model family (for the Fisher matrix)."""
         if "truth" not in self._cache:
             x = np.arange(self.n_pixels, dtype=float)
-            degree = 3 if self.model == "spline" else self.degree
-            model0 = initial_model(self.model, degree, (0.0, self.n_pixels - 1.0))
+            model0 = initial_model(self.model, self.fit.model_degree, (0.0, self.n_pixels - 1.0))
             self._cache["truth"] = project_onto(model0, x, self.wavelength)
         return self._cache["truth"]
 
@@ -270,24 +290,15 @@ def _profile(rows, profile) -> np.ndarray:
     return prof / prof.max()
 
 
-def _pixels(wavelength_range, n_pixels, dispersion, pixel_pitch, linear_dispersion):
+def _pixels(wavelength_range, n_pixels, dispersion):
     rng = as_quantity(wavelength_range, u.AA, "wavelength_range").value
     rng = np.asarray(rng, dtype=float).ravel()
     if rng.size != 2 or not np.all(np.isfinite(rng)) or rng[0] == rng[1] or rng.min() <= 0:
         raise ValueError(f"wavelength_range must be two different positive wavelengths "
                          f"(first and last pixel), got {wavelength_range!r}")
     span = abs(rng[1] - rng[0])
-    given = [v is not None for v in (n_pixels, dispersion, pixel_pitch)]
-    if sum(given) > 1:
-        raise TypeError("give one of n_pixels, dispersion or pixel_pitch (with "
-                        "linear_dispersion)")
-    if pixel_pitch is not None:
-        if linear_dispersion is None:
-            raise TypeError("pixel_pitch needs linear_dispersion (Angstrom per mm at the "
-                            "detector)")
-        pitch = as_quantity(pixel_pitch, u.mm, "pixel_pitch").value
-        lin = as_quantity(linear_dispersion, u.AA / u.mm, "linear_dispersion").value
-        dispersion = pitch * lin * u.AA
+    if n_pixels is not None and dispersion is not None:
+        raise TypeError("give n_pixels or dispersion, not both")
     if dispersion is not None:
         step = float(as_quantity(dispersion, u.AA, "dispersion",
                                  equivalencies=[(u.AA / u.pix, u.AA)]).value)
@@ -298,16 +309,125 @@ def _pixels(wavelength_range, n_pixels, dispersion, pixel_pitch, linear_dispersi
     return float(rng[0]), float(rng[1]), n_pixels
 
 
+#: The keywords of `make_setup` in 0.1 and their new spelling.
+_SPELLINGS = {
+    "well": "detector=Detector(well_depth=...) (its gain follows the well)",
+    "read_noise": "detector=Detector(read_noise=...)",
+    "pixel_pitch": "dispersion=pixel_pitch * linear_dispersion (Angstrom per pixel)",
+    "linear_dispersion": "dispersion=pixel_pitch * linear_dispersion (Angstrom per pixel)",
+    **{k: f"fit=FitOptions({k}=...)"
+       for k in ("degree", "model", "row_balance", "flux_knot_spacing", "fit_drift")},
+}
+#: The keywords of `make_setup`.
+SETUP_KEYWORDS = ("lamp", "detector", "rows", "profile", "exposures", "n_pixels", "dispersion",
+                  "fill_fraction", "geometry", "fit")
+_FIT_KEYWORDS = ("degree", "model", "row_balance", "flux_knot_spacing", "fit_drift")
+
+
+def setup_keywords(function: str, keywords: dict) -> dict:
+    """`make_setup`'s keywords among ``keywords``, its 0.1 ones turned into their new
+    spelling with a `DeprecationWarning` naming ``function`` (the public callable that
+    took them); any other keyword is a `TypeError` naming it."""
+    new = {k: v for k, v in keywords.items() if k in SETUP_KEYWORDS}
+    old = deprecated_keywords(function, {k: v for k, v in keywords.items()
+                                         if k not in SETUP_KEYWORDS}, _SPELLINGS)
+    if not old:
+        return new
+    fit_changes = {k: old[k] for k in _FIT_KEYWORDS if k in old}
+    if fit_changes:
+        fit = FitOptions() if new.get("fit") is None else new["fit"]
+        if not isinstance(fit, FitOptions):
+            raise TypeError(f"fit must be FitOptions, got {type(fit).__name__}")
+        new["fit"] = fit.replace(**fit_changes)
+    changes = {}
+    if old.get("well") is not None:
+        changes["well_depth"] = float(as_quantity(old["well"], u.electron, "well").value)
+        changes["gain"] = None
+    if old.get("read_noise") is not None:
+        changes["read_noise"] = float(as_quantity(old["read_noise"], u.electron,
+                                                  "read_noise").value)
+    if changes:
+        detector = KAI11002 if new.get("detector") is None else new["detector"]
+        if not isinstance(detector, Detector):
+            raise TypeError(f"detector must be a Detector, got {type(detector).__name__}")
+        new["detector"] = dataclasses.replace(detector, **changes)
+    if old.get("pixel_pitch") is not None:
+        if old.get("linear_dispersion") is None:
+            raise TypeError("pixel_pitch needs linear_dispersion (Angstrom per mm at the "
+                            "detector)")
+        if new.get("n_pixels") is not None or new.get("dispersion") is not None:
+            raise TypeError("give one of n_pixels, dispersion or pixel_pitch (with "
+                            "linear_dispersion)")
+        pitch = as_quantity(old["pixel_pitch"], u.mm, "pixel_pitch").value
+        lin = as_quantity(old["linear_dispersion"], u.AA / u.mm, "linear_dispersion").value
+        new["dispersion"] = pitch * lin * u.AA
+    return new
+
+
 def make_setup(wavelength_range, *, lamp=3200 * u.K, detector: Detector | None = None,
-               well=None, read_noise=None, rows: int | None = None, profile=None,
-               exposures: float = 1, n_pixels: int | None = None, dispersion=None,
-               pixel_pitch=None, linear_dispersion=None, fill_fraction: float = 0.9,
-               geometry: Geometry = "auto", degree: int = 3, model: str = "chebyshev",
-               row_balance: str = "auto", flux_knot_spacing: float = 16.0,
-               fit_drift: bool = True) -> Setup:
-    """A validated `Setup` (the parameters of `~specutils_colorcal.planner.predict_precision`)."""
-    start, end, n = _pixels(wavelength_range, n_pixels, dispersion, pixel_pitch,
-                            linear_dispersion)
+               rows: int | None = None, profile=None, exposures: float = 1,
+               n_pixels: int | None = None, dispersion=None, fill_fraction: float = 0.9,
+               geometry: Geometry = "auto", fit: FitOptions | None = None,
+               **deprecated) -> Setup:
+    """A validated `Setup`.
+
+    Parameters
+    ----------
+    wavelength_range : `~astropy.units.Quantity`
+        Wavelength at the first and at the last pixel along the dispersion (the
+        solution is taken linear between them).
+    lamp : `~astropy.units.Quantity` or callable
+        Blackbody temperature of the lamp (default 3200 K, a halogen lamp), or a
+        relative photon spectrum ``f(wavelength) -> array``.
+    detector : `~specutils_colorcal.detector.Detector`, optional
+        Default the paper's KAI-11002 (60,000 e- well, 30 e- read noise, 14 bit).
+    rows : int, optional
+        Rows across the dispersion summed at every position, evenly lit (default 16);
+        ``2`` is the paper's one pixel of each colour per location on a Bayer sensor,
+        ``1`` in the stacked and sequential geometries.
+    profile : array-like, optional
+        Relative illumination of each row instead (e.g. a Gaussian trace).
+    exposures : float
+        Exposures combined, each filling the brightest pixel to ``fill_fraction`` of
+        the well (per filter in the sequential geometry).
+    n_pixels : int, optional
+        Pixels along the dispersion (default 4008, the paper's).
+    dispersion : `~astropy.units.Quantity`, optional
+        Å per pixel instead of ``n_pixels`` (a pixel pitch times the linear dispersion
+        at the detector, ``9 * u.um * (100 * u.AA / u.mm)``, is one).
+    fill_fraction : float
+        Brightest pixel / full well (the paper: 90 %).
+    geometry : {"auto", "bayer", "stacked", "sequential"}
+        How the colours sit on the detector (see the module notes); ``auto``: the
+        built-in three-layer sensor is ``stacked``, others ``bayer``.
+    fit : `~specutils_colorcal.fit.FitOptions`, optional
+        The calibrator's fit: its ``model``, ``degree``, ``row_balance``,
+        ``flux_knot_spacing`` and ``fit_drift`` are modelled (default
+        ``FitOptions()``).
+    **deprecated
+        The keywords of 0.1 (``well``, ``read_noise``, ``pixel_pitch``,
+        ``linear_dispersion``, ``degree``, ``model``, ``row_balance``,
+        ``flux_knot_spacing``, ``fit_drift``), with a `DeprecationWarning` naming the
+        new spelling. Any other keyword is a `TypeError`.
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal.fit import FitOptions
+    >>> from specutils_colorcal.planner import make_setup
+    >>> setup = make_setup([4700, 7000] * u.AA, rows=4, fit=FitOptions(degree=2))
+    >>> setup.n_pixels, setup.rows, setup.degree
+    (4008, 4, 2)
+    """
+    if deprecated:
+        return make_setup(wavelength_range, **setup_keywords("make_setup", dict(
+            lamp=lamp, detector=detector, rows=rows, profile=profile, exposures=exposures,
+            n_pixels=n_pixels, dispersion=dispersion, fill_fraction=fill_fraction,
+            geometry=geometry, fit=fit, **deprecated)))
+    fit = FitOptions() if fit is None else fit
+    if not isinstance(fit, FitOptions):
+        raise TypeError(f"fit must be FitOptions, got {type(fit).__name__}")
+    start, end, n = _pixels(wavelength_range, n_pixels, dispersion)
     if callable(lamp) and not isinstance(lamp, u.Quantity):
         temperature, spectrum = None, lamp
     else:
@@ -318,26 +438,11 @@ def make_setup(wavelength_range, *, lamp=3200 * u.K, detector: Detector | None =
     detector = KAI11002 if detector is None else detector
     if not isinstance(detector, Detector):
         raise TypeError(f"detector must be a Detector, got {type(detector).__name__}")
-    changes = {}
-    if well is not None:
-        changes["well_depth"] = float(as_quantity(well, u.electron, "well").value)
-        changes["gain"] = None
-    if read_noise is not None:
-        changes["read_noise"] = float(as_quantity(read_noise, u.electron, "read_noise").value)
-    if changes:
-        detector = dataclasses.replace(detector, **changes)
     if geometry not in GEOMETRIES:
         raise ValueError(f"geometry must be one of {GEOMETRIES}, got {geometry!r}")
-    if model not in KINDS:
-        raise ValueError(f"model must be one of {KINDS}, got {model!r}")
-    if row_balance not in _ROW_BALANCES:
-        raise ValueError(f"row_balance must be one of {_ROW_BALANCES}, got {row_balance!r}")
     return Setup(start=start, end=end, n_pixels=n, temperature=temperature,
                  lamp_spectrum=spectrum, detector=detector,
                  profile=_profile(rows, profile),
                  exposures=positive_float(exposures, "exposures"),
                  fill_fraction=positive_float(fill_fraction, "fill_fraction"),
-                 geometry=geometry, degree=positive_int(degree, "degree"), model=model,
-                 row_balance=row_balance,
-                 flux_knot_spacing=positive_float(flux_knot_spacing, "flux_knot_spacing"),
-                 fit_drift=bool(fit_drift))
+                 geometry=geometry, fit=fit)

@@ -31,7 +31,7 @@ from scipy.ndimage import uniform_filter1d
 from ..paper.precision import color_fraction_sigma, wavelength_sigma
 from ..sensor import resolve_sensor
 from .information import Bound, local_information, zero_point_bound
-from .instrument import Setup, make_setup
+from .instrument import Setup, make_setup, setup_keywords
 
 __all__ = ["Prediction", "StationaryPoint", "predict_precision", "predict_setup",
            "stationary_points", "FLUX_MODELS"]
@@ -207,14 +207,8 @@ class Prediction:
         return figure_prediction(self)
 
 
-def predict_precision(sensor, wavelength_range, *, lamp=3200 * u.K, detector=None,
-                      well=None, read_noise=None, rows: int | None = None, profile=None,
-                      exposures: int = 1, n_pixels: int | None = None, dispersion=None,
-                      pixel_pitch=None, linear_dispersion=None, fill_fraction: float = 0.9,
-                      geometry: str = "auto", degree: int = 3, model: str = "chebyshev",
-                      row_balance: str = "auto", flux_knot_spacing: float = 16.0,
-                      fit_drift: bool = True, threshold: float = 0.1,
-                      flux=FLUX_MODELS) -> Prediction:
+def predict_precision(sensor, wavelength_range, *, threshold: float = 0.1, flux=FLUX_MODELS,
+                      **setup) -> Prediction:
     """Predict the calibration precision of a sensor in a set-up, before buying or building.
 
     Parameters
@@ -225,42 +219,6 @@ def predict_precision(sensor, wavelength_range, *, lamp=3200 * u.K, detector=Non
     wavelength_range : `~astropy.units.Quantity`
         Wavelength at the first and at the last pixel along the dispersion (the
         solution is taken linear between them).
-    lamp : `~astropy.units.Quantity` or callable
-        Blackbody temperature of the lamp (default 3200 K, a halogen lamp), or a
-        relative photon spectrum ``f(wavelength) -> array``.
-    detector : `~specutils_colorcal.detector.Detector`, optional
-        Default the paper's KAI-11002 (60,000 e- well, 30 e- read noise, 14 bit).
-    well, read_noise : `~astropy.units.Quantity`, optional
-        Override the detector's well depth and read noise (electrons); the gain then
-        follows the well (``well / 2**bits``).
-    rows : int, optional
-        Rows across the dispersion summed at every position, evenly lit (default 16);
-        ``2`` is the paper's one pixel of each colour per location on a Bayer sensor,
-        ``1`` in the stacked and sequential geometries.
-    profile : array-like, optional
-        Relative illumination of each row instead (e.g. a Gaussian trace).
-    exposures : int
-        Exposures combined, each filling the brightest pixel to ``fill_fraction`` of
-        the well (per filter in the sequential geometry).
-    n_pixels : int, optional
-        Pixels along the dispersion (default 4008, the paper's).
-    dispersion : `~astropy.units.Quantity`, optional
-        Å per pixel instead of ``n_pixels``; or ``pixel_pitch`` (a length) times
-        ``linear_dispersion`` (Å per mm at the detector).
-    fill_fraction : float
-        Brightest pixel / full well (the paper: 90 %).
-    geometry : {"auto", "bayer", "stacked", "sequential"}
-        How the colours sit on the detector (see `specutils_colorcal.planner.instrument`);
-        ``auto``: the built-in three-layer sensor is ``stacked``, others ``bayer``.
-    degree, model :
-        The λ(x) model, as for `~specutils_colorcal.ColorFractionCalibrator`.
-    row_balance : {"auto", "fit", "fixed"}
-        Bayer geometry: whether the even/odd row gains are fitted (``auto``: for
-        traces narrower than 2 pixels RMS, as the calibrator does).
-    flux_knot_spacing : float
-        Knot spacing (pixels) of the smooth-flux model.
-    fit_drift : bool
-        Sequential geometry: fit one lamp factor per exposure (as the calibrator does).
     threshold : float
         A wavelength is usable where the information per Å is at least this fraction
         of its median over the range, averaged over 10 Å (default 0.1: the local
@@ -269,6 +227,17 @@ def predict_precision(sensor, wavelength_range, *, lamp=3200 * u.K, detector=Non
         Flux models to bound (``per-position``, ``smooth``). The calibrator fits
         sequential and stacked inputs with the per-position model only, so ``smooth``
         is skipped there.
+    **setup
+        The set-up, as `~specutils_colorcal.planner.instrument.make_setup` takes it:
+        ``lamp`` (default a 3200 K blackbody), ``detector`` (default the paper's
+        KAI-11002), ``rows`` or ``profile`` (the trace), ``exposures``, ``n_pixels``
+        or ``dispersion``, ``fill_fraction``, ``geometry`` (``auto``, ``bayer``,
+        ``stacked``, ``sequential``) and ``fit``, the calibrator's
+        `~specutils_colorcal.fit.FitOptions` (its ``model``, ``degree``,
+        ``row_balance``, ``flux_knot_spacing``, ``fit_drift``). The keywords of 0.1
+        (``well``, ``read_noise``, ``pixel_pitch``, ``linear_dispersion``, ``degree``,
+        ``model``, ``row_balance``, ``flux_knot_spacing``, ``fit_drift``) still work,
+        with a `DeprecationWarning`; any other is a `TypeError`.
 
     Returns
     -------
@@ -291,14 +260,16 @@ def predict_precision(sensor, wavelength_range, *, lamp=3200 * u.K, detector=Non
     >>> rng, points = p.unusable[1]
     >>> print(f"{rng[0]:.0f} - {rng[1]:.0f}:", ", ".join(str(s) for s in points[:2]))
     6342 Angstrom - 6766 Angstrom: F_R maximum at 6421 Å, F_R minimum at 6446 Å
+
+    The calibrator's fit options are the same object:
+
+    >>> from specutils_colorcal.fit import FitOptions
+    >>> quintic = predict_precision("canon-eos-5d-mark-iii", [4700, 7000] * u.AA,
+    ...                             fit=FitOptions(degree=5), flux="per-position")
+    >>> bool(quintic.zero_point() > p.zero_point())  # more freedom, a looser bound
+    True
     """
-    setup = make_setup(wavelength_range, lamp=lamp, detector=detector, well=well,
-                       read_noise=read_noise, rows=rows, profile=profile,
-                       exposures=exposures, n_pixels=n_pixels, dispersion=dispersion,
-                       pixel_pitch=pixel_pitch, linear_dispersion=linear_dispersion,
-                       fill_fraction=fill_fraction, geometry=geometry, degree=degree,
-                       model=model, row_balance=row_balance,
-                       flux_knot_spacing=flux_knot_spacing, fit_drift=fit_drift)
+    setup = make_setup(wavelength_range, **setup_keywords("predict_precision", setup))
     return predict_setup(sensor, setup, threshold=threshold, flux=flux)
 
 

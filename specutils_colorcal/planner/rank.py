@@ -11,7 +11,7 @@ import numpy as np
 from ..exceptions import SensorFileError
 from ..sensor import SensorResponse, resolve_sensor
 from .predict import FLUX_MODELS, predict_setup
-from .instrument import make_setup
+from .instrument import make_setup, setup_keywords
 
 __all__ = ["RankedSensor", "rank_sensors", "signal_sweep"]
 
@@ -57,8 +57,8 @@ def rank_sensors(wavelength_range, *, names=None, flux: str = "per-position",
     progress : callable, optional
         Called with the number of sensors done after each.
     **options
-        The set-up: every keyword of `predict_precision` (``lamp``, ``detector``,
-        ``rows``, ``exposures``, ...).
+        The set-up, as `predict_precision` takes it (``lamp``, ``detector``, ``rows``,
+        ``exposures``, ..., ``fit``).
 
     Returns
     -------
@@ -83,7 +83,7 @@ def rank_sensors(wavelength_range, *, names=None, flux: str = "per-position",
     """
     if flux not in FLUX_MODELS:
         raise ValueError(f"flux must be one of {FLUX_MODELS}, got {flux!r}")
-    setup = make_setup(wavelength_range, **options)
+    setup = make_setup(wavelength_range, **setup_keywords("rank_sensors", options))
     names = SensorResponse.builtin_names() if names is None else list(names)
     for name in names:  # a typing mistake is an error, not a row
         if isinstance(name, str) and name not in SensorResponse.builtin_names() \
@@ -147,6 +147,7 @@ def signal_sweep(names, wavelength_range, *, wells=None, flux: str = "per-positi
     """
     if flux not in FLUX_MODELS:
         raise ValueError(f"flux must be one of {FLUX_MODELS}, got {flux!r}")
+    options = setup_keywords("signal_sweep", options)
     base = make_setup(wavelength_range, **options)
     wells = np.geomspace(3e3, 1e6, 12) if wells is None else np.asarray(wells, dtype=float)
 
@@ -160,8 +161,8 @@ def signal_sweep(names, wavelength_range, *, wells=None, flux: str = "per-positi
     out = {"signal": np.array([signal(base.replace(detector=dataclasses.replace(
         base.detector, well_depth=float(w), gain=None))) for w in wells]), "bounds": {}}
     out["marker"] = {"signal": signal(base), "bounds": {}}
-    extra = None if improved is None else make_setup(wavelength_range, **{**options,
-                                                                          **improved})
+    extra = None if improved is None else make_setup(
+        wavelength_range, **{**options, **setup_keywords("signal_sweep", dict(improved))})
     if extra is not None:
         out["improved"] = {"signal": signal(extra), "bounds": {}}
     for name in names:

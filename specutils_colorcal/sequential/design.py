@@ -44,7 +44,8 @@ import numpy as np
 from .._utils.validation import positive_int
 from ..planner.information import Bound, zero_point_bound
 from ..planner.predict import predict_setup
-from ..planner.instrument import Setup, make_setup
+from ..fit.options import FitOptions
+from ..planner.instrument import Setup, make_setup, setup_keywords
 from .catalogue import combine_candidates
 from .filters import FilterSet
 
@@ -273,8 +274,9 @@ def design_filter_set(candidates, n_filters: int, wavelength_range, lamp=3200 * 
     progress : callable, optional
         Called with the number of bounds computed so far.
     **options
-        More of the set-up: ``rows``, ``n_pixels``, ``fill_fraction``, ``degree``,
-        ... (see `~specutils_colorcal.planner.predict_precision`).
+        More of the set-up: ``rows``, ``n_pixels``, ``fill_fraction``, ``fit`` (the
+        calibrator's `~specutils_colorcal.fit.FitOptions`; its ``fit_drift`` is the one
+        above), ... (see `~specutils_colorcal.planner.predict_precision`).
 
     Returns
     -------
@@ -304,8 +306,11 @@ def design_filter_set(candidates, n_filters: int, wavelength_range, lamp=3200 * 
                          f"{len(catalogue.colors)} candidates")
     if method not in ("auto", "exhaustive", "exchange"):
         raise ValueError(f"method must be 'auto', 'exhaustive' or 'exchange', got {method!r}")
+    options = setup_keywords("design_filter_set", options)
+    fit = options.pop("fit", None) or FitOptions()
     setup = make_setup(wavelength_range, lamp=lamp, detector=detector, geometry="sequential",
-                       fit_drift=fit_drift, exposures=exposures, **options)
+                       fit=fit.replace(fit_drift=bool(fit_drift)), exposures=exposures,
+                       **options)
     setup.check_sensor(catalogue)
     coarse = setup.replace(n_pixels=min(positive_int(design_pixels, "design_pixels",
                                                      minimum=50), setup.n_pixels))
