@@ -85,7 +85,7 @@ def coverage(true, trials, seed):
             cont = simulate_bayer_frame(true, lam_c, PAPER, n_rows=16, temperature=LAMP,
                                         seed=s + 2)
             char = characterize_sensor(arc.ccd, cont.ccd, line_list=neon,
-                                       lamp_temperature=LAMP,
+                                       lamp=LAMP,
                                        reference=[4500, 7200] * u.AA).sensor
         frame = simulate_bayer_frame(true, sci, BRIGHT, n_rows=ROWS, temperature=LAMP, seed=s + 3)
         sol = _fit(char, frame)

@@ -57,7 +57,7 @@ def characterise(truth, seed):
                                 fill_fraction=0.9, rng=rng)
     t0 = time.perf_counter()
     full = characterize_sensor(arc.ccd, cont.ccd, line_list=neon,
-                               lamp_temperature=3200 * u.K, reference=[4500, 7200] * u.AA)
+                               lamp=3200 * u.K, reference=[4500, 7200] * u.AA)
     t1 = time.perf_counter()
     lines = characterize_sensor(arc.ccd, line_list=neon, reference=[4500, 7200] * u.AA)
     t2 = time.perf_counter()

@@ -5,6 +5,7 @@ import warnings
 
 import astropy.units as u
 import numpy as np
+from numpy.testing import assert_array_equal
 import pytest
 from astropy.table import Table
 from astropy.tests.helper import assert_quantity_allclose
@@ -49,7 +50,7 @@ def frames_a(kai_sensor, kai_detector, spectrograph_a, neon):
 @pytest.fixture(scope="module")
 def result_a(frames_a, neon):
     arc, cont = frames_a
-    return characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp_temperature=LAMP,
+    return characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp=LAMP,
                                reference=REF_A)
 
 
@@ -164,10 +165,10 @@ def test_two_exposures_combined(small_frames, kai_sensor, kai_detector, neon):
     lam, arc, cont = small_frames
     cont2 = simulate_bayer_frame(kai_sensor, lam, kai_detector, n_rows=16, temperature=LAMP,
                                  seed=14)
-    one = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp_temperature=LAMP,
+    one = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp=LAMP,
                               reference=REF_A, degree=2, smoothing=80 * u.AA)
     two = characterize_sensor(arc.ccd, [cont.ccd, cont2.ccd], line_list=neon,
-                              lamp_temperature=LAMP, reference=REF_A, degree=2,
+                              lamp=LAMP, reference=REF_A, degree=2,
                               smoothing=80 * u.AA)
     assert two.n_exposures == 2 and one.n_exposures == 1
     ratio = np.median(two.fraction_uncertainty / one.fraction_uncertainty)
@@ -253,11 +254,13 @@ def test_shape_and_pattern_mismatch(small_frames, neon, kai_sensor, kai_detector
 
 def test_argument_errors(small_frames, neon):
     lam, arc, cont = small_frames
-    with pytest.raises(TypeError, match="not both"):
-        characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp_temperature=LAMP,
+    with pytest.raises(TypeError, match="not both"), pytest.warns(DeprecationWarning):
+        characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp=LAMP,
                             lamp_spectrum=lambda w: np.ones(w.shape))
+    with pytest.raises(TypeError, match="unexpected keyword argument 'row'"):
+        characterize_sensor(arc.ccd, cont.ccd, line_list=neon, row=slice(0, 8))
     with pytest.raises(TypeError, match="continuum"):
-        characterize_sensor(arc.ccd, line_list=neon, lamp_temperature=LAMP)
+        characterize_sensor(arc.ccd, line_list=neon, lamp=LAMP)
     with pytest.raises(TypeError, match="Quantity"):
         characterize_sensor(arc.ccd, cont.ccd, line_list=neon, grid_step=5)
     with pytest.raises(TypeError, match="CCDData"):
@@ -378,3 +381,24 @@ def test_result_type(result_a):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         json.dumps(result_a.summary())
+
+
+def test_the_old_keywords_warn_and_characterize_alike(small_frames, neon):
+    """The 0.1 keywords (the lamp's temperature, the rows, the line search) name their new
+    spelling and give the same sensor."""
+    from specutils_colorcal.characterize import CHARACTERIZATION_EXTRACTION, LineSearch
+
+    lam, arc, cont = small_frames
+    with pytest.warns(DeprecationWarning) as caught:
+        old = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp_temperature=LAMP,
+                                  reference=REF_A, degree=2, rows=slice(2, 14), line_fwhm=2.5)
+    assert {str(w.message).split("(")[1].split("=")[0] for w in caught} == \
+        {"lamp_temperature", "rows", "line_fwhm"}
+    new = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp=LAMP, reference=REF_A,
+                              degree=2, line_search=LineSearch(fwhm=2.5),
+                              extraction=CHARACTERIZATION_EXTRACTION.replace(rows=slice(2, 14)))
+    grid = np.linspace(4800, 7000, 23) * u.AA
+    for colour in ("R", "G", "B"):
+        assert_array_equal(new.sensor.color_fraction(grid, colour),
+                           old.sensor.color_fraction(grid, colour))
+    assert_array_equal(new.arc_solution.model.parameters, old.arc_solution.model.parameters)

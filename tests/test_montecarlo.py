@@ -60,11 +60,17 @@ def test_seeded_and_chunked(kai_sensor):
     assert_array_equal(a.rv_errors, b.rv_errors)
     assert not np.array_equal(a.rv_errors, c.rv_errors)
     done = []
-    run_paper_monte_carlo(kai_sensor, runs=7, rng=np.random.default_rng(1), n_pixels=300,
-                          chunk=3, progress=done.append)
+    d = run_paper_monte_carlo(kai_sensor, runs=7, seed=np.random.default_rng(1), n_pixels=300,
+                              chunk=3, progress=done.append)
     assert done == [3, 6, 7]
-    with pytest.raises(TypeError, match="not both"):
+    with pytest.warns(DeprecationWarning, match=r"run_paper_monte_carlo\(rng=...\).*seed="):
+        e = run_paper_monte_carlo(kai_sensor, runs=7, rng=np.random.default_rng(1),
+                                  n_pixels=300, chunk=3)
+    assert_array_equal(d.rv_errors, e.rv_errors)  # the generator is the seed
+    with pytest.raises(TypeError, match="not both"), pytest.warns(DeprecationWarning):
         run_paper_monte_carlo(kai_sensor, runs=2, seed=1, rng=np.random.default_rng(1))
+    with pytest.raises(TypeError, match="'n_pixel'"):
+        run_paper_monte_carlo(kai_sensor, runs=2, n_pixel=300)
     with pytest.raises(ValueError, match="runs"):
         run_paper_monte_carlo(kai_sensor, runs=0)
 

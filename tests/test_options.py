@@ -259,3 +259,23 @@ def test_measure_rv_files_refuses_an_unknown_keyword(kai_sensor):
     with pytest.raises(TypeError, match="unexpected keyword argument 'locaton'"):
         measure_rv_files(["/nonexistent.fits"], calibrator=ColorFractionCalibrator(
             kai_sensor, REF), template=None, locaton="here")
+
+
+def test_the_solution_takes_its_systematic_covariance_in_a_pair():
+    from astropy.modeling import models
+
+    from specutils_colorcal import ColorWavelengthSolution
+
+    model, cov, sys_cov = models.Polynomial1D(1, c0=5000.0, c1=1.0), np.eye(2) * 1e-6, \
+        np.diag([0.03, 0.0])
+    new = ColorWavelengthSolution(model, (cov, sys_cov), n_pixels=10)
+    with pytest.warns(DeprecationWarning, match=r"systematic_covariance=.*covariance=\("):
+        old = ColorWavelengthSolution(model, cov, n_pixels=10, systematic_covariance=sys_cov)
+    assert new == old and new.rv_accuracy == old.rv_accuracy
+    np.testing.assert_array_equal(new.covariance, cov)
+    assert ColorWavelengthSolution(model, cov, n_pixels=10).rv_accuracy is None
+    with pytest.raises(TypeError, match="once"), pytest.warns(DeprecationWarning):
+        ColorWavelengthSolution(model, (cov, sys_cov), n_pixels=10, systematic_covariance=sys_cov)
+    # a 2 x 2 covariance given as rows is a matrix, not a pair
+    rows = ColorWavelengthSolution(model, ((1e-6, 0.0), (0.0, 1e-6)), n_pixels=10)
+    assert rows.rv_accuracy is None

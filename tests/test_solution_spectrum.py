@@ -93,10 +93,19 @@ def test_reads_a_version_1_file():
 def test_solution_spectrum_arguments_are_checked():
     args = (models.Polynomial1D(1, c0=5000.0, c1=1.0), np.eye(2) * 1e-6)
     with pytest.raises(TypeError, match="together"):
-        ColorWavelengthSolution(*args, n_pixels=3, spectrum_flux=np.ones(3) * u.electron)
+        ColorWavelengthSolution(*args, n_pixels=3, spectrum=(np.ones(3) * u.electron, None))
+    with pytest.raises(TypeError, match="pair"):
+        ColorWavelengthSolution(*args, n_pixels=3, spectrum=np.ones(3) * u.electron)
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
-        ColorWavelengthSolution(*args, n_pixels=3, spectrum_flux=np.ones(4) * u.electron,
-                                spectrum_uncertainty=np.ones(4) * u.electron)
+        ColorWavelengthSolution(*args, n_pixels=3,
+                                spectrum=(np.ones(4) * u.electron, np.ones(4) * u.electron))
     with pytest.raises(u.UnitsError, match="electron"):
-        ColorWavelengthSolution(*args, n_pixels=3, spectrum_flux=np.ones(3) * u.electron,
-                                spectrum_uncertainty=np.ones(3) * u.m)
+        ColorWavelengthSolution(*args, n_pixels=3,
+                                spectrum=(np.ones(3) * u.electron, np.ones(3) * u.m))
+    with pytest.warns(DeprecationWarning, match=r"spectrum_(flux|uncertainty)=.*spectrum=\("):
+        old = ColorWavelengthSolution(*args, n_pixels=3, spectrum_flux=np.ones(3) * u.electron,
+                                      spectrum_uncertainty=np.ones(3) * u.electron)
+    assert old == ColorWavelengthSolution(*args, n_pixels=3, spectrum=(
+        np.ones(3) * u.electron, np.ones(3) * u.electron))
+    with pytest.raises(TypeError, match="unexpected keyword argument 'flux'"):
+        ColorWavelengthSolution(*args, n_pixels=3, flux=np.ones(3) * u.electron)

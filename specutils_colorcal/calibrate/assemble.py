@@ -98,11 +98,13 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
         flux, sigma = flux_per_pixel(samples.x, result.flux, result.flux_sigma,
                                      prepared.n_dispersion, samples.gain)
     return ColorWavelengthSolution(
-        result.model, result.covariance, n_pixels=prepared.n_dispersion,
+        result.model,
+        result.covariance if sensitivity is None else (result.covariance, sensitivity),
+        n_pixels=prepared.n_dispersion,
         dispersion_axis=prepared.dispersion_axis, samples=table, quality=quality,
         meta=_meta(calibrator, prepared, ref_model, source, estimator),
-        reference_model=ref_model, drift=drift, spectrum_flux=flux,
-        spectrum_uncertainty=sigma, sensor_sensitivity=sensitivity, nuisances=nuisances)
+        reference_model=ref_model, drift=drift, nuisances=nuisances,
+        spectrum=None if flux is None else (flux, sigma))
 
 
 def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,
@@ -117,8 +119,10 @@ def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,
     quality_warnings(quality)
     fit = calibrator.fit_options
     estimator = f"paper ({fit.model}, degree {fit.degree})"
+    covariance = cell_fit.covariance if cell_fit.sensitivity is None else (
+        cell_fit.covariance, cell_fit.sensitivity)
     return ColorWavelengthSolution(
-        cell_fit.model, cell_fit.covariance, n_pixels=prepared.n_dispersion,
+        cell_fit.model, covariance, n_pixels=prepared.n_dispersion,
         dispersion_axis=prepared.dispersion_axis, quality=quality,
         meta=_meta(calibrator, prepared, ref_model, source, estimator),
-        reference_model=ref_model, sensor_sensitivity=cell_fit.sensitivity)
+        reference_model=ref_model)

@@ -6,8 +6,9 @@ the smooth per-colour models and their uncertainties; `characterize_sensor`
 (`specutils_colorcal.characterize.sensor`) runs both.
 """
 
-from .arc import ArcSolution
+from .arc import ArcSolution, LineSearch
 from .response import CharacterizationResult
-from .sensor import characterize_sensor
+from .sensor import CHARACTERIZATION_EXTRACTION, characterize_sensor
 
-__all__ = ["characterize_sensor", "CharacterizationResult", "ArcSolution"]
+__all__ = ["characterize_sensor", "CharacterizationResult", "ArcSolution", "LineSearch",
+           "CHARACTERIZATION_EXTRACTION"]

@@ -22,15 +22,43 @@ import astropy.units as u
 import numpy as np
 from scipy.optimize import least_squares
 
-from .._utils.validation import as_quantity
+from .._utils.validation import as_quantity, positive_float
 from ..exceptions import CalibrationError
 from ..extract import ExtractedColors
 
-__all__ = ["ArcSolution", "COLORS", "COLOR_OF_LABEL", "sorted_by_wavelength", "flat_samples",
-           "fit_line", "arc_spectrum", "solve_arc", "refine_centres", "final_arc_fit"]
+__all__ = ["ArcSolution", "LineSearch", "COLORS", "COLOR_OF_LABEL", "sorted_by_wavelength",
+           "flat_samples", "fit_line", "arc_spectrum", "solve_arc", "refine_centres",
+           "final_arc_fit"]
 
 COLORS = ("R", "G", "B")
 COLOR_OF_LABEL = np.array([0, 1, 1, 2])  # LABELS R, G1, G2, B -> R, G, B
+
+
+@dataclasses.dataclass(frozen=True)
+class LineSearch:
+    """How the arc's lines are found (specreduce's ``find_lines``).
+
+    Parameters
+    ----------
+    fwhm : float
+        Approximate FWHM of the arc lines in pixels.
+    noise_factor : float
+        Detection threshold in units of the noise.
+
+    Examples
+    --------
+    >>> from specutils_colorcal.characterize import LineSearch
+    >>> LineSearch(fwhm=2.5).noise_factor
+    5.0
+    """
+
+    fwhm: float = 3.0
+    noise_factor: float = 5.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "fwhm", positive_float(self.fwhm, "fwhm"))
+        object.__setattr__(self, "noise_factor", positive_float(self.noise_factor,
+                                                                "noise_factor"))
 
 
 @dataclasses.dataclass(frozen=True)

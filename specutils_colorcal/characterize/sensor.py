@@ -31,9 +31,9 @@ traditional calibration. `characterize_sensor` does this in four steps.
    wavelength uncertainty times dF_c/dλ. The ratio of smooth models has a bias of
    order Var(S)/S², below 1e-6 here, and the spline's smoothing bias is what GCV
    balances against the noise; the tests check both against the truth.
-4. **Output**. With a known lamp spectrum (blackbody ``lamp_temperature``, in
+4. **Output**. With a known lamp spectrum (``lamp``: a blackbody temperature, in
    photon units via astropy's `~astropy.modeling.physical_models.BlackBody`, or a
-   ``lamp_spectrum`` callable), QE_c(λ) ∝ S_c(λ) / lamp(λ) on a common relative scale
+   photon spectrum callable), QE_c(λ) ∝ S_c(λ) / lamp(λ) on a common relative scale
    (the largest value is 1); without it, the columns are the colour fractions
    themselves (they sum to 1 at every wavelength, meta ``quantity: color_fraction``),
    which is all a `~specutils_colorcal.ColorFractionCalibrator` needs (Eq. 2 of a
@@ -57,24 +57,23 @@ of the samples of a colour dropped is an error.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import warnings
 
 import astropy.units as u
 import numpy as np
 
+from .._utils.deprecation import deprecated_keywords
 from .._utils.validation import as_quantity, positive_float, positive_int
 from ..bayer.pattern import resolve_pattern, validate_pattern
 from ..detector import frame_noise_model
 from ..exceptions import FrameError
 from ..extract import ExtractionOptions, extract_colors
 from ..lamps.linelists import line_list as read_line_list
-from .arc import arc_spectrum, final_arc_fit, refine_centres, solve_arc
+from .arc import LineSearch, arc_spectrum, final_arc_fit, refine_centres, solve_arc
 from .response import (CharacterizationResult, continuum_samples, from_continuum, from_lines,
                        lamp_function)
 
-__all__ = ["characterize_sensor"]
+__all__ = ["characterize_sensor", "CHARACTERIZATION_EXTRACTION"]
 
 
 def _frame_pattern(ccd, pattern, what):
@@ -122,13 +121,53 @@ def _combine(frames):
     return combined
 
 
-def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None,
-                        lamp_spectrum: Callable | None = None, pattern: str | None = None,
-                        rows=None, reference: u.Quantity | None = None, degree: int = 3,
+#: The extraction of the characterisation's frames: every row summed as it is (no trace
+#: search, background or rejection); give `characterize_sensor` a changed copy
+#: (``CHARACTERIZATION_EXTRACTION.replace(rows=slice(40, 60))``).
+CHARACTERIZATION_EXTRACTION = ExtractionOptions(rows=slice(None), background="none",
+                                                reject=False, window_drift_limit=None)
+
+#: The keywords of `characterize_sensor` in 0.1 and their new spelling.
+_SPELLINGS = {
+    "lamp_temperature": "lamp= (a temperature)",
+    "lamp_spectrum": "lamp= (a photon spectrum f(wavelength))",
+    **{k: f"extraction=CHARACTERIZATION_EXTRACTION.replace({k}=...)"
+       for k in ("pattern", "rows", "dispersion_axis")},
+    "medium": "line_list=line_list(..., medium=...) (specutils_colorcal.lamps)",
+    "line_fwhm": "line_search=LineSearch(fwhm=...)",
+    "noise_factor": "line_search=LineSearch(noise_factor=...)",
+}
+
+
+def _old_keywords(extraction, line_search, lamp, deprecated):
+    """(extraction, line search, lamp temperature, lamp spectrum, medium) with the 0.1
+    keywords applied."""
+    old = deprecated_keywords("characterize_sensor", deprecated, _SPELLINGS)
+    window = {k: old[k] for k in ("pattern", "rows", "dispersion_axis") if k in old}
+    if window:
+        extraction = extraction.replace(**window)
+    search = {k: old[k] for k in ("line_fwhm", "noise_factor") if k in old}
+    if search:
+        line_search = LineSearch(fwhm=search.get("line_fwhm", line_search.fwhm),
+                                 noise_factor=search.get("noise_factor",
+                                                         line_search.noise_factor))
+    temperature, spectrum = old.get("lamp_temperature"), old.get("lamp_spectrum")
+    if lamp is not None:
+        if temperature is not None or spectrum is not None:
+            raise TypeError("give lamp= or lamp_temperature=/lamp_spectrum=, not both")
+        if callable(lamp) and not isinstance(lamp, u.Quantity):
+            spectrum = lamp
+        else:
+            temperature = lamp
+    return extraction, line_search, temperature, spectrum, old.get("medium")
+
+
+def characterize_sensor(arc, continuum=None, *, line_list, lamp=None,
+                        extraction: ExtractionOptions | None = None,
+                        reference: u.Quantity | None = None, degree: int = 3,
                         smoothing: u.Quantity | None = None, grid_step=5 * u.AA,
-                        medium: str | None = None, line_fwhm: float = 3.0,
-                        noise_factor: float = 5.0, dispersion_axis: int = 1,
-                        name: str | None = None) -> CharacterizationResult:
+                        line_search: LineSearch | None = None, name: str | None = None,
+                        **deprecated) -> CharacterizationResult:
     """Measure a colour sensor's response F_c(λ) from an arc and a continuum exposure.
 
     Parameters
@@ -140,16 +179,17 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
         average-combined with ccdproc's `~ccdproc.Combiner`. Without it the
         arc-lines-only fallback is used.
     line_list : `~astropy.table.Table`, path or str
-        The lamp's lines (see `specutils_colorcal.lamps.linelists.line_list`; e.g. ``"neon"``).
-    lamp_temperature : `~astropy.units.Quantity`, optional
-        Blackbody temperature of the continuum lamp: the output is relative QE.
-    lamp_spectrum : callable, optional
-        Relative photon spectrum of the continuum lamp ``f(wavelength) -> array``
-        instead of a blackbody. Without either, the output holds colour fractions.
-    pattern : str, optional
-        CFA pattern (default each frame's ``BAYERPAT``).
-    rows : slice or array of int, optional
-        Cross-dispersion rows of the trace (default all).
+        The lamp's lines (see `specutils_colorcal.lamps.linelists.line_list`, which
+        also says their medium; e.g. ``"neon"``).
+    lamp : `~astropy.units.Quantity` or callable, optional
+        The continuum lamp: a blackbody temperature, or a relative photon spectrum
+        ``f(wavelength) -> array``; the output is relative QE. Without it, the output
+        holds colour fractions.
+    extraction : `~specutils_colorcal.extract.ExtractionOptions`, optional
+        How the frames are summed: default `CHARACTERIZATION_EXTRACTION` (every row, no
+        background or rejection; its ``rows``, ``pattern`` of ``data[0, 0]`` - default
+        each frame's ``BAYERPAT`` - and ``dispersion_axis`` are the ones to change).
+        Without ``rows`` or ``trace``, every row is summed.
     reference : `~astropy.units.Quantity`, optional
         Approximate wavelengths at the first and last pixel; narrows the arc's
         global line matching (default: search the line list's whole range).
@@ -159,16 +199,15 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
         Knot spacing of the response splines; default chosen by GCV.
     grid_step : `~astropy.units.Quantity`
         Step of the output wavelength grid.
-    medium : {"vacuum", "air"}, optional
-        Medium of the line list (default its meta, else vacuum). Output is vacuum.
-    line_fwhm : float
-        Approximate FWHM of the arc lines in pixels (line finding).
-    noise_factor : float
-        Detection threshold in units of the noise (specreduce ``find_lines``).
-    dispersion_axis : int
-        1: dispersion along columns (default), 0: along rows.
+    line_search : `~specutils_colorcal.characterize.LineSearch`, optional
+        How the arc's lines are found (their FWHM, the detection threshold).
     name : str, optional
         Name of the characterised sensor.
+    **deprecated
+        The keywords of 0.1 (``lamp_temperature``, ``lamp_spectrum``, ``pattern``,
+        ``rows``, ``dispersion_axis``, ``medium``, ``line_fwhm``, ``noise_factor``),
+        with a `DeprecationWarning` naming the new spelling. Any other keyword is a
+        `TypeError`.
 
     Returns
     -------
@@ -196,18 +235,27 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
     ...                          n_rows=24, psf_sigma=1.2)
     >>> cont = simulate_bayer_frame(truth, lam, n_rows=24, temperature=3200 * u.K, seed=2)
     >>> res = characterize_sensor(arc.ccd, cont.ccd, line_list=neon,
-    ...                           lamp_temperature=3200 * u.K, reference=[4500, 7200] * u.AA)
+    ...                           lamp=3200 * u.K, reference=[4500, 7200] * u.AA)
     >>> bool(res.arc_solution.rms < 0.05 * u.AA)
     True
     >>> err = res.sensor.color_fraction(6000 * u.AA, "G") - truth.color_fraction(6000 * u.AA, "G")
     >>> bool(abs(err) < 0.003)
     True
     """
+    extraction = CHARACTERIZATION_EXTRACTION if extraction is None else extraction
+    if not isinstance(extraction, ExtractionOptions):
+        raise TypeError(f"extraction must be ExtractionOptions, got {type(extraction).__name__}")
+    line_search = LineSearch() if line_search is None else line_search
+    if not isinstance(line_search, LineSearch):
+        raise TypeError(f"line_search must be a LineSearch, got {type(line_search).__name__}")
+    extraction, line_search, lamp_temperature, lamp_spectrum, medium = _old_keywords(
+        extraction, line_search, lamp, deprecated)
+    if extraction.rows is None and extraction.trace is None:
+        extraction = extraction.replace(rows=slice(None))
+    pattern = extraction.pattern
     _check_frame(arc, "arc")
     degree = positive_int(degree, "degree", minimum=1)
     step = positive_float(float(as_quantity(grid_step, u.AA, "grid_step").value), "grid_step")
-    if dispersion_axis not in (0, 1):
-        raise ValueError(f"dispersion_axis must be 0 or 1, got {dispersion_axis!r}")
     lamp = lamp_function(lamp_temperature, lamp_spectrum)
     lines = read_line_list(line_list, medium=medium)
     catalog = np.asarray(lines["wavelength"].quantity.to_value(u.AA), dtype=float)
@@ -228,15 +276,11 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
                 raise FrameError(f"the arc's CFA pattern is {arc_pattern} but the {what}'s "
                                  f"{pat}; were they cropped or flipped differently?")
     elif lamp is not None:
-        raise TypeError("lamp_temperature/lamp_spectrum describe a continuum lamp; give "
-                        "continuum= too (the arc-lines-only fallback yields fractions)")
+        raise TypeError("lamp describes a continuum lamp; give continuum= too (the "
+                        "arc-lines-only fallback yields fractions)")
     gain, rn, _ = frame_noise_model(arc, what="the arc frame")
-    fwhm = positive_float(line_fwhm, "line_fwhm")
-    # The characterisation's frames are summed over the given rows (default all), as
-    # they are: no trace search, background or rejection.
-    window = ExtractionOptions(pattern=arc_pattern, rows=slice(None) if rows is None else rows,
-                               background="none", reject=False,
-                               dispersion_axis=dispersion_axis, window_drift_limit=None)
+    fwhm = line_search.fwhm
+    window = extraction.replace(pattern=arc_pattern)
     ex_arc = extract_colors(arc, window)
     ex_cont, n_exp = None, 0
     cont_gain, cont_rn = gain, rn
@@ -249,7 +293,7 @@ def characterize_sensor(arc, continuum=None, *, line_list, lamp_temperature=None
     flux, err = arc_spectrum(ex_arc, ex_cont, gain, rn)
     wc, found, model, disp_abs, n_found = solve_arc(
         ex_arc, flux, err, catalog, degree=degree, reference=reference, fwhm=fwhm,
-        noise_factor=noise_factor, gain=gain, rn=rn)
+        noise_factor=line_search.noise_factor, gain=gain, rn=rn)
     refined = refine_centres(ex_arc, found, gain, rn, fwhm)
     arc_sol, used = final_arc_fit(wc, model, found, refined, catalog, disp_abs, degree,
                                   ex_arc.n_dispersion, n_found)

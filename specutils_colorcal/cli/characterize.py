@@ -59,8 +59,9 @@ def read_lamp_spectrum(path):
 def _cmd_characterize(args) -> int:
     import astropy.units as u
 
-    from ..characterize import characterize_sensor
+    from ..characterize import CHARACTERIZATION_EXTRACTION, characterize_sensor
     from ..frames.io import read_bayer_frame
+    from ..lamps.linelists import line_list
 
     if args.lamp_temperature is not None and args.lamp_spectrum is not None:
         raise UsageError("give --lamp-temperature or --lamp-spectrum, not both")
@@ -79,12 +80,13 @@ def _cmd_characterize(args) -> int:
     reference = None if args.reference is None else parse_reference(args.reference)
     arc = read_bayer_frame(args.arc, pattern=args.pattern)
     continuum = [read_bayer_frame(p, pattern=args.pattern) for p in args.continuum] or None
-    result = characterize_sensor(arc, continuum, line_list=args.lines,
-                                 lamp_temperature=temperature, lamp_spectrum=spectrum,
-                                 rows=parse_rows(args.rows), reference=reference,
-                                 degree=args.degree, medium=args.medium,
-                                 dispersion_axis=args.dispersion_axis,
-                                 name=args.name)
+    extraction = CHARACTERIZATION_EXTRACTION.replace(rows=parse_rows(args.rows),
+                                                     dispersion_axis=args.dispersion_axis)
+    lines = args.lines if args.medium is None else line_list(args.lines, medium=args.medium)
+    result = characterize_sensor(arc, continuum, line_list=lines,
+                                 lamp=temperature if temperature is not None else spectrum,
+                                 extraction=extraction, reference=reference,
+                                 degree=args.degree, name=args.name)
     fig = result.plot() if args.plot is not None else None
     # Write both outputs only once everything has been computed; each atomically.
     result.sensor.write(args.output, overwrite=args.overwrite)

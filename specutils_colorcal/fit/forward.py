@@ -400,8 +400,10 @@ class ForwardProblem:
             local = np.where(cols, lam - np.sum(d * r, axis=0) / info, np.nan)
             local_sigma = np.where(cols, 1.0 / np.sqrt(info), np.nan)
             flux_sigma = np.where(cols, 1.0 / np.sqrt(aa), np.nan)
-        return assemble_result(self, params, cov_full, chi2, dof, iterations, flux,
-                               flux_sigma, local, local_sigma, shapes, r, "per-position")
+        return assemble_result(self, params, cov_full, chi2=chi2, dof=dof,
+                               iterations=iterations, flux=(flux, flux_sigma),
+                               local=(local, local_sigma), shapes=shapes, residual=r,
+                               flux_model="per-position")
 
 
 def fit_forward(data: Samples, sensor, model0, *, fit_groups: bool = False,

@@ -109,9 +109,17 @@ class FitResult:
 ForwardFit = FitResult
 
 
-def assemble_result(problem, params, cov_full, chi2, dof, iterations, flux, flux_sigma,
-                    local, local_sigma, shapes, r, flux_model) -> FitResult:
-    """A FitResult from a problem with λ parameters first and nuisances last."""
+def assemble_result(problem, params, cov_full, *, chi2, dof, iterations, flux, local, shapes,
+                    residual, flux_model) -> FitResult:
+    """A FitResult from a problem with λ parameters first and nuisances last.
+
+    ``flux`` and ``local`` are ``(value, sigma)`` pairs: the flux at every column and the
+    wavelength each column alone gives; ``residual`` the normalised residual of every
+    sample.
+    """
+    flux, flux_sigma = flux
+    local, local_sigma = local
+    r = residual
     p = problem.p
     sm = problem.sample_model
     n_nu = sm.n_params

@@ -245,9 +245,10 @@ class SmoothFluxProblem:
         flux_sigma = flux * np.sqrt(np.clip(log_var, 0.0, None))
         # Parameters in the (θ, ν) order of the dense block for the shared assembly.
         theta = self.split(params)[0]
-        return assemble_result(self, np.concatenate([theta, nu]), cov_dense, chi2, dof,
-                               iterations, flux, flux_sigma, local, local_sigma, shapes,
-                               r, "smooth")
+        return assemble_result(self, np.concatenate([theta, nu]), cov_dense, chi2=chi2,
+                               dof=dof, iterations=iterations, flux=(flux, flux_sigma),
+                               local=(local, local_sigma), shapes=shapes, residual=r,
+                               flux_model="smooth")
 
     def information(self, params) -> np.ndarray:
         """The Fisher information of (θ, ν) with the flux marginalised (Schur complement)."""

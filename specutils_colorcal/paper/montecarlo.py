@@ -15,6 +15,7 @@ import time
 import astropy.units as u
 import numpy as np
 
+from .._utils.deprecation import deprecated_keywords
 from .._utils.validation import positive_int
 from ..detector import Detector
 from ..sensor import resolve_sensor
@@ -23,7 +24,7 @@ from ..simulate.solutions import distorted_solutions, linear_reference
 from .budget import ErrorBudget, error_budget
 from .estimator import paper_estimate
 
-__all__ = ["MonteCarloResult", "run_paper_monte_carlo", "signal_sweep"]
+__all__ = ["MonteCarloResult", "run_paper_monte_carlo", "signal_sweep", "PAPER_SETUP"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,13 +80,17 @@ class MonteCarloResult:
         }
 
 
+#: The paper's set-up (Section 3): the keywords `error_budget` and
+#: `run_paper_monte_carlo` take for it, with the paper's values.
+PAPER_SETUP = {"start": 4700 * u.AA, "end": 7000 * u.AA, "n_pixels": 4008,
+               "temperature": 6000 * u.K, "exposures": 1, "pixels_per_colour": 1,
+               "fill_fraction": 0.9}
+
+
 def run_paper_monte_carlo(sensor="kai11002-like", detector: Detector | None = None, *,
-                          runs: int = 1000, seed=None, rng=None, start=4700 * u.AA,
-                          end=7000 * u.AA, n_pixels: int = 4008, temperature=6000 * u.K,
-                          exposures: int = 1, pixels_per_colour: int = 1,
-                          fill_fraction: float = 0.9, max_shift=1 * u.AA,
+                          runs: int = 1000, seed=None, max_shift=1 * u.AA,
                           search_range=20 * u.AA, chunk: int = 100, n_examples: int = 5,
-                          progress=None) -> MonteCarloResult:
+                          progress=None, **setup) -> MonteCarloResult:
     """Repeat the paper's simulation ``runs`` times.
 
     Parameters
@@ -94,16 +99,8 @@ def run_paper_monte_carlo(sensor="kai11002-like", detector: Detector | None = No
     detector : `~specutils_colorcal.detector.Detector`, optional
         Default the paper's KAI-11002.
     runs : int
-    seed, rng :
-        Randomness (give at most one).
-    start, end, n_pixels :
-        The linear reference solution.
-    temperature : `~astropy.units.Quantity`
-        Blackbody lamp.
-    exposures, pixels_per_colour : int
-        Readings combined per colour and location.
-    fill_fraction : float
-        Brightest pixel of one exposure / full well.
+    seed : int or `numpy.random.Generator`, optional
+        Randomness: a seed, or the generator to draw from.
     max_shift : `~astropy.units.Quantity`
         Largest move of either end in the random distortion.
     search_range : `~astropy.units.Quantity`
@@ -114,6 +111,14 @@ def run_paper_monte_carlo(sensor="kai11002-like", detector: Detector | None = No
         Runs kept in full for figures.
     progress : callable, optional
         Called with the number of runs done after each chunk.
+    **setup
+        The paper's set-up, as `~specutils_colorcal.paper.budget.error_budget` takes
+        it (`PAPER_SETUP` holds the defaults): ``start``, ``end`` and ``n_pixels`` (the
+        linear reference solution), ``temperature`` (the blackbody lamp),
+        ``exposures`` and ``pixels_per_colour`` (readings combined per colour and
+        location), ``fill_fraction`` (brightest pixel of one exposure / full well).
+        ``rng=`` (0.1) is ``seed=``, with a `DeprecationWarning`; any other keyword is
+        a `TypeError`.
 
     Examples
     --------
@@ -122,17 +127,23 @@ def run_paper_monte_carlo(sensor="kai11002-like", detector: Detector | None = No
     >>> bool(0.6 < result.ratio_to_prediction < 1.2)
     True
     """
-    if rng is None:
-        rng = np.random.default_rng(seed)
-    elif seed is not None:
+    unknown = sorted(set(setup) - set(PAPER_SETUP) - {"rng"})
+    if unknown:
+        raise TypeError(f"run_paper_monte_carlo() got an unexpected keyword argument "
+                        f"{unknown[0]!r}; the set-up takes {', '.join(PAPER_SETUP)}")
+    rng = deprecated_keywords("run_paper_monte_carlo", {"rng": setup.pop("rng")},
+                              {"rng": "seed= (a seed or a Generator)"})["rng"] \
+        if "rng" in setup else None
+    if rng is not None and seed is not None:
         raise TypeError("give rng or seed, not both")
+    rng = np.random.default_rng(seed if rng is None else rng)
+    setup = {**PAPER_SETUP, **setup}
+    start, end, n_pixels = setup["start"], setup["end"], setup["n_pixels"]
     sensor = resolve_sensor(sensor)
     detector = Detector() if detector is None else detector
     runs = positive_int(runs, "runs")
     chunk = positive_int(chunk, "chunk")
-    budget = error_budget(sensor, detector, start=start, end=end, n_pixels=n_pixels,
-                          temperature=temperature, exposures=exposures,
-                          pixels_per_colour=pixels_per_colour, fill_fraction=fill_fraction)
+    budget = error_budget(sensor, detector, **setup)
     ref = linear_reference(n_pixels, start, end)
     t0 = time.perf_counter()
     errors = []
@@ -141,11 +152,12 @@ def run_paper_monte_carlo(sensor="kai11002-like", detector: Detector | None = No
     while done < runs:
         n = min(chunk, runs - done)
         lam = distorted_solutions(n, n_pixels, start, end, max_shift=max_shift, rng=rng)
-        obs = simulate_paper_observation(sensor, lam, detector, temperature=temperature,
-                                         exposures=exposures,
-                                         pixels_per_colour=pixels_per_colour,
-                                         fill_fraction=fill_fraction, scale_wavelength=ref,
-                                         rng=rng)
+        obs = simulate_paper_observation(sensor, lam, detector,
+                                         temperature=setup["temperature"],
+                                         exposures=setup["exposures"],
+                                         pixels_per_colour=setup["pixels_per_colour"],
+                                         fill_fraction=setup["fill_fraction"],
+                                         scale_wavelength=ref, rng=rng)
         est = paper_estimate(sensor, obs.adu, ref, gain=detector.gain,
                              search_range=search_range)
         errors.append(est.rv_error(lam).to_value(u.m / u.s))

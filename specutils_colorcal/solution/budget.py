@@ -134,8 +134,8 @@ class BudgetMixin:
         >>> from astropy.modeling import models
         >>> from specutils_colorcal.solution import ColorWavelengthSolution
         >>> sol = ColorWavelengthSolution(models.Polynomial1D(1, c0=4000.0, c1=2.0),
-        ...                               np.diag([0.01, 1e-6]), n_pixels=100,
-        ...                               systematic_covariance=np.diag([0.03, 0.0]))
+        ...                               (np.diag([0.01, 1e-6]), np.diag([0.03, 0.0])),
+        ...                               n_pixels=100)
         >>> sol.wavelength_uncertainty([0, 100])
         <Quantity [0.1       , 0.14142136] Angstrom>
         >>> sol.wavelength_uncertainty(0, kind="total")
@@ -200,8 +200,8 @@ class BudgetMixin:
         >>> from astropy.modeling import models
         >>> from specutils_colorcal.solution import ColorWavelengthSolution
         >>> sol = ColorWavelengthSolution(models.Polynomial1D(1, c0=5000.0, c1=1e-3),
-        ...                               np.diag([0.01, 0.0]), n_pixels=10,
-        ...                               systematic_covariance=np.diag([0.03, 0.0]))
+        ...                               (np.diag([0.01, 0.0]), np.diag([0.03, 0.0])),
+        ...                               n_pixels=10)
         >>> print(f"{sol.rv_accuracy:.1f}")
         11991.7 m / s
         >>> ColorWavelengthSolution(sol.model, sol.covariance, n_pixels=10).rv_accuracy is None

@@ -33,8 +33,10 @@ import numpy as np
 from astropy.modeling import Model
 from astropy.table import Table
 
+from .._utils.deprecation import deprecated_keywords
 from .._version import __version__
 from ..fit.models import derivative_model, free_parameters
+from ..fit.systematics import SensorSensitivity
 from ..fit.zero_point import velocity_zero_point
 from .budget import BudgetMixin, check_nuisances, check_sensitivity, check_systematic
 from .adapters import apply_to_spectrum, build_gwcs, inverse_grid, to_specreduce
@@ -44,6 +46,28 @@ from .values import (as_pixels, check_drift, check_model, check_samples, models_
                      reference_wavelengths, tables_equal, values_equal)
 
 __all__ = ["ColorWavelengthSolution", "FORMAT_NAME", "FORMAT_VERSION"]
+
+#: The keywords of the constructor in 0.1 and their new spelling.
+_SPELLINGS = {
+    "spectrum_flux": "spectrum=(flux, uncertainty)",
+    "spectrum_uncertainty": "spectrum=(flux, uncertainty)",
+    "systematic_covariance": "covariance=(covariance, systematic_covariance)",
+    "sensor_sensitivity": "covariance=(covariance, sensor_sensitivity)",
+}
+
+
+def _pair(value, name: str, what: str) -> tuple:
+    if not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise TypeError(f"{name} must be a pair {what}, got {type(value).__name__}")
+    return tuple(value)
+
+
+def _covariance_parts(covariance) -> tuple:
+    """(statistical, systematic or None) of ``covariance``: a matrix, or a tuple of a
+    matrix and the systematic part (a matrix's rows are 1-D, the pair's first item 2-D)."""
+    if isinstance(covariance, tuple) and len(covariance) == 2 and np.ndim(covariance[0]) == 2:
+        return covariance
+    return covariance, None
 
 
 class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
@@ -57,9 +81,15 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
         `~astropy.modeling.polynomial.Legendre1D`,
         `~astropy.modeling.polynomial.Polynomial1D` or `~astropy.modeling.spline.Spline1D`.
         It must be finite, positive and strictly monotonic over the pixels.
-    covariance : array-like, shape (p, p)
+    covariance : array-like, shape (p, p), or a pair
         Covariance of the model's free parameters (all parameters of a polynomial, the
-        ``len(t) - degree - 1`` free coefficients of a spline), in Å².
+        ``len(t) - degree - 1`` free coefficients of a spline), in Å²: the statistical
+        one. A pair ``(statistical, systematic)`` adds the covariance from the sensor
+        file's error: a (p, p) array, or the
+        `~specutils_colorcal.fit.systematics.SensorSensitivity` of the parameters to
+        the file's error modes (whose ``covariance`` it is; it lets `relative_to`
+        cancel the sensor error common to two solutions). Without it the sensor is
+        uncharacterised - the systematic error unknown, `rv_accuracy` None.
     n_pixels : int
         Number of pixels along the dispersion axis (the solution covers 0..n_pixels-1).
     dispersion_axis : {0, 1}, optional
@@ -81,19 +111,16 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
         The nominal solution (pixel -> Å), used by `zero_point` and the QA figure.
     drift : dict, optional
         Sequential-filter mode: filter name -> ``(factor, sigma)``.
-    spectrum_flux, spectrum_uncertainty : `~astropy.units.Quantity`, optional
-        The source's flux per pixel and its 1-sigma error (NaN where unusable), as the
-        forward fit profiles them; see `spectrum`.
-    systematic_covariance : array-like, shape (p, p), optional
-        Covariance of the parameters from the sensor file's error (Å²); None (default)
-        when the sensor is uncharacterised - the systematic error is then unknown, and
-        `rv_accuracy` is None.
-    sensor_sensitivity : `~specutils_colorcal.fit.systematics.SensorSensitivity`, optional
-        How the parameters move with the sensor file's error modes (its ``covariance``
-        is the systematic covariance when that is not given); lets `relative_to`
-        cancel the sensor error common to two solutions.
     nuisances : dict, optional
         Fitted sensor nuisances: label -> ``(value, sigma)``.
+    spectrum : pair of `~astropy.units.Quantity`, optional
+        ``(flux, uncertainty)``: the source's flux per pixel and its 1-sigma error (NaN
+        where unusable), as the forward fit profiles them; see `spectrum`.
+    **deprecated
+        The keywords of 0.1: ``spectrum_flux`` and ``spectrum_uncertainty`` (now
+        ``spectrum=``), ``systematic_covariance`` and ``sensor_sensitivity`` (now the
+        second of a ``covariance`` pair), with a `DeprecationWarning`. Any other keyword
+        is a `TypeError`.
 
     Notes
     -----
@@ -118,9 +145,26 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
     def __init__(self, model: Model, covariance, *, n_pixels: int, dispersion_axis: int = 1,
                  samples: Table | None = None, quality: dict | None = None,
                  meta: dict | None = None, reference_model: Model | None = None,
-                 drift: dict | None = None, spectrum_flux=None,
-                 spectrum_uncertainty=None, systematic_covariance=None,
-                 sensor_sensitivity=None, nuisances: dict | None = None) -> None:
+                 drift: dict | None = None, nuisances: dict | None = None,
+                 spectrum=None, **deprecated) -> None:
+        old = deprecated_keywords("ColorWavelengthSolution", deprecated, _SPELLINGS)
+        covariance, systematic = _covariance_parts(covariance)
+        sensor_sensitivity = old.get("sensor_sensitivity")
+        systematic_covariance = old.get("systematic_covariance")
+        if systematic is not None:
+            if sensor_sensitivity is not None or systematic_covariance is not None:
+                raise TypeError("give the systematic covariance once: as the second of a "
+                                "covariance pair")
+            if isinstance(systematic, (SensorSensitivity, dict)):
+                sensor_sensitivity = systematic
+            else:
+                systematic_covariance = systematic
+        if spectrum is not None and ("spectrum_flux" in old or "spectrum_uncertainty" in old):
+            raise TypeError("give spectrum=(flux, uncertainty) or spectrum_flux=/"
+                            "spectrum_uncertainty=, not both")
+        spectrum_flux, spectrum_uncertainty = (
+            (old.get("spectrum_flux"), old.get("spectrum_uncertainty")) if spectrum is None
+            else _pair(spectrum, "spectrum", "(flux, uncertainty)"))
         self._model = check_model(model, "model")
         if isinstance(n_pixels, (bool, np.bool_)) or not isinstance(
                 n_pixels, (numbers.Integral, np.integer)):

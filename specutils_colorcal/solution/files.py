@@ -134,9 +134,14 @@ def read_asdf(cls, path: str | os.PathLike):
         check_solution_tree(path, tree)
         meta = {k: v for k, v in meta.items() if k not in _FORMAT_KEYS}
         samples = tree.get("samples")
+        sensitivity = copy.deepcopy(tree.get("sensor_sensitivity"))
+        systematic = _array(tree.get("systematic_covariance")) if sensitivity is None \
+            else sensitivity  # (whose covariance the file's systematic one is)
+        covariance = np.array(tree["covariance"], dtype=float)
+        flux = _quantity(tree.get("spectrum_flux"))
         try:
             return cls(
-                tree["model"], np.array(tree["covariance"], dtype=float),
+                tree["model"], covariance if systematic is None else (covariance, systematic),
                 n_pixels=int(tree["n_pixels"]),
                 dispersion_axis=int(tree.get("dispersion_axis", 1)),
                 samples=None if samples is None else Table(samples, copy=True),
@@ -144,10 +149,8 @@ def read_asdf(cls, path: str | os.PathLike):
                 meta=copy.deepcopy(meta),
                 reference_model=tree.get("reference_model"),
                 drift=tree.get("drift"),
-                spectrum_flux=_quantity(tree.get("spectrum_flux")),
-                spectrum_uncertainty=_quantity(tree.get("spectrum_uncertainty")),
-                systematic_covariance=_array(tree.get("systematic_covariance")),
-                sensor_sensitivity=copy.deepcopy(tree.get("sensor_sensitivity")),
+                spectrum=None if flux is None and tree.get("spectrum_uncertainty") is None
+                else (flux, _quantity(tree.get("spectrum_uncertainty"))),
                 nuisances=tree.get("nuisances"),
             )
         except (TypeError, ValueError) as exc:

@@ -80,8 +80,9 @@ def _check_arrays(flux, sigma, n_pixels: int):
     if flux is None and sigma is None:
         return None
     if flux is None or sigma is None:
-        raise TypeError("give spectrum_flux and spectrum_uncertainty together (or neither)")
-    for name, value in (("spectrum_flux", flux), ("spectrum_uncertainty", sigma)):
+        raise TypeError("give the spectrum's flux and uncertainty together: "
+                        "spectrum=(flux, uncertainty)")
+    for name, value in (("the spectrum's flux", flux), ("its uncertainty", sigma)):
         if not isinstance(value, u.Quantity):
             raise TypeError(f"{name} must be a Quantity (e.g. in electron), got "
                             f"{type(value).__name__}")
@@ -91,13 +92,13 @@ def _check_arrays(flux, sigma, n_pixels: int):
     try:
         sig = sigma.to(flux.unit)
     except u.UnitConversionError:
-        raise u.UnitsError(f"spectrum_uncertainty has unit {sigma.unit}, which cannot be "
-                           f"converted to the flux unit {flux.unit}") from None
+        raise u.UnitsError(f"the spectrum's uncertainty has unit {sigma.unit}, which cannot "
+                           f"be converted to the flux unit {flux.unit}") from None
     f = np.array(flux.value, dtype=float)
     s = np.array(sig.value, dtype=float)
     bad = ~(np.isfinite(f) & np.isfinite(s))
     if np.any(s[~bad] < 0):
-        raise ValueError("spectrum_uncertainty has negative values")
+        raise ValueError("the spectrum's uncertainty has negative values")
     f[bad], s[bad] = np.nan, np.nan
     return f * flux.unit, s * flux.unit
 
@@ -163,8 +164,8 @@ class SpectrumMixin:
         >>> from specutils_colorcal.solution import ColorWavelengthSolution
         >>> sol = ColorWavelengthSolution(
         ...     models.Polynomial1D(1, c0=5000.0, c1=2.0), np.eye(2) * 1e-6, n_pixels=4,
-        ...     spectrum_flux=[100.0, 90.0, np.nan, 110.0] * u.electron,
-        ...     spectrum_uncertainty=[10.0, 9.5, np.nan, 10.5] * u.electron)
+        ...     spectrum=([100.0, 90.0, np.nan, 110.0] * u.electron,
+        ...               [10.0, 9.5, np.nan, 10.5] * u.electron))
         >>> spec = sol.spectrum()
         >>> spec.spectral_axis.to_value(u.AA), spec.mask
         (array([5000., 5002., 5004., 5006.]), array([False, False,  True, False]))
