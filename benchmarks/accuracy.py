@@ -40,7 +40,7 @@ import astropy.units as u
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from specutils_colorcal import ColorFractionCalibrator, SensorResponse
+from specutils_colorcal import ColorFractionCalibrator, FitOptions, SensorResponse
 from specutils_colorcal.characterize import characterize_sensor
 from specutils_colorcal.detector import Detector
 from specutils_colorcal.exceptions import ColorCalWarning
@@ -60,11 +60,12 @@ ROWS = 32
 WIDE = {"search_range": 200 * u.AA, "max_iterations": 200}
 
 
-def _fit(sensor, frame, **kwargs):
+def _fit(sensor, frame, **fit):
+    """The solution of ``frame`` with these `FitOptions` fields."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ColorCalWarning)
-        return ColorFractionCalibrator(sensor, REF, **kwargs).fit(frame.ccd,
-                                                                  rows=frame.trace_rows)
+        return ColorFractionCalibrator(sensor, REF, fit=FitOptions(**fit)).fit(
+            frame.ccd, rows=frame.trace_rows)
 
 
 def _m_s(q):
