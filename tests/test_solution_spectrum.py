@@ -15,6 +15,7 @@ from specutils_colorcal import ColorFractionCalibrator
 from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame, synthetic_star
 from specutils_colorcal.solution import ColorWavelengthSolution
+from specutils_colorcal.fit import FitOptions
 
 DATA = Path(__file__).parent / "data"
 START, STOP = 5500 * u.AA, 6075 * u.AA
@@ -59,7 +60,7 @@ def test_spectrum_masks_unusable_columns(kai_sensor, star_frame):
 
 
 def test_paper_solution_has_no_spectrum(kai_sensor, small_frame, reference):
-    solution = ColorFractionCalibrator(kai_sensor, reference, method="paper").fit(
+    solution = ColorFractionCalibrator(kai_sensor, reference, fit=FitOptions(method="paper")).fit(
         small_frame.ccd)
     assert not solution.has_spectrum and solution.spectrum_flux is None
     with pytest.raises(ValueError, match="holds no spectrum"):
@@ -92,10 +93,19 @@ def test_reads_a_version_1_file():
 def test_solution_spectrum_arguments_are_checked():
     args = (models.Polynomial1D(1, c0=5000.0, c1=1.0), np.eye(2) * 1e-6)
     with pytest.raises(TypeError, match="together"):
-        ColorWavelengthSolution(*args, n_pixels=3, spectrum_flux=np.ones(3) * u.electron)
+        ColorWavelengthSolution(*args, n_pixels=3, spectrum=(np.ones(3) * u.electron, None))
+    with pytest.raises(TypeError, match="pair"):
+        ColorWavelengthSolution(*args, n_pixels=3, spectrum=np.ones(3) * u.electron)
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
-        ColorWavelengthSolution(*args, n_pixels=3, spectrum_flux=np.ones(4) * u.electron,
-                                spectrum_uncertainty=np.ones(4) * u.electron)
+        ColorWavelengthSolution(*args, n_pixels=3,
+                                spectrum=(np.ones(4) * u.electron, np.ones(4) * u.electron))
     with pytest.raises(u.UnitsError, match="electron"):
-        ColorWavelengthSolution(*args, n_pixels=3, spectrum_flux=np.ones(3) * u.electron,
-                                spectrum_uncertainty=np.ones(3) * u.m)
+        ColorWavelengthSolution(*args, n_pixels=3,
+                                spectrum=(np.ones(3) * u.electron, np.ones(3) * u.m))
+    with pytest.warns(DeprecationWarning, match=r"spectrum_(flux|uncertainty)=.*spectrum=\("):
+        old = ColorWavelengthSolution(*args, n_pixels=3, spectrum_flux=np.ones(3) * u.electron,
+                                      spectrum_uncertainty=np.ones(3) * u.electron)
+    assert old == ColorWavelengthSolution(*args, n_pixels=3, spectrum=(
+        np.ones(3) * u.electron, np.ones(3) * u.electron))
+    with pytest.raises(TypeError, match="unexpected keyword argument 'flux'"):
+        ColorWavelengthSolution(*args, n_pixels=3, flux=np.ones(3) * u.electron)

@@ -80,7 +80,7 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
                "method": "forward", "flux": flux_model,
                "line_fraction": line_fraction(result.flux[valid])}
     drift = None
-    kind, degree = calibrator.model_kind, calibrator.degree
+    kind, degree = calibrator.fit_options.model, calibrator.fit_options.degree
     if prepared.mode == "sequential":
         quality.update(mode="sequential", drift_fitted=bool(prepared.fit_groups),
                        n_frames=int(prepared.samples.n_groups))
@@ -100,11 +100,13 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
         flux, sigma = flux_per_pixel(samples.x, result.flux, result.flux_sigma,
                                      prepared.n_dispersion, samples.gain)
     return ColorWavelengthSolution(
-        result.model, result.covariance, n_pixels=prepared.n_dispersion,
+        result.model,
+        result.covariance if sensitivity is None else (result.covariance, sensitivity),
+        n_pixels=prepared.n_dispersion,
         dispersion_axis=prepared.dispersion_axis, samples=table, quality=quality,
         meta=_meta(calibrator, prepared, ref_model, source, estimator),
-        reference_model=ref_model, drift=drift, spectrum_flux=flux,
-        spectrum_uncertainty=sigma, sensor_sensitivity=sensitivity, nuisances=nuisances)
+        reference_model=ref_model, drift=drift, nuisances=nuisances,
+        spectrum=None if flux is None else (flux, sigma))
 
 
 def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,
@@ -119,9 +121,12 @@ def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,
                "line_fraction": column_line_fraction(prepared.samples.counts)}
     quality_warnings(quality)
     quality["warnings"] = collected_messages() or []
-    estimator = f"paper ({calibrator.model_kind}, degree {calibrator.degree})"
+    fit = calibrator.fit_options
+    estimator = f"paper ({fit.model}, degree {fit.degree})"
+    covariance = cell_fit.covariance if cell_fit.sensitivity is None else (
+        cell_fit.covariance, cell_fit.sensitivity)
     return ColorWavelengthSolution(
-        cell_fit.model, cell_fit.covariance, n_pixels=prepared.n_dispersion,
+        cell_fit.model, covariance, n_pixels=prepared.n_dispersion,
         dispersion_axis=prepared.dispersion_axis, quality=quality,
         meta=_meta(calibrator, prepared, ref_model, source, estimator),
-        reference_model=ref_model, sensor_sensitivity=cell_fit.sensitivity)
+        reference_model=ref_model)
