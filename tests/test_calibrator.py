@@ -80,13 +80,15 @@ def test_paper_method_checks_its_chi_square(kai_sensor, reference):
     # warn (filterwarnings=error) and scatters about 1 ...
     truth = distorted_solutions(1, 1000, seed=1003, crossover_width=500)[0]
     sim = simulate_bayer_frame(kai_sensor, truth, n_rows=64, seed=5003)
-    sol = ColorFractionCalibrator(kai_sensor, reference, method="paper").fit(sim.ccd)
+    sol = ColorFractionCalibrator(kai_sensor, reference,
+                                  fit=FitOptions(method="paper")).fit(sim.ccd)
     quality = sol.quality
     assert quality["dof"] == 2 * 500 - 4 and "iterations" not in quality
     assert abs(quality["reduced_chi2"] - 1) < 4 * np.sqrt(2 / quality["dof"])
     assert quality["misfit"] == pytest.approx(np.sqrt(quality["reduced_chi2"]))
     # ... while a sensor file whose green is 5 % off warns, as the forward fit does
-    bad = ColorFractionCalibrator(_green_off_by(kai_sensor, 1.05), reference, method="paper")
+    bad = ColorFractionCalibrator(_green_off_by(kai_sensor, 1.05), reference,
+                                  fit=FitOptions(method="paper"))
     with pytest.warns(ColorCalWarning, match=r"paper method's cell model .* fits the data "
                                              r"poorly .* above 1.22 for 996 degrees"):
         poor = bad.fit(sim.ccd)

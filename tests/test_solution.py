@@ -55,9 +55,12 @@ def _spline(increasing=True, n=N):
     return SplineExactKnotsFitter()(init, x, lam)
 
 
-def _solution(model, *, n=N, seed=1, scale=2e-3, **kwargs):
+def _solution(model, *, n=N, seed=1, scale=2e-3, systematic=None, **kwargs):
     p = free_parameters(model).size
-    return ColorWavelengthSolution(model, _covariance(p, scale, seed), n_pixels=n, **kwargs)
+    covariance = _covariance(p, scale, seed)
+    if systematic is not None:
+        covariance = (covariance, systematic)
+    return ColorWavelengthSolution(model, covariance, n_pixels=n, **kwargs)
 
 
 def _samples(model, n=N, seed=3):
@@ -565,9 +568,8 @@ _CHANGES = {
         1, c0=4700.0 + 1e-9, c1=2300.0 / (N - 1))},
     "no reference_model": lambda: {"reference_model": None},
     "drift": lambda: {"drift": {"F1": (1.001, 0.0005), "F2": (0.999, 0.0005)}},
-    "systematic_covariance": lambda: {"systematic_covariance": 1e-8 * np.eye(4)},
-    "spectrum": lambda: {"spectrum_flux": np.ones(N) * u.electron,
-                         "spectrum_uncertainty": np.ones(N) * u.electron},
+    "systematic_covariance": lambda: {"systematic": 1e-8 * np.eye(4)},
+    "spectrum": lambda: {"spectrum": (np.ones(N) * u.electron, np.ones(N) * u.electron)},
 }
 
 

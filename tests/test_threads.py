@@ -18,6 +18,7 @@ from astropy.nddata import CCDData
 from specutils_colorcal import ColorFractionCalibrator, ColorWavelengthSolution
 from specutils_colorcal._utils.warn import collect_warnings, warn
 from specutils_colorcal.exceptions import ColorCalWarning
+from specutils_colorcal.fit import FitOptions
 from specutils_colorcal.frames import read_reduced_frame
 from specutils_colorcal.frames.io import write_bayer_frame
 from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
@@ -110,7 +111,7 @@ def test_one_calibrator_in_eight_threads_gives_the_serial_solutions_and_warnings
 
 def test_solution_files_from_four_threads(tmp_path, kai_sensor, reference):
     # (four: an ASDF write takes half a second, mostly holding the GIL)
-    calibrator = ColorFractionCalibrator(kai_sensor, reference, degree=2)
+    calibrator = ColorFractionCalibrator(kai_sensor, reference, fit=FitOptions(degree=2))
     solutions = [calibrator.fit(simulate_bayer_frame(kai_sensor, truth, n_rows=16,
                                                      seed=80 + k).ccd)
                  for k, truth in enumerate(distorted_solutions(4, 300, seed=8))]

@@ -48,7 +48,7 @@ from .._utils.warn import attributed_warnings, warn
 from .._utils.validation import as_quantity, positive_float
 from .assemble import assemble_paper_solution, assemble_solution
 from ..detector import Detector
-from .diagnostics import line_fraction, reference_reversed
+from .diagnostics import line_fraction, reference_reversed, warn_uncharacterised
 from ..exceptions import CalibrationError, ConvergenceError
 from ..extract import ExtractionOptions
 from ..extract.trace import TraceFit
@@ -392,6 +392,7 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
             that fit another CFA pattern
             (`~specutils_colorcal.calibrate.pattern_check.PatternMismatchError`).
         """
+        warn_uncharacterised(self.sensor)  # once per process: absolute λ of a built-in curve
         prepared, auto = self._prepare(data, pattern=pattern, rows=rows, trace=trace,
                                        trace_width=trace_width,
                                        dispersion_axis=dispersion_axis, fit_drift=fit_drift)

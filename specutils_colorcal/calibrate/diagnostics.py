@@ -39,12 +39,13 @@ _WARNED_LOCK = threading.Lock()
 
 
 def warn_uncharacterised(sensor) -> bool:
-    """Warn once per process and sensor that ``sensor`` is not the user's own unit.
+    """Warn once per process and sensor that a built-in ``sensor`` is not the user's unit.
 
-    An `UncharacterisedSensorWarning` (text: `ABSOLUTE_ACCURACY_NOTE`) when ``sensor``
-    has no 1-sigma errors (`SensorResponse.characterised
-    <specutils_colorcal.sensor.SensorResponse.characterised>` is False: every built-in
-    curve), the first time this sensor is seen; True when it warned.
+    An `UncharacterisedSensorWarning` (text: `ABSOLUTE_ACCURACY_NOTE`) when ``sensor`` is
+    a built-in curve without 1-sigma errors (`SensorResponse.characterised
+    <specutils_colorcal.sensor.SensorResponse.characterised>` is False: every built-in),
+    the first time it is seen in the process; True when it warned. A user's file without
+    errors is not warned about (its ``rv_accuracy`` is unknown all the same).
 
     Examples
     --------
@@ -58,9 +59,11 @@ def warn_uncharacterised(sensor) -> bool:
     >>> warned[1:]          # at most the first call warns (none if one did before)
     [False, False]
     """
-    if sensor.characterised:
+    from ..sensor import SensorResponse
+
+    if getattr(sensor, "characterised", True) or sensor.name not in SensorResponse.builtin_names():
         return False
-    key = sensor.name or f"<unnamed sensor {id(sensor)}>"
+    key = sensor.name
     with _WARNED_LOCK:
         if key in _WARNED:
             return False

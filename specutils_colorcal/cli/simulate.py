@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import contextlib
 import os
 from pathlib import Path
@@ -86,12 +88,16 @@ def _cmd_demo(args) -> int:
     from .._utils.warn import warn
     from ..calibrate.calibrator import ColorFractionCalibrator
     from ..detector import KAI11002
+    from ..exceptions import UncharacterisedSensorWarning
     from ..fit.options import FitOptions
     from ..frames.io import read_bayer_frame, write_bayer_frame
     from ..fit.zero_point import velocity_zero_point
     from ..sensor import SensorResponse
     from ..simulate import distorted_solutions, simulate_bayer_frame
 
+    # the demo's frame is drawn from the built-in curve itself: the note on another
+    # unit of the camera model does not apply to it
+    warnings.filterwarnings("ignore", category=UncharacterisedSensorWarning)
     if args.seed < 0:
         raise UsageError(f"--seed {args.seed}: give a seed of 0 or more")
     out = Path(args.output_dir)
