@@ -278,6 +278,9 @@ def _calibration_settings(calibration) -> dict:
         if key == "linearity_limit":
             out[key] = float(value)
             continue
+        if key in ("keywords", "select"):  # header keywords; frames of a SER video
+            out[key] = dict(value) if key == "keywords" else value
+            continue
         path = os.path.abspath(os.fspath(value))
         if not os.path.isfile(path):
             raise FileNotFoundError(f"the {key} file {value} does not exist")
@@ -414,7 +417,8 @@ def calibrate_files(paths: Iterable[str | os.PathLike], *,
                               "choose another path")
     calibration = _calibration_settings(calibration)
     check_distinct([*(("frame", f) for f in files),
-                    *((k, v) for k, v in calibration.items() if k != "linearity_limit"),
+                    *((k, v) for k, v in calibration.items()
+                      if k in ("bias", "dark", "flat", "mask")),
                     *((("reference solution", reference_solution),) if reference_solution
                       else ())],
                    [*(("solution", o) for o in outputs), ("summary", summary_path)])

@@ -2,11 +2,49 @@
 
 from __future__ import annotations
 
-__all__ = ["add_frame_options", "frame_settings", "read_pattern", "fit_pattern"]
+__all__ = ["add_frame_options", "add_video_options", "frame_settings", "frame_keywords",
+           "read_pattern", "fit_pattern"]
+
+
+def add_video_options(parser) -> None:
+    """``--frames``, ``--gain``, ``--read-noise``, ``--exptime``: for SER videos (whose
+    headers have no gain, read noise or exposure time) and frames lacking them."""
+    parser.add_argument("--frames", dest="video_frames", default=None,
+                        metavar="START:STOP",
+                        help="frames of a SER video to use, e.g. 10:200 (default all); a "
+                        "video is its frames registered and added (see 'colorcal stack')")
+    parser.add_argument("--gain", type=float, default=None, metavar="E/ADU",
+                        help="electrons per ADU (GAIN), replacing the header's")
+    parser.add_argument("--read-noise", type=float, default=None, metavar="E",
+                        help="read noise in electrons of one frame (RDNOISE), replacing "
+                        "the header's")
+    parser.add_argument("--exptime", type=float, default=None, metavar="S",
+                        help="exposure time of one frame in seconds (EXPTIME), replacing "
+                        "the header's")
+
+
+def frame_keywords(args) -> dict | None:
+    """The header keywords of ``--gain``, ``--read-noise``, ``--exptime`` (None if none)."""
+    from ._common import UsageError
+
+    out = {}
+    for option, key, allow_zero in (("gain", "GAIN", False), ("read_noise", "RDNOISE", True),
+                                    ("exptime", "EXPTIME", True)):
+        value = getattr(args, option, None)
+        if value is None:
+            continue
+        if not (value > 0 or (allow_zero and value == 0)) or value != value:
+            flag = "--" + option.replace("_", "-")
+            raise UsageError(f"{flag} {value:g}: give a positive number"
+                             + (" (or 0)" if allow_zero else ""))
+        out[key] = float(value)
+    return out or None
 
 
 def add_frame_options(parser) -> None:
-    """``--bias``, ``--dark``, ``--flat``, ``--mask``, ``--linearity-limit``."""
+    """``--bias``, ``--dark``, ``--flat``, ``--mask``, ``--linearity-limit`` and the video
+    options (`add_video_options`)."""
+    add_video_options(parser)
     parser.add_argument("--bias", default=None, metavar="BIAS.fits",
                         help="master bias, subtracted from every frame")
     parser.add_argument("--dark", default=None, metavar="DARK.fits",
@@ -31,6 +69,8 @@ def frame_settings(args) -> dict:
         value = getattr(args, key, None)
         out[key] = None if value is None else os.path.abspath(value)
     out["linearity_limit"] = getattr(args, "linearity_limit", None)
+    out["keywords"] = frame_keywords(args)
+    out["select"] = getattr(args, "video_frames", None)
     return out
 
 

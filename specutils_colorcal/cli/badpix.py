@@ -7,6 +7,27 @@ from ._common import EXIT_OK, UsageError, check_paths, print_json
 __all__ = ["add_parsers"]
 
 
+#: Frames of a SER video of darks read when --frames does not choose them (each is one
+#: dark in memory).
+VIDEO_DARKS = 32
+
+
+def _video_darks(path: str, pattern: str | None, select) -> list:
+    """The frames of a SER video of darks (``select``, else `VIDEO_DARKS` spread over it)."""
+    import numpy as np
+
+    from ..frames.ser import frame_selection, read_ser
+
+    keywords = None if pattern is None else {"BAYERPAT": pattern}
+    with read_ser(path, keywords=keywords) as video:
+        if select is None:
+            chosen = sorted({int(i) for i in np.linspace(0, len(video) - 1,
+                                                         min(len(video), VIDEO_DARKS))})
+        else:
+            chosen = frame_selection(select, len(video), path)
+        return [video.frame(i) for i in chosen]
+
+
 def _read_dark(path: str, pattern: str | None):
     from ..exceptions import FrameError
     from ..frames.io import read_bayer_frame
@@ -30,7 +51,14 @@ def _cmd_badpix(args) -> int:
                 outputs=[("--output", args.output)])
     if args.threshold <= 0:
         raise UsageError(f"--threshold {args.threshold:g}: give a positive number of sigma")
-    darks = [_read_dark(path, args.pattern) for path in args.darks]
+    from ..frames.ser import is_ser
+
+    darks = []
+    for path in args.darks:
+        if is_ser(path):
+            darks += _video_darks(path, args.pattern, args.video_frames)
+        else:
+            darks.append(_read_dark(path, args.pattern))
     mask = bad_pixel_mask(darks, threshold=args.threshold)
     header = fits.Header()
     header["BUNIT"] = ("", "1: bad pixel, 0: good")
@@ -64,6 +92,9 @@ def add_parsers(sub) -> None:
                    help="robust sigma above which a pixel is bad (default 5)")
     p.add_argument("--pattern", default=None,
                    help="CFA pattern of the darks when they have no BAYERPAT")
+    p.add_argument("--frames", dest="video_frames", default=None, metavar="START:STOP",
+                   help="frames of a SER video of darks to use, each one dark (default "
+                   f"{VIDEO_DARKS} spread over it)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_badpix)

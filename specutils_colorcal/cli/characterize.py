@@ -56,11 +56,23 @@ def read_lamp_spectrum(path):
     return spectrum
 
 
+def _read_lamp(path: str, pattern):
+    """A lamp frame: a FITS or raw frame, or the sum of a SER video's frames (a lamp does
+    not move: the frames are added as they are)."""
+    from ..frames.io import read_bayer_frame
+    from ..frames.ser import is_ser
+    from ..frames.stack import stack_frames
+
+    if is_ser(path):
+        keywords = None if pattern is None else {"BAYERPAT": pattern}
+        return stack_frames(path, register=False, keywords=keywords).ccd
+    return read_bayer_frame(path, pattern=pattern)
+
+
 def _cmd_characterize(args) -> int:
     import astropy.units as u
 
     from ..characterize import characterize_sensor
-    from ..frames.io import read_bayer_frame
 
     if args.lamp_temperature is not None and args.lamp_spectrum is not None:
         raise UsageError("give --lamp-temperature or --lamp-spectrum, not both")
@@ -77,8 +89,8 @@ def _cmd_characterize(args) -> int:
                    else parse_quantity(args.lamp_temperature, u.K, "--lamp-temperature"))
     spectrum = None if args.lamp_spectrum is None else read_lamp_spectrum(args.lamp_spectrum)
     reference = None if args.reference is None else parse_reference(args.reference)
-    arc = read_bayer_frame(args.arc, pattern=args.pattern)
-    continuum = [read_bayer_frame(p, pattern=args.pattern) for p in args.continuum] or None
+    arc = _read_lamp(args.arc, args.pattern)
+    continuum = [_read_lamp(p, args.pattern) for p in args.continuum] or None
     result = characterize_sensor(arc, continuum, line_list=args.lines,
                                  lamp_temperature=temperature, lamp_spectrum=spectrum,
                                  rows=parse_rows(args.rows), reference=reference,

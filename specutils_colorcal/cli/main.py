@@ -25,7 +25,8 @@ import warnings
 
 from .._utils.files import remove_temporaries
 from .._version import __version__
-from . import badpix, batch, calibrate, characterize, rv, sensors, simulate, simulate_frame
+from . import (badpix, batch, calibrate, characterize, rv, sensors, simulate, simulate_frame,
+               stack)
 from ._common import EXIT_OK, EXIT_USAGE, Parser, is_user_error, one_line, show_warning
 
 __all__ = ["main", "build_parser", "EXIT_INTERRUPTED"]
@@ -34,7 +35,7 @@ __all__ = ["main", "build_parser", "EXIT_INTERRUPTED"]
 EXIT_INTERRUPTED = 130
 
 _COMMAND_MODULES = (simulate, simulate_frame, calibrate, batch, characterize, sensors, rv,
-                    badpix)
+                    badpix, stack)
 
 
 def build_parser() -> argparse.ArgumentParser:

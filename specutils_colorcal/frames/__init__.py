@@ -10,6 +10,8 @@
 ``calibration``    bias/dark/flat/mask files, read once and reduced per frame
 ``cache``          the calibration-file cache: bounded in bytes, clearable
 ``partial``        the rows around the trace only, for large frames
+``ser``            SER videos (colour planetary cameras), memory-mapped
+``stack``          registered co-adds of short exposures (frames or a SER video)
 =================  ==============================================================
 
 The names below are the public ones; each lives in one module.
@@ -21,8 +23,11 @@ from .io import fits_frame_shape, read_bayer_frame, write_bayer_frame
 from .monochrome import read_filter_frame
 from .partial import read_for_fit
 from .reduce import bad_pixel_mask, reduce_frame, remove_pedestal
+from .ser import SerVideo, read_ser, write_ser
+from .stack import StackResult, stack_frames
 
 __all__ = ["read_bayer_frame", "write_bayer_frame", "read_filter_frame", "fits_frame_shape",
            "reduce_frame", "remove_pedestal", "bad_pixel_mask", "read_mask",
            "read_reduced_frame", "read_for_fit", "clear_cache", "cache_info",
-           "set_cache_limit"]
+           "set_cache_limit", "SerVideo", "read_ser", "write_ser", "stack_frames",
+           "StackResult"]

@@ -1,7 +1,9 @@
 """A raw frame read from disk with its calibration frames applied (CLI and batch).
 
-`read_reduced_frame` reads the frame (`~specutils_colorcal.frames.io.read_bayer_frame`) and the
-bias, dark, flat and bad-pixel mask files named, the same rows of each when only the
+`read_reduced_frame` reads the frame (`~specutils_colorcal.frames.io.read_bayer_frame`; a
+SER video's frames, each reduced, registered and added,
+`~specutils_colorcal.frames.stack.stack_frames`) and the bias, dark, flat and bad-pixel
+mask files named, the same rows of each when only the
 trace's rows are read, and applies them (`~specutils_colorcal.frames.reduce.reduce_frame`).
 Every file is read by the reading core all frame readers share
 (`~specutils_colorcal.frames.reading`: the same errors). Calibration frames and masks
@@ -22,13 +24,16 @@ from ..exceptions import FrameError
 from .cache import CALIBRATION_FILES
 from .io import read_bayer_frame
 from .raw import is_raw
-from .reading import FitsImage, row_range
+from .reading import FitsImage, checked_path, row_range
 from .reduce import reduce_frame
+from .ser import is_ser, read_ser
+from .stack import stack_frames
 
-__all__ = ["CALIBRATION_KEYS", "read_reduced_frame", "read_mask"]
+__all__ = ["CALIBRATION_KEYS", "read_reduced_frame", "read_mask", "crop_rows",
+           "frame_reducer"]
 
 #: The calibration settings `read_reduced_frame` takes (CLI options of the same names).
-CALIBRATION_KEYS = ("bias", "dark", "flat", "mask", "linearity_limit")
+CALIBRATION_KEYS = ("bias", "dark", "flat", "mask", "linearity_limit", "keywords", "select")
 
 _MASK_IMAGE = {"what": "bad-pixel mask",
                "hint": "write it with 'colorcal badpix' or as a FITS image (non-zero = bad)"}
@@ -38,8 +43,24 @@ def _rows_key(rows):
     return None if rows is None else (rows.start, rows.stop)
 
 
+def _video_mean(path: str, pattern):
+    """The mean of a SER video's frames (a video of biases, darks or flats)."""
+    keywords = None if pattern is None else {"BAYERPAT": pattern}
+    result = stack_frames(path, register=False, keywords=keywords)
+    ccd, n = result.ccd, result.n_combined
+    ccd.data /= n
+    ccd.meta["COMBTYPE"] = ("average", "the mean of the video's frames")
+    ccd.meta.remove("SATURATE", ignore_missing=True)
+    if "EXPTIME" in ccd.meta:
+        ccd.meta["EXPTIME"] = ccd.meta["EXPTIME"] / n
+    return ccd
+
+
 def _calibration_frame(path: str, pattern, fallback, rows):
     def read():
+        if is_ser(path):
+            ccd = _video_mean(path, pattern)
+            return ccd if rows is None else crop_rows(ccd, rows)
         try:
             return read_bayer_frame(path, pattern=pattern, rows=rows)
         except FrameError as exc:
@@ -102,35 +123,76 @@ def _mask_file(path: str, rows):
                                  lambda: read_mask(path, rows=rows))
 
 
+def crop_rows(ccd, rows: slice):
+    """The top-down rows ``rows`` of a frame in memory, ``meta["CROPY0"]`` their first."""
+    from ..bayer.steps import crop_bayer  # ccdproc: only when a frame is cropped
+
+    window = row_range(rows, ccd.shape[0], str(ccd.meta.get("FILENAME", "the frame")))
+    if window is None:
+        return ccd
+    cropped = crop_bayer(ccd, window[0], window[1], 0, ccd.shape[1])
+    cropped.meta["CROPY0"] = window[0]
+    return cropped
+
+
+def _with_keywords(frame, keywords):
+    """``frame`` with the keywords given replacing its header's (command-line values)."""
+    for key, value in (keywords or {}).items():
+        if value is not None:
+            frame.meta[str(key).upper()] = value
+    return frame
+
+
 def read_reduced_frame(path: str | os.PathLike, *, pattern: str | None = None,
                        rows: slice | None = None, bias=None, dark=None, flat=None,
-                       mask=None, linearity_limit: float | None = None):
-    """Read a raw frame and apply the calibration files named.
+                       mask=None, linearity_limit: float | None = None,
+                       keywords: dict | None = None, select=None):
+    """Read a raw frame, or a SER video's frames stacked, and apply the calibration files
+    named.
 
     Parameters
     ----------
     path : str or os.PathLike
-        The raw frame (FITS or DSLR raw).
+        The raw frame (FITS or DSLR raw), or a SER video: its frames are reduced one by
+        one and added after registering the trace
+        (`~specutils_colorcal.frames.stack.stack_frames`).
     pattern : str, optional
         CFA pattern replacing ``BAYERPAT`` (of every frame read).
     rows : slice, optional
-        Rows to read (of the frame and of every calibration frame).
+        Rows to read (of the frame and of every calibration frame; of a video, the rows
+        of the stack).
     bias, dark, flat, mask : str or os.PathLike, optional
         Master bias, master dark (bias removed; scaled by ``EXPTIME``), master flat and
-        bad-pixel mask files. A bias or dark without ``BAYERPAT`` takes the frame's.
+        bad-pixel mask files. A bias or dark without ``BAYERPAT`` takes the frame's. A
+        bias, dark or flat that is a SER video is the mean of its frames.
     linearity_limit : float, optional
         Counts above which the detector is not linear, written as ``LINLIMIT`` (after
         the bias: pixels at or above it are excluded like saturated ones).
+    keywords : dict, optional
+        Header keywords replacing the frame's (``GAIN``, ``RDNOISE``, ``EXPTIME``: a SER
+        video has none), before the calibration files are applied.
+    select : slice or str, optional
+        The frames of a SER video to use (``"10:200"``); default all.
 
     Returns
     -------
     `~astropy.nddata.CCDData`
     """
-    frame = read_bayer_frame(path, pattern=pattern, rows=rows)
     files = {"bias": bias, "dark": dark, "flat": flat}
+    if is_ser(checked_path(path)):
+        return _read_video(path, pattern, rows, files, mask, linearity_limit, keywords,
+                           select)
+    if select is not None:
+        raise ValueError(f"{path}: select= (--frames) chooses frames of a SER video; this "
+                         "is one frame")
+    frame = _with_keywords(read_bayer_frame(path, pattern=pattern, rows=rows), keywords)
     fallback = None
     if pattern is None and any(value is not None for value in files.values()):
         fallback = _file_pattern(path)
+    return _reduced(frame, files, mask, linearity_limit, pattern, fallback, rows)
+
+
+def _reduced(frame, files, mask, linearity_limit, pattern, fallback, rows):
     loaded = {name: None if value is None
               else _calibration_frame(os.fspath(value), pattern, fallback, rows)
               for name, value in files.items()}
@@ -141,3 +203,36 @@ def read_reduced_frame(path: str | os.PathLike, *, pattern: str | None = None,
         limit = positive_float(linearity_limit, "linearity_limit")
         frame.meta["LINLIMIT"] = limit
     return frame
+
+
+def frame_reducer(*, pattern: str | None = None, like=None, bias=None, dark=None,
+                  flat=None, mask=None, linearity_limit: float | None = None):
+    """``reduce(ccd) -> ccd`` applying the calibration files named to a whole frame (for
+    `~specutils_colorcal.frames.stack.stack_frames`), or None when none is named.
+
+    ``pattern`` is the one the frames were read with; a bias or dark without
+    ``BAYERPAT`` takes that of ``like`` (a frame's path: its file's ``BAYERPAT``, a SER
+    video's ColorID). The other parameters are those of `read_reduced_frame`.
+    """
+    files = {"bias": bias, "dark": dark, "flat": flat}
+    if all(v is None for v in files.values()) and mask is None and linearity_limit is None:
+        return None
+    fallback = None
+    if pattern is None and like is not None and any(v is not None for v in files.values()):
+        fallback = (read_ser(like).pattern if is_ser(like) else _file_pattern(like))
+
+    def reduce(ccd):
+        return _reduced(ccd, files, mask, linearity_limit, pattern, fallback, None)
+
+    return reduce
+
+
+def _read_video(path, pattern, rows, files, mask, linearity_limit, keywords, select):
+    """A SER video's frames, each reduced, registered and added; then the rows asked."""
+    keywords = dict(keywords or {})
+    if pattern is not None:
+        keywords["BAYERPAT"] = pattern
+    reduce = frame_reducer(pattern=pattern, like=path, mask=mask,
+                           linearity_limit=linearity_limit, **files)
+    stacked = stack_frames(path, select=select, reduce=reduce, keywords=keywords).ccd
+    return stacked if rows is None else crop_rows(stacked, rows)

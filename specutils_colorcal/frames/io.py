@@ -36,6 +36,7 @@ from ..bayer.pattern import (check_ccd, check_row_order, frame_pattern, normalis
 from ..detector import DETECTOR_KEYS, detector_keywords
 from ..exceptions import FrameError, PatternError
 from .raw import is_raw, read_raw_frame
+from .ser import is_ser
 from .reading import (FitsImage, ascii_name, checked_path, fits_unit, has_image,
                       mask_nonfinite, row_range)
 from .reduce import remove_pedestal
@@ -242,6 +243,10 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
     (array([ 9., 10., 11.]), dtype('float64'), 'RGGB', 'TOP-DOWN')
     """
     path = checked_path(path)
+    if is_ser(path):
+        raise FrameError(f"{path}: a SER video, not one frame: read it with "
+                         "read_reduced_frame or stack_frames (its frames registered and "
+                         "added), or one frame with read_ser(path).frame(i)")
     if is_raw(path):
         if hdu is not None:
             raise ValueError(f"{path}: hdu= applies to FITS files only, not raw files")
@@ -259,7 +264,7 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
 
 def fits_frame_shape(path: str | os.PathLike, *, hdu: int | str | None = None):
     """The shape of the image `read_bayer_frame` reads from a FITS file (from its header,
-    no pixels read), or None for a DSLR raw file.
+    no pixels read), or None for a DSLR raw file or a SER video.
 
     Examples
     --------
@@ -272,7 +277,7 @@ def fits_frame_shape(path: str | os.PathLike, *, hdu: int | str | None = None):
     (4, 6)
     """
     path = checked_path(path)
-    if is_raw(path):
+    if is_raw(path) or is_ser(path):
         return None
     with FitsImage(path, hdu=hdu, **_CFA_IMAGE) as image:
         return image.shape
