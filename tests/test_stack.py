@@ -126,18 +126,21 @@ def test_bad_frames_are_rejected_with_their_reasons(jittered, caplog):
     satellite = _ccd(frames[5].data, 5)
     satellite.data[30:70, 100:105] += 800.0  # a streak across the trace
     lost = _ccd(np.roll(frames[7].data, 24, axis=0), 7)  # the trace 24 rows away
-    frames[2], frames[5], frames[7] = cloud, satellite, lost
+    streak = _ccd(frames[8].data, 8)
+    streak.data[:, 300:303] += 400.0  # along a column: as much beside the trace as under it
+    frames[2], frames[5], frames[7], frames[8] = cloud, satellite, lost, streak
     with caplog.at_level(logging.INFO, logger="specutils_colorcal.frames.stack"):
         result = stack_frames(frames)
     reasons = dict(result.rejected)
-    assert set(reasons) == {"f2.fits", "f5.fits", "f7.fits"}
+    assert set(reasons) == {"f2.fits", "f5.fits", "f7.fits", "f8.fits"}
     assert reasons["f2.fits"].startswith("flux 4") and "clouds" in reasons["f2.fits"]
     assert "columns" in reasons["f5.fits"] and "satellite" in reasons["f5.fits"]
     assert "max_shift" in reasons["f7.fits"]
-    assert result.ccd.meta["NCOMBINE"] == N_FRAMES - 3 and result.ccd.meta["NREJECT"] == 3
+    assert reasons["f8.fits"].startswith("background in columns 300-349")
+    assert result.ccd.meta["NCOMBINE"] == N_FRAMES - 4 and result.ccd.meta["NREJECT"] == 4
     history = " ".join(str(h) for h in result.ccd.meta["HISTORY"])
     assert "rejected f5.fits" in history
-    assert sum("rejected" in r.message for r in caplog.records) == 3
+    assert sum("rejected" in r.message for r in caplog.records) == 4
 
 
 def test_unregistered_and_selected_frames(jittered):

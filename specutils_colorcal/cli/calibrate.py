@@ -291,16 +291,61 @@ def _cmd_apply(args) -> int:
             f"the solution {args.solution}"), stacklevel=1)
     for key in WCS_KEYS:
         header.remove(key, ignore_missing=True, remove_all=True)
+    if args.linear:
+        return _apply_linear(args, solution, flux, unc, header)
+    given = [flag for flag, value in (("--step", args.step), ("--object", args.object),
+                                      ("--observer", args.observer),
+                                      ("--site-name", args.site_name),
+                                      ("--instrument", args.instrument),
+                                      ("--exptime", args.exptime)) if value is not None]
+    if given:
+        raise UsageError(f"{', '.join(given)} apply to the --linear output; give --linear")
     uncertainty = None if unc is None else StdDevUncertainty(unc * flux.unit)
     spectrum = solution.apply_to_spectrum(Spectrum(flux=flux, uncertainty=uncertainty,
                                                    meta={"header": header}))
     with atomic_output(args.output, overwrite=args.overwrite) as tmp:
         spectrum.write(tmp, format="tabular-fits")
     if args.json:
-        print_json({"output": args.output, "n_pixels": int(flux.size)})
+        print_json({"output": args.output, "n_pixels": int(flux.size), "format": "table"})
     else:
         print(f"wrote {args.output}: {flux.size} pixels, "
               f"{spectrum.spectral_axis[0]:.3f} .. {spectrum.spectral_axis[-1]:.3f}")
+    return EXIT_OK
+
+
+def _apply_linear(args, solution, flux, unc, header) -> int:
+    """``apply --linear``: the spectrum resampled onto a linear grid, a 1-D FITS image
+    with the BeSS keywords."""
+    import astropy.units as u
+
+    from ..solution.linear import bess_keywords, resample_linear, write_linear_fits
+
+    step = None
+    if args.step is not None:
+        if not args.step > 0:
+            raise UsageError(f"--step {args.step:g}: give the grid's step in Angstrom, > 0")
+        step = args.step * u.AA
+    try:
+        keywords = bess_keywords(header, objname=args.object, observer=args.observer,
+                                 site=args.site_name, instrument=args.instrument,
+                                 exptime=args.exptime)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    spectrum = resample_linear(solution, flux, unc, step=step)
+    for key in ("GAIN", "RDNOISE", "NCOMBINE", "DATE-AVG", "MJD-OBS", "MJD-AVG"):
+        if key in header and key not in keywords:
+            keywords[key] = header[key]
+    keywords["HISTORY"] = (f"colorcal apply --linear: {os.path.basename(args.solution)}, "
+                           "flux-conserving")[:72]
+    write_linear_fits(spectrum, args.output, header=keywords, overwrite=args.overwrite)
+    lam = spectrum.spectral_axis.to_value(u.AA)
+    if args.json:
+        print_json({"output": args.output, "n_pixels": int(flux.size), "format": "linear",
+                    "n_bins": int(lam.size), "crval1": float(lam[0]),
+                    "cdelt1": float(lam[1] - lam[0])})
+    else:
+        print(f"wrote {args.output}: {lam.size} bins of {lam[1] - lam[0]:.4f} Angstrom, "
+              f"{lam[0]:.3f} .. {lam[-1]:.3f} Angstrom (from {flux.size} pixels)")
     return EXIT_OK
 
 
@@ -333,6 +378,26 @@ def add_parsers(sub) -> None:
     p.add_argument("solution", metavar="SOLUTION.asdf")
     p.add_argument("spectrum", metavar="SPECTRUM.fits")
     p.add_argument("--output", required=True, metavar="OUT.fits")
+    form = p.add_mutually_exclusive_group()
+    form.add_argument("--table", action="store_true",
+                      help="a binary table: wavelength, flux, uncertainty per pixel (default)")
+    form.add_argument("--linear", action="store_true",
+                      help="a 1-D FITS image on a linear wavelength grid (CRVAL1, CDELT1), "
+                      "flux-conserving, with the BeSS keywords: for ISIS, BASS, VSpec, BeSS")
+    p.add_argument("--step", type=float, default=None, metavar="ANGSTROM",
+                   help="step of the --linear grid (default the mean dispersion)")
+    p.add_argument("--object", default=None, metavar="NAME",
+                   help="OBJNAME (default the header's OBJNAME or OBJECT)")
+    p.add_argument("--observer", default=None, metavar="NAME",
+                   help="OBSERVER (default the header's)")
+    p.add_argument("--site-name", default=None, metavar="NAME",
+                   help="BSS_SITE, the observing site (default the header's BSS_SITE, "
+                   "SITENAME or OBSERVAT)")
+    p.add_argument("--instrument", default=None, metavar="TEXT",
+                   help="BSS_INST (default the header's BSS_INST, or TELESCOP + INSTRUME "
+                   "+ DETNAM)")
+    p.add_argument("--exptime", type=float, default=None, metavar="S",
+                   help="EXPTIME, the total exposure (default the header's)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_apply)

@@ -45,12 +45,13 @@ the ColorID) with ``DATE-OBS``/``MJD-OBS`` from the frame's timestamp (or the he
 DateTime_UTC when the file has no trailer), ``SATURATE`` the ADC's top, ``INSTRUME``,
 ``TELESCOP``, ``OBSERVER`` from the header's text and ``FRAMENUM`` the frame's index. A
 SER file has no gain, read noise or exposure time: give them as ``keywords=``. A video of
-4 GB is never read whole: the frames are a `numpy.memmap` and are converted one at a
-time.
+4 GB is never read whole: the frames are a `numpy.memmap`, converted one at a time, and
+a frame's pages are dropped from the process's memory once it is read (`SerVideo.release`).
 """
 
 from __future__ import annotations
 
+import mmap
 import numbers
 import os
 import struct
@@ -97,7 +98,7 @@ _MJD_UNIX = 40587
 _TICKS_PER_DAY = 864_000_000_000
 
 #: Frames sampled (at most) to decide the byte order, and rows of each.
-_SAMPLE_FRAMES, _SAMPLE_ROWS = 5, 256
+_SAMPLE_FRAMES, _SAMPLE_ROWS = 5, 64
 
 
 def is_ser(path) -> bool:
@@ -292,6 +293,7 @@ class SerVideo:
         dtype = np.uint8 if self._bytes == 1 else np.dtype("<u2")
         self._words = np.memmap(self.path, dtype=dtype, mode="r", offset=HEADER_BYTES,
                                 shape=(count, height, width))
+        self._mmap, self._frame_bytes = getattr(self._words, "_mmap", None), frame_bytes
         self.byteorder, self.byteorder_reason = self._decide_byteorder(byteorder)
         if self._bytes == 2 and self.byteorder == "big":
             self._words = self._words.view(np.dtype(">u2"))
@@ -376,6 +378,21 @@ class SerVideo:
         i = self._index(index)
         return self._words[i] if rows is None else self._words[i, rows]
 
+    def release(self, index: int) -> None:
+        """Drop frame ``index``'s pages from this process's memory (the operating system
+        keeps them cached): read a frame at a time, a long video never fills the memory
+        with mapped pages. `frame` does it after its copy; after `data`, call it when the
+        array is no longer used."""
+        i = self._index(index)
+        if self._mmap is None or not hasattr(mmap, "MADV_DONTNEED"):
+            return
+        start = HEADER_BYTES + i * self._frame_bytes
+        first = start // mmap.PAGESIZE * mmap.PAGESIZE
+        try:
+            self._mmap.madvise(mmap.MADV_DONTNEED, first, start + self._frame_bytes - first)
+        except (OSError, ValueError):
+            pass  # only memory use is at stake
+
     def time(self, index: int) -> Time | None:
         """UTC of frame ``index``: its timestamp, else the header's DateTime_UTC."""
         i = self._index(index)
@@ -395,8 +412,8 @@ class SerVideo:
                 meta[key] = value[:68]
         when = self.time(i)
         if when is not None:
-            meta["DATE-OBS"] = (when.isot, "UTC of the frame (SER timestamp)"
-                                if self.timestamps is not None else "UTC (SER header)")
+            meta["DATE-OBS"] = (when.isot, "UTC, SER timestamp"
+                                if self.timestamps is not None else "UTC, SER header")
             meta["MJD-OBS"] = (float(when.mjd), "[d] MJD of DATE-OBS")
             meta["TIMESYS"] = "UTC"
         for key, value in self.keywords.items():
@@ -423,6 +440,7 @@ class SerVideo:
                                  "from an even row (the CFA pattern stays the frame's)")
             meta["CROPY0"] = chosen.start
         data = np.array(self.data(index, rows), dtype=np.float64)
+        self.release(index)
         return CCDData(data, unit=unit, meta=meta)
 
     def frames(self, frames=None):
@@ -433,8 +451,8 @@ class SerVideo:
 
     def close(self) -> None:
         """Release the memory map."""
-        mm = getattr(self._words, "_mmap", None)
-        self._words = None
+        mm = self._mmap
+        self._words = self._mmap = None
         if mm is not None:
             try:
                 mm.close()
@@ -484,6 +502,18 @@ def read_ser(path: str | os.PathLike, *, byteorder: str | None = None,
     return SerVideo(path, byteorder=byteorder, keywords=keywords)
 
 
+def _checked_frame(frame, shape, bit_depth: int) -> np.ndarray:
+    frame = np.asarray(frame)
+    if frame.ndim != 2 or (shape is not None and frame.shape != shape):
+        raise ValueError(f"frames must have shape (n, height, width): got a frame of shape "
+                         f"{frame.shape}" + ("" if shape is None else f" after {shape}"))
+    if frame.dtype.kind not in "ui" or (frame.size and frame.min() < 0):
+        raise ValueError("frames must hold non-negative integers")
+    if frame.size and int(frame.max()) >= 2**bit_depth:
+        raise ValueError(f"frames hold {int(frame.max())}, more than {bit_depth} bits hold")
+    return frame
+
+
 def write_ser(path: str | os.PathLike, frames, *, pattern: str = "RGGB",
               bit_depth: int = 16, byteorder: str = "little", endian_flag: int | None = None,
               timestamps=None, start_time=None, observer: str = "", instrument: str = "",
@@ -494,8 +524,9 @@ def write_ser(path: str | os.PathLike, frames, *, pattern: str = "RGGB",
     ----------
     path : str or os.PathLike
         Written to a temporary file and renamed.
-    frames : array-like, shape (n, height, width)
-        Non-negative integer counts (< 2**bit_depth).
+    frames : array-like, shape (n, height, width), or an iterable of 2-D frames
+        Non-negative integer counts (< 2**bit_depth); an iterable (a generator) is
+        written one frame at a time.
     pattern : str
         CFA pattern of every frame's ``[0:2, 0:2]`` (the ColorID written).
     bit_depth : int
@@ -517,38 +548,37 @@ def write_ser(path: str | os.PathLike, frames, *, pattern: str = "RGGB",
     -------
     pathlib.Path
     """
-    cube = np.asarray(frames)
-    if cube.ndim != 3 or cube.shape[0] < 1:
-        raise ValueError(f"frames must have shape (n, height, width), got {cube.shape}")
-    if cube.dtype.kind not in "ui" or (cube.size and cube.min() < 0):
-        raise ValueError("frames must hold non-negative integers")
     if not isinstance(bit_depth, numbers.Integral) or not 1 <= bit_depth <= 16:
         raise ValueError(f"bit_depth must be 1..16, got {bit_depth!r}")
-    if cube.size and int(cube.max()) >= 2**bit_depth:
-        raise ValueError(f"frames hold {int(cube.max())}, more than {bit_depth} bits hold")
     if byteorder not in ("little", "big"):
         raise ValueError(f"byteorder must be 'little' or 'big', got {byteorder!r}")
     color_id = _PATTERN_IDS[validate_pattern(pattern)]
     flag = (0 if byteorder == "little" else 1) if endian_flag is None else int(endian_flag)
-    n, height, width = cube.shape
-    if timestamps is not None:
-        ticks = time_to_ticks(timestamps).reshape(-1)
-        if ticks.size != n:
-            raise ValueError(f"give one timestamp per frame ({n}), got {ticks.size}")
+    ticks = None if timestamps is None else time_to_ticks(timestamps).reshape(-1)
     start = (start_time if start_time is not None
              else None if timestamps is None else Time(timestamps).reshape(-1)[0])
     start_ticks = 0 if start is None else int(time_to_ticks(start).reshape(-1)[0])
     texts = [str(t).encode("latin-1", "replace")[:40]
              for t in (observer, instrument, telescope)]
-    head = _HEADER.pack(_FILE_ID, 0, color_id, flag, width, height, int(bit_depth), n,
-                        *texts, start_ticks, start_ticks)
     dtype = np.uint8 if bit_depth <= 8 else np.dtype("<u2" if byteorder == "little"
                                                      else ">u2")
+    shape, n = None, 0
     with atomic_output(path, overwrite=overwrite) as tmp:
         with open(tmp, "wb") as stream:
-            stream.write(head)
-            for frame in cube:
+            stream.write(bytes(HEADER_BYTES))  # written when the frames are counted
+            for frame in frames:  # one at a time: a long video is never held whole
+                frame = _checked_frame(frame, shape, bit_depth)
+                shape = frame.shape
                 stream.write(np.ascontiguousarray(frame, dtype=dtype).tobytes())
-            if timestamps is not None:
+                n += 1
+            if n == 0:
+                raise ValueError("frames must hold at least one frame, shape (n, height, "
+                                 "width)")
+            if ticks is not None:
+                if ticks.size != n:
+                    raise ValueError(f"give one timestamp per frame ({n}), got {ticks.size}")
                 stream.write(ticks.astype("<i8").tobytes())
+            stream.seek(0)
+            stream.write(_HEADER.pack(_FILE_ID, 0, color_id, flag, shape[1], shape[0],
+                                      int(bit_depth), n, *texts, start_ticks, start_ticks))
     return Path(path)

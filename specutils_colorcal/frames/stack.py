@@ -5,17 +5,22 @@ tracking move the trace across the slit by pixels from one to the next. `stack_f
 
 1. finds the trace (`~specutils_colorcal.extract.trace.find_trace`) in the mean of a few
    frames spread over the series: the reference;
-2. locates it in every frame: a first offset from the centroid of the colour-neutral
-   profile (sums of row pairs, each with one row of either parity) straightened along the
-   reference, then `~specutils_colorcal.extract.trace.refine_trace` from there; the frame's
-   position is the median offset of its trace from the reference, and its flux (in each of
-   a few bins of columns) the background-subtracted sum within three profile widths;
+2. locates it in every frame: the profile of sums of row pairs (each with one row of
+   either parity, so the same colours wherever the trace lies) straightened along the
+   reference's shape, its background (the median beyond four profile widths) subtracted,
+   and its centroid within three widths of the peak, iterated (the centroid that
+   `~specutils_colorcal.extract.trace.refine_trace` takes per bin of columns, here over
+   every bin at once: a frame's shift is one number); the frame's flux, in each of 8 bins
+   of columns, is the sum within three widths of its trace less the mean beyond four (in
+   every other column, times two);
 3. rejects frames whose trace was not found, lies far from the others' (more than
    ``position_clip`` robust sigma and 2 pixels from their median, or ``max_shift``), or
-   whose flux differs from the median - in total (clouds, the star leaving the slit) or
-   in one bin of columns (a satellite, an aircraft) - by more than ``flux_clip`` robust
-   sigma and ``flux_tolerance`` of the median; each with its reason, in the result's
-   table, the stack's ``HISTORY`` and the ``specutils_colorcal.frames.stack`` logger;
+   whose flux differs from the median - in total (clouds, the star leaving the slit), in
+   one bin of columns (a satellite crossing the trace), or in the background of one bin
+   (a streak along the columns, beside the trace as under it) - by more than
+   ``flux_clip`` robust sigma and ``flux_tolerance`` of the median (of a bin's trace flux,
+   for the background); each with its reason, in the result's table, the stack's
+   ``HISTORY`` and the ``specutils_colorcal.frames.stack`` logger;
 4. moves every frame kept by a whole number of CFA periods (2 rows, along the
    cross-dispersion only: no pixel is interpolated, so none mixes colours, and nothing
    moves along the dispersion, where a shift would change λ(x)), and adds them. Row y of
@@ -45,6 +50,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from astropy import units as u
 from astropy.io import fits
 from astropy.nddata import CCDData
 from astropy.table import Table
@@ -55,7 +61,7 @@ from .._utils.validation import positive_float
 from ..bayer.pattern import frame_pattern, normalised_meta
 from ..detector import detector_keywords
 from ..exceptions import FrameError
-from ..extract.trace import TraceFit, find_trace, profile_width, refine_trace
+from ..extract.trace import TraceFit, find_trace, profile_width
 from .io import read_bayer_frame
 from .ser import SerVideo, frame_selection, is_ser
 
@@ -112,7 +118,11 @@ class _Frames:
             self.indices = list(frame_selection(select, len(frames), str(frames.path)))
             self.names = [f"{frames.path.name}[{i}]" for i in self.indices]
             self.shape = frames.shape
-            self._meta0 = frames.meta(self.indices[0])
+            self.meta0 = frames.meta(self.indices[0])
+            self._values0 = detector_keywords(self.meta0)
+            self._limit0 = _limit(self._values0)
+            times = frames.timestamps if frames.timestamps is not None else None
+            self._mjd = (None if times is None else np.asarray(times.mjd, float))
             return
         self.keywords = dict(keywords or {})
         if isinstance(frames, (str, os.PathLike, CCDData)) or not hasattr(frames, "__len__"):
@@ -131,7 +141,7 @@ class _Frames:
                       else str(keyword(item.meta, "FILENAME") or f"frame {i}")
                       for i, item in zip(self.indices, self.items)]
         first = self._read(0)
-        self.shape, self._meta0 = first.shape, first.meta
+        self.shape, self.meta0 = first.shape, first.meta
 
     def __len__(self):
         return len(self.indices)
@@ -153,9 +163,12 @@ class _Frames:
 
     def rows(self, k, lo, hi) -> np.ndarray:
         if self.video is not None:
-            data = np.array(self.video.data(self.indices[k], slice(lo, hi)), dtype=float)
-            limit = self.video.saturate
-            data[data >= limit] = np.nan
+            raw = self.video.data(self.indices[k], slice(lo, hi))
+            data = np.array(raw, dtype=float)
+            limit = self._limit0
+            if limit is not None and raw.max() >= limit:
+                data[data >= limit] = np.nan
+            self.video.release(self.indices[k])
             return data
         if isinstance(self.items[k], CCDData):
             ccd = self.items[k]
@@ -171,6 +184,51 @@ class _Frames:
         if limit is not None:
             data[data >= limit] = np.nan
         return data
+
+    @property
+    def as_stored(self) -> bool:
+        """Whether the frames are added as the integers stored (a video, not reduced)."""
+        return self.video is not None and self.reduce is None
+
+    def add(self, k, total, mask, shift, first):
+        """Add frame ``k`` moved by ``shift`` rows into ``total`` (masking its unusable
+        pixels and the rows it does not cover in ``mask``): (its `info`, the frame if it
+        was read as one)."""
+        ny = total.shape[0]
+        y0, y1 = max(0, -shift), min(ny, ny - shift)
+        mask[:y0] = True
+        mask[y1:] = True
+        if self.as_stored:  # the integers, added as they are
+            raw = self.video.data(self.indices[k], slice(y0 + shift, y1 + shift))
+            limit = self._limit0
+            if limit is not None and raw.max() >= limit:
+                mask[y0:y1] |= raw >= limit
+            np.add(total[y0:y1], raw, out=total[y0:y1])
+            self.video.release(self.indices[k])
+            return self.video_info(k), None
+        ccd = self.frame(k)
+        if first is not None:
+            _check_alike(ccd, first, self.names[k])
+        data = np.asarray(ccd.data[y0 + shift:y1 + shift], dtype=float)
+        bad = ~np.isfinite(data)
+        if ccd.mask is not None:
+            bad |= np.asarray(ccd.mask[y0 + shift:y1 + shift], bool)
+        limit = self.saturation(ccd.meta)
+        if limit is not None:
+            bad |= data >= limit
+        mask[y0:y1] |= bad
+        total[y0:y1] += np.where(bad, 0.0, data) if bad.any() else data
+        return _info(ccd.meta), ccd
+
+    def video_info(self, k):
+        """The `_info` of video frame ``k`` without building its header."""
+        info = dict(self._values0)
+        if self._mjd is not None:
+            info["mjd"], info["date"] = float(self._mjd[self.indices[k]]), None
+        else:
+            info["mjd"], info["date"] = keyword(self.meta0, "MJD-OBS"), \
+                keyword(self.meta0, "DATE-OBS")
+        return info
 
     def frame(self, k) -> CCDData:
         if self.video is not None:
@@ -189,13 +247,16 @@ def _straightened(data, centre, reach):
     """Pair sums ``d[r] + d[r + 1]`` at rows ``rint(centre) + k`` (k = -reach..reach - 1)
     of every column: (sums, shape (2 reach, columns); the pairs' offsets from ``centre``)."""
     ny, nx = data.shape
-    base = np.rint(centre).astype(int)
+    base = np.rint(centre).astype(np.intp)
     k = np.arange(-reach, reach)
     rows = base[None, :] + k[:, None]
     ok = (rows >= 0) & (rows + 1 < ny)
-    rows = np.clip(rows, 0, ny - 2)
-    cols = np.arange(nx)[None, :]
-    pairs = np.where(ok, data[rows, cols] + data[rows + 1, cols], np.nan)
+    np.clip(rows, 0, ny - 2, out=rows)
+    index = rows * nx + np.arange(nx)[None, :]
+    flat = np.ascontiguousarray(data).ravel()
+    pairs = flat.take(index) + flat.take(index + nx)
+    if not ok.all():
+        pairs[~ok] = np.nan
     return pairs, rows + 0.5 - centre[None, :]
 
 
@@ -222,29 +283,48 @@ def _centroid(profile, pos, sigma, *, peak: bool = False):
     return shift, float(np.sum(excess * inside)) / 2.0  # each row is in two pairs
 
 
-def _measure(band, centre, sigma, reach, wide, edges):
+def _bin_flux(pairs, pos, sigma, edges):
+    """(background-subtracted flux within ±3 sigma, the background's flux there) of the
+    profile of each bin of columns (the straightened pair sums ``pairs`` at offsets
+    ``pos``), all bins at once; the background is the mean beyond 4 sigma (each point a
+    mean over the bin's columns)."""
+    nan = np.isnan(pairs).any()
+    mean = np.nanmean if nan else np.mean
+    with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows
+        profiles = np.stack([mean(pairs[:, a:b], axis=1)
+                             for a, b in zip(edges[:-1], edges[1:])])
+        offsets = np.stack([pos[:, a:b].mean(axis=1)
+                            for a, b in zip(edges[:-1], edges[1:])])
+        usable = np.isfinite(profiles)
+        outer = usable & (np.abs(offsets) >= 4 * sigma)
+        background = (np.sum(np.where(outer, profiles, 0.0), axis=1)
+                      / np.count_nonzero(outer, axis=1))
+        inner = usable & (np.abs(offsets) <= 3 * sigma)
+        excess = np.where(inner, profiles - background[:, None], 0.0)
+        flux = np.sum(excess, axis=1) * np.diff(edges)  # rows in two pairs, half the columns
+        sky = background * np.count_nonzero(inner, axis=1) * np.diff(edges)
+    bad = (~np.isfinite(background) | (np.count_nonzero(outer, axis=1) < 3)
+           | (np.count_nonzero(usable, axis=1) < 6))
+    return np.where(bad, np.nan, flux), np.where(bad, np.nan, sky)
+
+
+def _measure(band, centre, sigma, reach, wide, edges, step):
     """(offset of the frame's trace from ``centre``, flux in each bin of ``edges``) of the
     rows ``band``; offset NaN when no trace is seen. The trace is looked for ``wide`` rows
-    about ``centre``, its flux summed ``reach`` rows about it."""
+    about ``centre`` in every ``step``-th column (an even step: columns of one parity, so
+    every pair sum holds the same two colours wherever the trace lies), its flux summed
+    ``reach`` rows about it in every other column (times 2)."""
+    sub, sub_centre = band[:, ::step], centre[::step]
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows
-        pairs, pos = _straightened(band, centre, wide)
-        grid = np.nanmean(pairs, axis=1)
-    first, _ = _centroid(grid, np.mean(pos, axis=1), sigma, peak=True)
-    if not np.isfinite(first):
-        return np.nan, np.full(len(edges) - 1, np.nan)
-    found = refine_trace(band, centre + first, sigma, n_bins=2 * (len(edges) - 1))
-    offset = float(np.median(found - centre))
-    if not np.isfinite(offset) or abs(offset - first) > 2 * sigma:
-        offset = first
-    pairs, pos = _straightened(band, centre + offset, reach)
-    flux = []
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows
-        for a, b in zip(edges[:-1], edges[1:]):
-            mean = np.nanmean(pairs[:, a:b], axis=1)
-            flux.append(_centroid(mean, np.mean(pos[:, a:b], axis=1), sigma)[1] * (b - a))
-    return offset, np.array(flux)
+        pairs, pos = _straightened(sub, sub_centre, wide)
+        grid = np.nanmean(pairs, axis=1) if np.isnan(pairs).any() else pairs.mean(axis=1)
+    offset, _ = _centroid(grid, np.mean(pos, axis=1), sigma, peak=True)
+    if not np.isfinite(offset):
+        return np.nan, np.full(len(edges) - 1, np.nan), np.full(len(edges) - 1, np.nan)
+    pairs, pos = _straightened(band[:, ::2], centre[::2] + offset, reach)
+    return (offset, *_bin_flux(pairs, pos, sigma, edges // 2))
 
 
 def _reference(frames, trace, band_reach):
@@ -261,8 +341,23 @@ def _reference(frames, trace, band_reach):
         picks = [0]
     else:
         picks = np.unique(np.linspace(0, len(frames) - 1, _REFERENCE_FRAMES).astype(int))
-    with np.errstate(invalid="ignore"):
-        mean = np.nanmean([frames.rows(int(k), 0, ny) for k in picks], axis=0)
+    if frames.as_stored:  # a video's integers: their mean (a saturated pixel is bright)
+        total = np.zeros((ny, nx), np.uint32)
+        for k in picks:
+            np.add(total, frames.video.data(frames.indices[int(k)]), out=total)
+            frames.video.release(frames.indices[int(k)])
+        mean = total / float(len(picks))
+    else:
+        mean, count = np.zeros((ny, nx)), np.zeros((ny, nx), np.int32)
+        for k in picks:
+            data = frames.rows(int(k), 0, ny)
+            good = ~np.isnan(data)
+            np.add(mean, data, out=mean, where=good)
+            count += good
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean /= count
+        mean[count == 0] = np.nan
+        del count
     if trace is not None:
         return centre, profile_width(mean, centre, reach=band_reach)
     try:
@@ -279,6 +374,7 @@ class _Measured:
     offset: np.ndarray
     flux: np.ndarray      # total
     bins: np.ndarray      # (frames, bins)
+    sky: np.ndarray       # the background's flux in the trace's window, (frames, bins)
 
 
 def _measure_all(frames, centre, sigma, max_shift, tick):
@@ -290,11 +386,13 @@ def _measure_all(frames, centre, sigma, max_shift, tick):
     edges = np.linspace(0, nx, _N_BINS + 1).astype(int)
     n = len(frames)
     offset, bins = np.full(n, np.nan), np.full((n, _N_BINS), np.nan)
+    sky = np.full((n, _N_BINS), np.nan)
+    step = 2 * max(1, nx // 512)
     for k in range(n):
-        offset[k], bins[k] = _measure(frames.rows(k, lo, hi), centre - lo, sigma, reach,
-                                      wide, edges)
+        offset[k], bins[k], sky[k] = _measure(frames.rows(k, lo, hi), centre - lo, sigma,
+                                              reach, wide, edges, step)
         tick()
-    return _Measured(offset, np.sum(bins, axis=1), bins), edges
+    return _Measured(offset, np.sum(bins, axis=1), bins, sky), edges
 
 
 def _robust(values):
@@ -306,27 +404,40 @@ def _reject(m, edges, *, max_shift, flux_tolerance, flux_clip, position_clip):
     """Reasons ('' to keep) for every frame, and offsets from the median position."""
     n = m.offset.size
     reasons = ["" for _ in range(n)]
-    found = np.isfinite(m.offset) & np.isfinite(m.flux) & (m.flux > 0)
-    for k in np.flatnonzero(~found):
+    located = np.isfinite(m.offset)
+    for k in np.flatnonzero(~located):
         reasons[k] = "no trace found in the frame"
-    if not found.any():
+    if not located.any():
         return reasons, np.zeros(n)
-    centre, spread = _robust(m.offset[found])
+    centre, spread = _robust(m.offset[located])
     offsets = m.offset - centre
     limit = max(position_clip * spread, 2.0)
-    for k in np.flatnonzero(found):
+    for k in np.flatnonzero(located):
         if abs(offsets[k]) > max_shift:
             reasons[k] = (f"trace {offsets[k]:+.1f} px from the median position, more than "
                           f"max_shift = {max_shift} px")
         elif abs(offsets[k]) > limit:
             reasons[k] = (f"trace {offsets[k]:+.1f} px from the median position (> "
                           f"{limit:.1f} px, {position_clip:g} robust sigma)")
+        elif not (np.isfinite(m.flux[k]) and m.flux[k] > 0):
+            reasons[k] = "no flux measured at the trace"
+    found = np.array([not r for r in reasons])
+    if not found.any():
+        return reasons, offsets
     level, level_spread = _robust(m.flux[found])
     allowed = max(flux_clip * level_spread, flux_tolerance * level)
     ratio = m.bins[found] / m.flux[found][:, None]
     shape, shape_spread = np.median(ratio, axis=0), 1.4826 * np.median(
         np.abs(ratio - np.median(ratio, axis=0)), axis=0)
     shape_allowed = np.maximum(flux_clip * shape_spread, flux_tolerance * shape)
+    # a streak along the columns raises the background of a few bins, beside the trace
+    # as under it: the background of each bin less the frame's median over the bins
+    sky = m.sky[found]
+    bump = sky - np.nanmedian(sky, axis=1)[:, None]
+    bump_level = np.nanmedian(bump, axis=0)
+    bump_spread = 1.4826 * np.nanmedian(np.abs(bump - bump_level), axis=0)
+    typical = float(np.median(m.bins[found]))  # a bin's trace flux, over bins and frames
+    bump_allowed = np.maximum(flux_clip * bump_spread, flux_tolerance * abs(typical))
     for j, k in enumerate(np.flatnonzero(found)):
         if reasons[k]:
             continue
@@ -342,6 +453,13 @@ def _reject(m, edges, *, max_shift, flux_tolerance, flux_clip, position_clip):
             reasons[k] = (f"flux in columns {edges[b]}-{edges[b + 1] - 1} "
                           f"{ratio[j, b] / shape[b]:.0%} of the median share (a satellite, "
                           "a cosmic-ray shower?)")
+            continue
+        off = np.abs(bump[j] - bump_level) - bump_allowed
+        if np.any(off > 0):
+            b = int(np.argmax(off))
+            reasons[k] = (f"background in columns {edges[b]}-{edges[b + 1] - 1} "
+                          f"{bump[j, b] / typical:+.0%} of a bin's trace flux (a satellite, "
+                          "an aircraft?)")
     return reasons, offsets
 
 
@@ -362,41 +480,39 @@ def _check_alike(ccd, first, name):
                          "gain setting")
 
 
+def _info(meta) -> dict:
+    """What the sum's header needs of a frame: its detector values, MJD and date."""
+    info = detector_keywords(meta)
+    info["mjd"], info["date"] = keyword(meta, "MJD-OBS"), keyword(meta, "DATE-OBS")
+    return info
+
+
 def _sum(frames, keep, shifts, tick):
-    """(sum, mask, metas, first frame) of the frames ``keep`` moved by ``shifts`` rows:
-    row y of the sum holds row y + shift of each frame; rows some frame does not cover
-    are masked."""
-    ny = frames.shape[0]
-    total = mask = first = None
-    metas = []
+    """(sum, mask, infos, first frame's meta, unit) of the frames ``keep`` moved by
+    ``shifts`` rows: row y of the sum holds row y + shift of each frame; rows some frame
+    does not cover are masked. A video's integers are added as integers (exactly, and at
+    half the memory traffic of floats)."""
+    exact = frames.as_stored and len(keep) * 65535 < 2**32
+    total = np.zeros(frames.shape, np.uint32 if exact else np.float64)
+    mask = np.zeros(frames.shape, bool)
+    first = None
+    infos = []
     for k in keep:
-        ccd = frames.frame(k)
-        if first is None:
+        info, ccd = frames.add(k, total, mask, shifts[k], first)
+        if first is None and ccd is not None:
             first = ccd
-            total = np.zeros(ccd.shape)
-            mask = np.zeros(ccd.shape, bool)
-        _check_alike(ccd, first, frames.names[k])
-        s = shifts[k]
-        y0, y1 = max(0, -s), min(ny, ny - s)
-        data = np.asarray(ccd.data[y0 + s:y1 + s], dtype=float)
-        bad = ~np.isfinite(data)
-        if ccd.mask is not None:
-            bad |= np.asarray(ccd.mask[y0 + s:y1 + s], bool)
-        limit = frames.saturation(ccd.meta)
-        if limit is not None:
-            bad |= data >= limit
-        mask[y0:y1] |= bad
-        mask[:y0] = True
-        mask[y1:] = True
-        total[y0:y1] += np.where(bad, 0.0, data) if bad.any() else data
-        metas.append(ccd.meta)
+        infos.append(info)
         tick()
-    return total, mask, metas, first
+    total = total.astype(np.float64) if exact else total
+    if first is None:  # a video added as stored
+        meta = frames.meta0
+        return total, mask, infos, meta, u.Unit(meta.get("BUNIT", "adu"))
+    return total, mask, infos, first.meta, first.unit
 
 
-def _stack_meta(metas, first, n):
+def _stack_meta(values, first, n):
     meta = fits.Header()
-    src = normalised_meta(first.meta, frame_pattern(first))
+    src = normalised_meta(first, str(keyword(first, "BAYERPAT")))
     for card in (src.cards if isinstance(src, fits.Header) else src.items()):
         key, value = (card.keyword, card.value) if isinstance(src, fits.Header) else card
         if key in ("HISTORY", "COMMENT", "FRAMENUM", "CROPY0", "LINLIMIT", ""):
@@ -407,7 +523,6 @@ def _stack_meta(metas, first, n):
             meta["HISTORY"] = f"{key}: {value}"[:72]  # ccdproc's step records
         else:
             meta[key.upper()] = value
-    values = [detector_keywords(m) for m in metas]
     gain, rn = values[0]["gain"], [v["read_noise"] for v in values]
     meta["NCOMBINE"] = (n, "frames added")
     meta["COMBTYPE"] = ("sum", "the frames are summed (registered)")
@@ -424,18 +539,21 @@ def _stack_meta(metas, first, n):
     exptimes = [v["exptime"] for v in values]
     if all(t is not None for t in exptimes):
         meta["EXPTIME"] = (float(np.sum(exptimes)), "[s] sum of the frames' exposures")
-    mjd = [keyword(m, "MJD-OBS") for m in metas]
-    dates = [keyword(m, "DATE-OBS") for m in metas]
+    mjd = [v["mjd"] for v in values]
+    dates = [v["date"] if v["date"] is not None
+             else Time(v["mjd"], format="mjd", scale="utc", precision=6).isot
+             if isinstance(v["mjd"], numbers.Real) else None for v in (values[0], values[-1])]
     if all(isinstance(v, numbers.Real) for v in mjd):
-        meta["DATE-OBS"] = (dates[0], "UTC of the first frame added")
-        meta["MJD-OBS"] = (float(mjd[0]), "[d] MJD of the first frame added")
-        meta["DATE-END"] = (dates[-1], "UTC of the last frame added")
-        meta["MJD-END"] = (float(mjd[-1]), "[d] MJD of the last frame added")
+        meta["DATE-OBS"] = (dates[0], "UTC, first frame")
+        meta["MJD-OBS"] = (float(mjd[0]), "[d] MJD, first frame")
+        meta["DATE-END"] = (dates[-1], "UTC, last frame")
+        meta["MJD-END"] = (float(mjd[-1]), "[d] MJD, last frame")
         half = (0.5 * np.asarray(exptimes, float) / 86400.0
                 if all(t is not None for t in exptimes) else np.zeros(len(mjd)))
-        mid = Time(float(np.mean(np.asarray(mjd, float) + half)), format="mjd", scale="utc")
-        meta["MJD-AVG"] = (float(mid.mjd), "[d] mean mid-exposure MJD of the frames")
-        meta["DATE-AVG"] = (mid.isot, "UTC mean mid-exposure of the frames added")
+        mid = Time(float(np.mean(np.asarray(mjd, float) + half)), format="mjd", scale="utc",
+                   precision=6)
+        meta["MJD-AVG"] = (float(mid.mjd), "[d] mean mid-exposure")
+        meta["DATE-AVG"] = (mid.isot, "UTC, mean mid-exposure")
     return meta
 
 
@@ -547,7 +665,8 @@ def stack_frames(frames, *, select=None, reduce=None, keywords: dict | None = No
                                            flux_tolerance=flux_tolerance,
                                            flux_clip=flux_clip, position_clip=position_clip)
             else:
-                measured = _Measured(np.zeros(n), np.ones(n), np.ones((n, 1)))
+                measured = _Measured(np.zeros(n), np.ones(n), np.ones((n, 1)),
+                                     np.zeros((n, 1)))
                 reasons, offsets = ["" for _ in range(n)], np.zeros(n)
             keep = [k for k in range(n) if not reasons[k]]
             if not keep:
@@ -556,7 +675,7 @@ def stack_frames(frames, *, select=None, reduce=None, keywords: dict | None = No
                                  "loosen flux_tolerance/position_clip")
             shifts = {k: (2 * int(np.rint(offsets[k] / 2.0)) if register else 0)
                       for k in range(n) if np.isfinite(offsets[k])}
-            total, mask, metas, first = _sum(source, keep, shifts, tick)
+            total, mask, infos, first, unit = _sum(source, keep, shifts, tick)
         finally:
             close()
     finally:
@@ -567,7 +686,7 @@ def stack_frames(frames, *, select=None, reduce=None, keywords: dict | None = No
                    "shift": [shifts.get(k, 0) for k in range(n)],
                    "flux": measured.flux / level if register else np.ones(n),
                    "used": [not r for r in reasons], "reason": reasons})
-    meta = _stack_meta(metas, first, len(keep))
+    meta = _stack_meta(infos, first, len(keep))
     meta["NREJECT"] = (n - len(keep), "frames rejected")
     meta["HISTORY"] = (f"stack_frames: {len(keep)} of {n} frames added"
                        + (", moved by whole CFA periods" if register else ", unregistered"))
@@ -575,5 +694,5 @@ def stack_frames(frames, *, select=None, reduce=None, keywords: dict | None = No
         if reason:
             LOG.info("%s rejected: %s", source.names[k], reason)
             meta["HISTORY"] = f"rejected {source.names[k]}: {reason}"[:72]
-    ccd = CCDData(total, unit=first.unit, mask=mask if mask.any() else None, meta=meta)
+    ccd = CCDData(total, unit=unit, mask=mask if mask.any() else None, meta=meta)
     return StackResult(ccd=ccd, table=table)

@@ -136,18 +136,29 @@ class SpectrumMixin:
             return None
         return tuple(q.copy() for q in self._spectrum_data)
 
-    def spectrum(self):
-        """The source's 1-D spectrum on this solution's gwcs.
+    def spectrum(self, linear: bool = False, *, step=None):
+        """The source's 1-D spectrum on this solution's gwcs (or on a linear grid).
 
         The flux the forward fit profiled at every pixel (electrons per unit response,
         see `specutils_colorcal.solution.spectrum`), with its photon and read noise as
         a `~astropy.nddata.StdDevUncertainty`; pixels without a usable flux are NaN
         and masked.
 
+        Parameters
+        ----------
+        linear : bool
+            Resample onto a linear wavelength grid, flux-conserving (a density, electrons
+            per unit response per Å; `~specutils_colorcal.solution.linear.resample_linear`),
+            for `~specutils_colorcal.solution.linear.write_linear_fits` and the amateur
+            tools and databases (ISIS, BASS, VSpec, BeSS).
+        step : `~astropy.units.Quantity`, optional
+            The linear grid's step (default the mean dispersion).
+
         Returns
         -------
         `~specutils.Spectrum`
-            A new spectrum; its spectral axis is `gwcs` (wavelength in Å).
+            A new spectrum; its spectral axis is `gwcs` (wavelength in Å), or the
+            linear grid with ``meta["wavelength_uncertainty"]``.
 
         Raises
         ------
@@ -170,6 +181,8 @@ class SpectrumMixin:
         (array([5000., 5002., 5004., 5006.]), array([False, False,  True, False]))
         >>> spec.uncertainty.array
         array([10. ,  9.5,  nan, 10.5])
+        >>> sol.spectrum(linear=True, step=3 * u.AA).flux
+        <Quantity [48.33333333,         nan] electron / Angstrom>
         """
         from astropy.nddata import StdDevUncertainty
         from specutils import Spectrum
@@ -180,6 +193,13 @@ class SpectrumMixin:
                 "carry one (not method='paper', not a stack of frames, not solution "
                 "files of format version 1); fit the frame again")
         flux, sigma = self._spectrum_data
+        if linear:
+            from .linear import resample_linear
+
+            return resample_linear(self, flux, sigma, step=step,
+                                   meta={"source": str(self.meta.get("input", ""))})
+        if step is not None:
+            raise ValueError("step= is the step of the linear grid: give linear=True")
         pixels = Spectrum(flux=flux.copy(),
                           uncertainty=StdDevUncertainty(sigma.value.copy(), unit=flux.unit),
                           mask=~np.isfinite(flux.value),
