@@ -5,22 +5,22 @@ SharpCap, Genika, oaCapture, INDI, N.I.N.A. plug-ins, read by Siril, AutoStakker
 PIPP) is a 178-byte header followed by the frames, uncompressed, and an optional trailer
 of one timestamp per frame:
 
-==========  ======  ===================================================================
-offset      bytes   field (little-endian integers)
-==========  ======  ===================================================================
-0           14      FileID ``"LUCAM-RECORDER"``
-14          4       LuID (camera series; unused)
-18          4       ColorID: 0 mono, 8-11 Bayer RGGB/GRBG/GBRG/BGGR, 16-19 CYYM/YCMY/
-                    YMCY/MYYC, 100 RGB, 101 BGR
-22          4       LittleEndian: byte order of 16-bit pixels (see below)
-26, 30      4, 4    ImageWidth, ImageHeight (pixels)
-34          4       PixelDepthPerPlane (bits, 1-16: 1 byte per pixel up to 8, else 2)
-38          4       FrameCount
-42, 82, 122 40 x 3  Observer, Instrument, Telescope (text)
-162, 170    8, 8    DateTime (local), DateTime_UTC: 100-ns ticks since 0001-01-01
-178         ...     the frames, top row first, width x height x bytes each
-after them  8 x N   optional: the UTC start of every frame (100-ns ticks since 0001-01-01)
-==========  ======  ===================================================================
+===========  ======  ======================================================================
+offset       bytes   field (little-endian integers)
+===========  ======  ======================================================================
+0            14      FileID ``"LUCAM-RECORDER"``
+14           4       LuID (camera series; unused)
+18           4       ColorID: 0 mono, 8-11 Bayer RGGB/GRBG/GBRG/BGGR, 16-19 CYYM/YCMY/
+                     YMCY/MYYC, 100 RGB, 101 BGR
+22           4       LittleEndian: byte order of 16-bit pixels (see below)
+26, 30       4, 4    ImageWidth, ImageHeight (pixels)
+34           4       PixelDepthPerPlane (bits, 1-16: 1 byte per pixel up to 8, else 2)
+38           4       FrameCount
+42, 82, 122  40 x 3  Observer, Instrument, Telescope (text)
+162, 170     8, 8    DateTime (local), DateTime_UTC: 100-ns ticks since 0001-01-01
+178          ...     the frames, top row first, width x height x bytes each
+after them   8 x N   optional: the UTC start of every frame (100-ns ticks since 0001-01-01)
+===========  ======  ======================================================================
 
 No maintained Python library reads SER as needed here: ``serfilesreader`` (PyPI, 0.0.8)
 and ``planetary-system-stacker`` (PyPI, an application) depend on OpenCV and read whole

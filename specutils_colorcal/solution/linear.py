@@ -23,29 +23,29 @@ takes as a standard deviation) and the wavelength uncertainty in ``WAVEUNC`` (Å
 `bess_keywords` fills the observation keywords of the BeSS format (specification 1.3,
 annex B):
 
-==========  ==============================================  =========================
-keyword     from                                            option of ``colorcal apply``
-==========  ==============================================  =========================
-OBJNAME     ``objname``, else the header's OBJNAME, OBJECT  ``--object``
-DATE-OBS    the header (start of the first exposure), and
-MJD-OBS     its MJD
-DATE-END    the header (a stack: its last exposure's time)
-EXPTIME     ``exptime``, else the header (a stack: the sum)  ``--exptime``
-OBSERVER    ``observer``, else the header                   ``--observer``
-BSS_INST    ``instrument``, else the header's BSS_INST, or  ``--instrument``
-            TELESCOP + INSTRUME + DETNAM
-BSS_SITE    ``site``, else the header's BSS_SITE, SITENAME  ``--site-name``
-            or OBSERVAT
-BSS_LAT,    the header's SITELAT, SITELONG (0-360 east),
-BSS_LONG,   SITEELEV
-BSS_ELEV
-BSS_VHEL    0: the wavelengths are topocentric, no
-            heliocentric correction applied (the
-            database computes the one still to apply,
-            BSS_RQVH)
-RA, DEC,    the header, when present
+========  ===============================================  ============================
+keyword   from                                             option of ``colorcal apply``
+========  ===============================================  ============================
+OBJNAME   ``objname``, else the header's OBJNAME, OBJECT   ``--object``
+DATE-OBS  the header (start of the first exposure)
+MJD-OBS   its MJD (the header's, or computed)
+DATE-END  the header (a stack: its last exposure's time)
+MJD-END   its MJD
+EXPTIME   ``exptime``, else the header (a stack: the sum)  ``--exptime``
+OBSERVER  ``observer``, else the header                    ``--observer``
+BSS_INST  ``instrument``, else the header's BSS_INST, or   ``--instrument``
+          TELESCOP + INSTRUME + DETNAM
+BSS_SITE  ``site``, else the header's BSS_SITE, SITENAME   ``--site-name``
+          or OBSERVAT
+BSS_LAT   the header's SITELAT
+BSS_LONG  the header's SITELONG, in 0-360 (east)
+BSS_ELEV  the header's SITEELEV
+BSS_VHEL  0: the wavelengths are topocentric, no
+          heliocentric correction applied (the database
+          computes the one still to apply, BSS_RQVH)
+RA, DEC,  the header, when present
 EQUINOX
-==========  ==============================================  =========================
+========  ===============================================  ============================
 
 BeSS refuses a spectrum without an object, a date and exposure, an observer, an
 instrument, a site; a `~specutils_colorcal.exceptions.ColorCalWarning` names the
