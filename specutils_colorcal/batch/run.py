@@ -293,6 +293,9 @@ def _calibration_settings(calibration) -> tuple[dict, str | None]:
         if key == "linearity_limit":
             out[key] = float(value)
             continue
+        if key in ("keywords", "select"):  # header keywords; frames of a SER video
+            out[key] = dict(value) if key == "keywords" else value
+            continue
         path = os.path.abspath(os.fspath(value))
         if not os.path.isfile(path):
             raise FileNotFoundError(f"the {key} file {value} does not exist")
@@ -431,7 +434,8 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
     if old.get("pattern") is not None and old["pattern"] != "auto":
         pattern = validate_pattern(old["pattern"])
     check_distinct([*(("frame", f) for f in files),
-                    *((k, v) for k, v in calibration.items() if k != "linearity_limit"),
+                    *((k, v) for k, v in calibration.items()
+                      if k in ("bias", "dark", "flat", "mask")),
                     *((("reference solution", reference_solution),) if reference_solution
                       else ())],
                    [*(("solution", o) for o in outputs), ("summary", summary_path)])
