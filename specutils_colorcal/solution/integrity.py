@@ -13,6 +13,7 @@ from __future__ import annotations
 import io
 import os
 import re
+import threading
 from pathlib import Path
 
 from .._utils.files import atomic_output, check_input
@@ -37,13 +38,19 @@ _ARRAY_TAG = "/ndarray-"
 _YAML_INT = "tag:yaml.org,2002:int"
 _INTEGER = re.compile(r"-?[0-9]+")
 
+#: asdf-astropy's unit converter swaps the process's warning filters
+#: (``warnings.catch_warnings``, not thread-safe) while it names a unit: two threads
+#: converting at once can let its 'Angstrom' deprecation through the filters of the other.
+#: The package's conversions of trees (writing, reading) take turns under this lock.
+CONVERSION_LOCK = threading.RLock()
+
 
 def _sorted_history(first_pass: bytes) -> dict:
     """The ``history`` of a first-pass serialisation, its extensions in a fixed order."""
     import asdf
 
-    with solution_config(), asdf.open(io.BytesIO(first_pass), lazy_load=False,
-                                      memmap=False) as af:
+    with CONVERSION_LOCK, solution_config(), asdf.open(io.BytesIO(first_pass),
+                                                       lazy_load=False, memmap=False) as af:
         history = dict(af.tree.get("history") or {})
     extensions = list(history.get("extensions") or [])
     extensions.sort(key=lambda e: (str(e.get("extension_uri")), str(e.get("extension_class"))))
@@ -72,14 +79,15 @@ def write_tree(tree: dict, path: str | os.PathLike, *, overwrite: bool = False) 
     import asdf
 
     first = io.BytesIO()
-    with solution_config():
-        asdf.AsdfFile(tree).write_to(first, all_array_storage="internal",
-                                     write_checksums=True)
-    tree = dict(tree, history=_sorted_history(first.getvalue()))  # the caller's is kept
-    buffer = io.BytesIO()
-    with solution_config():
-        asdf.AsdfFile(tree).write_to(buffer, all_array_storage="internal",
-                                     write_checksums=True)
+    with CONVERSION_LOCK:
+        with solution_config():
+            asdf.AsdfFile(tree).write_to(first, all_array_storage="internal",
+                                         write_checksums=True)
+        tree = dict(tree, history=_sorted_history(first.getvalue()))  # the caller's is kept
+        buffer = io.BytesIO()
+        with solution_config():
+            asdf.AsdfFile(tree).write_to(buffer, all_array_storage="internal",
+                                         write_checksums=True)
     with atomic_output(path, overwrite=overwrite) as tmp:
         with open(tmp, "xb") as fh:  # asdf would write a temporary of its own to a path
             fh.write(buffer.getvalue())
@@ -207,7 +215,7 @@ class _Verified:
             # a part that fails to convert raises (asdf's default warns and keeps a raw
             # node, which only warnings.catch_warnings - not thread-safe - could record);
             # asdf's configuration is per thread
-            with solution_config() as config:
+            with CONVERSION_LOCK, solution_config() as config:
                 config.warn_on_failed_conversion = False
                 self._af = asdf.open(path, lazy_load=False, memmap=False,
                                      validate_checksums=True)
