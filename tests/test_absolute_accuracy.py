@@ -55,7 +55,8 @@ def test_a_built_in_curve_warns_once_per_process(fresh_process, frame, kai_senso
     assert "'kai11002-like'" in texts[0] and "10-14 Å rms" in texts[0]
     assert "colorcal characterize" in texts[0] and "relative_to, drift" in texts[0]
     assert first.rv_accuracy is None  # and the error bar does not pretend to know
-    assert any("not characterised" in m for m in first.quality["warnings"])
+    # a note on the session, not a fault of this fit: never in a fit's quality
+    assert not any("not characterised" in m for m in first.quality["warnings"])
     with warnings.catch_warnings(record=True) as again:  # the second fit: nothing of it
         warnings.simplefilter("always")
         second = cal.fit(frame)

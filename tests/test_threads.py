@@ -17,7 +17,7 @@ from astropy.nddata import CCDData
 
 from specutils_colorcal import ColorFractionCalibrator, ColorWavelengthSolution
 from specutils_colorcal._utils.warn import collect_warnings, warn
-from specutils_colorcal.exceptions import ColorCalWarning
+from specutils_colorcal.exceptions import ColorCalWarning, UncharacterisedSensorWarning
 from specutils_colorcal.fit import FitOptions
 from specutils_colorcal.frames import read_reduced_frame
 from specutils_colorcal.frames.io import write_bayer_frame
@@ -80,7 +80,9 @@ def test_one_calibrator_in_eight_threads_gives_the_serial_solutions_and_warnings
             warnings.simplefilter("always")
             serial.append(calibrator.fit(ccd))
         assert all(w.filename == __file__ for w in caught)  # the user's line, as before
-        issued.append([str(w.message) for w in caught])
+        # (the once-per-process note on a built-in curve is no fit's: test_absolute_accuracy)
+        issued.append([str(w.message) for w in caught
+                       if w.category is not UncharacterisedSensorWarning])
     for (what, starts), solution, messages in zip(CASES, serial, issued):
         # the warnings the fit issued are the ones its solution carries
         assert solution.quality["warnings"] == messages, what

@@ -28,7 +28,7 @@ import warnings
 
 from ..exceptions import ColorCalWarning
 
-__all__ = ["attributed_warnings", "collect_warnings", "collected_messages", "warn"]
+__all__ = ["attributed_warnings", "collect_warnings", "collected_messages", "warn", "warn_now"]
 
 # The package root (this module lives in its ``_utils`` folder).
 _PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
@@ -77,6 +77,14 @@ def warn(message: str, category: type[Warning] = ColorCalWarning) -> None:
     filename = "sys" if frame is None else frame.f_code.co_filename
     lineno = 1 if frame is None else frame.f_lineno
     records.append(warnings.WarningMessage(category(message), category, filename, lineno))
+
+
+def warn_now(message: str, category: type[Warning] = ColorCalWarning) -> None:
+    """Issue ``message`` as ``category`` now, attributed to the caller of the package, also
+    inside a `collect_warnings` block: for notes about the session rather than one fit
+    (they would otherwise land in whichever fit's quality came first)."""
+    caller, _ = _user_frame(sys._getframe(1))
+    warnings.warn(message, category, stacklevel=caller)
 
 
 @contextlib.contextmanager

@@ -12,7 +12,7 @@ import numpy as np
 
 import threading
 
-from .._utils.warn import warn
+from .._utils.warn import warn, warn_now
 from ..exceptions import UncharacterisedSensorWarning
 from ..fit.misfit import CHI2_LIMIT, chi2_limit
 
@@ -68,8 +68,9 @@ def warn_uncharacterised(sensor) -> bool:
         if key in _WARNED:
             return False
         _WARNED.add(key)
-    warn(f"sensor {sensor.name!r} is not characterised: {ABSOLUTE_ACCURACY_NOTE}",
-         UncharacterisedSensorWarning)
+    # a note on the session, not on one fit: issued now, never in a fit's quality
+    warn_now(f"sensor {sensor.name!r} is not characterised: {ABSOLUTE_ACCURACY_NOTE}",
+             UncharacterisedSensorWarning)
     return True
 
 
