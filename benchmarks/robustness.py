@@ -33,7 +33,8 @@ import numpy as np
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import KAI11002
-from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
+from specutils_colorcal.exceptions import (CalibrationError, ColorCalWarning,
+                                           UncharacterisedSensorWarning)
 from specutils_colorcal.calibrate.pattern_check import PatternMismatchError
 from specutils_colorcal.fit.misfit import chi2_limit
 from specutils_colorcal.fit.zero_point import velocity_zero_point
@@ -99,7 +100,9 @@ def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
                 print(f"    failed: {exc}")
                 continue
         times.append(time.perf_counter() - t0)
-        messages = [str(w.message) for w in caught if issubclass(w.category, ColorCalWarning)]
+        # (the once-per-process note on a built-in curve is about the session, not a frame)
+        messages = [str(w.message) for w in caught if issubclass(w.category, ColorCalWarning)
+                    and not issubclass(w.category, UncharacterisedSensorWarning)]
         warned += bool(messages)
         chi2_warned += any("fits the data poorly" in m for m in messages)
         errors.append(velocity_zero_point(sol.wavelength(), truth).to_value(u.m / u.s))
