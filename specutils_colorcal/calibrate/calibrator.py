@@ -44,7 +44,7 @@ from .._utils.warn import warn
 from .._utils.validation import as_quantity, positive_float, positive_int
 from .assemble import assemble_paper_solution, assemble_solution
 from ..detector import Detector
-from .diagnostics import line_fraction, reference_reversed
+from .diagnostics import constrained_range_warning, line_fraction, reference_reversed
 from ..exceptions import CalibrationError, ConvergenceError
 from ..fit.forward import fisher_information, fit_forward
 from ..fit.models import (KINDS, design_matrix, initial_model, model_wavelengths, project_onto,
@@ -243,6 +243,7 @@ class ColorFractionCalibrator:
             raise ValueError("the reference solution gives non-positive or NaN wavelengths")
         span = self.search_range.value
         self.sensor.check_covers(lo * u.AA, hi * u.AA, what="reference")
+        constrained_range_warning(self.sensor, lo, hi)
         table = self.sensor.wavelength.to_value(u.AA, equivalencies=u.spectral())
         t_lo, t_hi = float(np.min(table)), float(np.max(table))
         if lo - span < t_lo or hi + span > t_hi:

@@ -4,6 +4,8 @@
 * `quality_warnings` - the warnings every calibration path gives from its quality
   numbers (poor fit, line lamp, many pixels excluded);
 * `reference_reversed` - do the colours say the wavelength runs the other way?
+* `constrained_range_warning` - does the calibration reach beyond where arc lines
+  constrained the sensor file's characterisation?
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from .._utils.warn import warn
 from ..fit.misfit import CHI2_LIMIT, chi2_limit
 
 __all__ = ["line_fraction", "LINE_FRACTION_LIMIT", "column_line_fraction",
-           "quality_warnings", "reference_reversed"]
+           "quality_warnings", "reference_reversed", "constrained_range_warning"]
 
 #: `line_fraction` above which a lamp is reported as a line source.
 LINE_FRACTION_LIMIT = 0.01
@@ -129,3 +131,40 @@ def reference_reversed(samples, sensor, reference_wavelength) -> bool:
 
     direct, mirrored = misfit(lam_ref), misfit(lam_ref[::-1])
     return bool(np.isfinite(direct) and np.isfinite(mirrored) and mirrored < 0.25 * direct)
+
+
+def constrained_range_warning(sensor, lo: float, hi: float) -> None:
+    """Warn when the reference range ``lo``-``hi`` (Å) runs beyond the span where arc
+    lines constrained the sensor's characterisation (its meta ``constrained_range``).
+
+    There the file's wavelength scale was extrapolated from the lines: its curves are
+    known (with their errors), their wavelengths less well. Sensors without the key
+    (built-in curves, files made elsewhere) give no warning.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> import astropy.units as u
+    >>> from specutils_colorcal import SensorResponse
+    >>> s = SensorResponse([500, 550, 600, 650] * u.nm, {"G": [.2, .4, .2, .1],
+    ...                    "R": [.1, .2, .4, .5]},
+    ...                    meta={"constrained_range": ["5200 Angstrom", "6300 Angstrom"]})
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     constrained_range_warning(s, 5000.0, 6300.0)
+    >>> print(caught[0].message)  # doctest: +ELLIPSIS
+    the reference range 5000.0-6300.0 Angstrom runs beyond ... 5000.0-5200.0 Angstrom ...
+    """
+    span = sensor.constrained_range
+    if span is None:
+        return
+    c_lo, c_hi = (float(v) for v in span.to_value("Angstrom"))
+    lo, hi = min(lo, hi), max(lo, hi)
+    parts = ((lo, min(hi, c_lo)), (max(lo, c_hi), hi))
+    outside = [f"{a:.1f}-{b:.1f} Angstrom" for a, b in parts if b > a + 0.05]
+    if outside:
+        warn(f"the reference range {lo:.1f}-{hi:.1f} Angstrom runs beyond the span where arc "
+             f"lines constrained the sensor's characterisation ({c_lo:.1f}-{c_hi:.1f} "
+             f"Angstrom, {sensor.label}): {' and '.join(outside)} rest(s) on an extrapolated "
+             "wavelength scale, which its errors may not cover; characterise with a lamp "
+             "whose lines reach there (e.g. --arc HG.fits --lines mercury for the blue)")

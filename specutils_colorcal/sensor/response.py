@@ -30,7 +30,7 @@ from .._utils.files import atomic_output, check_text_header
 from .._utils.validation import as_wavelength_angstrom
 from ..exceptions import SensorFileError
 from . import library
-from .uncertainty import ERR_CORRELATION_KEY, SCALE_ERR_KEY, uncertainty_length
+from .uncertainty import ERR_CORRELATION_KEY, SCALE_ERR_KEY, constrained_span, uncertainty_length
 
 if TYPE_CHECKING:
     from astropy.table import Table
@@ -210,6 +210,14 @@ class SensorResponse:
         """Correlation length of the QE errors along λ (Å), or None (independent at
         each tabulated wavelength). From the table meta ``err_correlation_length``."""
         return None if self._corr is None else self._corr * u.AA
+
+    @property
+    def constrained_range(self) -> u.Quantity | None:
+        """The span where arc lines constrained the characterisation's wavelength scale
+        (Å; from the meta ``constrained_range`` that ``colorcal characterize`` writes),
+        or None: beyond it the file's wavelength scale is extrapolated."""
+        span = constrained_span(self.meta, self.label)
+        return None if span is None else np.array(span) * u.AA
 
     @property
     def wavelength_scale_uncertainty(self) -> u.Quantity | None:

@@ -28,11 +28,42 @@ import numpy as np
 
 from ..exceptions import SensorFileError
 
-__all__ = ["ERR_CORRELATION_KEY", "SCALE_ERR_KEY", "uncertainty_length", "error_modes",
-           "error_fingerprint"]
+__all__ = ["ERR_CORRELATION_KEY", "SCALE_ERR_KEY", "CONSTRAINED_KEY", "uncertainty_length",
+           "constrained_span", "error_modes", "error_fingerprint"]
 
 ERR_CORRELATION_KEY = "err_correlation_length"
 SCALE_ERR_KEY = "wavelength_scale_err"
+#: Meta key of the span (two wavelengths with a unit) where arc lines constrained a
+#: characterisation's wavelength scale (`colorcal characterize` writes it).
+CONSTRAINED_KEY = "constrained_range"
+
+
+def constrained_span(meta: dict, label: str) -> tuple[float, float] | None:
+    """``meta["constrained_range"]`` as (low, high) in Å, or None when absent.
+
+    Two wavelengths with a unit: a Quantity pair or two strings such as
+    ``["4047.71 Angstrom", "6931.38 Angstrom"]``.
+
+    Examples
+    --------
+    >>> constrained_span({"constrained_range": ["404.771 nm", "6931.38 Angstrom"]}, "t")
+    (4047.71, 6931.38)
+    """
+    value = meta.get(CONSTRAINED_KEY)
+    if value is None:
+        return None
+    try:
+        q = (u.Quantity(value) if isinstance(value, u.Quantity)
+             else u.Quantity([u.Quantity(v) for v in value]))
+        lo, hi = (float(v) for v in q.to_value(u.AA))
+    except (TypeError, ValueError, u.UnitsError):
+        raise SensorFileError(f"{label}: meta {CONSTRAINED_KEY} = {value!r} is not two "
+                              "wavelengths with a unit, e.g. ['4047.7 Angstrom', "
+                              "'6931.4 Angstrom']") from None
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0 or hi <= lo:
+        raise SensorFileError(f"{label}: meta {CONSTRAINED_KEY} = {value!r} must be two "
+                              "increasing positive wavelengths")
+    return round(lo, 6), round(hi, 6)
 
 
 def uncertainty_length(meta: dict, key: str, label: str) -> float | None:
