@@ -19,6 +19,9 @@ Everything here is deterministic given ``rng`` (a `numpy.random.Generator`) or `
   (sequential-filter mode), with exposure times and lamp drift between exposures;
 * `simulate_arc_frame` - a raw mosaic of an emission-line lamp, each pixel integrating
   the lines' PSF at its own position (for sensor characterisation);
+* `perturbed_response` - another unit of a camera model: a response with each
+  channel's gain, tilt, wavelength shift and a ripple changed (for characterisation
+  benchmarks);
 * `synthetic_star` - a solar-type star (blackbody times a few hundred absorption
   lines at the spectrograph's resolution), Doppler-shifted, for self-calibrated RVs.
 """
@@ -27,6 +30,7 @@ from ..lamps.photons import blackbody_photons, lamp_photons
 from .effects import Imperfections
 from .frames import SimulatedFrame, line_positions, simulate_arc_frame, simulate_bayer_frame
 from .paper import PaperObservation, simulate_paper_observation
+from .sensors import perturbed_response
 from .sequential import SimulatedSequence, simulate_sequential_frames
 from .solutions import distorted_solutions, linear_reference
 from .star import SyntheticStar, synthetic_star
@@ -45,6 +49,7 @@ __all__ = [
     "line_positions",
     "simulate_arc_frame",
     "Imperfections",
+    "perturbed_response",
     "SyntheticStar",
     "synthetic_star",
 ]
