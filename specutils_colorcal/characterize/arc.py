@@ -1,15 +1,18 @@
 """The arc lamp's wavelength solution, for sensor characterisation (step 1).
 
-The arc's colour samples are summed per column over the rows of both colours. On a
-Bayer mosaic that sum alternates between two colour pairs (R+G, G+B on RGGB), which
-modulates an arc line's profile; with a continuum exposure the colour-summed arc is
-divided by the colour-summed continuum at the same column, which removes the
-modulation exactly (both see the same pair of colours). Lines are found by specreduce
-(`~specreduce.wavecal1d.WavelengthCalibration1D`), a first solution by its global line
-matching (``fit_dispersion``), then every line's centre is refined by a joint fit of
-its samples - each at its own column, with one pixel-integrated Gaussian profile and
-one amplitude per colour - and the final polynomial is fitted by specreduce's
-``fit_lines`` to these centres with 3-sigma clipping. Its RMS is reported.
+`ArcSolution` is λ(x) of the first arc frame's pixels with its covariance, the lines
+used and rejected, the shift of every other arc frame and the line-spread function
+measured. The colour samples of an arc are summed per column over the rows of both
+colours (`arc_spectrum`); on a Bayer mosaic that sum alternates between two colour
+pairs (R+G, G+B on RGGB), which modulates an arc line's profile, and with a
+continuum exposure the colour-summed arc is divided by the colour-summed continuum
+at the same column, which removes the modulation exactly. Without a prior curve or
+a ``reference``, the approximate solution the identification starts from is
+specreduce's global line matching (`solve_arc`:
+`~specreduce.wavecal1d.WavelengthCalibration1D` ``find_lines`` and
+``fit_dispersion``); the lines are then identified and measured by
+`specutils_colorcal.characterize.lines` and fitted by
+`specutils_colorcal.characterize.joint`.
 """
 
 from __future__ import annotations
@@ -20,14 +23,14 @@ import warnings
 
 import astropy.units as u
 import numpy as np
-from scipy.optimize import least_squares
 
 from .._utils.validation import as_quantity
 from ..exceptions import CalibrationError
 from ..extract import ExtractedColors
 
 __all__ = ["ArcSolution", "COLORS", "COLOR_OF_LABEL", "sorted_by_wavelength", "flat_samples",
-           "fit_line", "arc_spectrum", "solve_arc", "refine_centres", "final_arc_fit"]
+           "arc_spectrum", "solve_arc", "gate_arc_solution", "MAX_ARC_RMS_PIX",
+           "MIN_ARC_LINE_FRACTION"]
 
 COLORS = ("R", "G", "B")
 COLOR_OF_LABEL = np.array([0, 1, 1, 2])  # LABELS R, G1, G2, B -> R, G, B
@@ -41,25 +44,36 @@ class ArcSolution:
     ----------
     model : `~astropy.modeling.CompoundModel`
         ``Shift(-ref_pixel) | Polynomial1D(degree)``, pixel -> Å (specreduce's form).
-    specreduce_solution : `~specreduce.wavesol1d.WavelengthSolution1D`
-        The solution object returned by specreduce.
     degree : int
     ref_pixel : float
     covariance : numpy.ndarray
-        Covariance of the polynomial coefficients (Å², from the line residuals).
+        Covariance of the polynomial coefficients (Å², the frames' shifts marginalised).
     line_pixels, line_wavelengths, residuals : numpy.ndarray
-        Refined centre (pixel), catalogue vacuum wavelength (Å) and fit residual (Å)
-        of every line used; ``clipped`` flags those rejected by the 3-sigma clipping.
+        Measured centre (pixel of its own frame), catalogue vacuum wavelength (Å) and
+        fit residual (Å) of every line (or blend, by its brightest line) measured;
+        ``clipped`` flags those rejected by the 3-sigma clipping (outliers).
     clipped : numpy.ndarray of bool
     rms : `~astropy.units.Quantity`
         RMS of the residuals of the lines kept (Å).
     n_detected : int
-        Lines specreduce found in the arc.
+        Lines (or blends) measured in the arc frames.
     n_pixels : int
+    line_frames : numpy.ndarray of int
+        The arc frame of each measured line.
+    frame_shifts, frame_shift_errors : `~astropy.units.Quantity`
+        Each arc frame's pixel shift against the first (0 for it) and its error: frame
+        f sees λ at ``x + s_f`` where the first frame sees it at x.
+    lsf_fwhm : `~astropy.units.Quantity`
+        FWHM of the line-spread function (pixels), measured on the lines.
+    lines : `~astropy.table.Table`
+        Every line of every list: ``frame``, ``list``, ``wavelength``, ``intensity``,
+        ``status`` (``used`` / ``rejected``), ``reason`` (``blend``, ``not found``,
+        ``outlier``, ``outside the frame``), ``note``, ``x``, ``x_err``, ``residual``.
+    constrained_range : `~astropy.units.Quantity`
+        The wavelengths of the bluest and reddest line used: where lines constrain λ(x).
     """
 
     model: object
-    specreduce_solution: object
     degree: int
     ref_pixel: float
     covariance: np.ndarray
@@ -70,6 +84,21 @@ class ArcSolution:
     rms: u.Quantity
     n_detected: int
     n_pixels: int
+    line_frames: np.ndarray | None = None
+    frame_shifts: u.Quantity | None = None
+    frame_shift_errors: u.Quantity | None = None
+    lsf_fwhm: u.Quantity | None = None
+    lines: object = None
+    constrained_range: u.Quantity | None = None
+
+    @property
+    def specreduce_solution(self):
+        """The solution as specreduce's `~specreduce.wavesol1d.WavelengthSolution1D`."""
+        from specreduce.wavesol1d import WavelengthSolution1D
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return WavelengthSolution1D(self.model, (0, self.n_pixels - 1), u.AA)
 
     @property
     def n_lines(self) -> int:
@@ -95,12 +124,31 @@ class ArcSolution:
         return np.sqrt(np.einsum("ij,jk,ik->i", A, self.covariance, A)) * u.AA
 
     def summary(self) -> dict:
-        """Plain-type summary (for JSON and metadata)."""
-        return {"degree": self.degree, "n_detected": self.n_detected,
-                "n_lines": self.n_lines, "n_clipped": int(self.clipped.sum()),
-                "rms_angstrom": float(self.rms.to_value(u.AA)),
-                "coefficients": [float(c) for c in self.model[1].parameters],
-                "ref_pixel": float(self.ref_pixel)}
+        """Plain-type summary (for JSON and metadata), every line with its status."""
+        out = {"degree": self.degree, "n_detected": self.n_detected,
+               "n_lines": self.n_lines, "n_clipped": int(self.clipped.sum()),
+               "rms_angstrom": float(self.rms.to_value(u.AA)),
+               "coefficients": [float(c) for c in self.model[1].parameters],
+               "ref_pixel": float(self.ref_pixel)}
+        if self.frame_shifts is not None:
+            out["frame_shifts_pixel"] = [float(v) for v in self.frame_shifts.to_value(u.pix)]
+            out["frame_shift_errors_pixel"] = [
+                float(v) for v in self.frame_shift_errors.to_value(u.pix)]
+        if self.lsf_fwhm is not None:
+            out["lsf_fwhm_pixel"] = float(self.lsf_fwhm.to_value(u.pix))
+        if self.constrained_range is not None:
+            out["constrained_range_angstrom"] = [
+                float(v) for v in self.constrained_range.to_value(u.AA)]
+        if self.lines is not None:
+            out["lines"] = [
+                {"frame": int(r["frame"]), "list": str(r["list"]),
+                 "wavelength_angstrom": round(float(r["wavelength"]), 4),
+                 "status": str(r["status"]), "reason": str(r["reason"]),
+                 "note": str(r["note"]),
+                 "residual_angstrom": (None if not np.isfinite(r["residual"])
+                                       else round(float(r["residual"]), 5))}
+                for r in self.lines]
+        return out
 
 
 def sorted_by_wavelength(lam, x):
@@ -116,53 +164,6 @@ def flat_samples(ex: ExtractedColors):
     full = np.max(ex.n_pixels, axis=1, keepdims=True)
     counts = ex.counts / np.where(ex.weight > 0, ex.weight, np.nan)
     return x, colour, counts, ex.n_pixels, np.broadcast_to(full, ex.n_pixels.shape)
-
-
-def _gauss_pix(x, x0, sigma):
-    from scipy.special import ndtr
-
-    return ndtr((x + 0.5 - x0) / sigma) - ndtr((x - 0.5 - x0) / sigma)
-
-
-def fit_line(x, colour, counts, var, x0, sigma0):
-    """Joint fit of one line: common centre and width, one amplitude per colour.
-
-    Returns (x0, sigma, amplitudes (3,), amplitude covariance (3, 3), x0 error) or None.
-    """
-    present = np.unique(colour)
-    if present.size < 3:
-        return None
-    w = 1.0 / np.sqrt(var)
-
-    def design(p):
-        prof = _gauss_pix(x, p[0], p[1])
-        return np.stack([np.where(colour == k, prof, 0.0) for k in range(3)], axis=1)
-
-    def resid(p):
-        D = design(p)
-        amp, *_ = np.linalg.lstsq(D * w[:, None], counts * w, rcond=None)
-        return (counts - D @ amp) * w
-
-    try:
-        fit = least_squares(resid, [x0, sigma0], bounds=([x0 - 3, 0.3], [x0 + 3, 10.0]),
-                            x_scale=[0.1, 0.1])
-    except (ValueError, np.linalg.LinAlgError):
-        return None
-    if not fit.success:
-        return None
-    D = design(fit.x)
-    Dw = D * w[:, None]
-    amp, *_ = np.linalg.lstsq(Dw, counts * w, rcond=None)
-    chi2 = float(np.sum(fit.fun**2)) / max(x.size - 5, 1)
-    try:
-        cov_amp = np.linalg.inv(Dw.T @ Dw) * max(chi2, 1.0)
-        J = fit.jac
-        cov_p = np.linalg.inv(J.T @ J) * max(chi2, 1.0)
-    except np.linalg.LinAlgError:
-        return None
-    if not np.all(amp > 0):
-        return None
-    return float(fit.x[0]), float(fit.x[1]), amp, cov_amp, float(np.sqrt(cov_p[0, 0]))
 
 
 def arc_spectrum(ex_arc, ex_cont, gain, rn):
@@ -266,37 +267,13 @@ def _global_numpy_seed(seed: int):
         np.random.set_state(state)
 
 
-def refine_centres(ex_arc, found, gain, rn, fwhm):
-    """Per-line joint per-colour fits: refined centres and per-colour amplitudes."""
-    x, colour, counts, npix, full = flat_samples(ex_arc)
-    x, colour, counts, npix, full = (a.ravel() for a in (x, colour, counts, npix, full))
-    ok = np.isfinite(counts) & (npix == full) & (npix > 0)
-    sigma0 = fwhm / 2.3548
-    half = max(3.0 * sigma0 + 1.5, 3.0)
-    results = []
-    for i, x0 in enumerate(found):
-        # Skip blends: another detected line inside the window.
-        others = np.delete(found, i)
-        if others.size and np.min(np.abs(others - x0)) < 2 * half:
-            results.append(None)
-            continue
-        sel = ok & (np.abs(x - x0) <= half)
-        if np.count_nonzero(sel) < 8:
-            results.append(None)
-            continue
-        c = counts[sel]
-        var = np.maximum(c, 0.0) / gain + npix[sel] * (rn / gain) ** 2 + npix[sel] / 12.0 + 1.0
-        results.append(fit_line(x[sel], colour[sel], c, var, x0, sigma0))
-    return results
-
-
 #: An arc solution is refused when its RMS exceeds this many pixels, or when it uses
 #: fewer than this fraction of the lines found (a wrong global match fits a few lines).
 MAX_ARC_RMS_PIX = 0.5
 MIN_ARC_LINE_FRACTION = 0.3
 
 
-def _gate_arc_solution(model, rms: float, n_used: int, n_found: int, n: int) -> None:
+def gate_arc_solution(model, rms: float, n_used: int, n_found: int, n: int) -> None:
     """Refuse an arc solution that is not one, with its numbers."""
     ends = np.asarray(model(np.array([0.0, n - 1.0])), dtype=float)
     disp = abs(float(ends[1] - ends[0])) / (n - 1)
@@ -314,54 +291,3 @@ def _gate_arc_solution(model, rms: float, n_used: int, n_found: int, n: int) -> 
             f"{min(ends):.1f}-{max(ends):.1f} Angstrom at {disp:.3g} Angstrom/pixel. Give "
             "the approximate wavelengths of the first and last pixel (reference=, "
             "--reference L0,L1), and check the line list belongs to this lamp")
-
-
-def final_arc_fit(wc, model, found, refined, catalog, disp_abs, degree, n, n_found):
-    """Match refined centres to the catalogue and fit with specreduce's fit_lines."""
-    cat = np.asarray(catalog, dtype=float)
-    centres = np.array([r[0] if r is not None else f for r, f in zip(refined, found)])
-    lam = np.asarray(model(centres), dtype=float)
-    idx = np.argmin(np.abs(lam[:, None] - cat[None, :]), axis=1)
-    dist = np.abs(lam - cat[idx])
-    ok = dist < 2.0 * disp_abs
-    # One observed line per catalogue line: keep the nearest.
-    for j in np.unique(idx[ok]):
-        same = np.flatnonzero(ok & (idx == j))
-        if same.size > 1:
-            ok[same[np.argsort(dist[same])[1:]]] = False
-    pix, wav = centres[ok], cat[idx[ok]]
-    line_ids = np.flatnonzero(ok)
-    need = degree + 2
-    if pix.size < need:
-        raise CalibrationError(
-            f"only {pix.size} of the {n_found} arc lines were identified in the line list "
-            f"({cat.min():.1f}-{cat.max():.1f} Angstrom vacuum); a degree-{degree} solution "
-            f"needs at least {need}: check the list belongs to this lamp and covers the arc, "
-            "or lower degree=")
-    clipped = np.zeros(pix.size, dtype=bool)
-    for _ in range(5):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            sol = wc.fit_lines(pix[~clipped], wav[~clipped], degree=degree,
-                               refine_fit=False)
-        resid = wav - np.asarray(sol.p2w(pix), dtype=float)
-        rms = float(np.sqrt(np.mean(resid[~clipped] ** 2)))
-        new = np.abs(resid) > 3.0 * max(rms, 1e-6)
-        if (~new).sum() < need or np.array_equal(new, clipped):
-            break
-        clipped = new
-    keep = ~clipped
-    _gate_arc_solution(sol.p2w, rms, int(keep.sum()), n_found, n)
-    p = degree + 1
-    A = np.vander(pix[keep] - wc.ref_pixel, p, increasing=True)
-    dof = max(keep.sum() - p, 1)
-    s2 = float(np.sum(resid[keep] ** 2)) / dof
-    cov = np.linalg.inv(A.T @ A) * s2
-    arc = ArcSolution(model=sol.p2w, specreduce_solution=sol, degree=degree,
-                      ref_pixel=float(wc.ref_pixel), covariance=cov, line_pixels=pix,
-                      line_wavelengths=wav, residuals=resid, clipped=clipped,
-                      rms=rms * u.AA, n_detected=n_found, n_pixels=n)
-    return arc, line_ids[keep]
-
-
-# ====================================================================== main entry

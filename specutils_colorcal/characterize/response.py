@@ -26,7 +26,8 @@ from .arc import COLORS, ArcSolution, flat_samples, sorted_by_wavelength
 
 __all__ = ["ColorSpline", "CharacterizationResult", "spline_fit", "choose_spacing",
            "lamp_function", "wavelength_grid", "correlation_length", "fraction_from_splines",
-           "continuum_samples", "from_continuum", "from_lines", "KNOT_SPACINGS"]
+           "continuum_samples", "column_table", "from_continuum", "from_lines",
+           "KNOT_SPACINGS"]
 
 KNOT_SPACINGS = (20.0, 28.0, 40.0, 56.0, 80.0, 110.0, 160.0, 220.0, 320.0, 450.0)
 
@@ -44,8 +45,14 @@ class ColorSpline:
         inside = (lam >= self.t[0]) & (lam <= self.t[-1])
         return BSpline.design_matrix(lam, self.t, 3, extrapolate=not inside.all()).toarray()
 
-    def value_and_var(self, lam):
+    def value_and_var(self, lam, blur=None):
+        """Value and variance at ``lam``; with ``blur`` (σ²/2 of a Gaussian, Å², per
+        λ) those of the curve a Gaussian of that σ would blur into this one, to second
+        order: ``S - σ²/2 S''``."""
         B = self.basis(lam)
+        if blur is not None:
+            second = BSpline(self.t, np.eye(self.coef.size), 3, extrapolate=True)
+            B = B - np.asarray(blur)[:, None] * second.derivative(2)(np.asarray(lam, float))
         return B @ self.coef, np.einsum("ij,jk,ik->i", B, self.cov, B)
 
 
@@ -61,7 +68,8 @@ class CharacterizationResult:
     absolute : bool
         True when the lamp spectrum was known (QE columns), False (fraction columns).
     method : str
-        ``"continuum"`` or ``"arc-lines"`` (the fallback).
+        ``"continuum"`` (the free fit), ``"prior"`` (a prior curve refined in place)
+        or ``"arc-lines"`` (the fallback).
     arc_solution : ArcSolution
     wavelength : `~astropy.units.Quantity`
         The regular grid (vacuum Å).
@@ -78,6 +86,9 @@ class CharacterizationResult:
         Continuum exposures combined.
     n_masked : int
         Continuum colour samples dropped (saturated or non-finite pixels).
+    refinement : dict or None
+        With a prior: its name, the fitted wavelength shift of each channel (Å, with
+        its error), the correction's prior and the fit's reduced chi-square.
     """
 
     sensor: SensorResponse
@@ -91,24 +102,43 @@ class CharacterizationResult:
     measurements: object
     n_exposures: int
     n_masked: int
+    refinement: dict | None = None
     _splines: tuple = dataclasses.field(repr=False, default=())
     _norm: Callable | None = dataclasses.field(repr=False, default=None)
+    _sampler: Callable | None = dataclasses.field(repr=False, default=None)
+    _prior: object = dataclasses.field(repr=False, default=None)
 
     @property
     def colors(self) -> tuple[str, ...]:
         return COLORS
 
+    @property
+    def lines(self):
+        """Every line of every arc's list: used or rejected, and why (an astropy Table,
+        see `ArcSolution.lines <specutils_colorcal.characterize.ArcSolution>`)."""
+        return self.arc_solution.lines
+
+    @property
+    def constrained_range(self) -> u.Quantity:
+        """Bluest and reddest wavelength of the lines used: where lines constrain λ(x)."""
+        return self.arc_solution.constrained_range
+
     def summary(self) -> dict:
         """Plain-type summary (for ``--json`` and logs)."""
         lam = self.wavelength.to_value(u.AA)
-        return {"method": self.method, "absolute": self.absolute,
-                "wavelength_range_angstrom": [float(lam[0]), float(lam[-1])],
-                "n_grid": int(lam.size), "n_exposures": self.n_exposures,
-                "n_masked": self.n_masked,
-                "knot_spacing_angstrom": float(self.smoothing["knot_spacing"].to_value(u.AA)),
-                "smoothing_criterion": self.smoothing["criterion"],
-                "median_fraction_uncertainty": float(np.median(self.fraction_uncertainty)),
-                "arc": self.arc_solution.summary()}
+        lo, hi = self.constrained_range.to_value(u.AA)
+        out = {"method": self.method, "absolute": self.absolute,
+               "wavelength_range_angstrom": [float(lam[0]), float(lam[-1])],
+               "constrained_range_angstrom": [float(lo), float(hi)],
+               "n_grid": int(lam.size), "n_exposures": self.n_exposures,
+               "n_masked": self.n_masked,
+               "knot_spacing_angstrom": float(self.smoothing["knot_spacing"].to_value(u.AA)),
+               "smoothing_criterion": self.smoothing["criterion"],
+               "median_fraction_uncertainty": float(np.median(self.fraction_uncertainty)),
+               "arc": self.arc_solution.summary()}
+        if self.refinement is not None:
+            out["refinement"] = self.refinement
+        return out
 
     def sample_responses(self, n: int, *, seed=None) -> list[SensorResponse]:
         """Responses redrawn within the characterisation's uncertainty.
@@ -120,6 +150,8 @@ class CharacterizationResult:
         """
         n = positive_int(n, "n")
         rng = np.random.default_rng(seed)
+        if self._sampler is not None:
+            return [self._sampler(rng) for _ in range(n)]
         lam = self.wavelength.to_value(u.AA)
         arc = self.arc_solution
         x_of_lam = np.interp(lam, *sorted_by_wavelength(arc.wavelength().value,
@@ -143,6 +175,20 @@ class CharacterizationResult:
                                       name=f"{self.sensor.name} (redrawn)",
                                       meta=self.sensor.meta))
         return out
+
+    def plot_qa(self, *, figure=None):
+        """QA figure: the curves with their error bands, the line residuals against
+        wavelength (every frame, rejected lines marked), the measured colour fractions
+        against the model; the span constrained by lines shaded in each panel
+        (`specutils_colorcal.characterize.qa.qa_figure`).
+
+        Returns
+        -------
+        `matplotlib.figure.Figure`
+        """
+        from .qa import qa_figure
+
+        return qa_figure(self, figure=figure)
 
     def plot(self, *, figure=None):
         """QA figure: arc-fit residuals, F_c(λ) with its band, fraction residuals.
@@ -300,9 +346,10 @@ def wavelength_grid(lo, hi, step):
     return grid
 
 
-def fraction_from_splines(splines, lam, arc_var_lam):
-    """F_c and its 1-sigma uncertainty from per-colour spline models S_c(λ)."""
-    vals, vars_ = zip(*(s.value_and_var(lam) for s in splines))
+def fraction_from_splines(splines, lam, arc_var_lam, blur=None):
+    """F_c and its 1-sigma uncertainty from per-colour spline models S_c(λ) (with
+    ``blur``, σ²/2 per λ, the line-spread function's blur removed)."""
+    vals, vars_ = zip(*(s.value_and_var(lam, blur) for s in splines))
     S, V = np.clip(np.array(vals), 0.0, None), np.array(vars_)
     T = S.sum(axis=0)
     F = S / T
@@ -336,9 +383,46 @@ def continuum_samples(ex):
     return x, colour, counts, npix, complete, n_masked
 
 
-def from_continuum(ex, samples, arc, lamp, smoothing, step, gain, rn, n_exp, meta, label):
+def column_table(ex, xs, cs, ys, arc, model_fractions):
+    """Per-column QA: the measured fractions (the missing colour from its neighbours)
+    beside the model's (``model_fractions``, shape (3, n columns))."""
     from astropy.table import Table
 
+    xs = xs.astype(int)
+    col_counts = np.full((3, ex.n_dispersion), np.nan)
+    for c in range(3):
+        sel = cs == c
+        acc = np.zeros(ex.n_dispersion)
+        cnt = np.zeros(ex.n_dispersion)
+        np.add.at(acc, xs[sel], ys[sel])
+        np.add.at(cnt, xs[sel], 1.0)
+        have = cnt > 0
+        row = np.where(have, acc / np.where(have, cnt, 1), np.nan)
+        neigh = 0.5 * (np.roll(row, 1) + np.roll(row, -1))
+        neigh[[0, -1]] = np.nan
+        col_counts[c] = np.where(have, row, neigh)
+    xcol = np.arange(ex.n_dispersion, dtype=float)
+    meas = Table({"x": xcol, "wavelength": arc.wavelength(xcol).value * u.AA})
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fcol = col_counts / col_counts.sum(axis=0)
+    for c, name in enumerate(COLORS):
+        meas[f"F_{name}"] = fcol[c]
+        meas[f"model_{name}"] = model_fractions[c]
+    return meas
+
+
+def _blur(arc, grid):
+    """σ²/2 (Å²) of the line-spread function at ``grid`` (None without a measured LSF)."""
+    if arc.lsf_fwhm is None:
+        return None
+    x_grid = np.interp(grid, *sorted_by_wavelength(arc.wavelength().value,
+                                                   np.arange(arc.n_pixels, dtype=float)))
+    sigma = float(arc.lsf_fwhm.to_value(u.pix)) / 2.3548 * np.abs(arc.dispersion(x_grid).value)
+    return 0.5 * sigma**2
+
+
+def from_continuum(ex, samples, arc, lamp, smoothing, step, gain, rn, n_exp, meta, label):
+    """The free fit: per-colour splines of the continuum's counts per Å (GCV knots)."""
     x, colour, counts, npix, complete, n_masked = samples
     lam = arc.wavelength(x).to_value(u.AA)
     disp = np.abs(arc.dispersion(x).value)
@@ -354,7 +438,10 @@ def from_continuum(ex, samples, arc, lamp, smoothing, step, gain, rn, n_exp, met
     x_grid = np.interp(grid, *sorted_by_wavelength(arc.wavelength().value,
                                                    np.arange(arc.n_pixels, dtype=float)))
     arc_var = arc.wavelength_uncertainty(x_grid).value ** 2
-    S, V, F, sF = fraction_from_splines(splines, grid, arc_var)
+    blur = _blur(arc, grid)
+    S, V, F, sF = fraction_from_splines(splines, grid, arc_var, blur)
+    if blur is not None:
+        meta = {**meta, "lsf_removed": "to second order, S - sigma^2/2 S''"}
     norm = None
     if lamp is not None:
         shape = lamp(grid)
@@ -378,32 +465,10 @@ def from_continuum(ex, samples, arc, lamp, smoothing, step, gain, rn, n_exp, met
                             meta={**meta, "knot_spacing_angstrom": spacing,
                                   "smoothing": info["criterion"], "n_exposures": n_exp,
                                   **err_meta})
-    # Per-column QA: the measured fractions, the missing colour from neighbours.
-    col_counts = np.full((3, ex.n_dispersion), np.nan)
-    xs, cs, ys = x[complete].astype(int), colour[complete], y[complete]
-    np.add.at(col_counts, (cs, xs), 0.0)
-    for c in range(3):
-        sel = cs == c
-        acc = np.zeros(ex.n_dispersion)
-        cnt = np.zeros(ex.n_dispersion)
-        np.add.at(acc, xs[sel], ys[sel])
-        np.add.at(cnt, xs[sel], 1.0)
-        have = cnt > 0
-        row = np.where(have, acc / np.where(have, cnt, 1), np.nan)
-        missing = ~have
-        neigh = 0.5 * (np.roll(row, 1) + np.roll(row, -1))
-        neigh[[0, -1]] = np.nan
-        col_counts[c] = np.where(missing, neigh, row)
-    xcol = np.arange(ex.n_dispersion, dtype=float)
-    lam_col = arc.wavelength(xcol).value
-    meas = Table({"x": xcol, "wavelength": lam_col * u.AA})
-    with np.errstate(invalid="ignore", divide="ignore"):
-        fcol = col_counts / col_counts.sum(axis=0)
-    model_col = np.array([s.value_and_var(lam_col)[0] for s in splines])
-    model_col = model_col / model_col.sum(axis=0)
-    for c, name in enumerate(COLORS):
-        meas[f"F_{name}"] = fcol[c]
-        meas[f"model_{name}"] = model_col[c]
+    lam_col = arc.wavelength(np.arange(ex.n_dispersion, dtype=float)).value
+    model_col = np.array([sp.value_and_var(lam_col)[0] for sp in splines])
+    meas = column_table(ex, x[complete], colour[complete], y[complete], arc,
+                        model_col / model_col.sum(axis=0))
     smoothing_info = {"knot_spacing": spacing * u.AA, **info}
     return CharacterizationResult(sensor=sensor, absolute=lamp is not None, method="continuum",
                                   arc_solution=arc, wavelength=grid * u.AA, fraction=F,
@@ -412,23 +477,23 @@ def from_continuum(ex, samples, arc, lamp, smoothing, step, gain, rn, n_exp, met
                                   _splines=splines, _norm=norm)
 
 
-def from_lines(arc, refined, used, smoothing, step, meta, label):
+def from_lines(arc, features, smoothing, step, meta, label):
     """The arc-lines-only fallback: fractions at each isolated identified line."""
     from astropy.table import Table
 
     pix, wav, F, sF = [], [], [], []
-    keep = ~arc.clipped
-    for j, (p, w) in zip(used, zip(arc.line_pixels[keep], arc.line_wavelengths[keep])):
-        r = refined[j]
-        if r is None:
+    for feat in features:
+        if feat.status != "measured" or feat.amp is None:
             continue
-        amp, cov = r[2], r[3]
+        amp, cov = feat.amp, feat.amp_cov
         T = amp.sum()
+        if not np.all(amp > 0):
+            continue
         f = amp / T
         J = (np.eye(3) - f[:, None]) / T  # dF_c/dA_k
         var = np.einsum("ck,kl,cl->c", J, cov, J)
-        pix.append(p)
-        wav.append(w)
+        pix.append(feat.x)
+        wav.append(feat.wavelength)
         F.append(f)
         sF.append(np.sqrt(var))
     if len(wav) < 6:

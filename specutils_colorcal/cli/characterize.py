@@ -1,13 +1,19 @@
 """The ``colorcal characterize`` subcommand.
 
-``colorcal characterize --arc ARC.fits [--continuum CONT.fits ...] --lines LIST|NAME
-[--lamp-temperature 3200K | --lamp-spectrum FILE] [--rows A:B] --output SENSOR.ecsv
-[--plot QA.png] [--overwrite] [--json]``
+``colorcal characterize --arc ARC.fits --lines LIST|NAME [--arc ARC2.fits --lines LIST2 ...]
+[--continuum CONT.fits ...] [--prior SENSOR | --lamp-temperature 3200K | --lamp-spectrum
+FILE] [--reference L0,L1] [--rows A:B] --output SENSOR.ecsv [--plot QA.png] [--overwrite]
+[--json]``
+
+Each ``--arc`` takes the ``--lines`` of the same rank (neon with neon, mercury with
+mercury); all arcs are fitted jointly, one λ(x) and a pixel shift per arc after the
+first.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 
 from ._common import (EXIT_OK, MAX_DEGREE, UsageError, check_paths, check_range, file_option,
                       parse_quantity, parse_reference, parse_rows, print_json, write_figure)
@@ -56,6 +62,34 @@ def read_lamp_spectrum(path):
     return spectrum
 
 
+def _arcs(args):
+    """The (arc file, line list) pairs, matched in order."""
+    if len(args.arc) != len(args.lines):
+        raise UsageError(f"give one --lines per --arc, in the same order (--arc NE.fits "
+                         f"--lines neon --arc HG.fits --lines mercury): got {len(args.arc)} "
+                         f"--arc and {len(args.lines)} --lines")
+    return list(zip(args.arc, args.lines))
+
+
+def _print_lines(summary) -> None:
+    """Every line of every list: used ones in one row per frame, rejected ones with why."""
+    arc = summary["arc"]
+    frames = {}
+    for line in arc.get("lines", []):
+        frames.setdefault((line["frame"], line["list"]), []).append(line)
+    shifts = arc.get("frame_shifts_pixel", [0.0])
+    for (k, name), lines in sorted(frames.items()):
+        name = os.path.basename(name) or name
+        used = [f"{x['wavelength_angstrom']:.2f}" for x in lines if x["status"] == "used"]
+        shift = f", shift {shifts[k]:+.3f} px" if k > 0 else ""
+        print(f"  arc #{k} ({name}{shift}): {len(used)} of {len(lines)} lines used: "
+              f"{' '.join(used) if used else '-'}")
+        for x in lines:
+            if x["status"] != "used":
+                why = x["reason"] + (f": {x['note']}" if x["note"] else "")
+                print(f"    rejected {x['wavelength_angstrom']:.2f} ({why})")
+
+
 def _cmd_characterize(args) -> int:
     import astropy.units as u
 
@@ -68,8 +102,17 @@ def _cmd_characterize(args) -> int:
             and not args.continuum:
         raise UsageError("--lamp-temperature/--lamp-spectrum describe the continuum lamp; "
                          "give --continuum too")
-    check_paths(args, inputs=[("--arc", args.arc), *(("--continuum", c) for c in args.continuum),
-                              ("--lines", file_option(args.lines)),
+    if args.prior is not None and not args.continuum:
+        raise UsageError("--prior is refined with the continuum's colours; give --continuum")
+    if args.prior is not None and (args.lamp_temperature is not None
+                                   or args.lamp_spectrum is not None):
+        raise UsageError("--prior gives the curves' common shape; leave out "
+                         "--lamp-temperature/--lamp-spectrum")
+    pairs = _arcs(args)
+    check_paths(args, inputs=[*(("--arc", a) for a, _ in pairs),
+                              *(("--continuum", c) for c in args.continuum),
+                              *(("--lines", file_option(lines)) for _, lines in pairs),
+                              ("--prior", file_option(args.prior)),
                               ("--lamp-spectrum", args.lamp_spectrum)],
                 outputs=[("--output", args.output), ("--plot", args.plot)])
     check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
@@ -77,15 +120,15 @@ def _cmd_characterize(args) -> int:
                    else parse_quantity(args.lamp_temperature, u.K, "--lamp-temperature"))
     spectrum = None if args.lamp_spectrum is None else read_lamp_spectrum(args.lamp_spectrum)
     reference = None if args.reference is None else parse_reference(args.reference)
-    arc = read_bayer_frame(args.arc, pattern=args.pattern)
+    arcs = [(read_bayer_frame(a, pattern=args.pattern), lines) for a, lines in pairs]
     continuum = [read_bayer_frame(p, pattern=args.pattern) for p in args.continuum] or None
-    result = characterize_sensor(arc, continuum, line_list=args.lines,
+    result = characterize_sensor(arcs=arcs, continuum=continuum, prior=args.prior,
                                  lamp_temperature=temperature, lamp_spectrum=spectrum,
                                  rows=parse_rows(args.rows), reference=reference,
                                  degree=args.degree, medium=args.medium,
-                                 dispersion_axis=args.dispersion_axis,
-                                 name=args.name)
-    fig = result.plot() if args.plot is not None else None
+                                 line_fwhm=args.line_fwhm,
+                                 dispersion_axis=args.dispersion_axis, name=args.name)
+    fig = result.plot_qa() if args.plot is not None else None
     # Write both outputs only once everything has been computed; each atomically.
     result.sensor.write(args.output, overwrite=args.overwrite)
     if fig is not None:
@@ -95,10 +138,16 @@ def _cmd_characterize(args) -> int:
         print_json(summary)
         return EXIT_OK
     arc_s = summary["arc"]
-    print(f"characterised {args.arc} ({summary['method']}, "
+    what = ("prior " + str(args.prior) + " refined in place" if result.method == "prior"
+            else summary["method"])
+    print(f"characterised {', '.join(a for a, _ in pairs)} ({what}, "
           f"{'relative QE' if summary['absolute'] else 'colour fractions'})")
+    lo, hi = summary["constrained_range_angstrom"]
     print(f"  arc solution: degree {arc_s['degree']}, {arc_s['n_lines']} of "
-          f"{arc_s['n_detected']} lines, RMS {arc_s['rms_angstrom']:.4f} Angstrom")
+          f"{arc_s['n_detected']} lines (or blends) measured, RMS "
+          f"{arc_s['rms_angstrom']:.4f} Angstrom, line FWHM {arc_s['lsf_fwhm_pixel']:.2f} px; "
+          f"constrained by lines over {lo:.1f}-{hi:.1f} Angstrom")
+    _print_lines(summary)
     lo, hi = summary["wavelength_range_angstrom"]
     print(f"  response: {lo:.1f}-{hi:.1f} Angstrom, knot spacing "
           f"{summary['knot_spacing_angstrom']:g} Angstrom ({summary['smoothing_criterion']}), "
@@ -111,13 +160,21 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``characterize`` on the ``colorcal`` subparsers ``sub``."""
     p = sub.add_parser("characterize",
                        help="measure a sensor's colour response from an arc and a continuum")
-    p.add_argument("--arc", required=True, metavar="ARC.fits", help="arc-lamp raw frame")
+    p.add_argument("--arc", required=True, action="append", metavar="ARC.fits",
+                   help="arc-lamp raw frame; repeat for several lamps, each with its "
+                   "--lines (matched in order)")
     p.add_argument("--continuum", nargs="+", default=[], metavar="CONT.fits",
                    help="continuum-lamp raw frame(s), average-combined (default: arc-lines "
                    "only)")
-    p.add_argument("--lines", required=True, metavar="LIST",
-                   help="line list (ECSV with a 'wavelength' column) or built-in name "
-                   "(neon)")
+    p.add_argument("--lines", required=True, action="append", metavar="LIST",
+                   help="line list of the --arc of the same rank (ECSV with a 'wavelength' "
+                   "column, optional 'intensity') or built-in name (neon)")
+    p.add_argument("--prior", default=None, metavar="SENSOR",
+                   help="a prior curve of this camera (built-in name, e.g. "
+                   "canon-eos-5d-mark-ii, or ECSV file): the lines are found through its "
+                   "colours and it is refined in place (needs --continuum)")
+    p.add_argument("--line-fwhm", type=float, default=None, metavar="PIX",
+                   help="FWHM of the arc lines in pixels (default: measured)")
     p.add_argument("--medium", default=None, choices=("vacuum", "air"),
                    help="medium of the line list (default: its meta, else vacuum)")
     p.add_argument("--lamp-temperature", default=None, metavar="T",
@@ -125,7 +182,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lamp-spectrum", default=None, metavar="FILE",
                    help="continuum lamp relative photon spectrum (table: wavelength, flux)")
     p.add_argument("--reference", default=None, metavar="L0,L1",
-                   help="approximate wavelengths (Angstrom) at the first and last pixel")
+                   help="approximate wavelengths (Angstrom) at the first and last pixel "
+                   "(without --prior; default: a global search of the line list)")
     p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
     p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
     p.add_argument("--pattern", default=None, help="CFA pattern (default: BAYERPAT)")
