@@ -153,8 +153,7 @@ def measure_lsf(frames, hint: float | None = None) -> float:
     widths = []
     for f in frames:
         s = f.spectrum - _baseline(f.spectrum, 0.05 * f.n)
-        noise = float(np.median(f.noise))
-        peaks, props = find_peaks(s, prominence=20.0 * noise, distance=2)
+        peaks, props = find_peaks(s, prominence=20.0 * f.noise, distance=2)
         if peaks.size == 0:
             continue
         w = peak_widths(s, peaks, rel_height=0.5)[0]
@@ -250,50 +249,110 @@ def align(frames, positions, sigma, *, shift_tol, scale_tol, window_tol):
     def globally(f, lam):
         return centre + (positions(f, lam) - centre) * (1.0 + s0) + d0
 
-    # Windows: a shift each, over overlapping eighths of the frame.
-    width = max(n / 6.0, 20.0 * sigma)
-    starts = np.arange(0.0, max(n - width, 0.0) + 1.0, width / 2.0)
-    lag_w = int(np.ceil(window_tol))
-    xs, ds, ws = [], [], []
-    for a in starts:
-        b = min(a + width, n)
-        total, count = 0.0, 0
-        for f, img, w in zip(frames, images, weights):
-            p = globally(f, f.wavelengths)
-            inside = (p >= a) & (p < b)
-            if not inside.any():
-                continue
-            model = _comb(p[inside], w[inside], n, sigma)
-            lo, hi = int(max(a - lag_w, 0)), int(min(b + lag_w, n))
-            seg = np.zeros(n)
-            seg[lo:hi] = img[lo:hi]
-            lags, corr = _correlation(seg, model, lag_w)
-            total = total + corr
-            count += int(inside.sum())
-        if count == 0:
-            continue
-        k = int(np.argmax(total))
-        peak = float(total[k])
-        far = np.abs(lags - lags[k]) > 2.5 * sigma
-        second = float(np.max(total[far])) if far.any() else 0.0
-        if peak > 0.2 * count ** 0.0 and (second <= 0 or peak > 1.15 * second or count == 1):
-            xs.append(0.5 * (a + b))
-            ds.append(float(lags[k]))
-            ws.append(peak)
-    if len(xs) < 2:
+    return _consensus(frames, globally, sigma, window_tol)
+
+
+def _peaks(frame, sigma):
+    """Positions of the significant peaks of a frame's spectrum (pixels)."""
+    from scipy.signal import find_peaks
+
+    s = frame.spectrum - _baseline(frame.spectrum, 8 * FWHM_PER_SIGMA * sigma)
+    peaks, _ = find_peaks(s, prominence=8.0 * frame.noise, distance=max(int(sigma), 1))
+    # Sub-pixel centre: a parabola through the peak and its neighbours.
+    inner = peaks[(peaks > 0) & (peaks < s.size - 1)]
+    a, b, c = s[inner - 1], s[inner], s[inner + 1]
+    den = a - 2 * b + c
+    off = np.where(den < 0, 0.5 * (a - c) / np.where(den < 0, den, -1.0), 0.0)
+    return inner + np.clip(off, -1.0, 1.0)
+
+
+def _candidates(frames, globally, sigma, tol):
+    """(line position, offset to a peak within ``tol``) pairs, the lines sorted by
+    position; ``item`` numbers the lines."""
+    n = frames[0].n
+    pos, off, item = [], [], []
+    lines = []
+    for f in frames:
+        p = globally(f, f.wavelengths)
+        lines.extend(pk for pk in p if 0 <= pk <= n - 1)
+    order = np.argsort(lines)
+    lines = np.asarray(lines)[order]
+    peaks = [(f, _peaks(f, sigma)) for f in frames]
+    k = 0
+    starts = []
+    for f, pk_all in peaks:
+        p = globally(f, f.wavelengths)
+        starts.extend(pk for pk in p if 0 <= pk <= n - 1)
+    # candidates, per line in position order
+    per_line = []
+    for f, pk_all in peaks:
+        for pk in globally(f, f.wavelengths):
+            if 0 <= pk <= n - 1:
+                near = pk_all[np.abs(pk_all - pk) <= tol]
+                per_line.append((pk, near - pk))
+    per_line.sort(key=lambda c: c[0])
+    for k, (pk, offsets) in enumerate(per_line):
+        for o in offsets:
+            pos.append(pk)
+            off.append(o)
+            item.append(k)
+    return np.array(pos), np.array(off), np.array(item, dtype=int)
+
+
+def _consensus(frames, globally, sigma, tol, *, slope: float = 0.02):
+    """A smooth correction d(x) to the positions ``globally`` gives, followed through
+    the lines: every line of the lists may take one observed peak within ``tol``
+    pixels (or none); dynamic programming finds the matches whose offsets change
+    least from line to line (a change of ``Δd`` over ``Δx`` pixels costs
+    ``Δd² / 2 (s² + (slope Δx)²)``, s = 1.5 LSF sigma; each match gains 1). The
+    offsets of the matches, interpolated along x (constant beyond the outermost), are
+    the correction; frames share it."""
+    pos, off, item = _candidates(frames, globally, sigma, tol)
+    if pos.size < 3:
         return globally
-    xs, ds, ws = np.array(xs), np.array(ds), np.array(ws)
-    deg = int(min(3, xs.size - 1))
-    t = (xs - centre) / (0.5 * n)
-    V = np.vander(t, deg + 1, increasing=True)
-    fit = least_squares(lambda c: (V @ c - ds) * np.sqrt(ws), np.zeros(deg + 1),
-                        loss="soft_l1", f_scale=max(2.0 * sigma, 1.0))
-    coef = fit.x
+    s0 = max(1.5 * sigma, 2.0)
+    m = pos.size
+    score = np.ones(m)
+    back = np.full(m, -1)
+    for i in range(m):
+        earlier = np.flatnonzero(item < item[i])
+        if earlier.size == 0:
+            continue
+        dx = pos[i] - pos[earlier]
+        cost = (off[i] - off[earlier]) ** 2 / (2.0 * (s0**2 + (slope * dx) ** 2))
+        total = score[earlier] + 1.0 - cost
+        j = int(np.argmax(total))
+        if total[j] > score[i]:
+            score[i], back[i] = total[j], earlier[j]
+    path = []
+    i = int(np.argmax(score))
+    while i >= 0:
+        path.append(i)
+        i = int(back[i])
+    path = np.array(path[::-1])
+    if path.size < 3:
+        return globally
+    xs, ds = pos[path], off[path]
+    # a running median over three removes a single wrong match
+    if ds.size >= 3:
+        med = ds.copy()
+        med[1:-1] = np.median(np.stack([ds[:-2], ds[1:-1], ds[2:]]), axis=0)
+        ds = med
+
+    # beyond the outermost matches: the straight line through the last few
+    ends = []
+    for sl in (slice(0, 4), slice(-4, None)):
+        if xs[sl].size >= 2 and np.ptp(xs[sl]) > 0:
+            ends.append(float(np.clip(np.polyfit(xs[sl], ds[sl], 1)[0], -0.2, 0.2)))
+        else:
+            ends.append(0.0)
 
     def corrected(f, lam):
         p = globally(f, lam)
-        tt = np.clip((p - centre) / (0.5 * n), -1.2, 1.2)
-        return p + np.vander(tt, deg + 1, increasing=True) @ coef
+        d = np.interp(p, xs, ds)
+        d = np.where(p < xs[0], ds[0] + ends[0] * (p - xs[0]), d)
+        d = np.where(p > xs[-1], ds[-1] + ends[1] * (p - xs[-1]), d)
+        return p + d
 
     return corrected
 
