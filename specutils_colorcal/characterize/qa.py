@@ -4,11 +4,11 @@ Three panels, the wavelength span constrained by arc lines shaded in each:
 
 1. the sensor file's curves (relative QE, or colour fractions) with their 2-sigma
    error bands; with a prior, the prior's curves dashed (on the same scale);
-2. the residual of every measured arc line against wavelength (one marker per arc
-   frame; outliers crossed), and ticks along the bottom for the lines left out as
-   blends or not found;
+2. the residual of every measured arc line against wavelength with its error (one
+   marker per arc frame; outliers crossed), and ticks along the bottom for the lines
+   left out as blends or not found;
 3. the continuum's measured colour fractions minus the model's, per column, with the
-   fractions' 2-sigma band.
+   fractions' 2-sigma band (the scale set by the constrained span's scatter).
 """
 
 from __future__ import annotations
@@ -61,30 +61,34 @@ def _residuals(ax, result, span):
     arc = result.arc_solution
     _shade(ax, span)
     ax.axhline(0.0, color="0.6", lw=0.8)
-    frames = np.zeros(arc.line_pixels.size, int) if arc.line_frames is None else arc.line_frames
     table = arc.lines
-    names = {}
-    if table is not None:
-        for row in table:
-            names[int(row["frame"])] = str(row["list"])
-    for k in np.unique(frames):
-        sel = frames == k
-        keep = sel & ~arc.clipped
-        m = _MARKERS[int(k) % len(_MARKERS)]
-        ax.plot(arc.line_wavelengths[keep], arc.residuals[keep], m, ms=4, ls="none",
-                label=f"frame {k} ({names.get(int(k), 'lines')})")
-        out = sel & arc.clipped
-        if out.any():
-            ax.plot(arc.line_wavelengths[out], arc.residuals[out], "x", color="C3", ms=6)
-    if arc.clipped.any():
-        ax.plot([], [], "x", color="C3", label="outlier")
-    if table is not None:
-        left = table[(table["status"] == "rejected") & (table["reason"] != "outlier")
-                     & (table["reason"] != "outside the frame")]
-        if len(left):
-            ax.plot(np.asarray(left["wavelength"]), np.zeros(len(left)), "|", color="0.3",
-                    ms=10, transform=ax.get_xaxis_transform(), label="left out (blend, "
-                    "not found)")
+    if table is None:  # a solution without its report: the residuals alone
+        keep = ~arc.clipped
+        ax.plot(arc.line_wavelengths[keep], arc.residuals[keep], "o", ms=4, ls="none",
+                label="used")
+    else:
+        lam = np.asarray(table["wavelength"], dtype=float)
+        resid = np.asarray(table["residual"], dtype=float)
+        x_err = np.asarray(table["x_err"], dtype=float)
+        x_err = np.where(np.isfinite(x_err), x_err, 0.0)
+        pix = np.asarray(table["x"], dtype=float)
+        disp = np.abs(arc.dispersion(np.where(np.isfinite(pix), pix, 0.0)).value)
+        used = (table["status"] == "used") & np.isfinite(resid)
+        outlier = table["reason"] == "outlier"
+        for k in np.unique(np.asarray(table["frame"])):
+            sel = used & (table["frame"] == k)
+            name = str(table["list"][table["frame"] == k][0])
+            ax.errorbar(lam[sel], resid[sel], yerr=x_err[sel] * disp[sel],
+                        fmt=_MARKERS[int(k) % len(_MARKERS)], ms=4, lw=0.8,
+                        label=f"frame {k} ({name.rsplit('/', 1)[-1]})")
+        if outlier.any():
+            ax.plot(lam[outlier], resid[outlier], "x", color="C3", ms=6, label="outlier")
+        left = ((table["status"] == "rejected") & ~outlier
+                & (table["reason"] != "outside the frame"))
+        if left.any():
+            ax.plot(lam[left], np.zeros(int(left.sum())), "|", color="0.3", ms=10,
+                    transform=ax.get_xaxis_transform(),
+                    label="left out (blend, not found)")
     ax.set_xlabel("wavelength (Å)")
     ax.set_ylabel("line residual (Å)")
     shifts = ""
@@ -109,8 +113,16 @@ def _fractions(ax, result, span):
         ax.fill_between(lam, -2 * s, 2 * s, color=_COLOURS[c], alpha=0.15, lw=0)
     ax.set_ylabel("measured - model fraction")
     ax.set_xlabel("wavelength (Å)")
-    lo, hi = np.nanmin(meas["wavelength"]), np.nanmax(meas["wavelength"])
+    wl = np.asarray(meas["wavelength"], dtype=float)
+    lo, hi = np.nanmin(wl), np.nanmax(wl)
     ax.set_xlim(min(lo, span[0]) - 50, max(hi, span[1]) + 50)
+    inside = (wl >= span[0]) & (wl <= span[1])
+    resid = np.concatenate([np.asarray(meas[f"F_{c}"] - meas[f"model_{c}"])[inside]
+                            for c in ("R", "G", "B")])
+    resid = resid[np.isfinite(resid)]
+    if resid.size > 10:  # the span's scatter, not the faint ends', sets the scale
+        limit = 3.0 * float(np.percentile(np.abs(resid), 99))
+        ax.set_ylim(-limit, limit)
 
 
 def qa_figure(result, *, figure=None):

@@ -357,6 +357,9 @@ def refine_prior(samples, arc, prior: PriorRefinement, step, gain, rn, n_exp):
     scale_var = float(np.min(arc_var[inside])) if inside.any() else 0.0
     dqe = np.gradient(qe, grid, axis=1)
     qe_err2 = qe_err2 + np.where(inside, dqe**2 * (arc_var - scale_var), 0.0)
+    # the fractions' errors: d ln F_c is the gauge-fixed d ln QE_c exactly; plus the arc's
+    dfrac = np.gradient(frac, grid, axis=1)
+    frac_err = np.sqrt(frac**2 * var_ln + np.where(inside, dfrac**2 * arc_var, 0.0))
     peak = float(np.max(qe))
     splines = tuple(ColorSpline(t=prob.t_g, coef=p[n_t + c * n_g:n_t + (c + 1) * n_g],
                                 cov=cov[n_t + c * n_g:n_t + (c + 1) * n_g,
@@ -373,7 +376,7 @@ def refine_prior(samples, arc, prior: PriorRefinement, step, gain, rn, n_exp):
             SCALE_ERR_KEY: f"{np.sqrt(scale_var):.6g} Angstrom"}
     meta[ERR_CORRELATION_KEY] = f"{_correlation_length(rows, cov, grid, inside):.6g} Angstrom"
     extra = {"problem": prob, "params": p, "cov": cov, "splines": splines, "peak": peak,
-             "model": model, "chi2": chi2}
+             "model": model, "chi2": chi2, "fraction_err": frac_err}
     return grid, qe / peak, np.sqrt(qe_err2) / peak, meta, extra
 
 
@@ -411,12 +414,7 @@ def from_prior(samples, arc, refinement, step, gain, rn, n_exp, meta, label, ex)
     grid, qe, qe_err, rmeta, extra = refine_prior(samples, arc, refinement, step, gain, rn,
                                                   n_exp)
     sensor = refined_response(grid, qe, qe_err, {**meta, **rmeta}, label)
-    total = qe.sum(axis=0)
-    F = qe / total
-    var_f = np.zeros_like(F)
-    for c in range(3):
-        d = (np.eye(3)[c][:, None] - F[c][None, :]) / total[None, :]
-        var_f[c] = np.sum(d**2 * qe_err**2, axis=0)
+    F = qe / qe.sum(axis=0)
     disp = np.abs(arc.dispersion(x).value)
     y = counts / disp
     model = np.full(counts.size, np.nan)
@@ -432,7 +430,7 @@ def from_prior(samples, arc, refinement, step, gain, rn, n_exp, meta, label, ex)
                  "criterion": "prior refinement", "candidates": [], "scores": []}
     return CharacterizationResult(
         sensor=sensor, absolute=True, method="prior", arc_solution=arc,
-        wavelength=grid * u.AA, fraction=F, fraction_uncertainty=np.sqrt(var_f),
+        wavelength=grid * u.AA, fraction=F, fraction_uncertainty=extra["fraction_err"],
         smoothing=smoothing, measurements=meas, n_exposures=n_exp, n_masked=n_masked,
         refinement=refinement_info, _splines=extra["splines"],
         _sampler=refined_sampler(extra, grid, arc, sensor), _prior=refinement.sensor)
