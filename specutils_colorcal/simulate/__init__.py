@@ -21,7 +21,8 @@ Everything here is deterministic given ``rng`` (a `numpy.random.Generator`) or `
   the lines' PSF at its own position (for sensor characterisation);
 * `perturbed_response` - another unit of a camera model: a response with each
   channel's gain, tilt, wavelength shift and a ripple changed (for characterisation
-  benchmarks);
+  benchmarks); `lsf_blurred_response` - what a blackbody continuum shows through a
+  spectrograph's line-spread function;
 * `synthetic_star` - a solar-type star (blackbody times a few hundred absorption
   lines at the spectrograph's resolution), Doppler-shifted, for self-calibrated RVs.
 """
@@ -30,7 +31,7 @@ from ..lamps.photons import blackbody_photons, lamp_photons
 from .effects import Imperfections
 from .frames import SimulatedFrame, line_positions, simulate_arc_frame, simulate_bayer_frame
 from .paper import PaperObservation, simulate_paper_observation
-from .sensors import perturbed_response
+from .sensors import lsf_blurred_response, perturbed_response
 from .sequential import SimulatedSequence, simulate_sequential_frames
 from .solutions import distorted_solutions, linear_reference
 from .star import SyntheticStar, synthetic_star
@@ -50,6 +51,7 @@ __all__ = [
     "simulate_arc_frame",
     "Imperfections",
     "perturbed_response",
+    "lsf_blurred_response",
     "SyntheticStar",
     "synthetic_star",
 ]

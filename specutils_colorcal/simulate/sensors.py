@@ -1,4 +1,4 @@
-"""Another unit of the same camera model: a sensor response perturbed as units differ.
+"""Sensor responses for simulations: another unit of a model, a lamp seen through an LSF.
 
 `perturbed_response` multiplies each channel of a response by a gain, a linear tilt
 across the table (t from -1 to 1, as the ``tilt`` nuisance,
@@ -6,6 +6,13 @@ across the table (t from -1 to 1, as the ``tilt`` nuisance,
 random phase, and shifts each channel in wavelength - the differences seen between
 two measurements of one model (two units, two laboratories). The signs of the gain,
 tilt and shift of each channel and the ripple's phase are drawn from ``seed``.
+
+`lsf_blurred_response` is what a continuum exposure through a spectrograph with a
+Gaussian line-spread function records: at each position the lamp's photons of every
+wavelength spread by the LSF, each detected with its own wavelength's QE, i.e. the
+LSF convolved with lamp × QE (not lamp × the convolved QE); divided by the lamp, so
+that `~specutils_colorcal.simulate.simulate_bayer_frame` with the same blackbody
+reproduces it.
 """
 
 from __future__ import annotations
@@ -16,7 +23,7 @@ import numpy as np
 from .._utils.validation import as_quantity, positive_float
 from ._common import make_rng
 
-__all__ = ["perturbed_response"]
+__all__ = ["perturbed_response", "lsf_blurred_response"]
 
 
 def perturbed_response(sensor, *, gain: float = 0.02, tilt: float = 0.03,
@@ -85,3 +92,52 @@ def perturbed_response(sensor, *, gain: float = 0.02, tilt: float = 0.03,
                           meta={"perturbed_from": str(sensor.name), "gain": gain,
                                 "tilt": tilt, "shift_angstrom": shift_aa, "ripple": ripple,
                                 "ripple_scale_angstrom": scale})
+
+
+def lsf_blurred_response(sensor, sigma, *, temperature):
+    """The response a blackbody continuum shows through a Gaussian LSF of ``sigma``.
+
+    Parameters
+    ----------
+    sensor : `~specutils_colorcal.SensorResponse`
+    sigma : `~astropy.units.Quantity`
+        The LSF's Gaussian sigma as a wavelength.
+    temperature : `~astropy.units.Quantity`
+        The lamp's blackbody temperature (use the same in `simulate_bayer_frame`).
+
+    Returns
+    -------
+    `~specutils_colorcal.SensorResponse`
+        ``K_σ[B_T · QE_c] / B_T`` (B_T in photons) on a grid of σ/5 (at most 2 Å) over
+        the input's range: the blur of the input's interpolated curves, interpolated
+        finely enough that the simulator sees it as it is.
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal import SensorResponse
+    >>> from specutils_colorcal.simulate import lsf_blurred_response
+    >>> s = SensorResponse.builtin("kai11002-like")
+    >>> b = lsf_blurred_response(s, 5 * u.AA, temperature=3200 * u.K)
+    >>> change = b.qe(5500 * u.AA, "G") / s.qe(5500 * u.AA, "G") - 1
+    >>> bool(0 < abs(change) < 0.01)
+    True
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    from ..lamps.photons import blackbody_photons
+    from ..sensor import SensorResponse
+
+    width = positive_float(float(as_quantity(sigma, u.AA, "sigma").value), "sigma")
+    lo, hi = (float(v) for v in sensor.wavelength_range.to_value(u.AA))
+    step = min(width / 5.0, 2.0)
+    lam = np.arange(lo, hi + 0.5 * step, step)
+    lam = lam[lam <= hi]
+    lamp = np.asarray(blackbody_photons(lam * u.AA, temperature), dtype=float)
+    qe, _ = sensor.evaluate_angstrom(lam)
+    blurred = gaussian_filter1d(np.nan_to_num(qe) * lamp, width / step, axis=1,
+                                mode="nearest") / lamp
+    return SensorResponse(lam * u.AA, dict(zip(sensor.colors, np.clip(blurred, 0.0, None))),
+                          name=sensor.name, meta={**sensor.meta, "lsf_blurred_with":
+                                                  f"{width:g} Angstrom",
+                                                  "lamp_temperature": str(temperature)})
