@@ -17,9 +17,9 @@ from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
 from specutils_colorcal.frames.io import write_bayer_frame
 from specutils_colorcal.lamps.linelists import line_list
-from specutils_colorcal.sensor.lsf import convolved_response
-from specutils_colorcal.simulate import (linear_reference, perturbed_response,
-                                         simulate_arc_frame, simulate_bayer_frame)
+from specutils_colorcal.simulate import (linear_reference, lsf_blurred_response,
+                                         perturbed_response, simulate_arc_frame,
+                                         simulate_bayer_frame)
 
 #: Hg I vacuum wavelengths (Å) and relative intensities of a low-pressure lamp (NIST).
 HG = Table({"wavelength": [4047.708, 4078.988, 4359.560, 5462.268, 5771.210, 5792.276] * u.AA,
@@ -56,7 +56,7 @@ def _lamps(sensor, fwhm_px, neon, *, shift_px=0.0, seed=0, lines=None, n_cont=1)
     moved = lam - shift_px * DISP * u.AA  # a line at λ lands shift_px further along x
     hg = simulate_arc_frame(sensor, moved, lines=HG["wavelength"].quantity,
                             intensities=HG["intensity"], psf_sigma=sigma, n_rows=16, rng=rng)
-    blurred = convolved_response(sensor, sigma * DISP * u.AA)
+    blurred = lsf_blurred_response(sensor, sigma * DISP * u.AA, temperature=3200 * u.K)
     cont = [simulate_bayer_frame(blurred, lam, n_rows=16, temperature=3200 * u.K, rng=rng).ccd
             for _ in range(n_cont)]
     return lam, ne.ccd, hg.ccd, cont
@@ -84,8 +84,8 @@ def test_blended_low_resolution_arc_is_solved(kai_sensor, neon):
     arc = simulate_arc_frame(kai_sensor, lam, lines=neon["wavelength"].quantity,
                              intensities=rng.uniform(0.3, 1.0, len(neon)), psf_sigma=sigma,
                              n_rows=16, seed=1)
-    cont = simulate_bayer_frame(convolved_response(kai_sensor, sigma * 0.9 * u.AA), lam,
-                                n_rows=16, temperature=3200 * u.K, seed=2)
+    blurred = lsf_blurred_response(kai_sensor, sigma * 0.9 * u.AA, temperature=3200 * u.K)
+    cont = simulate_bayer_frame(blurred, lam, n_rows=16, temperature=3200 * u.K, seed=2)
     res = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp_temperature=3200 * u.K,
                               reference=[4500, 7200] * u.AA)
     sol = res.arc_solution
@@ -320,6 +320,22 @@ def test_too_few_lines_names_the_lists(canon):
         characterize_sensor(hg.ccd, line_list=HG[:3], reference=[LO, HI] * u.AA)
 
 
+def test_lsf_blurred_response_blurs_lamp_times_qe(kai_sensor):
+    from specutils_colorcal.lamps.photons import blackbody_photons
+    from specutils_colorcal.sensor.lsf import convolved_response
+
+    temp = 3200 * u.K
+    b = lsf_blurred_response(kai_sensor, 8 * u.AA, temperature=temp)
+    lam = np.arange(4500, 7000, 50.0) * u.AA
+    lamp = blackbody_photons(lam, temp)
+    fine = np.arange(4000, 7500, 0.25) * u.AA
+    lit = SensorResponse(fine, {c: kai_sensor.qe(fine, c) * blackbody_photons(fine, temp)
+                                for c in kai_sensor.colors})
+    expected = convolved_response(lit, 8 * u.AA).qe(lam) / lamp
+    np.testing.assert_allclose(b.qe(lam), expected, rtol=2e-4)
+    assert not np.allclose(b.qe(lam), kai_sensor.qe(lam), rtol=1e-5)
+
+
 def test_perturbed_response_is_another_unit(canon):
     a = perturbed_response(canon, seed=4)
     b = perturbed_response(canon, seed=4)
@@ -329,3 +345,30 @@ def test_perturbed_response_is_another_unit(canon):
     assert 0.85 < np.median(ratio) < 1.15
     shifted = perturbed_response(canon, gain=0, tilt=0, ripple=0, seed=4)
     assert not np.allclose(shifted.color_fraction(lam), canon.color_fraction(lam), atol=1e-3)
+
+
+def test_cli_bias_is_subtracted(tmp_path, low_res, neon, capsys):
+    """--bias (and --dark, --mask) reduce every arc and continuum frame first."""
+    from astropy.io import fits
+
+    lam, ne, hg, cont = low_res
+    paths = []
+    for name, frame in (("ne", ne), ("hg", hg), ("halogen", cont[0])):
+        raised = frame.copy()
+        raised.data = np.asarray(frame.data, dtype=float) + 300.0
+        paths.append(write_bayer_frame(raised, tmp_path / f"{name}.fits"))
+    header = fits.Header({"BAYERPAT": ne.meta["BAYERPAT"], "BUNIT": "adu"})
+    fits.PrimaryHDU(np.full(ne.shape, 300.0), header).writeto(tmp_path / "bias.fits")
+    hg_list = tmp_path / "mercury.ecsv"
+    HG.write(hg_list)
+    out = tmp_path / "sensor.ecsv"
+    assert main(["characterize", "--arc", str(paths[0]), "--lines", "neon", "--arc",
+                 str(paths[1]), "--lines", str(hg_list), "--continuum", str(paths[2]),
+                 "--bias", str(tmp_path / "bias.fits"), "--reference", f"{LO},{HI}",
+                 "--output", str(out), "--json"]) == 0
+    capsys.readouterr()
+    direct = characterize_sensor(arcs=[(ne, neon), (hg, HG)], continuum=cont[0],
+                                 reference=[LO, HI] * u.AA)
+    got = SensorResponse.read(out)
+    np.testing.assert_allclose(got.qe_table("G"), direct.sensor.qe_table("G"), rtol=1e-4,
+                               atol=1e-7)

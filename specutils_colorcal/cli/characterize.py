@@ -2,8 +2,8 @@
 
 ``colorcal characterize --arc ARC.fits --lines LIST|NAME [--arc ARC2.fits --lines LIST2 ...]
 [--continuum CONT.fits ...] [--prior SENSOR | --lamp-temperature 3200K | --lamp-spectrum
-FILE] [--reference L0,L1] [--rows A:B] --output SENSOR.ecsv [--plot QA.png] [--overwrite]
-[--json]``
+FILE] [--bias BIAS.fits] [--dark DARK.fits] [--mask MASK.fits] [--reference L0,L1]
+[--rows A:B] --output SENSOR.ecsv [--plot QA.png] [--overwrite] [--json]``
 
 Each ``--arc`` takes the ``--lines`` of the same rank (neon with neon, mercury with
 mercury); all arcs are fitted jointly, one λ(x) and a pixel shift per arc after the
@@ -94,7 +94,7 @@ def _cmd_characterize(args) -> int:
     import astropy.units as u
 
     from ..characterize import characterize_sensor
-    from ..frames.io import read_bayer_frame
+    from ..frames.calibration import read_reduced_frame
 
     if args.lamp_temperature is not None and args.lamp_spectrum is not None:
         raise UsageError("give --lamp-temperature or --lamp-spectrum, not both")
@@ -113,15 +113,18 @@ def _cmd_characterize(args) -> int:
                               *(("--continuum", c) for c in args.continuum),
                               *(("--lines", file_option(lines)) for _, lines in pairs),
                               ("--prior", file_option(args.prior)),
-                              ("--lamp-spectrum", args.lamp_spectrum)],
+                              ("--lamp-spectrum", args.lamp_spectrum),
+                              ("--bias", args.bias), ("--dark", args.dark),
+                              ("--mask", args.mask)],
                 outputs=[("--output", args.output), ("--plot", args.plot)])
     check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
     temperature = (None if args.lamp_temperature is None
                    else parse_quantity(args.lamp_temperature, u.K, "--lamp-temperature"))
     spectrum = None if args.lamp_spectrum is None else read_lamp_spectrum(args.lamp_spectrum)
     reference = None if args.reference is None else parse_reference(args.reference)
-    arcs = [(read_bayer_frame(a, pattern=args.pattern), lines) for a, lines in pairs]
-    continuum = [read_bayer_frame(p, pattern=args.pattern) for p in args.continuum] or None
+    calib = dict(pattern=args.pattern, bias=args.bias, dark=args.dark, mask=args.mask)
+    arcs = [(read_reduced_frame(a, **calib), lines) for a, lines in pairs]
+    continuum = [read_reduced_frame(p, **calib) for p in args.continuum] or None
     result = characterize_sensor(arcs=arcs, continuum=continuum, prior=args.prior,
                                  lamp_temperature=temperature, lamp_spectrum=spectrum,
                                  rows=parse_rows(args.rows), reference=reference,
@@ -173,6 +176,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="a prior curve of this camera (built-in name, e.g. "
                    "canon-eos-5d-mark-ii, or ECSV file): the lines are found through its "
                    "colours and it is refined in place (needs --continuum)")
+    p.add_argument("--bias", default=None, metavar="BIAS.fits",
+                   help="master bias, subtracted from every frame")
+    p.add_argument("--dark", default=None, metavar="DARK.fits",
+                   help="master dark (bias removed), scaled by EXPTIME and subtracted")
+    p.add_argument("--mask", default=None, metavar="MASK.fits",
+                   help="bad-pixel mask (non-zero = bad; see 'colorcal badpix')")
     p.add_argument("--line-fwhm", type=float, default=None, metavar="PIX",
                    help="FWHM of the arc lines in pixels (default: measured)")
     p.add_argument("--medium", default=None, choices=("vacuum", "air"),
