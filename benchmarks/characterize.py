@@ -23,24 +23,53 @@ give wild solutions). The bias (mean over frames, minus the true response's mean
 the same frames) should lie within ~2 budgets.
 
 Run: python benchmarks/characterize.py [--frames 20] [--draws 20] [--seed 2026]
+
+``--lamps`` runs the lamps-people-own benchmark instead (`lamps_main`, issue 21): the
+measured curves of a Canon EOS 5D Mark II (rawtoaces-data, shipped in
+``specutils_colorcal/data/camera_ssf``) are the truth; the prior is a perturbed copy
+(`~specutils_colorcal.simulate.perturbed_response`: per channel 2 % gain, 3 % tilt,
+5 Å shift, a ±5 % ripple of 300 Å period), standing for the built-in curve of a
+camera model that is not the user's unit. Spectrograph A (4000-7000 Angstrom over
+5000 columns, 32 rows, R ~ 500 = FWHM 18.3 px, or R ~ 3000 = FWHM 3.1 px) takes a
+neon arc (the built-in list; relative intensities from its ``intensity`` column when
+the list has one, else drawn uniformly in 0.3-1), a mercury arc (Hg I vacuum lines
+and intensities below) moved by 0.7 pixel (flexure between frames), and ten
+3200 K halogen exposures at 90 % of the well, all blurred by the same line-spread
+function; ``characterize_sensor(arcs=..., prior=...)``, no reference. Then 10 fresh
+6000 K lamp frames of spectrograph B (the paper's 4700-7000 Angstrom over 4008
+columns, 64 rows, randomly distorted: another dispersion and offset) are calibrated
+with the true curves, the refined ones and the prior alone. Printed per case: λ(x)
+rms error over the constrained span (median over frames; with the true curves: the
+frames' photon noise), the characterisation's own share (refined minus true curves
+on the same frames), the zero-point z-scores' RMS against ``rv_accuracy``, the
+systematic zero-point error (refined minus true, mean over frames) against the
+file's own systematic budget, and the constrained-span warnings calibrate gave.
+
+Run: python benchmarks/characterize.py --lamps [--repeats 3] [--frames 10]
 """
 
 from __future__ import annotations
 
-import argparse
-import time
-import warnings
+import os
 
-import astropy.units as u
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the command line: small products
 
-from specutils_colorcal import ColorFractionCalibrator, SensorResponse
-from specutils_colorcal.calibrate.calibrator import velocity_zero_point
-from specutils_colorcal.characterize import characterize_sensor
-from specutils_colorcal.detector import KAI11002
-from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning
-from specutils_colorcal.lamps.linelists import line_list
-from specutils_colorcal.simulate import (distorted_solutions, linear_reference,
+import argparse  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import astropy.units as u  # noqa: E402
+import numpy as np  # noqa: E402
+from astropy.table import Table  # noqa: E402
+
+from specutils_colorcal import ColorFractionCalibrator, SensorResponse  # noqa: E402
+from specutils_colorcal.calibrate.calibrator import velocity_zero_point  # noqa: E402
+from specutils_colorcal.characterize import characterize_sensor  # noqa: E402
+from specutils_colorcal.detector import KAI11002  # noqa: E402
+from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning  # noqa: E402
+from specutils_colorcal.lamps.linelists import line_list  # noqa: E402
+from specutils_colorcal.simulate import (distorted_solutions, linear_reference,  # noqa: E402
+                                         lsf_blurred_response, perturbed_response,
                                          simulate_arc_frame, simulate_bayer_frame)
 
 REFERENCE_B = [4700.0, 7000.0] * u.AA
@@ -95,11 +124,18 @@ def calibrate(sensor, frames, truths, label=""):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--frames", type=int, default=None)
     ap.add_argument("--draws", type=int, default=20)
     ap.add_argument("--budget-frames", type=int, default=5)
     ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--lamps", action="store_true", help="the lamps-people-own benchmark")
+    ap.add_argument("--repeats", type=int, default=3, help="--lamps: characterisations per "
+                    "case (independent noise)")
     args = ap.parse_args(argv)
+    if args.lamps:
+        args.frames = 10 if args.frames is None else args.frames
+        return lamps_main(args)
+    args.frames = 20 if args.frames is None else args.frames
     truth = SensorResponse.builtin("kai11002-like")
     full, lines, times = characterise(truth, args.seed)
     print("Characterisation on spectrograph A (4500-7200 A / 3000 px, neon arc, 3200 K "
@@ -159,6 +195,164 @@ def main(argv=None):
     print(f"  failed fits (ConvergenceError etc.): {FAILED or 'none'}")
     print(f"  calibrations {t1 - t0:.1f} s, budget ({args.draws} draws x {m} frames x 2) "
           f"{t2 - t1:.1f} s")
+
+
+# ====================================================================== lamps (issue 21)
+
+#: Hg I vacuum wavelengths (Å) and relative intensities (a low-pressure lamp).
+MERCURY = Table({"wavelength": [4047.708, 4078.988, 4359.560, 5462.268, 5771.210,
+                                5792.276] * u.AA,
+                 "intensity": [12902.0, 884.0, 38125.0, 28377.0, 5510.0, 6029.0]},
+                meta={"name": "mercury"})
+A_PIXELS, A_LO, A_HI = 5000, 4000.0, 7000.0
+N_CONTINUUM = 10
+B_REF = [4700.0, 7000.0] * u.AA
+
+
+def _intensities(table, rng):
+    if "intensity" in table.colnames:
+        return np.asarray(table["intensity"], dtype=float)
+    return rng.uniform(0.3, 1.0, len(table))
+
+
+def lamp_frames(truth, resolution, lists, seed):
+    """Arcs (one per list; the second moved by 0.7 px) and the continua of A."""
+    lam = linear_reference(A_PIXELS, A_LO * u.AA, A_HI * u.AA)
+    disp = (A_HI - A_LO) / (A_PIXELS - 1)
+    fwhm_px = 5500.0 / resolution / disp
+    sigma = fwhm_px / 2.3548
+    rng = np.random.default_rng(seed)
+    arcs = []
+    for k, table in enumerate(lists):
+        moved = lam - 0.7 * k * disp * u.AA
+        sim = simulate_arc_frame(truth, moved, KAI11002, lines=table["wavelength"].quantity,
+                                 intensities=_intensities(table, rng), psf_sigma=sigma,
+                                 n_rows=32, rng=rng)
+        arcs.append((sim.ccd, table))
+    blurred = lsf_blurred_response(truth, sigma * disp * u.AA, temperature=3200 * u.K)
+    cont = [simulate_bayer_frame(blurred, lam, KAI11002, n_rows=32, temperature=3200 * u.K,
+                                 fill_fraction=0.9, rng=rng).ccd for _ in range(N_CONTINUUM)]
+    return lam, fwhm_px, arcs, cont
+
+
+def _calibrate_b(sensor, frames, truths, search=50 * u.AA):
+    """(solutions or None, constrained-span warnings) of B's frames."""
+    cal = ColorFractionCalibrator(sensor, B_REF, search_range=search)
+    out, notes = [], set()
+    for sim in frames:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ColorCalWarning)
+            try:
+                out.append(cal.fit(sim.ccd, rows=sim.trace_rows))
+            except CalibrationError:
+                out.append(None)
+        notes |= {str(w.message).split(":")[1].split(" rest")[0].strip()
+                  for w in caught if "constrained the sensor" in str(w.message)}
+    return out, notes
+
+
+def _rms(values, sel):
+    return float(np.sqrt(np.mean(values[sel] ** 2)))
+
+
+def lamps_case(truth, prior, lists, resolution, frames, truths, sols_true, seed):
+    """One characterisation and its calibrations of B: the row's numbers."""
+    lam_a, fwhm_px, arcs, cont = lamp_frames(truth, resolution, lists, seed)
+    t0 = time.perf_counter()
+    res = characterize_sensor(arcs=arcs, continuum=cont, prior=prior)
+    t_char = time.perf_counter() - t0
+    lo, hi = res.constrained_range.to_value(u.AA)
+    arc_err = float(np.abs(res.arc_solution.wavelength() - lam_a).max().to_value(u.AA))
+    sols, notes = _calibrate_b(res.sensor, frames, truths)
+    rms, share, z, dz, sys_ = [], [], [], [], []
+    for sol, ref, t in zip(sols, sols_true, truths):
+        if sol is None or ref is None:
+            continue
+        lt = t.to_value(u.AA)
+        sel = (lt >= lo) & (lt <= hi)
+        lf, l0 = sol.wavelength().to_value(u.AA), ref.wavelength().to_value(u.AA)
+        rms.append(_rms(lf - lt, sel))
+        share.append(_rms(lf - l0, sel))
+        zp = velocity_zero_point(sol.wavelength(), t).to_value(u.m / u.s)
+        zp0 = velocity_zero_point(ref.wavelength(), t).to_value(u.m / u.s)
+        z.append(zp / sol.rv_accuracy.to_value(u.m / u.s))
+        dz.append(zp - zp0)
+        sys_.append(sol.budget()["systematic_m_s"])
+    return {"res": res, "fwhm": fwhm_px, "t": t_char, "arc_err": arc_err, "span": (lo, hi),
+            "rms": np.median(rms), "share": np.median(share), "z": np.asarray(z),
+            "sys_err": float(np.mean(dz)), "sys": float(np.mean(sys_)),
+            "failed": sum(s is None for s in sols), "notes": notes,
+            "n_used": res.arc_solution.n_lines}
+
+
+def spectrograph_b(truth, prior, n_frames, seed):
+    """Fresh frames of B, their true solutions, and the true curves' and the prior's
+    calibrations of them."""
+    rng = np.random.default_rng(seed)
+    truths = distorted_solutions(n_frames, 4008, B_REF[0], B_REF[1], rng=rng)
+    frames = [simulate_bayer_frame(truth, t, KAI11002, n_rows=64, temperature=6000 * u.K,
+                                   rng=rng) for t in truths]
+    sols_true, _ = _calibrate_b(truth, frames, truths)
+    sols_prior, _ = _calibrate_b(prior, frames, truths, search=100 * u.AA)
+    base = [_rms((s.wavelength() - t).to_value(u.AA), slice(None))
+            for s, t in zip(sols_true, truths)]
+    z_true = [velocity_zero_point(s.wavelength(), t).to_value(u.m / u.s)
+              / s.rv_precision.to_value(u.m / u.s) for s, t in zip(sols_true, truths)]
+    alone = [_rms((s.wavelength() - t).to_value(u.AA), slice(None))
+             for s, t in zip(sols_prior, truths) if s is not None]
+    return truths, frames, sols_true, base, z_true, alone
+
+
+def lamps_main(args):
+    truth = SensorResponse.builtin("canon-eos-5d-mark-ii")
+    prior = perturbed_response(truth, seed=1, name="canon-eos-5d-mark-ii, another unit")
+    neon = line_list("neon")
+    # every characterisation (repeat k) calibrates its own fresh frames of B
+    sets = [spectrograph_b(truth, prior, args.frames, args.seed + 11 + k)
+            for k in range(args.repeats)]
+    base = np.concatenate([b[3] for b in sets])
+    z_true = np.concatenate([b[4] for b in sets])
+    alone = np.concatenate([b[5] for b in sets])
+    n_all = args.frames * args.repeats
+    print("Truth: Canon EOS 5D Mark II (rawtoaces-data); prior: a perturbed copy (2 % gain, "
+          "3 % tilt, 5 A shift, +-5 % ripple of 300 A per channel)")
+    print(f"Spectrograph B: {args.frames} fresh 6000 K frames per characterisation, 4700-7000 "
+          "A over 4008 px (distorted), 64 rows")
+    print(f"  true curves ({n_all} frames): lambda(x) rms (photon noise) median "
+          f"{np.median(base):.3f} A, zero point / rv_precision RMS "
+          f"{np.sqrt(np.mean(np.square(z_true))):.2f} (per set of {args.frames}: "
+          + ", ".join(f"{np.sqrt(np.mean(np.square(b[4]))):.2f}" for b in sets) + ")")
+    print(f"  prior alone: lambda(x) rms median {np.median(alone) if alone.size else np.nan:.1f} "
+          f"A ({n_all - alone.size} of {n_all} frames did not converge)")
+    cases = [("Ne + Hg", [neon, MERCURY], 500), ("Ne + Hg", [neon, MERCURY], 3000),
+             ("Ne", [neon], 500), ("Ne", [neon], 3000)]
+    print(f"\n{'lamps':8s} {'R':>5s} {'FWHM':>6s} {'span (A)':>13s} {'lines':>5s} "
+          f"{'arc max':>8s} {'rms':>7s} {'share':>7s} {'z rms':>6s} {'sys err':>8s} "
+          f"{'budget':>7s} {'t (s)':>6s}  warnings on B")
+    for name, lists, resolution in cases:
+        zs, sys_z = [], []
+        for k in range(args.repeats):
+            truths, frames, sols_true = sets[k][:3]
+            row = lamps_case(truth, prior, lists, resolution, frames, truths, sols_true,
+                             args.seed + 100 * k + resolution)
+            zs.append(row["z"])
+            sys_z.append(row["sys_err"] / row["sys"])
+            lo, hi = row["span"]
+            print(f"{name:8s} {resolution:5d} {row['fwhm']:5.1f}p {lo:6.0f}-{hi:6.0f} "
+                  f"{row['n_used']:5d} {row['arc_err']:7.4f}A {row['rms']:6.3f}A "
+                  f"{row['share']:6.3f}A {np.sqrt(np.mean(row['z'] ** 2)):6.2f} "
+                  f"{row['sys_err']:7.0f}  {row['sys']:6.0f}  {row['t']:6.1f}  "
+                  f"{'; '.join(sorted(row['notes'])) or '-'}"
+                  + (f" ({row['failed']} failed)" if row["failed"] else ""))
+        allz = np.concatenate(zs)
+        print(f"{'':8s} {'':5s} all {len(allz)} z-scores: RMS {np.sqrt(np.mean(allz ** 2)):.2f};"
+              f" systematic / budget per characterisation: "
+              f"{', '.join(f'{v:+.2f}' for v in sys_z)}")
+    print("\nrms: lambda(x) - truth over the constrained span, median over frames; share: "
+          "refined minus true curves on the same frames (rms over the span, median); z: "
+          "zero point / rv_accuracy; sys err: mean zero-point difference to the true curves "
+          "(m/s), budget: the file's systematic (m/s); arc max: |lambda(x) - truth| of the "
+          "arc solution on A")
 
 
 if __name__ == "__main__":
