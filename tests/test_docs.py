@@ -10,7 +10,7 @@ DOCS = Path(__file__).resolve().parent.parent / "docs"
 # Pages whose examples are self-contained (the Bayer page reads the user's own files).
 PAGES = ["calibrate.rst", "simulate.rst", "sensors.rst", "sequential.rst", "cli.rst",
          "specreduce_pipeline.rst", "planner.rst", "filter_design.rst", "rv.rst",
-         "real_frames.rst", "accuracy.rst"]
+         "real_frames.rst", "accuracy.rst", "characterize_your_camera.rst"]
 
 
 @pytest.mark.skipif(not DOCS.is_dir(), reason="documentation sources not present")
