@@ -10,9 +10,12 @@ bootstrap`), the user's ``reference``, or specreduce's global line matching - an
    column-to-column colour modulation), refined later by the line fits themselves;
 2. **aligns** the line lists with the arcs: the cross-correlation of each frame's
    spectrum with a model spectrum of its list (one Gaussian of the LSF per line) over
-   a shift and a stretch of the whole frame, then over a shift in overlapping windows,
-   summed over the frames; the windows' shifts, fitted by a smooth robust polynomial,
-   remove a curved error of the approximate solution (a prior curve's is);
+   a shift and a stretch of the whole frame, summed over the frames; then a smooth
+   correction followed from line to line (`_consensus`): every line may take one
+   observed peak within the tolerance, and dynamic programming picks the matches whose
+   offsets change least along the frame - which removes the curved error of an
+   approximate solution from a prior curve (tens of Å at the ends, where the sensor is
+   weak) without locking on a neighbouring line;
 3. **measures every line**: the lines of a list are grouped where they lie closer
    than `BLEND_FWHM` LSF widths (a blend at this resolution); each group is fitted
    to the samples of its window - every sample at its own column, one
@@ -24,13 +27,15 @@ bootstrap`), the user's ``reference``, or specreduce's global line matching - an
    amplitudes tied by the list's ``intensity`` column) or, without intensities,
    left out (``blend``); a group whose brightest line is below `MIN_SNR` is ``not
    found``;
-4. **fits one λ(x)** to the groups of all frames (`fit_frames`): a polynomial of the
+4. **fits one λ(x)** to the groups of all frames
+   (`~specutils_colorcal.characterize.joint.fit_frames`): a polynomial of the
    first frame's pixel, each other frame seen through a pixel shift of its own
    (frames taken minutes apart move), weighted by the centres' errors, with 3-sigma
    clipping (``outlier``); steps 3-4 are repeated with the tolerance shrunk to the
    fit's scatter.
 
-Every line of every list is reported (`line_report`): used or rejected, with the
+Every line of every list is reported
+(`~specutils_colorcal.characterize.joint.line_report`): used or rejected, with the
 reason.
 """
 
@@ -223,8 +228,10 @@ def _correlation(obs, model, max_lag):
 def align(frames, positions, sigma, *, shift_tol, scale_tol, window_tol):
     """A smooth pixel correction D(x) to the approximate positions of the lists' lines.
 
-    ``positions(frame, wavelengths)`` gives each line's approximate pixel. Returns a
-    function ``corrected(frame, wavelengths) -> pixels``.
+    ``positions(frame, wavelengths)`` gives each line's approximate pixel; the global
+    shift (within ``shift_tol`` pixels) and stretch (within ``scale_tol``) come first,
+    then the correction followed through the peaks within ``window_tol`` pixels.
+    Returns a function ``corrected(frame, wavelengths) -> pixels``.
     """
     images = [_line_image(f, sigma) for f in frames]
     weights = [_weights(f) for f in frames]
@@ -267,35 +274,21 @@ def _peaks(frame, sigma):
 
 
 def _candidates(frames, globally, sigma, tol):
-    """(line position, offset to a peak within ``tol``) pairs, the lines sorted by
-    position; ``item`` numbers the lines."""
+    """(line position, offset to an observed peak within ``tol``, line number) of every
+    pair, the lines of all frames numbered in order of position."""
     n = frames[0].n
-    pos, off, item = [], [], []
-    lines = []
-    for f in frames:
-        p = globally(f, f.wavelengths)
-        lines.extend(pk for pk in p if 0 <= pk <= n - 1)
-    order = np.argsort(lines)
-    lines = np.asarray(lines)[order]
-    peaks = [(f, _peaks(f, sigma)) for f in frames]
-    k = 0
-    starts = []
-    for f, pk_all in peaks:
-        p = globally(f, f.wavelengths)
-        starts.extend(pk for pk in p if 0 <= pk <= n - 1)
-    # candidates, per line in position order
     per_line = []
-    for f, pk_all in peaks:
+    for f in frames:
+        peaks = _peaks(f, sigma)
         for pk in globally(f, f.wavelengths):
             if 0 <= pk <= n - 1:
-                near = pk_all[np.abs(pk_all - pk) <= tol]
-                per_line.append((pk, near - pk))
+                per_line.append((pk, peaks[np.abs(peaks - pk) <= tol] - pk))
     per_line.sort(key=lambda c: c[0])
+    pos, off, item = [], [], []
     for k, (pk, offsets) in enumerate(per_line):
-        for o in offsets:
-            pos.append(pk)
-            off.append(o)
-            item.append(k)
+        pos.extend([pk] * offsets.size)
+        off.extend(offsets)
+        item.extend([k] * offsets.size)
     return np.array(pos), np.array(off), np.array(item, dtype=int)
 
 
