@@ -173,15 +173,21 @@ def _approximate(frames, ex_arcs, spectra, catalog, prior, cont, ex_cont, *, ref
     n = frames[0].n
     x = np.arange(n, dtype=float)
     if prior is not None:
-        model, how, scatter = colour_solution(cont, ex_cont, prior.sensor,
-                                              rows=window["rows"],
-                                              dispersion_axis=window["dispersion_axis"],
-                                              pattern=ex_cont.pattern)
-        lam = model(x)
-        disp = abs(float(lam[-1] - lam[0])) / (n - 1)
-        tol = dict(shift_tol=max(150.0, 4 * scatter) / disp, scale_tol=0.03,
-                   window_tol=max(80.0, 3 * scatter) / disp)
-        return model, how, tol
+        try:
+            model, how, scatter = colour_solution(cont, ex_cont, prior.sensor,
+                                                  rows=window["rows"],
+                                                  dispersion_axis=window["dispersion_axis"],
+                                                  pattern=ex_cont.pattern)
+        except CalibrationError:
+            if reference is None:
+                raise
+            model = None  # the colours said nothing: the reference is the fallback
+        if model is not None:
+            lam = model(x)
+            disp = abs(float(lam[-1] - lam[0])) / (n - 1)
+            tol = dict(shift_tol=max(150.0, 4 * scatter) / disp, scale_tol=0.03,
+                       window_tol=max(80.0, 3 * scatter) / disp)
+            return model, how, tol
     if reference is not None:
         ref = as_quantity(reference, u.AA, "reference").value
         lo_ref, hi_ref = float(ref[0]), float(ref[-1])
@@ -248,8 +254,10 @@ def characterize_sensor(arc=None, continuum=None, *, arcs=None, line_list=None, 
     rows : slice or array of int, optional
         Cross-dispersion rows of the trace (default all).
     reference : `~astropy.units.Quantity`, optional
-        Approximate wavelengths at the first and last pixel of the first arc, used
-        when no prior is given (default: specreduce's search over the list's range).
+        Approximate wavelengths at the first and last pixel of the first arc: where
+        the lines are searched when no prior is given, or when the continuum's colours
+        through the prior say nothing (default: specreduce's search over the list's
+        range).
     degree : int
         Polynomial degree of the arc solution.
     smoothing : `~astropy.units.Quantity`, optional
