@@ -109,7 +109,8 @@ class ArcSolution:
         ``clipped`` flags those rejected by the 3-sigma clipping (outliers).
     clipped : numpy.ndarray of bool
     rms : `~astropy.units.Quantity`
-        RMS of the residuals of the lines kept (Å).
+        RMS of the residuals of the lines kept (Å), each weighted by ``1/σ²`` of its
+        centre (σ in Å): faint lines count as much as they are known.
     n_detected : int
         Lines (or blends) measured in the arc frames.
     n_pixels : int
@@ -237,6 +238,8 @@ def arc_spectrum(ex_arc, ex_cont, gain, rn):
 def solve_arc(ex_arc, flux, err, catalog, *, degree, reference, fwhm, noise_factor,
               gain, rn):
     from astropy.nddata import StdDevUncertainty
+    from scipy import ndimage
+    from specreduce.line_matching import find_arc_lines
     from specreduce.wavecal1d import WavelengthCalibration1D
     from specutils import Spectrum
 
@@ -249,9 +252,19 @@ def solve_arc(ex_arc, flux, err, catalog, *, degree, reference, fwhm, noise_fact
     with _PROCESS_STATE, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # specutils' threshold and fit chatter
         try:
-            wc.find_lines(fwhm, noise_factor=noise_factor)
+            lines = find_arc_lines(spec, fwhm, noise_factor=noise_factor)
         except ValueError as exc:
             raise CalibrationError(f"no arc lines found ({exc})") from None
+    # specreduce's find_lines refuses the whole arc when one peak's Gaussian fit runs off
+    # the frame (a faint line by a bright one, or at an edge): drop such fits only.
+    centres = np.asarray(lines["centroid"].value, dtype=float)
+    centres = centres[np.isfinite(centres) & (centres >= 0) & (centres <= n - 1)]
+    if centres.size == 0:
+        raise CalibrationError(f"no arc lines found above {noise_factor:g} times the noise "
+                               "(lower noise_factor=, or expose the arc longer)")
+    amplitudes = ndimage.maximum_filter1d(np.asarray(flux, float), 5)[
+        np.round(centres).astype(int)]
+    wc.observed_lines = np.transpose([centres, amplitudes])
     found = np.asarray(wc.observed_line_locations[0].data, dtype=float)
     found = np.sort(found[np.isfinite(found)])
     n_found = found.size
@@ -335,7 +348,7 @@ def gate_arc_solution(model, rms: float, n_used: int, n_found: int, n: int) -> N
     rms_px = rms / disp if disp > 0 else np.inf
     bad = []
     if not rms_px <= MAX_ARC_RMS_PIX:
-        bad.append(f"RMS {rms:.3g} Angstrom = {rms_px:.2g} pixels (at most "
+        bad.append(f"RMS (weighted) {rms:.3g} Angstrom = {rms_px:.2g} pixels (at most "
                    f"{MAX_ARC_RMS_PIX:g})")
     if n_used < MIN_ARC_LINE_FRACTION * n_found:
         bad.append(f"{n_used} of {n_found} lines matched (at least "

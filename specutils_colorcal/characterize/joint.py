@@ -72,6 +72,13 @@ def fit_frames(x, lam, x_err, frame, n_frames, degree, ref, *, robust=False, kee
     return coef, s, cov[:degree + 1, :degree + 1], s_err, residual, normalised, chi2
 
 
+def weighted_rms(resid, err) -> float:
+    """RMS of ``resid`` weighted by ``1/err²`` (Å): a faint line's large but expected
+    residual counts as much as its centre is known, not as much as a bright line's."""
+    w = 1.0 / np.asarray(err, float) ** 2
+    return float(np.sqrt(np.sum(w * np.asarray(resid, float) ** 2) / np.sum(w)))
+
+
 def _inverse(coef, ref, n):
     """x(λ) of the polynomial, by interpolation over the frame extended by 20 %."""
     xg = np.linspace(-0.2 * n, 1.2 * n, 4 * n)
@@ -173,7 +180,7 @@ def identify_arcs(frames, initial, *, degree, line_fwhm=None, shift_tol, scale_t
             f.note = f"residual {r:+.3f} Angstrom, beyond 3 sigma of the fit"
     params = {f"c{i}": float(c) for i, c in enumerate(coef)}
     model = models.Shift(-ref) | models.Polynomial1D(degree, **params)
-    rms = float(np.sqrt(np.mean(resid[keep] ** 2)))
+    rms = weighted_rms(resid[keep], (disp * np.sqrt(x_err**2 + CENTRE_FLOOR**2))[keep])
     n_meas = len(good)
     gate_arc_solution(model, rms, int(keep.sum()), n_meas if n_found is None else n_found, n)
     lo, hi = float(np.min(lam[keep])), float(np.max(lam[keep]))
