@@ -41,7 +41,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from specutils_colorcal import ColorFractionCalibrator, FitOptions, SensorResponse
-from specutils_colorcal.characterize import characterize_sensor
+from specutils_colorcal.characterize import LineSearch, characterize_sensor
 from specutils_colorcal.detector import Detector
 from specutils_colorcal.exceptions import ColorCalWarning
 from specutils_colorcal.lamps.linelists import line_list
@@ -87,7 +87,8 @@ def coverage(true, trials, seed):
                                         seed=s + 2)
             char = characterize_sensor(arc.ccd, cont.ccd, line_list=neon,
                                        lamp=LAMP,
-                                       reference=[4500, 7200] * u.AA).sensor
+                                       line_search=LineSearch(
+                                           reference=[4500, 7200] * u.AA)).sensor
         frame = simulate_bayer_frame(true, sci, BRIGHT, n_rows=ROWS, temperature=LAMP, seed=s + 3)
         sol = _fit(char, frame)
         err = _m_s(sol.zero_point(sci))

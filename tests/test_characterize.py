@@ -9,7 +9,7 @@ from numpy.testing import assert_array_equal
 import pytest
 from astropy.table import Table
 
-from specutils_colorcal.characterize import CharacterizationResult, characterize_sensor
+from specutils_colorcal.characterize import CharacterizationResult, LineSearch, characterize_sensor
 from specutils_colorcal.cli import main
 from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning, FrameError
 from specutils_colorcal.frames.io import write_bayer_frame
@@ -20,6 +20,8 @@ from specutils_colorcal.simulate import (line_positions, linear_reference, simul
 
 LAMP = 3200 * u.K
 REF_A = [4500, 7200] * u.AA
+SEARCH_A = LineSearch(reference=REF_A)
+SEARCH_A2 = LineSearch(reference=REF_A, degree=2)
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +51,7 @@ def frames_a(kai_sensor, kai_detector, spectrograph_a, neon):
 def result_a(frames_a, neon):
     arc, cont = frames_a
     return characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp=LAMP,
-                               reference=REF_A)
+                               line_search=SEARCH_A)
 
 
 @pytest.fixture(scope="module")
@@ -139,7 +141,7 @@ def test_written_errors_are_what_the_calibrator_reads(result_a, tmp_path):
 @pytest.mark.slow
 def test_fractions_only_without_lamp(small_frames, neon, kai_sensor):
     lam, arc, cont = small_frames
-    res = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, reference=REF_A, degree=2)
+    res = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, line_search=SEARCH_A2)
     assert not res.absolute and res.sensor.meta["quantity"] == "color_fraction"
     total = sum(res.sensor.qe_table(c) for c in res.sensor.colors)
     np.testing.assert_allclose(total, 1.0, atol=1e-9)
@@ -150,7 +152,7 @@ def test_fractions_only_without_lamp(small_frames, neon, kai_sensor):
 @pytest.mark.slow
 def test_arc_lines_only_fallback(frames_a, neon, kai_sensor, result_a):
     arc, _ = frames_a
-    res = characterize_sensor(arc.ccd, line_list=neon, reference=REF_A)
+    res = characterize_sensor(arc.ccd, line_list=neon, line_search=SEARCH_A)
     assert res.method == "arc-lines" and not res.absolute
     assert len(res.measurements) >= 25
     # At the lines themselves the fractions are precise ...
@@ -172,9 +174,10 @@ def test_two_exposures_combined(small_frames, kai_sensor, kai_detector, neon):
     cont2 = simulate_bayer_frame(kai_sensor, lam, kai_detector, n_rows=16, temperature=LAMP,
                                  seed=14)
     one = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp=LAMP,
-                              reference=REF_A, degree=2, smoothing=80 * u.AA)
+                              line_search=SEARCH_A2,
+                              smoothing=80 * u.AA)
     two = characterize_sensor(arc.ccd, [cont.ccd, cont2.ccd], line_list=neon,
-                              lamp=LAMP, reference=REF_A, degree=2,
+                              lamp=LAMP, line_search=SEARCH_A2,
                               smoothing=80 * u.AA)
     assert two.n_exposures == 2 and one.n_exposures == 1
     ratio = np.median(two.fraction_uncertainty / one.fraction_uncertainty)
@@ -215,7 +218,7 @@ def test_inputs_not_modified(small_frames, neon):
     before_arc, before_cont = arc.ccd.data.copy(), cont.ccd.data.copy()
     meta_before = dict(cont.ccd.meta)
     table = Table(neon, copy=True)
-    characterize_sensor(arc.ccd, cont.ccd, line_list=table, reference=REF_A, degree=2,
+    characterize_sensor(arc.ccd, cont.ccd, line_list=table, line_search=SEARCH_A2,
                         smoothing=80 * u.AA)
     np.testing.assert_array_equal(arc.ccd.data, before_arc)
     np.testing.assert_array_equal(cont.ccd.data, before_cont)
@@ -229,7 +232,8 @@ def test_too_few_lines_for_degree(kai_sensor, kai_detector, neon):
     arc = simulate_arc_frame(kai_sensor, lam, kai_detector,
                              lines=neon["wavelength"].quantity[[9, 17, 25]], n_rows=8, seed=5)
     with pytest.raises(CalibrationError, match="degree-3 solution needs at least 5"):
-        characterize_sensor(arc.ccd, line_list=neon, reference=[5000, 6000] * u.AA, degree=3)
+        characterize_sensor(arc.ccd, line_list=neon,
+                            line_search=LineSearch(reference=[5000, 6000] * u.AA, degree=3))
 
 
 @pytest.mark.slow
@@ -238,7 +242,7 @@ def test_line_list_outside_arc(small_frames):
     far = Table({"wavelength": [8000.0, 8100.0, 8300.0, 8500.0, 8800.0, 9000.0] * u.AA},
                 meta={"medium": "vacuum"})
     with pytest.raises(CalibrationError, match="line list covers"):
-        characterize_sensor(arc.ccd, cont.ccd, line_list=far, reference=REF_A)
+        characterize_sensor(arc.ccd, cont.ccd, line_list=far, line_search=SEARCH_A)
     # Without a reference: too few identified lines, or a solution refused as untrustworthy.
     with pytest.raises(CalibrationError, match="line list .*needs at least|check the line list "
                                                "belongs to this lamp"):
@@ -253,7 +257,7 @@ def test_continuum_bad_columns_masked(small_frames, neon, kai_sensor, kind):
     value = bad.meta["SATURATE"] if kind == "saturated" else np.nan
     bad.data[:, 300:320] = value
     with pytest.warns(ColorCalWarning, match="dropped"):
-        res = characterize_sensor(arc.ccd, bad, line_list=neon, reference=REF_A, degree=2)
+        res = characterize_sensor(arc.ccd, bad, line_list=neon, line_search=SEARCH_A2)
     assert res.n_masked == 40  # 20 columns x 2 colour samples
     sel = _band(res)
     assert np.abs(res.fraction - kai_sensor.color_fraction(res.wavelength))[:, sel].max() < 0.005
@@ -264,18 +268,18 @@ def test_continuum_mostly_saturated_is_an_error(small_frames, neon):
     bad = cont.ccd.copy()
     bad.data[:] = bad.meta["SATURATE"]
     with pytest.raises(FrameError, match="saturated or non-finite"):
-        characterize_sensor(arc.ccd, bad, line_list=neon, reference=REF_A)
+        characterize_sensor(arc.ccd, bad, line_list=neon, line_search=SEARCH_A)
 
 
 def test_shape_and_pattern_mismatch(small_frames, neon, kai_sensor, kai_detector):
     lam, arc, cont = small_frames
     other = simulate_bayer_frame(kai_sensor, lam[:1000], kai_detector, n_rows=16, seed=6)
     with pytest.raises(FrameError, match="shape"):
-        characterize_sensor(arc.ccd, other.ccd, line_list=neon, reference=REF_A)
+        characterize_sensor(arc.ccd, other.ccd, line_list=neon, line_search=SEARCH_A)
     flipped = simulate_bayer_frame(kai_sensor, lam, kai_detector, n_rows=16, pattern="GRBG",
                                    seed=7)
     with pytest.raises(FrameError, match="pattern"):
-        characterize_sensor(arc.ccd, flipped.ccd, line_list=neon, reference=REF_A)
+        characterize_sensor(arc.ccd, flipped.ccd, line_list=neon, line_search=SEARCH_A)
 
 
 def test_argument_errors(small_frames, neon):
@@ -377,9 +381,9 @@ def test_the_old_keywords_warn_and_characterize_alike(small_frames, neon):
         old = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp_temperature=LAMP,
                                   reference=REF_A, degree=2, rows=slice(2, 14), line_fwhm=2.5)
     assert {str(w.message).split("(")[1].split("=")[0] for w in caught} == \
-        {"lamp_temperature", "rows", "line_fwhm"}
-    new = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp=LAMP, reference=REF_A,
-                              degree=2, line_search=LineSearch(fwhm=2.5),
+        {"lamp_temperature", "rows", "line_fwhm", "reference", "degree"}
+    new = characterize_sensor(arc.ccd, cont.ccd, line_list=neon, lamp=LAMP,
+                              line_search=LineSearch(fwhm=2.5, reference=REF_A, degree=2),
                               extraction=CHARACTERIZATION_EXTRACTION.replace(rows=slice(2, 14)))
     grid = np.linspace(4800, 7000, 23) * u.AA
     for colour in ("R", "G", "B"):

@@ -14,7 +14,8 @@ PAGES = [pytest.param("calibrate.rst", marks=_SLOW), pytest.param("simulate.rst"
          "sensors.rst", "sequential.rst", "cli.rst", "specreduce_pipeline.rst",
          pytest.param("planner.rst", marks=_SLOW), "filter_design.rst",
          pytest.param("rv.rst", marks=_SLOW), "real_frames.rst", "accuracy.rst",
-         pytest.param("amateur.rst", marks=_SLOW)]
+         pytest.param("amateur.rst", marks=_SLOW),
+         pytest.param("characterize_your_camera.rst", marks=_SLOW)]
 
 
 @pytest.mark.skipif(not DOCS.is_dir(), reason="documentation sources not present")

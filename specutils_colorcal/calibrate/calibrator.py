@@ -48,7 +48,8 @@ from .._utils.warn import attributed_warnings, warn
 from .._utils.validation import as_quantity, positive_float
 from .assemble import assemble_paper_solution, assemble_solution
 from ..detector import Detector
-from .diagnostics import line_fraction, reference_reversed, warn_uncharacterised
+from .diagnostics import (constrained_range_warning, line_fraction, reference_reversed,
+                          warn_uncharacterised)
 from ..exceptions import CalibrationError, ConvergenceError
 from ..extract import ExtractionOptions
 from ..extract.trace import TraceFit
@@ -274,6 +275,7 @@ class ColorFractionCalibrator:
             raise ValueError("the reference solution gives non-positive or NaN wavelengths")
         span = self.fit_options.search_range.value
         self.sensor.check_covers(lo * u.AA, hi * u.AA, what="reference")
+        constrained_range_warning(self.sensor, lo, hi)
         table = self.sensor.wavelength.to_value(u.AA, equivalencies=u.spectral())
         t_lo, t_hi = float(np.min(table)), float(np.max(table))
         if lo - span < t_lo or hi + span > t_hi:
