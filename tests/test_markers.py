@@ -39,4 +39,5 @@ def test_the_marker_is_registered_and_marks_the_heavy_tests(request):
 
     slow = {p.values[0] for p in PAGES if not isinstance(p, str)
             and any(m.name == "slow" for m in p.marks)}
-    assert slow == {"amateur.rst", "calibrate.rst", "planner.rst", "rv.rst", "simulate.rst"}
+    assert slow == {"amateur.rst", "calibrate.rst", "characterize_your_camera.rst", "planner.rst",
+                    "rv.rst", "simulate.rst"}
