@@ -286,6 +286,6 @@ def test_characterize_reads_a_lamp_video_as_its_sum(tmp_path):
 
     cube = np.arange(3 * 8 * 10, dtype=np.uint16).reshape(3, 8, 10)
     path = write_ser(tmp_path / "arc.ser", cube, pattern="BGGR", bit_depth=12)
-    ccd = _read_lamp(str(path), None)
+    ccd = _read_lamp(str(path), dict(pattern=None, bias=None, dark=None, mask=None))
     np.testing.assert_array_equal(ccd.data, cube.sum(axis=0))
     assert ccd.meta["BAYERPAT"] == "BGGR" and ccd.meta["NCOMBINE"] == 3

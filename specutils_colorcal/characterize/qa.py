@@ -16,6 +16,8 @@ from __future__ import annotations
 import astropy.units as u
 import numpy as np
 
+from .._utils.optional import figure_class
+
 __all__ = ["qa_figure"]
 
 _COLOURS = {"R": "C3", "G": "C2", "B": "C0"}
@@ -132,9 +134,8 @@ def qa_figure(result, *, figure=None):
     -------
     `matplotlib.figure.Figure`
     """
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(8, 10)) if figure is None else figure
+    fig = figure_class("the characterisation's QA figure")(figsize=(8, 10)) \
+        if figure is None else figure
     ax1, ax2, ax3 = fig.subplots(3, 1)
     span = tuple(float(v) for v in result.constrained_range.to_value(u.AA))
     _curves(ax1, result, span)
