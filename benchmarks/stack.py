@@ -7,12 +7,16 @@ bad (a third each: clouds - 35 % of the light; a satellite - a bright streak cro
 trace at an angle, or a faint one along a column; the star out of the slit - the trace
 25 rows away). ``stack_frames`` on the video (each
 frame less a master bias) is calibrated; the frames it rejects are compared with the bad
-ones. ``calibrator.fit`` of frames jointly needs memory growing as the square of their
-number (a flux per frame and position, with dense offset modes: 45 GiB for 490 frames),
-so the comparison with the joint fit is made on the first ``--joint-frames`` (default
-40) good frames, stacked and fitted jointly: the zero-point difference in units of the
-stack's sigma (target < 1) and the ratio of the sigmas (target within 10 %); the
-500-frame stack's sigma is set beside the joint fit's scaled by sqrt(N).
+ones. ``calibrator.fit`` of frames jointly with a measured background needs memory
+growing as the square of their number (each frame's background error modes held over
+all frames' columns: 45 GiB for 490 frames; past 4 GiB the fit is refused, naming the
+remedies), so the comparison with the joint fit is made twice: on the first
+``--joint-frames`` (default 40) good frames, stacked and fitted jointly with the default
+background, and on every frame the stack added, stacked and fitted jointly with
+``background="none"`` (bias-subtracted lamp frames have no background to measure; the
+memory is then linear). Printed: the zero-point difference in units of the stack's sigma
+(target < 1) and the ratio of the sigmas (target within 10 %); the full stack's sigma is
+set beside the 40-frame joint fit's scaled by sqrt(N).
 
 **Speed and memory.** A ``--columns`` x ``--rows`` (default 1936 x 1096, a
 ZWO ASI290/462-class sensor) 16-bit SER video of ``--frames`` frames (2.1 GB at the
@@ -74,6 +78,7 @@ def _accuracy(root: Path, n_frames: int, n_joint: int, seed: int) -> None:
 
     from specutils_colorcal import ColorFractionCalibrator, SensorResponse
     from specutils_colorcal.detector import Detector
+    from specutils_colorcal.extract import ExtractionOptions
     from specutils_colorcal.fit.zero_point import velocity_zero_point
     from astropy.io import fits
 
@@ -160,6 +165,26 @@ def _accuracy(root: Path, n_frames: int, n_joint: int, seed: int) -> None:
           f"{len(part)} scaled by sqrt(N) {expected:.1f} m/s (ratio {s_full / expected:.3f}); "
           f"zero point - truth {truth_gap:.1f} m/s = {truth_gap / s_full:+.2f} sigma; "
           f"reduced chi-square {full.quality['reduced_chi2']:.3f}")
+    # every frame the stack added, fitted jointly: without a background to measure (the
+    # frames are bias-subtracted lamp frames) the joint fit's memory is linear in N
+    added = [i for i in range(n_frames) if i not in rejected]
+    flat = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA,
+                                   extraction=ExtractionOptions(background="none"))
+    stacked = flat.fit(result.ccd)
+    start = time.perf_counter()
+    joint = flat.fit([CCDData(frames[i] - PEDESTAL, unit="adu", meta=_META) for i in added])
+    t_joint = time.perf_counter() - start
+    s_stack = stacked.rv_precision.to_value(u.m / u.s)
+    s_joint = joint.rv_precision.to_value(u.m / u.s)
+    gap = velocity_zero_point(stacked.wavelength(), joint.wavelength()).to_value(u.m / u.s)
+    print(f"all {len(added)} frames the stack added, background 'none': stacked, and "
+          f"fitted jointly ({t_joint:.1f} s)")
+    print(f"  sigma (zero point)    stack {s_stack:9.1f} m/s   joint {s_joint:9.1f} m/s   "
+          f"ratio {s_stack / s_joint:.3f} (target 0.90-1.10)")
+    print(f"  stack - joint         {gap:9.1f} m/s = {gap / s_stack:+.2f} sigma (target "
+          "|.| < 1)")
+    print(f"  reduced chi-square    stack {stacked.quality['reduced_chi2']:.3f}   joint "
+          f"{joint.quality['reduced_chi2']:.3f}")
 
 
 def _child(path: Path, what: str) -> dict:

@@ -164,3 +164,24 @@ def test_a_stacked_frame_with_a_wrong_bayerpat_is_named(sensor, truth, cal):
 def test_stack_text_says_what_the_single_fits_found():
     assert "frame(s) 1 (counting from 0)" in stack_text([1.0, np.inf, 1.01])
     assert "do not share one wavelength solution" in stack_text([1.0, 1.01])
+
+
+def test_a_joint_fit_too_large_for_memory_is_refused_with_the_remedies(sensor, truth,
+                                                                       monkeypatch):
+    """The measured-background error modes of a joint fit grow as the square of the frame
+    count (45 GiB for 490 short exposures): past the limit the fit is refused before any
+    allocation, naming the memory and the remedies, not left to the operating system."""
+    from specutils_colorcal.calibrate import prepare
+
+    frames = [simulate_bayer_frame(sensor, truth, DETECTOR, n_rows=96, trace_sigma=3.0,
+                                   seed=s, temperature=3200 * u.K).ccd for s in (51, 52)]
+    cal = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA)
+    parts = [prepare.prepare_input(cal, f, ExtractionOptions()) for f in frames]
+    need = prepare.joint_modes_bytes(parts)
+    one = prepare.joint_modes_bytes(parts[:1])
+    assert need > 3.9 * one  # the square of the frame count
+    monkeypatch.setattr(prepare, "JOINT_MODES_LIMIT", need - 1)
+    with pytest.raises(CalibrationError, match=r"2 frames jointly.*stack the frames first"):
+        cal.fit(frames)
+    monkeypatch.setattr(prepare, "JOINT_MODES_LIMIT", need)
+    assert np.isfinite(cal.fit(frames).rv_precision.value)

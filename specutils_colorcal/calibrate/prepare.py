@@ -145,6 +145,7 @@ def _stack(parts: list[PreparedInput], check: bool, min_snr: float) -> PreparedI
             raise CalibrationError(f"frame {i} has {part.n_dispersion} pixels along the "
                                    f"dispersion, frame 0 {first.n_dispersion}: stack only "
                                    "frames of one set-up")
+    _check_joint_memory(parts)
     samples = Samples.concatenate([p.samples for p in parts])
     snr = median_snr(samples)
     excluded = {}
@@ -162,6 +163,34 @@ def _stack(parts: list[PreparedInput], check: bool, min_snr: float) -> PreparedI
                          labels=[label for p in parts for label in p.labels],
                          excluded=excluded, n_frames=len(parts),
                          frames=tuple(f for p in parts for f in p.frames))
+
+
+#: The memory (bytes) that a joint fit's background error modes may take at most.
+JOINT_MODES_LIMIT = 4 * 2**30
+
+
+def joint_modes_bytes(parts: list[PreparedInput]) -> int:
+    """The memory that the measured-background error modes of ``parts`` take when fitted
+    jointly: each frame's modes act on its own columns but are held (with their
+    derivatives and their columns' signatures) over all frames' columns, so the size
+    grows as the square of the frame count."""
+    modes = sum(0 if p.samples.offset_modes is None else p.samples.offset_modes.shape[0]
+                for p in parts)
+    columns = sum(p.samples.n_columns for p in parts)
+    return int(modes * columns * (2 * 8 * parts[0].samples.n_samples + 1)
+               + 3 * 8 * modes**2)
+
+
+def _check_joint_memory(parts: list[PreparedInput]) -> None:
+    need = joint_modes_bytes(parts)
+    if need > JOINT_MODES_LIMIT:
+        raise CalibrationError(
+            f"fitting these {len(parts)} frames jointly would hold {need / 2**30:.1f} GiB of "
+            "background error modes (they grow as the square of the frame count, "
+            f"{JOINT_MODES_LIMIT / 2**30:.0f} GiB allowed): stack the frames first "
+            "(`specutils_colorcal.frames.stack_frames`, `colorcal stack`) and fit the sum, "
+            "fit fewer frames at a time, or, for frames with no background left (bias "
+            "subtracted lamp frames), pass ExtractionOptions(background=\"none\")")
 
 
 def single_frames(prepared: PreparedInput, calibrator) -> list[PreparedInput]:
