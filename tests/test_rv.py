@@ -303,3 +303,38 @@ def test_cli_rv_of_few_frames_starts_no_cluster(science_files, tmp_path, capsys,
                            "5500,6075", "--template", template_file, "--scheduler",
                            "tcp://127.0.0.1:1", "--scheduler-file", tmp_path / "s.json")
     assert status == 2 and "not both" in err
+
+
+def test_cli_rv_of_a_ser_video_takes_its_gain_and_read_noise(kai_sensor, star, tmp_path,
+                                                            capsys):
+    """A SER video's header has no gain or read noise: ``rv`` takes them as ``--gain`` and
+    ``--read-noise`` (the frames are registered and added, as ``calibrate`` does), and
+    the velocity of the added frames is the star's."""
+    from specutils_colorcal.frames import write_ser
+
+    truth = distorted_solutions(1, 1000, START, STOP, seed=60)[0]
+    frames = [simulate_bayer_frame(kai_sensor, truth, KAI11002, n_rows=48, trace_sigma=2.5,
+                                   fill_fraction=0.3, lamp_spectrum=star.photons(2 * u.km / u.s),
+                                   seed=61 + k).ccd for k in range(3)]
+    gain = float(frames[0].meta["GAIN"])
+    video = write_ser(tmp_path / "star.ser",
+                      [np.clip(np.rint(f.data), 0, 2**14 - 1).astype(np.uint16)
+                       for f in frames], bit_depth=14,
+                      timestamps=Time("2024-01-15T22:00:00") + np.arange(3) * u.s)
+    t = star.template(5400 * u.AA, 6200 * u.AA)
+    Table({"wavelength": u.Quantity(t.spectral_axis), "flux": t.flux}).write(
+        tmp_path / "template.fits")
+    common = ["--sensor", "kai11002-like", "--reference", "5500,6075", "--template",
+              tmp_path / "template.fits", "--serial", "--no-barycentric", "--json"]
+    status, out, err = run(capsys, "rv", video, *common, "--gain", gain, "--read-noise",
+                           KAI11002.read_noise)
+    assert status == 0, out + err
+    row = json.loads(out)["frames"][0]
+    assert abs(row["rv_m_s"] - 2000.0) < 4 * row["rv_err_m_s"], row
+    # the gain is used: four times the electrons per ADU, half the calibration's error
+    status, out, err = run(capsys, "rv", video, *common, "--gain", 4 * gain,
+                           "--read-noise", KAI11002.read_noise)
+    assert status == 0, out + err
+    ratio = json.loads(out)["frames"][0]["rv_err_calibration_m_s"] \
+        / row["rv_err_calibration_m_s"]
+    assert 0.4 < ratio < 0.6

@@ -8,7 +8,7 @@ from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
                       calibrator_from_args, check_n_workers, check_paths, choose_serial,
                       file_option, parse_quantity, parse_reference, print_json, progress_bar,
                       write_figure)
-from ._frames import frame_settings
+from ._frames import add_frame_options, frame_settings
 
 __all__ = ["add_parsers"]
 
@@ -140,6 +140,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--output", default=None, metavar="rv.ecsv")
     p.add_argument("--plot", default=None, metavar="rv.png")
     add_calibrator_options(p)
+    add_frame_options(p)
     p.add_argument("--continuum-degree", type=int, default=5,
                    help="degree of the continuum fitted with the velocity (default 5)")
     p.add_argument("--velocity-range", default="500", metavar="KM/S",
