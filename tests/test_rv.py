@@ -305,8 +305,8 @@ def test_cli_rv_of_few_frames_starts_no_cluster(science_files, tmp_path, capsys,
     assert status == 2 and "not both" in err
 
 
-def test_cli_rv_of_a_ser_video_takes_its_gain_and_read_noise(kai_sensor, star, tmp_path,
-                                                            capsys):
+def test_cli_rv_of_a_ser_video_takes_its_gain_and_read_noise(kai_sensor, star,
+                                                             tmp_path, capsys):
     """A SER video's header has no gain or read noise: ``rv`` takes them as ``--gain`` and
     ``--read-noise`` (the frames are registered and added, as ``calibrate`` does), and
     the velocity of the added frames is the star's."""
