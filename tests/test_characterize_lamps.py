@@ -387,3 +387,25 @@ def test_cli_bias_is_subtracted(tmp_path, low_res, neon, capsys):
     got = SensorResponse.read(out)
     np.testing.assert_allclose(got.qe_table("G"), direct.sensor.qe_table("G"), rtol=1e-4,
                                atol=1e-7)
+
+
+def test_a_prior_whose_colours_say_nothing_falls_back_on_the_reference(low_res, neon, prior,
+                                                                       monkeypatch):
+    """When the continuum's colours through the prior give no λ(x) (a continuum too faint
+    or too short), the lines are identified from ``LineSearch(reference=)`` instead and
+    the file says so; without a reference the colours' error is raised, naming the fix."""
+    import specutils_colorcal.characterize.sensor as sensor_module
+
+    def says_nothing(*args, **kwargs):
+        raise CalibrationError("the continuum is too faint or too short to bootstrap λ(x) "
+                               "from the prior curve; give reference=")
+
+    monkeypatch.setattr(sensor_module, "colour_solution", says_nothing)
+    lam, ne, hg, cont = low_res
+    res = characterize_sensor(arcs=[(ne, neon), (hg, HG)], continuum=cont, prior=prior,
+                              line_search=SEARCH)
+    assert "reference" in res.sensor.meta["line_identification"]
+    assert res.refinement is not None  # the prior is still refined
+    assert np.max(np.abs(res.arc_solution.wavelength() - lam)).to_value(u.AA) < 0.1
+    with pytest.raises(CalibrationError, match="give reference="):
+        characterize_sensor(arcs=[(ne, neon), (hg, HG)], continuum=cont, prior=prior)
