@@ -37,6 +37,8 @@ def frames(kai_sensor):
     ("pattern", 3, TypeError, "pattern"),
     ("rows", "0:10", TypeError, "rows"),
     ("rows", np.array([1.5, 2.5]), TypeError, "rows"),
+    ("rows", (16, 48), ValueError, r"2 row indices.*slice\(16, 48\) \(--rows 16:48\)"),
+    ("rows", [3, 5, 7], ValueError, "3 row indices.*at least 4"),
     ("trace", -3.0, ValueError, "trace"),
     ("trace", "row 30", TypeError, "trace"),
     ("trace_width", 1, ValueError, "trace_width"),

@@ -57,6 +57,12 @@ def _check_rows(rows):
     idx = np.asarray(rows)
     if idx.ndim != 1 or idx.dtype.kind not in "iu":
         raise TypeError(f"rows must be a slice or a 1-D array of integer indices, got {rows!r}")
+    if idx.size < 4:
+        hint = (f"; for the rows {idx[0]} to {idx[1] - 1} give slice({idx[0]}, {idx[1]}) "
+                f"(--rows {idx[0]}:{idx[1]})" if idx.size == 2 and idx[1] > idx[0] + 1
+                else "")
+        raise ValueError(f"rows={rows!r} are {idx.size} row indices, and a window needs at "
+                         "least 4 (two rows of each CFA row parity)" + hint)
     return _frozen_array(idx, idx.dtype)
 
 
