@@ -182,6 +182,21 @@ def test_the_monochrome_reader_keeps_its_behaviour(tmp_path):
         read_filter_frame(tmp_path / "b.fits")
 
 
+def test_the_monochrome_reader_returns_rows_top_down_as_the_bayer_reader(tmp_path):
+    """A bottom-up monochrome frame (ROWORDER = 'BOTTOM-UP') is flipped, as a Bayer frame
+    is, so that rows= and the trace mean the same rows in both modes; a ROWORDER that is
+    neither is refused naming the file."""
+    data = _image()
+    fits.PrimaryHDU(data[::-1], fits.Header({"FILTER": "G", "ROWORDER": "BOTTOM-UP"})
+                    ).writeto(tmp_path / "up.fits")
+    frame = read_filter_frame(tmp_path / "up.fits")
+    np.testing.assert_array_equal(frame.data, data.astype(float))
+    assert frame.meta["ROWORDER"] == "TOP-DOWN"
+    fits.PrimaryHDU(data, fits.Header({"ROWORDER": "SIDEWAYS"})).writeto(tmp_path / "s.fits")
+    with pytest.raises(FrameError, match=r"s.fits.*ROWORDER"):
+        read_filter_frame(tmp_path / "s.fits")
+
+
 def test_a_mask_is_read_in_its_own_type_top_down(tmp_path):
     mask = np.zeros(SHAPE, np.int32)
     mask[2, 3] = -7  # any non-zero value is bad
