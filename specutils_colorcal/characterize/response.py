@@ -349,19 +349,21 @@ def wavelength_grid(lo, hi, step):
 
 def fraction_from_splines(splines, lam, arc_var_lam, blur=None):
     """F_c and its 1-sigma uncertainty from per-colour spline models S_c(λ) (with
-    ``blur``, σ²/2 per λ, the line-spread function's blur removed)."""
+    ``blur``, σ²/2 per λ, the line-spread function's blur removed); NaN where no colour's
+    spline is above zero."""
     vals, vars_ = zip(*(s.value_and_var(lam, blur) for s in splines))
     S, V = np.clip(np.array(vals), 0.0, None), np.array(vars_)
     T = S.sum(axis=0)
-    F = S / T
-    var_f = np.empty_like(F)
-    for c in range(3):
-        d = (np.eye(3)[c][:, None] - F[c][None, :]) / T[None, :]
-        var_f[c] = np.sum(d**2 * V, axis=0)
-    h = 0.5
-    Fp = np.array([s.value_and_var(lam + h)[0] for s in splines])
-    Fm = np.array([s.value_and_var(lam - h)[0] for s in splines])
-    dF = (Fp / Fp.sum(0) - Fm / Fm.sum(0)) / (2 * h)
+    with np.errstate(divide="ignore", invalid="ignore"):  # T = 0: F is NaN, as it says
+        F = S / T
+        var_f = np.empty_like(F)
+        for c in range(3):
+            d = (np.eye(3)[c][:, None] - F[c][None, :]) / T[None, :]
+            var_f[c] = np.sum(d**2 * V, axis=0)
+        h = 0.5
+        Fp = np.array([s.value_and_var(lam + h)[0] for s in splines])
+        Fm = np.array([s.value_and_var(lam - h)[0] for s in splines])
+        dF = (Fp / Fp.sum(0) - Fm / Fm.sum(0)) / (2 * h)
     var_f = var_f + dF**2 * arc_var_lam[None, :]
     return S, V, F, np.sqrt(var_f)
 
