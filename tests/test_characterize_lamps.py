@@ -409,3 +409,27 @@ def test_a_prior_whose_colours_say_nothing_falls_back_on_the_reference(low_res, 
     assert np.max(np.abs(res.arc_solution.wavelength() - lam)).to_value(u.AA) < 0.1
     with pytest.raises(CalibrationError, match="give reference="):
         characterize_sensor(arcs=[(ne, neon), (hg, HG)], continuum=cont, prior=prior)
+
+
+@pytest.fixture(scope="module")
+def sharp(canon, neon):
+    """R ~ 2000 lamps (FWHM 3 pixels), one continuum."""
+    return _lamps(canon, 3.0, neon, seed=3, n_cont=1)
+
+
+def test_arcs_that_cannot_be_identified_name_the_cause(sharp, neon):
+    """A list of another lamp, a reference away from the list, a continuum given as the
+    arc: each refused with the cause and what to check, not a fit that fails later."""
+    lam, ne, hg, cont = sharp
+    with pytest.raises(CalibrationError, match=r"no line of 'argon' was identified in arc "
+                                               r"frame #1; check the list belongs to this lamp"):
+        characterize_sensor(arcs=[(ne, neon), (hg, line_list("argon"))], continuum=cont,
+                            line_search=SEARCH)
+    with pytest.raises(CalibrationError, match=r"the line list covers 4047.7-5792.3 Angstrom "
+                                               r"\(vacuum\) but the arc spans about "
+                                               r"8000.0-9000.0 Angstrom"):
+        characterize_sensor(arcs=[(hg, HG)], continuum=cont,
+                            line_search=LineSearch(reference=[8000, 9000] * u.AA))
+    with pytest.raises(CalibrationError, match=r"no isolated line found .*check that the arc "
+                                               r"frames are arcs \(a continuum has no lines\)"):
+        characterize_sensor(arcs=[(cont[0], neon)], continuum=cont, line_search=SEARCH)

@@ -171,8 +171,9 @@ def measure_lsf(frames, hint: float | None = None) -> float:
     if not widths:
         if hint is None:
             raise CalibrationError("no isolated line found in the arc frame(s) to measure "
-                                   "the line width; give line_search=LineSearch(fwhm=...) "
-                                   "(pixels)")
+                                   "the line width: check that the arc frames are arcs (a "
+                                   "continuum has no lines); if every line is blended, "
+                                   "give line_search=LineSearch(fwhm=...) (pixels)")
         return hint / FWHM_PER_SIGMA
     fwhm = float(np.median(widths))
     # The filter widens a Gaussian by a variance of 0.5 pixel².
