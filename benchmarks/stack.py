@@ -139,25 +139,14 @@ def _accuracy(root: Path, n_frames: int, n_joint: int, seed: int) -> None:
           f"of {len(bad)}, good frames rejected {len(set(rejected) - set(bad))}")
     for i, reason in sorted(rejected.items()):
         print(f"    frame {i:4d} ({bad.get(i, 'good')}): {reason}")
-    # the joint fit's memory grows as the square of the frames (a flux per frame and
-    # position, dense offset modes): it is run on the first n_joint good frames
+    # with the default background the joint fit's memory grows as the square of the
+    # frames (each frame's background error modes over all columns): the first n_joint
     good = [i for i in range(n_frames) if i not in bad][:n_joint]
     part = [i for i in range(good[-1] + 1) if i not in bad]
     stacked = cal.fit(stack_frames(
         [CCDData(frames[i] - PEDESTAL, unit="adu", meta=_META) for i in part]).ccd)
-    start = time.perf_counter()
-    joint = cal.fit([CCDData(frames[i] - PEDESTAL, unit="adu", meta=_META) for i in part])
-    t_joint = time.perf_counter() - start
-    s_stack = stacked.rv_precision.to_value(u.m / u.s)
-    s_joint = joint.rv_precision.to_value(u.m / u.s)
-    gap = velocity_zero_point(stacked.wavelength(), joint.wavelength()).to_value(u.m / u.s)
-    print(f"the first {len(part)} good frames: stacked, and fitted jointly ({t_joint:.1f} s)")
-    print(f"  sigma (zero point)    stack {s_stack:9.1f} m/s   joint {s_joint:9.1f} m/s   "
-          f"ratio {s_stack / s_joint:.3f} (target 0.90-1.10)")
-    print(f"  stack - joint         {gap:9.1f} m/s = {gap / s_stack:+.2f} sigma (target "
-          "|.| < 1)")
-    print(f"  reduced chi-square    stack {stacked.quality['reduced_chi2']:.3f}   joint "
-          f"{joint.quality['reduced_chi2']:.3f}")
+    s_joint = _compare(f"the first {len(part)} good frames: stacked, and fitted jointly",
+                       cal, stacked, [frames[i] for i in part])
     s_full = full.rv_precision.to_value(u.m / u.s)
     expected = s_joint * np.sqrt(len(part) / result.n_combined)
     truth_gap = velocity_zero_point(full.wavelength(), truth).to_value(u.m / u.s)
@@ -170,21 +159,32 @@ def _accuracy(root: Path, n_frames: int, n_joint: int, seed: int) -> None:
     added = [i for i in range(n_frames) if i not in rejected]
     flat = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA,
                                    extraction=ExtractionOptions(background="none"))
-    stacked = flat.fit(result.ccd)
+    _compare(f"all {len(added)} frames the stack added, background 'none': stacked, and "
+             "fitted jointly", flat, flat.fit(result.ccd), [frames[i] for i in added])
+
+
+def _compare(title, cal, stacked, frames):
+    """Fit ``frames`` jointly with ``cal``, print it beside the stack's solution and
+    return the joint fit's sigma (m/s)."""
+    import astropy.units as u
+    from astropy.nddata import CCDData
+
+    from specutils_colorcal.fit.zero_point import velocity_zero_point
+
     start = time.perf_counter()
-    joint = flat.fit([CCDData(frames[i] - PEDESTAL, unit="adu", meta=_META) for i in added])
+    joint = cal.fit([CCDData(f - PEDESTAL, unit="adu", meta=_META) for f in frames])
     t_joint = time.perf_counter() - start
     s_stack = stacked.rv_precision.to_value(u.m / u.s)
     s_joint = joint.rv_precision.to_value(u.m / u.s)
     gap = velocity_zero_point(stacked.wavelength(), joint.wavelength()).to_value(u.m / u.s)
-    print(f"all {len(added)} frames the stack added, background 'none': stacked, and "
-          f"fitted jointly ({t_joint:.1f} s)")
+    print(f"{title} ({t_joint:.1f} s)")
     print(f"  sigma (zero point)    stack {s_stack:9.1f} m/s   joint {s_joint:9.1f} m/s   "
           f"ratio {s_stack / s_joint:.3f} (target 0.90-1.10)")
     print(f"  stack - joint         {gap:9.1f} m/s = {gap / s_stack:+.2f} sigma (target "
           "|.| < 1)")
     print(f"  reduced chi-square    stack {stacked.quality['reduced_chi2']:.3f}   joint "
           f"{joint.quality['reduced_chi2']:.3f}")
+    return s_joint
 
 
 def _child(path: Path, what: str) -> dict:
