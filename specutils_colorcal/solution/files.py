@@ -37,7 +37,9 @@ from astropy.table import Table
 from .._utils.files import atomic_output
 from .._version import __version__
 from ..exceptions import SolutionFileError
+from .digest import DIGEST_KEY, verify_digest
 from .integrity import check_solution_tree, open_verified, write_tree
+from .semantic import check_semantics
 from .values import RESERVED_META_KEYS, check_meta, plain
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "solution_tree", "write_asdf", "read_asdf",
@@ -88,7 +90,7 @@ def solution_tree(solution) -> dict:
 
 def write_asdf(solution, path: str | os.PathLike, *, overwrite: bool = False) -> None:
     """Write ``solution`` to an ASDF file, atomically."""
-    write_tree(solution_tree(solution), path, overwrite=overwrite)
+    write_tree(solution_tree(solution), path, overwrite=overwrite, digest=True)
 
 
 def _check_format(path: Path, meta) -> None:
@@ -137,6 +139,10 @@ def read_asdf(cls, path: str | os.PathLike):
             raise SolutionFileError(f"{path} lacks the solution keys {missing}; the file "
                                     "is damaged, write it again")
         check_solution_tree(path, tree)
+        if DIGEST_KEY in tree:
+            verify_digest(path, tree[DIGEST_KEY])  # every byte as written
+        else:
+            check_semantics(path, tree)  # older versions, other writers
         meta = {k: v for k, v in meta.items() if k not in RESERVED_META_KEYS}
         samples = tree.get("samples")
         sensitivity = copy.deepcopy(tree.get("sensor_sensitivity"))

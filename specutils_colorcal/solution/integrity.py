@@ -18,6 +18,7 @@ from pathlib import Path
 
 from .._utils.files import atomic_output, check_input
 from ..exceptions import SolutionFileError
+from .digest import DIGEST_KEY, PLACEHOLDER, stamp
 from .plugins import solution_config
 
 __all__ = ["write_tree", "open_verified", "check_yaml_expansion", "check_solution_tree",
@@ -58,13 +59,17 @@ def _sorted_history(first_pass: bytes) -> dict:
     return history
 
 
-def write_tree(tree: dict, path: str | os.PathLike, *, overwrite: bool = False) -> None:
+def write_tree(tree: dict, path: str | os.PathLike, *, overwrite: bool = False,
+               digest: bool = False) -> None:
     """Write ``tree`` to the ASDF file ``path`` atomically, with block checksums and in a
     reproducible byte order.
 
     The tree is serialised twice: the first pass tells which extensions it uses; their
     history entries are then sorted and the second pass writes them in that order (asdf
-    lists them in the order of an unordered set, which differs between processes).
+    lists them in the order of an unordered set, which differs between processes). With
+    ``digest``, the tree gets a top-level ``digest``: the SHA-256 of the file's bytes
+    (`~specutils_colorcal.solution.digest`), which a reader checks with
+    `~specutils_colorcal.solution.digest.verify_digest`.
 
     Examples
     --------
@@ -78,6 +83,11 @@ def write_tree(tree: dict, path: str | os.PathLike, *, overwrite: bool = False) 
     """
     import asdf
 
+    if digest:
+        if DIGEST_KEY in tree:
+            raise ValueError(f"the tree already has a {DIGEST_KEY!r} key; the writer "
+                             "fills it")
+        tree = dict(tree, **{DIGEST_KEY: PLACEHOLDER})  # the caller's is kept
     first = io.BytesIO()
     with CONVERSION_LOCK:
         with solution_config():
@@ -88,9 +98,10 @@ def write_tree(tree: dict, path: str | os.PathLike, *, overwrite: bool = False) 
         with solution_config():
             asdf.AsdfFile(tree).write_to(buffer, all_array_storage="internal",
                                          write_checksums=True)
+    data = stamp(buffer.getvalue()) if digest else buffer.getvalue()
     with atomic_output(path, overwrite=overwrite) as tmp:
         with open(tmp, "xb") as fh:  # asdf would write a temporary of its own to a path
-            fh.write(buffer.getvalue())
+            fh.write(data)
 
 
 def _yaml_text(path: Path) -> bytes:
