@@ -45,6 +45,7 @@ def solution_path(tmp_path, small_frame):
 def _edit_tree(path, **changes):
     with asdf.open(path, lazy_load=False, memmap=False) as af:
         tree = dict(af.tree)
+        tree.pop("digest")  # edited as another writer would: no digest to check
         tree.update(changes)
         out = Path(str(path).replace(".asdf", "-edited.asdf"))
         asdf.AsdfFile(tree).write_to(out)

@@ -257,6 +257,7 @@ def test_solution_files_of_incompatible_versions(tmp_path, version, words):
     _random_solution(np.random.default_rng(1)).write(path)
     with asdf.open(path, mode="rw") as af:
         af.tree["meta"]["format_version"] = version
+        del af.tree["digest"]  # another writer's file: no digest
         af.update()
     with pytest.raises(SolutionFileError, match=f"sol.asdf .*{words}") as info:
         ColorWavelengthSolution.read(path)
@@ -715,6 +716,7 @@ def bad(tmp_path_factory, files, small_frame):
     _random_solution(np.random.default_rng(2), 1000).write(out["oldsol"])
     with asdf.open(out["oldsol"], mode="rw") as af:
         af.tree["meta"]["format_version"] = 0
+        del af.tree["digest"]  # another writer's file: no digest
         af.update()
     out["goodsol"] = d / "goodsol.asdf"
     _random_solution(np.random.default_rng(3), 1000).write(out["goodsol"])

@@ -402,6 +402,7 @@ def test_read_refuses_a_newer_format_version(tmp_path):
     _solution(_chebyshev()).write(path)
     with asdf.open(path, mode="rw") as af:
         af.tree["meta"]["format_version"] = FORMAT_VERSION + 1
+        del af.tree["digest"]  # another writer's file: no digest
         af.update()
     with pytest.raises(SolutionFileError, match=r"future\.asdf.*newer.*upgrade"):
         ColorWavelengthSolution.read(path)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ..exceptions import SolutionFileError
 
-__all__ = ["DIGEST_KEY", "PLACEHOLDER", "stamp", "verify_digest"]
+__all__ = ["DIGEST_KEY", "PLACEHOLDER", "stamp", "verify_digest", "check_tree_digest"]
 
 #: Top-level key of the digest in a solution file's tree.
 DIGEST_KEY = "digest"
@@ -71,9 +71,28 @@ def _changed(path: Path, why: str) -> SolutionFileError:
         "(ColorWavelengthSolution.write, 'colorcal calibrate --output')")
 
 
-def verify_digest(path: str | os.PathLike, value) -> None:
-    """Refuse the file ``path`` unless its bytes hash to ``value``, the ``digest`` of its
-    tree (`SolutionFileError`: "the file was changed after it was written").
+def _damaged_block(data: bytes) -> int | None:
+    """The index of the first binary block whose data do not match its MD5, if any."""
+    index, position = 0, data.find(_BLOCK_MAGIC)
+    while 0 <= position and position + 54 <= len(data):
+        head = data[position + 6: position + 54]
+        used = int.from_bytes(head[16:24], "big")
+        checksum = head[32:48]
+        start = position + 6 + int.from_bytes(data[position + 4: position + 6], "big")
+        body = data[start: start + used]
+        if checksum != bytes(16) and (len(body) < used
+                                      or hashlib.md5(body).digest() != checksum):
+            return index
+        allocated = int.from_bytes(head[8:16], "big")
+        index, position = index + 1, data.find(_BLOCK_MAGIC, start + allocated)
+    return None
+
+
+def verify_digest(path: str | os.PathLike) -> str | None:
+    """The digest of the file ``path`` (``sha256:`` and 64 hexadecimal digits) after
+    checking it against the file's bytes, or None for a file without a digest (older
+    versions, other writers); `SolutionFileError` ("the file was changed after it was
+    written") for a mismatch. Only bytes are read: nothing of a changed file is parsed.
 
     Examples
     --------
@@ -82,29 +101,38 @@ def verify_digest(path: str | os.PathLike, value) -> None:
     >>> from specutils_colorcal.solution.digest import verify_digest
     >>> path = getfixture("tmp_path") / "tree.asdf"
     >>> write_tree({"x": np.arange(3.0)}, path, digest=True)
-    >>> import asdf
-    >>> with asdf.open(path) as af:
-    ...     digest = af.tree["digest"]
-    >>> verify_digest(path, digest)
+    >>> verify_digest(path)[:7]
+    'sha256:'
     >>> data = bytearray(path.read_bytes())
-    >>> data[-1] ^= 1
+    >>> data[-30] ^= 1
     >>> _ = path.write_bytes(bytes(data))
-    >>> verify_digest(path, digest)
+    >>> verify_digest(path)
     Traceback (most recent call last):
     ...
     specutils_colorcal.exceptions.SolutionFileError: ...tree.asdf: the file was changed \
-after it was written (its content no longer matches its digest)...
+after it was written (its bytes no longer match its digest: edited, damaged or \
+truncated)...
     """
     path = Path(path)
-    if not isinstance(value, str) or not re.fullmatch(_PREFIX + "[0-9a-f]{64}", value):
-        raise _changed(path, f"its digest {str(value)[:80]!r} is not the 'sha256:' and 64 "
-                             "hexadecimal digits the package writes")
     with open(path, "rb") as fh:
         data = fh.read()
     lines = _lines(data)
-    if len(lines) != 1:
+    if not lines:
+        return None
+    if len(lines) > 1:
         raise _changed(path, f"{len(lines)} digest lines where the package writes one")
-    if lines[0].group(1).decode() != value[len(_PREFIX):]:
-        raise _changed(path, "the digest of its tree is not the one of its text")
-    if _hash(data, lines[0]) != value[len(_PREFIX):]:
-        raise _changed(path, "its content no longer matches its digest")
+    if _hash(data, lines[0]) != lines[0].group(1).decode():
+        block = _damaged_block(data)
+        raise _changed(path, "its bytes no longer match its digest: edited, damaged or "
+                             "truncated" if block is None else
+                       f"its data block {block} does not match its checksum: damaged")
+    return _PREFIX + lines[0].group(1).decode()
+
+
+def check_tree_digest(path: str | os.PathLike, tree: dict, found: str | None) -> None:
+    """Refuse a tree whose ``digest`` is not the one `verify_digest` found in its text
+    (`SolutionFileError`)."""
+    value = tree.get(DIGEST_KEY)
+    if value != found:
+        raise _changed(Path(path), f"the tree's digest {str(value)[:80]!r} is not the "
+                                   "line the package writes")

@@ -34,10 +34,10 @@ import astropy.units as u
 import numpy as np
 from astropy.table import Table
 
-from .._utils.files import atomic_output
+from .._utils.files import atomic_output, check_input
 from .._version import __version__
 from ..exceptions import SolutionFileError
-from .digest import DIGEST_KEY, verify_digest
+from .digest import check_tree_digest, verify_digest
 from .integrity import check_solution_tree, open_verified, write_tree
 from .semantic import check_semantics
 from .values import RESERVED_META_KEYS, check_meta, plain
@@ -130,6 +130,8 @@ def read_asdf(cls, path: str | os.PathLike):
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"solution file {path} does not exist")
+    check_input(path, what="solution file")  # a regular file, before its bytes are read
+    found = verify_digest(path)  # every byte as written, before anything is parsed
     with open_verified(path) as af:  # checksums, truncation, alias bombs: integrity.py
         tree = af.tree
         meta = tree.get("meta")
@@ -139,9 +141,8 @@ def read_asdf(cls, path: str | os.PathLike):
             raise SolutionFileError(f"{path} lacks the solution keys {missing}; the file "
                                     "is damaged, write it again")
         check_solution_tree(path, tree)
-        if DIGEST_KEY in tree:
-            verify_digest(path, tree[DIGEST_KEY])  # every byte as written
-        else:
+        check_tree_digest(path, tree, found)
+        if found is None:
             check_semantics(path, tree)  # older versions, other writers
         meta = {k: v for k, v in meta.items() if k not in RESERVED_META_KEYS}
         samples = tree.get("samples")

@@ -166,5 +166,8 @@ edited (it has no content digest to tell): write it again
             _finite(path, key, getattr(value, "value", value), n=n, nan=True)
     _check_quality(path, tree.get("quality"))
     for key in ("drift", "nuisances"):
-        for label, pair in (tree.get(key) or {}).items():
+        pairs = tree.get(key)
+        if pairs is not None and not isinstance(pairs, dict):
+            raise _refuse(path, key, f"is a {type(pairs).__name__}, not a mapping")
+        for label, pair in (pairs or {}).items():
             _finite(path, f"{key}[{label!r}]", pair)
