@@ -1,10 +1,12 @@
 """Safe files (private): atomic no-clobber outputs, regular-file inputs, directory locks.
 
 Outputs are written to a hidden temporary sibling named ``.<name>.<random><suffix>.part``
-and moved into place only when complete: with ``os.link`` when an existing file must not
-be replaced (the link fails if the name appeared meanwhile, so nothing is ever clobbered),
-with ``os.replace`` when overwriting is allowed, and only ever over a regular file (never
-a device, FIFO, socket or directory). The temporaries in flight are registered, so a
+(for a name too long to take that within the 255 bytes a file name may have, its start
+and a hash of it: ``.<start>~<hash>.<random>.part``) and moved into place only when
+complete: with ``os.link`` when an existing file must not be replaced (the link fails
+if the name appeared meanwhile, so nothing is ever clobbered), with ``os.replace`` when
+overwriting is allowed, and only ever over a regular file (never a device, FIFO, socket
+or directory). The temporaries in flight are registered, so a
 signal handler can remove them (`remove_temporaries`).
 """
 
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import os
 import socket
 import stat
@@ -23,9 +26,10 @@ from pathlib import Path
 
 from ..exceptions import OutputExistsError, OutputLockedError, UnsafePathError
 
-__all__ = ["atomic_output", "check_output", "check_input", "check_distinct",
+__all__ = ["atomic_output", "check_output", "names_directory", "output_in_directory",
+           "check_input", "check_distinct",
            "remove_temporaries", "directory_lock", "check_text_header", "LOCK_NAME",
-           "TEMPORARY_PATTERN", "MAX_HEADER_BYTES"]
+           "TEMPORARY_PATTERN", "MAX_HEADER_BYTES", "temporary_affixes", "NAME_MAX"]
 
 #: Largest header (the ``#`` lines of an ECSV table) a table file may have: a table's
 #: header describes its columns in a few kilobytes; astropy parses a huge one slowly.
@@ -87,16 +91,60 @@ def check_text_header(path: str | os.PathLike, *, limit: int = MAX_HEADER_BYTES)
                     "reads")
 
 
+def names_directory(path) -> bool:
+    """Whether the path as typed ends with a separator (``out/``): a directory."""
+    text = os.fspath(path) if isinstance(path, (str, os.PathLike)) else ""
+    return isinstance(text, str) and text.endswith(tuple(s for s in (os.sep, os.altsep) if s))
+
+
+def output_in_directory(path: str | os.PathLike, name: str, *, what: str = "output") -> str:
+    """``path`` unchanged, or, when it ends with a separator (``out/``: a directory),
+    ``name`` inside that directory, which must exist (`FileNotFoundError`; a file there:
+    `UnsafePathError`).
+
+    Examples
+    --------
+    >>> from specutils_colorcal._utils.files import output_in_directory
+    >>> directory = getfixture("tmp_path")
+    >>> output_in_directory(f"{directory}/", "frame.asdf") == f"{directory}/frame.asdf"
+    True
+    >>> output_in_directory("night.asdf", "frame.asdf")
+    'night.asdf'
+    >>> output_in_directory(f"{directory}/new/", "frame.asdf")
+    Traceback (most recent call last):
+    ...
+    FileNotFoundError: output .../new/: no such directory (a name ending with '/' is a \
+directory, written into as .../new/frame.asdf); create it first, or give a file name
+    """
+    if not names_directory(path):
+        return os.fspath(path)
+    text = os.fspath(path)
+    inside = os.path.join(text, name)
+    if not os.path.lexists(text):
+        raise FileNotFoundError(f"{what} {text}: no such directory (a name ending with "
+                                f"'{text[-1]}' is a directory, written into as {inside}); "
+                                "create it first, or give a file name")
+    if not os.path.isdir(text):
+        raise UnsafePathError(f"{what} {text}: ends with '{text[-1]}' (a directory) but is "
+                              f"{_kind(os.stat(text).st_mode)}; give a directory or drop "
+                              f"the '{text[-1]}'")
+    return inside
+
+
 def check_output(path: str | os.PathLike, *, overwrite: bool) -> Path:
     """Return ``path`` as a Path after checking it may be written.
 
     Raises `OutputExistsError` if it exists and ``overwrite`` is false,
-    `UnsafePathError` if it exists and is not a regular file (even with ``overwrite``)
-    or is empty, and `FileNotFoundError`/`PermissionError`/`UnsafePathError` naming the
-    directory when it is missing, not writable or not a directory.
+    `UnsafePathError` if it exists and is not a regular file (even with ``overwrite``),
+    is empty or ends with a separator (``out/`` names a directory), and
+    `FileNotFoundError`/`PermissionError`/`UnsafePathError` naming the directory when
+    it is missing, not writable or not a directory.
     """
     if str(path) == "":
         raise UnsafePathError("the output path is empty; give a file name")
+    if names_directory(path):
+        raise UnsafePathError(f"{os.fspath(path)} ends with '{os.fspath(path)[-1]}': it names "
+                              "a directory, not a file; give a file name inside it")
     path = Path(path)
     try:
         mode = os.stat(path).st_mode
@@ -200,6 +248,56 @@ def _publish(tmp: str, path: Path, *, overwrite: bool) -> None:
         os.unlink(tmp)
 
 
+#: Characters `tempfile.mkstemp` puts between a temporary's prefix and suffix.
+_RANDOM_CHARACTERS = 8
+#: Longest file name (bytes) most filesystems take (ext4, XFS, btrfs, APFS, NTFS).
+NAME_MAX = 255
+
+
+def _name_max(directory: Path) -> int:
+    try:
+        return min(NAME_MAX, int(os.pathconf(directory, "PC_NAME_MAX")))
+    except (AttributeError, OSError, ValueError):
+        return NAME_MAX
+
+
+def _cut(text: str, limit: int) -> str:
+    """The longest start of ``text`` whose file-system encoding fits ``limit`` bytes
+    (not ending inside a UTF-8 character)."""
+    data = os.fsencode(text)[:max(limit, 0)]
+    for drop in range(4):  # a UTF-8 character has at most 4 bytes
+        try:
+            return data[:len(data) - drop].decode("utf-8")
+        except UnicodeDecodeError:
+            continue
+    return os.fsdecode(data)  # not UTF-8 at all: the bytes as they are
+
+
+def temporary_affixes(name: str, *, name_max: int = NAME_MAX) -> tuple[str, str]:
+    """The prefix and suffix of the temporary of an output ``name``:
+    ``.<name>.`` and ``<suffix>.part``, or, when that would not fit ``name_max`` bytes
+    with the random part, ``.<start of name>~<hash>.`` and ``.part``; always matching
+    `TEMPORARY_PATTERN`.
+
+    Examples
+    --------
+    >>> from specutils_colorcal._utils.files import temporary_affixes
+    >>> temporary_affixes("sol.asdf")
+    ('.sol.asdf.', '.asdf.part')
+    >>> prefix, suffix = temporary_affixes("s" * 246 + ".asdf")
+    >>> len(prefix + "12345678" + suffix) <= 255, suffix
+    (True, '.part')
+    """
+    prefix, suffix = f".{name}.", os.path.splitext(name)[1] + ".part"
+    room = name_max - _RANDOM_CHARACTERS
+    if len(os.fsencode(prefix + suffix)) <= room:
+        return prefix, suffix
+    digest = hashlib.sha256(os.fsencode(name)).hexdigest()[:12]
+    suffix = ".part"
+    start = _cut(name, room - len(suffix) - len(digest) - 3)
+    return f".{start}~{digest}.", suffix
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, *, overwrite: bool = False):
     """Context manager yielding a temporary path that is moved to ``path`` on success.
@@ -210,8 +308,8 @@ def atomic_output(path: str | os.PathLike, *, overwrite: bool = False):
     and, should it appear meanwhile, after the body (`OutputExistsError`).
     """
     path = check_output(path, overwrite=overwrite)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix + ".part",
-                               dir=path.parent)
+    prefix, suffix = temporary_affixes(path.name, name_max=_name_max(path.parent))
+    fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=path.parent)
     os.close(fd)
     os.unlink(tmp)  # writers such as asdf and astropy refuse an existing file
     with _TEMPORARIES_LOCK:

@@ -63,7 +63,8 @@ def check_paths(args=None, *, inputs=(), outputs=(), overwrite=None) -> None:
     if overwrite is None:
         overwrite = bool(getattr(args, "overwrite", False))
     inputs = [(label, path) for label, path in inputs if path is not None]
-    outputs = [(label, path) for label, path in outputs if path is not None]
+    outputs = [(label, _into_directory(args, label, path, inputs))
+               for label, path in outputs if path is not None]
     for label, path in outputs:
         if label in PLOT_OPTIONS:
             check_plotting(label, path)
@@ -78,6 +79,37 @@ def check_paths(args=None, *, inputs=(), outputs=(), overwrite=None) -> None:
 
 #: Options whose value is a figure to write.
 PLOT_OPTIONS = ("--plot", "--plots")
+
+#: The suffix of the file an output option writes into a directory given with a
+#: trailing slash (``--output out/``: ``out/<input's stem><suffix>``), per subcommand.
+DIRECTORY_SUFFIXES = {("calibrate", "--output"): ".asdf", ("calibrate", "--plot"): ".png",
+                      ("apply", "--output"): ".fits", ("stack", "--output"): ".fits",
+                      ("badpix", "--output"): ".fits", ("rv", "--output"): ".ecsv",
+                      ("rv", "--plot"): ".png", ("characterize", "--output"): ".ecsv",
+                      ("characterize", "--plot"): ".png"}
+#: The inputs whose name an output in a directory takes, the first present.
+_NAMING_INPUTS = ("SPECTRUM", "FRAME", "SCIENCE", "DARK", "--arc")
+
+
+def _into_directory(args, label: str, path, inputs) -> str:
+    """``path``, or for one ending with a separator (a directory), the file inside it
+    named after the command's main input (`DIRECTORY_SUFFIXES`); ``args`` updated."""
+    from pathlib import Path
+
+    from .._utils.files import names_directory, output_in_directory
+
+    if not names_directory(path):
+        return path
+    suffix = DIRECTORY_SUFFIXES.get((getattr(args, "command", None), label))
+    named = [p for want in _NAMING_INPUTS for lab, p in inputs if lab == want]
+    if suffix is None or not named:
+        raise UsageError(f"{label} {path}: names a directory (it ends with '{path[-1]}'); "
+                         "give a file name")
+    inside = output_in_directory(path, Path(named[0]).stem + suffix, what=label)
+    dest = label.lstrip("-").replace("-", "_")
+    if args is not None and getattr(args, dest, None) == path:
+        setattr(args, dest, inside)
+    return inside
 
 
 def check_plotting(option: str, value) -> None:
