@@ -41,7 +41,8 @@ from ..fit.systematics import SensorSensitivity
 from ..fit.zero_point import velocity_zero_point
 from .budget import BudgetMixin, check_nuisances, check_sensitivity, check_systematic
 from .adapters import apply_to_spectrum, build_gwcs, inverse_grid, to_specreduce
-from .files import FORMAT_NAME, FORMAT_VERSION, fits_hdulist, read_asdf, write_asdf, write_fits
+from .files import (FORMAT_NAME, FORMAT_VERSION, fits_hdulist, output_format, read_asdf,
+                    write_asdf, write_fits)
 from .spectrum import SpectrumMixin
 from .values import (as_pixels, check_drift, check_meta, check_model, check_samples,
                      models_equal, plain, reference_wavelengths, tables_equal, values_equal)
@@ -532,22 +533,30 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
         return to_specreduce(self._model, self._n_pixels)
 
     # ------------------------------------------------------------------ files
-    def write(self, path: str | os.PathLike, *, overwrite: bool = False) -> None:
-        """Write the solution to an ASDF file, atomically.
+    def write(self, path: str | os.PathLike, *, overwrite: bool = False,
+              format: str | None = None) -> None:
+        """Write the solution to an ASDF file (or its FITS export), atomically.
 
         The tree holds ``wcs``, ``wavelength_uncertainty`` (Quantity per pixel),
         ``rv_precision`` (Quantity, m/s), ``covariance``, ``meta`` (with ``format``
         ``"specutils-colorcal solution"``, ``format_version`` and ``package_version``),
         and ``model``, ``n_pixels``, ``dispersion_axis``, ``quality``, ``samples`` (if
-        any), ``reference_model``, ``drift`` and the spectrum (if any) for `read`.
+        any), ``reference_model``, ``drift`` and the spectrum (if any) for `read`, and
+        ``digest``: the SHA-256 of the file's bytes, which `read` checks (a file changed
+        after it was written is refused).
 
         Parameters
         ----------
         path : str or path-like
-            Output file (``.asdf``).
+            Output file: ``.asdf`` for the solution; ``.fits`` (``.fit``, ``.fts``) writes
+            the FITS ``-TAB`` export of `write_fits` instead (which `read` refuses: it
+            holds the wavelengths, not the fit); any other suffix, the ASDF solution.
         overwrite : bool, optional
             Replace an existing file; otherwise `OutputExistsError` is raised and the
             file is left untouched.
+        format : {'asdf', 'fits'}, optional
+            The format, when not the suffix's; a format the suffix contradicts
+            (``write("x.fits", format="asdf")``) is a `ValueError`.
 
         Examples
         --------
@@ -563,7 +572,10 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
         ...     ColorWavelengthSolution.read(path) == sol
         True
         """
-        write_asdf(self, path, overwrite=overwrite)
+        if output_format(path, format) == "fits":
+            write_fits(self, path, overwrite=overwrite)
+        else:
+            write_asdf(self, path, overwrite=overwrite)
 
     @classmethod
     def read(cls, path: str | os.PathLike) -> ColorWavelengthSolution:
@@ -574,8 +586,11 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
         FileNotFoundError
             If ``path`` does not exist.
         SolutionFileError
-            If the file is not ASDF, not a specutils-colorcal solution, damaged, or of a
-            newer format version than this package reads.
+            If the file is not ASDF (the FITS export of `write_fits` included), not a
+            specutils-colorcal solution, changed after it was written (its ``digest``),
+            damaged, inconsistent (a file without a digest: model domain and wcs against
+            ``n_pixels``, finite values, integer ``dof``), or of a newer format version
+            than this package reads.
         """
         return read_asdf(cls, path)
 
@@ -602,7 +617,9 @@ class ColorWavelengthSolution(BudgetMixin, SpectrumMixin):
         """Write the FITS ``-TAB`` export of `to_fits` to ``path``, atomically.
 
         The model and covariance are kept only in the ASDF file (`write`); the FITS file
-        is for readers of FITS WCS (astropy.wcs, DS9, IRAF-style tools).
+        is for readers of FITS WCS (astropy.wcs, DS9, IRAF-style tools), and `read`
+        refuses it ("this is a FITS export; read the ASDF solution"). A ``path`` named
+        ``.asdf`` is a `ValueError`.
 
         Examples
         --------

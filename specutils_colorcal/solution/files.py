@@ -3,8 +3,12 @@
 The ASDF tree (GUIDE §3): ``wcs``, ``wavelength_uncertainty``, ``rv_precision``,
 ``covariance``, ``meta`` (with ``format``, ``format_version``, ``package_version``), and
 ``model``, ``n_pixels``, ``dispersion_axis``, ``quality``, ``samples``,
-``reference_model``, ``drift`` for reading back. Both writers are atomic (a temporary
-file renamed into place).
+``reference_model``, ``drift`` for reading back, and ``digest`` (the SHA-256 of the
+file's bytes, `~specutils_colorcal.solution.digest`: checked on every read before
+anything is parsed; a file without one gets the consistency checks of
+`~specutils_colorcal.solution.semantic`). Both writers are atomic (a temporary file
+renamed into place); ``write`` picks ASDF or the FITS ``-TAB`` export by the suffix
+(`output_format`), and `read_asdf` refuses the export (`check_not_fits`).
 
 Format versions: 1 the keys above; 2 adds ``spectrum_flux`` and ``spectrum_uncertainty``
 (the source spectrum per pixel, Quantities, NaN where unusable) when the solution has
@@ -28,6 +32,7 @@ from __future__ import annotations
 import copy
 import numbers
 import os
+import re
 from pathlib import Path
 
 import astropy.units as u
@@ -42,8 +47,8 @@ from .integrity import check_solution_tree, open_verified, write_tree
 from .semantic import check_semantics
 from .values import RESERVED_META_KEYS, check_meta, plain
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "solution_tree", "write_asdf", "read_asdf",
-           "fits_hdulist", "write_fits"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "SUFFIXES", "solution_tree", "output_format",
+           "write_asdf", "read_asdf", "check_not_fits", "fits_hdulist", "write_fits"]
 
 #: Value of ``meta["format"]`` in every solution file this package writes.
 FORMAT_NAME = "specutils-colorcal solution"
@@ -88,9 +93,68 @@ def solution_tree(solution) -> dict:
     return tree
 
 
+#: The formats of a solution's files, by the suffixes that name them.
+SUFFIXES = {"asdf": (".asdf",), "fits": (".fits", ".fit", ".fts")}
+
+
+def output_format(path: str | os.PathLike, format: str | None = None) -> str:
+    """The format (``"asdf"`` or ``"fits"``) to write ``path`` in: ``format`` if given,
+    else the one its suffix names (ASDF for any other suffix); a `ValueError` for a
+    ``format`` its suffix contradicts, or for a compressed name.
+
+    Examples
+    --------
+    >>> from specutils_colorcal.solution.files import output_format
+    >>> output_format("night1.fits"), output_format("night1.asdf"), output_format("n.sol")
+    ('fits', 'asdf', 'asdf')
+    >>> output_format("night1.fits", "asdf")
+    Traceback (most recent call last):
+    ...
+    ValueError: night1.fits: format='asdf' but the suffix .fits names the FITS export; \
+name the file night1.asdf, or give format='fits' (or no format)
+    """
+    if format is not None and format not in SUFFIXES:
+        raise ValueError(f"format={format!r}: give 'asdf' (the solution) or 'fits' (its "
+                         "FITS -TAB export), or None to choose by the file's suffix")
+    name = Path(path).name
+    suffix = Path(name).suffix.lower()
+    if suffix in (".gz", ".bz2", ".xz", ".zip"):
+        raise ValueError(f"{path}: a compressed solution is not written; name it .asdf "
+                         "(or .fits for the FITS export) and compress it afterwards")
+    named = next((kind for kind, suffixes in SUFFIXES.items() if suffix in suffixes), None)
+    if format is not None and named is not None and named != format:
+        stem = Path(name).stem
+        what = "the ASDF solution" if named == "asdf" else "the FITS export"
+        raise ValueError(f"{path}: format={format!r} but the suffix {suffix} names {what}; "
+                         f"name the file {stem}{SUFFIXES[format][0]}, or give "
+                         f"format={named!r} (or no format)")
+    return format or named or "asdf"
+
+
 def write_asdf(solution, path: str | os.PathLike, *, overwrite: bool = False) -> None:
     """Write ``solution`` to an ASDF file, atomically."""
     write_tree(solution_tree(solution), path, overwrite=overwrite, digest=True)
+
+
+#: What the first header of the package's FITS export names its layout with.
+_FITS_EXPORT_CARD = re.compile(rb"CCFORMAT= '" + FORMAT_NAME.encode() + rb" *'")
+
+
+def check_not_fits(path: Path) -> None:
+    """Refuse a FITS file given as a solution: the package's own export ("this is a FITS
+    export; read the ASDF solution") or any other FITS file (`SolutionFileError`)."""
+    with open(path, "rb") as fh:
+        head = fh.read(4 * 2880)
+    if not head.startswith(b"SIMPLE  ="):
+        return
+    if _FITS_EXPORT_CARD.search(head):
+        raise SolutionFileError(
+            f"{path}: this is a FITS export; read the ASDF solution (the .asdf file of "
+            "ColorWavelengthSolution.write or 'colorcal calibrate --output'): the export "
+            "holds the wavelengths for FITS readers, not the fit")
+    raise SolutionFileError(f"{path} is a FITS file, not a solution; a solution is the "
+                            "ASDF file of ColorWavelengthSolution.write or 'colorcal "
+                            "calibrate --output'")
 
 
 def _check_format(path: Path, meta) -> None:
@@ -131,6 +195,7 @@ def read_asdf(cls, path: str | os.PathLike):
     if not path.exists():
         raise FileNotFoundError(f"solution file {path} does not exist")
     check_input(path, what="solution file")  # a regular file, before its bytes are read
+    check_not_fits(path)
     found = verify_digest(path)  # every byte as written, before anything is parsed
     with open_verified(path) as af:  # checksums, truncation, alias bombs: integrity.py
         tree = af.tree
@@ -209,6 +274,7 @@ def fits_hdulist(solution, *, sampling: float = 1.0):
 def write_fits(solution, path: str | os.PathLike, *, overwrite: bool = False,
                sampling: float = 1.0) -> None:
     """Write the FITS ``-TAB`` export of a solution, atomically."""
+    output_format(path, "fits")  # not into an .asdf name
     hdul = fits_hdulist(solution, sampling=sampling)
     with atomic_output(path, overwrite=overwrite) as tmp:
         hdul.writeto(tmp)
