@@ -415,9 +415,15 @@ def test_write_does_not_overwrite(tmp_path):
     with pytest.raises(OutputExistsError, match="overwrite"):
         sol.write(path)
     assert path.read_bytes() == b"precious"
-    with pytest.raises(OutputExistsError):
-        sol.write_fits(path)
+    with pytest.raises(ValueError, match="names the ASDF solution"):
+        sol.write_fits(path)  # FITS into an .asdf name
     assert path.read_bytes() == b"precious"
+    fits_path = tmp_path / "solution.fits"
+    fits_path.write_bytes(b"precious")
+    with pytest.raises(OutputExistsError):
+        sol.write_fits(fits_path)
+    assert fits_path.read_bytes() == b"precious"
+    fits_path.unlink()
     sol.write(path, overwrite=True)
     assert ColorWavelengthSolution.read(path) == sol
     assert sorted(p.name for p in tmp_path.iterdir()) == ["solution.asdf"]
