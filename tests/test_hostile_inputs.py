@@ -113,6 +113,8 @@ def test_a_block_in_another_file_is_refused(solution_path, tmp_path):
     text = solution_path.read_bytes()
     yaml_end = text.index(b"\xd3BLK")
     head = text[:yaml_end].decode()
+    digest = head.index("\ndigest: sha256:")  # another writer's file: no digest
+    head = head[:digest] + head[head.index("\n", digest + 1):]
     start = head.index("covariance: !core/ndarray-1.1.0")
     line = head.index("source:", start)
     eol = head.index("\n", line)

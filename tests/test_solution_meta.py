@@ -1,6 +1,8 @@
 """A solution's ``meta``: any provenance the package (or a user) puts there is written and
 read back unchanged, and it is the solution's own mapping, as ``CCDData.meta`` is."""
 
+import re
+
 import astropy.units as u
 import numpy as np
 import pytest
@@ -107,11 +109,14 @@ def test_all_hostile_metas_at_once_round_trip(tmp_path):
 
 
 # ---------------------------------------------------------------------- block references
-def _edited(solution_file, tmp_path, replacement):
-    """The file with the covariance's ``source: N`` line replaced."""
+def _edited(solution_file, tmp_path, replacement, *, keep_digest=False):
+    """The file with the covariance's ``source: N`` line replaced (and its digest line
+    removed, as in a file of another writer, unless ``keep_digest``)."""
     text = solution_file.read_bytes()
     end = text.index(b"\xd3BLK")
     head = text[:end].decode()
+    if not keep_digest:
+        head = re.sub(r"^digest: sha256:[0-9a-f]{64}\n", "", head, count=1, flags=re.M)
     line = head.index("source:", head.index("covariance: !core/ndarray-1.1.0"))
     eol = head.index("\n", line)
     bad = tmp_path / "edited.asdf"
@@ -135,6 +140,8 @@ def test_an_array_whose_source_is_not_a_block_is_refused(replacement, shown, tmp
         assert "&id001" in head  # the model's domain and window share an anchor
     with pytest.raises(SolutionFileError, match=f"another file \\(source: {shown}\\)"):
         ColorWavelengthSolution.read(_edited(path, tmp_path, replacement))
+    with pytest.raises(SolutionFileError, match="changed after it was written"):
+        ColorWavelengthSolution.read(_edited(path, tmp_path, replacement, keep_digest=True))
 
 
 def test_a_merge_key_in_an_array_is_refused():
