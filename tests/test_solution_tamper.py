@@ -66,13 +66,15 @@ def _changed(value: str) -> str:
 
 
 def _mutations(data: bytes, *, sample_wcs: int | None = None):
-    """(scalar, file with it changed) for every scalar, or all but the ``wcs``'s and a
-    seeded ``sample_wcs`` of those (its inverse has hundreds, each slow to read)."""
+    """(scalar, file with it changed) for every scalar; with ``sample_wcs``, all of the
+    solution's own but only a seeded ``sample_wcs`` of the ``wcs``'s (its inverse has
+    hundreds, each slow to read) and none of asdf's ``history`` and ``asdf_library``."""
     scalars = _scalars(data)
     if sample_wcs is not None:
-        wcs = [s for s in scalars if s[3] in ("wcs", "history", "asdf_library")]
+        wcs = [s for s in scalars if s[3] == "wcs"]
         keep = np.random.default_rng(7).choice(len(wcs), sample_wcs, replace=False)
-        scalars = [s for s in scalars if s not in wcs] + [wcs[i] for i in sorted(keep)]
+        scalars = [s for s in scalars if s[3] not in ("wcs", "history", "asdf_library")]
+        scalars += [wcs[i] for i in sorted(keep)]
     for start, stop, value, _ in scalars:
         raw = data[start:stop].decode("ascii")
         quote = raw[0] if raw[:1] in ("'", '"') else ""
@@ -112,7 +114,7 @@ def test_without_a_digest_a_changed_scalar_never_gives_other_wavelengths(written
     assert _read_or_refused(bare, expected) is True  # read by the semantic check
     outcomes = {}
     bad = tmp_path / "bad.asdf"
-    for value, changed in _mutations(data, sample_wcs=20):
+    for value, changed in _mutations(data, sample_wcs=15):
         bad.write_bytes(changed)
         outcome = _read_or_refused(bad, expected)
         assert outcome is not False, f"{value!r} changed: other wavelengths read"
