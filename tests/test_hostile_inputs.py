@@ -45,6 +45,7 @@ def solution_path(tmp_path, small_frame):
 def _edit_tree(path, **changes):
     with asdf.open(path, lazy_load=False, memmap=False) as af:
         tree = dict(af.tree)
+        tree.pop("digest")  # edited as another writer would: no digest to check
         tree.update(changes)
         out = Path(str(path).replace(".asdf", "-edited.asdf"))
         asdf.AsdfFile(tree).write_to(out)
@@ -112,6 +113,8 @@ def test_a_block_in_another_file_is_refused(solution_path, tmp_path):
     text = solution_path.read_bytes()
     yaml_end = text.index(b"\xd3BLK")
     head = text[:yaml_end].decode()
+    digest = head.index("\ndigest: sha256:")  # another writer's file: no digest
+    head = head[:digest] + head[head.index("\n", digest + 1):]
     start = head.index("covariance: !core/ndarray-1.1.0")
     line = head.index("source:", start)
     eol = head.index("\n", line)

@@ -402,6 +402,7 @@ def test_read_refuses_a_newer_format_version(tmp_path):
     _solution(_chebyshev()).write(path)
     with asdf.open(path, mode="rw") as af:
         af.tree["meta"]["format_version"] = FORMAT_VERSION + 1
+        del af.tree["digest"]  # another writer's file: no digest
         af.update()
     with pytest.raises(SolutionFileError, match=r"future\.asdf.*newer.*upgrade"):
         ColorWavelengthSolution.read(path)
@@ -414,9 +415,15 @@ def test_write_does_not_overwrite(tmp_path):
     with pytest.raises(OutputExistsError, match="overwrite"):
         sol.write(path)
     assert path.read_bytes() == b"precious"
-    with pytest.raises(OutputExistsError):
-        sol.write_fits(path)
+    with pytest.raises(ValueError, match="names the ASDF solution"):
+        sol.write_fits(path)  # FITS into an .asdf name
     assert path.read_bytes() == b"precious"
+    fits_path = tmp_path / "solution.fits"
+    fits_path.write_bytes(b"precious")
+    with pytest.raises(OutputExistsError):
+        sol.write_fits(fits_path)
+    assert fits_path.read_bytes() == b"precious"
+    fits_path.unlink()
     sol.write(path, overwrite=True)
     assert ColorWavelengthSolution.read(path) == sol
     assert sorted(p.name for p in tmp_path.iterdir()) == ["solution.asdf"]
