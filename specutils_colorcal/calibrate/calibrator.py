@@ -298,7 +298,8 @@ class ColorFractionCalibrator:
             terms = terms + (BackgroundLevels(len(samples.channels), fit.background_degree,
                                               names=samples.channels),)
         terms = terms + sensor_terms(samples, tuple(fit.nuisances), fit.nuisance_priors,
-                                     tuple(self.sensor.wavelength_range.value))
+                                     tuple(self.sensor.wavelength_range.value),
+                                     position=self.sensor.position)
         if samples.offset_modes is not None and samples.offset_modes.shape[0]:
             # the sidebands' estimate, already subtracted: its uncertainty as modes
             terms = terms + (MeasuredOffsets(samples.offset_modes.shape[0]),)

@@ -111,10 +111,13 @@ class FitOptions:
         marginalised into its covariance (`specutils_colorcal.fit.sensor_terms`):
         ``gain`` (a relative gain per channel), ``tilt`` (its linear change across the
         sensor table), ``shift`` (a wavelength shift per sensor curve), ``crosstalk``
-        (the nearest-neighbour fraction of a Bayer mosaic) and ``crosstalk-slope``
-        (and its change with wavelength). A mapping gives each one's 1-sigma prior
+        (the nearest-neighbour fraction of a Bayer mosaic), ``crosstalk-slope``
+        (and its change with wavelength) and ``position`` (the differences between the
+        curves' shifts with the position on the chip; their common part stays at the
+        sensor file's position term, or 0). A mapping gives each one's 1-sigma prior
         (None: the default, ``gain`` 0.02 in log gain, ``tilt`` 0.02, ``shift`` 0.5 Å
-        - a Quantity too -, ``crosstalk`` 0.05); it reads back as such a mapping.
+        and ``position`` 5 Å - Quantities too -, ``crosstalk`` 0.05); it reads back as
+        such a mapping.
     max_iterations : int
         Iterations before the fit is declared not converged.
 

@@ -21,6 +21,13 @@ so that it is marginalised into the solution's covariance:
     *exactly* degenerate with the zero point of λ(x): only its prior bounds it, and the
     zero point's error cannot fall below that prior divided by sqrt(number of curves).
     The differences between the curves' shifts are measured by the data.
+`PositionShifts` (``"position"``)
+    The curves' shift with the position on the chip, ``s_c(x) = Σ_j a_{c,j} u(x)^j``
+    (`specutils_colorcal.sensor.position`): the *differences* between the curves'
+    coefficients are fitted (an orthonormal set of contrasts, each with the prior, mean
+    the sensor file's own differences or 0); the part common to all curves is exactly
+    degenerate with λ(x) and stays at the sensor file's value (0 without a position
+    term). `SensorPosition` applies a sensor file's position term, with nothing fitted.
 `Crosstalk` (``"crosstalk"``)
     The fraction α of each pixel's signal that reaches each of its four nearest
     neighbours (symmetric), ``R' = (1 - 4α) R + α Σ_nn R_nn``: on a Bayer mosaic R and B
@@ -39,14 +46,19 @@ import numpy as np
 from .samples import Samples
 from .terms import NuisanceTerm
 
-__all__ = ["ChannelGains", "ChannelTilts", "ChannelShifts", "Crosstalk", "NUISANCES",
+__all__ = ["ChannelGains", "ChannelTilts", "ChannelShifts", "Crosstalk", "PositionShifts",
+           "SensorPosition", "NUISANCES",
            "sensor_terms", "DEFAULT_PRIORS", "check_nuisances", "fitted_nuisances"]
 
 #: Names accepted by ``ColorFractionCalibrator(nuisances=...)`` and ``--nuisance``.
-NUISANCES = ("gain", "tilt", "shift", "crosstalk", "crosstalk-slope")
+NUISANCES = ("gain", "tilt", "shift", "crosstalk", "crosstalk-slope", "position")
 #: Default 1-sigma priors: log gain (≈ relative gain), the log gain's change across the
-#: sensor table (end to centre), shift in Å, crosstalk fraction.
-DEFAULT_PRIORS = {"gain": 0.02, "tilt": 0.02, "shift": 0.5, "crosstalk": 0.05}
+#: sensor table (end to centre), shift in Å, crosstalk fraction, the position term's
+#: coefficient contrasts in Å (a shift difference between curves at the chip's ends).
+DEFAULT_PRIORS = {"gain": 0.02, "tilt": 0.02, "shift": 0.5, "crosstalk": 0.05,
+                  "position": 5.0}
+#: Wavelength priors (a Quantity accepted).
+_WAVELENGTH_PRIORS = ("shift", "position")
 
 _BAYER_NEIGHBOURS = {"R": {"G1": 2, "G2": 2}, "G1": {"R": 2, "B": 2},
                      "G2": {"R": 2, "B": 2}, "B": {"G1": 2, "G2": 2}}
@@ -142,6 +154,109 @@ class ChannelShifts(NuisanceTerm):
         return np.asarray(params, dtype=float) @ self._map, self._map.copy()
 
 
+class SensorPosition(NuisanceTerm):
+    """A sensor file's position term applied as it is (no parameter).
+
+    Parameters
+    ----------
+    colors : sequence of str
+        The sensor column of each channel.
+    position : `~specutils_colorcal.sensor.position.PositionResponse`
+    """
+
+    name = "sensor position"
+
+    def __init__(self, colors, position) -> None:
+        self.colors = tuple(colors)
+        self.position = position
+        self._shift = None
+        super().__init__([], 0.0)
+
+    def bind(self, samples: Samples) -> None:
+        x = np.asarray(samples.x, dtype=float)
+        self._shift = np.stack([self.position.shift_angstrom(x, c) for c in self.colors])
+
+    def channel_shift(self, params):
+        return self._shift, np.zeros((0,) + self._shift.shape)
+
+
+class PositionShifts(NuisanceTerm):
+    """The differences between the curves' position shifts, prior ``prior_sigma`` (Å).
+
+    Per power ``u^j`` of the position (`~specutils_colorcal.sensor.position`), the
+    curves' coefficients are ``a_j = common_j + Q ν_j`` with ``Q`` an orthonormal basis
+    of the contrasts (columns summing to zero): ``ν`` is fitted with the prior 0 ±
+    ``prior_sigma`` about the sensor file's own contrasts, ``common`` (degenerate with
+    λ(x)) kept at the file's value.
+
+    Parameters
+    ----------
+    colors : sequence of str
+        The sensor column of each channel.
+    prior_sigma : float
+        1-sigma prior (Å) of each contrast coefficient.
+    position : `~specutils_colorcal.sensor.position.PositionResponse`, optional
+        The sensor file's position term (its centre, half width, degree and values);
+        without it the chip's half width from the samples' columns and degree 2.
+    """
+
+    name = "position"
+
+    def __init__(self, colors, prior_sigma: float = DEFAULT_PRIORS["position"], *,
+                 position=None) -> None:
+        self.colors = tuple(colors)
+        self.curves = tuple(dict.fromkeys(self.colors))
+        n = len(self.curves)
+        if n < 2:
+            raise ValueError("the position nuisance needs two sensor curves or more")
+        self.position = position
+        self.degree = 2 if position is None else position.degree
+        # orthonormal contrasts: the null space of the all-ones row
+        self._q = np.linalg.svd(np.ones((1, n)))[2][1:].T  # (n, n - 1)
+        values = np.zeros((n, self.degree))
+        if position is not None:
+            for i, c in enumerate(self.curves):
+                if c in position.coefficients:
+                    values[i] = position.coefficients[c]
+        self._common = values.mean(axis=0)  # (degree,)
+        mean = (self._q.T @ (values - self._common)).T.ravel()  # (degree * (n-1),)
+        labels = [f"position contrast {k + 1} u^{j + 1} [Angstrom]"
+                  for j in range(self.degree) for k in range(n - 1)]
+        super().__init__(labels, mean, prior_mean=mean, prior_sigma=float(prior_sigma))
+        self._map = np.zeros((n, len(self.colors)))
+        for c, column in enumerate(self.colors):
+            self._map[self.curves.index(column), c] = 1.0
+        self._basis = None
+
+    def bind(self, samples: Samples) -> None:
+        x = np.asarray(samples.x, dtype=float)
+        if self.position is not None:
+            centre, half = self.position.centre, self.position.half_width
+        else:
+            lo, hi = float(np.min(x)), float(np.max(x))
+            centre, half = 0.5 * (lo + hi), max(0.5 * (hi - lo), 1.0)
+        t = (x - centre) / half
+        self._basis = np.stack([t ** (j + 1) for j in range(self.degree)])  # (degree, n)
+        # d shift_channel / d ν_{j,k} = (Q[:, k] @ map) * u^j
+        rows = []
+        for j in range(self.degree):
+            for k in range(self._q.shape[1]):
+                rows.append((self._q[:, k] @ self._map)[:, None] * self._basis[j][None, :])
+        self._d = np.stack(rows)  # (P, Ch, n)
+        common = (self._common @ self._basis)[None, :]  # (1, n)
+        self._fixed = np.broadcast_to(common, (len(self.colors), x.size))
+
+    def channel_shift(self, params):
+        nu = np.asarray(params, dtype=float)
+        return self._fixed + np.tensordot(nu, self._d, axes=1), self._d
+
+    def coefficients(self, params) -> dict:
+        """Sensor column -> coefficients (Å) of ``u, u², ...`` at ``params``."""
+        nu = np.asarray(params, dtype=float).reshape(self.degree, -1)  # (degree, n-1)
+        values = self._common[None, :] + (self._q @ nu.T)  # (n, degree)
+        return {c: tuple(float(v) for v in values[i]) for i, c in enumerate(self.curves)}
+
+
 class Crosstalk(NuisanceTerm):
     """Nearest-neighbour crosstalk fraction of a Bayer mosaic, prior ``0 ± prior_sigma``.
 
@@ -198,9 +313,13 @@ class Crosstalk(NuisanceTerm):
         return response + alpha * mixed, d, linear, extra
 
 
-def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None) -> tuple:
+def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None, *,
+                 position=None) -> tuple:
     """The sensor nuisance terms named in ``nuisances`` for ``samples``, in the order
-    crosstalk (in the pixels), gain and tilt (after), shift (of the curves).
+    crosstalk (in the pixels), gain and tilt (after), shift and position (of the curves).
+
+    A sensor's position term (``position``) is applied as it is (`SensorPosition`), or,
+    with the ``"position"`` nuisance, as the prior of `PositionShifts`.
 
     Parameters
     ----------
@@ -211,6 +330,9 @@ def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None
         Name -> 1-sigma prior replacing `DEFAULT_PRIORS`.
     wavelength_range : tuple of float, optional
         The sensor table's range (Å), needed for ``"tilt"``.
+    position : `~specutils_colorcal.sensor.position.PositionResponse`, optional
+        The sensor file's position term (`SensorResponse.position
+        <specutils_colorcal.SensorResponse.position>`).
 
     Examples
     --------
@@ -237,6 +359,10 @@ def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None
         terms.append(ChannelTilts(samples.channels, wavelength_range, sigma["tilt"]))
     if "shift" in names:
         terms.append(ChannelShifts(samples.colors, sigma["shift"]))
+    if "position" in names:
+        terms.append(PositionShifts(samples.colors, sigma["position"], position=position))
+    elif position is not None:
+        terms.append(SensorPosition(samples.colors, position))
     return tuple(terms)
 
 
@@ -259,7 +385,7 @@ def check_nuisances(nuisances, priors) -> tuple[tuple[str, ...], dict]:
             raise ValueError(f"nuisance_priors names {name!r}; choose among "
                              f"{list(DEFAULT_PRIORS)} (crosstalk-slope takes crosstalk's)")
         if isinstance(value, u.Quantity):
-            if name != "shift":
+            if name not in _WAVELENGTH_PRIORS:
                 raise u.UnitsError(f"the {name} prior is a plain number, got {value}")
             value = value.to_value(u.AA)
         value = float(value)
@@ -271,7 +397,7 @@ def check_nuisances(nuisances, priors) -> tuple[tuple[str, ...], dict]:
 
 def fitted_nuisances(result, terms) -> dict:
     """label -> (value, sigma) of the sensor nuisances among ``terms`` in a fit result."""
-    kinds = (ChannelGains, ChannelTilts, ChannelShifts, Crosstalk)
+    kinds = (ChannelGains, ChannelTilts, ChannelShifts, Crosstalk, PositionShifts)
     labels = {label for t in terms if isinstance(t, kinds)
               for label in t.labels}
     sigma = result.nuisance_sigma

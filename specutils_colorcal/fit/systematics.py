@@ -13,8 +13,11 @@ residuals with respect to ``z``. So the solution's systematic covariance is
 ``A Aᵀ`` with ``A = -[H⁻¹ Jᵀ J_z]_θ`` (`SensorSensitivity`), the error of the
 estimator actually used (not of one that would also fit ``z``). A shift σ_s of the
 table's wavelength scale moves λ(x) by the same amount at every pixel: one more
-column of A, ``-σ_s v`` (``B v = 1``). Because every mode keeps its identity, two
-solutions made with the same sensor file share their modes, and their difference
+column of A, ``-σ_s v`` (``B v = 1``). The error of a sensor's position term
+(`specutils_colorcal.sensor.position`) moves λ(x) by its part common to the curves
+(degenerate with λ(x)): a few more columns, ``B⁺ Σ_j L_jl u(x)^j`` with ``L L^T``
+that common part's covariance (identities -2, -3, ...). Because every mode keeps its
+identity, two solutions made with the same sensor file share their modes, and their difference
 carries only ``(A₁ - A₂)`` of them: the part of the sensor error common to both epochs
 cancels (`specutils_colorcal.solution.differential`).
 
@@ -42,7 +45,8 @@ from .models import design_matrix, free_parameters
 from .terms import NuisanceTerm
 
 __all__ = ["SensorErrorModes", "SensorSensitivity", "sensor_sensitivity",
-           "interpolation_weights", "wavelength_scale_block", "with_scale_block"]
+           "interpolation_weights", "wavelength_scale_block", "position_block",
+           "with_scale_block"]
 
 
 class SensorErrorModes(NuisanceTerm):
@@ -250,11 +254,34 @@ def sensor_sensitivity(samples, sensor, model, nuisance, terms,
                             int(np.max(samples.x)) + 1)
 
 
+def position_block(sensor, model, n_pixels: int) -> np.ndarray | None:
+    """The sensitivity columns (p x degree) of the error of the sensor's position term:
+    its part common to the curves moves λ(x) by ``Σ_j δa_j u(x)^j``; None when the sensor
+    has no position term or no covariance for it."""
+    position = sensor.position
+    if position is None or position.covariance is None:
+        return None
+    d, n_curves = position.degree, len(position.colors)
+    average = np.kron(np.full((1, n_curves), 1.0 / n_curves), np.eye(d))  # (d, d n)
+    common = average @ position.covariance @ average.T
+    values, vectors = np.linalg.eigh(0.5 * (common + common.T))
+    factor = vectors * np.sqrt(np.clip(values, 0.0, None))[None, :]  # L Lᵀ = common
+    x = np.arange(int(n_pixels), dtype=float)
+    b = design_matrix(model, x)
+    moved = position.basis(x).T @ factor  # (n, d): λ(x) change per unit of each column
+    return np.linalg.lstsq(b, moved, rcond=None)[0]
+
+
 def with_scale_block(matrix, ids, sensor, model, n_pixels: int) -> SensorSensitivity:
     """The `SensorSensitivity` of mode columns ``matrix`` (p x M, identities ``ids``),
-    with the wavelength-scale column (identity -1) appended when the sensor has one."""
+    with the wavelength-scale column (identity -1) appended when the sensor has one, and
+    the position term's columns (identities -2, -3, ...) when it has one with errors."""
     scale = wavelength_scale_block(sensor, model, n_pixels)
     if scale is not None:
         matrix = np.hstack([matrix, scale])
         ids = np.concatenate([ids, [-1]])
+    position = position_block(sensor, model, n_pixels)
+    if position is not None:
+        matrix = np.hstack([matrix, position])
+        ids = np.concatenate([ids, -2 - np.arange(position.shape[1])])
     return SensorSensitivity(matrix, np.asarray(ids).astype(int), error_fingerprint(sensor))

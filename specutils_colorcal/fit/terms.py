@@ -13,7 +13,8 @@ on them, and up to four hooks, each optional:
 
 ``channel_shift(params)``
     A wavelength shift (Å) per channel: channel c's response is evaluated at
-    ``λ - shift_c`` (a sensor curve that is off in wavelength).
+    ``λ - shift_c`` (a sensor curve that is off in wavelength); per channel and column
+    for a shift that changes with the position on the chip.
 ``response_offset(params, λ)``
     An additive change of the channel responses at the wavelengths λ (the error modes
     of a sensor file: `specutils_colorcal.fit.systematics.SensorErrorModes`), applied
@@ -79,7 +80,8 @@ class NuisanceTerm:
 
     # Hooks: each returns None when the term does not act that way.
     def channel_shift(self, params):
-        """(shift (Ch,) in Å, d shift / d params (P, Ch)) or None."""
+        """(shift (Ch,) in Å, d shift / d params (P, Ch)) or None; or, for a shift that
+        changes along the dispersion, (shift (Ch, n), d shift / d params (P, Ch, n))."""
         return None
 
     def response_offset(self, params, lam):
@@ -359,7 +361,7 @@ class SampleModel:
         for term, sl in zip(self.terms, self._slices):
             hook = term.channel_shift(nu[sl])
             if hook is not None:
-                shift = shift + hook[0]
+                shift = _added_shift(shift, hook[0])
                 dshift.append((sl, hook[1]))
         if np.any(shift):
             qe = np.empty((n_ch, lam.size))
@@ -381,7 +383,7 @@ class SampleModel:
         dnu = np.zeros((self.n_params,) + qe.shape) if self._response_terms \
             else np.broadcast_to(0.0, (self.n_params,) + qe.shape)  # no term acts here
         for sl, d in dshift:
-            dnu[sl] -= d[:, :, None] * dqe[None, :, :]
+            dnu[sl] -= (d if d.ndim == 3 else d[:, :, None]) * dqe[None, :, :]
             acting[sl] = True
         for term, sl in zip(self.terms, self._slices):
             hook = term.response_offset(nu[sl], lam)
@@ -464,6 +466,14 @@ class SampleModel:
         if constant:
             self._offset_cache = ([d for _, _, d in hooks], doffset)
         return doffset
+
+
+def _added_shift(shift, more) -> np.ndarray:
+    """Two channel shifts summed: per channel (Ch,), or per channel and column (Ch, n)."""
+    more = np.asarray(more, dtype=float)
+    if shift.ndim != more.ndim:
+        shift, more = (shift[:, None], more) if shift.ndim == 1 else (shift, more[:, None])
+    return shift + more
 
 
 def default_terms(samples: Samples, fit_groups: bool, log_gain=None):

@@ -30,6 +30,7 @@ from .._utils.files import atomic_output, check_text_header
 from .._utils.validation import as_wavelength_angstrom
 from ..exceptions import SensorFileError
 from . import library
+from .position import META_KEY, PositionResponse
 from .uncertainty import ERR_CORRELATION_KEY, SCALE_ERR_KEY, constrained_span, uncertainty_length
 
 if TYPE_CHECKING:
@@ -152,6 +153,7 @@ class SensorResponse:
         self._scale_err = uncertainty_length(self.meta, SCALE_ERR_KEY, label)
         if note is not None:
             self.meta["trimmed"] = note
+        self._position = _position_term(self.meta, label)
         #: The file the response was read from (set by `read`), named in error messages.
         self.source: str | None = None
         from scipy.interpolate import PchipInterpolator
@@ -224,6 +226,41 @@ class SensorResponse:
         """1-sigma error of the table's wavelength scale (Å; a shift common to all
         curves), or None. From the table meta ``wavelength_scale_err``."""
         return None if self._scale_err is None else self._scale_err * u.AA
+
+    @property
+    def position(self) -> PositionResponse | None:
+        """The curves' shift with the position on the chip
+        (`~specutils_colorcal.sensor.position.PositionResponse`, from the meta
+        ``position_response``), or None: the same curves at every column."""
+        return self._position
+
+    def with_position(self, position: PositionResponse | None) -> SensorResponse:
+        """A copy carrying the position term ``position`` (None: without one).
+
+        Examples
+        --------
+        >>> import astropy.units as u
+        >>> from specutils_colorcal import SensorResponse
+        >>> from specutils_colorcal.sensor.position import PositionResponse
+        >>> s = SensorResponse.builtin("kai11002-like")
+        >>> moved = s.with_position(PositionResponse.quadratic(2 * u.AA, n_pixels=4008))
+        >>> s.position is None, moved.position.coefficients["R"]
+        (True, (0.0, 2.0))
+        """
+        if position is not None and not isinstance(position, PositionResponse):
+            raise TypeError(f"position must be a PositionResponse or None, got "
+                            f"{type(position).__name__}")
+        meta = {k: v for k, v in self.meta.items() if k != META_KEY}
+        if position is not None:
+            unknown = [c for c in position.colors if c not in self._qe]
+            if unknown:
+                raise ValueError(f"the position term names colour(s) {unknown} that "
+                                 f"{self.label} lacks; it has {list(self.colors)}")
+            meta[META_KEY] = position.to_meta()
+        new = SensorResponse(self.wavelength, self._qe, name=self.name,
+                             uncertainty=self._unc, meta=meta)
+        new.source = self.source
+        return new
 
     def __repr__(self) -> str:
         lo, hi = self._lam[0], self._lam[-1]
@@ -529,6 +566,20 @@ def _lit_rows(lam, total, label):
         parts.append(f"{lam.size - 1 - last} at the long end ({span(last + 1, lam.size - 1)})")
     note = f"trimmed all-zero rows (every colour 0): {' and '.join(parts)}"
     return slice(first, last + 1), note
+
+
+def _position_term(meta, label) -> PositionResponse | None:
+    """The position term of a sensor's meta, or None (a file without one)."""
+    value = meta.get(META_KEY)
+    if value is None:
+        return None
+    if isinstance(value, PositionResponse):
+        meta[META_KEY] = value.to_meta()
+        return value
+    if not isinstance(value, Mapping):
+        raise SensorFileError(f"{label}: the meta {META_KEY!r} must be a mapping, got "
+                              f"{type(value).__name__}")
+    return PositionResponse.from_meta(value, source=label)
 
 
 def available_sensors() -> list[str]:

@@ -113,6 +113,9 @@ def error_fingerprint(sensor) -> str:
             h.update(np.ascontiguousarray(err).tobytes())
     for value in (sensor.correlation_length, sensor.wavelength_scale_uncertainty):
         h.update(repr(None if value is None else float(value.to_value(u.AA))).encode())
+    position = getattr(sensor, "position", None)
+    if position is not None:  # (files without one keep their fingerprint)
+        h.update(repr(sorted(position.to_meta().items())).encode())
     return h.hexdigest()[:16]
 
 

@@ -13,6 +13,11 @@ frames show and that a calibrator must survive:
 * ``nonlinearity`` - the relative loss of signal at the full well of a response that is
   linear up to ``linear_fraction`` of the well and compresses quadratically above it;
   ``declare_linearity_limit`` writes that level as ``LINLIMIT``;
+* ``color_shift`` - every colour curve shifted in wavelength with the column (the chief
+  ray's angle through dyes and microlenses): an edge shift, quadratic about the frame's
+  centre, common to the curves or per curve, or any
+  `~specutils_colorcal.sensor.position.PositionResponse` (added to the sensor's own
+  position term, if it has one);
 
 and ``pedestal`` (the camera's bias level, which, when low, lets the ADC clip noise at
 0) is `~specutils_colorcal.simulate.simulate_bayer_frame`'s own argument. A tilted or
@@ -26,12 +31,16 @@ from __future__ import annotations
 
 import dataclasses
 
+from collections.abc import Mapping
+
+import astropy.units as u
 import numpy as np
 
 from .._utils.validation import positive_float
+from ..sensor.position import PositionResponse
 
 __all__ = ["Imperfections", "apply_crosstalk", "scattered_light_field", "defect_field",
-           "compress"]
+           "compress", "color_shifts"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,12 +63,20 @@ class Imperfections:
         Fraction of the well up to which the response is linear.
     declare_linearity_limit : bool
         Write the linear limit as ``LINLIMIT`` (ADU) in the frame's header.
+    color_shift : Quantity, mapping or PositionResponse, optional
+        The colour curves' wavelength shift with the column: a Quantity (the shift of
+        every curve at the frame's ends, quadratic about its centre), a mapping sensor
+        column -> such a Quantity (a different shift per curve), or a
+        `~specutils_colorcal.sensor.position.PositionResponse`.
 
     Examples
     --------
     >>> from specutils_colorcal.simulate import Imperfections
     >>> Imperfections(offset=3.0, hot_pixels=300).offset
     3.0
+    >>> import astropy.units as u
+    >>> Imperfections(color_shift=0.5 * u.nm).color_shift
+    <Quantity 0.5 nm>
     """
 
     offset: float = 0.0
@@ -70,8 +87,16 @@ class Imperfections:
     nonlinearity: float = 0.0
     linear_fraction: float = 0.8
     declare_linearity_limit: bool = False
+    color_shift: object = None
 
     def __post_init__(self):
+        shift = self.color_shift
+        if shift is not None and not isinstance(shift, (u.Quantity, Mapping,
+                                                        PositionResponse)):
+            raise TypeError(f"color_shift must be a wavelength Quantity, a mapping colour -> "
+                            f"Quantity or a PositionResponse, got {type(shift).__name__}")
+        if isinstance(shift, (u.Quantity, Mapping)):
+            PositionResponse.quadratic(shift, n_pixels=3)  # checks the units and values
         for name in ("scattered_light", "nonlinearity"):
             positive_float(getattr(self, name), name, allow_zero=True)
         if not 0.0 <= float(self.crosstalk) <= 0.1:
@@ -88,6 +113,33 @@ class Imperfections:
         return bool(self.offset or self.scattered_light or self.hot_pixels
                     or self.cosmic_rays or self.crosstalk or self.nonlinearity
                     or self.declare_linearity_limit)
+
+
+def color_shifts(sensor, color_shift, n: int) -> dict:
+    """Sensor column -> shift (Å) of its curve at every column ``0 .. n-1``: the
+    sensor's position term plus ``color_shift`` (see `Imperfections`); empty if none.
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal import SensorResponse
+    >>> from specutils_colorcal.simulate.effects import color_shifts
+    >>> s = color_shifts(SensorResponse.builtin("kai11002-like"), {"R": 1 * u.nm}, 5)
+    >>> list(s), s["R"].tolist()
+    (['R'], [10.0, 2.5, 0.0, 2.5, 10.0])
+    """
+    terms = [] if sensor.position is None else [sensor.position]
+    if isinstance(color_shift, PositionResponse):
+        terms.append(color_shift)
+    elif color_shift is not None:
+        terms.append(PositionResponse.quadratic(color_shift, n_pixels=n,
+                                                colors=sensor.colors))
+    x = np.arange(n, dtype=float)
+    out: dict = {}
+    for term in terms:
+        for color in term.colors:
+            out[color] = out.get(color, 0.0) + term.shift_angstrom(x, color)
+    return out
 
 
 def apply_crosstalk(electrons, fraction: float) -> np.ndarray:

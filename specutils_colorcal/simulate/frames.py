@@ -20,7 +20,7 @@ from ..detector import Detector
 from ..lamps.photons import lamp_photons
 from ._common import (frame_meta, make_rng, mosaic, mosaic_geometry, record, trace_profile,
                       trace_slice)
-from .effects import (Imperfections, apply_crosstalk, compress, defect_field,
+from .effects import (Imperfections, apply_crosstalk, color_shifts, compress, defect_field,
                       scattered_light_field)
 
 __all__ = ["SimulatedFrame", "simulate_bayer_frame", "line_positions", "simulate_arc_frame"]
@@ -139,8 +139,10 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
                            fill_fraction=fill_fraction, lamp_spectrum=lamp_spectrum,
                            peak_profile=float(np.min(profile.max(axis=0))))
     columns = sensor.bayer_qe_colors()
-    # Expected electrons: photons(x) * profile(r) * QE_{label(r, x)}(λ(x)).
-    expected = mosaic({letter: sensor.evaluate_angstrom(lam, [col])[0][0] * photons
+    effects = Imperfections() if imperfections is None else imperfections
+    shifts = color_shifts(sensor, effects.color_shift, lam.size)
+    # Expected electrons: photons(x) * profile(r) * QE_{label(r, x)}(λ(x) - shift(x)).
+    expected = mosaic({letter: _qe_at(sensor, lam - shifts.get(col, 0.0), col) * photons
                        for letter, col in columns.items()}, profile, pattern, dispersion_axis)
     shape = expected.shape
     if pixel_response is not None:
@@ -148,7 +150,6 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
         if response.shape != shape:
             raise ValueError(f"pixel_response has shape {response.shape}, the frame {shape}")
         expected = expected * response
-    effects = Imperfections() if imperfections is None else imperfections
     expected, response = _imperfect(expected, effects, sensor, lam, photons, pattern,
                                     dispersion_axis, detector, gen)
     data = record(expected, detector, gen, pedestal, response) + effects.offset
@@ -161,6 +162,17 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
                           trace_rows=trace_slice(centre, sigma, n_rows), pattern=pattern,
                           dispersion_axis=dispersion_axis, trace_center=centres,
                           imperfections=imperfections)
+
+
+def _qe_at(sensor, lam, column):
+    """``column``'s QE at the wavelengths ``lam`` (Å), refusing any outside the table."""
+    qe = sensor.evaluate_angstrom(lam, [column])[0][0]
+    if not np.all(np.isfinite(qe)):
+        lo, hi = sensor.wavelength_range.to_value(u.AA)
+        raise ValueError(f"the colour shift moves the curve {column!r} off the sensor table "
+                         f"({lo:g}-{hi:g} Angstrom) at some column; use a smaller shift or "
+                         "a table reaching further")
+    return qe
 
 
 def _imperfect(expected, effects, sensor, lam, photons, pattern, dispersion_axis, detector,
@@ -314,8 +326,11 @@ def simulate_arc_frame(sensor, wavelength, detector: Detector | None = None, *, 
     x = np.arange(lam.size, dtype=float)
     share = _pixel_integrated_psf(x[None, :], xl[:, None], sigma_psf)  # (n_lines, n)
     columns = sensor.bayer_qe_colors()
-    qe_lines = {letter: sensor.evaluate_angstrom(wl, [col])[0][0]
-                for letter, col in columns.items()}
+    # a line seen at x_l through curves shifted there by the sensor's position term
+    shifts = color_shifts(sensor, None, lam.size)
+    xs = np.arange(lam.size, dtype=float)
+    qe_lines = {letter: _qe_at(sensor, wl - np.interp(xl, xs, shifts[col]) if col in shifts
+                               else wl, col) for letter, col in columns.items()}
     per_colour = {letter: (inten * q) @ share for letter, q in qe_lines.items()}
     peak = max(float(np.max(v)) for v in per_colour.values()) * float(profile.max())
     scale = positive_float(fill_fraction, "fill_fraction") * detector.well_depth / peak
