@@ -36,8 +36,10 @@ from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.exceptions import (CalibrationError, ColorCalWarning,
                                            UncharacterisedSensorWarning)
 from specutils_colorcal.calibrate.pattern_check import PatternMismatchError
+from specutils_colorcal.fit import FitOptions
 from specutils_colorcal.fit.misfit import chi2_limit
 from specutils_colorcal.fit.zero_point import velocity_zero_point
+from specutils_colorcal.sensor.position import PositionResponse
 from specutils_colorcal.simulate import Imperfections, distorted_solutions, simulate_bayer_frame
 
 SENSOR = "nikon-d5100"
@@ -69,6 +71,39 @@ CASES = {
         imperfections=Imperfections(nonlinearity=0.02, declare_linearity_limit=True),
         fill_fraction=0.97),
 }
+
+
+def _per_colour(edge_nm):
+    """Per-colour shifts about a common one: R 1.5, G 1, B 0.5 times the edge shift."""
+    return {c: f * edge_nm * u.nm for c, f in (("R", 1.5), ("G", 1.0), ("B", 0.5))}
+
+
+def _position_term(shift):
+    """The sensor with the right (or only the common part of a) position term."""
+    term = PositionResponse.quadratic(shift, n_pixels=4008)
+    return lambda sensor: sensor.with_position(term)
+
+
+# The colour response shifted with the column (chief-ray angle through dyes and
+# microlenses), quadratic about the chip's centre; "_sensor" is the sensor file the
+# calibrator is given, "_fit" its FitOptions.
+for _edge in (0.2, 0.5, 1.0):
+    _common = Imperfections(color_shift=_edge * u.nm)
+    CASES[f"colour shift with position {_edge} nm"] = dict(imperfections=_common)
+    CASES[f"colour shift with position {_edge} nm (position term)"] = dict(
+        imperfections=_common, _sensor=_position_term(_edge * u.nm))
+for _edge in (0.2, 0.5):
+    _shifts = Imperfections(color_shift=_per_colour(_edge))
+    CASES[f"per-colour {_edge} nm"] = dict(imperfections=_shifts)
+    CASES[f"per-colour {_edge} nm (gain+tilt+shift)"] = dict(
+        imperfections=_shifts, _fit=FitOptions(nuisances=("gain", "tilt", "shift")))
+    CASES[f"per-colour {_edge} nm (position nuisance)"] = dict(
+        imperfections=_shifts, _fit=FitOptions(nuisances=("position",)))
+    CASES[f"per-colour {_edge} nm (common term + position nuisance)"] = dict(
+        imperfections=_shifts, _sensor=_position_term(_edge * u.nm),
+        _fit=FitOptions(nuisances=("position",)))
+    CASES[f"per-colour {_edge} nm (position term)"] = dict(
+        imperfections=_shifts, _sensor=_position_term(_per_colour(_edge)))
 WRONG_PATTERNS = ("GRBG", "GBRG", "BGGR")
 
 
@@ -86,7 +121,9 @@ def frame_seeds(n_frames, seed):
 
 def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
     truths, seeds = frame_seeds(n_frames, seed)
-    cal = ColorFractionCalibrator(sensor, REFERENCE)
+    kwargs = dict(kwargs)
+    fit_sensor = kwargs.pop("_sensor", lambda s: s)(sensor)
+    cal = ColorFractionCalibrator(fit_sensor, REFERENCE, fit=kwargs.pop("_fit", FitOptions()))
     errors, predicted, warned, chi2_warned, failed, times = [], [], 0, 0, 0, []
     for truth, s in zip(truths, seeds):
         ccd = simulate(sensor, truth, int(s), **kwargs)
@@ -116,7 +153,7 @@ def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
     if clean is not None and failed == 0 and len(clean) == n:
         diff = errors - clean
         paired = (f"  vs clean: mean {diff.mean():6.0f} std {diff.std(ddof=1):6.0f}")
-    print(f"  {name:38s} mean {mean:7.0f}  std {std:6.0f}  pred {pred:6.0f}  "
+    print(f"  {name:56s} mean {mean:7.0f}  std {std:6.0f}  pred {pred:6.0f}  "
           f"std/pred {std / pred:5.2f}  bias ok: {'yes' if bias_ok else 'NO '}  "
           f"scatter ok: {'yes' if scatter_ok else 'NO '}  warned {warned}/{n} "
           f"(chi2 {chi2_warned})  failed {failed}  fit {np.median(times):.2f} s{paired}",

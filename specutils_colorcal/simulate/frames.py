@@ -107,8 +107,11 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
         values where the signal is below the read noise). A low pedestal lets the ADC
         clip the noise at 0.
     imperfections : `~specutils_colorcal.simulate.Imperfections`, optional
-        Residual offset, scattered light, hot pixels, cosmic rays, crosstalk and a
-        non-linear well (see `specutils_colorcal.simulate.effects`).
+        Residual offset, scattered light, hot pixels, cosmic rays, crosstalk, a
+        non-linear well and colour curves shifted with the column (see
+        `specutils_colorcal.simulate.effects`). A sensor with a position term
+        (`SensorResponse.position <specutils_colorcal.SensorResponse.position>`) shifts
+        its curves column by column too.
     rng, seed :
         Randomness (give one).
     noise : bool
