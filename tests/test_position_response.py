@@ -218,3 +218,37 @@ def test_position_error_enters_the_systematic_block(sensor):
     var = np.sum((b @ block) ** 2, axis=1)  # the λ(x) variance it gives
     u2 = ((np.arange(N) - 499.5) / 499.5) ** 2
     np.testing.assert_allclose(var, 1.0 * u2**2, atol=1e-6)  # (3 / 3 curves) u⁴
+
+
+# ---------------------------------------------------------------- characterisation
+def test_term_measured_from_pairs_at_three_positions():
+    """Pairs with the spectrum at three places: the table of the first holds the shift
+    of its own columns; the common term comes back and the calibrations are unbiased."""
+    from specutils_colorcal.characterize.position import fit_position_response
+
+    d5100 = SensorResponse.builtin("nikon-d5100")
+    fine = np.arange(4100.0, 7300.0, 5.0)  # (a table interpolated finer than the shift)
+    true = SensorResponse(fine * u.AA, {c: d5100.evaluate_angstrom(fine, [c])[0][0]
+                                        for c in d5100.colors}, name="fine")
+    term = PositionResponse.quadratic(5 * u.AA, n_pixels=N)
+    lam0 = linear_reference(N, 4900 * u.AA, 6900 * u.AA)
+    step = 2000 / (N - 1) * u.AA
+    arcs = [lam0, lam0 - 200 * step, lam0 + 150 * step]
+    x0 = np.interp(fine, lam0.value, np.arange(N))  # where pair 0 saw each λ
+    table = SensorResponse(fine * u.AA, {c: np.nan_to_num(true.evaluate_angstrom(
+        fine - term.shift_angstrom(x0, c), [c])[0][0]) for c in true.colors}, name="pair 0")
+    moved = true.with_position(term)
+    continua = [frame(moved, lam).ccd for lam in arcs]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ColorCalWarning)
+        before = [z_score(ColorFractionCalibrator(table, [a[0].value, a[-1].value] * u.AA)
+                          .fit(ccd), a) for ccd, a in zip(continua, arcs)]
+        sensor, solutions = fit_position_response(table, continua, arcs)
+    assert max(abs(z) for z in before) > 3.0
+    for c in ("R", "G", "B"):
+        np.testing.assert_allclose(sensor.position.coefficients[c], [0.0, 5.0], atol=0.1)
+    assert sensor.position.covariance.shape == (6, 6)
+    for solution, lam in zip(solutions, arcs):
+        assert abs(z_score(solution, lam)) < 0.1
+    with pytest.raises(ValueError, match="already has a position term"):
+        fit_position_response(sensor, continua, arcs)
