@@ -224,3 +224,49 @@ def test_clean_frames_lose_no_pixels_to_the_rejection(case):
     assert sol.quality["excluded"]["rejected"] <= 3
     z = velocity_zero_point(sol.wavelength(), truth) / sol.rv_precision
     assert abs(float(z)) < 4.0
+
+
+@pytest.mark.parametrize("zeros", ["rounded", "set to 0"])
+def test_exact_zeros_off_a_noise_free_trace_are_not_clipping(zeros):
+    """A noise-free frame whose background is exactly 0 (rounded to whole ADU, or set to
+    0 below 1 ADU): 28 % of the pixels sit at 0 in runs, not scattered like clipped
+    noise. No ADC-floor warning and no correction (which moved it by -50 km/s, 2.2 sigma,
+    when the zeros were taken for clipped noise of the header's RDNOISE)."""
+    from astropy.nddata import CCDData
+
+    sensor = SensorResponse.builtin("nikon-d5100")
+    truth = (4720.0 + 3.8 * np.arange(600)) * u.AA
+    detector = Detector(gain=2.0, read_noise=6.0, well_depth=30000.0, bits=16)
+    sim = simulate_bayer_frame(sensor, truth, detector, n_rows=32, trace_sigma=3.0,
+                               temperature=3200 * u.K, noise=False)
+    data = np.asarray(sim.ccd.data)
+    data = np.rint(data) if zeros == "rounded" else np.where(data < 1.0, 0.0, data)
+    assert 0.25 < np.mean(data == 0) < 0.5  # the floor check's range
+    cal = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        sol = cal.fit(CCDData(data, unit="adu", meta=sim.ccd.meta))
+    assert not [w for w in seen if "ADC's floor" in str(w.message)]
+    z = velocity_zero_point(sol.wavelength(), truth) / sol.rv_precision
+    assert abs(float(z)) < 0.5
+
+
+def test_the_floor_check_tells_clipped_noise_from_runs_of_zeros():
+    """`noise_is_cut`: noise of 0.3-6 ADU clipped at 0 is clipped noise (the changes along
+    a row are those of independent draws), a smooth signal cut at 0 is not."""
+    from specutils_colorcal.extract.floor import noise_at_floor, noise_is_cut
+
+    rng = np.random.default_rng(7)
+    no_bad = np.zeros((48, 300), bool)
+    level = np.linspace(-3.0, 8.0, 48)[:, None] * np.ones((1, 300))
+    for sigma in (0.3, 1.0, 6.0):
+        clipped = np.maximum(np.rint(level * sigma + rng.normal(0.0, sigma, level.shape)), 0)
+        changes, expected, _ = noise_at_floor(clipped, no_bad, 0.0)
+        assert changes / expected == pytest.approx(1.0, abs=0.15)
+        assert noise_is_cut(clipped, no_bad, 0.0)
+    smooth = np.maximum(np.rint(level * 2.0 + np.linspace(-4.0, 4.0, 300)), 0.0)
+    assert not noise_is_cut(smooth, no_bad, 0.0)
+    # pixels left out count neither way: the clipped half of a frame still reads clipped
+    half = no_bad.copy()
+    half[:, 150:] = True
+    assert noise_is_cut(np.where(half, 0.0, clipped), half, 0.0)

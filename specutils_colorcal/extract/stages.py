@@ -30,7 +30,7 @@ from .._utils.warn import warn
 from ..bayer.pattern import resolve_pattern, validate_pattern
 from ..exceptions import FrameError
 from .background import Background, sideband_background
-from .floor import adc_floor
+from .floor import adc_floor, noise_is_cut
 from .options import ExtractionOptions
 from .profile import clipping_bias, parity_rows, reject_outliers, slot_fractions, slot_weights
 from .trace import TraceFit, centroid_drift, find_trace_in_rows, profile_width, refine_trace
@@ -230,13 +230,19 @@ def window_block(data, mask, idx, saturation) -> WindowBlock:
 
 def adc_clipping(data, frame_bad, region, idx, sigma):
     """(floor, fraction of pixels at it, ADC step, whether the noise is clipped), over
-    the rows the window and its sidebands can use."""
+    the rows the window and its sidebands can use.
+
+    The noise is clipped when the floor holds more than `CLIP_FRACTION` of the pixels
+    (less than half: a flat frame is not clipped) and its pixels are scattered like
+    clipped noise (`~specutils_colorcal.extract.floor.noise_is_cut`): the runs of exact
+    zeros off the trace of a noise-free or very low-noise frame are not clipping."""
     n_cross = data.shape[0]
     reach = ExtractionOptions.floor_reach(int(idx.max() - idx.min()), sigma)
     lo_row = max(int(idx.min()) - reach, 0, region.start)  # (beyond region: all bad)
     hi_row = max(min(int(idx.max()) + reach + 1, n_cross, region.stop), lo_row)
     floor, at_floor, step = adc_floor(data[lo_row:hi_row], frame_bad[lo_row:hi_row])
-    clipping = CLIP_FRACTION < at_floor < 0.5  # a pile-up at the floor (a flat frame is not)
+    clipping = (CLIP_FRACTION < at_floor < 0.5  # a pile-up at the floor (a flat frame is not)
+                and noise_is_cut(data[lo_row:hi_row], frame_bad[lo_row:hi_row], floor))
     return floor, at_floor, step, clipping
 
 
