@@ -114,3 +114,16 @@ def test_the_poor_fit_warning_uses_the_limit_and_names_the_causes():
         assert cause in text
     quality_warnings(dict(base, reduced_chi2=1.13, dof=50))  # 1 + 5 sqrt(2/50) = 2: quiet
     quality_warnings({"method": "forward", "reduced_chi2": 3.9})  # no dof: the fixed 4
+
+
+def test_auto_keeps_the_hint_to_reverse_the_reference(setup):
+    """``pattern="auto"`` on a frame whose wavelength runs the other way than the
+    reference: every pattern fails, and the error says to reverse the reference (it
+    said "no CFA pattern fits", which sends the user to the wrong place)."""
+    cal, sim, _ = setup
+    mirrored = ColorFractionCalibrator(cal.sensor, [7000, 4700] * u.AA, detector=cal.detector,
+                                       fit=FitOptions(max_iterations=20))
+    with pytest.raises(CalibrationError, match=r"the opposite of the reference: reverse the "
+                                               r"reference \(wavelengths 4700,7000") as info:
+        mirrored.fit(sim.ccd, rows=sim.trace_rows, pattern="auto")
+    assert "no CFA pattern fits" not in str(info.value)

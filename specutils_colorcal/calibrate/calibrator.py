@@ -425,7 +425,7 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
             return self._run(candidate, model0, lam_ref, flux_model, terms_of(candidate))
 
         if auto and prepared.mode == "bayer":
-            prepared, result = self._auto_pattern(prepared, run)
+            prepared, result = self._auto_pattern(prepared, run, lam_ref)
         else:
             result = self._checked_run(prepared, run, lam_ref)
         terms = terms_of(prepared)
@@ -435,10 +435,18 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                                  flux_model=flux_model, sensitivity=sensitivity,
                                  nuisances=fitted_nuisances(result, terms))
 
-    def _auto_pattern(self, prepared, run):
+    def _auto_pattern(self, prepared, run, lam_ref):
         """The best-fitting pattern's (prepared, result), with a warning when it is not
-        the frame's declared one."""
-        trial = best_pattern(prepared, self, run)
+        the frame's declared one. When no pattern fits, a frame whose colours run the
+        other way than the reference is told so (the hint "reverse the reference" of
+        `_check_reversed`, not "no CFA pattern fits")."""
+        try:
+            trial = best_pattern(prepared, self, run)
+        except CalibrationError as exc:
+            cause = exc.__cause__
+            if isinstance(cause, ConvergenceError):
+                self._check_reversed(prepared, lam_ref, cause)
+            raise
         declared = prepared.frames[0][0]
         if declared.pattern_source.startswith("BAYERPAT") and trial.pattern != declared.pattern:
             warn(f"{declared.pattern_source} but the colours fit {trial.pattern} at "
