@@ -16,10 +16,14 @@ itself does, free of the frames' photon noise; with 20 frames the std / σ_pred 
 itself scatters by ±16 % (a perfect calibrator exceeds 1.2 one time in ten). The
 wrong-pattern cases (a true RGGB frame with
 BAYERPAT GRBG, GBRG or BGGR) must be named correctly; the 4-frame stack must halve σ
-(within 15 %); on clean frames the chi-square warning may fire on at most 1 % of them.
+(within 15 %); on clean frames the chi-square warning may fire on at most 1 % of them; the
+"line source" warning may fire on at most 1 % of noisy smooth lamps (white LED, filtered halogen, an
+absorption-line star) and must fire on fluorescent and arc lamps ("lamps",
+--lamp-frames).
 
 Run: python benchmarks/robustness.py [--frames 20] [--seed 2026] [--cases a,b,...]
-[--chi2-frames 100]  (about 40 minutes on two cores)
+[--chi2-frames 100] [--lamp-frames 100]  (about 40 minutes on two cores, and 15 more
+for the lamps)
 """
 
 from __future__ import annotations
@@ -198,16 +202,85 @@ def run_chi2_false_alarms(sensor, n_frames, seed):
           f"(+- {std / pred / np.sqrt(2 * (n_frames - 1)):.3f})")
 
 
+def white_led(lam):
+    """A white LED: the blue die's peak (450 nm) and the phosphor's broad band."""
+    nm = lam.to_value(u.nm)
+    return np.exp(-0.5 * ((nm - 450) / 10) ** 2) + 0.6 * np.exp(-0.5 * ((nm - 570) / 55) ** 2)
+
+
+def filtered_halogen(lam):
+    """A 3200 K-like halogen through a band-pass filter with 40-60 Å edges."""
+    a = lam.to_value(u.AA)
+    band = 1 / (1 + np.exp(-(a - 5500) / 40)) / (1 + np.exp((a - 6600) / 60))
+    return (0.1 + 0.9 * band) * (a / 5000.0) ** 2
+
+
+def fluorescent(lam):
+    """A fluorescent tube: strong lines on a 2 % continuum."""
+    a = lam.to_value(u.AA)
+    out = np.full(a.shape, 0.02)
+    for centre, height in ((4880, 0.5), (5461, 1.0), (5770, 0.3), (5791, 0.3), (6113, 0.6),
+                           (6122, 0.4), (6500, 0.2)):
+        out = out + height * np.exp(-0.5 * ((a - centre) / 5.0) ** 2)
+    return out
+
+
+def neon_like(lam):
+    """An arc: 30 narrow lines (sigma 1.5 Å) of random heights on a 0.5 % continuum."""
+    a = lam.to_value(u.AA)
+    rng = np.random.default_rng(4)
+    centres, heights = rng.uniform(4750, 6950, 30), rng.uniform(0.1, 1.0, 30)
+    return 0.005 + (heights * np.exp(-0.5 * ((a[:, None] - centres) / 1.5) ** 2)).sum(axis=1)
+
+
+def run_line_source_alarms(sensor, n_frames, seed):
+    """How often the "line source" warning fires on noisy smooth lamps (target: at most
+    1 %) and on line sources (target: always); 64-row frames, the smooth lamps filling 5 %
+    of the well (noisy), the line sources 90 %; ``n_frames`` of the white LED and a fifth
+    as many of the others."""
+    from specutils_colorcal.simulate import synthetic_star
+
+    star = synthetic_star(400, seed=3).photons()
+    few = max(n_frames // 5, 1)
+    lamps = {"white LED": (white_led, n_frames, 0.05),
+             "halogen + band-pass": (filtered_halogen, few, 0.05),
+             "absorption-line star": (star, few, 0.05),
+             "fluorescent": (fluorescent, few, 0.9), "arc (30 lines)": (neon_like, few, 0.9)}
+    cal = ColorFractionCalibrator(sensor, REFERENCE)
+    for k, (name, (lamp, n, fill)) in enumerate(lamps.items()):
+        rng = np.random.default_rng(seed + k)
+        truths = distorted_solutions(n, 4008, rng=rng)
+        fired, failed, fractions = 0, 0, []
+        for truth, s in zip(truths, rng.integers(0, 2**31, n)):
+            ccd = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=64, seed=int(s),
+                                       lamp_spectrum=lamp, fill_fraction=fill).ccd
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", ColorCalWarning)
+                try:
+                    sol = cal.fit(ccd)
+                except CalibrationError as exc:
+                    failed += 1
+                    fired += "emission-line" in str(exc)  # (a faint arc is refused)
+                    continue
+            fired += any("line source" in str(w.message) for w in caught)
+            fractions.append(sol.quality["line_fraction"])
+        top = f"{max(fractions):.4f}" if fractions else "-"
+        print(f"  {name:22s} line-source warning {fired}/{n} ({fired / n:.1%})  "
+              f"line_fraction max {top}  failed {failed}", flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--seed", type=int, default=2026)
     parser.add_argument("--cases", default=None, help="comma-separated subset of the cases "
-                        "(names as printed, or patterns, stack, chi2)")
+                        "(names as printed, or patterns, stack, chi2, lamps)")
     parser.add_argument("--stack-trials", type=int, default=40,
                         help="trials of four frames each in the stacking study")
     parser.add_argument("--chi2-frames", type=int, default=100,
                         help="clean frames of the chi-square false-alarm study")
+    parser.add_argument("--lamp-frames", type=int, default=100,
+                        help="white-LED frames of the line-source false-alarm study")
     args = parser.parse_args()
     sensor = SensorResponse.builtin(SENSOR)
     print(f"{SENSOR}, 3200 K, KAI-11002 detector, 4008 x {N_ROWS} frames, "
@@ -225,6 +298,8 @@ def main():
         run_stack(sensor, args.stack_trials, args.seed + 200)
     if args.cases is None or "chi2" in args.cases:
         run_chi2_false_alarms(sensor, args.chi2_frames, args.seed + 300)
+    if args.cases is None or "lamps" in args.cases:
+        run_line_source_alarms(sensor, args.lamp_frames, args.seed + 400)
 
 
 if __name__ == "__main__":

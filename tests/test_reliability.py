@@ -870,3 +870,29 @@ def test_cli_unexpected_failure_is_one_line_asking_for_a_report(monkeypatch, cap
     assert err.count("\n") == 1 and "Traceback" not in err
     assert err.startswith("colorcal: error: internal error (ZeroDivisionError: division by "
                           "zero); rerun with --debug and report it")
+
+
+def _white_led(lam):
+    """A white LED: the blue die's peak (450 nm) and the phosphor's broad band."""
+    nm = lam.to_value(u.nm)
+    return np.exp(-0.5 * ((nm - 450) / 10) ** 2) + 0.6 * np.exp(-0.5 * ((nm - 570) / 55) ** 2)
+
+
+def test_a_noisy_white_led_is_not_a_line_source():
+    """Noisy white-LED frames (5 % of the well): the faint red end's noise, of the size of
+    the flux there, is not lines (a single noise for all positions flagged 5-7 % of the
+    positions, every frame of this set). The benchmark (benchmarks/robustness.py
+    --cases lamps) measures the rate over 100 frames."""
+    from specutils_colorcal.detector import KAI11002
+
+    sensor = SensorResponse.builtin("nikon-d5100")
+    truths = distorted_solutions(3, 4008, seed=5)
+    cal = ColorFractionCalibrator(sensor, [4700, 7000] * u.AA)
+    for i, truth in enumerate(truths):
+        sim = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=48, seed=100 + i,
+                                   lamp_spectrum=_white_led, fill_fraction=0.05)
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            sol = cal.fit(sim.ccd)
+        assert not [w for w in seen if "line source" in str(w.message)]
+        assert sol.quality["line_fraction"] < LINE_FRACTION_LIMIT / 5

@@ -78,7 +78,8 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
                "masked_fraction": float(prepared.samples.masked_fraction),
                "misfit": float(np.sqrt(max(red_chi2, 0.0))), "snr": float(prepared.snr),
                "method": "forward", "flux": flux_model,
-               "line_fraction": line_fraction(result.flux[valid])}
+               "line_fraction": line_fraction(result.flux[valid],
+                                              result.flux_sigma[valid])}
     drift = None
     kind, degree = calibrator.fit_options.model, calibrator.fit_options.degree
     if prepared.mode == "sequential":

@@ -76,19 +76,22 @@ def warn_uncharacterised(sensor) -> bool:
     return True
 
 
-def line_fraction(flux) -> float:
+def line_fraction(flux, sigma=None) -> float:
     """Fraction of positions whose flux is a narrow peak above the continuum.
 
     ``flux`` is the flux at each position along the dispersion (the forward model's
-    profiled flux, `~specutils_colorcal.fit.result.FitResult.flux`). Its
-    continuum is a running median over 1/20 of the positions (at least 9); a
-    position counts as a line when its flux exceeds twice that continuum *and* the
-    continuum by more than 5 robust standard deviations of the flux about it
-    (astropy's ``mad_std``, so noise alone does not count). A smooth continuum -- a
-    blackbody, a halogen lamp, vignetting, even a sharp step (the median keeps
-    edges) -- scores ~0; a fluorescent or arc lamp, whose light is concentrated in
-    emission lines on a weak continuum, scores the fraction of positions in its
-    lines (a few per cent or more). NaN for fewer than 9 usable positions.
+    profiled flux, `~specutils_colorcal.fit.result.FitResult.flux`), ``sigma`` its
+    1-sigma error at each position if known. Its continuum is a running median over 1/20
+    of the positions (at least 9); a position counts as a line when its flux exceeds
+    twice that continuum *and* the continuum by more than 5 times the local noise: the
+    robust standard deviation of the flux about the continuum over the same running
+    window (1.4826 times the running median of the absolute deviations), or ``sigma``
+    where that is larger. A smooth continuum -- a blackbody, a halogen lamp, vignetting,
+    a white LED, even a sharp step (the median keeps edges) -- scores ~0 however noisy
+    (where the flux is faint, its noise is large and so is the local cut); a fluorescent
+    or arc lamp, whose light is concentrated in emission lines on a weak continuum,
+    scores the fraction of positions in its lines (a few per cent or more). NaN for
+    fewer than 9 usable positions.
 
     Examples
     --------
@@ -100,18 +103,32 @@ def line_fraction(flux) -> float:
     >>> lines = 10 + 1000 * np.exp(-0.5 * ((x[:, None] - [200, 500, 800]) / 3) ** 2).sum(1)
     >>> 0.01 < line_fraction(lines) < 0.1
     True
+    >>> faint = np.random.default_rng(1).normal(np.where(x < 500, 1e4, 50.0), 40.0)
+    >>> line_fraction(faint)  # a faint half with noise of its own size: no lines
+    0.0
     """
-    from astropy.stats import mad_std
     from scipy.ndimage import median_filter
 
     values = np.asarray(flux, dtype=float).ravel()
-    values = values[np.isfinite(values)]
+    usable = np.isfinite(values)
+    errors = None
+    if sigma is not None:
+        errors = np.asarray(sigma, dtype=float).ravel()
+        if errors.shape != values.shape:
+            raise ValueError(f"sigma has {errors.size} values, flux {values.size}; give "
+                             "one error per position")
+        usable &= np.isfinite(errors)
+        errors = errors[usable]
+    values = values[usable]
     if values.size < 9:
         return float("nan")
-    base = median_filter(values, size=max(9, (values.size // 20) | 1), mode="nearest")
+    size = max(9, (values.size // 20) | 1)
+    base = median_filter(values, size=size, mode="nearest")
     excess = values - base
-    sigma = float(mad_std(excess))  # values are finite here
-    return float(np.mean(excess > np.maximum(base, 5.0 * sigma)))
+    noise = 1.4826 * median_filter(np.abs(excess), size=size, mode="nearest")
+    if errors is not None:
+        noise = np.maximum(noise, errors)
+    return float(np.mean(excess > np.maximum(base, 5.0 * noise)))
 
 
 def column_line_fraction(counts) -> float:
