@@ -48,6 +48,7 @@ from .._utils.warn import attributed_warnings, warn
 from .._utils.validation import as_quantity, positive_float
 from .assemble import assemble_paper_solution, assemble_solution
 from ..detector import Detector
+from .failure import diagnose_failure, diagnosed_error
 from .diagnostics import (constrained_range_warning, line_fraction, reference_reversed,
                           warn_uncharacterised)
 from ..exceptions import CalibrationError, ConvergenceError
@@ -399,10 +400,13 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                                        trace_width=trace_width,
                                        dispersion_axis=dispersion_axis, fit_drift=fit_drift)
         # the line-spread function convolves the sensor, not the samples: one extraction
-        return self._for_frames(prepared.n_dispersion)._fit_prepared(prepared, auto, source)
+        frame = getattr(data, "data", None) if np.ndim(getattr(data, "data", None)) == 2 else None
+        return self._for_frames(prepared.n_dispersion)._fit_prepared(prepared, auto, source,
+                                                                     frame)
 
-    def _fit_prepared(self, prepared, auto: bool, source):
-        """The solution of a prepared input (`fit` after the extraction)."""
+    def _fit_prepared(self, prepared, auto: bool, source, frame=None):
+        """The solution of a prepared input (`fit` after the extraction; ``frame``: the
+        raw 2-D frame, for the diagnosis of a failure)."""
         fit = self.fit_options
         model0, ref_model, lam_ref = self.initial_model(prepared.n_dispersion)
         if fit.method == "paper":
@@ -427,7 +431,7 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
         if auto and prepared.mode == "bayer":
             prepared, result = self._auto_pattern(prepared, run, lam_ref)
         else:
-            result = self._checked_run(prepared, run, lam_ref)
+            result = self._checked_run(prepared, run, lam_ref, frame)
         terms = terms_of(prepared)
         sensitivity = sensor_sensitivity(prepared.samples, self.sensor, result.model,
                                          result.nuisance, terms, result.flux)
@@ -454,9 +458,11 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                  "BAYERPAT, ROWORDER or the Bayer offsets of the frames")
         return trial.prepared, trial.result
 
-    def _checked_run(self, prepared, run, lam_ref):
+    def _checked_run(self, prepared, run, lam_ref, frame=None):
         """The fit, with the other CFA patterns and the mirrored reference tried when it
-        fails or fits poorly (`~specutils_colorcal.calibrate.pattern_check`)."""
+        fails or fits poorly (`~specutils_colorcal.calibrate.pattern_check`), and a
+        failure's cause diagnosed (`~specutils_colorcal.calibrate.failure`; ``frame``:
+        the raw 2-D frame, if one was given)."""
         bayer = prepared.mode == "bayer" and bool(prepared.frames)
         try:
             result = run(prepared)
@@ -471,19 +477,9 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                     raise ConvergenceError(f"{exc}. {found}", params=exc.params,
                                            model=exc.model, iterations=exc.iterations) from None
                 raise CalibrationError(f"{exc}. {found}") from exc
-            if isinstance(exc, ConvergenceError):
-                if bayer and self.fit_options.background_degree is None and all(
-                        ex.background.get("method") == "none" for ex, _, _ in prepared.frames):
-                    raise ConvergenceError(
-                        f"{exc}. No background was subtracted (background="
-                        f"{self.extraction_options.background!r}; the frame has no room for "
-                        "sidebands beside the trace window, or they were turned off): a "
-                        "frame that still holds an offset (bias or dark not subtracted, "
-                        "scattered light) fails like this; subtract them (--bias, --dark), "
-                        "give rows that leave sidebands, or fit the offset "
-                        "(FitOptions(background_degree=2), --background fit)",
-                        params=exc.params, model=exc.model,
-                        iterations=exc.iterations) from None
+            if isinstance(exc, ConvergenceError) and bayer:
+                # the frame diagnosed before any advice (calibrate.failure)
+                raise diagnosed_error(exc, diagnose_failure(self, prepared, frame)) from None
             raise
         if bayer and result.reduced_chi2 > POOR_FIT_CHI2:
             check_pattern(prepared, self, run, float(result.reduced_chi2))
