@@ -85,9 +85,10 @@ def line_fraction(flux, sigma=None) -> float:
     of the positions (at least 9); a position counts as a line when its flux exceeds
     twice that continuum *and* the continuum by more than 5 times the local noise: the
     robust standard deviation of the flux about the continuum over the same running
-    window (1.4826 times the running median of the absolute deviations), or ``sigma``
-    where that is larger. A smooth continuum -- a blackbody, a halogen lamp, vignetting,
-    a white LED, even a sharp step (the median keeps edges) -- scores ~0 however noisy
+    window (1.4826 times the running median of the absolute deviations; at least that
+    of all positions, astropy's ``mad_std``), or ``sigma`` where that is larger. A
+    smooth continuum -- a blackbody, a halogen lamp, vignetting, a white LED, even a
+    sharp step (the median keeps edges) -- scores ~0 however noisy
     (where the flux is faint, its noise is large and so is the local cut); a fluorescent
     or arc lamp, whose light is concentrated in emission lines on a weak continuum,
     scores the fraction of positions in its lines (a few per cent or more). NaN for
@@ -107,6 +108,7 @@ def line_fraction(flux, sigma=None) -> float:
     >>> line_fraction(faint)  # a faint half with noise of its own size: no lines
     0.0
     """
+    from astropy.stats import mad_std
     from scipy.ndimage import median_filter
 
     values = np.asarray(flux, dtype=float).ravel()
@@ -126,6 +128,9 @@ def line_fraction(flux, sigma=None) -> float:
     base = median_filter(values, size=size, mode="nearest")
     excess = values - base
     noise = 1.4826 * median_filter(np.abs(excess), size=size, mode="nearest")
+    # never below the robust noise of all positions (the running one can reach 0 at the
+    # ends, where the median's padding repeats the end value)
+    noise = np.maximum(noise, float(mad_std(excess)))
     if errors is not None:
         noise = np.maximum(noise, errors)
     return float(np.mean(excess > np.maximum(base, 5.0 * noise)))
