@@ -13,6 +13,7 @@ from specutils_colorcal.calibrate import failure
 from specutils_colorcal.detector import Detector
 from specutils_colorcal.exceptions import ColorCalWarning, ConvergenceError
 from specutils_colorcal.extract import extract_colors
+from specutils_colorcal.fit import FitOptions
 from specutils_colorcal.simulate import Imperfections, simulate_bayer_frame
 
 TRUTH = (4720.0 + 1.5 * np.arange(1500)) * u.AA
@@ -124,3 +125,18 @@ def test_strong_second_order_light_is_named():
     text = _failure(kai, CCDData(data, unit="adu", meta=first.ccd.meta), (7200, 9750))
     assert "beyond twice the sensor's blue limit (3500 Angstrom)" in text
     assert "order-blocking (long-pass) filter cutting below 4875 Angstrom" in text
+
+
+def test_auto_pattern_names_the_cause_too(nikon):
+    """``pattern="auto"``: every pattern fails on the zero-order frame, and the error
+    names the compact source, not "no CFA pattern fits"."""
+    ccd = _zero_order(_frame(nikon), row=31.5, column=500, sigma=2.0, contrast=20.0)
+    cal = ColorFractionCalibrator(nikon, [4700, 7000] * u.AA,
+                                  fit=FitOptions(max_iterations=10))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ColorCalWarning)
+        with pytest.raises(ConvergenceError) as info:
+            cal.fit(ccd, pattern="auto")
+    text = str(info.value)
+    assert "no CFA pattern fits" not in text and "widen search_range" not in text
+    assert "compact source(s) lie on or beside the trace at column(s) 500" in text

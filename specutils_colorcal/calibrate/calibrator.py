@@ -429,7 +429,7 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
             return self._run(candidate, model0, lam_ref, flux_model, terms_of(candidate))
 
         if auto and prepared.mode == "bayer":
-            prepared, result = self._auto_pattern(prepared, run, lam_ref)
+            prepared, result = self._auto_pattern(prepared, run, lam_ref, frame)
         else:
             result = self._checked_run(prepared, run, lam_ref, frame)
         terms = terms_of(prepared)
@@ -439,17 +439,22 @@ a sequence of them, or `~specutils_colorcal.sequential.SequentialFilterObservati
                                  flux_model=flux_model, sensitivity=sensitivity,
                                  nuisances=fitted_nuisances(result, terms))
 
-    def _auto_pattern(self, prepared, run, lam_ref):
+    def _auto_pattern(self, prepared, run, lam_ref, frame=None):
         """The best-fitting pattern's (prepared, result), with a warning when it is not
         the frame's declared one. When no pattern fits, a frame whose colours run the
         other way than the reference is told so (the hint "reverse the reference" of
-        `_check_reversed`, not "no CFA pattern fits")."""
+        `_check_reversed`, not "no CFA pattern fits"), and so is a cause the frame shows
+        (`~specutils_colorcal.calibrate.failure`)."""
         try:
             trial = best_pattern(prepared, self, run)
         except CalibrationError as exc:
             cause = exc.__cause__
             if isinstance(cause, ConvergenceError):
                 self._check_reversed(prepared, lam_ref, cause)
+                if len(prepared.frames) == 1:
+                    found = diagnose_failure(self, prepared, frame)
+                    if found:
+                        raise diagnosed_error(cause, found) from None
             raise
         declared = prepared.frames[0][0]
         if declared.pattern_source.startswith("BAYERPAT") and trial.pattern != declared.pattern:
