@@ -19,7 +19,9 @@ BAYERPAT GRBG, GBRG or BGGR) must be named correctly; the 4-frame stack must hal
 (within 15 %); on clean frames the chi-square warning may fire on at most 1 % of them; the
 "line source" warning may fire on at most 1 % of noisy smooth lamps (white LED, filtered halogen, an
 absorption-line star) and must fire on fluorescent and arc lamps ("lamps",
---lamp-frames).
+--lamp-frames); each frame a fit cannot take as it is (a zero order on the trace, a
+narrow tilted trace, a vertical dispersion, no room for sidebands with scattered light,
+strong second-order light) fails with an error naming its cause ("failures").
 
 Run: python benchmarks/robustness.py [--frames 20] [--seed 2026] [--cases a,b,...]
 [--chi2-frames 100] [--lamp-frames 100]  (about 40 minutes on two cores, and 15 more
@@ -269,12 +271,71 @@ def run_line_source_alarms(sensor, n_frames, seed):
               f"line_fraction max {top}  failed {failed}", flush=True)
 
 
+def _failure_frames(sensor, truth, seed):
+    """The frames a fit cannot take as they are (issue 23's table), each with the words
+    its error must carry: (name, frame, sensor, reference, words)."""
+    from astropy.nddata import CCDData
+
+    base = dict(seed=seed, temperature=3200 * u.K)
+    sim = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=N_ROWS, **base)
+    data = np.asarray(sim.ccd.data, dtype=float)
+    r, c = np.mgrid[:data.shape[0], :data.shape[1]]
+    blob = np.exp(-0.5 * (((r - (N_ROWS - 1) / 2) / 2.0) ** 2 + ((c - 1500) / 2.0) ** 2))
+    zero = CCDData(data + 20 * data.max() * blob, unit="adu", meta=sim.ccd.meta)
+    narrow = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=N_ROWS, trace_sigma=0.6,
+                                  trace_center=tilt(0.3), **base).ccd
+    vertical = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=N_ROWS,
+                                    dispersion_axis=0, **base).ccd
+    cramped = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=20, trace_sigma=2.5,
+                                   imperfections=Imperfections(scattered_light=0.02),
+                                   **base).ccd
+    kai = SensorResponse.builtin("kai11002-like")
+    red = (7200.0 + 0.64 * np.arange(4008)) * u.AA
+    common = dict(n_rows=N_ROWS, noise=False, temperature=3200 * u.K)
+    first = simulate_bayer_frame(kai, red, KAI11002, **common).ccd
+    second = simulate_bayer_frame(kai, red / 2, KAI11002, **common).ccd
+    rng = np.random.default_rng(seed)
+    electrons = (np.asarray(first.data) + 0.3 * np.asarray(second.data)) * KAI11002.gain
+    noisy = (rng.poisson(electrons) + rng.normal(0.0, KAI11002.read_noise, electrons.shape))
+    order2 = CCDData(np.rint(noisy / KAI11002.gain), unit="adu", meta=first.meta)
+    return [("zero order on the trace", zero, sensor, REFERENCE, "compact source"),
+            ("narrow trace 0.6 px tilted 0.3 deg", narrow, sensor, REFERENCE,
+             "the trace is narrow"),
+            ("vertical dispersion", vertical, sensor, REFERENCE, "dispersion_axis=0"),
+            ("no room for sidebands + 2 % scatter", cramped, sensor, REFERENCE,
+             "No background was subtracted"),
+            ("second order 30 % (7200-9765 A, KAI)", order2, kai,
+             [7200.0, float(red[-1].value)] * u.AA, "order-blocking")]
+
+
+def run_failure_messages(sensor, seed):
+    """Each frame a fit cannot take as it is: does the error name its cause (and drop
+    the advice to widen search_range)?"""
+    truth = distorted_solutions(1, 4008, seed=seed)[0]
+    for name, ccd, frame_sensor, reference, words in _failure_frames(sensor, truth, seed):
+        t0 = time.perf_counter()
+        cal = ColorFractionCalibrator(frame_sensor, reference)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ColorCalWarning)
+            try:
+                sol = cal.fit(ccd)
+                z = (velocity_zero_point(sol.wavelength(), truth) / sol.rv_precision
+                     if frame_sensor is sensor else np.nan)
+                text = (f"(converged: reduced chi-square {sol.quality['reduced_chi2']:.3g}, "
+                        f"zero point {float(z):+.2f} sigma, {len(caught)} warning(s))")
+            except CalibrationError as exc:
+                text = str(exc)
+        named = words in text and "widen search_range" not in text
+        print(f"  {name:38s} cause named: {'yes' if named else 'NO '}  "
+              f"({time.perf_counter() - t0:.0f} s)  {text[:160]}", flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--seed", type=int, default=2026)
     parser.add_argument("--cases", default=None, help="comma-separated subset of the cases "
-                        "(names as printed, or patterns, stack, chi2, lamps)")
+                        "(names as printed, or patterns, stack, chi2, lamps, failures)")
     parser.add_argument("--stack-trials", type=int, default=40,
                         help="trials of four frames each in the stacking study")
     parser.add_argument("--chi2-frames", type=int, default=100,
@@ -298,6 +359,8 @@ def main():
         run_stack(sensor, args.stack_trials, args.seed + 200)
     if args.cases is None or "chi2" in args.cases:
         run_chi2_false_alarms(sensor, args.chi2_frames, args.seed + 300)
+    if args.cases is None or "failures" in args.cases:
+        run_failure_messages(sensor, args.seed + 500)
     if args.cases is None or "lamps" in args.cases:
         run_line_source_alarms(sensor, args.lamp_frames, args.seed + 400)
 
