@@ -16,10 +16,16 @@ itself does, free of the frames' photon noise; with 20 frames the std / σ_pred 
 itself scatters by ±16 % (a perfect calibrator exceeds 1.2 one time in ten). The
 wrong-pattern cases (a true RGGB frame with
 BAYERPAT GRBG, GBRG or BGGR) must be named correctly; the 4-frame stack must halve σ
-(within 15 %); on clean frames the chi-square warning may fire on at most 1 % of them.
+(within 15 %); on clean frames the chi-square warning may fire on at most 1 % of them; the
+"line source" warning may fire on at most 1 % of noisy smooth lamps (white LED, filtered halogen, an
+absorption-line star) and must fire on fluorescent and arc lamps ("lamps",
+--lamp-frames); each frame a fit cannot take as it is (a zero order on the trace, a
+narrow tilted trace, a vertical dispersion, no room for sidebands with scattered light,
+strong second-order light) fails with an error naming its cause ("failures").
 
 Run: python benchmarks/robustness.py [--frames 20] [--seed 2026] [--cases a,b,...]
-[--chi2-frames 100]  (about 40 minutes on two cores)
+[--chi2-frames 100] [--lamp-frames 100]  (about 40 minutes on two cores, and 15 more
+for the lamps)
 """
 
 from __future__ import annotations
@@ -235,16 +241,144 @@ def run_chi2_false_alarms(sensor, n_frames, seed):
           f"(+- {std / pred / np.sqrt(2 * (n_frames - 1)):.3f})")
 
 
+def white_led(lam):
+    """A white LED: the blue die's peak (450 nm) and the phosphor's broad band."""
+    nm = lam.to_value(u.nm)
+    return np.exp(-0.5 * ((nm - 450) / 10) ** 2) + 0.6 * np.exp(-0.5 * ((nm - 570) / 55) ** 2)
+
+
+def filtered_halogen(lam):
+    """A 3200 K-like halogen through a band-pass filter with 40-60 Å edges."""
+    a = lam.to_value(u.AA)
+    band = 1 / (1 + np.exp(-(a - 5500) / 40)) / (1 + np.exp((a - 6600) / 60))
+    return (0.1 + 0.9 * band) * (a / 5000.0) ** 2
+
+
+def fluorescent(lam):
+    """A fluorescent tube: strong lines on a 2 % continuum."""
+    a = lam.to_value(u.AA)
+    out = np.full(a.shape, 0.02)
+    for centre, height in ((4880, 0.5), (5461, 1.0), (5770, 0.3), (5791, 0.3), (6113, 0.6),
+                           (6122, 0.4), (6500, 0.2)):
+        out = out + height * np.exp(-0.5 * ((a - centre) / 5.0) ** 2)
+    return out
+
+
+def neon_like(lam):
+    """An arc: 30 narrow lines (sigma 1.5 Å) of random heights on a 0.5 % continuum."""
+    a = lam.to_value(u.AA)
+    rng = np.random.default_rng(4)
+    centres, heights = rng.uniform(4750, 6950, 30), rng.uniform(0.1, 1.0, 30)
+    return 0.005 + (heights * np.exp(-0.5 * ((a[:, None] - centres) / 1.5) ** 2)).sum(axis=1)
+
+
+def run_line_source_alarms(sensor, n_frames, seed):
+    """How often the "line source" warning fires on noisy smooth lamps (target: at most
+    1 %) and on line sources (target: always); 64-row frames, the smooth lamps filling 5 %
+    of the well (noisy), the line sources 90 %; ``n_frames`` of the white LED and a fifth
+    as many of the others."""
+    from specutils_colorcal.simulate import synthetic_star
+
+    star = synthetic_star(400, seed=3).photons()
+    few = max(n_frames // 5, 1)
+    lamps = {"white LED": (white_led, n_frames, 0.05),
+             "halogen + band-pass": (filtered_halogen, few, 0.05),
+             "absorption-line star": (star, few, 0.05),
+             "fluorescent": (fluorescent, few, 0.9), "arc (30 lines)": (neon_like, few, 0.9)}
+    cal = ColorFractionCalibrator(sensor, REFERENCE)
+    for k, (name, (lamp, n, fill)) in enumerate(lamps.items()):
+        rng = np.random.default_rng(seed + k)
+        truths = distorted_solutions(n, 4008, rng=rng)
+        fired, failed, fractions = 0, 0, []
+        for truth, s in zip(truths, rng.integers(0, 2**31, n)):
+            ccd = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=64, seed=int(s),
+                                       lamp_spectrum=lamp, fill_fraction=fill).ccd
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", ColorCalWarning)
+                try:
+                    sol = cal.fit(ccd)
+                except CalibrationError as exc:
+                    failed += 1
+                    fired += "emission-line" in str(exc)  # (a faint arc is refused)
+                    continue
+            fired += any("line source" in str(w.message) for w in caught)
+            fractions.append(sol.quality["line_fraction"])
+        top = f"{max(fractions):.4f}" if fractions else "-"
+        print(f"  {name:22s} line-source warning {fired}/{n} ({fired / n:.1%})  "
+              f"line_fraction max {top}  failed {failed}", flush=True)
+
+
+def _failure_frames(sensor, truth, seed):
+    """The frames a fit cannot take as they are (issue 23's table), each with the words
+    its error must carry: (name, frame, sensor, reference, words)."""
+    from astropy.nddata import CCDData
+
+    base = dict(seed=seed, temperature=3200 * u.K)
+    sim = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=N_ROWS, **base)
+    data = np.asarray(sim.ccd.data, dtype=float)
+    r, c = np.mgrid[:data.shape[0], :data.shape[1]]
+    blob = np.exp(-0.5 * (((r - (N_ROWS - 1) / 2) / 2.0) ** 2 + ((c - 1500) / 2.0) ** 2))
+    zero = CCDData(data + 20 * data.max() * blob, unit="adu", meta=sim.ccd.meta)
+    narrow = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=N_ROWS, trace_sigma=0.6,
+                                  trace_center=tilt(0.3), **base).ccd
+    vertical = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=N_ROWS,
+                                    dispersion_axis=0, **base).ccd
+    cramped = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=20, trace_sigma=2.5,
+                                   imperfections=Imperfections(scattered_light=0.02),
+                                   **base).ccd
+    kai = SensorResponse.builtin("kai11002-like")
+    red = (7200.0 + 0.64 * np.arange(4008)) * u.AA
+    common = dict(n_rows=N_ROWS, noise=False, temperature=3200 * u.K)
+    first = simulate_bayer_frame(kai, red, KAI11002, **common).ccd
+    second = simulate_bayer_frame(kai, red / 2, KAI11002, **common).ccd
+    rng = np.random.default_rng(seed)
+    electrons = (np.asarray(first.data) + 0.3 * np.asarray(second.data)) * KAI11002.gain
+    noisy = (rng.poisson(electrons) + rng.normal(0.0, KAI11002.read_noise, electrons.shape))
+    order2 = CCDData(np.rint(noisy / KAI11002.gain), unit="adu", meta=first.meta)
+    return [("zero order on the trace", zero, sensor, REFERENCE, "compact source"),
+            ("narrow trace 0.6 px tilted 0.3 deg", narrow, sensor, REFERENCE,
+             "the trace is narrow"),
+            ("vertical dispersion", vertical, sensor, REFERENCE, "dispersion_axis=0"),
+            ("no room for sidebands + 2 % scatter", cramped, sensor, REFERENCE,
+             "No background was subtracted"),
+            ("second order 30 % (7200-9765 A, KAI)", order2, kai,
+             [7200.0, float(red[-1].value)] * u.AA, "order-blocking")]
+
+
+def run_failure_messages(sensor, seed):
+    """Each frame a fit cannot take as it is: does the error name its cause (and drop
+    the advice to widen search_range)?"""
+    truth = distorted_solutions(1, 4008, seed=seed)[0]
+    for name, ccd, frame_sensor, reference, words in _failure_frames(sensor, truth, seed):
+        t0 = time.perf_counter()
+        cal = ColorFractionCalibrator(frame_sensor, reference)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ColorCalWarning)
+            try:
+                sol = cal.fit(ccd)
+                z = (velocity_zero_point(sol.wavelength(), truth) / sol.rv_precision
+                     if frame_sensor is sensor else np.nan)
+                text = (f"(converged: reduced chi-square {sol.quality['reduced_chi2']:.3g}, "
+                        f"zero point {float(z):+.2f} sigma, {len(caught)} warning(s))")
+            except CalibrationError as exc:
+                text = str(exc)
+        named = words in text and "widen search_range" not in text
+        print(f"  {name:38s} cause named: {'yes' if named else 'NO '}  "
+              f"({time.perf_counter() - t0:.0f} s)  {text[:160]}", flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--seed", type=int, default=2026)
     parser.add_argument("--cases", default=None, help="comma-separated subset of the cases "
-                        "(names as printed, or patterns, stack, chi2)")
+                        "(names as printed, or patterns, stack, chi2, lamps, failures)")
     parser.add_argument("--stack-trials", type=int, default=40,
                         help="trials of four frames each in the stacking study")
     parser.add_argument("--chi2-frames", type=int, default=100,
                         help="clean frames of the chi-square false-alarm study")
+    parser.add_argument("--lamp-frames", type=int, default=100,
+                        help="white-LED frames of the line-source false-alarm study")
     args = parser.parse_args()
     sensor = SensorResponse.builtin(SENSOR)
     print(f"{SENSOR}, 3200 K, KAI-11002 detector, 4008 x {N_ROWS} frames, "
@@ -262,6 +396,10 @@ def main():
         run_stack(sensor, args.stack_trials, args.seed + 200)
     if args.cases is None or "chi2" in args.cases:
         run_chi2_false_alarms(sensor, args.chi2_frames, args.seed + 300)
+    if args.cases is None or "failures" in args.cases:
+        run_failure_messages(sensor, args.seed + 500)
+    if args.cases is None or "lamps" in args.cases:
+        run_line_source_alarms(sensor, args.lamp_frames, args.seed + 400)
 
 
 if __name__ == "__main__":
