@@ -178,14 +178,20 @@ def _trace_from_cells(holder, shape, band, bins) -> TraceFit:
         data, lo = band(*_band_rows(centre, reach, ny))
         return profile_width(data, centre - lo, reach=reach)
 
-    sigma = width(centre)
-    if not np.isfinite(sigma) or sigma <= 0:
-        raise FrameError("the trace found has no measurable width; give the rows (rows=, "
-                         "--rows)")
+    def checked(sigma):
+        if not np.isfinite(sigma) or sigma <= 0:
+            raise FrameError("the trace found has no measurable width; give the rows "
+                             "(rows=, --rows)")
+        return sigma
+
+    sigma = checked(width(centre))
     for _ in range(2):  # the peaks are a start; centroids with a local background
         data, lo = band(*_band_rows(centre, int(np.ceil(8 * sigma)) + 1, ny))
         centre = lo + refine_trace(data, centre - lo, sigma, n_bins=n_bins)
-        sigma = width(centre)
+        if not np.all(np.isfinite(centre)):
+            raise FrameError("no trace found in the frame (its centroid is undefined); "
+                             "give the rows (rows=, --rows) or the trace (trace=, --trace)")
+        sigma = checked(width(centre))
     return TraceFit(centre=centre, sigma=sigma)
 
 
