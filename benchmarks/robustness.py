@@ -10,11 +10,13 @@ deviation, the mean predicted σ (``rv_precision``), and the two targets:
 * ``|mean| < 0.3 σ_pred + 3 std / sqrt(N)``  (no bias beyond a third of the error);
 * ``std / σ_pred <= 1.2``                      (the error is what the fit says);
 
-plus how often a warning was given. Every case uses the same 20 true solutions and noise
-seeds, so its difference from the clean case ("vs clean") is what the imperfection
-itself does, free of the frames' photon noise; with 20 frames the std / σ_pred ratio
-itself scatters by ±16 % (a perfect calibrator exceeds 1.2 one time in ten). The
-wrong-pattern cases (a true RGGB frame with
+plus how often a warning was given. The second-order cases use a red set-up of their own
+(5000-9400 Å, the KAI-11002-like curves: the Nikon D5100 table ends at 7350 Å), with its
+own clean case to compare with, uncorrected and with ``nuisances=("order2",)``. Every
+case uses the same 20 true solutions and noise seeds, so its difference from the clean
+case ("vs clean") is what the imperfection itself does, free of the frames' photon
+noise; with 20 frames the std / σ_pred ratio itself scatters by ±16 % (a perfect
+calibrator exceeds 1.2 one time in ten). The wrong-pattern cases (a true RGGB frame with
 BAYERPAT GRBG, GBRG or BGGR) must be named correctly; the 4-frame stack must halve σ
 (within 15 %); on clean frames the chi-square warning may fire on at most 1 % of them.
 
@@ -36,6 +38,8 @@ from specutils_colorcal.detector import KAI11002
 from specutils_colorcal.exceptions import (CalibrationError, ColorCalWarning,
                                            UncharacterisedSensorWarning)
 from specutils_colorcal.calibrate.pattern_check import PatternMismatchError
+from specutils_colorcal.fit import FitOptions
+from specutils_colorcal.lamps import ContinuumLamp
 from specutils_colorcal.fit.misfit import chi2_limit
 from specutils_colorcal.fit.zero_point import velocity_zero_point
 from specutils_colorcal.simulate import Imperfections, distorted_solutions, simulate_bayer_frame
@@ -43,6 +47,9 @@ from specutils_colorcal.simulate import Imperfections, distorted_solutions, simu
 SENSOR = "nikon-d5100"
 REFERENCE = [4700.0, 7000.0] * u.AA
 N_ROWS = 200
+#: The red set-up of the second-order cases: its own range and curves (the Nikon D5100
+#: table ends at 7350 Angstrom); 7000-9400 Angstrom can receive 3500-4700 Angstrom light.
+RED = {"sensor": "kai11002-like", "reference": [5000.0, 9400.0] * u.AA}
 
 
 def tilt(degrees):
@@ -68,6 +75,12 @@ CASES = {
     "non-linear well (LINLIMIT declared)": dict(
         imperfections=Imperfections(nonlinearity=0.02, declare_linearity_limit=True),
         fill_fraction=0.97),
+    "red set-up clean": dict(setup=RED),
+    "second order 1 % (red set-up)": dict(setup=RED,
+                                          imperfections=Imperfections(second_order=0.01)),
+    "second order 1 % (red set-up) + order2": dict(
+        setup=RED, imperfections=Imperfections(second_order=0.01),
+        fit=FitOptions(nuisances=("order2",)), lamp=ContinuumLamp(temperature=3200 * u.K)),
 }
 WRONG_PATTERNS = ("GRBG", "GBRG", "BGGR")
 
@@ -77,17 +90,25 @@ def simulate(sensor, truth, seed, **kwargs):
                                 temperature=3200 * u.K, **kwargs).ccd
 
 
-def frame_seeds(n_frames, seed):
+def frame_seeds(n_frames, seed, reference=REFERENCE):
     """The true solutions and noise seeds: the same for every case, so that cases differ
     only by what they add (their difference from the clean case is the effect itself)."""
     rng = np.random.default_rng(seed)
-    return distorted_solutions(n_frames, 4008, rng=rng), rng.integers(0, 2**31, n_frames)
+    return (distorted_solutions(n_frames, 4008, *reference, rng=rng),
+            rng.integers(0, 2**31, n_frames))
 
 
 def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
-    truths, seeds = frame_seeds(n_frames, seed)
-    cal = ColorFractionCalibrator(sensor, REFERENCE)
+    kwargs = dict(kwargs)
+    setup = kwargs.pop("setup", None)
+    options = {k: kwargs.pop(k) for k in ("fit", "lamp") if k in kwargs}
+    reference = REFERENCE
+    if setup is not None:
+        sensor, reference = SensorResponse.builtin(setup["sensor"]), setup["reference"]
+    truths, seeds = frame_seeds(n_frames, seed, reference)
+    cal = ColorFractionCalibrator(sensor, reference, **options)
     errors, predicted, warned, chi2_warned, failed, times = [], [], 0, 0, 0, []
+    second_warned = 0
     for truth, s in zip(truths, seeds):
         ccd = simulate(sensor, truth, int(s), **kwargs)
         t0 = time.perf_counter()
@@ -104,6 +125,7 @@ def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
         messages = [str(w.message) for w in caught if issubclass(w.category, ColorCalWarning)
                     and not issubclass(w.category, UncharacterisedSensorWarning)]
         warned += bool(messages)
+        second_warned += any("second order" in m for m in messages)
         chi2_warned += any("fits the data poorly" in m for m in messages)
         errors.append(velocity_zero_point(sol.wavelength(), truth).to_value(u.m / u.s))
         predicted.append(sol.rv_precision.to_value(u.m / u.s))
@@ -115,11 +137,13 @@ def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
     paired = ""
     if clean is not None and failed == 0 and len(clean) == n:
         diff = errors - clean
-        paired = (f"  vs clean: mean {diff.mean():6.0f} std {diff.std(ddof=1):6.0f}")
+        paired = (f"  vs clean: mean {diff.mean():6.0f} ({diff.mean() / pred:+.2f} sigma) "
+                  f"std {diff.std(ddof=1):6.0f}")
     print(f"  {name:38s} mean {mean:7.0f}  std {std:6.0f}  pred {pred:6.0f}  "
           f"std/pred {std / pred:5.2f}  bias ok: {'yes' if bias_ok else 'NO '}  "
           f"scatter ok: {'yes' if scatter_ok else 'NO '}  warned {warned}/{n} "
-          f"(chi2 {chi2_warned})  failed {failed}  fit {np.median(times):.2f} s{paired}",
+          f"(chi2 {chi2_warned}, 2nd order {second_warned})  failed {failed}  "
+          f"fit {np.median(times):.2f} s{paired}",
           flush=True)
     return errors
 
@@ -214,11 +238,12 @@ def main():
           f"{args.frames} frames per case, no rows given")
     chosen = CASES if args.cases is None else {k: v for k, v in CASES.items()
                                                if k in args.cases.split(",")}
-    clean = None
+    clean = {}  # the clean case of each set-up
     for name, kwargs in chosen.items():
-        errors = run_case(sensor, name, kwargs, args.frames, args.seed, clean)
-        if name == "clean":
-            clean = errors
+        setup = "red" if "setup" in kwargs else "default"
+        errors = run_case(sensor, name, kwargs, args.frames, args.seed, clean.get(setup))
+        if name in ("clean", "red set-up clean"):
+            clean[setup] = errors
     if args.cases is None or "patterns" in args.cases:
         run_patterns(sensor, args.frames, args.seed)
     if args.cases is None or "stack" in args.cases:

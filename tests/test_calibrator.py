@@ -225,7 +225,9 @@ def test_sensor_without_wavelength_information(small_frame, reference):
     lam = np.linspace(3000, 11000, 50) * u.AA
     flat = SensorResponse(lam, {"R": np.full(50, 0.2), "G": np.full(50, 0.4),
                                 "B": np.full(50, 0.1)}, name="flat")
-    with pytest.raises(CalibrationError, match="no information"):
+    # (a table from 3000 Angstrom: the reference's red end passes twice its blue limit)
+    with pytest.raises(CalibrationError, match="no information"), \
+            pytest.warns(ColorCalWarning, match="second order"):
         ColorFractionCalibrator(flat, reference).fit(small_frame.ccd,
                                                      rows=small_frame.trace_rows)
 

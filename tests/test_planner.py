@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 
 from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import Detector
-from specutils_colorcal.exceptions import CalibrationError, SensorFileError
+from specutils_colorcal.exceptions import CalibrationError, ColorCalWarning, SensorFileError
 from specutils_colorcal.fit.models import design_matrix, model_wavelengths
 from specutils_colorcal.planner import (make_setup, predict_precision, rank_sensors,
                                         stationary_points)
@@ -144,7 +144,9 @@ def test_a_range_without_information_is_reported_not_raised(kai_sensor):
     assert p.to_dict()["zero_point_per_position_m_s"] == float("inf")
     sim = simulate_bayer_frame(canon, linear_reference(400, 7350 * u.AA, 7750 * u.AA), DET,
                                n_rows=16, seed=1)
-    with pytest.raises(CalibrationError, match="no information"):  # what the planner foretold
+    # (7700 Angstrom passes twice the table's blue limit, 3800: the second order is named)
+    with pytest.raises(CalibrationError, match="no information"), \
+            pytest.warns(ColorCalWarning, match="second order"):  # what the planner foretold
         ColorFractionCalibrator(canon, [7400, 7700] * u.AA,
                                 fit=FitOptions(search_range=20 * u.AA)).fit(sim.ccd)
 

@@ -240,7 +240,9 @@ def test_reference_contradicting_the_data_direction(kai_sensor, small_frame):
     _one_line(info)
     # a reference in the right direction but too far off is not blamed on the direction
     far = ColorFractionCalibrator(kai_sensor, [4900, 7200] * u.AA)
-    with pytest.raises(ConvergenceError) as info:
+    # (7200 Angstrom passes twice the table's blue limit: the second order is named too)
+    with pytest.warns(ColorCalWarning, match="second order"), \
+            pytest.raises(ConvergenceError) as info:
         far.fit(small_frame.ccd)
     assert "reverse" not in str(info.value)
 

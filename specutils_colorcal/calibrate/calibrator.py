@@ -49,10 +49,11 @@ from .._utils.validation import as_quantity, positive_float
 from .assemble import assemble_paper_solution, assemble_solution
 from ..detector import Detector
 from .diagnostics import (constrained_range_warning, line_fraction, reference_reversed,
-                          warn_uncharacterised)
+                          second_order_reach, second_order_warning, warn_uncharacterised)
 from ..exceptions import CalibrationError, ConvergenceError
 from ..extract import ExtractionOptions
 from ..extract.trace import TraceFit
+from ..lamps.continuum import ContinuumLamp
 from ..fit.forward import fisher_information, fit_forward
 from ..fit.models import (design_matrix, initial_model, model_wavelengths, project_onto,
                           reference_model)
@@ -146,6 +147,12 @@ class ColorFractionCalibrator:
         are convolved with that Gaussian (in Å through the reference's mean
         dispersion, `specutils_colorcal.sensor.lsf`) before the fit. Default none
         (a second-order effect for smooth curves).
+    lamp : `~specutils_colorcal.lamps.ContinuumLamp`, optional
+        The broadband lamp: its photon spectrum (default a 3200 K blackbody, a halogen
+        lamp), used only by the second-order nuisance ``FitOptions(nuisances=
+        ("order2",))``, and the cut-on of an order-blocking filter in its light path
+        (which, like the sensor file's ``order_blocking_filter``, removes the second
+        order and its warning).
     min_snr : float
         Refuse a frame whose median signal-to-noise per position is lower.
     extraction : `~specutils_colorcal.extract.ExtractionOptions`, optional
@@ -168,7 +175,7 @@ class ColorFractionCalibrator:
 
     Attributes
     ----------
-    sensor, reference, detector, resolution, min_snr :
+    sensor, reference, detector, resolution, lamp, min_snr :
         As given (the sensor resolved to a `~specutils_colorcal.SensorResponse`).
     extraction_options : `~specutils_colorcal.extract.ExtractionOptions`
     fit_options : `~specutils_colorcal.fit.FitOptions`
@@ -197,9 +204,9 @@ class ColorFractionCalibrator:
     """
 
     def __init__(self, sensor, reference, *, detector: Detector | None = None,
-                 resolution: float | None = None, min_snr: float = 10.0,
-                 extraction: ExtractionOptions | None = None, fit: FitOptions | None = None,
-                 **deprecated) -> None:
+                 resolution: float | None = None, lamp: ContinuumLamp | None = None,
+                 min_snr: float = 10.0, extraction: ExtractionOptions | None = None,
+                 fit: FitOptions | None = None, **deprecated) -> None:
         self.sensor = resolve_sensor(sensor)
         self.reference = reference
         reference_model(reference, 2)  # validate the form early
@@ -208,13 +215,18 @@ class ColorFractionCalibrator:
         self.detector = detector
         self.resolution = (None if resolution is None
                            else positive_float(resolution, "resolution"))
+        if lamp is not None and not isinstance(lamp, ContinuumLamp):
+            raise TypeError(f"lamp must be a ContinuumLamp, got {type(lamp).__name__}")
+        self.lamp = lamp
+        # the curves the second order sees (the LSF at half its width: `_for_frames`)
+        self._order2_sensor = self.sensor
         self.min_snr = positive_float(min_snr, "min_snr", allow_zero=True)
         self.extraction_options, self.fit_options = _options(extraction, fit, deprecated)
 
     def replace(self, **changes) -> ColorFractionCalibrator:
         """A new calibrator with some of the constructor's arguments changed (``sensor``,
-        ``reference``, ``detector``, ``resolution``, ``min_snr``, ``extraction``,
-        ``fit``).
+        ``reference``, ``detector``, ``resolution``, ``lamp``, ``min_snr``,
+        ``extraction``, ``fit``).
 
         Examples
         --------
@@ -225,7 +237,7 @@ class ColorFractionCalibrator:
         5
         """
         now = {"sensor": self.sensor, "reference": self.reference, "detector": self.detector,
-               "resolution": self.resolution, "min_snr": self.min_snr,
+               "resolution": self.resolution, "lamp": self.lamp, "min_snr": self.min_snr,
                "extraction": self.extraction_options, "fit": self.fit_options}
         unknown = sorted(set(changes) - set(now))
         if unknown:
@@ -276,6 +288,8 @@ class ColorFractionCalibrator:
         span = self.fit_options.search_range.value
         self.sensor.check_covers(lo * u.AA, hi * u.AA, what="reference")
         constrained_range_warning(self.sensor, lo, hi)
+        second_order_warning(self.sensor, lo, hi, cut_on=self._order_filter(),
+                             fitted="order2" in self.fit_options.nuisances)
         table = self.sensor.wavelength.to_value(u.AA, equivalencies=u.spectral())
         t_lo, t_hi = float(np.min(table)), float(np.max(table))
         if lo - span < t_lo or hi + span > t_hi:
@@ -289,6 +303,25 @@ class ColorFractionCalibrator:
                                n_knots=fit.n_knots)
         return project_onto(model0, x, lam_ref), ref, lam_ref
 
+    def _order_filter(self) -> float:
+        """The cut-on (Å) of the order-blocking filter declared (sensor file or lamp;
+        the redder), 0 without one."""
+        cuts = [0.0 if self.lamp is None else self.lamp.cut_on_aa]
+        if self.sensor.order_filter is not None:
+            cuts.append(float(self.sensor.order_filter.to_value(u.AA)))
+        return max(cuts)
+
+    def _second_order(self, n_pixels: int):
+        """(sensor, lamp, cut-on) of the ``order2`` nuisance, or None when no
+        second-order light can reach the frame's range (an order-blocking filter)."""
+        lam = model_wavelengths(reference_model(self.reference, n_pixels),
+                                np.array([0.0, n_pixels - 1.0]))
+        hi = float(np.max(lam)) + self.fit_options.search_range.value
+        cut = self._order_filter()
+        if second_order_reach(self.sensor, hi, cut) is None:
+            return None
+        return self._order2_sensor, self.lamp or ContinuumLamp(), cut
+
     def _terms(self, prepared, log_gain=None) -> tuple:
         """The nuisance terms of a fit: the group gains, and what the options add."""
         samples = prepared.samples
@@ -297,8 +330,13 @@ class ColorFractionCalibrator:
         if fit.background_degree is not None and prepared.mode == "bayer":
             terms = terms + (BackgroundLevels(len(samples.channels), fit.background_degree,
                                               names=samples.channels),)
-        terms = terms + sensor_terms(samples, tuple(fit.nuisances), fit.nuisance_priors,
-                                     tuple(self.sensor.wavelength_range.value))
+        names = tuple(fit.nuisances)
+        second = self._second_order(prepared.n_dispersion) if "order2" in names else None
+        if "order2" in names and second is None:  # an order-blocking filter: no term
+            names = tuple(n for n in names if n != "order2")
+        terms = terms + sensor_terms(samples, names, fit.nuisance_priors,
+                                     tuple(self.sensor.wavelength_range.value),
+                                     second_order=second)
         if samples.offset_modes is not None and samples.offset_modes.shape[0]:
             # the sidebands' estimate, already subtracted: its uncertainty as modes
             terms = terms + (MeasuredOffsets(samples.offset_modes.shape[0]),)
@@ -317,6 +355,9 @@ class ColorFractionCalibrator:
         other = copy.copy(self)
         other.resolution = None
         other.sensor = convolved_response(self.sensor, sigma * u.AA)
+        if "order2" in self.fit_options.nuisances:
+            # the same pixels span half as many Å in the second order
+            other._order2_sensor = convolved_response(self.sensor, 0.5 * sigma * u.AA)
         return other
 
     def _flux_model(self, prepared) -> str:

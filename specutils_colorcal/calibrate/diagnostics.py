@@ -6,6 +6,7 @@
 * `reference_reversed` - do the colours say the wavelength runs the other way?
 * `constrained_range_warning` - does the calibration reach beyond where arc lines
   constrained the sensor file's characterisation?
+* `second_order_warning` - can the grating's second order put light on the detector?
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from ..fit.misfit import CHI2_LIMIT, chi2_limit
 
 __all__ = ["ABSOLUTE_ACCURACY_NOTE", "warn_uncharacterised",
            "line_fraction", "LINE_FRACTION_LIMIT", "column_line_fraction",
-           "quality_warnings", "reference_reversed", "constrained_range_warning"]
+           "quality_warnings", "reference_reversed", "constrained_range_warning",
+           "second_order_reach", "second_order_warning"]
 
 #: `line_fraction` above which a lamp is reported as a line source.
 LINE_FRACTION_LIMIT = 0.01
@@ -230,3 +232,55 @@ def constrained_range_warning(sensor, lo: float, hi: float) -> None:
              f"Angstrom, {sensor.label}): {' and '.join(outside)} rest(s) on an extrapolated "
              "wavelength scale, which its errors may not cover; characterise with a lamp "
              "whose lines reach there (e.g. --arc HG.fits --lines mercury for the blue)")
+
+
+def second_order_reach(sensor, hi: float, cut_on: float = 0.0) -> float | None:
+    """The shortest first-order wavelength (Å) where second-order light reaches the
+    pixels - twice the sensor table's blue limit or the order-blocking filter's cut-on
+    ``cut_on`` (Å), whichever is redder - or None when the reference's red end ``hi``
+    (Å) does not pass it by more than 1 Å (a reference that ends on it has none)."""
+    limit = max(float(sensor.wavelength_range[0].to_value("Angstrom")), float(cut_on))
+    return 2.0 * limit if hi > 2.0 * limit + 1.0 else None
+
+
+def second_order_warning(sensor, lo: float, hi: float, *, cut_on: float = 0.0,
+                         fitted: bool = False) -> bool:
+    """Warn when the reference range ``lo``-``hi`` (Å) reaches twice the sensor's blue
+    limit, so that the grating's second order can bring light of λ/2 onto the detector;
+    True when it warned.
+
+    Silent when an order-blocking filter of cut-on ``cut_on`` (Å; the sensor file's
+    ``order_blocking_filter`` or the lamp's) keeps it off, or when the second order is
+    ``fitted`` (``FitOptions(nuisances=("order2",))``).
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from specutils_colorcal import SensorResponse
+    >>> s = SensorResponse.builtin("kai11002-like")
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     second_order_warning(s, 5000.0, 9400.0)
+    True
+    >>> print(caught[0].message)  # doctest: +ELLIPSIS
+    the reference range 5000.0-9400.0 Angstrom reaches twice the sensor's blue limit, ...
+    >>> second_order_warning(s, 5000.0, 9400.0, cut_on=4950.0)
+    False
+    """
+    lo, hi = min(lo, hi), max(lo, hi)
+    start = second_order_reach(sensor, hi, cut_on)
+    if start is None or fitted:
+        return False
+    what = (f"the cut-on of the order-blocking filter, {start / 2:.1f} Angstrom"
+            if cut_on > float(sensor.wavelength_range[0].to_value("Angstrom"))
+            else f"the sensor's blue limit, {start / 2:.1f} Angstrom in {sensor.label}")
+    first = max(lo, start)
+    warn(f"the reference range {lo:.1f}-{hi:.1f} Angstrom reaches twice {what}: at "
+         f"{first:.1f}-{hi:.1f} Angstrom the grating's second order can bring light of "
+         f"{first / 2:.1f}-{hi / 2:.1f} Angstrom onto the detector, which biases the "
+         "solution (about -2 sigma at 1 % second-order efficiency, docs: 'Accuracy and "
+         "systematics'); put an order-blocking filter with a cut-on above "
+         f"{hi / 2:.0f} Angstrom in the light path and declare it (sensor file meta "
+         "order_blocking_filter, or ContinuumLamp(order_filter=...)), or fit it: "
+         "FitOptions(nuisances=(\"order2\",))")
+    return True

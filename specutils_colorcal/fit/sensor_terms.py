@@ -29,6 +29,15 @@ so that it is marginalised into the solution's covariance:
     separable from λ(x) for a smooth λ(x), with some correlation. ``"crosstalk-slope"``
     lets the fraction change linearly with λ across the sensor table (optical
     crosstalk grows towards the red), one more parameter with the same prior.
+`SecondOrder` (``"order2"``)
+    The grating's second order: at column x the pixels also receive light of λ(x)/2,
+    ``R'_c(λ) = R_c(λ) + ε · ½ S(λ/2)/S(λ) · R_c(λ/2)``, with ε the second-order
+    efficiency relative to the first (one parameter, prior 0 ± 0.05), ``S`` the lamp's
+    photon spectrum (`~specutils_colorcal.lamps.ContinuumLamp`; the ½: a pixel spans
+    half as many Å in the second order) and ``R_c`` the same curves, with the
+    line-spread function at half its width in Å. Zero where λ/2 is below the sensor
+    table or the cut-on of an order-blocking filter. It adds blue light to red
+    columns, a change of the colour ratios that λ(x) cannot mimic: separable.
 """
 
 from __future__ import annotations
@@ -39,14 +48,16 @@ import numpy as np
 from .samples import Samples
 from .terms import NuisanceTerm
 
-__all__ = ["ChannelGains", "ChannelTilts", "ChannelShifts", "Crosstalk", "NUISANCES",
+__all__ = ["ChannelGains", "ChannelTilts", "ChannelShifts", "Crosstalk", "SecondOrder",
+           "NUISANCES",
            "sensor_terms", "DEFAULT_PRIORS", "check_nuisances", "fitted_nuisances"]
 
 #: Names accepted by ``ColorFractionCalibrator(nuisances=...)`` and ``--nuisance``.
-NUISANCES = ("gain", "tilt", "shift", "crosstalk", "crosstalk-slope")
+NUISANCES = ("gain", "tilt", "shift", "crosstalk", "crosstalk-slope", "order2")
 #: Default 1-sigma priors: log gain (≈ relative gain), the log gain's change across the
-#: sensor table (end to centre), shift in Å, crosstalk fraction.
-DEFAULT_PRIORS = {"gain": 0.02, "tilt": 0.02, "shift": 0.5, "crosstalk": 0.05}
+#: sensor table (end to centre), shift in Å, crosstalk fraction, second-order efficiency.
+DEFAULT_PRIORS = {"gain": 0.02, "tilt": 0.02, "shift": 0.5, "crosstalk": 0.05,
+                  "order2": 0.05}
 
 _BAYER_NEIGHBOURS = {"R": {"G1": 2, "G2": 2}, "G1": {"R": 2, "B": 2},
                      "G2": {"R": 2, "B": 2}, "B": {"G1": 2, "G2": 2}}
@@ -198,9 +209,80 @@ class Crosstalk(NuisanceTerm):
         return response + alpha * mixed, d, linear, extra
 
 
-def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None) -> tuple:
+class SecondOrder(NuisanceTerm):
+    """Second-order light of efficiency ε (one parameter), prior ``0 ± prior_sigma``.
+
+    Parameters
+    ----------
+    colors : sequence of str
+        The sensor column of each channel (the samples' ``colors``).
+    sensor : `~specutils_colorcal.SensorResponse`
+        The curves seen by the second order (with the line-spread function at half
+        its first-order width in Å, when there is one).
+    lamp : `~specutils_colorcal.lamps.ContinuumLamp`
+        The lamp's photon spectrum (the ratio ``S(λ/2)/S(λ)``) and its filter.
+    prior_sigma : float
+        1-sigma prior of ε.
+    order_filter : float, optional
+        Cut-on (Å) of an order-blocking filter declared elsewhere (the sensor file).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal import SensorResponse
+    >>> from specutils_colorcal.lamps import ContinuumLamp
+    >>> s = SensorResponse.builtin("kai11002-like")
+    >>> term = SecondOrder(("R", "G", "G", "B"), s, ContinuumLamp())
+    >>> off, dlam, dnu = term.response_offset([0.01], np.array([6000.0, 9000.0]))
+    >>> off.shape, bool(off[3, 0] == 0 and off[3, 1] > 0)
+    ((4, 2), True)
+    """
+
+    name = "order2"
+
+    def __init__(self, colors, sensor, lamp, prior_sigma: float = DEFAULT_PRIORS["order2"],
+                 *, order_filter: float | None = None) -> None:
+        self.colors = tuple(colors)
+        self.curves = tuple(dict.fromkeys(self.colors))
+        self._rows = [self.curves.index(c) for c in self.colors]
+        self.sensor = sensor
+        lo, hi = (float(v) for v in sensor.wavelength_range.value)
+        cut = max(lamp.cut_on_aa, 0.0 if order_filter is None else float(order_filter))
+        self.blue_limit = max(lo, cut)  # the shortest λ/2 that reaches the pixels
+        self._half_range = (self.blue_limit, hi)
+        # S(λ/2)/S(λ) on a 1 Å grid over the first-order λ whose λ/2 is detected
+        self._grid = np.arange(2.0 * self.blue_limit, 2.0 * hi + 1.0, 1.0)
+        self._ratio = lamp.second_order_ratio(self._grid, order_filter=order_filter)
+        self._dratio = np.gradient(self._ratio, self._grid)
+        super().__init__(["second-order efficiency"], 0.0, prior_sigma=float(prior_sigma))
+
+    def shape(self, lam):
+        """(½ S(λ/2)/S(λ) R_c(λ/2) (Ch, n), its λ-derivative (Ch, n)) at first-order λ."""
+        lam = np.asarray(lam, dtype=float)
+        half = 0.5 * lam
+        lit = (half >= self._half_range[0]) & (half <= self._half_range[1])
+        n_ch = len(self.colors)
+        base, dbase = np.zeros((n_ch, lam.size)), np.zeros((n_ch, lam.size))
+        if lit.any():
+            q, dq = self.sensor.evaluate_angstrom(half[lit], self.curves)
+            q, dq = q[self._rows], dq[self._rows]
+            ratio = np.interp(lam[lit], self._grid, self._ratio, left=0.0, right=0.0)
+            dratio = np.interp(lam[lit], self._grid, self._dratio, left=0.0, right=0.0)
+            base[:, lit] = 0.5 * ratio * q
+            dbase[:, lit] = 0.5 * (dratio * q + 0.5 * ratio * dq)
+        return base, dbase
+
+    def response_offset(self, params, lam):
+        eps = float(params[0])
+        base, dbase = self.shape(lam)
+        return eps * base, eps * dbase, base[None]
+
+
+def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None, *,
+                 second_order=None) -> tuple:
     """The sensor nuisance terms named in ``nuisances`` for ``samples``, in the order
-    crosstalk (in the pixels), gain and tilt (after), shift (of the curves).
+    crosstalk (in the pixels), gain and tilt (after), shift (of the curves), second
+    order.
 
     Parameters
     ----------
@@ -211,6 +293,9 @@ def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None
         Name -> 1-sigma prior replacing `DEFAULT_PRIORS`.
     wavelength_range : tuple of float, optional
         The sensor table's range (Å), needed for ``"tilt"``.
+    second_order : tuple, optional
+        ``(sensor, lamp, order_filter)`` for ``"order2"`` (`SecondOrder`); without it
+        ``"order2"`` is a `ValueError`.
 
     Examples
     --------
@@ -237,6 +322,13 @@ def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None
         terms.append(ChannelTilts(samples.channels, wavelength_range, sigma["tilt"]))
     if "shift" in names:
         terms.append(ChannelShifts(samples.colors, sigma["shift"]))
+    if "order2" in names:
+        if second_order is None:
+            raise ValueError("the 'order2' nuisance needs the sensor and the lamp: give "
+                             "second_order=(sensor, lamp, order_filter)")
+        sensor, lamp, cut = second_order
+        terms.append(SecondOrder(samples.colors, sensor, lamp, sigma["order2"],
+                                 order_filter=cut))
     return tuple(terms)
 
 
@@ -271,7 +363,7 @@ def check_nuisances(nuisances, priors) -> tuple[tuple[str, ...], dict]:
 
 def fitted_nuisances(result, terms) -> dict:
     """label -> (value, sigma) of the sensor nuisances among ``terms`` in a fit result."""
-    kinds = (ChannelGains, ChannelTilts, ChannelShifts, Crosstalk)
+    kinds = (ChannelGains, ChannelTilts, ChannelShifts, Crosstalk, SecondOrder)
     labels = {label for t in terms if isinstance(t, kinds)
               for label in t.labels}
     sigma = result.nuisance_sigma

@@ -30,7 +30,8 @@ from .._utils.files import atomic_output, check_text_header
 from .._utils.validation import as_wavelength_angstrom
 from ..exceptions import SensorFileError
 from . import library
-from .uncertainty import ERR_CORRELATION_KEY, SCALE_ERR_KEY, constrained_span, uncertainty_length
+from .uncertainty import (ERR_CORRELATION_KEY, SCALE_ERR_KEY, constrained_span,
+                          order_filter_cut_on, uncertainty_length)
 
 if TYPE_CHECKING:
     from astropy.table import Table
@@ -150,6 +151,7 @@ class SensorResponse:
         self.meta = dict(meta) if meta is not None else {}
         self._corr = uncertainty_length(self.meta, ERR_CORRELATION_KEY, label)
         self._scale_err = uncertainty_length(self.meta, SCALE_ERR_KEY, label)
+        self._order_filter = order_filter_cut_on(self.meta, label)
         if note is not None:
             self.meta["trimmed"] = note
         #: The file the response was read from (set by `read`), named in error messages.
@@ -218,6 +220,26 @@ class SensorResponse:
         or None: beyond it the file's wavelength scale is extrapolated."""
         span = constrained_span(self.meta, self.label)
         return None if span is None else np.array(span) * u.AA
+
+    @property
+    def order_filter(self) -> u.Quantity | None:
+        """Cut-on wavelength (Å) of an order-blocking filter in front of the sensor, or
+        None. From the optional table meta ``order_blocking_filter`` (e.g.
+        ``"5000 Angstrom"``): below the cut-on no light reaches the pixels, so no
+        second-order light of λ/2 shorter than it (`specutils_colorcal.fit.sensor_terms`
+        ``"order2"``).
+
+        Examples
+        --------
+        >>> import astropy.units as u
+        >>> from specutils_colorcal import SensorResponse
+        >>> s = SensorResponse([400, 500, 600, 700] * u.nm, {"G": [.2, .4, .2, .1],
+        ...                    "R": [.1, .2, .4, .5]},
+        ...                    meta={"order_blocking_filter": "455 nm"})
+        >>> s.order_filter
+        <Quantity 4550. Angstrom>
+        """
+        return None if self._order_filter is None else self._order_filter * u.AA
 
     @property
     def wavelength_scale_uncertainty(self) -> u.Quantity | None:

@@ -28,14 +28,44 @@ import numpy as np
 
 from ..exceptions import SensorFileError
 
-__all__ = ["ERR_CORRELATION_KEY", "SCALE_ERR_KEY", "CONSTRAINED_KEY", "uncertainty_length",
-           "constrained_span", "error_modes", "error_fingerprint"]
+__all__ = ["ERR_CORRELATION_KEY", "SCALE_ERR_KEY", "CONSTRAINED_KEY", "ORDER_FILTER_KEY",
+           "uncertainty_length", "constrained_span", "order_filter_cut_on", "error_modes",
+           "error_fingerprint"]
 
 ERR_CORRELATION_KEY = "err_correlation_length"
 SCALE_ERR_KEY = "wavelength_scale_err"
 #: Meta key of the span (two wavelengths with a unit) where arc lines constrained a
 #: characterisation's wavelength scale (`colorcal characterize` writes it).
 CONSTRAINED_KEY = "constrained_range"
+#: Meta key of the cut-on wavelength of an order-blocking (long-pass) filter in front of
+#: the sensor (optional; files without it have none).
+ORDER_FILTER_KEY = "order_blocking_filter"
+
+
+def order_filter_cut_on(meta: dict, label: str) -> float | None:
+    """``meta["order_blocking_filter"]`` (a cut-on wavelength) in Å, or None when absent.
+
+    One wavelength with a unit: a Quantity or a string such as ``"5000 Angstrom"``.
+
+    Examples
+    --------
+    >>> order_filter_cut_on({"order_blocking_filter": "495 nm"}, "t")
+    4950.0
+    >>> order_filter_cut_on({}, "t") is None
+    True
+    """
+    value = meta.get(ORDER_FILTER_KEY)
+    if value is None:
+        return None
+    try:
+        cut_on = float(u.Quantity(value).to_value(u.AA, equivalencies=u.spectral()))
+    except (TypeError, ValueError, u.UnitsError):
+        raise SensorFileError(f"{label}: meta {ORDER_FILTER_KEY} = {value!r} is not one "
+                              "wavelength with a unit, e.g. '5000 Angstrom'") from None
+    if not (np.isfinite(cut_on) and cut_on > 0):
+        raise SensorFileError(f"{label}: meta {ORDER_FILTER_KEY} = {value!r} must be a "
+                              "positive wavelength")
+    return round(cut_on, 6)
 
 
 def constrained_span(meta: dict, label: str) -> tuple[float, float] | None:

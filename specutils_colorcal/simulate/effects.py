@@ -13,6 +13,10 @@ frames show and that a calibrator must survive:
 * ``nonlinearity`` - the relative loss of signal at the full well of a response that is
   linear up to ``linear_fraction`` of the well and compresses quadratically above it;
   ``declare_linearity_limit`` writes that level as ``LINLIMIT``;
+* ``second_order`` - the grating's second order: at column x the light of λ(x)/2 of
+  the same lamp, times this efficiency, through the same colour curves (no light where
+  λ/2 is below the sensor table, or below the cut-on ``order_filter`` of an
+  order-blocking filter);
 
 and ``pedestal`` (the camera's bias level, which, when low, lets the ADC clip noise at
 0) is `~specutils_colorcal.simulate.simulate_bayer_frame`'s own argument. A tilted or
@@ -31,7 +35,7 @@ import numpy as np
 from .._utils.validation import positive_float
 
 __all__ = ["Imperfections", "apply_crosstalk", "scattered_light_field", "defect_field",
-           "compress"]
+           "compress", "second_order_light"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +58,13 @@ class Imperfections:
         Fraction of the well up to which the response is linear.
     declare_linearity_limit : bool
         Write the linear limit as ``LINLIMIT`` (ADU) in the frame's header.
+    second_order : float
+        Second-order efficiency ε (0-1) relative to the first order: a pixel at λ(x)
+        also receives light of λ(x)/2, ε times the photons the lamp gives over the
+        pixel's second-order width (half its first-order width in Å;
+        `second_order_light`). 0: no second order (an order-blocking filter).
+    order_filter : float, optional
+        Cut-on (Å) of an order-blocking filter: no second-order light of λ/2 below it.
 
     Examples
     --------
@@ -70,8 +81,14 @@ class Imperfections:
     nonlinearity: float = 0.0
     linear_fraction: float = 0.8
     declare_linearity_limit: bool = False
+    second_order: float = 0.0
+    order_filter: float | None = None
 
     def __post_init__(self):
+        if not 0.0 <= float(self.second_order) <= 1.0:
+            raise ValueError(f"second_order must be in 0-1, got {self.second_order!r}")
+        if self.order_filter is not None:
+            positive_float(self.order_filter, "order_filter")
         for name in ("scattered_light", "nonlinearity"):
             positive_float(getattr(self, name), name, allow_zero=True)
         if not 0.0 <= float(self.crosstalk) <= 0.1:
@@ -87,7 +104,7 @@ class Imperfections:
         """Whether any imperfection is switched on."""
         return bool(self.offset or self.scattered_light or self.hot_pixels
                     or self.cosmic_rays or self.crosstalk or self.nonlinearity
-                    or self.declare_linearity_limit)
+                    or self.declare_linearity_limit or self.second_order)
 
 
 def apply_crosstalk(electrons, fraction: float) -> np.ndarray:
@@ -168,3 +185,39 @@ def compress(electrons, well: float, loss: float, linear_fraction: float) -> np.
     a = loss * well / (well - knee) ** 2
     excess = np.clip(e - knee, 0.0, None)
     return e - a * excess**2
+
+
+def second_order_light(sensor, lam, photons, efficiency: float, ratio,
+                       order_filter: float | None = None) -> dict:
+    """Second-order electrons per CFA letter along the dispersion (at the profile's peak).
+
+    At column x the first order brings ``photons(x)`` of λ(x); the second order brings
+    ``efficiency · photons(x) · ratio(x) / 2`` photons of λ(x)/2, ``ratio = S(λ/2) /
+    S(λ)`` from the lamp's photon spectrum S and the ½ because the pixel spans half as
+    many Å in the second order; each is detected with its colour's QE at λ/2 (the same
+    curves). Zero where λ/2 is outside the sensor table or below ``order_filter`` (Å).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal import SensorResponse
+    >>> from specutils_colorcal.simulate.effects import second_order_light
+    >>> s = SensorResponse.builtin("kai11002-like")
+    >>> lam = np.array([6000.0, 8000.0, 9000.0])
+    >>> e = second_order_light(s, lam, np.ones(3), 0.01, np.ones(3))
+    >>> [round(float(v), 5) for v in e["B"]]
+    [0.0, 0.00069, 0.00161]
+    """
+    lam = np.asarray(lam, dtype=float)
+    half = lam / 2.0
+    cut = 0.0 if order_filter is None else float(order_filter)
+    lo, hi = (float(v) for v in sensor.wavelength_range.value)
+    lit = (half >= max(lo, cut)) & (half <= hi)
+    flux = 0.5 * float(efficiency) * np.asarray(photons, float) * np.asarray(ratio, float)
+    out = {}
+    for letter, column in sensor.bayer_qe_colors().items():
+        qe = np.zeros_like(lam)
+        if lit.any():
+            qe[lit] = sensor.evaluate_angstrom(half[lit], [column])[0][0]
+        out[letter] = flux * qe
+    return out

@@ -20,8 +20,9 @@ from ..detector import Detector
 from ..lamps.photons import lamp_photons
 from ._common import (frame_meta, make_rng, mosaic, mosaic_geometry, record, trace_profile,
                       trace_slice)
+from ..lamps.photons import source_photons
 from .effects import (Imperfections, apply_crosstalk, compress, defect_field,
-                      scattered_light_field)
+                      scattered_light_field, second_order_light)
 
 __all__ = ["SimulatedFrame", "simulate_bayer_frame", "line_positions", "simulate_arc_frame"]
 
@@ -107,8 +108,9 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
         values where the signal is below the read noise). A low pedestal lets the ADC
         clip the noise at 0.
     imperfections : `~specutils_colorcal.simulate.Imperfections`, optional
-        Residual offset, scattered light, hot pixels, cosmic rays, crosstalk and a
-        non-linear well (see `specutils_colorcal.simulate.effects`).
+        Residual offset, scattered light, hot pixels, cosmic rays, crosstalk, a
+        non-linear well and second-order light (see
+        `specutils_colorcal.simulate.effects`).
     rng, seed :
         Randomness (give one).
     noise : bool
@@ -139,16 +141,23 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
                            fill_fraction=fill_fraction, lamp_spectrum=lamp_spectrum,
                            peak_profile=float(np.min(profile.max(axis=0))))
     columns = sensor.bayer_qe_colors()
+    effects = Imperfections() if imperfections is None else imperfections
     # Expected electrons: photons(x) * profile(r) * QE_{label(r, x)}(λ(x)).
-    expected = mosaic({letter: sensor.evaluate_angstrom(lam, [col])[0][0] * photons
-                       for letter, col in columns.items()}, profile, pattern, dispersion_axis)
+    along = {letter: sensor.evaluate_angstrom(lam, [col])[0][0] * photons
+             for letter, col in columns.items()}
+    if effects.second_order:  # + the light of λ/2 of the grating's second order
+        ratio = (source_photons(lam / 2.0, temperature, lamp_spectrum)
+                 / source_photons(lam, temperature, lamp_spectrum))
+        extra = second_order_light(sensor, lam, photons, effects.second_order, ratio,
+                                   effects.order_filter)
+        along = {letter: along[letter] + extra[letter] for letter in along}
+    expected = mosaic(along, profile, pattern, dispersion_axis)
     shape = expected.shape
     if pixel_response is not None:
         response = np.asarray(pixel_response, dtype=float)
         if response.shape != shape:
             raise ValueError(f"pixel_response has shape {response.shape}, the frame {shape}")
         expected = expected * response
-    effects = Imperfections() if imperfections is None else imperfections
     expected, response = _imperfect(expected, effects, sensor, lam, photons, pattern,
                                     dispersion_axis, detector, gen)
     data = record(expected, detector, gen, pedestal, response) + effects.offset
