@@ -294,8 +294,9 @@ def add_calibrator_options(parser) -> None:
                         help="outlier rejection threshold in sigma (default 5)")
     parser.add_argument("--nuisance", default=None, metavar="LIST",
                         help="sensor nuisances fitted with the solution, comma-separated "
-                        "among gain, tilt, shift, crosstalk, crosstalk-slope (each with a prior, "
-                        "marginalised into the errors; default none)")
+                        "among gain, tilt, shift, crosstalk, crosstalk-slope, order2 (each with "
+                        "a prior, marginalised into the errors; order2: second-order light of "
+                        "a 3200 K lamp; default none)")
     parser.add_argument("--resolution", type=float, default=None, metavar="PIXELS",
                         help="FWHM of the line-spread function in pixels: the sensor curves "
                         "are convolved with it before the fit (default none)")

@@ -111,10 +111,13 @@ class FitOptions:
         marginalised into its covariance (`specutils_colorcal.fit.sensor_terms`):
         ``gain`` (a relative gain per channel), ``tilt`` (its linear change across the
         sensor table), ``shift`` (a wavelength shift per sensor curve), ``crosstalk``
-        (the nearest-neighbour fraction of a Bayer mosaic) and ``crosstalk-slope``
-        (and its change with wavelength). A mapping gives each one's 1-sigma prior
-        (None: the default, ``gain`` 0.02 in log gain, ``tilt`` 0.02, ``shift`` 0.5 Å
-        - a Quantity too -, ``crosstalk`` 0.05); it reads back as such a mapping.
+        (the nearest-neighbour fraction of a Bayer mosaic), ``crosstalk-slope``
+        (and its change with wavelength) and ``order2`` (the efficiency of the
+        grating's second order, λ/2 light through the same curves, for the
+        calibrator's ``lamp``). A mapping gives each one's 1-sigma prior (None: the
+        default, ``gain`` 0.02 in log gain, ``tilt`` 0.02, ``shift`` 0.5 Å - a
+        Quantity too -, ``crosstalk`` 0.05, ``order2`` 0.05); it reads back as such a
+        mapping.
     max_iterations : int
         Iterations before the fit is declared not converged.
 
