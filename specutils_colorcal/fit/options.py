@@ -112,12 +112,14 @@ class FitOptions:
         ``gain`` (a relative gain per channel), ``tilt`` (its linear change across the
         sensor table), ``shift`` (a wavelength shift per sensor curve), ``crosstalk``
         (the nearest-neighbour fraction of a Bayer mosaic), ``crosstalk-slope``
-        (and its change with wavelength) and ``position`` (the differences between the
+        (and its change with wavelength), ``position`` (the differences between the
         curves' shifts with the position on the chip; their common part stays at the
-        sensor file's position term, or 0). A mapping gives each one's 1-sigma prior
-        (None: the default, ``gain`` 0.02 in log gain, ``tilt`` 0.02, ``shift`` 0.5 Å
-        and ``position`` 5 Å - Quantities too -, ``crosstalk`` 0.05); it reads back as
-        such a mapping.
+        sensor file's position term, or 0) and ``order2`` (the efficiency of the
+        grating's second order, λ/2 light through the same curves, for the
+        calibrator's ``lamp``). A mapping gives each one's 1-sigma prior (None: the
+        default, ``gain`` 0.02 in log gain, ``tilt`` 0.02, ``shift`` 0.5 Å and
+        ``position`` 5 Å - Quantities too -, ``crosstalk`` 0.05, ``order2`` 0.05); it
+        reads back as such a mapping.
     max_iterations : int
         Iterations before the fit is declared not converged.
 

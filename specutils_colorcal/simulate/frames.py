@@ -20,8 +20,9 @@ from ..detector import Detector
 from ..lamps.photons import lamp_photons
 from ._common import (frame_meta, make_rng, mosaic, mosaic_geometry, record, trace_profile,
                       trace_slice)
+from ..lamps.photons import source_photons
 from .effects import (Imperfections, apply_crosstalk, color_shifts, compress, defect_field,
-                      scattered_light_field)
+                      scattered_light_field, second_order_light)
 
 __all__ = ["SimulatedFrame", "simulate_bayer_frame", "line_positions", "simulate_arc_frame"]
 
@@ -108,8 +109,8 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
         clip the noise at 0.
     imperfections : `~specutils_colorcal.simulate.Imperfections`, optional
         Residual offset, scattered light, hot pixels, cosmic rays, crosstalk, a
-        non-linear well and colour curves shifted with the column (see
-        `specutils_colorcal.simulate.effects`). A sensor with a position term
+        non-linear well, colour curves shifted with the column and second-order light
+        (see `specutils_colorcal.simulate.effects`). A sensor with a position term
         (`SensorResponse.position <specutils_colorcal.SensorResponse.position>`) shifts
         its curves column by column too.
     rng, seed :
@@ -145,8 +146,15 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
     effects = Imperfections() if imperfections is None else imperfections
     shifts = color_shifts(sensor, effects.color_shift, lam.size)
     # Expected electrons: photons(x) * profile(r) * QE_{label(r, x)}(λ(x) - shift(x)).
-    expected = mosaic({letter: _qe_at(sensor, lam - shifts.get(col, 0.0), col) * photons
-                       for letter, col in columns.items()}, profile, pattern, dispersion_axis)
+    along = {letter: _qe_at(sensor, lam - shifts.get(col, 0.0), col) * photons
+             for letter, col in columns.items()}
+    if effects.second_order:  # + the light of λ/2 of the grating's second order
+        ratio = (source_photons(lam / 2.0, temperature, lamp_spectrum)
+                 / source_photons(lam, temperature, lamp_spectrum))
+        extra = second_order_light(sensor, lam, photons, effects.second_order, ratio,
+                                   effects.order_filter)
+        along = {letter: along[letter] + extra[letter] for letter in along}
+    expected = mosaic(along, profile, pattern, dispersion_axis)
     shape = expected.shape
     if pixel_response is not None:
         response = np.asarray(pixel_response, dtype=float)
