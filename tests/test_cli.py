@@ -19,7 +19,10 @@ def frame_file(tmp_path, small_frame):
 
 
 def run(capsys, *argv):
-    status = main(list(argv))
+    try:
+        status = main(list(argv))
+    except SystemExit as exc:  # argparse's usage errors, and values checked where they enter
+        status = exc.code
     out, err = capsys.readouterr()
     return status, out, err
 
@@ -136,7 +139,7 @@ def test_calibrate_paper_method_and_rows(tmp_path, frame_file, capsys):
     (["calibrate", "FRAME", "--sensor", "kai11002-like", "--reference", "4700,7000",
       "--rows", "a:b"], "--rows"),
     (["simulate", "--runs", "0"], "runs"),
-    (["simulate", "--temperature", "hot"], "--temperature"),
+    (["simulate", "--lamp-temperature", "hot"], "--lamp-temperature"),
     ([], "subcommand"),
 ])
 def test_bad_input_is_one_line_exit_2(argv, needle, frame_file, capsys):

@@ -89,7 +89,8 @@ def _options(command):
     sub = build_parser()._subparsers._group_actions[0].choices[command]
     if command == "sensors":
         sub = sub._subparsers._group_actions[0].choices["show"]
-    return sorted(o for o in sub._option_string_actions if o.startswith("--") and o != "--help")
+    return sorted(o for o in sub._option_string_actions
+                  if o.startswith("--") and o not in ("--help", "--debug"))  # tracebacks asked
 
 
 def _random_argv(rng, files, root):
@@ -178,4 +179,74 @@ def test_cli_fuzz(sandbox, capsys, monkeypatch):
                     Path(path).rmdir()
     finally:
         signal.signal(signal.SIGALRM, old)
+    assert not problems, "\n".join(f"{' '.join(a)}: {p}" for a, p in problems)
+
+
+#: The options each checked by one parser of a kind (`specutils_colorcal.cli._parse`),
+#: with the subcommands that take them, and values to try on them.
+VALIDATED = {
+    ("sensors", "predict"): ["--reference", "--range", "--fill", "--bits", "--rows",
+                             "--well-depth", "--well", "--read-noise", "--exposures",
+                             "--lamp-temperature", "--lamp"],
+    ("sensors", "rank"): ["--sensors", "--fill", "--bits", "--rows", "--lamp-temperature"],
+    ("simulate-frame",): ["--seed", "--rows", "--reference", "--lamp-temperature",
+                          "--temperature", "--exptime", "--velocity", "--date-obs"],
+    ("calibrate",): ["--search-range", "--rows", "--reference"],
+    ("simulate",): ["--seed", "--bits", "--well-depth", "--lamp-temperature"],
+}
+BASE = {
+    ("sensors", "predict"): ["sensors", "predict", "sony-ilce-7m3", "--reference", "4700,7000",
+                             "--pixels", "100"],
+    ("sensors", "rank"): ["sensors", "rank", "--reference", "4700,7000", "--pixels", "100",
+                          "--sensors", "sony-ilce-7m3"],
+    ("simulate-frame",): ["simulate-frame", "--kind", "dark", "--output", "{new}.fits",
+                          "--pixels", "64", "--rows", "0:8"],
+    ("calibrate",): ["calibrate", "{frame}", "--sensor", "kai11002-like", "--reference",
+                     "4700,7000", "--rows", "0:32"],
+    ("simulate",): ["simulate", "--runs", "2"],
+}
+HOSTILE = ["", " ", "-1", "-5", "0", "2", "64", "0.5", "1", "nan", "inf", "-inf", "1e300",
+           "1e-300", "0:16", "16", "5:2", "-3:4", ":", "a:b", "4700,7000", "7000,4700",
+           "4700", "4700,4700", ",", "a,b", "5nm", "3200K", "3200m", "10 K", "1e9K", "é",
+           "2024-01-15T22:00:00", "yesterday", "sony-ilce-7m3,", ",,", "sony-ilce-7m9"]
+
+
+def test_cli_fuzz_of_the_value_parsers(sandbox, capsys, monkeypatch):
+    """Each validated option given hostile values, one to three at a time: exit 0 or 2,
+    never a traceback; a refusal is one line naming an option of the command line, and
+    writes nothing."""
+    root, files = sandbox
+    monkeypatch.chdir(root)
+    rng = np.random.default_rng(20261225)
+    problems = []
+    for run in range(120):
+        key = sorted(VALIDATED)[int(rng.integers(len(VALIDATED)))]
+        names = {"frame": str(files["frame"]), "new": str(root / f"v{run}")}
+        argv = [a.format(**names) for a in BASE[key]]
+        for _ in range(int(rng.integers(1, 4))):
+            argv += [str(rng.choice(VALIDATED[key])), str(rng.choice(HOSTILE))]
+        # a value starting with '-' is given as --flag=value (how shells pass it)
+        fixed = []
+        for a in argv:
+            if fixed and fixed[-1].startswith("--") and a.startswith("-") and a[1:2] != "-":
+                fixed[-1] = f"{fixed[-1]}={a}"
+            else:
+                fixed.append(a)
+        before = _snapshot(root)
+        code = main(fixed)
+        out, err = capsys.readouterr()
+        if "Traceback" in out + err or "internal error" in err or code not in (0, 1, 2):
+            problems.append((fixed, f"{code}: {err.strip()[-300:]}"))
+        if code == 2:
+            last = err.strip().splitlines()[-1] if err.strip() else ""
+            if not last.startswith("colorcal: error:"):
+                problems.append((fixed, f"no one-line error: {err.strip()[-300:]}"))
+            if _snapshot(root) != before:
+                problems.append((fixed, "written on an error path"))
+            named = [w for w in last.replace(":", " ").split() if w.startswith("--")]
+            if "argument" in last and not any(n in " ".join(fixed) for n in named):
+                problems.append((fixed, f"names no option of the command: {last}"))
+        for path in sorted(set(_snapshot(root)) - set(before), reverse=True):
+            p = Path(path)
+            p.unlink() if p.is_file() else p.rmdir()
     assert not problems, "\n".join(f"{' '.join(a)}: {p}" for a, p in problems)

@@ -43,12 +43,13 @@ def test_show_prints_provenance_and_plots(tmp_path, capsys):
 
 def test_predict_reports_both_flux_models_and_unusable_ranges(tmp_path, capsys):
     plot = tmp_path / "p.png"
-    code, out, _ = _run(["sensors", "predict", "canon-eos-5d-mark-iii", "--range", "4700,7000",
-                         "--lamp", "3200K", "--pixels", "1000", "--plot", str(plot)], capsys)
+    code, out, _ = _run(["sensors", "predict", "canon-eos-5d-mark-iii", "--reference",
+                         "4700,7000", "--lamp-temperature", "3200K", "--pixels", "1000",
+                         "--plot", str(plot)], capsys)
     assert code == 0 and plot.is_file()
     assert "per-position flux" in out and "smooth flux" in out
     assert "unusable" in out and "F_R maximum at 6421 Å" in out
-    code, out, _ = _run(["sensors", "predict", "canon-eos-5d-mark-iii", "--range", "4700,7000",
+    code, out, _ = _run(["sensors", "predict", "canon-eos-5d-mark-iii", "--reference", "4700,7000",
                          "--pixels", "1000", "--json", "--flux", "smooth"], capsys)
     data = json.loads(out)
     assert data["zero_point_smooth_m_s"] > 0 and "zero_point_per_position_m_s" not in data
@@ -56,13 +57,13 @@ def test_predict_reports_both_flux_models_and_unusable_ranges(tmp_path, capsys):
 
 
 def test_rank_tables_sensors_best_first(capsys):
-    code, out, _ = _run(["sensors", "rank", "--range", "4700,7000", "--pixels", "500",
+    code, out, _ = _run(["sensors", "rank", "--reference", "4700,7000", "--pixels", "500",
                          "--sensors", "sony-ilce-7m3,kai11002-like,sigma-sd-merrill"], capsys)
     assert code == 0
     rows = [line.split()[1] for line in out.strip().splitlines()[2:]]
     assert rows == ["kai11002-like", "sony-ilce-7m3", "sigma-sd-merrill"]
     assert "covers 4000-6800" in out
-    code, out, _ = _run(["sensors", "rank", "--range", "4700,7000", "--pixels", "500",
+    code, out, _ = _run(["sensors", "rank", "--reference", "4700,7000", "--pixels", "500",
                          "--sensors", "sony-ilce-7m3,kai11002-like", "--json"], capsys)
     assert [r["name"] for r in json.loads(out)["ranking"]] == ["kai11002-like", "sony-ilce-7m3"]
 
@@ -71,14 +72,14 @@ def test_filters_design_writes_the_set(tmp_path, capsys):
     out_file, plot = tmp_path / "filters.ecsv", tmp_path / "filters.png"
     cands = tmp_path / "cands.ecsv"
     FilterSet.broadband().write(cands)
-    code, out, _ = _run(["filters", "design", "--n", "2", "--range", "4700,6500",
+    code, out, _ = _run(["filters", "design", "--n", "2", "--reference", "4700,6500",
                          "--families", "", "--candidates", str(cands), "--pixels", "400",
                          "--output", str(out_file), "--plot", str(plot)], capsys)
     assert code == 0, out
     chosen = FilterSet.read(out_file)
     assert len(chosen.colors) == 2 and set(chosen.colors) <= {"B", "G", "R", "I"}
     assert "broadband" in out and "sigma-sd-merrill" in out and plot.is_file()
-    code, out, _ = _run(["filters", "design", "--n", "2", "--range", "4700,6500",
+    code, out, _ = _run(["filters", "design", "--n", "2", "--reference", "4700,6500",
                          "--families", "", "--candidates", str(cands), "--pixels", "400",
                          "--output", str(out_file), "--overwrite", "--json", "--no-drift"],
                         capsys)
@@ -93,20 +94,21 @@ def _digest(path):
 
 @pytest.mark.parametrize("argv, needle", [
     (["sensors", "show", "canon-eos-5d-mark-3"], "did you mean"),
-    (["sensors", "predict", "sony-ilce-7m3", "--range", "4700"], "--range '4700'"),
-    (["sensors", "predict", "sony-ilce-7m3", "--range", "3000,7000"], "covers 3800-7800"),
-    (["sensors", "predict", "sony-ilce-7m3", "--range", "4700,7000", "--lamp", "3200m"],
-     "--lamp"),
-    (["sensors", "predict", "sony-ilce-7m3", "--range", "4700,7000", "--plot", "{exists}"],
+    (["sensors", "predict", "sony-ilce-7m3", "--reference", "4700"], "--reference: '4700'"),
+    (["sensors", "predict", "sony-ilce-7m3", "--reference", "3000,7000"], "covers 3800-7800"),
+    (["sensors", "predict", "sony-ilce-7m3", "--reference", "4700,7000", "--lamp-temperature",
+      "3200m"],
+     "--lamp-temperature"),
+    (["sensors", "predict", "sony-ilce-7m3", "--reference", "4700,7000", "--plot", "{exists}"],
      "--overwrite"),
     (["sensors", "show", "sony-ilce-7m3", "--plot", "{exists}"], "--overwrite"),
-    (["sensors", "rank", "--range", "4700,7000", "--sensors", "sony-ilce-7m9"],
+    (["sensors", "rank", "--reference", "4700,7000", "--sensors", "sony-ilce-7m9"],
      "neither a built-in"),
-    (["filters", "design", "--n", "4", "--range", "4700,7000", "--output", "{exists}"],
+    (["filters", "design", "--n", "4", "--reference", "4700,7000", "--output", "{exists}"],
      "--overwrite"),
-    (["filters", "design", "--n", "1", "--range", "4700,7000", "--output", "{tmp}/f.ecsv"],
+    (["filters", "design", "--n", "1", "--reference", "4700,7000", "--output", "{tmp}/f.ecsv"],
      "at least 2 filters"),
-    (["filters", "design", "--n", "2", "--range", "4700,7000", "--families", "prism",
+    (["filters", "design", "--n", "2", "--reference", "4700,7000", "--families", "prism",
       "--output", "{tmp}/f.ecsv"], "families"),
     (["sensors"], "required"),
 ], ids=["unknown", "range", "coverage", "lamp-unit", "predict-plot-exists",

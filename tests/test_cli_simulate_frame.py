@@ -61,8 +61,8 @@ def test_arc_frame_characterizes_a_sensor(tmp_path, capsys):
 @pytest.mark.parametrize("argv, needle", [
     (["--kind", "lamp", "--output", "{tmp}/x.png"], "give a FITS file name"),
     (["--kind", "lamp", "--output", "{tmp}/x.fits", "--pixels", "10"], "--pixels 10"),
-    (["--kind", "lamp", "--output", "{tmp}/x.fits", "--seed", "-1"], "--seed -1"),
-    (["--kind", "lamp", "--output", "{tmp}/x.fits", "--temperature", "1e9K"],
+    (["--kind", "lamp", "--output", "{tmp}/x.fits", "--seed", "-1"], "argument --seed: -1"),
+    (["--kind", "lamp", "--output", "{tmp}/x.fits", "--lamp-temperature", "1e9K"],
      "lamp temperature"),
     (["--kind", "spark", "--output", "{tmp}/x.fits"], "invalid choice"),
 ])
@@ -182,3 +182,31 @@ def test_batch_follows_a_trace_given_on_the_command_line(tmp_path, capsys):
                         "--serial", "--output-dir", tmp_path / "out2")
     assert code == 2 and "not both" in err, err
     assert not (tmp_path / "out2").exists()
+
+
+def test_one_outlier_fraction_does_not_squash_the_qa_figure(kai_sensor, small_frame):
+    """A colour fraction of -15 among fractions near 0.5: the top panel keeps the
+    curves' scale and marks the outlier at its lower edge."""
+    import numpy as np
+
+    from specutils_colorcal import ColorFractionCalibrator
+    from specutils_colorcal.solution.qa_plot import plot_solution_qa
+
+    calibrator = ColorFractionCalibrator(kai_sensor, [4700, 7000] * u.AA)
+    sol = calibrator.fit(small_frame.ccd, rows=slice(0, 32))
+    samples = sol.samples
+    k = len(samples) // 2
+    for name in ("fraction_observed", "fractions_observed"):
+        if name in samples.colnames:
+            samples[name][k] = -15.0
+    bad = ColorWavelengthSolution(sol.model, sol.covariance, n_pixels=sol.n_pixels,
+                                  samples=samples, reference_model=sol.reference_model)
+    top = plot_solution_qa(bad).axes[0]
+    lo, hi = top.get_ylim()
+    fractions = np.asarray(sol.samples["fraction_observed"], dtype=float)
+    assert lo > -1.0 and hi < 2.0  # not stretched to -15
+    assert hi - lo < 3 * (np.nanmax(fractions) - np.nanmin(fractions))
+    edge = [line for line in top.get_lines() if line.get_marker() == "v"]
+    assert edge and np.allclose(edge[0].get_ydata(), lo)
+    assert "outside the axis (at its edge)" in [t.get_text()
+                                                for t in top.get_legend().get_texts()]

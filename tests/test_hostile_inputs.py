@@ -71,7 +71,7 @@ def test_implausible_detector_values_are_refused(tmp_path, small_frame, key, val
      "usable cores"),
     (["characterize", "--arc", "{frame}", "--lines", "neon", "--output", "{tmp}/s.ecsv",
       "--degree", "5000"], "--degree 5000"),
-    (["sensors", "predict", "kai11002-like", "--range", REFERENCE, "--pixels", "3000000000"],
+    (["sensors", "predict", "kai11002-like", "--reference", REFERENCE, "--pixels", "3000000000"],
      "--pixels 3000000000"),
     (["calibrate", "{frame}", *_CAL, "--rejection-threshold", "nan"], "--rejection-threshold"),
     (["calibrate", "{frame}", "--sensor", "kai11002-like", "--reference", "nan,7000"],
@@ -216,7 +216,7 @@ def test_cli_warnings_are_one_colorcal_line(tmp_path, small_frame):
     (["calibrate", "{frame}", *_CAL, "--output", ""], "--output '': give a file name"),
     (["calibrate", "{frame}", *_CAL, "--output", "{frame}/x.asdf"], "is a file, not a dir"),
     (["batch", "{frame}", *_CAL, "--output-dir", "{frame}", "--serial"], "is a file, not a"),
-    (["demo", "--seed", "-1", "--output-dir", "{tmp}/d"], "--seed -1"),
+    (["demo", "--seed", "-1", "--output-dir", "{tmp}/d"], "--seed: -1"),
 ])
 def test_misleading_messages_are_now_plain(argv, needle, tmp_path, frame_path, capsys):
     names = {"frame": str(frame_path), "tmp": str(tmp_path)}

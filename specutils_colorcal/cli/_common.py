@@ -6,11 +6,13 @@ import argparse
 import json
 import sys
 
-__all__ = ["EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "UsageError", "Parser", "parse_reference",
+__all__ = ["ANGSTROM", "ascii_fallback", "EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "UsageError",
+           "Parser", "parse_reference",
            "parse_rows", "parse_quantity", "print_json", "progress_bar", "is_user_error",
            "one_line", "show_warning", "write_figure", "add_calibrator_options",
            "options_from_args", "calibrator_from_args", "trace_options",
-           "check_paths", "check_plotting", "PLOT_OPTIONS", "file_option", "check_range",
+           "check_paths", "check_plotting", "check_working_directory", "matplotlib_config",
+           "PLOT_OPTIONS", "file_option", "check_range",
            "check_n_workers", "usable_cores",
            "MAX_DEGREE"]
 
@@ -20,12 +22,69 @@ MAX_DEGREE = 20
 
 EXIT_OK, EXIT_PARTIAL, EXIT_USAGE = 0, 1, 2
 
+#: The one spelling of the Ångström in the commands' text: astropy's unicode unit string
+#: (``u.AA.to_string("unicode")``); on a stream that cannot encode it, astropy's plain
+#: one, ``Angstrom`` (`ascii_fallback`).
+ANGSTROM = "Å"
+
+#: What the text's non-ASCII characters become on a stream that cannot encode them.
+_ASCII = {"Å": "Angstrom", "λ": "lambda", "σ": "sigma", "χ": "chi", "Δ": "Delta",
+          "μ": "u", "±": "+-", "×": "x", "−": "-", "²": "^2", "°": "deg", "≤": "<=",
+          "≥": ">=", "…": "...", "–": "-", "—": "-", "’": "'", "é": "e"}
+_ERRORS = "colorcal-ascii"
+
+
+def _ascii_replace(exc):
+    import unicodedata
+
+    if not isinstance(exc, UnicodeEncodeError):
+        raise exc
+    out = []
+    for ch in exc.object[exc.start:exc.end]:
+        text = _ASCII.get(ch)
+        if text is None:
+            base = unicodedata.normalize("NFKD", ch).encode("ascii", "ignore").decode()
+            text = base or "?"
+        out.append(text)
+    return "".join(out), exc.end
+
+
+def ascii_fallback(*streams) -> None:
+    """Let ``streams`` (default stdout and stderr) print what they cannot encode in ASCII
+    words (``Å`` -> ``Angstrom``, ``σ`` -> ``sigma``, accents dropped) instead of raising
+    `UnicodeEncodeError` (``PYTHONIOENCODING=ascii``, ``LANG=C``). Streams without
+    ``reconfigure`` (a test's capture) are left as they are."""
+    import codecs
+
+    try:
+        codecs.lookup_error(_ERRORS)
+    except LookupError:
+        codecs.register_error(_ERRORS, _ascii_replace)
+    for stream in streams or (sys.stdout, sys.stderr):
+        encoding = getattr(stream, "encoding", None)
+        if not encoding or not hasattr(stream, "reconfigure"):
+            continue
+        try:
+            "Åλσ".encode(encoding)
+        except (UnicodeEncodeError, LookupError):
+            stream.reconfigure(errors=_ERRORS)
+
 
 class UsageError(Exception):
     """Bad command-line values (exit status 2)."""
 
 
 class Parser(argparse.ArgumentParser):
+    """argparse's parser with one-line errors, and required options that an old
+    spelling (`~specutils_colorcal.cli._parse.add_option`) may give."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        namespace, extras = super().parse_known_args(args, namespace)
+        for dest, name in self.__dict__.get("_required_options", ()):
+            if getattr(namespace, dest, None) is None:
+                self.error(f"the following arguments are required: {name}")
+        return namespace, extras
+
     def error(self, message):  # one line, exit status 2, always "colorcal: error: ..."
         command = self.prog.partition(" ")[2]
         where = f"{command}: " if command else ""
@@ -73,7 +132,73 @@ def check_paths(args=None, *, inputs=(), outputs=(), overwrite=None) -> None:
     for label, path in outputs:
         if str(path) == "":
             raise UsageError(f"{label} '': give a file name")
+        _check_not_dangling(label, path)
         check_output(path, overwrite=overwrite)
+
+
+def _check_not_dangling(label: str, path) -> None:
+    """A `UsageError` when the output is a symbolic link to nothing: writing "through"
+    it would create a file elsewhere, replacing the link would lose it."""
+    import os
+
+    if os.path.islink(path) and not os.path.exists(path):
+        raise UsageError(f"{label} {path} is a symbolic link to {os.readlink(path)}, which "
+                         "does not exist; give another file name or remove the link")
+
+
+def check_working_directory() -> None:
+    """A `UsageError` when the current directory no longer exists (deleted while the
+    shell was in it): relative paths mean nothing there."""
+    import os
+
+    try:
+        os.getcwd()
+    except FileNotFoundError:
+        raise UsageError("the current directory no longer exists (it was deleted or "
+                         "moved); cd into an existing directory and run again") from None
+
+
+#: The broken cache or configuration directory of matplotlib that `matplotlib_config`
+#: replaced by a temporary one in this process (empty: none replaced, or said already).
+_MPL_REPLACED: list[str] = []
+
+
+def _writable_dir(path: str) -> bool:
+    import os
+
+    while not os.path.lexists(path):
+        parent = os.path.dirname(path)
+        if parent == path:
+            return False
+        path = parent
+    return os.path.isdir(path) and os.access(path, os.W_OK | os.X_OK)
+
+
+def matplotlib_config() -> None:
+    """Before matplotlib is imported: when its cache or configuration directory
+    (``$XDG_CACHE_HOME/matplotlib``, ``$XDG_CONFIG_HOME/matplotlib``) cannot be made,
+    point ``MPLCONFIGDIR`` at a temporary directory (removed at exit), so that
+    matplotlib does not print its many-line warning; `check_plotting` then says so in
+    one line. Nothing when ``MPLCONFIGDIR`` is set or matplotlib is loaded already."""
+    import atexit
+    import os
+    import shutil
+    import tempfile
+
+    if os.environ.get("MPLCONFIGDIR") or "matplotlib" in sys.modules:
+        return
+    home = os.path.expanduser("~")
+    for variable, default in (("XDG_CACHE_HOME", ".cache"), ("XDG_CONFIG_HOME", ".config")):
+        base = os.environ.get(variable) or os.path.join(home, default)
+        if not _writable_dir(os.path.join(base, "matplotlib")):
+            try:
+                tmp = tempfile.mkdtemp(prefix="colorcal-matplotlib-")
+            except OSError:
+                return
+            atexit.register(shutil.rmtree, tmp, ignore_errors=True)
+            os.environ["MPLCONFIGDIR"] = tmp
+            _MPL_REPLACED[:] = [f"{variable}={base}" if os.environ.get(variable) else base]
+            return
 
 
 #: Options whose value is a figure to write.
@@ -87,6 +212,13 @@ def check_plotting(option: str, value) -> None:
     if value is not None and not plotting_available():
         raise UsageError(f"{option} {value}: figures need matplotlib, which is not "
                          f"installed; install it with: {PLOT_INSTALL} (or leave out {option})")
+    if value is not None and _MPL_REPLACED:
+        from .._utils.warn import warn
+
+        warn(f"matplotlib's cache directory cannot be made under {_MPL_REPLACED[0]} (not a "
+             "writable directory): it is kept in a temporary one for this run; set "
+             "MPLCONFIGDIR or fix it to keep it")
+        _MPL_REPLACED.clear()
 
 
 def check_range(value, option: str, low, high, *, what: str = "") -> None:
@@ -142,34 +274,39 @@ def check_n_workers(n_workers) -> None:
 
 
 # ---------------------------------------------------------------------- option parsing
-def parse_reference(text: str):
+def parse_reference(text, option: str = "--reference"):
+    """``--reference L0,L1`` as a Quantity (the value itself when argparse parsed it
+    already: `~specutils_colorcal.cli._parse.wavelength_pair`)."""
     import astropy.units as u
 
+    from ._parse import wavelength_pair
+
+    if isinstance(text, u.Quantity):
+        return text
     try:
-        parts = [float(p) for p in text.replace(" ", "").split(",")]
-    except ValueError:
-        raise UsageError(f"--reference {text!r}: give two wavelengths in Angstrom, "
-                         "e.g. --reference 4700,7000") from None
-    if len(parts) != 2 or parts[0] == parts[1] or not all(0 < p < 1e7 for p in parts):
-        raise UsageError(f"--reference {text!r}: give two different positive wavelengths "
-                         "in Angstrom (first and last pixel), e.g. 4700,7000")
-    return parts * u.AA
+        return wavelength_pair(text)
+    except argparse.ArgumentTypeError as exc:
+        raise UsageError(f"{option} {exc}") from None
 
 
-def parse_rows(text: str | None):
-    if text is None:
-        return None
+def parse_rows(text):
+    """``--rows A:B`` as a slice (None when not given; the slice itself when argparse
+    parsed it already: `~specutils_colorcal.cli._parse.row_range`)."""
+    from ._parse import row_range
+
+    if text is None or isinstance(text, slice):
+        return text
     try:
-        start, stop = text.split(":")
-        return slice(int(start) if start else None, int(stop) if stop else None)
-    except ValueError:
-        raise UsageError(f"--rows {text!r}: give a range A:B of cross-dispersion "
-                         "indices, e.g. --rows 100:164") from None
+        return row_range(text)
+    except argparse.ArgumentTypeError as exc:
+        raise UsageError(f"--rows {exc}") from None
 
 
 def parse_quantity(text, unit, option):
     import astropy.units as u
 
+    if isinstance(text, u.Quantity):
+        return text.to(unit, equivalencies=u.temperature())
     try:
         q = u.Quantity(text)
     except (TypeError, ValueError):
@@ -245,15 +382,19 @@ def write_figure(figure, path: str, *, overwrite: bool) -> None:
         figure.savefig(tmp, dpi=110, format="png")
 
 
-def add_calibrator_options(parser) -> None:
+def add_calibrator_options(parser, *, estimators: bool = True) -> None:
     """Every option of a `~specutils_colorcal.ColorFractionCalibrator`, each defined here
     once (``calibrate``, ``batch``, ``rv``): the window (``--rows``, ``--trace``,
     ``--trace-width``, ``--dispersion-axis``, ``--pattern``), the rest of the extraction
     (``--background*``, ``--no-reject``, ``--rejection-threshold``), the fit
     (``--degree``, ``--model``, ``--method``, ``--flux``, ``--search-range``,
     ``--nuisance``) and ``--resolution``; `options_from_args` turns them into the
-    options objects."""
-    parser.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
+    options objects. Without ``estimators`` (``rv``), ``--method`` and ``--flux`` are
+    not offered: the command has one estimator."""
+    from ._parse import positive_length, row_range
+
+    parser.add_argument("--rows", default=None, type=row_range,
+                        help="cross-dispersion range A:B of the trace")
     parser.add_argument("--trace", default=None, metavar="ROW",
                         help="a straight trace along the dispersion at this row (instead of "
                         "finding it, or of --rows)")
@@ -269,13 +410,19 @@ def add_calibrator_options(parser) -> None:
     parser.add_argument("--model", default="chebyshev",
                         choices=("chebyshev", "legendre", "polynomial", "spline"),
                         help="family of λ(x) (default chebyshev)")
-    parser.add_argument("--method", default="forward", choices=("forward", "paper"),
-                        help="estimator: the forward model (default) or the paper's")
-    parser.add_argument("--flux", default="per-position", choices=("per-position", "smooth"),
-                        help="lamp flux along the dispersion: free at every position "
-                        "(robust, default) or a smooth spline (continuum lamps: ~30%% lower "
-                        "error)")
+    if estimators:
+        parser.add_argument("--method", default="forward", choices=("forward", "paper"),
+                            help="estimator: the forward model (default) or the paper's")
+        parser.add_argument("--flux", default="per-position",
+                            choices=("per-position", "smooth"),
+                            help="lamp flux along the dispersion: free at every position "
+                            "(robust, default) or a smooth spline (continuum lamps: ~30%% "
+                            "lower error)")
+    else:  # one estimator (rv): not offered, but an explicit other one is told why not
+        parser.add_argument("--method", default="forward", help=argparse.SUPPRESS)
+        parser.add_argument("--flux", default="per-position", help=argparse.SUPPRESS)
     parser.add_argument("--search-range", default="50", metavar="ANGSTROM",
+                        type=positive_length,
                         help="how far the solution may move from the reference, in "
                         "Angstrom (default 50)")
     parser.add_argument("--background", default="auto",
@@ -348,7 +495,9 @@ def options_from_args(args):
         if value is not None:
             check_range(value, "--" + option.replace("_", "-"), 0 if option.endswith("gap")
                         else 1, 100000, what="a number of rows")
-    search = parse_quantity(args.search_range, u.AA, "--search-range")
+    search = args.search_range
+    if not isinstance(search, u.Quantity):  # a namespace not made by the parser
+        search = parse_quantity(search, u.AA, "--search-range")
     rows = parse_rows(args.rows)
     trace, trace_width = trace_options(args, rows)
     auto = args.pattern is not None and args.pattern.strip().lower() == "auto"

@@ -25,10 +25,13 @@ import traceback
 import warnings
 
 from .._utils.files import remove_temporaries
+from .._utils.warn import warn
 from .._version import __version__
 from . import (badpix, batch, calibrate, characterize, rv, sensors, simulate, simulate_frame,
                stack)
-from ._common import EXIT_OK, EXIT_USAGE, Parser, is_user_error, one_line, show_warning
+from ._common import (EXIT_OK, EXIT_USAGE, Parser, ascii_fallback, check_working_directory,
+                      is_user_error, matplotlib_config, one_line, show_warning)
+from ._parse import deprecated_spellings
 
 __all__ = ["main", "build_parser", "EXIT_INTERRUPTED"]
 
@@ -86,6 +89,9 @@ def _fill_help(parser, name) -> None:
         elif action.help is None and not isinstance(action, argparse._HelpAction):
             key = action.option_strings[-1] if action.option_strings else action.dest
             action.help = _SHARED_HELP.get(key)
+    if name and "--debug" not in parser._option_string_actions:  # --debug anywhere
+        parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                            help="show tracebacks on errors")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -94,8 +100,13 @@ def main(argv: list[str] | None = None) -> int:
     `specutils_colorcal.cli.main` (the ``colorcal`` command) chooses the BLAS threads
     first, then calls this.
     """
+    ascii_fallback()  # a terminal or pipe that cannot encode Å gets "Angstrom"
     parser = build_parser()
-    args = parser.parse_args(argv)
+    deprecated_spellings()  # of an earlier command line run in this process: not this one's
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a usage error (said in one line), or --help: the status
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     if args.version:
         print(f"colorcal {__version__}")
         return EXIT_OK
@@ -127,6 +138,10 @@ def _run(args) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
             warnings.showwarning = show_warning
+            for message in deprecated_spellings():
+                warn(message, DeprecationWarning)
+            check_working_directory()
+            matplotlib_config()
             return args.func(args)
     except Exception as exc:  # noqa: BLE001 - every failure becomes one line
         if args.debug:

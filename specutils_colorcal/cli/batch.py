@@ -11,6 +11,7 @@ from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
                       parse_reference, parse_rows, print_json, trace_options, write_figure)
 
 from ._frames import add_frame_options, frame_settings
+from ._parse import wavelength_pair
 from .calibrate import calibrate_inputs
 
 __all__ = ["add_parsers"]
@@ -179,7 +180,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("batch", help="calibrate many frames (on Dask) and summarise them")
     p.add_argument("frames", nargs="+", metavar="FRAME")
     p.add_argument("--sensor", required=True, help="built-in name or ECSV file")
-    p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
+    p.add_argument("--reference", required=True, type=wavelength_pair, metavar="L0,L1",
+                   help="L0,L1 in Angstrom at the first and "
                    "last pixel")
     p.add_argument("--output-dir", required=True, metavar="DIR",
                    help="where to write <frame stem>.asdf and summary.ecsv")

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import os
 
-from ._common import (EXIT_OK, UsageError, add_calibrator_options, calibrator_from_args,
+from ._common import (ANGSTROM, EXIT_OK, UsageError, add_calibrator_options, calibrator_from_args,
                       check_paths, file_option, parse_reference, parse_rows, print_json,
                       write_figure)
 from ._frames import add_frame_options, frame_settings
+from ._parse import wavelength_pair
 
 __all__ = ["add_parsers", "calibrate_inputs", "WCS_KEYS"]
 
@@ -114,7 +115,7 @@ def _report_solution(args, solution, reference, u) -> int:
         return EXIT_OK
     lam = solution.wavelength()
     print(f"wavelength solution ({solution.meta.get('estimator')}): "
-          f"{lam[0].value:.3f} .. {lam[-1].value:.3f} Angstrom over {solution.n_pixels} pixels")
+          f"{lam[0].value:.3f} .. {lam[-1].value:.3f} {ANGSTROM} over {solution.n_pixels} pixels")
     print(f"  RV precision (zero point, 1 sigma)  {rv:.1f} m/s")
     if acc is None:
         print("  RV accuracy (with the sensor file)  unknown (systematic: unknown; the "
@@ -307,8 +308,8 @@ def _apply_linear(args, solution, flux, unc, header) -> int:
                     "n_bins": int(lam.size), "crval1": float(lam[0]),
                     "cdelt1": float(lam[1] - lam[0])})
     else:
-        print(f"wrote {args.output}: {lam.size} bins of {lam[1] - lam[0]:.4f} Angstrom, "
-              f"{lam[0]:.3f} .. {lam[-1]:.3f} Angstrom (from {flux.size} pixels)")
+        print(f"wrote {args.output}: {lam.size} bins of {lam[1] - lam[0]:.4f} {ANGSTROM}, "
+              f"{lam[0]:.3f} .. {lam[-1]:.3f} {ANGSTROM} (from {flux.size} pixels)")
     return EXIT_OK
 
 
@@ -322,7 +323,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--filters", default=None, metavar="FILTERS.ecsv",
                    help="filter-set ECSV: sequential-filter mode, one monochrome FRAME per "
                    "filter (its FILTER keyword names the column)")
-    p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
+    p.add_argument("--reference", required=True, type=wavelength_pair, metavar="L0,L1",
+                   help="L0,L1 in Angstrom at the first and "
                    "last pixel")
     add_calibrator_options(p)
     add_frame_options(p)

@@ -15,8 +15,10 @@ from __future__ import annotations
 import argparse
 import os
 
-from ._common import (EXIT_OK, MAX_DEGREE, UsageError, check_paths, check_range, file_option,
+from ._common import (ANGSTROM, EXIT_OK, MAX_DEGREE, UsageError, check_paths, check_range,
+                      file_option,
                       parse_quantity, parse_reference, parse_rows, print_json, write_figure)
+from ._parse import lamp_temperature, row_range, wavelength_pair
 
 __all__ = ["add_parsers", "read_lamp_spectrum"]
 
@@ -167,12 +169,12 @@ def _cmd_characterize(args) -> int:
     lo, hi = summary["constrained_range_angstrom"]
     print(f"  arc solution: degree {arc_s['degree']}, {arc_s['n_lines']} of "
           f"{arc_s['n_detected']} lines (or blends) measured, RMS "
-          f"{arc_s['rms_angstrom']:.4f} Angstrom, line FWHM {arc_s['lsf_fwhm_pixel']:.2f} px; "
-          f"constrained by lines over {lo:.1f}-{hi:.1f} Angstrom")
+          f"{arc_s['rms_angstrom']:.4f} {ANGSTROM}, line FWHM {arc_s['lsf_fwhm_pixel']:.2f} px; "
+          f"constrained by lines over {lo:.1f}-{hi:.1f} {ANGSTROM}")
     _print_lines(summary)
     lo, hi = summary["wavelength_range_angstrom"]
-    print(f"  response: {lo:.1f}-{hi:.1f} Angstrom, knot spacing "
-          f"{summary['knot_spacing_angstrom']:g} Angstrom ({summary['smoothing_criterion']}), "
+    print(f"  response: {lo:.1f}-{hi:.1f} {ANGSTROM}, knot spacing "
+          f"{summary['knot_spacing_angstrom']:g} {ANGSTROM} ({summary['smoothing_criterion']}), "
           f"median sigma(F) {summary['median_fraction_uncertainty']:.2e}")
     print(f"  wrote {args.output}" + (f" and {args.plot}" if args.plot else ""))
     return EXIT_OK
@@ -208,14 +210,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--medium", default=None, choices=("vacuum", "air"),
                    help="medium of an --lines file that does not state it in its meta "
                    "(built-in lists are vacuum; a contradiction is an error)")
-    p.add_argument("--lamp-temperature", default=None, metavar="T",
+    p.add_argument("--lamp-temperature", default=None, metavar="T", type=lamp_temperature,
                    help="continuum lamp blackbody temperature, e.g. 3200K")
     p.add_argument("--lamp-spectrum", default=None, metavar="FILE",
                    help="continuum lamp relative photon spectrum (table: wavelength, flux)")
-    p.add_argument("--reference", default=None, metavar="L0,L1",
+    p.add_argument("--reference", default=None, metavar="L0,L1", type=wavelength_pair,
                    help="approximate wavelengths (Angstrom) at the first and last pixel "
                    "(without --prior; default: a global search of the line list)")
-    p.add_argument("--rows", default=None, help="cross-dispersion range A:B of the trace")
+    p.add_argument("--rows", default=None, type=row_range,
+                   help="cross-dispersion range A:B of the trace")
     p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
     p.add_argument("--pattern", default=None, help="CFA pattern (default: BAYERPAT)")
     p.add_argument("--degree", type=int, default=3, help="arc solution polynomial degree")

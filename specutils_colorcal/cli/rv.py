@@ -6,11 +6,25 @@ import sys
 
 from ._common import (EXIT_OK, EXIT_PARTIAL, UsageError, add_calibrator_options,
                       calibrator_from_args, check_n_workers, check_paths, choose_serial,
-                      file_option, parse_quantity, parse_reference, print_json, progress_bar,
-                      write_figure)
-from ._frames import frame_settings
+                      file_option, parse_reference, print_json, progress_bar, write_figure)
+from ._frames import add_video_options, frame_settings
+from ._parse import positive_length, positive_velocity, wavelength_pair
 
 __all__ = ["add_parsers"]
+
+
+def _wavelength_unit(text: str):
+    import argparse
+
+    import astropy.units as u
+
+    try:
+        unit = u.Unit(text)
+        unit.to(u.AA)
+    except (ValueError, u.UnitsError):
+        raise argparse.ArgumentTypeError(f"{text!r}: give a wavelength unit, e.g. Angstrom "
+                                         "or nm") from None
+    return unit
 
 
 def _parse_site(text: str):
@@ -29,15 +43,81 @@ def _parse_site(text: str):
                                        height=height * u.m)
 
 
-def _options(args):
-    """(calibrator, template, rv options, location) of the command line, checked."""
+def _read_template(args):
+    """The `~specutils_colorcal.rv.Template` of ``--template``, checked: a wavelength unit
+    stated (or ``--template-unit``), a flux with lines, and the spectrum's range covered."""
     import astropy.units as u
+    import numpy as np
 
     from ..rv import Template, read_template
 
+    unit = _template_unit(args.template)
+    if unit is None and args.template_unit is None:
+        raise UsageError(f"--template {args.template}: its wavelengths have no unit; give "
+                         "--template-unit (Angstrom, nm, ...) or write the unit into the file "
+                         "(TUNITn of the wavelength column, CUNIT1 of an image)")
+    spectrum = read_template(args.template)
+    if args.template_unit is not None:
+        if unit and u.Unit(unit) != args.template_unit:
+            raise UsageError(f"--template-unit {args.template_unit}: the template states "
+                             f"{unit}; leave out --template-unit")
+        from specutils import Spectrum
+
+        spectrum = Spectrum(flux=spectrum.flux, spectral_axis=u.Quantity(
+            spectrum.spectral_axis).value * args.template_unit)
+    flux = np.asarray(u.Quantity(spectrum.flux).value, dtype=float)
+    finite = flux[np.isfinite(flux)]
+    if finite.size < 10 or np.ptp(finite) <= 0 or np.max(np.abs(finite)) == 0:
+        what = "zero" if finite.size and np.max(np.abs(finite)) == 0 else "constant"
+        raise UsageError(f"--template {args.template}: its flux is {what} (or has under 10 "
+                         "finite samples); an RV template needs a spectrum with lines")
+    try:
+        template = Template.from_spectrum(spectrum, normalize=not args.template_normalized,
+                                          fwhm=args.template_fwhm, name=args.template)
+    except ValueError as exc:
+        raise UsageError(f"--template {args.template}: {exc}") from None
+    _check_coverage(args, template)
+    return template
+
+
+def _template_unit(path):
+    """The wavelength unit a FITS template states (None if none; "" when not a FITS file
+    whose unit this can see, e.g. another format specutils reads with its own)."""
+    from astropy.io import fits
+
+    try:
+        with fits.open(path, memmap=False) as hdul:
+            for hdu in hdul:
+                if isinstance(hdu, fits.BinTableHDU):
+                    for k, name in enumerate(hdu.columns.names, start=1):
+                        if name.lower().startswith(("wave", "lambda", "spectral")):
+                            return hdu.header.get(f"TUNIT{k}") or None
+                    return ""
+                if hdu.header.get("NAXIS") == 1:
+                    return hdu.header.get("CUNIT1") or None
+    except (OSError, ValueError):
+        return ""
+    return ""
+
+
+def _check_coverage(args, template) -> None:
+    """A `UsageError` when the template does not cover the frames' ``--reference`` range
+    (widened by ``--velocity-range``): no frame could be measured."""
+    c_km_s = 299792.458
+    lo, hi = sorted(args.reference.to_value("Angstrom"))
+    span = float(args.velocity_range.to_value("km/s")) / c_km_s
+    t_lo, t_hi = template.range
+    if t_hi < lo * (1 - span) or t_lo > hi * (1 + span):
+        raise UsageError(f"--template {args.template} covers {t_lo:.1f}-{t_hi:.1f} "
+                         f"Angstrom, the frames (--reference) {lo:.1f}-{hi:.1f}: give a "
+                         "template of these wavelengths")
+
+
+def _options(args):
+    """(calibrator, template, rv options, location) of the command line, checked."""
     if args.method != "forward" or args.flux != "per-position":
-        raise UsageError("rv needs --method forward and --flux per-position: a smooth flux "
-                         "is biased by the star's lines")
+        raise UsageError("rv fits the forward model with a per-position flux (a smooth flux "
+                         "is biased by the star's lines): leave out --method and --flux")
     if args.site is not None and args.observatory is not None:
         raise UsageError("give --site or --observatory, not both")
     if args.no_barycentric and (args.site is not None or args.observatory is not None):
@@ -49,14 +129,9 @@ def _options(args):
     if args.continuum_degree < 0:
         raise UsageError(f"--continuum-degree {args.continuum_degree}: give 0 or more")
     calibrator = calibrator_from_args(args, args.sensor, parse_reference(args.reference))
-    fwhm = None if args.template_fwhm is None else \
-        parse_quantity(args.template_fwhm, u.AA, "--template-fwhm")
-    template = Template.from_spectrum(read_template(args.template),
-                                      normalize=not args.template_normalized, fwhm=fwhm,
-                                      name=args.template)
+    template = _read_template(args)
     options = {"continuum_degree": args.continuum_degree,
-               "velocity_range": parse_quantity(args.velocity_range, u.km / u.s,
-                                                "--velocity-range")}
+               "velocity_range": args.velocity_range}
     if args.no_telluric_mask:
         options["telluric_bands"] = None
     location = None if args.site is None else _parse_site(args.site)
@@ -127,22 +202,26 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("rv", help="self-calibrated radial velocities of science frames")
     p.add_argument("frames", nargs="+", metavar="SCIENCE.fits")
     p.add_argument("--sensor", required=True, help="built-in name or ECSV file")
-    p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
-                   "last pixel")
+    p.add_argument("--reference", required=True, type=wavelength_pair, metavar="L0,L1",
+                   help="L0,L1 in Angstrom at the first and last pixel")
     p.add_argument("--template", required=True, metavar="T.fits",
                    help="rest-frame template: a 1-D spectrum specutils reads (FITS table "
                    "with wavelength and flux columns, or a 1-D image with a spectral WCS)")
-    p.add_argument("--template-fwhm", default=None, metavar="ANGSTROM",
+    p.add_argument("--template-unit", default=None, type=_wavelength_unit, metavar="UNIT",
+                   help="unit of the template's wavelengths when the file states none "
+                   "(Angstrom, nm, ...; a file without one is refused)")
+    p.add_argument("--template-fwhm", default=None, type=positive_length, metavar="ANGSTROM",
                    help="broaden the template by a Gaussian of this FWHM first (to the "
                    "spectrograph's resolution)")
     p.add_argument("--template-normalized", action="store_true",
                    help="the template is continuum-normalised already")
     p.add_argument("--output", default=None, metavar="rv.ecsv")
     p.add_argument("--plot", default=None, metavar="rv.png")
-    add_calibrator_options(p)
+    add_calibrator_options(p, estimators=False)
+    add_video_options(p)
     p.add_argument("--continuum-degree", type=int, default=5,
                    help="degree of the continuum fitted with the velocity (default 5)")
-    p.add_argument("--velocity-range", default="500", metavar="KM/S",
+    p.add_argument("--velocity-range", default="500", metavar="KM/S", type=positive_velocity,
                    help="half-width of the cross-correlation search (default 500 km/s)")
     p.add_argument("--no-telluric-mask", action="store_true",
                    help="keep the telluric bands (O2, H2O) in the fit")

@@ -3,43 +3,36 @@ subcommands: the sensor library and the instrument planner."""
 
 from __future__ import annotations
 
-from ._common import (EXIT_OK, MAX_DEGREE, UsageError, check_paths, check_range, file_option,
-                      parse_quantity, print_json, progress_bar, write_figure)
+from ._common import (ANGSTROM, EXIT_OK, MAX_DEGREE, UsageError, check_paths, check_range,
+                      file_option, parse_quantity, print_json, progress_bar, write_figure)
+from ._parse import (add_option, bit_depth, fraction, lamp_temperature, name_list,
+                     non_negative_number, positive_number, row_count, wavelength_pair)
 
 __all__ = ["add_parsers"]
 
 
 # ---------------------------------------------------------------------- shared options
-def _parse_range(text: str):
-    import astropy.units as u
-
-    try:
-        parts = [float(p) for p in text.replace(" ", "").split(",")]
-    except ValueError:
-        parts = []
-    if len(parts) != 2 or parts[0] == parts[1] or min(parts) <= 0:
-        raise UsageError(f"--range {text!r}: give two different positive wavelengths in "
-                         "Angstrom (first and last pixel), e.g. --range 4700,7000")
-    return parts * u.AA
-
-
 def _add_setup_options(p, *, geometry: bool = True) -> None:
-    p.add_argument("--range", required=True, metavar="A,B",
-                   help="wavelengths (Angstrom) at the first and last pixel, e.g. 4700,7000")
-    p.add_argument("--lamp", default="3200K", help="lamp blackbody temperature (default "
-                   "3200K, a halogen lamp)")
-    p.add_argument("--well", type=float, default=60000.0, help="full well, electrons "
-                   "(default 60000)")
-    p.add_argument("--read-noise", type=float, default=30.0, help="electrons (default 30)")
-    p.add_argument("--bits", type=int, default=14, help="ADC bits (default 14)")
-    p.add_argument("--rows", type=int, default=16, help="rows across the dispersion summed "
-                   "at every position (default 16; 2 = the paper's one pixel per colour)")
-    p.add_argument("--exposures", type=float, default=1, help="exposures combined (per "
-                   "filter in sequential mode; default 1)")
+    add_option(p, "--reference", old=("--range",), required=True, metavar="L0,L1",
+               type=wavelength_pair,
+               help="wavelengths (Angstrom) at the first and last pixel, e.g. 4700,7000")
+    add_option(p, "--lamp-temperature", old=("--lamp",), default="3200K", metavar="T",
+               type=lamp_temperature,
+               help="lamp blackbody temperature (default 3200K, a halogen lamp)")
+    add_option(p, "--well-depth", old=("--well",), type=positive_number, default=60000.0,
+               metavar="E", help="full well, electrons (default 60000)")
+    p.add_argument("--read-noise", type=non_negative_number, default=30.0, metavar="E",
+                   help="electrons (default 30)")
+    p.add_argument("--bits", type=bit_depth, default=14, help="ADC bits (default 14)")
+    p.add_argument("--rows", type=row_count, default="0:16", metavar="A:B",
+                   help="rows across the dispersion summed at every position, as a range "
+                   "(default 0:16, 16 rows; 0:2 = the paper's one pixel per colour)")
+    p.add_argument("--exposures", type=positive_number, default=1, help="exposures combined "
+                   "(per filter in sequential mode; default 1)")
     p.add_argument("--pixels", type=int, default=4008, help="pixels along the dispersion "
                    "(default 4008)")
-    p.add_argument("--fill", type=float, default=0.9, help="brightest pixel / full well "
-                   "(default 0.9)")
+    p.add_argument("--fill", type=fraction, default=0.9, help="brightest pixel / full well, "
+                   "in (0, 1] (default 0.9)")
     p.add_argument("--degree", type=int, default=3, help="degree of λ(x) (default 3)")
     if geometry:
         p.add_argument("--geometry", default="auto",
@@ -59,8 +52,9 @@ def _setup_kwargs(args) -> dict:
     check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
     check_range(args.pixels, "--pixels", 8, 2**20, what="a number of pixels")
     check_range(args.rows, "--rows", 1, 100000, what="a number of rows")
-    detector = Detector(well_depth=args.well, read_noise=args.read_noise, bits=args.bits)
-    kwargs = dict(lamp=parse_quantity(args.lamp, u.K, "--lamp"), detector=detector,
+    detector = Detector(well_depth=args.well_depth, read_noise=args.read_noise, bits=args.bits)
+    kwargs = dict(lamp=parse_quantity(args.lamp_temperature, u.K, "--lamp-temperature"),
+                  detector=detector,
                   rows=args.rows, exposures=args.exposures, n_pixels=args.pixels,
                   fill_fraction=args.fill, fit=FitOptions(degree=args.degree))
     if getattr(args, "geometry", None) is not None:
@@ -83,6 +77,11 @@ def _plot_and_json(args, summary: dict, make_figure) -> bool:
     if args.json:
         print_json(summary)
     return bool(args.json)
+
+
+def _fmt_range(reference) -> str:
+    lo, hi = reference.to_value("Angstrom")
+    return f"{lo:g},{hi:g} {ANGSTROM}"
 
 
 def _fmt_m_s(value: float) -> str:
@@ -133,11 +132,14 @@ def _cmd_show(args) -> int:
             "meta": {str(k): str(v) for k, v in sensor.meta.items()}}
     from ..planner.figures import figure_sensor
 
+    if args.output is not None:
+        _write_sensor(sensor, args)
+        info["output"] = args.output
     if _plot_and_json(args, info, lambda: figure_sensor(sensor)):
         return EXIT_OK
-    print(f"{sensor.name}: colours {', '.join(sensor.colors)}, {lo:g}-{hi:g} Angstrom, "
+    print(f"{sensor.name}: colours {', '.join(sensor.colors)}, {lo:g}-{hi:g} {ANGSTROM}, "
           f"{sensor.wavelength.size} samples")
-    print("  QE peaks: " + ", ".join(f"{c} {w:.0f} Å" for c, w in peaks.items()))
+    print("  QE peaks: " + ", ".join(f"{c} {w:.0f} {ANGSTROM}" for c, w in peaks.items()))
     print(f"  stationary colour fractions: {', '.join(points) if points else 'none'}")
     if sensor.characterised:
         print("  characterised: the curves carry 1-sigma errors (rv_accuracy is computed)")
@@ -145,9 +147,23 @@ def _cmd_show(args) -> int:
         print(f"  not characterised: {ABSOLUTE_ACCURACY_NOTE}")
     for key, value in sensor.meta.items():
         print(f"  {key}: {value}")
-    if args.plot is not None:
-        print(f"  wrote {args.plot}")
+    for out in (args.output, args.plot):
+        if out is not None:
+            print(f"  wrote {out}")
     return EXIT_OK
+
+
+def _write_sensor(sensor, args) -> None:
+    """``sensors show --output``: the sensor's curves as an ECSV sensor file (named
+    ``--name``), a file of the documented layout to edit or to use as it is."""
+    from ..sensor import SensorResponse
+
+    if args.name_as is not None and not args.name_as.strip():
+        raise UsageError("--name '': give the sensor a name (or leave out --name)")
+    table = sensor.to_table()
+    if args.name_as is not None:
+        table.meta["name"] = args.name_as.strip()
+    SensorResponse.from_table(table).write(args.output, overwrite=args.overwrite)
 
 
 # ---------------------------------------------------------------------- sensors predict
@@ -156,14 +172,14 @@ def _cmd_predict(args) -> int:
 
     _check_outputs(args)
     flux = ("per-position", "smooth") if args.flux == "both" else (args.flux,)
-    p = predict_precision(args.name, _parse_range(args.range), threshold=args.threshold,
+    p = predict_precision(args.name, args.reference, threshold=args.threshold,
                           flux=flux, **_setup_kwargs(args))
     summary = p.to_dict()
     if _plot_and_json(args, summary, p.plot):
         return EXIT_OK
     s, det = p.setup, p.setup.detector
-    print(f"{p.sensor.name} ({p.geometry}), {s.start:g}-{s.end:g} Å over {s.n_pixels} "
-          f"pixels ({s.dispersion:.3f} Å/pixel), {s.lamp_label}")
+    print(f"{p.sensor.name} ({p.geometry}), {s.start:g}-{s.end:g} {ANGSTROM} over {s.n_pixels} "
+          f"pixels ({s.dispersion:.3f} {ANGSTROM}/pixel), {s.lamp_label}")
     print(f"  detector: well {det.well_depth:g} e-, read noise {det.read_noise:g} e-, "
           f"{det.bits} bit; {s.rows} rows x {s.exposures:g} exposure(s), brightest pixel "
           f"{100 * s.fill_fraction:g} % of the well")
@@ -171,13 +187,14 @@ def _cmd_predict(args) -> int:
     for flux_model, bound in p.bounds.items():
         rms = summary[f"rms_wavelength_sigma_{flux_model.replace('-', '_')}_angstrom"]
         print(f"    {flux_model + ' flux':<20} zero point {_fmt_m_s(bound.zero_point):>14}"
-              f"   RMS σ(λ) per pixel {rms:.4f} Å")
-    print(f"  usable ({100 * p.usable_fraction:.0f} % of the range; information per Å "
+              f"   RMS σ(λ) per pixel {rms:.4f} {ANGSTROM}")
+    print(f"  usable ({100 * p.usable_fraction:.0f} % of the range; information per {ANGSTROM} "
           f">= {p.threshold:g} x its median): "
-          + (", ".join(f"{r[0].value:.0f}-{r[1].value:.0f} Å" for r in p.usable) or "none"))
+          + (", ".join(f"{r[0].value:.0f}-{r[1].value:.0f} {ANGSTROM}" for r in p.usable)
+             or "none"))
     for rng, points in p.unusable:
         why = ", ".join(str(pt) for pt in points) or "colour fractions change slowly"
-        print(f"  unusable {rng[0].value:.0f}-{rng[1].value:.0f} Å: {why}")
+        print(f"  unusable {rng[0].value:.0f}-{rng[1].value:.0f} {ANGSTROM}: {why}")
     for note in p.notes:
         print(f"  note: {note}")
     if args.plot is not None:
@@ -190,22 +207,22 @@ def _cmd_rank(args) -> int:
     from ..planner import rank_sensors
     from ..sensor import SensorResponse
 
-    names = (SensorResponse.builtin_names() if args.sensors is None
-             else [n.strip() for n in args.sensors.split(",") if n.strip()])
+    names = SensorResponse.builtin_names() if args.sensors is None else args.sensors
     progress = progress_bar(len(names), "sensors", quiet=args.json)
     try:
-        rows = rank_sensors(_parse_range(args.range), names=names, flux=args.flux,
+        rows = rank_sensors(args.reference, names=names, flux=args.flux,
                             threshold=args.threshold, progress=progress.update_to,
                             **_setup_kwargs(args))
     finally:
         progress.close()
     if args.json:
-        print_json({"flux": args.flux, "range_angstrom": _parse_range(args.range).value.tolist(),
+        print_json({"flux": args.flux, "range_angstrom": args.reference.value.tolist(),
                     "ranking": [r.to_dict() for r in rows]})
         return EXIT_OK
     width = max(len(r.name) for r in rows)
     print(f"{len(rows)} sensors ranked by the bound on the zero point ({args.flux} flux), "
-          f"{args.range} Å, {args.lamp} lamp, well {args.well:g} e-, read noise "
+          f"{_fmt_range(args.reference)}, {args.lamp_temperature:g} lamp, well "
+          f"{args.well_depth:g} e-, read noise "
           f"{args.read_noise:g} e-, {args.rows} rows x {args.exposures:g} exposure(s):")
     print(f"  {'#':>3}  {'sensor':<{width}}  {'per-position':>14}  {'smooth':>14}  usable")
     for i, r in enumerate(rows, start=1):
@@ -224,7 +241,7 @@ def _cmd_design(args) -> int:
     _check_outputs(args, inputs=args.candidates or ())
     if args.n < 2:
         raise UsageError(f"--n {args.n}: a filter set needs at least 2 filters")
-    wavelength_range = _parse_range(args.range)
+    wavelength_range = args.reference
     families = [f.strip() for f in args.families.split(",") if f.strip()]
     sets = [default_catalogue(wavelength_range, families=families)] if families else []
     sets += list(args.candidates or [])
@@ -246,7 +263,8 @@ def _cmd_design(args) -> int:
     if _plot_and_json(args, summary, design.plot):
         return EXIT_OK
     s = design.setup
-    print(f"{args.n} of {len(catalogue.colors)} candidate filters, {s.start:g}-{s.end:g} Å, "
+    print(f"{args.n} of {len(catalogue.colors)} candidate filters, {s.start:g}-{s.end:g} "
+          f"{ANGSTROM}, "
           f"{s.lamp_label}, well {s.detector.well_depth:g} e-, read noise "
           f"{s.detector.read_noise:g} e-, lamp drift {'fitted' if s.fit_drift else 'known'} "
           f"({design.method} search, {design.evaluations} bounds):")
@@ -281,6 +299,10 @@ def add_parsers(sub) -> None:
     p.add_argument("name", help="built-in name or ECSV file")
     p.add_argument("--plot", default=None, metavar="SENSOR.png", help="QE and colour "
                    "fractions")
+    p.add_argument("--output", default=None, metavar="SENSOR.ecsv",
+                   help="write the sensor's curves here (an ECSV sensor file to edit or use)")
+    p.add_argument("--name", dest="name_as", default=None, metavar="TEXT",
+                   help="the name written into --output (default: the sensor's)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_show)
@@ -298,7 +320,8 @@ def add_parsers(sub) -> None:
 
     p = ssub.add_parser("rank", help="rank the built-in sensors for a set-up, best first")
     _add_setup_options(p)
-    p.add_argument("--sensors", default=None, metavar="A,B,...", help="rank only these "
+    p.add_argument("--sensors", default=None, type=name_list, metavar="A,B,...",
+                   help="rank only these "
                    "(default: every built-in)")
     p.add_argument("--flux", default="per-position", choices=("per-position", "smooth"))
     p.add_argument("--threshold", type=float, default=0.1)

@@ -8,8 +8,10 @@ import contextlib
 import os
 from pathlib import Path
 
-from ._common import (EXIT_OK, UsageError, check_paths, check_plotting, file_option,
+from ._common import (ANGSTROM, EXIT_OK, UsageError, check_paths, check_plotting, file_option,
                       parse_quantity, print_json, progress_bar, write_figure)
+from ._parse import (add_option, bit_depth, lamp_temperature, non_negative_number,
+                     positive_number, seed)
 
 __all__ = ["add_parsers"]
 
@@ -28,7 +30,7 @@ def _cmd_simulate(args) -> int:
                          "(created if missing)")
     sensor = resolve_sensor(args.sensor)
     detector = Detector(well_depth=args.well_depth, read_noise=args.read_noise, bits=args.bits)
-    temperature = parse_quantity(args.temperature, u.K, "--temperature")
+    temperature = parse_quantity(args.lamp_temperature, u.K, "--lamp-temperature")
     progress = progress_bar(args.runs, "Monte-Carlo runs", quiet=args.json)
     try:
         result = run_paper_monte_carlo(sensor, detector, runs=args.runs, seed=args.seed,
@@ -98,8 +100,6 @@ def _cmd_demo(args) -> int:
     # the demo's frame is drawn from the built-in curve itself: the note on another
     # unit of the camera model does not apply to it
     warnings.filterwarnings("ignore", category=UncharacterisedSensorWarning)
-    if args.seed < 0:
-        raise UsageError(f"--seed {args.seed}: give a seed of 0 or more")
     out = Path(args.output_dir)
     if str(args.output_dir) == "":
         raise UsageError("--output-dir '': give a directory (created if missing)")
@@ -158,7 +158,7 @@ def _cmd_demo(args) -> int:
           f"{summary['rv_precision_m_s']:.0f} m/s")
     print(f"  actual zero-point error against the truth         "
           f"{summary['zero_point_error_m_s']:.0f} m/s")
-    print(f"  RMS wavelength error: {summary['rms_error_angstrom']:.4f} Angstrom "
+    print(f"  RMS wavelength error: {summary['rms_error_angstrom']:.4f} {ANGSTROM} "
           f"(predicted {summary['rms_predicted_angstrom']:.4f})")
     print(f"  wrote {sol_path}" + ("" if qa_path is None else f" and {qa_path}"))
     return EXIT_OK
@@ -169,7 +169,7 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("demo", help="simulate a raw Bayer frame and calibrate it")
     p.add_argument("--output-dir", default="colorcal-demo", help="where to write (default "
                    "./colorcal-demo)")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seed", type=seed, default=1)
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_demo)
@@ -177,11 +177,12 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("simulate", help="rerun the paper's Monte-Carlo simulation")
     p.add_argument("--sensor", default="kai11002-like", help="built-in name or ECSV file")
     p.add_argument("--runs", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--well-depth", type=float, default=60000.0, help="electrons")
-    p.add_argument("--read-noise", type=float, default=30.0, help="electrons")
-    p.add_argument("--bits", type=int, default=14)
-    p.add_argument("--temperature", default="6000K", help="lamp blackbody, e.g. 3200K")
+    p.add_argument("--seed", type=seed, default=None)
+    p.add_argument("--well-depth", type=positive_number, default=60000.0, help="electrons")
+    p.add_argument("--read-noise", type=non_negative_number, default=30.0, help="electrons")
+    p.add_argument("--bits", type=bit_depth, default=14)
+    add_option(p, "--lamp-temperature", old=("--temperature",), default="6000K", metavar="T",
+               type=lamp_temperature, help="lamp blackbody, e.g. 3200K (default 6000K)")
     p.add_argument("--exposures", type=int, default=1)
     p.add_argument("--pixels-per-colour", type=int, default=1)
     p.add_argument("--plots", default=None, metavar="DIR",

@@ -10,7 +10,7 @@ from __future__ import annotations
 import astropy.units as u
 import numpy as np
 
-__all__ = ["plot_solution_qa"]
+__all__ = ["plot_solution_qa", "robust_limits"]
 
 
 _PLAIN = {"R": "red", "G": "green", "G1": "green", "G2": "green", "B": "blue"}
@@ -90,16 +90,23 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
         sx = np.asarray(samples["x"], dtype=float)
         colors = np.asarray(samples["colors"]).astype(str)
         residual = np.asarray(samples["normalized_residual"], dtype=float)
+        points = []
         for i, label in enumerate(dict.fromkeys(colors)):
             sel = colors == label
             ax_res.plot(sx[sel], residual[sel], ".", ms=2, color=f"C{i}",
                         label=_plain(label))
+            points.append((sx[sel], residual[sel], f"C{i}"))
+        _robust_ylim(ax_res, points, keep=np.array([-1.0, 1.0]))
         curves, filters = _fraction_curves(samples)
+        points, models = [], []
         for i, (name, (cx, obs, mod)) in enumerate(curves.items()):
             order = np.argsort(cx)
             col = f"C{i}"
             ax_frac.plot(cx, obs, ".", ms=2, color=col, alpha=0.5, label=f"{name} observed")
             ax_frac.plot(cx[order], mod[order], "-", lw=1, color=col, label=f"{name} model")
+            points.append((cx, obs, col))
+            models.append(mod)
+        _robust_ylim(ax_frac, points, keep=np.concatenate(models) if models else None)
         if filters:
             ax_frac.set_title("each filter's share of the column's signal: filter / ("
                               + " + ".join(filters) + ")", fontsize="small")
@@ -179,6 +186,61 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
     ax_dev.set_xlabel("pixel x")
     ax_dev.set_xlim(-0.5, solution.n_pixels - 0.5)
     return fig
+
+
+def robust_limits(values, keep=None, *, spread: float = 0.25) -> tuple[float, float]:
+    """Axis limits (low, high) showing ``values`` but not their few outliers.
+
+    The limits reach the finite values' 1st and 99th percentiles widened by ``spread``
+    times the distance between them (never beyond the values' own extremes), and all
+    of ``keep`` (a model curve, reference levels); padded by 5 %. A single wild value
+    (a colour fraction of -15 among values near 0.5) lies outside them.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal.solution.qa_plot import robust_limits
+    >>> values = np.r_[np.linspace(0.4, 0.6, 200), -15.0]
+    >>> lo, hi = robust_limits(values)
+    >>> bool(-1 < lo < 0.4 and 0.6 < hi < 1)
+    True
+    >>> [round(v, 2) for v in robust_limits(np.linspace(0.4, 0.6, 200))]
+    [0.39, 0.61]
+    """
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    k = np.asarray([] if keep is None else keep, dtype=float).ravel()
+    k = k[np.isfinite(k)]
+    if v.size == 0 and k.size == 0:
+        return -1.0, 1.0
+    lo, hi = np.inf, -np.inf
+    if v.size:
+        q1, q99 = np.percentile(v, [1.0, 99.0])
+        width = max(q99 - q1, 1e-12 * max(abs(q1), abs(q99), 1.0))
+        lo, hi = max(v.min(), q1 - spread * width), min(v.max(), q99 + spread * width)
+    if k.size:
+        lo, hi = min(lo, k.min()), max(hi, k.max())
+    pad = 0.05 * (hi - lo) if hi > lo else max(abs(hi), 1.0) * 0.05
+    return float(lo - pad), float(hi + pad)
+
+
+def _robust_ylim(ax, points, *, keep=None) -> None:
+    """Set ``ax``'s y-limits by `robust_limits` of the points' values; points outside
+    are drawn at the edge they pass (triangles pointing out, in their colour)."""
+    if not points:
+        return
+    values = np.concatenate([np.asarray(y, dtype=float) for _, y, _ in points])
+    lo, hi = robust_limits(values, keep)
+    ax.set_ylim(lo, hi)
+    labelled = False
+    for x, y, color in points:
+        y = np.asarray(y, dtype=float)
+        for side, edge, marker in ((y < lo, lo, "v"), (y > hi, hi, "^")):
+            if side.any():
+                ax.plot(np.asarray(x)[side], np.full(int(side.sum()), edge), marker,
+                        ms=5, color=color, clip_on=False, ls="none",
+                        label=None if labelled else "outside the axis (at its edge)")
+                labelled = True
 
 
 def _fraction_curves(samples):
