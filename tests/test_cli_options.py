@@ -235,3 +235,21 @@ def test_sensors_show_writes_a_sensor_file_to_start_from(tmp_path, capsys):
     assert mine.name == "my-camera" and mine.colors == builtin.colors
     lam = np.linspace(5000, 6000, 11) * u.AA
     assert np.allclose(mine.qe(lam), builtin.qe(lam))
+
+
+# ---------------------------------------------------------------------- progress
+def test_characterize_shows_its_steps_on_a_terminal(tmp_path, capsys, monkeypatch):
+    import sys
+
+    arc = tmp_path / "arc.fits"
+    assert main(["simulate-frame", "--kind", "arc", "--output", str(arc), "--json"]) == 0
+    capsys.readouterr()
+    argv = ["characterize", "--arc", arc, "--lines", "neon", "--reference", "4700,7000"]
+    code, out, err = _run(capsys, *argv, "--output", tmp_path / "a.ecsv")
+    assert code == 0 and "fitting the lines" not in err  # not a terminal: no bar
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    code, out, err = _run(capsys, *argv, "--output", tmp_path / "b.ecsv")
+    assert code == 0, err
+    assert "reading arc.fits" in err and "fitting the lines and the response" in err
+    code, out, err = _run(capsys, *argv, "--output", tmp_path / "c.ecsv", "--json")
+    assert code == 0 and "fitting" not in err  # --json: quiet

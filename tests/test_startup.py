@@ -288,3 +288,37 @@ def test_solution_plugins_parsed_with_c_yaml_are_asdfs_own(tmp_path):
     assert {e["package"] for e in ours["extensions"]} >= {"asdf", "asdf-astropy", "gwcs"}
     assert ours["extensions"] == theirs["extensions"]
     assert ours["sha256"] == theirs["sha256"]
+
+
+def test_apply_run_imports_what_calibrate_does_not_either(frame_file, tmp_path):
+    """``apply`` writes its table with astropy (importing specutils, ndcube and
+    matplotlib took most of its start-up), the file specutils reads back."""
+    import numpy as np
+    from astropy.io import fits
+
+    solution = tmp_path / "sol.asdf"
+    spectrum = tmp_path / "spec.fits"
+    fits.PrimaryHDU(np.ones(1200)).writeto(spectrum)
+    out = _run(f"""
+import json, sys
+from specutils_colorcal.cli import main
+status = main(["calibrate", {str(frame_file)!r}, "--sensor", "kai11002-like", "--reference",
+               "4700,7000", "--rows", "40:104", "--output", {str(solution)!r}, "--json"])
+print(json.dumps([status] + [m for m in {NOT_RUN!r} if m in sys.modules]))
+""")
+    assert out == [0]
+    out = _run(f"""
+import json, sys
+from specutils_colorcal.cli import main
+status = main(["apply", {str(solution)!r}, {str(spectrum)!r}, "--output",
+               {str(tmp_path / "out.fits")!r}, "--json"])
+print(json.dumps([status] + [m for m in {NOT_RUN!r} if m in sys.modules]))
+""")
+    assert out == [0]
+    from specutils import Spectrum
+
+    from specutils_colorcal import ColorWavelengthSolution
+
+    read = Spectrum.read(tmp_path / "out.fits", format="tabular-fits")
+    expected = ColorWavelengthSolution.read(solution).wavelength()
+    assert np.allclose(read.spectral_axis.to_value("Angstrom"), expected.to_value("Angstrom"))

@@ -328,6 +328,9 @@ class NoProgress:
     def update_to(self, done):
         pass
 
+    def describe(self, text):
+        pass
+
     def close(self):
         pass
 
@@ -335,23 +338,29 @@ class NoProgress:
 class Progress:
     """tqdm on a terminal, else nothing (quiet for pipes and --json)."""
 
-    def __init__(self, total, desc):
+    def __init__(self, total, desc, *, unit="run"):
         from tqdm import tqdm
 
-        self._bar = tqdm(total=total, desc=desc, unit="run", leave=False, file=sys.stderr)
+        self._bar = tqdm(total=total, desc=desc, unit=unit, leave=False, file=sys.stderr)
 
     def update_to(self, done):
         self._bar.update(done - self._bar.n)
+
+    def describe(self, text):
+        """Say what the step now running does (the bar's description)."""
+        self._bar.set_description_str(text)
 
     def close(self):
         self._bar.close()
 
 
-def progress_bar(total, desc, *, quiet=False):
+def progress_bar(total, desc, *, quiet=False, unit="run"):
+    """A tqdm bar on standard error when it is a terminal (``update_to(done)``,
+    ``describe(text)``, ``close()``), else one that shows nothing (pipes, ``--json``)."""
     if quiet or not sys.stderr.isatty():
         return NoProgress()
     try:
-        return Progress(total, desc)
+        return Progress(total, desc, unit=unit)
     except ImportError:
         return NoProgress()
 

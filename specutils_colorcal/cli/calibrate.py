@@ -235,8 +235,7 @@ def _read_spectrum_fits(path: str):
 def _cmd_apply(args) -> int:
     import warnings
 
-    from astropy.nddata import StdDevUncertainty
-    from specutils import Spectrum
+    import astropy.units as u
 
     from .._utils.files import atomic_output
     from ..exceptions import ColorCalWarning
@@ -264,17 +263,37 @@ def _cmd_apply(args) -> int:
                                       ("--exptime", args.exptime)) if value is not None]
     if given:
         raise UsageError(f"{', '.join(given)} apply to the --linear output; give --linear")
-    uncertainty = None if unc is None else StdDevUncertainty(unc * flux.unit)
-    spectrum = solution.apply_to_spectrum(Spectrum(flux=flux, uncertainty=uncertainty,
-                                                   meta={"header": header}))
+    lam = solution.wavelength().to(u.AA)
     with atomic_output(args.output, overwrite=args.overwrite) as tmp:
-        spectrum.write(tmp, format="tabular-fits")
+        _write_spectrum_table(tmp, lam, flux, unc, header)
     if args.json:
         print_json({"output": args.output, "n_pixels": int(flux.size), "format": "table"})
     else:
-        print(f"wrote {args.output}: {flux.size} pixels, "
-              f"{spectrum.spectral_axis[0]:.3f} .. {spectrum.spectral_axis[-1]:.3f}")
+        print(f"wrote {args.output}: {flux.size} pixels, {lam[0].value:.3f} {ANGSTROM} .. "
+              f"{lam[-1].value:.3f} {ANGSTROM}")
     return EXIT_OK
+
+
+def _write_spectrum_table(path, wavelength, flux, unc, header) -> None:
+    """``apply``'s table: the file specutils' ``tabular-fits`` writer makes of the
+    spectrum on the solution (``header`` in the primary HDU, a ``DATA`` table of
+    ``wavelength``, ``flux`` and ``uncertainty``; ``Spectrum.read`` reads it back),
+    written with astropy alone: importing specutils (ndcube, matplotlib) took most of
+    ``apply``'s start-up."""
+    import numpy as np
+    from astropy.io import fits
+
+    columns = [fits.Column(name="wavelength", format="D", unit=wavelength.unit.to_string(),
+                           array=np.asarray(wavelength.value, dtype=float)),
+               fits.Column(name="flux", format="D", unit=flux.unit.to_string("fits"),
+                           array=np.asarray(flux.value, dtype=float))]
+    if unc is not None:
+        columns.append(fits.Column(name="uncertainty", format="D",
+                                   unit=flux.unit.to_string("fits"),
+                                   array=np.asarray(unc, dtype=float)))
+    primary = fits.PrimaryHDU(header=header)
+    table = fits.BinTableHDU.from_columns(columns, name="DATA")
+    fits.HDUList([primary, table]).writeto(path)
 
 
 def _apply_linear(args, solution, flux, unc, header) -> int:

@@ -17,7 +17,8 @@ import os
 
 from ._common import (ANGSTROM, EXIT_OK, MAX_DEGREE, UsageError, check_paths, check_range,
                       file_option,
-                      parse_quantity, parse_reference, parse_rows, print_json, write_figure)
+                      parse_quantity, parse_reference, parse_rows, print_json, progress_bar,
+                      write_figure)
 from ._parse import lamp_temperature, row_range, wavelength_pair
 
 __all__ = ["add_parsers", "read_lamp_spectrum"]
@@ -142,17 +143,32 @@ def _cmd_characterize(args) -> int:
     spectrum = None if args.lamp_spectrum is None else read_lamp_spectrum(args.lamp_spectrum)
     reference = None if args.reference is None else parse_reference(args.reference)
     calib = dict(pattern=args.pattern, bias=args.bias, dark=args.dark, mask=args.mask)
-    arcs = [(_read_lamp(a, calib),
-             lines if args.medium is None else line_list(lines, medium=args.medium))
-            for a, lines in pairs]
-    continuum = [_read_lamp(p, calib) for p in args.continuum] or None
-    extraction = CHARACTERIZATION_EXTRACTION.replace(rows=parse_rows(args.rows),
-                                                     dispersion_axis=args.dispersion_axis)
-    search = LineSearch(fwhm=args.line_fwhm, reference=reference, degree=args.degree)
-    result = characterize_sensor(arcs=arcs, continuum=continuum, prior=args.prior,
-                                 lamp=temperature if temperature is not None else spectrum,
-                                 extraction=extraction, line_search=search, name=args.name)
-    fig = result.plot_qa() if args.plot is not None else None
+    # the steps on a terminal: each frame read, the fit, the figure
+    bar = progress_bar(len(pairs) + len(args.continuum) + 1 + (args.plot is not None),
+                       "characterize", quiet=args.json, unit="step")
+    try:
+        arcs, continuum = [], []
+        for a, lines in pairs:
+            bar.describe(f"reading {os.path.basename(a)}")
+            arcs.append((_read_lamp(a, calib), lines if args.medium is None
+                         else line_list(lines, medium=args.medium)))
+            bar.update_to(len(arcs))
+        for p in args.continuum:
+            bar.describe(f"reading {os.path.basename(p)}")
+            continuum.append(_read_lamp(p, calib))
+            bar.update_to(len(arcs) + len(continuum))
+        extraction = CHARACTERIZATION_EXTRACTION.replace(rows=parse_rows(args.rows),
+                                                         dispersion_axis=args.dispersion_axis)
+        search = LineSearch(fwhm=args.line_fwhm, reference=reference, degree=args.degree)
+        bar.describe("fitting the lines and the response")
+        result = characterize_sensor(arcs=arcs, continuum=continuum or None, prior=args.prior,
+                                     lamp=temperature if temperature is not None else spectrum,
+                                     extraction=extraction, line_search=search, name=args.name)
+        bar.update_to(len(arcs) + len(continuum) + 1)
+        bar.describe("drawing the QA figure")
+        fig = result.plot_qa() if args.plot is not None else None
+    finally:
+        bar.close()
     # Write both outputs only once everything has been computed; each atomically.
     result.sensor.write(args.output, overwrite=args.overwrite)
     if fig is not None:

@@ -62,7 +62,8 @@ def _cmd_simulate_frame(args) -> int:
     check_range(args.hot_pixels, "--hot-pixels", 0, args.pixels * args.rows // 4,
                 what="a number of hot pixels")
     check_range(args.velocity, "--velocity", -10000.0, 10000.0, what="a velocity in km/s")
-    _check_date(args.date_obs)
+    if args.date_obs is not None:
+        _check_date(args.date_obs)
     outputs = _outputs(args)
     from ..lamps.linelists import line_list_parts
 
@@ -81,6 +82,8 @@ def _cmd_simulate_frame(args) -> int:
         truth = linear_reference(args.pixels, reference[0], reference[1])
     frames = _simulate(args, truth, temperature)
     for label, ccd in frames:
+        if args.date_obs is not None:  # a series in time (drift, rv)
+            ccd.meta["DATE-OBS"] = args.date_obs
         header = fits.Header()
         for key, value in ccd.meta.items():
             header[key] = value
@@ -137,7 +140,8 @@ def _simulate(args, truth, temperature) -> list:
                                    pattern=args.pattern, fill_fraction=0.5,
                                    lamp_spectrum=_star(args).photons(args.velocity * u.km / u.s),
                                    seed=args.seed)
-        sim.ccd.meta.update({**STAR_HEADER, "DATE-OBS": args.date_obs, "IMAGETYP": "object",
+        sim.ccd.meta.update({**STAR_HEADER, "DATE-OBS": args.date_obs or STAR_DATE,
+                             "IMAGETYP": "object",
                              "OBJECT": "synthetic star"})
         return [("frame", sim.ccd)]
     if args.kind == "arc":
@@ -164,7 +168,8 @@ def _simulate(args, truth, temperature) -> list:
 
 
 #: Header of a simulated star frame: a target, a site and an exposure, so that ``colorcal
-#: rv`` corrects it to the barycentre (DATE-OBS is ``--date-obs``).
+#: rv`` corrects it to the barycentre (DATE-OBS is ``--date-obs``, default `STAR_DATE`).
+STAR_DATE = "2024-01-15T22:00:00"
 STAR_HEADER = {"RA": 101.2871, "DEC": -16.7161, "EXPTIME": 600.0, "SITELAT": 28.7606,
                "SITELONG": -17.8792, "SITEELEV": 2396.0}
 
@@ -256,8 +261,9 @@ def add_parsers(sub) -> None:
                help="lamp blackbody temperature (lamp, filters; default 6000K)")
     p.add_argument("--velocity", default=0.0, type=float, metavar="KM/S",
                    help="radial velocity of the star (star; default 0)")
-    p.add_argument("--date-obs", default="2024-01-15T22:00:00", metavar="ISOT",
-                   help="DATE-OBS of the star frame (UTC; default 2024-01-15T22:00:00)")
+    p.add_argument("--date-obs", default=None, metavar="ISOT",
+                   help="DATE-OBS written into the frame (UTC; a star frame has "
+                   "2024-01-15T22:00:00 by default, the others none)")
     p.add_argument("--hot-pixels", default=3, type=int, metavar="N",
                    help="hot pixels of the dark (dark; default 3)")
     p.add_argument("--exptime", default=60.0, type=positive_number, metavar="S",
