@@ -20,7 +20,7 @@ def _run(capsys, *argv):
 def test_lamp_frame_calibrates_to_its_truth(tmp_path, capsys):
     code, out, err = _run(capsys, "simulate-frame", "--kind", "lamp", "--output",
                           tmp_path / "lamp.fits", "--distorted", "--pixels", "800",
-                          "--rows", "32", "--json")
+                          "--rows", "0:32", "--json")
     assert code == 0, err
     outputs = json.loads(out)["outputs"]
     assert set(outputs) == {"frame", "truth"}
@@ -36,7 +36,7 @@ def test_lamp_frame_calibrates_to_its_truth(tmp_path, capsys):
 
 def test_filter_frames_calibrate_in_sequential_mode(tmp_path, capsys):
     code, out, err = _run(capsys, "simulate-frame", "--kind", "filters", "--output",
-                          tmp_path / "seq.fits", "--pixels", "600", "--rows", "16", "--json")
+                          tmp_path / "seq.fits", "--pixels", "600", "--rows", "0:16", "--json")
     assert code == 0, err
     outputs = json.loads(out)["outputs"]
     frames = [v for k, v in outputs.items() if k.startswith("frame ")]
@@ -121,7 +121,7 @@ def test_an_arc_frame_given_to_calibrate_is_named_as_such(tmp_path, capsys):
 
 def test_calibrate_follows_a_trace_given_on_the_command_line(tmp_path, capsys):
     code, _, err = _run(capsys, "simulate-frame", "--kind", "lamp", "--output",
-                        tmp_path / "f.fits", "--rows", "256", "--pixels", "800")
+                        tmp_path / "f.fits", "--rows", "0:256", "--pixels", "800")
     assert code == 0, err
     code, out, err = _run(capsys, "calibrate", tmp_path / "f.fits", "--sensor",
                           "kai11002-like", "--reference", "4700,7000", "--trace", "127.5",
@@ -169,7 +169,7 @@ def test_batch_follows_a_trace_given_on_the_command_line(tmp_path, capsys):
     """``batch`` takes ``--trace``/``--trace-width`` as ``calibrate`` does (every
     calibrate option reaches it): the window in the solution is the one asked for."""
     code, _, err = _run(capsys, "simulate-frame", "--kind", "lamp", "--output",
-                        tmp_path / "f.fits", "--rows", "256", "--pixels", "800")
+                        tmp_path / "f.fits", "--rows", "0:256", "--pixels", "800")
     assert code == 0, err
     code, out, err = _run(capsys, "batch", tmp_path / "f.fits", "--sensor", "kai11002-like",
                           "--reference", "4700,7000", "--trace", "127.5", "--trace-width",

@@ -198,7 +198,7 @@ def test_a_file_without_a_medium_needs_one_on_the_command_line(tmp_path, capsys)
     path = tmp_path / "mine.ecsv"
     Table({"wavelength": [5000.0, 6000.0] * u.AA}).write(path)
     code = main(["simulate-frame", "--kind", "arc", "--lines", str(path), "--output",
-                 str(tmp_path / "arc.fits"), "--pixels", "300", "--rows", "8"])
+                 str(tmp_path / "arc.fits"), "--pixels", "300", "--rows", "0:8"])
     err = capsys.readouterr().err
     assert code == 2 and "--medium air|vacuum" in err
     assert not (tmp_path / "arc.fits").exists()
@@ -210,7 +210,7 @@ def test_a_file_without_a_medium_needs_one_on_the_command_line(tmp_path, capsys)
 
 def test_characterize_refuses_a_contradicting_medium(tmp_path, capsys):
     assert main(["simulate-frame", "--kind", "arc", "--output", str(tmp_path / "arc.fits"),
-                 "--pixels", "300", "--rows", "8"]) == 0
+                 "--pixels", "300", "--rows", "0:8"]) == 0
     capsys.readouterr()
     code = main(["characterize", "--arc", str(tmp_path / "arc.fits"), "--lines", "neon",
                  "--medium", "air", "--reference", "4700,7000", "--output",
@@ -226,7 +226,7 @@ def test_simulated_mercury_arc_has_its_lines_and_intensities(tmp_path, capsys):
     from astropy.table import QTable
 
     code = main(["simulate-frame", "--kind", "arc", "--lines", "mercury", "--reference",
-                 "4000,6000", "--pixels", "2000", "--rows", "16", "--json", "--output",
+                 "4000,6000", "--pixels", "2000", "--rows", "0:16", "--json", "--output",
                  str(tmp_path / "hg.fits")])
     outputs = json.loads(capsys.readouterr().out)["outputs"]
     assert code == 0
