@@ -20,7 +20,7 @@ def _run(capsys, *argv):
 def test_lamp_frame_calibrates_to_its_truth(tmp_path, capsys):
     code, out, err = _run(capsys, "simulate-frame", "--kind", "lamp", "--output",
                           tmp_path / "lamp.fits", "--distorted", "--pixels", "800",
-                          "--rows", "32", "--json")
+                          "--rows", "0:32", "--json")
     assert code == 0, err
     outputs = json.loads(out)["outputs"]
     assert set(outputs) == {"frame", "truth"}
@@ -36,7 +36,7 @@ def test_lamp_frame_calibrates_to_its_truth(tmp_path, capsys):
 
 def test_filter_frames_calibrate_in_sequential_mode(tmp_path, capsys):
     code, out, err = _run(capsys, "simulate-frame", "--kind", "filters", "--output",
-                          tmp_path / "seq.fits", "--pixels", "600", "--rows", "16", "--json")
+                          tmp_path / "seq.fits", "--pixels", "600", "--rows", "0:16", "--json")
     assert code == 0, err
     outputs = json.loads(out)["outputs"]
     frames = [v for k, v in outputs.items() if k.startswith("frame ")]
@@ -61,8 +61,8 @@ def test_arc_frame_characterizes_a_sensor(tmp_path, capsys):
 @pytest.mark.parametrize("argv, needle", [
     (["--kind", "lamp", "--output", "{tmp}/x.png"], "give a FITS file name"),
     (["--kind", "lamp", "--output", "{tmp}/x.fits", "--pixels", "10"], "--pixels 10"),
-    (["--kind", "lamp", "--output", "{tmp}/x.fits", "--seed", "-1"], "--seed -1"),
-    (["--kind", "lamp", "--output", "{tmp}/x.fits", "--temperature", "1e9K"],
+    (["--kind", "lamp", "--output", "{tmp}/x.fits", "--seed", "-1"], "argument --seed: -1"),
+    (["--kind", "lamp", "--output", "{tmp}/x.fits", "--lamp-temperature", "1e9K"],
      "lamp temperature"),
     (["--kind", "spark", "--output", "{tmp}/x.fits"], "invalid choice"),
 ])
@@ -121,7 +121,7 @@ def test_an_arc_frame_given_to_calibrate_is_named_as_such(tmp_path, capsys):
 
 def test_calibrate_follows_a_trace_given_on_the_command_line(tmp_path, capsys):
     code, _, err = _run(capsys, "simulate-frame", "--kind", "lamp", "--output",
-                        tmp_path / "f.fits", "--rows", "256", "--pixels", "800")
+                        tmp_path / "f.fits", "--rows", "0:256", "--pixels", "800")
     assert code == 0, err
     code, out, err = _run(capsys, "calibrate", tmp_path / "f.fits", "--sensor",
                           "kai11002-like", "--reference", "4700,7000", "--trace", "127.5",
@@ -169,7 +169,7 @@ def test_batch_follows_a_trace_given_on_the_command_line(tmp_path, capsys):
     """``batch`` takes ``--trace``/``--trace-width`` as ``calibrate`` does (every
     calibrate option reaches it): the window in the solution is the one asked for."""
     code, _, err = _run(capsys, "simulate-frame", "--kind", "lamp", "--output",
-                        tmp_path / "f.fits", "--rows", "256", "--pixels", "800")
+                        tmp_path / "f.fits", "--rows", "0:256", "--pixels", "800")
     assert code == 0, err
     code, out, err = _run(capsys, "batch", tmp_path / "f.fits", "--sensor", "kai11002-like",
                           "--reference", "4700,7000", "--trace", "127.5", "--trace-width",
@@ -182,3 +182,31 @@ def test_batch_follows_a_trace_given_on_the_command_line(tmp_path, capsys):
                         "--serial", "--output-dir", tmp_path / "out2")
     assert code == 2 and "not both" in err, err
     assert not (tmp_path / "out2").exists()
+
+
+def test_one_outlier_fraction_does_not_squash_the_qa_figure(kai_sensor, small_frame):
+    """A colour fraction of -15 among fractions near 0.5: the top panel keeps the
+    curves' scale and marks the outlier at its lower edge."""
+    import numpy as np
+
+    from specutils_colorcal import ColorFractionCalibrator
+    from specutils_colorcal.solution.qa_plot import plot_solution_qa
+
+    calibrator = ColorFractionCalibrator(kai_sensor, [4700, 7000] * u.AA)
+    sol = calibrator.fit(small_frame.ccd, rows=slice(0, 32))
+    samples = sol.samples
+    k = len(samples) // 2
+    for name in ("fraction_observed", "fractions_observed"):
+        if name in samples.colnames:
+            samples[name][k] = -15.0
+    bad = ColorWavelengthSolution(sol.model, sol.covariance, n_pixels=sol.n_pixels,
+                                  samples=samples, reference_model=sol.reference_model)
+    top = plot_solution_qa(bad).axes[0]
+    lo, hi = top.get_ylim()
+    fractions = np.asarray(sol.samples["fraction_observed"], dtype=float)
+    assert lo > -1.0 and hi < 2.0  # not stretched to -15
+    assert hi - lo < 3 * (np.nanmax(fractions) - np.nanmin(fractions))
+    edge = [line for line in top.get_lines() if line.get_marker() == "v"]
+    assert edge and np.allclose(edge[0].get_ydata(), lo)
+    assert "outside the axis (at its edge)" in [t.get_text()
+                                                for t in top.get_legend().get_texts()]

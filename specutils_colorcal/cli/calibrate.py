@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import os
 
-from ._common import (EXIT_OK, UsageError, add_calibrator_options, calibrator_from_args,
+from ._common import (ANGSTROM, EXIT_OK, UsageError, add_calibrator_options, calibrator_from_args,
                       check_paths, file_option, parse_reference, parse_rows, print_json,
                       write_figure)
 from ._frames import add_frame_options, frame_settings
+from ._parse import wavelength_pair
 
 __all__ = ["add_parsers", "calibrate_inputs", "WCS_KEYS"]
 
@@ -114,7 +115,7 @@ def _report_solution(args, solution, reference, u) -> int:
         return EXIT_OK
     lam = solution.wavelength()
     print(f"wavelength solution ({solution.meta.get('estimator')}): "
-          f"{lam[0].value:.3f} .. {lam[-1].value:.3f} Angstrom over {solution.n_pixels} pixels")
+          f"{lam[0].value:.3f} .. {lam[-1].value:.3f} {ANGSTROM} over {solution.n_pixels} pixels")
     print(f"  RV precision (zero point, 1 sigma)  {rv:.1f} m/s")
     if acc is None:
         print("  RV accuracy (with the sensor file)  unknown (systematic: unknown; the "
@@ -234,8 +235,7 @@ def _read_spectrum_fits(path: str):
 def _cmd_apply(args) -> int:
     import warnings
 
-    from astropy.nddata import StdDevUncertainty
-    from specutils import Spectrum
+    import astropy.units as u
 
     from .._utils.files import atomic_output
     from ..exceptions import ColorCalWarning
@@ -263,17 +263,37 @@ def _cmd_apply(args) -> int:
                                       ("--exptime", args.exptime)) if value is not None]
     if given:
         raise UsageError(f"{', '.join(given)} apply to the --linear output; give --linear")
-    uncertainty = None if unc is None else StdDevUncertainty(unc * flux.unit)
-    spectrum = solution.apply_to_spectrum(Spectrum(flux=flux, uncertainty=uncertainty,
-                                                   meta={"header": header}))
+    lam = solution.wavelength().to(u.AA)
     with atomic_output(args.output, overwrite=args.overwrite) as tmp:
-        spectrum.write(tmp, format="tabular-fits")
+        _write_spectrum_table(tmp, lam, flux, unc, header)
     if args.json:
         print_json({"output": args.output, "n_pixels": int(flux.size), "format": "table"})
     else:
-        print(f"wrote {args.output}: {flux.size} pixels, "
-              f"{spectrum.spectral_axis[0]:.3f} .. {spectrum.spectral_axis[-1]:.3f}")
+        print(f"wrote {args.output}: {flux.size} pixels, {lam[0].value:.3f} {ANGSTROM} .. "
+              f"{lam[-1].value:.3f} {ANGSTROM}")
     return EXIT_OK
+
+
+def _write_spectrum_table(path, wavelength, flux, unc, header) -> None:
+    """``apply``'s table: the file specutils' ``tabular-fits`` writer makes of the
+    spectrum on the solution (``header`` in the primary HDU, a ``DATA`` table of
+    ``wavelength``, ``flux`` and ``uncertainty``; ``Spectrum.read`` reads it back),
+    written with astropy alone: importing specutils (ndcube, matplotlib) took most of
+    ``apply``'s start-up."""
+    import numpy as np
+    from astropy.io import fits
+
+    columns = [fits.Column(name="wavelength", format="D", unit=wavelength.unit.to_string(),
+                           array=np.asarray(wavelength.value, dtype=float)),
+               fits.Column(name="flux", format="D", unit=flux.unit.to_string("fits"),
+                           array=np.asarray(flux.value, dtype=float))]
+    if unc is not None:
+        columns.append(fits.Column(name="uncertainty", format="D",
+                                   unit=flux.unit.to_string("fits"),
+                                   array=np.asarray(unc, dtype=float)))
+    primary = fits.PrimaryHDU(header=header)
+    table = fits.BinTableHDU.from_columns(columns, name="DATA")
+    fits.HDUList([primary, table]).writeto(path)
 
 
 def _apply_linear(args, solution, flux, unc, header) -> int:
@@ -307,8 +327,8 @@ def _apply_linear(args, solution, flux, unc, header) -> int:
                     "n_bins": int(lam.size), "crval1": float(lam[0]),
                     "cdelt1": float(lam[1] - lam[0])})
     else:
-        print(f"wrote {args.output}: {lam.size} bins of {lam[1] - lam[0]:.4f} Angstrom, "
-              f"{lam[0]:.3f} .. {lam[-1]:.3f} Angstrom (from {flux.size} pixels)")
+        print(f"wrote {args.output}: {lam.size} bins of {lam[1] - lam[0]:.4f} {ANGSTROM}, "
+              f"{lam[0]:.3f} .. {lam[-1]:.3f} {ANGSTROM} (from {flux.size} pixels)")
     return EXIT_OK
 
 
@@ -322,7 +342,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--filters", default=None, metavar="FILTERS.ecsv",
                    help="filter-set ECSV: sequential-filter mode, one monochrome FRAME per "
                    "filter (its FILTER keyword names the column)")
-    p.add_argument("--reference", required=True, help="L0,L1 in Angstrom at the first and "
+    p.add_argument("--reference", required=True, type=wavelength_pair, metavar="L0,L1",
+                   help="L0,L1 in Angstrom at the first and "
                    "last pixel")
     add_calibrator_options(p)
     add_frame_options(p)
