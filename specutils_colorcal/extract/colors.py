@@ -29,8 +29,8 @@ from ..bayer.pattern import cell_labels, validate_pattern
 from ..fit.samples import Samples
 from .options import ExtractionOptions
 from .stages import (adc_clipping, background_record, centring, colour_sums, find_window,
-                     frame_data, reject_and_correct, saturation_level, subtract_sidebands,
-                     usable_region, window_block)
+                     frame_data, narrow_profile, reject_and_correct, saturation_level,
+                     subtract_sidebands, usable_region, window_block)
 
 __all__ = ["pattern_cell", "ExtractedColors", "extract_colors", "extraction_options",
            "LABELS"]
@@ -65,7 +65,9 @@ class ExtractedColors:
         RMS width of the cross-dispersion profile (pixels), estimated from the data.
         For profiles wider than 2 pixels, ``weight`` also holds each colour row's share
         of a Gaussian of that width, so that a window cutting the profile's tails does
-        not bias the colour ratio; narrower profiles need the row balance fitted.
+        not bias the colour ratio; narrower profiles need the row balance fitted, and
+        one that crosses the rows (a tilted trace) has ``weight`` and ``trace_center``
+        from its profile fitted per colour row (`specutils_colorcal.extract.narrow`).
     n_excluded : dict
         Pixels excluded in the trace: ``{"masked": .., "saturated": .., "nonfinite": ..,
         "rejected": ..}`` (rejected: outliers such as cosmic rays and hot pixels).
@@ -288,8 +290,10 @@ def extract_colors(ccd, options: ExtractionOptions | None = None, *,
                                    read_noise=rn)
     centre, sigma = centring(block, data, frame_bad, options, centre=centre, sigma=sigma,
                              saturation=saturation, window=window)
+    centre, sigma, sampled = narrow_profile(block, cell, centre=centre, sigma=sigma, gain=g,
+                                            read_noise=rn)
     counts, npix, weight, extra = colour_sums(block, fractions, bg, centre=centre,
-                                              sigma=sigma, gain=g)
+                                              sigma=sigma, gain=g, sampled=sampled)
     record, modes = background_record(back, block, bg_var, cell, LABELS, gap=gap,
                                       width=width, smooth=options.background_smooth)
     cols = np.arange(n_disp)

@@ -284,16 +284,27 @@ def clipping_bias(block, bad, parity, fractions, background, *, floor: float, ga
 
 
 def slot_weights(fractions, bad, parity, row_index, *, centre, sigma,
-                 inside=None) -> np.ndarray:
+                 inside=None, sampled: bool = False) -> np.ndarray:
     """Each slot's profile share held by its usable pixels (shape (2, n)).
 
     The local profile gives the share of a slot's light its usable pixels hold; for a
     profile wider than 2 pixels RMS the slot's share of a Gaussian of the trace's
     ``centre`` (per column, in rows) and ``sigma`` corrects for a window cutting the
     tails. (Narrower profiles need the row balance fitted instead.) Sums run over the
-    pixels ``inside`` the window.
+    pixels ``inside`` the window. ``sampled``: a narrow profile modelled per colour row
+    (`specutils_colorcal.extract.narrow`): each slot's share is that of the Gaussian
+    sampled at its usable rows' centres, relative to the column's mean over its slots.
     """
     inside = np.ones(np.shape(fractions), bool) if inside is None else inside
+    if sampled:
+        from .narrow import sampled_shares
+
+        share = sampled_shares(row_index, centre, sigma)
+        kept = _slot_sums(np.where(inside & ~bad, share, 0.0), parity)
+        full = _slot_sums(np.where(inside, share, 0.0), parity)
+        mean = full.mean(axis=0, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(mean > 0, kept / mean, 0.0)
     every = bool(inside.all())  # (a window on whole rows: nothing to mask)
     full = _slot_sums(fractions if every else np.where(inside, fractions, 0.0), parity)
     kept = _slot_sums(np.where(bad if every else bad | ~inside, 0.0, fractions), parity)

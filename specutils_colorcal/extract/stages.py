@@ -11,7 +11,9 @@
 5. `reject_and_correct` - outlier rejection against the local profile and the
    correction of the pixels whose noise the ADC clips
    (`specutils_colorcal.extract.profile`);
-6. `centring` - the profile's centre and width;
+6. `centring` - the profile's centre and width, and `narrow_profile`: a narrow trace
+   that crosses the rows has its profile modelled per colour row
+   (`specutils_colorcal.extract.narrow`);
 7. `colour_sums` - the sums of each colour row with each slot's profile share.
 
 Each stage takes the `~specutils_colorcal.extract.options.ExtractionOptions` it needs;
@@ -31,14 +33,15 @@ from ..bayer.pattern import resolve_pattern, validate_pattern
 from ..exceptions import FrameError
 from .background import Background, sideband_background
 from .floor import adc_floor
+from .narrow import fit_narrow_profile
 from .options import ExtractionOptions
 from .profile import clipping_bias, parity_rows, reject_outliers, slot_fractions, slot_weights
 from .trace import TraceFit, centroid_drift, find_trace_in_rows, profile_width, refine_trace
 from .window import window_rows
 
 __all__ = ["frame_data", "usable_region", "find_window", "WindowBlock", "window_block",
-           "subtract_sidebands", "reject_and_correct", "centring", "colour_sums",
-           "CLIP_FRACTION"]
+           "subtract_sidebands", "reject_and_correct", "centring", "narrow_profile",
+           "colour_sums", "CLIP_FRACTION"]
 
 #: Fraction of a frame's pixels at the ADC floor above which clipping is handled.
 CLIP_FRACTION = 1e-3
@@ -374,10 +377,24 @@ def _global_centre(block, bad) -> float:
         0.5 * (prof.size - 1)
 
 
+def narrow_profile(block: WindowBlock, cell, *, centre, sigma, gain, read_noise):
+    """(centre, sigma, whether the profile is modelled per colour row): a trace
+    narrower than `~specutils_colorcal.extract.narrow.NARROW_SIGMA` that crosses the
+    rows has its centre and width fitted on its green pixels
+    (`~specutils_colorcal.extract.narrow.fit_narrow_profile`)."""
+    fitted = fit_narrow_profile(block.work, block.inside & ~block.bad, block.grid, cell,
+                                centre, sigma, gain=gain, read_noise=read_noise)
+    if fitted is None:
+        return centre, sigma, False
+    return fitted.centre, fitted.sigma, True
+
+
 # ---------------------------------------------------------------------- 7. the sums
-def colour_sums(block: WindowBlock, fractions, bg, *, centre, sigma, gain):
+def colour_sums(block: WindowBlock, fractions, bg, *, centre, sigma, gain,
+                sampled: bool = False):
     """(counts, pixels summed, profile share, background photon variance) of the even
-    (0) and odd (1) colour rows at every position, shape (2, n) each."""
+    (0) and odd (1) colour rows at every position, shape (2, n) each; ``sampled``: the
+    shares of a narrow profile modelled per colour row (`narrow_profile`)."""
     inside, parity, bad = block.inside, block.parity, block.bad
     used = inside & ~bad
     good = np.where(used, block.work, 0.0)
@@ -386,7 +403,7 @@ def colour_sums(block: WindowBlock, fractions, bg, *, centre, sigma, gain):
     npix = np.stack([np.sum(used[rows], axis=0) for rows in of]).astype(float)
     rows_float = np.broadcast_to(block.grid[:, None].astype(float), inside.shape)  # (no copy)
     weight = slot_weights(fractions, bad, parity, rows_float, centre=centre,
-                          sigma=sigma, inside=inside)
+                          sigma=sigma, inside=inside, sampled=sampled)
     counts = np.where(npix > 0, counts, np.nan)
     # the background's photon noise (its estimate's uncertainty, correlated along the
     # dispersion, is the calibrator's business: a background term with that prior)
