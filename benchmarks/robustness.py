@@ -38,7 +38,8 @@ from specutils_colorcal.exceptions import (CalibrationError, ColorCalWarning,
 from specutils_colorcal.calibrate.pattern_check import PatternMismatchError
 from specutils_colorcal.fit.misfit import chi2_limit
 from specutils_colorcal.fit.zero_point import velocity_zero_point
-from specutils_colorcal.simulate import Imperfections, distorted_solutions, simulate_bayer_frame
+from specutils_colorcal.simulate import (Imperfections, ZeroOrder, distorted_solutions,
+                                         simulate_bayer_frame)
 
 SENSOR = "nikon-d5100"
 REFERENCE = [4700.0, 7000.0] * u.AA
@@ -68,6 +69,14 @@ CASES = {
     "non-linear well (LINLIMIT declared)": dict(
         imperfections=Imperfections(nonlinearity=0.02, declare_linearity_limit=True),
         fill_fraction=0.97),
+    "narrow trace 0.6 px tilted 0.3 deg": dict(trace_center=tilt(0.3), trace_sigma=0.6),
+    "0.9 px tilted 0.3 deg": dict(trace_center=tilt(0.3), trace_sigma=0.9),
+    # a star's slitless spectrum: its zero order 2 rows off the trace at column 250, a sky
+    # of 3 % of the brightest pixel rising 40 % along and 60 % across the frame
+    "slitless with zero order + sky gradient": dict(imperfections=Imperfections(
+        sky=0.03, sky_gradient=(0.4, 0.6),
+        zero_order=ZeroOrder(3.0, column=250.0, offset=2.0, sigma=2.5))),
+    "slitless sky only": dict(imperfections=Imperfections(sky=0.03, sky_gradient=(0.4, 0.6))),
 }
 WRONG_PATTERNS = ("GRBG", "GBRG", "BGGR")
 

@@ -79,6 +79,8 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
                "misfit": float(np.sqrt(max(red_chi2, 0.0))), "snr": float(prepared.snr),
                "method": "forward", "flux": flux_model,
                "line_fraction": line_fraction(result.flux[valid])}
+    if prepared.samples.meta.get("masked_sources"):
+        quality["masked_sources"] = list(prepared.samples.meta["masked_sources"])
     drift = None
     kind, degree = calibrator.fit_options.model, calibrator.fit_options.degree
     if prepared.mode == "sequential":

@@ -28,9 +28,10 @@ from .._utils.header import keyword
 from ..bayer.pattern import cell_labels, validate_pattern
 from ..fit.samples import Samples
 from .options import ExtractionOptions
-from .stages import (adc_clipping, background_record, centring, colour_sums, find_window,
-                     frame_data, narrow_profile, reject_and_correct, saturation_level,
-                     subtract_sidebands, usable_region, window_block)
+from .stages import (adc_clipping, background_record, centring, colour_sums,
+                     compact_sources, find_window, frame_data, narrow_profile,
+                     reject_and_correct, saturation_level, subtract_sidebands, usable_region,
+                     window_block)
 
 __all__ = ["pattern_cell", "ExtractedColors", "extract_colors", "extraction_options",
            "LABELS"]
@@ -88,6 +89,10 @@ class ExtractedColors:
     background_modes : numpy.ndarray or None, shape (m, 2, n)
         The background estimate's uncertainty in the samples, as independent unit modes
         (`~specutils_colorcal.extract.background.Background.slot_modes`; frame units).
+    compact_sources : tuple of `~specutils_colorcal.extract.compact.CompactSource`
+        Compact sources found and masked (the zero-order image of a slitless spectrum;
+        their pixels counted as ``masked``), in the frame's rows and columns along the
+        dispersion.
     """
 
     x: np.ndarray
@@ -107,6 +112,7 @@ class ExtractedColors:
     clipped_fraction: float = 0.0
     pattern_source: str = ""
     background_modes: np.ndarray | None = None
+    compact_sources: tuple = ()
 
     @property
     def n_trace_pixels(self) -> int:
@@ -151,7 +157,10 @@ class ExtractedColors:
                        n_groups=2, n_pixels=self.n_pixels, masked_fraction=self.masked_fraction,
                        meta={"pattern": self.pattern, "window": self.window,
                              "gain": float(gain), "read_noise": float(read_noise),
-                             "background": dict(self.background)})
+                             "background": dict(self.background),
+                             **({"masked_sources": [c.as_dict() for c in
+                                                    self.compact_sources]}
+                                if self.compact_sources else {})})
 
     def with_pattern(self, pattern: str) -> "ExtractedColors":
         """These samples with the colours of another CFA ``pattern`` (of ``data[0, 0]``).
@@ -278,6 +287,7 @@ def extract_colors(ccd, options: ExtractionOptions | None = None, *,
     n_disp = data.shape[1]
     saturation = saturation_level(meta, saturation)
     region, frame_bad, trace_bad = usable_region(data, mask, options, saturation)
+    sources, mask = compact_sources(data, frame_bad, trace_bad, mask, region)
     idx, centre, sigma, window = find_window(data, trace_bad, frame_bad, meta, options)
     block = window_block(data, mask, idx, saturation)
     clip = adc_clipping(data, frame_bad, region, idx, sigma)
@@ -306,4 +316,4 @@ def extract_colors(ccd, options: ExtractionOptions | None = None, *,
                            trace_center=None if options.rows is not None
                            else np.asarray(centre),
                            clipped_fraction=clip[1], pattern_source=source,
-                           background_modes=modes)
+                           background_modes=modes, compact_sources=sources)

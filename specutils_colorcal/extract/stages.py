@@ -2,7 +2,8 @@
 
 1. `frame_data` - the frame as float rows along the dispersion, its pattern and mask;
 2. `usable_region` - the unusable pixels (NaN/inf, masked, saturated) of the rows the
-   extraction can reach;
+   extraction can reach, and `compact_sources`: a zero-order image found and masked
+   (`specutils_colorcal.extract.compact`);
 3. `find_window` and `window_block` - the cross-dispersion window (fixed rows, a trace
    given, a trace found) and its pixels on a grid of whole rows, each excluded pixel
    counted by its reason;
@@ -32,6 +33,7 @@ from .._utils.warn import warn
 from ..bayer.pattern import resolve_pattern, validate_pattern
 from ..exceptions import FrameError
 from .background import Background, sideband_background
+from .compact import compact_mask, find_compact_sources
 from .floor import adc_floor
 from .narrow import fit_narrow_profile
 from .options import ExtractionOptions
@@ -39,8 +41,8 @@ from .profile import clipping_bias, parity_rows, reject_outliers, slot_fractions
 from .trace import TraceFit, centroid_drift, find_trace_in_rows, profile_width, refine_trace
 from .window import window_rows
 
-__all__ = ["frame_data", "usable_region", "find_window", "WindowBlock", "window_block",
-           "subtract_sidebands", "reject_and_correct", "centring", "narrow_profile",
+__all__ = ["frame_data", "usable_region", "compact_sources", "find_window", "WindowBlock",
+           "window_block", "subtract_sidebands", "reject_and_correct", "centring", "narrow_profile",
            "colour_sums", "CLIP_FRACTION"]
 
 #: Fraction of a frame's pixels at the ADC floor above which clipping is handled.
@@ -123,6 +125,20 @@ def usable_region(data, mask, options: ExtractionOptions, saturation):
         np.logical_or(frame_bad[region], data[region] >= saturation,  # NaN compares False
                       out=trace_bad[region])
     return region, frame_bad, trace_bad
+
+
+def compact_sources(data, frame_bad, trace_bad, mask, region):
+    """(the compact sources found, the mask with them): a zero-order image masked in
+    ``frame_bad`` and ``trace_bad`` (in place) and in the frame's mask (a new array)."""
+    found = find_compact_sources(data[region], frame_bad[region])
+    if not found:
+        return (), mask
+    found = tuple(dataclasses.replace(s, row=s.row + region.start) for s in found)
+    where = compact_mask(data.shape, found)
+    frame_bad |= where
+    if trace_bad is not frame_bad:
+        trace_bad |= where
+    return found, where if mask is None else mask | where
 
 
 # ---------------------------------------------------------------------- 3. the window

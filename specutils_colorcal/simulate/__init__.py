@@ -28,7 +28,7 @@ Everything here is deterministic given ``rng`` (a `numpy.random.Generator`) or `
 """
 
 from ..lamps.photons import blackbody_photons, lamp_photons
-from .effects import Imperfections
+from .effects import Imperfections, ZeroOrder
 from .frames import SimulatedFrame, line_positions, simulate_arc_frame, simulate_bayer_frame
 from .paper import PaperObservation, simulate_paper_observation
 from .sensors import lsf_blurred_response, perturbed_response
@@ -50,6 +50,7 @@ __all__ = [
     "line_positions",
     "simulate_arc_frame",
     "Imperfections",
+    "ZeroOrder",
     "perturbed_response",
     "lsf_blurred_response",
     "SyntheticStar",

@@ -14,6 +14,13 @@ frames show and that a calibrator must survive:
   linear up to ``linear_fraction`` of the well and compresses quadratically above it;
   ``declare_linearity_limit`` writes that level as ``LINLIMIT``;
 
+* ``sky`` and ``sky_gradient`` - the sky of a slitless frame: a level (a fraction of
+  the brightest pixel) over the whole frame with a linear gradient along and across the
+  dispersion, seen through each pixel's colour filter;
+* ``zero_order`` - the zero-order image of a slitless frame (a `ZeroOrder`): a compact
+  2-D Gaussian source of a peak (a multiple of the brightest pixel) on or near the
+  trace;
+
 and ``pedestal`` (the camera's bias level, which, when low, lets the ADC clip noise at
 0) is `~specutils_colorcal.simulate.simulate_bayer_frame`'s own argument. A tilted or
 curved trace is its ``trace_center`` given per column.
@@ -30,8 +37,40 @@ import numpy as np
 
 from .._utils.validation import positive_float
 
-__all__ = ["Imperfections", "apply_crosstalk", "scattered_light_field", "defect_field",
-           "compress"]
+__all__ = ["Imperfections", "ZeroOrder", "apply_crosstalk", "scattered_light_field", "defect_field",
+           "compress", "sky_field", "zero_order_field"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ZeroOrder:
+    """The zero-order image of a slitless frame: a compact 2-D Gaussian source.
+
+    Parameters
+    ----------
+    peak : float
+        Its peak, a multiple of the brightest pixel of the trace (above 1 it saturates).
+    column : float
+        Its position along the dispersion (pixels).
+    offset : float
+        Its distance (rows) from the trace's centre at that column.
+    sigma : float
+        Its RMS size (pixels).
+
+    Examples
+    --------
+    >>> from specutils_colorcal.simulate import Imperfections, ZeroOrder
+    >>> Imperfections(sky=0.03, zero_order=ZeroOrder(3.0, column=250.0)).any
+    True
+    """
+
+    peak: float
+    column: float = 300.0
+    offset: float = 0.0
+    sigma: float = 2.5
+
+    def __post_init__(self):
+        positive_float(self.peak, "peak")
+        positive_float(self.sigma, "sigma")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +93,13 @@ class Imperfections:
         Fraction of the well up to which the response is linear.
     declare_linearity_limit : bool
         Write the linear limit as ``LINLIMIT`` (ADU) in the frame's header.
+    sky : float
+        Sky level at the frame's centre, a fraction of the brightest pixel.
+    sky_gradient : tuple of float
+        Relative change of the sky from one edge of the frame to the other, along and
+        across the dispersion (e.g. ``(0.4, 0.6)``: 0.8-1.2 and 0.7-1.3 times the level).
+    zero_order : ZeroOrder, optional
+        The zero-order image of a slitless frame.
 
     Examples
     --------
@@ -70,9 +116,18 @@ class Imperfections:
     nonlinearity: float = 0.0
     linear_fraction: float = 0.8
     declare_linearity_limit: bool = False
+    sky: float = 0.0
+    sky_gradient: tuple = (0.0, 0.0)
+    zero_order: ZeroOrder | None = None
 
     def __post_init__(self):
-        for name in ("scattered_light", "nonlinearity"):
+        if len(self.sky_gradient) != 2 or max(abs(float(g)) for g in self.sky_gradient) >= 2:
+            raise ValueError("sky_gradient must be two relative changes in (-2, 2), got "
+                             f"{self.sky_gradient!r}")
+        if self.zero_order is not None and not isinstance(self.zero_order, ZeroOrder):
+            raise TypeError("zero_order must be a ZeroOrder(peak, column, offset, sigma), "
+                            f"got {type(self.zero_order).__name__}")
+        for name in ("scattered_light", "nonlinearity", "sky"):
             positive_float(getattr(self, name), name, allow_zero=True)
         if not 0.0 <= float(self.crosstalk) <= 0.1:
             raise ValueError(f"crosstalk must be in 0-0.1, got {self.crosstalk!r}")
@@ -87,7 +142,8 @@ class Imperfections:
         """Whether any imperfection is switched on."""
         return bool(self.offset or self.scattered_light or self.hot_pixels
                     or self.cosmic_rays or self.crosstalk or self.nonlinearity
-                    or self.declare_linearity_limit)
+                    or self.declare_linearity_limit or self.sky
+                    or self.zero_order is not None)
 
 
 def apply_crosstalk(electrons, fraction: float) -> np.ndarray:
@@ -168,3 +224,34 @@ def compress(electrons, well: float, loss: float, linear_fraction: float) -> np.
     a = loss * well / (well - knee) ** 2
     excess = np.clip(e - knee, 0.0, None)
     return e - a * excess**2
+
+
+def sky_field(shape, level: float, gradient, color_weight) -> np.ndarray:
+    """A slitless frame's sky (electrons): ``level`` at the centre of a frame of
+    ``shape`` (cross-dispersion, dispersion), a linear ``gradient`` (relative change
+    edge to edge along, across the dispersion), times each pixel's colour weight.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal.simulate.effects import sky_field
+    >>> sky = sky_field((3, 5), 100.0, (0.4, 0.0), np.ones((3, 5)))
+    >>> [round(float(v), 6) for v in sky[1]]
+    [80.0, 90.0, 100.0, 110.0, 120.0]
+    """
+    ny, nx = shape
+    y = (np.arange(ny) - 0.5 * (ny - 1)) / max(ny - 1, 1)
+    x = (np.arange(nx) - 0.5 * (nx - 1)) / max(nx - 1, 1)
+    along, across = (float(g) for g in gradient)
+    field = 1.0 + along * x[None, :] + across * y[:, None]
+    return level * np.clip(field, 0.0, None) * color_weight
+
+
+def zero_order_field(shape, peak: float, column: float, row: float, sigma: float,
+                     color_weight) -> np.ndarray:
+    """A zero-order image (electrons): a 2-D Gaussian of ``peak`` at (``row``,
+    ``column``) and RMS ``sigma`` pixels, times each pixel's colour weight."""
+    ny, nx = shape
+    y = (np.arange(ny) - float(row))[:, None]
+    x = (np.arange(nx) - float(column))[None, :]
+    return peak * np.exp(-0.5 * (x * x + y * y) / float(sigma) ** 2) * color_weight

@@ -21,7 +21,7 @@ from ..lamps.photons import lamp_photons
 from ._common import (frame_meta, make_rng, mosaic, mosaic_geometry, record, trace_profile,
                       trace_slice)
 from .effects import (Imperfections, apply_crosstalk, compress, defect_field,
-                      scattered_light_field)
+                      scattered_light_field, sky_field, zero_order_field)
 
 __all__ = ["SimulatedFrame", "simulate_bayer_frame", "line_positions", "simulate_arc_frame"]
 
@@ -150,7 +150,7 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
         expected = expected * response
     effects = Imperfections() if imperfections is None else imperfections
     expected, response = _imperfect(expected, effects, sensor, lam, photons, pattern,
-                                    dispersion_axis, detector, gen)
+                                    dispersion_axis, detector, gen, centre)
     data = record(expected, detector, gen, pedestal, response) + effects.offset
     meta = frame_meta(pattern, detector, pedestal, exptime, "LIGHT", "simulated broadband lamp")
     if effects.declare_linearity_limit:
@@ -163,8 +163,37 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
                           imperfections=imperfections)
 
 
+def _tint(expected, sensor, lam, photons, pattern, dispersion_axis):
+    """Each pixel's colour weight for diffuse light: its colour's mean QE x photons over
+    the lamp (peak 1)."""
+    columns = sensor.bayer_qe_colors()
+    weight = {letter: np.full(lam.size, float(np.mean(
+        sensor.evaluate_angstrom(lam, [col])[0][0] * photons)))
+        for letter, col in columns.items()}
+    tint = mosaic(weight, np.ones(expected.shape[0 if dispersion_axis == 1 else 1]),
+                  pattern, dispersion_axis)
+    return tint / tint.max()
+
+
+def _slitless(expected, effects, tint, dispersion_axis, centre):
+    """The sky and the zero-order image of a slitless frame added (electrons)."""
+    peak = float(expected.max())
+    along = expected if dispersion_axis == 1 else expected.T
+    weight = tint if dispersion_axis == 1 else tint.T
+    extra = np.zeros(along.shape)
+    if effects.sky:
+        extra += sky_field(along.shape, effects.sky * peak, effects.sky_gradient, weight)
+    zero = effects.zero_order
+    if zero is not None:
+        at = np.broadcast_to(centre, (along.shape[1],))
+        row = float(np.interp(zero.column, np.arange(at.size), at)) + zero.offset
+        extra += zero_order_field(along.shape, zero.peak * peak, zero.column, row,
+                                  zero.sigma, weight)
+    return expected + (extra if dispersion_axis == 1 else extra.T)
+
+
 def _imperfect(expected, effects, sensor, lam, photons, pattern, dispersion_axis, detector,
-               gen):
+               gen, centre):
     """Expected electrons with the imperfections added, and the well's response."""
     if not effects.any:
         return expected, None
@@ -173,16 +202,15 @@ def _imperfect(expected, effects, sensor, lam, photons, pattern, dispersion_axis
     scatter_rng, hot_rng, cosmic_rng = (np.random.default_rng(c) for c in children)
     if effects.crosstalk:
         expected = apply_crosstalk(expected, effects.crosstalk)
+    slitless = bool(effects.sky) or effects.zero_order is not None
+    if effects.scattered_light or slitless:
+        tint = _tint(expected, sensor, lam, photons, pattern, dispersion_axis)
+    if slitless:
+        expected = _slitless(expected, effects, tint, dispersion_axis, centre)
     if effects.scattered_light:
-        columns = sensor.bayer_qe_colors()
-        weight = {letter: np.full(lam.size, float(np.mean(
-            sensor.evaluate_angstrom(lam, [col])[0][0] * photons)))
-            for letter, col in columns.items()}
-        tint = mosaic(weight, np.ones(expected.shape[0 if dispersion_axis == 1 else 1]),
-                      pattern, dispersion_axis)
         expected = expected + scattered_light_field(
             expected.shape, effects.scattered_light * float(expected.max()),
-            tint / tint.max(), scatter_rng)
+            tint, scatter_rng)
     if effects.hot_pixels or effects.cosmic_rays:
         if gen is None:
             raise ValueError("hot pixels and cosmic rays are noise: simulate with noise=True")

@@ -43,6 +43,9 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
        bands (statistical, and total when known) and the per-column estimates
        (``wavelength_estimate`` − λ_ref) with their errors.
 
+    The columns of a compact source masked by the extraction (the zero order of a
+    slitless spectrum: ``quality["masked_sources"]``) are shaded in the top two panels.
+
     Panels whose data the solution lacks (no samples, no reference model) say so. The
     top panel also has a wavelength axis (the solution's λ at the pixels below).
 
@@ -81,6 +84,7 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
     x = np.arange(solution.n_pixels, dtype=float)
     samples = solution.samples
     filters = []
+    _mark_masked_sources((ax_frac, ax_res), getattr(solution, "quality", None) or {})
 
     if samples is None or len(samples) == 0:
         for ax in (ax_frac, ax_res):
@@ -179,6 +183,17 @@ def plot_solution_qa(solution, *, figure=None, truth=None):
     ax_dev.set_xlabel("pixel x")
     ax_dev.set_xlim(-0.5, solution.n_pixels - 0.5)
     return fig
+
+
+def _mark_masked_sources(axes, quality):
+    """Shade the columns of each compact source masked (``quality["masked_sources"]``)."""
+    for k, source in enumerate(quality.get("masked_sources", ())):
+        lo = float(source["column"]) - float(source["radius"])
+        hi = float(source["column"]) + float(source["radius"])
+        for ax in axes:
+            ax.axvspan(lo, hi, color="0.8", alpha=0.6, lw=0, zorder=0,
+                       label="compact source masked (zero order)"
+                       if k == 0 and ax is axes[0] else None)
 
 
 def _fraction_curves(samples):
