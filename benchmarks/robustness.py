@@ -77,6 +77,9 @@ CASES = {
         sky=0.03, sky_gradient=(0.4, 0.6),
         zero_order=ZeroOrder(3.0, column=250.0, offset=2.0, sigma=2.5))),
     "slitless sky only": dict(imperfections=Imperfections(sky=0.03, sky_gradient=(0.4, 0.6))),
+    # (the lamp at 60 % of the well, so that trace and sky stay below it)
+    "slitless bright sky (30 %) only": dict(imperfections=Imperfections(
+        sky=0.3, sky_gradient=(0.4, 0.6)), fill_fraction=0.6),
 }
 WRONG_PATTERNS = ("GRBG", "GBRG", "BGGR")
 

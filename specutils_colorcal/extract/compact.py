@@ -8,8 +8,9 @@ colour model cannot hold, and pulls the background estimate nearby.
 `find_compact_sources` finds it on the colour-neutral image of the 2x2-cell sums: each
 cell row has its medians along the dispersion (over bins of 21 cells) removed, which
 leaves the trace (smooth along the dispersion) and the sky (smooth) out; cells more
-than `DETECTION_SIGMA` times their row's robust scatter above it, connected over at
-least `MIN_CELLS` cells, are a compact source when they are round (RMS sizes along and
+than `DETECTION_SIGMA` times the local robust scatter (per bin) above it, connected over at
+least `MIN_CELLS` cells and peaking above `PEAK_SIGMA`, are a compact source when they
+are round (RMS sizes along and
 across within a factor `ELONGATION`: a narrow trace crossing the cell rows leaves ridges
 along the dispersion; a cosmic ray or a hot pixel covers one or two cells). Each
 source's centre and RMS size come from its moments, and `compact_mask` masks a disc
@@ -25,12 +26,14 @@ import dataclasses
 import numpy as np
 
 __all__ = ["CompactSource", "find_compact_sources", "compact_mask", "DETECTION_SIGMA",
-           "MIN_CELLS", "ELONGATION"]
+           "MIN_CELLS", "PEAK_SIGMA", "ELONGATION"]
 
 #: Detection threshold of a compact source's cells (robust sigma of its cell row).
 DETECTION_SIGMA = 8.0
 #: Connected cells above the threshold that make a compact source.
-MIN_CELLS = 6
+MIN_CELLS = 9
+#: The least peak (robust sigma of its cell row) of a compact source.
+PEAK_SIGMA = 40.0
 
 #: Largest ratio of a compact source's RMS sizes along and across the dispersion.
 ELONGATION = 2.0
@@ -119,8 +122,9 @@ def find_compact_sources(data, bad, *, max_sources: int = 4) -> list[CompactSour
         return []
     base = _smooth_rows(cells)
     resid = np.where(np.isfinite(cells) & np.isfinite(base), cells - base, 0.0)
-    scatter = 1.4826 * np.median(np.abs(resid), axis=1, keepdims=True)
-    scatter = np.maximum(scatter, 1e-12 + 1e-9 * np.abs(base).max())
+    # the local scatter (the trace's photon noise changes along it)
+    scatter = 1.4826 * _smooth_rows(np.where(np.isfinite(base), np.abs(resid), np.nan))
+    scatter = np.maximum(np.nan_to_num(scatter), 1e-12 + 1e-9 * np.nanmax(np.abs(base)))
     z = resid / scatter
     labels, n = ndimage.label(z > DETECTION_SIGMA)
     if not n:
@@ -130,8 +134,17 @@ def find_compact_sources(data, bad, *, max_sources: int = 4) -> list[CompactSour
     for k in np.flatnonzero(sizes >= MIN_CELLS):
         if k == 0:
             continue
-        # the moments over the source's neighbourhood (3 cells about its detected part)
+        # its shape from the cells detected (a ridge along a tilted trace is long)
         rows, cols = np.nonzero(labels == k)
+        if z[rows, cols].max() < PEAK_SIGMA:
+            continue  # (noise and the residual of a tilted trace's rows: up to ~20)
+        w = resid[rows, cols]
+        total = w.sum()
+        yc, xc = (w * rows).sum() / total, (w * cols).sum() / total
+        vy, vx = (w * (rows - yc) ** 2).sum() / total, (w * (cols - xc) ** 2).sum() / total
+        if max(vx, vy) > ELONGATION**2 * max(min(vx, vy), 0.25):
+            continue  # a ridge along the trace, not a source
+        # its size from the moments over its neighbourhood (3 cells about it)
         r0, r1 = max(rows.min() - 3, 0), min(rows.max() + 4, z.shape[0])
         c0, c1 = max(cols.min() - 3, 0), min(cols.max() + 4, z.shape[1])
         w = np.clip(resid[r0:r1, c0:c1], 0.0, None)
@@ -140,8 +153,6 @@ def find_compact_sources(data, bad, *, max_sources: int = 4) -> list[CompactSour
         total = w.sum()
         yc, xc = (w * yy).sum() / total, (w * xx).sum() / total
         vy, vx = (w * (yy - yc) ** 2).sum() / total, (w * (xx - xc) ** 2).sum() / total
-        if max(vx, vy) > ELONGATION**2 * max(min(vx, vy), 0.25):
-            continue  # a ridge (a narrow trace crossing the cell rows), not a source
         var = 0.5 * (vx + vy)
         sigma = 2.0 * np.sqrt(max(var - 1.0 / 12.0, 0.05))  # cells -> pixels
         peak = float(z[r0:r1, c0:c1].max())
