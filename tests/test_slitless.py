@@ -156,3 +156,21 @@ def test_the_qa_figure_shades_the_masked_columns(sensor, truth):
     assert lo < 250.0 < hi
     labels = fig.axes[0].get_legend_handles_labels()[1]
     assert "compact source masked (zero order)" in labels
+
+
+def test_the_trace_width_is_measured_under_a_sky_gradient(sensor, truth):
+    """A sky rising across the rows is no wider profile: the window and the sidebands
+    stay where the trace's width puts them (with the outer parts' median as the
+    background: 10.7 and 11.4 px, and a window of every row)."""
+    def extract(**sky):
+        return extract_colors(simulate_bayer_frame(
+            sensor, truth, n_rows=N_ROWS, trace_sigma=3.0, seed=4, temperature=3200 * u.K,
+            fill_fraction=0.6, imperfections=Imperfections(**sky) if sky else None).ccd)
+
+    plain = extract()
+    across = extract(sky=0.3, sky_gradient=(0.0, 1.0))
+    both = extract(sky=0.3, sky_gradient=(0.4, 0.6))
+    assert plain.profile_sigma == pytest.approx(3.0, abs=0.05)
+    assert across.profile_sigma == pytest.approx(3.0, abs=0.1)
+    assert both.profile_sigma < 3.6
+    assert "trace found" in across.window and "trace found" in both.window

@@ -118,13 +118,15 @@ def find_compact_sources(data, bad, *, max_sources: int = 4) -> list[CompactSour
     from scipy import ndimage
 
     cells = _cells(np.asarray(data, dtype=float), np.asarray(bad, bool))
-    if cells.shape[0] < 3 or cells.shape[1] < 2 * _MEDIAN_CELLS:
+    if cells.shape[0] < 3 or cells.shape[1] < 2 * _MEDIAN_CELLS or \
+            not np.isfinite(cells).any():
         return []
     base = _smooth_rows(cells)
     resid = np.where(np.isfinite(cells) & np.isfinite(base), cells - base, 0.0)
     # the local scatter (the trace's photon noise changes along it)
     scatter = 1.4826 * _smooth_rows(np.where(np.isfinite(base), np.abs(resid), np.nan))
-    scatter = np.maximum(np.nan_to_num(scatter), 1e-12 + 1e-9 * np.nanmax(np.abs(base)))
+    level = float(np.max(np.abs(base), where=np.isfinite(base), initial=0.0))
+    scatter = np.maximum(np.nan_to_num(scatter), 1e-12 + 1e-9 * level)
     z = resid / scatter
     labels, n = ndimage.label(z > DETECTION_SIGMA)
     if not n:

@@ -387,12 +387,30 @@ def _flat_pair_bins(data, centre: float, reach, edges):
     return out
 
 
+def _outer_gradient(grid, prof, outer, level):
+    """The background under a profile: ``level`` (the outer parts' median), or, when
+    the outer parts on the two sides differ by more than 5 standard errors (a sky or
+    glow with a gradient across the rows), the straight line through their means."""
+    sides = [outer & (grid < 0), outer & (grid > 0)]
+    if min(int(side.sum()) for side in sides) < 3:
+        return level
+    means = [float(np.mean(prof[side])) for side in sides]
+    errors = [float(np.std(prof[side], ddof=1)) / np.sqrt(side.sum()) for side in sides]
+    if abs(means[1] - means[0]) <= 5.0 * np.hypot(*errors):
+        return level
+    at = [float(np.mean(grid[side])) for side in sides]
+    slope = (means[1] - means[0]) / (at[1] - at[0])
+    return means[0] + slope * (grid - at[0])
+
+
 def profile_width(data, centre, *, reach: int | None = None) -> float:
     """RMS width (pixels) of the cross-dispersion profile about the trace ``centre``.
 
     The colour-neutral pair sums are averaged in the trace's frame, a constant
     background (the median of the outer fifth) removed, and the second moment taken
-    within ±4 widths, iterated; the pair sum's own spread (1/4 px²) is subtracted.
+    within ±4 widths, iterated; the pair sum's own spread (1/4 px²) is subtracted. A
+    background whose two sides differ (a gradient across the rows) is taken as the line
+    through them.
     """
     data = np.asarray(data, dtype=float)
     centre = np.asarray(centre, dtype=float)
@@ -405,6 +423,7 @@ def profile_width(data, centre, *, reach: int | None = None) -> float:
         return float("nan")
     outer = ok & (np.abs(grid) >= 0.8 * reach)
     background = float(np.median(prof[outer])) if outer.any() else float(np.nanmin(prof))
+    background = _outer_gradient(grid, prof, outer, background)
     w = np.where(ok, np.clip(prof - background, 0.0, None), 0.0)
     sigma = max(reach / 4.0, 1.0)
     for _ in range(6):
