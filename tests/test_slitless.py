@@ -130,7 +130,7 @@ def test_a_slitless_frame_calibrates_once_its_zero_order_is_masked(sensor, truth
         warnings.simplefilter("ignore", UncharacterisedSensorWarning)
         sol = _calibrator(sensor).fit(ccd)
         with monkeypatch.context() as patch:  # the zero order left in: no convergence
-            patch.setattr(stages, "find_compact_sources", lambda data, bad: [])
+            patch.setattr(stages, "find_compact_sources", lambda data, bad, **kw: [])
             with pytest.raises(ConvergenceError):
                 _calibrator(sensor).fit(ccd)
     z = float(velocity_zero_point(sol.wavelength(), truth) / sol.rv_precision)
@@ -174,3 +174,17 @@ def test_the_trace_width_is_measured_under_a_sky_gradient(sensor, truth):
     assert across.profile_sigma == pytest.approx(3.0, abs=0.1)
     assert both.profile_sigma < 3.6
     assert "trace found" in across.window and "trace found" in both.window
+
+
+def test_a_line_lamps_emission_lines_are_not_masked(sensor, truth):
+    """Several compact sources along the trace are a line spectrum, not a zero order."""
+    def lines(lam):
+        lam = np.asarray(lam, float)
+        return 0.02 + sum(np.exp(-0.5 * ((lam - c) / 8.0) ** 2)  # (round: 3 px)
+                          for c in (5000.0, 5400.0, 5800.0, 6200.0, 6600.0))
+
+    ccd = simulate_bayer_frame(sensor, truth, n_rows=N_ROWS, trace_sigma=3.0, seed=2,
+                               lamp_spectrum=lines).ccd
+    assert len(find_compact_sources(ccd.data, np.zeros(ccd.shape, bool), max_sources=9)) > 2
+    ex = extract_colors(ccd)
+    assert ex.compact_sources == () and ex.n_excluded["masked"] == 0

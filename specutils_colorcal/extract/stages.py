@@ -3,7 +3,8 @@
 1. `frame_data` - the frame as float rows along the dispersion, its pattern and mask;
 2. `usable_region` - the unusable pixels (NaN/inf, masked, saturated) of the rows the
    extraction can reach, and `compact_sources`: a zero-order image found and masked
-   (`specutils_colorcal.extract.compact`);
+   (`specutils_colorcal.extract.compact`; more than `MAX_COMPACT_SOURCES` are a line
+   lamp's emission lines, left alone);
 3. `find_window` and `window_block` - the cross-dispersion window (fixed rows, a trace
    given, a trace found) and its pixels on a grid of whole rows, each excluded pixel
    counted by its reason;
@@ -43,7 +44,11 @@ from .window import window_rows
 
 __all__ = ["frame_data", "usable_region", "compact_sources", "find_window", "WindowBlock",
            "window_block", "subtract_sidebands", "reject_and_correct", "centring", "narrow_profile",
-           "colour_sums", "CLIP_FRACTION"]
+           "colour_sums", "CLIP_FRACTION", "MAX_COMPACT_SOURCES"]
+
+#: Compact sources masked at most: a star's zero order (and a neighbour's); more are the
+#: emission lines of a line lamp along the trace, which are not masked.
+MAX_COMPACT_SOURCES = 2
 
 #: Fraction of a frame's pixels at the ADC floor above which clipping is handled.
 CLIP_FRACTION = 1e-3
@@ -130,8 +135,10 @@ def usable_region(data, mask, options: ExtractionOptions, saturation):
 def compact_sources(data, frame_bad, trace_bad, mask, region):
     """(the compact sources found, the mask with them): a zero-order image masked in
     ``frame_bad`` and ``trace_bad`` (in place) and in the frame's mask (a new array)."""
-    found = find_compact_sources(data[region], frame_bad[region])
-    if not found:
+    found = find_compact_sources(data[region], frame_bad[region],
+                                 max_sources=MAX_COMPACT_SOURCES + 1)
+    if not found or len(found) > MAX_COMPACT_SOURCES:
+        # (more: the emission lines of a line lamp, the line-source check's business)
         return (), mask
     found = tuple(dataclasses.replace(s, row=s.row + region.start) for s in found)
     where = compact_mask(data.shape, found)
