@@ -22,7 +22,8 @@ dataclass with required fields is a result record the package builds (``Samples`
 ``ExtractedColors``, ``FitResult``, ``Setup``): it is read by attribute, its field list is
 its content, not a parameter list anyone writes, and it is not counted.
 
-Exempt (`EXEMPT_CALLABLES`): the seeded simulators of ``simulate/``. Each of their
+Exempt (`EXEMPT_CALLABLES`): the seeded simulators of ``simulate/`` and the
+``Imperfections`` they take (one field per effect a real frame adds). Each of their
 keywords is one physical property of the synthetic observation they draw - the trace's
 centre and width, the lamp's temperature or spectrum, the fill fraction, exposure time,
 pedestal, the imperfections, the CFA pattern and dispersion axis, noise on or off, the
@@ -236,6 +237,7 @@ EXEMPT_CALLABLES = {
     f"{PACKAGE}.simulate.frames.simulate_bayer_frame": "seeded simulator",
     f"{PACKAGE}.simulate.frames.simulate_arc_frame": "seeded simulator",
     f"{PACKAGE}.simulate.sequential.simulate_sequential_frames": "seeded simulator",
+    f"{PACKAGE}.simulate.effects.Imperfections.__init__ (fields)": "one field per simulated effect",
 }
 
 

@@ -64,14 +64,21 @@ def test_a_clean_frame_has_no_cause(nikon):
     assert failure.second_order(nikon, 4700.0, 7000.0) is None
 
 
-def test_a_zero_order_on_the_trace_is_named_with_its_column(nikon):
+def test_a_zero_order_on_the_trace_is_masked_or_named_with_its_column(nikon):
     """A slitless frame's zero-order image on the trace (20 x the spectrum's peak, sigma
-    2 px, at column 500): the fit fails, and the error says where to mask."""
+    2 px, at column 500): the extraction masks it and the fit converges, listing it in
+    ``quality["masked_sources"]``; were the fit to fail, the diagnosis names where to
+    mask."""
     sim = _frame(nikon)
     ccd = _zero_order(sim, row=31.5, column=500, sigma=2.0, contrast=20.0)
-    text = _failure(nikon, ccd)
-    assert "compact source(s) lie on or beside the trace at column(s) 500" in text
-    assert "mask it" in text
+    cal = ColorFractionCalibrator(nikon, [4700, 7000] * u.AA)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ColorCalWarning)
+        sol = cal.fit(ccd)
+    columns = [float(m["column"]) for m in sol.quality["masked_sources"]]
+    assert any(abs(c - 500) < 3 for c in columns), columns
+    found = failure.compact_sources(np.asarray(ccd.data), extract_colors(sim.ccd))
+    assert found is not None and "column(s) 500" in str(found) and "mask it" in str(found)
     # beside the trace (in a sideband), fainter: still found
     beside = _zero_order(sim, row=40.0, column=800, sigma=1.5, contrast=3.0)
     found = failure.compact_sources(np.asarray(beside.data), extract_colors(sim.ccd))
@@ -128,15 +135,16 @@ def test_strong_second_order_light_is_named():
 
 
 def test_auto_pattern_names_the_cause_too(nikon):
-    """``pattern="auto"``: every pattern fails on the zero-order frame, and the error
-    names the compact source, not "no CFA pattern fits"."""
-    ccd = _zero_order(_frame(nikon), row=31.5, column=500, sigma=2.0, contrast=20.0)
+    """``pattern="auto"``: every pattern fails on a frame with no room for sidebands and
+    scattered light, and the error names that cause, not "no CFA pattern fits"."""
+    sim = _frame(nikon, n_rows=20, trace_sigma=2.5,
+                 imperfections=Imperfections(scattered_light=0.02))
     cal = ColorFractionCalibrator(nikon, [4700, 7000] * u.AA,
                                   fit=FitOptions(max_iterations=10))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ColorCalWarning)
         with pytest.raises(ConvergenceError) as info:
-            cal.fit(ccd, pattern="auto")
+            cal.fit(sim.ccd, pattern="auto")
     text = str(info.value)
     assert "no CFA pattern fits" not in text and "widen search_range" not in text
-    assert "compact source(s) lie on or beside the trace at column(s) 500" in text
+    assert "No background was subtracted" in text

@@ -80,6 +80,8 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
                "method": "forward", "flux": flux_model,
                "line_fraction": line_fraction(result.flux[valid],
                                               result.flux_sigma[valid])}
+    if prepared.samples.meta.get("masked_sources"):
+        quality["masked_sources"] = list(prepared.samples.meta["masked_sources"])
     drift = None
     kind, degree = calibrator.fit_options.model, calibrator.fit_options.degree
     if prepared.mode == "sequential":

@@ -2,7 +2,9 @@
 
 1. `frame_data` - the frame as float rows along the dispersion, its pattern and mask;
 2. `usable_region` - the unusable pixels (NaN/inf, masked, saturated) of the rows the
-   extraction can reach;
+   extraction can reach, and `compact_sources`: a zero-order image found and masked
+   (`specutils_colorcal.extract.compact`; more than `MAX_COMPACT_SOURCES` are a line
+   lamp's emission lines, left alone);
 3. `find_window` and `window_block` - the cross-dispersion window (fixed rows, a trace
    given, a trace found) and its pixels on a grid of whole rows, each excluded pixel
    counted by its reason;
@@ -11,7 +13,9 @@
 5. `reject_and_correct` - outlier rejection against the local profile and the
    correction of the pixels whose noise the ADC clips
    (`specutils_colorcal.extract.profile`);
-6. `centring` - the profile's centre and width;
+6. `centring` - the profile's centre and width, and `narrow_profile`: a narrow trace
+   that crosses the rows has its profile modelled per colour row
+   (`specutils_colorcal.extract.narrow`);
 7. `colour_sums` - the sums of each colour row with each slot's profile share.
 
 Each stage takes the `~specutils_colorcal.extract.options.ExtractionOptions` it needs;
@@ -30,15 +34,21 @@ from .._utils.warn import warn
 from ..bayer.pattern import resolve_pattern, validate_pattern
 from ..exceptions import FrameError
 from .background import Background, sideband_background
+from .compact import compact_mask, find_compact_sources
 from .floor import adc_floor, noise_is_cut
+from .narrow import fit_narrow_profile
 from .options import ExtractionOptions
 from .profile import clipping_bias, parity_rows, reject_outliers, slot_fractions, slot_weights
 from .trace import TraceFit, centroid_drift, find_trace_in_rows, profile_width, refine_trace
 from .window import window_rows
 
-__all__ = ["frame_data", "usable_region", "find_window", "WindowBlock", "window_block",
-           "subtract_sidebands", "reject_and_correct", "centring", "colour_sums",
-           "CLIP_FRACTION"]
+__all__ = ["frame_data", "usable_region", "compact_sources", "find_window", "WindowBlock",
+           "window_block", "subtract_sidebands", "reject_and_correct", "centring", "narrow_profile",
+           "colour_sums", "CLIP_FRACTION", "MAX_COMPACT_SOURCES"]
+
+#: Compact sources masked at most: a star's zero order (and a neighbour's); more are the
+#: emission lines of a line lamp along the trace, which are not masked.
+MAX_COMPACT_SOURCES = 2
 
 #: Fraction of a frame's pixels at the ADC floor above which clipping is handled.
 CLIP_FRACTION = 1e-3
@@ -120,6 +130,22 @@ def usable_region(data, mask, options: ExtractionOptions, saturation):
         np.logical_or(frame_bad[region], data[region] >= saturation,  # NaN compares False
                       out=trace_bad[region])
     return region, frame_bad, trace_bad
+
+
+def compact_sources(data, frame_bad, trace_bad, mask, region):
+    """(the compact sources found, the mask with them): a zero-order image masked in
+    ``frame_bad`` and ``trace_bad`` (in place) and in the frame's mask (a new array)."""
+    found = find_compact_sources(data[region], frame_bad[region],
+                                 max_sources=MAX_COMPACT_SOURCES + 1)
+    if not found or len(found) > MAX_COMPACT_SOURCES:
+        # (more: the emission lines of a line lamp, the line-source check's business)
+        return (), mask
+    found = tuple(dataclasses.replace(s, row=s.row + region.start) for s in found)
+    where = compact_mask(data.shape, found)
+    frame_bad |= where
+    if trace_bad is not frame_bad:
+        trace_bad |= where
+    return found, where if mask is None else mask | where
 
 
 # ---------------------------------------------------------------------- 3. the window
@@ -380,10 +406,24 @@ def _global_centre(block, bad) -> float:
         0.5 * (prof.size - 1)
 
 
+def narrow_profile(block: WindowBlock, cell, *, centre, sigma, gain, read_noise):
+    """(centre, sigma, whether the profile is modelled per colour row): a trace
+    narrower than `~specutils_colorcal.extract.narrow.NARROW_SIGMA` that crosses the
+    rows has its centre and width fitted on its green pixels
+    (`~specutils_colorcal.extract.narrow.fit_narrow_profile`)."""
+    fitted = fit_narrow_profile(block.work, block.inside & ~block.bad, block.grid, cell,
+                                centre, sigma, gain=gain, read_noise=read_noise)
+    if fitted is None:
+        return centre, sigma, False
+    return fitted.centre, fitted.sigma, True
+
+
 # ---------------------------------------------------------------------- 7. the sums
-def colour_sums(block: WindowBlock, fractions, bg, *, centre, sigma, gain):
+def colour_sums(block: WindowBlock, fractions, bg, *, centre, sigma, gain,
+                sampled: bool = False):
     """(counts, pixels summed, profile share, background photon variance) of the even
-    (0) and odd (1) colour rows at every position, shape (2, n) each."""
+    (0) and odd (1) colour rows at every position, shape (2, n) each; ``sampled``: the
+    shares of a narrow profile modelled per colour row (`narrow_profile`)."""
     inside, parity, bad = block.inside, block.parity, block.bad
     used = inside & ~bad
     good = np.where(used, block.work, 0.0)
@@ -392,7 +432,7 @@ def colour_sums(block: WindowBlock, fractions, bg, *, centre, sigma, gain):
     npix = np.stack([np.sum(used[rows], axis=0) for rows in of]).astype(float)
     rows_float = np.broadcast_to(block.grid[:, None].astype(float), inside.shape)  # (no copy)
     weight = slot_weights(fractions, bad, parity, rows_float, centre=centre,
-                          sigma=sigma, inside=inside)
+                          sigma=sigma, inside=inside, sampled=sampled)
     counts = np.where(npix > 0, counts, np.nan)
     # the background's photon noise (its estimate's uncertainty, correlated along the
     # dispersion, is the calibrator's business: a background term with that prior)
