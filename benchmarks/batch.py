@@ -6,6 +6,14 @@ of 2 worker processes, and prints the times (with and without the cluster start-
 their ratio and the peak resident memory of each worker. The data are deleted
 afterwards.
 
+With ``--modes`` it times whole ``colorcal batch`` commands in the default mode (the
+first frames timed, the rest here or on a cluster by their measured cost) against
+``--serial`` and ``--n-workers N`` at 8, 128 and 1000 frames of 1000 x 64 and
+4008 x 200 (``--sizes``, ``--mode-counts``); target: the default never more than 10 %
+slower than the faster of the two::
+
+    python benchmarks/batch.py --modes [--sizes 1000x64,4008x200] [--mode-counts 8,128,1000]
+
 Run from a checkout::
 
     python benchmarks/batch.py [--frames 64] [--workers 2] [--repeats 3] [--keep DIR]
@@ -129,6 +137,69 @@ def break_even(paths, rows, tmp: Path, counts: list[int], workers: int,
         print(f"  {line}")
 
 
+def write_small_frames(directory: Path, n_frames: int, columns: int, rows: int,
+                       seed: int = 1) -> tuple[list[str], slice]:
+    """``n_frames`` noisy uint16 frames of ``columns`` x ``rows`` (the trace across the
+    middle rows), each with its own noise, as `write_frames` does."""
+    from specutils_colorcal import SensorResponse
+    from specutils_colorcal.detector import KAI11002
+    from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
+
+    sensor = SensorResponse.builtin("kai11002-like")
+    truth = distorted_solutions(1, columns, seed=seed)[0]
+    sim = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=rows,
+                               trace_sigma=min(rows, 64) / 8.0, seed=seed, noise=False)
+    expected = np.asarray(sim.ccd.data, dtype=np.float32)
+    sigma = np.sqrt(expected / KAI11002.gain
+                    + (KAI11002.read_noise / KAI11002.gain) ** 2).astype(np.float32)
+    header = fits.Header({k: v for k, v in sim.ccd.meta.items()})
+    rng = np.random.default_rng(seed)
+    paths = []
+    for i in range(n_frames):
+        noisy = expected + sigma * rng.standard_normal(expected.shape, dtype=np.float32)
+        data = np.clip(np.rint(noisy), 0, KAI11002.max_adu).astype(np.uint16)
+        header["DATE-OBS"] = f"2026-03-01T{i // 3600:02d}:{i // 60 % 60:02d}:{i % 60:02d}"
+        path = directory / f"frame{i:04d}.fits"
+        fits.PrimaryHDU(data, header).writeto(path)
+        paths.append(str(path))
+    return paths, sim.trace_rows
+
+
+def modes(tmp: Path, sizes: list[tuple[int, int]], counts: list[int], workers: int,
+          repeats: int) -> None:
+    """Whole ``colorcal batch`` commands: the default mode against ``--serial`` and a
+    local cluster of ``workers`` (``--n-workers``), at ``counts`` frames of each size,
+    the median of ``repeats`` alternating passes (one from 1000 frames)."""
+    print(f"colorcal batch, whole command, median of {repeats} alternating passes (one "
+          f"from 1000 frames; 1-minute load average "
+          f"{os.getloadavg()[0]:.1f} before, on {os.cpu_count()} cores)")
+    print("frames  size        serial [s]  cluster [s]  default [s]  default / faster")
+    worst = 0.0
+    for columns, rows in sizes:
+        directory = tmp / f"{columns}x{rows}"
+        directory.mkdir(parents=True, exist_ok=True)
+        paths, trace = write_small_frames(directory, max(counts), columns, rows)
+        for n in counts:
+            passes = {"serial": [], "cluster": [], "default": []}
+            for _ in range(repeats if n < 1000 else 1):
+                for name, mode in (("serial", ["--serial"]),
+                                   ("cluster", ["--n-workers", str(workers)]),
+                                   ("default", [])):
+                    out = tmp / f"{name}-{columns}x{rows}-{n}"
+                    passes[name].append(_cli_batch(paths[:n], trace, out, mode)[0])
+                    shutil.rmtree(out, ignore_errors=True)
+            times = {name: float(np.median(t)) for name, t in passes.items()}
+            ratio = times["default"] / min(times["serial"], times["cluster"])
+            worst = max(worst, ratio)
+            print(f"{n:6d}  {columns}x{rows:<5d} {times['serial']:10.1f}  "
+                  f"{times['cluster']:11.1f}  {times['default']:11.1f}  {ratio:10.2f} x",
+                  flush=True)
+        shutil.rmtree(directory, ignore_errors=True)
+    print(f"worst default / faster: {worst:.2f} x (target <= 1.10: "
+          f"{'met' if worst <= 1.10 else 'NOT met'}); load average after "
+          f"{os.getloadavg()[0]:.1f}")
+
+
 def main(argv=None) -> None:
     from specutils_colorcal import ColorFractionCalibrator, ExtractionOptions
     from specutils_colorcal.batch import calibrate_files
@@ -144,8 +215,25 @@ def main(argv=None) -> None:
                         "--counts frames and print the break-even")
     parser.add_argument("--counts", default="4,16,32,64",
                         help="frame counts of --break-even (default 4,16,32,64)")
+    parser.add_argument("--modes", action="store_true",
+                        help="time whole 'colorcal batch' runs in the default mode, "
+                        "--serial and --n-workers at --mode-counts frames of --sizes")
+    parser.add_argument("--sizes", default="1000x64,4008x200",
+                        help="frame sizes (columns x rows) of --modes")
+    parser.add_argument("--mode-counts", default="8,128,1000",
+                        help="frame counts of --modes (default 8,128,1000)")
     args = parser.parse_args(argv)
     counts = sorted({int(c) for c in args.counts.split(",")})
+    if args.modes:
+        tmp = Path(tempfile.mkdtemp(prefix="colorcal-bench-"))
+        try:
+            modes(tmp, [tuple(int(v) for v in size.split("x"))
+                        for size in args.sizes.split(",")],
+                  sorted({int(c) for c in args.mode_counts.split(",")}), args.workers,
+                  args.repeats)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return
     if args.break_even:
         args.frames = max(counts)
         args.repeats = args.repeats if "--repeats" in (argv or sys.argv) else 2

@@ -3,8 +3,11 @@
 ``colorcal batch`` and ``colorcal rv`` decide here, by one rule, whether their frames
 run in this process or on Dask, and get the one line that says so on standard error.
 An explicit choice wins (``serial``, a scheduler, ``DASK_SCHEDULER_ADDRESS``,
-``n_workers``); otherwise a local cluster is started only from `SERIAL_BELOW` frames,
-where its start, warm-up and shutdown are paid back.
+``n_workers``). Otherwise ``batch`` decides by measured cost (``measured=True``: the
+first frames run in this process, then `cluster_pays` compares their time x the frames
+left with a cluster's start-up, warm-up and shutdown, `CLUSTER_OVERHEAD_S`, and the
+cores free for its workers); ``rv`` starts a local cluster only from `SERIAL_BELOW`
+frames.
 """
 
 from __future__ import annotations
@@ -12,7 +15,9 @@ from __future__ import annotations
 import dataclasses
 import os
 
-__all__ = ["SERIAL_BELOW", "ExecutionPlan", "plan_execution"]
+__all__ = ["SERIAL_BELOW", "CLUSTER_OVERHEAD_S", "PARALLEL_EFFICIENCY", "CLUSTER_MARGIN",
+           "ExecutionPlan",
+           "plan_execution", "cluster_pays"]
 
 #: Frames from which a command starts a local Dask cluster by itself (below it they run
 #: in this process). Measured with ``python benchmarks/batch.py --break-even`` (whole
@@ -26,6 +31,20 @@ __all__ = ["SERIAL_BELOW", "ExecutionPlan", "plan_execution"]
 #: same rule (its frames take longer than a calibration alone).
 SERIAL_BELOW = 128
 
+#: Seconds a local cluster of worker processes takes to start, warm up and shut down
+#: (measured with 2 workers on a shared 2-core machine: 9-13 s to start and warm up,
+#: 1-3 s to close; docs/benchmarks.rst, "Serial or a cluster").
+CLUSTER_OVERHEAD_S = 15.0
+
+#: The share of a free core a cluster worker turns into frames: the scheduler and the
+#: client run beside the workers, and each task travels to and from a worker (a worker's
+#: frame took 1.3-2 x as long as in the serial process on 2 cores, docs/benchmarks.rst).
+PARALLEL_EFFICIENCY = 0.6
+
+#: A cluster is started only when its estimate is below this share of the serial one: a
+#: small estimated gain is not worth the risk of a slower batch.
+CLUSTER_MARGIN = 0.85
+
 
 @dataclasses.dataclass(frozen=True)
 class ExecutionPlan:
@@ -33,20 +52,21 @@ class ExecutionPlan:
 
     Attributes
     ----------
-    serial : bool
-        True: in this process; False: on Dask (a local cluster or a scheduler).
+    serial : bool or None
+        True: in this process; False: on Dask (a local cluster or a scheduler); None:
+        decided by measured cost once the first frames have run (`cluster_pays`).
     message : str
         One line saying what is started, for standard error ("" for an explicit
-        ``serial``, which starts nothing).
+        ``serial``, which starts nothing, and for a choice still to be measured).
     """
 
-    serial: bool
+    serial: bool | None
     message: str
 
 
 def plan_execution(n_frames: int, *, serial: bool = False, scheduler: str | None = None,
                    n_workers: int | None = None, default_workers: int | None = None,
-                   verb: str = "calibrating") -> ExecutionPlan:
+                   verb: str = "calibrating", measured: bool = False) -> ExecutionPlan:
     """Run ``n_frames`` frames in this process or on Dask, and say which.
 
     Parameters
@@ -67,6 +87,9 @@ def plan_execution(n_frames: int, *, serial: bool = False, scheduler: str | None
         the usable cores).
     verb : str
         What is done to the frames, for the message (``"calibrating"``, ``"measuring"``).
+    measured : bool
+        Without an explicit choice, leave it to the measured cost of the first frames
+        (``serial=None``) instead of the frame count `SERIAL_BELOW`.
 
     Returns
     -------
@@ -80,6 +103,8 @@ def plan_execution(n_frames: int, *, serial: bool = False, scheduler: str | None
     True
     >>> plan_execution(8, n_workers=2).message  # doctest: +ELLIPSIS
     'colorcal: starting a local Dask cluster of 2 worker processes for 8 frames ...'
+    >>> plan_execution(1000, measured=True).serial is None
+    True
     """
     if isinstance(n_frames, bool) or int(n_frames) != n_frames or n_frames < 0:
         raise ValueError(f"n_frames must be a count of frames (0 or more), got {n_frames!r}")
@@ -90,6 +115,8 @@ def plan_execution(n_frames: int, *, serial: bool = False, scheduler: str | None
     if address is not None:
         return ExecutionPlan(False, f"colorcal: sending {n_frames} frames to the Dask "
                                     f"scheduler {address}")
+    if n_workers is None and measured:
+        return ExecutionPlan(None, "")
     if n_workers is None and n_frames < SERIAL_BELOW:
         return ExecutionPlan(True, f"colorcal: {n_frames} frames: {verb} them in this "
                                    f"process (a local Dask cluster, slower below "
@@ -100,6 +127,63 @@ def plan_execution(n_frames: int, *, serial: bool = False, scheduler: str | None
     return ExecutionPlan(False, f"colorcal: starting a local Dask cluster of {n_workers} "
                                 f"worker processes for {n_frames} frames (its start and "
                                 "shutdown take 10-40 s)")
+
+
+def cluster_pays(frame_seconds: float, remaining: int, *, n_workers: int | None = None,
+                 cores: int | None = None, load: float | None = None,
+                 overhead: float = CLUSTER_OVERHEAD_S) -> tuple[bool, float, float]:
+    """Whether a local cluster finishes ``remaining`` frames sooner than this process.
+
+    This process would take ``frame_seconds x remaining``. A cluster takes its start-up,
+    warm-up and shutdown (``overhead`` seconds) plus that time shared among the workers
+    that have a core to run on: ``n_workers`` (default the usable cores), at most the
+    cores not busy with other processes (``cores`` less the 1-minute ``load`` average
+    beyond this process's own), each turning `PARALLEL_EFFICIENCY` of a core into frames.
+    The cluster is faster when its estimate is below `CLUSTER_MARGIN` x the serial one.
+
+    Parameters
+    ----------
+    frame_seconds : float
+        Measured time of one frame in this process (after the first, which pays for
+        imports and caches).
+    remaining : int
+        Frames still to do.
+    n_workers, cores, load : optional
+        Workers of the cluster, usable cores, the 1-minute load average (default: the
+        machine's, ``os.getloadavg``).
+    overhead : float
+        Start-up, warm-up and shutdown of the cluster in seconds.
+
+    Returns
+    -------
+    (bool, float, float)
+        Whether the cluster is faster, and the two estimates in seconds (serial,
+        cluster).
+
+    Examples
+    --------
+    >>> from specutils_colorcal.batch.plan import cluster_pays
+    >>> cluster_pays(0.17, 998, n_workers=4, cores=4, load=1.0)[0]   # 170 s vs 86 s
+    True
+    >>> cluster_pays(0.17, 998, n_workers=2, cores=2, load=1.0)[0]   # 170 s vs 156 s
+    False
+    >>> cluster_pays(0.17, 998, n_workers=4, cores=4, load=4.0)[0]   # a busy machine
+    False
+    >>> cluster_pays(0.17, 6, n_workers=8, cores=8, load=0.0)[0]     # too few frames
+    False
+    """
+    cores = _usable_cores() if cores is None else int(cores)
+    if load is None:
+        try:
+            load = os.getloadavg()[0]
+        except (AttributeError, OSError):  # pragma: no cover - Windows
+            load = 1.0
+    workers = cores if n_workers is None else int(n_workers)
+    free = max(1.0, cores - max(0.0, float(load) - 1.0))
+    speedup = max(1.0, min(float(workers), free) * PARALLEL_EFFICIENCY)
+    serial = float(frame_seconds) * int(remaining)
+    cluster = float(overhead) + serial / speedup
+    return cluster < CLUSTER_MARGIN * serial, serial, cluster
 
 
 def _usable_cores() -> int:

@@ -321,7 +321,7 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
                     calibrator: ColorFractionCalibrator | None = None, *,
                     output_dir: str | os.PathLike, calibration: dict | None = None,
                     reference_solution: str | os.PathLike | None = None, client=None,
-                    n_workers: int | None = None, serial: bool = False,
+                    n_workers: int | None = None, serial: bool | str = False,
                     overwrite: bool = False, resume: bool = False,
                     progress: Callable[[int, int, dict], None] | None = None, **deprecated):
     """Calibrate many frames with one calibrator, one Dask task each, and write a summary.
@@ -362,8 +362,13 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
         of ``n_workers`` processes with one thread each and no dashboard.
     n_workers : int, optional
         Workers of the embedded cluster (default: the usable cores).
-    serial : bool
-        Run in this process, one frame after the other (debugging, tiny batches).
+    serial : bool or 'auto'
+        Run in this process, one frame after the other (debugging, tiny batches);
+        ``'auto'``: run the first two frames here, then the rest here or on a local
+        cluster, whichever their measured time says is sooner
+        (`~specutils_colorcal.batch.plan.cluster_pays`: the time of a frame x the
+        frames left against a cluster's start-up and the free cores), and tell
+        ``progress.note`` which. ``client`` or a scheduler given: that cluster.
     overwrite : bool
         Replace existing solutions; otherwise an existing one is an error before
         anything runs (`~specutils_colorcal.exceptions.OutputExistsError`).
@@ -371,7 +376,9 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
         Skip frames that are ``ok`` in the existing summary and whose solution file
         exists; redo the others (replacing their outputs).
     progress : callable, optional
-        Called as ``progress(done, total, row)`` after each frame.
+        Called as ``progress(done, total, row)`` after each frame; if it has a
+        ``note(text)`` method, that receives one-line notes (where the frames run, a
+        frame calibrated again because its input changed).
     **deprecated
         The keywords of 0.1 - ``sensor``, ``reference``, ``degree``, ``method`` (a
         default calibrator), ``rows``, ``trace``, ``trace_width``, ``dispersion_axis``
@@ -414,6 +421,10 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
     old = deprecated_keywords("calibrate_files", deprecated, _SPELLINGS)
     calibrator = _calibrator(calibrator, old)
     client = old.get("scheduler") if client is None else client
+    if serial not in (True, False, "auto"):
+        raise ValueError(f"serial must be True, False or 'auto', got {serial!r}")
+    if serial == "auto" and (client is not None or os.environ.get("DASK_SCHEDULER_ADDRESS")):
+        serial = False  # a cluster that runs already costs no start-up
     files = [os.path.abspath(os.fspath(p)) for p in frames]
     if not files:
         raise ValueError("no frames given")
@@ -499,6 +510,8 @@ def _run_batch(files, outputs, out, summary_path, *, client, n_workers, serial, 
 
     startup = shutdown = 0.0
     try:
+        if serial == "auto" and todo:
+            serial, todo = _measure_first(todo, record, settings, n_workers, progress)
         if serial or not todo:
             for f, o in todo:
                 record(calibrate_frame(f, o, settings))
@@ -523,6 +536,34 @@ def _run_batch(files, outputs, out, summary_path, *, client, n_workers, serial, 
     table.meta["shutdown"] = shutdown
     write_summary(summary_table(earlier + [done[f] for f in files]), summary_path)
     return table
+
+
+def _note(progress, text: str) -> None:
+    """Give ``text`` to ``progress.note`` when the progress callback has one."""
+    note = getattr(progress, "note", None)
+    if callable(note):
+        note(text)
+
+
+def _measure_first(todo, record, settings, n_workers, progress):
+    """Run the first frames here and choose where the rest run by their measured cost
+    (`~specutils_colorcal.batch.plan.cluster_pays`): (serial, the frames left)."""
+    from .plan import cluster_pays
+
+    times = []
+    for f, o in todo[:2]:  # the first pays for imports and caches: the second is timed
+        row = calibrate_frame(f, o, settings)
+        times.append(float(row["elapsed"]))
+        record(row)
+    rest = todo[2:]
+    if not rest:
+        return True, rest
+    faster, t_serial, t_cluster = cluster_pays(min(times), len(rest), n_workers=n_workers)
+    where = "a local Dask cluster" if faster else "this process"
+    _note(progress, f"colorcal: a frame takes {min(times):.2f} s: the other {len(rest)} "
+                    f"in {where} (estimated {t_serial:.0f} s here, {t_cluster:.0f} s on a "
+                    "local cluster with its start-up)")
+    return not faster, rest
 
 
 def _solution_input(path: str) -> str | None:

@@ -19,8 +19,8 @@ __all__ = ["add_parsers"]
 class _BatchProgress:
     """tqdm bar on a terminal; otherwise one log line per frame on stderr."""
 
-    def __init__(self, total_hint: int, *, bar: bool):
-        self._bar = None
+    def __init__(self, total_hint: int, *, bar: bool, quiet: bool = False):
+        self._bar, self._quiet = None, quiet
         self._start = time.perf_counter()
         if bar:
             try:
@@ -42,9 +42,33 @@ class _BatchProgress:
         print(f"colorcal: [{done}/{total}] {time.perf_counter() - self._start:7.1f} s "
               f"{name} {row['status']}: {what}", file=sys.stderr, flush=True)
 
+    def note(self, text: str) -> None:
+        """A one-line note of the batch (where the frames run, a frame redone)."""
+        if self._quiet:
+            return
+        if self._bar is not None:
+            self._bar.write(text, file=sys.stderr)
+        else:
+            print(text, file=sys.stderr, flush=True)
+
     def close(self) -> None:
         if self._bar is not None:
             self._bar.close()
+
+
+def _choose_mode(args, scheduler):
+    """``serial`` of `calibrate_files`: an explicit choice (``--serial``, a scheduler,
+    ``--n-workers``) as `plan_execution` says it, else ``'auto'`` (by measured cost)."""
+    from ..batch.plan import plan_execution
+
+    if args.serial or scheduler is not None or args.n_workers is not None:
+        return choose_serial(args, len(args.frames), scheduler, verb="calibrating")
+    plan = plan_execution(len(args.frames), scheduler=scheduler, measured=True)
+    if plan.serial is not None:  # DASK_SCHEDULER_ADDRESS
+        if not args.json:
+            print(plan.message, file=sys.stderr, flush=True)
+        return plan.serial
+    return "auto"
 
 
 def _cmd_batch(args) -> int:
@@ -69,8 +93,9 @@ def _cmd_batch(args) -> int:
     check_n_workers(args.n_workers)
     scheduler = args.scheduler if args.scheduler is not None else args.scheduler_file
     calibrator = calibrator_from_args(args, args.sensor, reference)
-    serial = choose_serial(args, len(args.frames), scheduler, verb="calibrating")
-    progress = _BatchProgress(len(args.frames), bar=sys.stderr.isatty() and not args.json)
+    serial = _choose_mode(args, scheduler)
+    progress = _BatchProgress(len(args.frames), bar=sys.stderr.isatty() and not args.json,
+                              quiet=args.json)
     start = time.perf_counter()
     try:
         summary = calibrate_files(
@@ -192,7 +217,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="scheduler file written by 'dask scheduler --scheduler-file'")
     p.add_argument("--n-workers", type=int, default=None, metavar="N",
                    help="worker processes of the local cluster (default: the cores)")
-    p.add_argument("--serial", action="store_true", help="run in this process, no Dask")
+    p.add_argument("--serial", action="store_true", help="run in this process, no Dask "
+                   "(default: the first frames are timed, and the rest run here or on a "
+                   "local cluster, whichever is sooner)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--reference-solution", default=None, metavar="REF.asdf",
                    help="a solution of the reference epoch: the summary gains each frame's "
