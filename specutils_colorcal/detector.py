@@ -163,6 +163,10 @@ DETECTOR_KEYS = {
 #: camera has a gain of 10^4 e-/ADU or a read noise of 10^5 e-.
 DETECTOR_MAXIMA = {"GAIN": 1e4, "RDNOISE": 1e5, "SATURATE": 1e12, "EXPTIME": 1e8,
                    "LINLIMIT": 1e12, "NCOMBINE": 1e6}
+#: Smallest plausible value of a keyword (smaller ones overflow the noise model): no
+#: camera has a gain below 10^-4 e-/ADU, and a saturation level below 1 count masks every
+#: pixel.
+DETECTOR_MINIMA = {"GAIN": 1e-4, "SATURATE": 1.0, "LINLIMIT": 1.0}
 DETECTOR_UNITS = {"GAIN": "electrons per ADU", "RDNOISE": "electrons", "SATURATE": "ADU",
                   "EXPTIME": "seconds", "LINLIMIT": "ADU", "NCOMBINE": "frames"}
 
@@ -185,6 +189,11 @@ def _detector_value(key: str, value, minimum: float, inclusive: bool) -> float:
     value = float(value)
     if not np.isfinite(value) or value < minimum or (value == minimum and not inclusive):
         raise FrameError(problem)
+    smallest = DETECTOR_MINIMA.get(key)
+    if smallest is not None and value < smallest:
+        raise FrameError(f"keyword {key} = {value!r} is implausibly small (less than "
+                         f"{smallest:g} {DETECTOR_UNITS.get(key, '')}); fix the header or "
+                         "give the value on the command line")
     largest = DETECTOR_MAXIMA.get(key)
     if largest is not None and value > largest:
         raise FrameError(f"keyword {key} = {value!r} is implausibly large (more than "

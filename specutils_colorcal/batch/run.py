@@ -550,6 +550,9 @@ def _measure_first(todo, record, settings, n_workers, progress):
     (`~specutils_colorcal.batch.plan.cluster_pays`): (serial, the frames left)."""
     from .plan import cluster_pays
 
+    if len(todo) <= 2:
+        _note(progress, f"colorcal: {len(todo)} frames: calibrating them in this process "
+                        "(a local Dask cluster's start-up would not pay for so few)")
     times = []
     for f, o in todo[:2]:  # the first pays for imports and caches: the second is timed
         row = calibrate_frame(f, o, settings)

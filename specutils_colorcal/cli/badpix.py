@@ -69,7 +69,7 @@ def _cmd_badpix(args) -> int:
     header["HISTORY"] = "colorcal badpix: hot and noisy pixels of " + ", ".join(
         str(p) for p in args.darks)[:60]
     with atomic_output(args.output, overwrite=args.overwrite) as tmp:
-        fits.PrimaryHDU(mask.astype(np.uint8), header).writeto(tmp)
+        fits.PrimaryHDU(mask.astype(np.uint8), header).writeto(tmp, checksum=True)
     fraction = float(mask.mean())
     if args.json:
         print_json({"output": args.output, "n_bad": int(mask.sum()), "fraction": fraction,

@@ -56,20 +56,23 @@ def _video_mean(path: str, pattern):
     return ccd
 
 
-def _calibration_frame(path: str, pattern, fallback, rows):
+def _calibration_frame(path: str, pattern, fallback, rows, unit=None):
+    """A bias, dark or flat file, cached; one without ``BUNIT`` is in the frame's
+    ``unit`` (no warning for each: the frame's own says it once)."""
     def read():
         if is_ser(path):
             ccd = _video_mean(path, pattern)
             return ccd if rows is None else crop_rows(ccd, rows)
         try:
-            return read_bayer_frame(path, pattern=pattern, rows=rows)
+            return read_bayer_frame(path, pattern=pattern, rows=rows, default_unit=unit)
         except FrameError as exc:
             # a bias or dark written without BAYERPAT: it shares the frame's layout
             if pattern is not None or fallback is None or "BAYERPAT" not in str(exc):
                 raise
-            return read_bayer_frame(path, pattern=fallback, rows=rows)
+            return read_bayer_frame(path, pattern=fallback, rows=rows, default_unit=unit)
 
-    return CALIBRATION_FILES.get(path, ("frame", pattern, fallback, _rows_key(rows)), read)
+    return CALIBRATION_FILES.get(path, ("frame", pattern, fallback, _rows_key(rows),
+                                        None if unit is None else str(unit)), read)
 
 
 def _file_pattern(path) -> str | None:
@@ -135,14 +138,6 @@ def crop_rows(ccd, rows: slice):
     return cropped
 
 
-def _with_keywords(frame, keywords):
-    """``frame`` with the keywords given replacing its header's (command-line values)."""
-    for key, value in (keywords or {}).items():
-        if value is not None:
-            frame.meta[str(key).upper()] = value
-    return frame
-
-
 def read_reduced_frame(path: str | os.PathLike, *, pattern: str | None = None,
                        rows: slice | None = None, bias=None, dark=None, flat=None,
                        mask=None, linearity_limit: float | None = None,
@@ -163,8 +158,9 @@ def read_reduced_frame(path: str | os.PathLike, *, pattern: str | None = None,
         of the stack).
     bias, dark, flat, mask : str or os.PathLike, optional
         Master bias, master dark (bias removed; scaled by ``EXPTIME``), master flat and
-        bad-pixel mask files. A bias or dark without ``BAYERPAT`` takes the frame's. A
-        bias, dark or flat that is a SER video is the mean of its frames.
+        bad-pixel mask files. A bias, dark or flat without ``BAYERPAT`` takes the
+        frame's pattern, one without ``BUNIT`` the frame's unit (without a warning of
+        its own). A bias, dark or flat that is a SER video is the mean of its frames.
     linearity_limit : float, optional
         Counts above which the detector is not linear, written as ``LINLIMIT`` (after
         the bias: pixels at or above it are excluded like saturated ones).
@@ -185,7 +181,7 @@ def read_reduced_frame(path: str | os.PathLike, *, pattern: str | None = None,
     if select is not None:
         raise ValueError(f"{path}: select= (--frames) chooses frames of a SER video; this "
                          "is one frame")
-    frame = _with_keywords(read_bayer_frame(path, pattern=pattern, rows=rows), keywords)
+    frame = read_bayer_frame(path, pattern=pattern, rows=rows, keywords=keywords)
     fallback = None
     if pattern is None and any(value is not None for value in files.values()):
         fallback = _file_pattern(path)
@@ -194,7 +190,7 @@ def read_reduced_frame(path: str | os.PathLike, *, pattern: str | None = None,
 
 def _reduced(frame, files, mask, linearity_limit, pattern, fallback, rows):
     loaded = {name: None if value is None
-              else _calibration_frame(os.fspath(value), pattern, fallback, rows)
+              else _calibration_frame(os.fspath(value), pattern, fallback, rows, frame.unit)
               for name, value in files.items()}
     bad = None if mask is None else _mask_file(os.fspath(mask), rows)
     if any(v is not None for v in loaded.values()) or bad is not None:

@@ -38,7 +38,7 @@ from ..exceptions import FrameError, PatternError
 from .raw import is_raw, read_raw_frame
 from .ser import is_ser
 from .reading import (FitsImage, ascii_name, checked_path, fits_unit, has_image,
-                      mask_nonfinite, row_range)
+                      mask_nonfinite, row_range, verify_checksums)
 from .reduce import remove_pedestal
 
 __all__ = ["read_bayer_frame", "write_bayer_frame", "fits_frame_shape"]
@@ -103,6 +103,7 @@ def _extension(hdul, name: str, shape, flip: bool, stored: slice):
     """The ``stored`` rows (as on disk) of extension ``name``, top-down (None if absent)."""
     if name not in hdul or not has_image(hdul[name]):
         return None
+    verify_checksums(hdul, hdul.index_of(name), hdul.filename() or "the file")
     found = tuple(hdul[name].shape)
     if found != tuple(shape):
         raise FrameError(f"the {name} extension has shape {found}, the image {shape}: it "
@@ -127,10 +128,23 @@ def _uncertainty(hdul, shape, flip: bool, stored: slice):
     return cls(values.astype(np.float64))
 
 
-def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
+def _given_keywords(keywords) -> dict:
+    """``keywords`` (replacing the header's) without the None values, names upper-case."""
+    if keywords is None:
+        return {}
+    if not hasattr(keywords, "items"):
+        raise TypeError(f"keywords must be a dict of header keywords, got "
+                        f"{type(keywords).__name__}")
+    return {str(k).upper(): v for k, v in keywords.items() if v is not None}
+
+
+def _read_fits(path: Path, hdu, pattern, unit, rows=None, keywords=None,
+               default_unit=None) -> CCDData:
     with FitsImage(path, hdu=hdu, **_CFA_IMAGE) as image:
         source, shape, index = image.source, image.shape, image.index
         header = _frame_header(image)
+        for key, value in keywords.items():  # the values given replace the header's
+            header[key] = value
         try:
             top_pattern = resolve_pattern(header, shape=shape, pattern=pattern)
             order = header.get("ROWORDER")
@@ -150,7 +164,9 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
         except FrameError as exc:
             raise FrameError(f"{source}: {exc}") from None
         mask = None if mask is None else mask.astype(bool)
-        the_unit = fits_unit(unit, header, source)
+        the_unit = (u.Unit(default_unit) if unit is None and default_unit is not None
+                    and not str(header.get("BUNIT", "")).strip()
+                    else fits_unit(unit, header, source))
         if window is not None:
             top_pattern = pattern_after_crop(top_pattern, y0, 0)
     try:
@@ -168,12 +184,19 @@ def _read_fits(path: Path, hdu, pattern, unit, rows=None) -> CCDData:
     if "FILENAME" not in meta:
         meta["FILENAME"] = ascii_name(path.name)
     frame = CCDData(data, unit=the_unit, mask=mask, uncertainty=uncertainty, meta=meta)
-    return remove_pedestal(frame) if keyword(meta, "PEDESTAL") else frame
+    if not keyword(meta, "PEDESTAL"):
+        return frame
+    try:
+        return remove_pedestal(frame)
+    except FrameError as exc:
+        raise FrameError(f"{source}: {exc}") from None
 
 
 def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
                      pattern: str | None = None,
-                     unit: str | u.UnitBase | None = None, rows: slice | None = None) -> CCDData:
+                     unit: str | u.UnitBase | None = None, rows: slice | None = None,
+                     keywords: dict | None = None,
+                     default_unit: str | u.UnitBase | None = None) -> CCDData:
     """Read a raw colour-camera frame (FITS or DSLR raw) as a float64 `CCDData`.
 
     Parameters
@@ -197,6 +220,13 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
         rest of a large frame is not needed. The pattern is that of the first row read
         and ``meta["CROPY0"]`` records its index in the whole frame; pixel columns keep
         their positions.
+    keywords : dict, optional
+        Header keywords replacing the file's before they are read and checked
+        (command-line values: ``GAIN``, ``RDNOISE``, ``EXPTIME``...; None values are
+        ignored).
+    default_unit : str or `~astropy.units.UnitBase`, optional
+        Unit of a FITS file without ``BUNIT``, taken without a warning (a calibration
+        frame read for a frame in that unit); ``unit`` and ``BUNIT`` win.
 
     Returns
     -------
@@ -243,6 +273,7 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
     (array([ 9., 10., 11.]), dtype('float64'), 'RGGB', 'TOP-DOWN')
     """
     path = checked_path(path)
+    keywords = _given_keywords(keywords)
     if is_ser(path):
         raise FrameError(f"{path}: a SER video, not one frame: read it with "
                          "read_reduced_frame or stack_frames (its frames registered and "
@@ -251,6 +282,7 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
         if hdu is not None:
             raise ValueError(f"{path}: hdu= applies to FITS files only, not raw files")
         ccd = read_raw_frame(path, pattern, unit)
+        ccd.meta.update(keywords)
         window = row_range(rows, ccd.shape[0], str(path))
         if window is None:
             return ccd
@@ -259,7 +291,8 @@ def read_bayer_frame(path: str | os.PathLike, *, hdu: int | str | None = None,
         cropped = crop_bayer(ccd, window[0], window[1], 0, ccd.shape[1])
         cropped.meta["CROPY0"] = window[0]
         return cropped
-    return _read_fits(path, hdu, pattern, unit, rows=rows)
+    return _read_fits(path, hdu, pattern, unit, rows=rows, keywords=keywords,
+                      default_unit=default_unit)
 
 
 def fits_frame_shape(path: str | os.PathLike, *, hdu: int | str | None = None):
@@ -312,7 +345,8 @@ def write_bayer_frame(ccd: CCDData, path: str | os.PathLike, *, overwrite: bool 
     pathlib.Path
         The written file. Data are float64 in the primary HDU with ``BUNIT``; a mask
         and uncertainty go to ``MASK`` and ``UNCERT`` extensions (the layout of
-        `~astropy.nddata.CCDData.write`).
+        `~astropy.nddata.CCDData.write`); every HDU has ``CHECKSUM`` and ``DATASUM``
+        (verified when it is read back).
 
     Examples
     --------
@@ -349,5 +383,5 @@ def write_bayer_frame(ccd: CCDData, path: str | os.PathLike, *, overwrite: bool 
     header["HISTORY"] = (f"write_bayer_frame: ROWORDER {order}, BAYERPAT {pattern} names "
                          "the top-down image")
     with atomic_output(path, overwrite=overwrite) as tmp:
-        hdul.writeto(tmp)
+        hdul.writeto(tmp, checksum=True)
     return Path(path)

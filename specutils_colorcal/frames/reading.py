@@ -20,7 +20,14 @@ shorter than its headers say   `FrameError`           "the FITS file is truncate
 no image HDU with pixels       `FrameError`           "no 2-D image HDU (HDUs: ...)"
 not 2-D                        `FrameError`           "the image has shape ... (3-D)"
 not numbers                    `FrameError`           "complex128 data cannot be a <what>"
+CHECKSUM or DATASUM wrong      `FrameError`           "HDU <i> does not match its DATASUM
+                                                      (...): the file was changed or
+                                                      damaged after it was written"
 =============================  =====================  ===================================
+
+A ``CHECKSUM`` or ``DATASUM`` keyword, when the file has one, is verified for the HDU
+read and the primary HDU (`verify_checksums`; astropy's ``verify_checksum`` and
+``verify_datasum``, on the bytes of the file: no pixels are converted).
 
 `FitsImage` reads every header of the file (a truncated file is refused at once, before
 any pixel is read) but no data; `FitsImage.read` then reads the rows asked for, a block
@@ -43,7 +50,7 @@ from .._utils.warn import warn
 from ..exceptions import FrameError
 
 __all__ = ["checked_path", "open_fits", "has_image", "FitsImage", "check_image_array", "row_range",
-           "fits_unit", "mask_nonfinite", "ascii_name"]
+           "fits_unit", "mask_nonfinite", "ascii_name", "verify_checksums"]
 
 #: Pixels read at once by `FitsImage.read` (a block of whole rows, at least two).
 _BLOCK_PIXELS = 2**21
@@ -106,6 +113,30 @@ def open_fits(path: Path) -> fits.HDUList:
         raise _unreadable(path, "the FITS file is truncated",
                           f"it holds {size} bytes, its headers announce {expected}")
     return hdul
+
+
+def verify_checksums(hdul: fits.HDUList, index: int, path) -> None:
+    """A FrameError naming the file and HDU unless HDU ``index`` matches its ``DATASUM``
+    and ``CHECKSUM`` keywords (when it has them; tile-compressed HDUs are left to
+    astropy)."""
+    hdu = hdul[index]
+    if isinstance(hdu, fits.CompImageHDU):
+        return
+    header = hdu.header
+    for key, check in (("DATASUM", hdu.verify_datasum), ("CHECKSUM", hdu.verify_checksum)):
+        if key not in header:
+            continue
+        try:
+            result = check()
+        except (OSError, ValueError, TypeError) as exc:
+            raise _unreadable(path, f"HDU {index}'s {key} cannot be verified", exc) from None
+        if result == 0:
+            what = "pixels" if key == "DATASUM" else "header or pixels"
+            raise FrameError(f"{path}: HDU {index} does not match its {key} "
+                             f"({header[key]!r}): its {what} were changed or damaged after "
+                             "it was written; copy the file again from its source (if you "
+                             "changed it on purpose, write it with new checksums: "
+                             "writeto(..., checksum=True), or delete CHECKSUM and DATASUM)")
 
 
 def has_image(hdu) -> bool:
@@ -183,6 +214,8 @@ class FitsImage:
             self.hdu, self.index = self._pick(hdu, hint)
             self.shape = tuple(self.hdu.shape)
             self.source = f"{self.path} HDU {self.index}"
+            for checked in sorted({0, self.index}):
+                verify_checksums(self.hdul, checked, self.path)
             first = self._section((slice(0, 1),) * len(self.shape))
             check_image_array(self.shape, first.dtype, self.source, what=what, cfa=cfa)
         except BaseException:

@@ -70,11 +70,7 @@ def remove_pedestal(ccd: CCDData) -> CCDData:
     value = keyword(out.meta, "PEDESTAL")
     if value is None:
         return out
-    try:
-        offset = abs(float(value))
-    except (TypeError, ValueError):
-        raise FrameError(f"PEDESTAL = {value!r} is not a number; fix or delete the "
-                         "keyword") from None
+    offset = _pedestal(value, keyword(out.meta, "SATURATE"))
     if offset == 0:
         return out
     np.subtract(out.data, offset, out=out.data)  # out holds a copy of its own
@@ -85,6 +81,35 @@ def remove_pedestal(ccd: CCDData) -> CCDData:
     out.meta["PEDESTAL"] = 0
     out.meta["HISTORY"] = f"remove_pedestal: {offset:g} subtracted (PEDESTAL = {value})"
     return out
+
+
+#: The largest pedestal a capture program adds (an offset beyond 32-bit counts is a
+#: damaged header).
+PEDESTAL_MAXIMUM = 2.0**32
+
+
+def _pedestal(value, saturate) -> float:
+    """``|PEDESTAL|`` checked: a finite number below the largest count (``SATURATE``)."""
+    if isinstance(value, (bool, np.bool_)):
+        value = repr(value)
+    try:
+        offset = abs(float(value))
+    except (TypeError, ValueError):
+        raise FrameError(f"keyword PEDESTAL = {value!r} is not a number; fix or delete the "
+                         "keyword") from None
+    if not np.isfinite(offset) or offset > PEDESTAL_MAXIMUM:
+        raise FrameError(f"keyword PEDESTAL = {value!r} is not a plausible offset (a finite "
+                         f"number of counts up to {PEDESTAL_MAXIMUM:g}); fix or delete the "
+                         "keyword")
+    try:
+        level = None if saturate is None else float(saturate)
+    except (TypeError, ValueError):
+        level = None  # reported as SATURATE's own error where it is read
+    if level is not None and np.isfinite(level) and offset >= level > 0:
+        raise FrameError(f"keyword PEDESTAL = {value!r} is not below SATURATE = {saturate!r} "
+                         "(the offset added to every pixel is smaller than the largest "
+                         "count); fix or delete the keyword")
+    return offset
 
 
 def _same_shape(frame: CCDData, other: CCDData, what: str) -> None:
@@ -109,6 +134,25 @@ def _as_unit_of(frame: CCDData, other: CCDData, what: str) -> CCDData:
     out.data = out.data * factor
     out.unit = frame.unit
     return out
+
+
+def _exposure(ccd: CCDData, what: str, key: str) -> float:
+    """The exposure time ``key`` of a frame a dark is scaled by: a number > 0."""
+    value = keyword(ccd.meta, key)
+    name = (ccd.meta or {}).get("FILENAME")
+    named = f"the {what} {name}" if name else f"the {what}"
+    if value is None:
+        raise FrameError(f"{named} has no {key} keyword, so the dark cannot be scaled to "
+                         "the frame's exposure; add it (or --exptime for the frame)")
+    try:
+        seconds = float(value)
+    except (TypeError, ValueError):
+        seconds = float("nan")
+    if isinstance(value, (bool, np.bool_)) or not np.isfinite(seconds) or seconds <= 0:
+        raise FrameError(f"{named} has {key} = {value!r}: a dark is scaled by the ratio of "
+                         f"the exposure times, which needs {key} > 0 (seconds) in the frame "
+                         "and the dark; fix the header (or give --exptime for the frame)")
+    return seconds
 
 
 def _mask_array(mask, shape) -> np.ndarray:
@@ -178,9 +222,7 @@ def reduce_frame(ccd: CCDData, *, bias: CCDData | None = None, dark: CCDData | N
         _same_shape(frame, dark, "dark")
         dark = remove_pedestal(_as_unit_of(frame, dark, "dark"))
         for what, item in (("frame", frame), ("dark", dark)):
-            if keyword(item.meta, exposure_key) is None:
-                raise FrameError(f"the {what} has no {exposure_key} keyword, so the dark "
-                                 "cannot be scaled to the frame's exposure; add it")
+            _exposure(item, what, exposure_key)
         frame = ccdproc.subtract_dark(frame, dark, exposure_time=exposure_key,
                                       exposure_unit=u.s, scale=True)
     if flat is not None:

@@ -358,5 +358,5 @@ def write_linear_fits(spectrum, path: str | os.PathLike, *, header=None,
         hdus[-1].header["UNCKIND"] = (str(spectrum.meta.get(
             "wavelength_uncertainty_kind", "statistical")), "statistical or total")
     with atomic_output(path, overwrite=overwrite) as tmp:
-        fits.HDUList(hdus).writeto(tmp)
+        fits.HDUList(hdus).writeto(tmp, checksum=True)
     return Path(path)
