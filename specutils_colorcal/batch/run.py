@@ -552,7 +552,8 @@ def _measure_first(todo, record, settings, n_workers, progress):
 
     if len(todo) <= 2:
         _note(progress, f"colorcal: {len(todo)} frames: calibrating them in this process "
-                        "(a local Dask cluster's start-up would not pay for so few)")
+                        "(a local Dask cluster's start-up would not pay for so few; give "
+                        "--n-workers N to start one)")
     times = []
     for f, o in todo[:2]:  # the first pays for imports and caches: the second is timed
         row = calibrate_frame(f, o, settings)
@@ -562,7 +563,8 @@ def _measure_first(todo, record, settings, n_workers, progress):
     if not rest:
         return True, rest
     faster, t_serial, t_cluster = cluster_pays(min(times), len(rest), n_workers=n_workers)
-    where = "a local Dask cluster" if faster else "this process"
+    where = ("a local Dask cluster" if faster
+             else "this process (give --n-workers N to start a cluster anyway)")
     _note(progress, f"colorcal: a frame takes {min(times):.2f} s: the other {len(rest)} "
                     f"in {where} (estimated {t_serial:.0f} s here, {t_cluster:.0f} s on a "
                     "local cluster with its start-up)")
