@@ -34,6 +34,7 @@ from ..fit.options import FitOptions
 from .._utils.deprecation import deprecated_keywords
 from ..bayer.pattern import validate_pattern
 from ..frames.calibration import CALIBRATION_KEYS
+from ..frames.inputs import check_distinct_exposures, input_changed, input_fingerprint
 from ..solution import ColorWavelengthSolution
 from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
                       read_summary, relative_row, summary_table, write_summary)
@@ -120,6 +121,7 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
     row = empty_row(path, "")
     try:
         with collect_warnings() as caught:  # this frame's own, whatever other threads do
+            fingerprint = input_fingerprint(path)  # the file as it is read
             calibrator = settings.get("calibrator")
             if calibrator is None:
                 calibrator = ColorFractionCalibrator(settings["sensor"], settings["reference"])
@@ -130,6 +132,7 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
                                       dispersion_axis=axis, source=path,
                                       pattern="auto" if settings.get("pattern") == "auto"
                                       else None)
+            solution.meta.update(fingerprint)  # what --resume compares
             solution.write(output, overwrite=bool(settings.get("overwrite", False)))
             reference_path = settings.get("reference_solution")
             if reference_path is not None:
@@ -374,7 +377,9 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
         anything runs (`~specutils_colorcal.exceptions.OutputExistsError`).
     resume : bool
         Skip frames that are ``ok`` in the existing summary and whose solution file
-        exists; redo the others (replacing their outputs).
+        exists and records the frame as it is now (each solution's ``meta`` holds its
+        input's ``input_size``, ``input_mtime`` and ``input_sha256``); redo the others
+        (replacing their outputs), a frame changed since with a note to ``progress``.
     progress : callable, optional
         Called as ``progress(done, total, row)`` after each frame; if it has a
         ``note(text)`` method, that receives one-line notes (where the frames run, a
@@ -396,6 +401,8 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
     ------
     ValueError
         Duplicate stems, no frames, or bad settings.
+    FrameError
+        Two frames that are one exposure (one file twice, a link, a copy of its pixels).
     TypeError
         No calibrator, or both a calibrator and ``sensor``/``reference``.
     OutputExistsError
@@ -450,6 +457,7 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
                     *((("reference solution", reference_solution),) if reference_solution
                       else ())],
                    [*(("solution", o) for o in outputs), ("summary", summary_path)])
+    check_distinct_exposures(files)
     if not (overwrite or resume) and out.is_dir():
         for o in outputs + [str(summary_path)]:
             check_output(o, overwrite=False)
@@ -481,8 +489,12 @@ def _run_batch(files, outputs, out, summary_path, *, client, n_workers, serial, 
     done: dict[str, dict[str, Any]] = {}
     listed: set[str] = set()
     if resume and summary_path.exists():
+        changed: dict[str, str] = {}
         earlier, done, listed = resume_state(summary_path, files, outputs,
-                                             overwrite=overwrite)
+                                             overwrite=overwrite, changed=changed)
+        for frame, reason in changed.items():
+            _note(progress, f"colorcal: {frame} changed since it was calibrated: {reason}; "
+                            "calibrating it again")
     if resume and not overwrite:  # a file the summary does not list as this frame's
         for f, o in zip(files, outputs):
             if f not in listed and os.path.lexists(o) and _solution_input(o) != f:
@@ -571,25 +583,35 @@ def _measure_first(todo, record, settings, n_workers, progress):
     return not faster, rest
 
 
-def _solution_input(path: str) -> str | None:
-    """The input frame a solution file was fitted to (its ``meta['input']``), or None
-    when it does not open as a solution."""
+def _solution_meta(path: str) -> dict | None:
+    """The ``meta`` of a solution file, or None when it does not open as a solution."""
     from ..solution import ColorWavelengthSolution
 
     try:
-        return str(ColorWavelengthSolution.read(path).meta.get("input", "")) or None
+        return dict(ColorWavelengthSolution.read(path).meta)
     except Exception:  # noqa: BLE001 - damaged, truncated, not ours: not a kept solution
         return None
 
 
+def _solution_input(path: str) -> str | None:
+    """The input frame a solution file was fitted to (its ``meta['input']``), or None
+    when it does not open as a solution."""
+    meta = _solution_meta(path)
+    return None if meta is None else (str(meta.get("input", "")) or None)
+
+
 def resume_state(summary_path: Path, files: list[str], outputs: list[str], *,
-                 overwrite: bool = False) -> tuple[list[dict], dict[str, dict], set[str]]:
+                 overwrite: bool = False,
+                 changed: dict | None = None) -> tuple[list[dict], dict[str, dict], set[str]]:
     """What ``resume=True`` keeps from an earlier summary: (rows of frames not in this
     run, kept as they are; rows of this run's frames already done; this run's frames
     the summary lists).
 
-    A row is done when it is ``ok`` and its solution file still opens as a solution of
-    that frame (a damaged or replaced file is calibrated again). A frame of this run with
+    A row is done when it is ``ok``, its solution file still opens as a solution of
+    that frame (a damaged or replaced file is calibrated again) and the frame is still
+    the file that solution records (its size and SHA-256,
+    `~specutils_colorcal.frames.inputs.input_changed`): a frame changed since is not
+    done, and ``changed`` (a dict, when given) receives why. A frame of this run with
     the stem of another frame of the summary would replace that frame's solution: a
     `ValueError` unless ``overwrite`` (which drops the earlier row).
     """
@@ -613,9 +635,16 @@ def resume_state(summary_path: Path, files: list[str], outputs: list[str], *,
                 "frame, use another output directory, or pass --overwrite (overwrite=True) "
                 "to replace it")
         listed.add(frame)
-        if row["status"] == "ok" and str(row.get("solution", "")) == output \
-                and _solution_input(output) == frame:
+        if row["status"] != "ok" or str(row.get("solution", "")) != output:
+            continue
+        meta = _solution_meta(output)
+        if meta is None or str(meta.get("input", "")) != frame:
+            continue
+        reason = input_changed(frame, meta)
+        if reason is None:
             done[frame] = row
+        elif changed is not None:
+            changed[frame] = reason
     return earlier, done, listed
 
 

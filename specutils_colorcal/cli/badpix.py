@@ -49,6 +49,9 @@ def _cmd_badpix(args) -> int:
 
     check_paths(args, inputs=[("DARK", d) for d in args.darks],
                 outputs=[("--output", args.output)])
+    from ..frames.inputs import check_distinct_exposures
+
+    check_distinct_exposures(args.darks, what="dark")
     if args.threshold <= 0:
         raise UsageError(f"--threshold {args.threshold:g}: give a positive number of sigma")
     from ..frames.ser import is_ser

@@ -8,6 +8,7 @@ from ._common import (EXIT_OK, UsageError, add_calibrator_options, calibrator_fr
                       check_paths, file_option, parse_reference, parse_rows, print_json,
                       write_figure)
 from ._frames import add_frame_options, frame_settings
+from ..frames.inputs import check_distinct_exposures
 
 __all__ = ["add_parsers", "calibrate_inputs", "WCS_KEYS"]
 
@@ -24,6 +25,7 @@ def _cmd_calibrate(args) -> int:
                          "(monochrome frames through filters in turn)")
     check_paths(args, inputs=calibrate_inputs(args),
                 outputs=[("--output", args.output), ("--plot", args.plot)])
+    check_distinct_exposures(args.frames)
     calibrator = calibrator_from_args(args, args.sensor, reference)
     frames, rows, trace = _read_frames(args, calibrator, frame_settings(args))
     solution = calibrator.fit(frames, rows=rows, trace=trace,
@@ -78,6 +80,7 @@ def _cmd_calibrate_sequential(args, reference) -> int:
                              "mode); drop it")
     check_paths(args, inputs=calibrate_inputs(args),
                 outputs=[("--output", args.output), ("--plot", args.plot)])
+    check_distinct_exposures(args.frames)
     filters = FilterSet.read(args.filters)
     observation = SequentialFilterObservation([read_filter_frame(f) for f in args.frames],
                                               filters=filters)

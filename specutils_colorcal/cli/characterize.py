@@ -134,6 +134,10 @@ def _cmd_characterize(args) -> int:
                               ("--bias", args.bias), ("--dark", args.dark),
                               ("--mask", args.mask)],
                 outputs=[("--output", args.output), ("--plot", args.plot)])
+    from ..frames.inputs import check_distinct_exposures
+
+    check_distinct_exposures([a for a, _ in pairs], what="arc")
+    check_distinct_exposures(args.continuum, what="continuum frame")
     check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
     temperature = (None if args.lamp_temperature is None
                    else parse_quantity(args.lamp_temperature, u.K, "--lamp-temperature"))

@@ -73,6 +73,9 @@ def _cmd_rv(args) -> int:
                               ("--sensor", file_option(args.sensor)),
                               ("--template", args.template)],
                 outputs=[("--output", args.output), ("--plot", args.plot)])
+    from ..frames.inputs import check_distinct_exposures
+
+    check_distinct_exposures(args.frames)
     check_n_workers(args.n_workers)
     calibrator, template, options, location = _options(args)
     scheduler = args.scheduler if args.scheduler is not None else args.scheduler_file

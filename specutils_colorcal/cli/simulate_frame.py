@@ -75,7 +75,8 @@ def _cmd_simulate_frame(args) -> int:
         for key, value in ccd.meta.items():
             header[key] = value
         with atomic_output(outputs[label], overwrite=args.overwrite) as tmp:
-            fits.PrimaryHDU(np.asarray(ccd.data, dtype=np.float32), header=header).writeto(tmp, checksum=True)
+            fits.PrimaryHDU(np.asarray(ccd.data, dtype=np.float32),
+                            header=header).writeto(tmp, checksum=True)
     if args.kind == "filters":
         from ..sequential import FilterSet
 
