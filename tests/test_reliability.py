@@ -480,6 +480,7 @@ def files(tmp_path_factory, small_frame, kai_sensor):
     for i in range(2):
         ccd = small_frame.ccd.copy()
         ccd.meta["DATE-OBS"] = f"2026-02-01T0{i}:00:00"
+        ccd.data[0, 0] += i  # two exposures (a copy of one is refused by batch)
         paths[f"frame{i}"] = write_bayer_frame(ccd, d / f"frame{i}.fits")
     flat = CCDData(np.full(small_frame.ccd.shape, 1000.0), unit="adu",
                    meta={"BAYERPAT": small_frame.ccd.meta["BAYERPAT"]})

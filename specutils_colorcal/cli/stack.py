@@ -19,13 +19,13 @@ def _cmd_stack(args) -> int:
     check_paths(args, inputs=[("FRAME", f) for f in args.frames]
                 + [(f"--{k}", getattr(args, k)) for k in ("bias", "dark", "flat", "mask")],
                 outputs=[("--output", args.output), ("--table", args.table)])
-    from ..frames.inputs import check_distinct_exposures
-
-    check_distinct_exposures(args.frames)
     videos = [f for f in args.frames if is_ser(f)]
     if videos and len(args.frames) > 1:
         raise UsageError("give one SER video, or FITS frames, not both or several videos "
                          f"({len(videos)} videos among {len(args.frames)} inputs)")
+    from ..frames.inputs import check_distinct_exposures
+
+    check_distinct_exposures(args.frames)
     if args.max_shift < 0:
         raise UsageError(f"--max-shift {args.max_shift}: give a number of pixels >= 0")
     for flag, value in (("--flux-tolerance", args.flux_tolerance),

@@ -44,8 +44,8 @@ def _hash_range(path, start: int = 0, length: int | None = None) -> str:
 
 def exposure_digest(path: str | os.PathLike) -> str:
     """SHA-256 of the pixels of the exposure in ``path``: the data of a FITS file's
-    image HDU as stored (so a copy with another header has the same digest), else of
-    the whole file (DSLR raw, SER video).
+    first HDU with pixels as stored (so a copy with another header has the same digest),
+    else of the whole file (DSLR raw, SER video, a file whose headers do not parse).
 
     Examples
     --------
@@ -60,30 +60,52 @@ def exposure_digest(path: str | os.PathLike) -> str:
     >>> exposure_digest(tmp / "a.fits") == exposure_digest(tmp / "b.fits")
     True
     """
-    from .raw import is_raw
-    from .reading import checked_path, has_image, open_fits
-    from .ser import is_ser
+    path = Path(path)
+    span = _fits_data_span(path)
+    return _hash_range(path) if span is None else _hash_range(path, *span)
 
-    path = checked_path(path)
-    if is_raw(path) or is_ser(path):
-        return _hash_range(path)
-    hdul = open_fits(path)
-    try:
-        for hdu in hdul:
-            if has_image(hdu):
-                info = hdu.fileinfo()
-                if info and not isinstance(hdu, _compressed()):
-                    return _hash_range(path, info["datLoc"], info["datSpan"])
+
+def _fits_data_span(path: Path) -> tuple[int, int] | None:
+    """(offset, length) of the data of the first FITS HDU that has any, read from the
+    header cards (no astropy: its warnings about a damaged file are the reader's to
+    give), or None when the file is not plain FITS."""
+    offset, size = 0, os.path.getsize(path)
+    with open(path, "rb") as handle:
+        for _ in range(64):  # HDUs looked at
+            cards: dict[str, str] = {}
+            while True:
+                handle.seek(offset)
+                block = handle.read(2880)
+                offset += 2880
+                if len(block) < 2880 or (not cards and offset == 2880
+                                         and not block.startswith(b"SIMPLE  =")):
+                    return None
+                for i in range(0, 2880, 80):
+                    card = block[i:i + 80].decode("ascii", "replace")
+                    key = card[:8].strip()
+                    if key == "END":
+                        break
+                    if card[8:10] == "= ":
+                        cards[key] = card[10:].split("/")[0].strip()
+                else:
+                    continue
                 break
-    finally:
-        hdul.close()
-    return _hash_range(path)
-
-
-def _compressed():
-    from astropy.io import fits
-
-    return fits.CompImageHDU
+            try:
+                bitpix, naxis = abs(int(cards["BITPIX"])), int(cards.get("NAXIS", "0"))
+                count = 1 if naxis else 0
+                for axis in range(1, naxis + 1):
+                    count *= int(cards[f"NAXIS{axis}"])
+                count = (count + int(cards.get("PCOUNT", "0"))) * int(cards.get("GCOUNT",
+                                                                                "1"))
+            except (KeyError, ValueError):
+                return None
+            length = count * bitpix // 8
+            if length > 0 and "ZIMAGE" not in cards:
+                return offset, length
+            offset += -(-length // 2880) * 2880
+            if offset >= size:
+                return None
+    return None
 
 
 def _identity(path: str):
@@ -140,9 +162,10 @@ def check_distinct_exposures(paths: Iterable[str | os.PathLike], *,
         by_file[key] = path
     by_pixels: dict[str, str] = {}
     for path in paths:
-        if not os.path.isfile(path):
-            continue  # a missing file is the reader's error
-        digest = exposure_digest(path)
+        try:
+            digest = exposure_digest(path)
+        except OSError:
+            continue  # a missing or unreadable file is its reader's error
         if digest in by_pixels:
             raise FrameError(f"{what} {path} holds the same pixels as {what} "
                              f"{by_pixels[digest]} (a copy of one exposure): counted twice, "
