@@ -212,8 +212,10 @@ def test_calibration_frames_without_bunit_take_the_frames_unit_without_a_warning
 def test_cluster_pays_compares_measured_time_with_start_up_and_free_cores():
     from specutils_colorcal.batch.plan import CLUSTER_OVERHEAD_S, cluster_pays
 
-    # 1000 small frames on 2 cores: no cluster (it took 216 s against 166 s serial)
-    assert not cluster_pays(0.166, 998, n_workers=2, cores=2, load=1.0)[0]
+    # 1000 small frames on 2 idle cores: the cluster (it took 128.5 s against 183.6 s)
+    assert cluster_pays(0.18, 998, n_workers=2, cores=2, load=1.0)[0]
+    # ... and on 2 cores busy with other work, serial (216 s on Dask against 166 s)
+    assert not cluster_pays(0.166, 998, n_workers=2, cores=2, load=3.0)[0]
     # the same on 8 idle cores: the cluster
     faster, serial, cluster = cluster_pays(0.166, 998, n_workers=8, cores=8, load=1.0)
     assert faster and serial == pytest.approx(0.166 * 998) and cluster < serial / 2

@@ -32,18 +32,19 @@ __all__ = ["SERIAL_BELOW", "CLUSTER_OVERHEAD_S", "PARALLEL_EFFICIENCY", "CLUSTER
 SERIAL_BELOW = 128
 
 #: Seconds a local cluster of worker processes takes to start, warm up and shut down
-#: (measured with 2 workers on a shared 2-core machine: 9-13 s to start and warm up,
-#: 1-3 s to close; docs/benchmarks.rst, "Serial or a cluster").
-CLUSTER_OVERHEAD_S = 15.0
+#: (measured with 2 workers on a 2-core machine at a load average of 3: 7.7 s to start
+#: and warm up, 1.3 s to close; docs/benchmarks.rst, "The default mode of batch").
+CLUSTER_OVERHEAD_S = 10.0
 
 #: The share of a free core a cluster worker turns into frames: the scheduler and the
 #: client run beside the workers, and each task travels to and from a worker (a worker's
-#: frame took 1.3-2 x as long as in the serial process on 2 cores, docs/benchmarks.rst).
-PARALLEL_EFFICIENCY = 0.6
+#: frame took 1.3-2 x as long as in the serial process on a busy 2-core machine; on an
+#: idle one 2 workers did 1.36-1.55 x the serial rate: 0.68-0.77 each, docs/benchmarks.rst).
+PARALLEL_EFFICIENCY = 0.7
 
 #: A cluster is started only when its estimate is below this share of the serial one: a
 #: small estimated gain is not worth the risk of a slower batch.
-CLUSTER_MARGIN = 0.85
+CLUSTER_MARGIN = 0.9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,9 +164,9 @@ def cluster_pays(frame_seconds: float, remaining: int, *, n_workers: int | None 
     Examples
     --------
     >>> from specutils_colorcal.batch.plan import cluster_pays
-    >>> cluster_pays(0.17, 998, n_workers=4, cores=4, load=1.0)[0]   # 170 s vs 86 s
+    >>> cluster_pays(0.17, 998, n_workers=2, cores=2, load=1.0)[0]   # 170 s vs 131 s
     True
-    >>> cluster_pays(0.17, 998, n_workers=2, cores=2, load=1.0)[0]   # 170 s vs 156 s
+    >>> cluster_pays(0.17, 998, n_workers=2, cores=2, load=3.0)[0]   # others' work
     False
     >>> cluster_pays(0.17, 998, n_workers=4, cores=4, load=4.0)[0]   # a busy machine
     False
