@@ -34,6 +34,7 @@ from ..fit.options import FitOptions
 from .._utils.deprecation import deprecated_keywords
 from ..bayer.pattern import validate_pattern
 from ..frames.calibration import CALIBRATION_KEYS
+from ..frames.inputs import check_distinct_exposures, input_changed, input_fingerprint
 from ..solution import ColorWavelengthSolution
 from .summary import (SUMMARY_COLUMNS, SUMMARY_NAME, date_obs, dispersion_stats, empty_row,
                       read_summary, relative_row, summary_table, write_summary)
@@ -120,6 +121,7 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
     row = empty_row(path, "")
     try:
         with collect_warnings() as caught:  # this frame's own, whatever other threads do
+            fingerprint = input_fingerprint(path)  # the file as it is read
             calibrator = settings.get("calibrator")
             if calibrator is None:
                 calibrator = ColorFractionCalibrator(settings["sensor"], settings["reference"])
@@ -130,6 +132,7 @@ def calibrate_frame(path: str, output: str, settings: dict[str, Any]) -> dict[st
                                       dispersion_axis=axis, source=path,
                                       pattern="auto" if settings.get("pattern") == "auto"
                                       else None)
+            solution.meta.update(fingerprint)  # what --resume compares
             solution.write(output, overwrite=bool(settings.get("overwrite", False)))
             reference_path = settings.get("reference_solution")
             if reference_path is not None:
@@ -321,7 +324,7 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
                     calibrator: ColorFractionCalibrator | None = None, *,
                     output_dir: str | os.PathLike, calibration: dict | None = None,
                     reference_solution: str | os.PathLike | None = None, client=None,
-                    n_workers: int | None = None, serial: bool = False,
+                    n_workers: int | None = None, serial: bool | str = False,
                     overwrite: bool = False, resume: bool = False,
                     progress: Callable[[int, int, dict], None] | None = None, **deprecated):
     """Calibrate many frames with one calibrator, one Dask task each, and write a summary.
@@ -362,16 +365,25 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
         of ``n_workers`` processes with one thread each and no dashboard.
     n_workers : int, optional
         Workers of the embedded cluster (default: the usable cores).
-    serial : bool
-        Run in this process, one frame after the other (debugging, tiny batches).
+    serial : bool or 'auto'
+        Run in this process, one frame after the other (debugging, tiny batches);
+        ``'auto'``: run the first two frames here, then the rest here or on a local
+        cluster, whichever their measured time says is sooner
+        (`~specutils_colorcal.batch.plan.cluster_pays`: the time of a frame x the
+        frames left against a cluster's start-up and the free cores), and tell
+        ``progress.note`` which. ``client`` or a scheduler given: that cluster.
     overwrite : bool
         Replace existing solutions; otherwise an existing one is an error before
         anything runs (`~specutils_colorcal.exceptions.OutputExistsError`).
     resume : bool
         Skip frames that are ``ok`` in the existing summary and whose solution file
-        exists; redo the others (replacing their outputs).
+        exists and records the frame as it is now (each solution's ``meta`` holds its
+        input's ``input_size``, ``input_mtime`` and ``input_sha256``); redo the others
+        (replacing their outputs), a frame changed since with a note to ``progress``.
     progress : callable, optional
-        Called as ``progress(done, total, row)`` after each frame.
+        Called as ``progress(done, total, row)`` after each frame; if it has a
+        ``note(text)`` method, that receives one-line notes (where the frames run, a
+        frame calibrated again because its input changed).
     **deprecated
         The keywords of 0.1 - ``sensor``, ``reference``, ``degree``, ``method`` (a
         default calibrator), ``rows``, ``trace``, ``trace_width``, ``dispersion_axis``
@@ -389,6 +401,8 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
     ------
     ValueError
         Duplicate stems, no frames, or bad settings.
+    FrameError
+        Two frames that are one exposure (one file twice, a link, a copy of its pixels).
     TypeError
         No calibrator, or both a calibrator and ``sensor``/``reference``.
     OutputExistsError
@@ -414,6 +428,10 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
     old = deprecated_keywords("calibrate_files", deprecated, _SPELLINGS)
     calibrator = _calibrator(calibrator, old)
     client = old.get("scheduler") if client is None else client
+    if serial not in (True, False, "auto"):
+        raise ValueError(f"serial must be True, False or 'auto', got {serial!r}")
+    if serial == "auto" and (client is not None or os.environ.get("DASK_SCHEDULER_ADDRESS")):
+        serial = False  # a cluster that runs already costs no start-up
     files = [os.path.abspath(os.fspath(p)) for p in frames]
     if not files:
         raise ValueError("no frames given")
@@ -439,6 +457,7 @@ def calibrate_files(frames: Iterable[str | os.PathLike],
                     *((("reference solution", reference_solution),) if reference_solution
                       else ())],
                    [*(("solution", o) for o in outputs), ("summary", summary_path)])
+    check_distinct_exposures(files)
     if not (overwrite or resume) and out.is_dir():
         for o in outputs + [str(summary_path)]:
             check_output(o, overwrite=False)
@@ -470,8 +489,12 @@ def _run_batch(files, outputs, out, summary_path, *, client, n_workers, serial, 
     done: dict[str, dict[str, Any]] = {}
     listed: set[str] = set()
     if resume and summary_path.exists():
+        changed: dict[str, str] = {}
         earlier, done, listed = resume_state(summary_path, files, outputs,
-                                             overwrite=overwrite)
+                                             overwrite=overwrite, changed=changed)
+        for frame, reason in changed.items():
+            _note(progress, f"colorcal: {frame} changed since it was calibrated: {reason}; "
+                            "calibrating it again")
     if resume and not overwrite:  # a file the summary does not list as this frame's
         for f, o in zip(files, outputs):
             if f not in listed and os.path.lexists(o) and _solution_input(o) != f:
@@ -499,6 +522,8 @@ def _run_batch(files, outputs, out, summary_path, *, client, n_workers, serial, 
 
     startup = shutdown = 0.0
     try:
+        if serial == "auto" and todo:
+            serial, todo = _measure_first(todo, record, settings, n_workers, progress)
         if serial or not todo:
             for f, o in todo:
                 record(calibrate_frame(f, o, settings))
@@ -525,25 +550,68 @@ def _run_batch(files, outputs, out, summary_path, *, client, n_workers, serial, 
     return table
 
 
-def _solution_input(path: str) -> str | None:
-    """The input frame a solution file was fitted to (its ``meta['input']``), or None
-    when it does not open as a solution."""
+def _note(progress, text: str) -> None:
+    """Give ``text`` to ``progress.note`` when the progress callback has one."""
+    note = getattr(progress, "note", None)
+    if callable(note):
+        note(text)
+
+
+def _measure_first(todo, record, settings, n_workers, progress):
+    """Run the first frames here and choose where the rest run by their measured cost
+    (`~specutils_colorcal.batch.plan.cluster_pays`): (serial, the frames left)."""
+    from .plan import cluster_pays
+
+    if len(todo) <= 2:
+        _note(progress, f"colorcal: {len(todo)} frames: calibrating them in this process "
+                        "(a local Dask cluster's start-up would not pay for so few; give "
+                        "--n-workers N to start one)")
+    times = []
+    for f, o in todo[:2]:  # the first pays for imports and caches: the second is timed
+        row = calibrate_frame(f, o, settings)
+        times.append(float(row["elapsed"]))
+        record(row)
+    rest = todo[2:]
+    if not rest:
+        return True, rest
+    faster, t_serial, t_cluster = cluster_pays(min(times), len(rest), n_workers=n_workers)
+    where = ("a local Dask cluster" if faster
+             else "this process (give --n-workers N to start a cluster anyway)")
+    _note(progress, f"colorcal: a frame takes {min(times):.2f} s: the other {len(rest)} "
+                    f"in {where} (estimated {t_serial:.0f} s here, {t_cluster:.0f} s on a "
+                    "local cluster with its start-up)")
+    return not faster, rest
+
+
+def _solution_meta(path: str) -> dict | None:
+    """The ``meta`` of a solution file, or None when it does not open as a solution."""
     from ..solution import ColorWavelengthSolution
 
     try:
-        return str(ColorWavelengthSolution.read(path).meta.get("input", "")) or None
+        return dict(ColorWavelengthSolution.read(path).meta)
     except Exception:  # noqa: BLE001 - damaged, truncated, not ours: not a kept solution
         return None
 
 
+def _solution_input(path: str) -> str | None:
+    """The input frame a solution file was fitted to (its ``meta['input']``), or None
+    when it does not open as a solution."""
+    meta = _solution_meta(path)
+    return None if meta is None else (str(meta.get("input", "")) or None)
+
+
 def resume_state(summary_path: Path, files: list[str], outputs: list[str], *,
-                 overwrite: bool = False) -> tuple[list[dict], dict[str, dict], set[str]]:
+                 overwrite: bool = False,
+                 changed: dict | None = None) -> tuple[list[dict], dict[str, dict], set[str]]:
     """What ``resume=True`` keeps from an earlier summary: (rows of frames not in this
     run, kept as they are; rows of this run's frames already done; this run's frames
     the summary lists).
 
-    A row is done when it is ``ok`` and its solution file still opens as a solution of
-    that frame (a damaged or replaced file is calibrated again). A frame of this run with
+    A row is done when it is ``ok``, its solution file still opens as a solution of
+    that frame (a damaged or replaced file is calibrated again) and the frame is still
+    the file that solution records (its size and SHA-256,
+    `~specutils_colorcal.frames.inputs.input_changed`): a frame changed since is not
+    done, and ``changed`` (a dict, when given) receives why. A frame of this run with
     the stem of another frame of the summary would replace that frame's solution: a
     `ValueError` unless ``overwrite`` (which drops the earlier row).
     """
@@ -567,9 +635,16 @@ def resume_state(summary_path: Path, files: list[str], outputs: list[str], *,
                 "frame, use another output directory, or pass --overwrite (overwrite=True) "
                 "to replace it")
         listed.add(frame)
-        if row["status"] == "ok" and str(row.get("solution", "")) == output \
-                and _solution_input(output) == frame:
+        if row["status"] != "ok" or str(row.get("solution", "")) != output:
+            continue
+        meta = _solution_meta(output)
+        if meta is None or str(meta.get("input", "")) != frame:
+            continue
+        reason = input_changed(frame, meta)
+        if reason is None:
             done[frame] = row
+        elif changed is not None:
+            changed[frame] = reason
     return earlier, done, listed
 
 

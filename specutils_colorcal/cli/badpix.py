@@ -49,6 +49,9 @@ def _cmd_badpix(args) -> int:
 
     check_paths(args, inputs=[("DARK", d) for d in args.darks],
                 outputs=[("--output", args.output)])
+    from ..frames.inputs import check_distinct_exposures
+
+    check_distinct_exposures(args.darks, what="dark")
     if args.threshold <= 0:
         raise UsageError(f"--threshold {args.threshold:g}: give a positive number of sigma")
     from ..frames.ser import is_ser
@@ -69,7 +72,7 @@ def _cmd_badpix(args) -> int:
     header["HISTORY"] = "colorcal badpix: hot and noisy pixels of " + ", ".join(
         str(p) for p in args.darks)[:60]
     with atomic_output(args.output, overwrite=args.overwrite) as tmp:
-        fits.PrimaryHDU(mask.astype(np.uint8), header).writeto(tmp)
+        fits.PrimaryHDU(mask.astype(np.uint8), header).writeto(tmp, checksum=True)
     fraction = float(mask.mean())
     if args.json:
         print_json({"output": args.output, "n_bad": int(mask.sum()), "fraction": fraction,

@@ -23,6 +23,9 @@ def _cmd_stack(args) -> int:
     if videos and len(args.frames) > 1:
         raise UsageError("give one SER video, or FITS frames, not both or several videos "
                          f"({len(videos)} videos among {len(args.frames)} inputs)")
+    from ..frames.inputs import check_distinct_exposures
+
+    check_distinct_exposures(args.frames)
     if args.max_shift < 0:
         raise UsageError(f"--max-shift {args.max_shift}: give a number of pixels >= 0")
     for flag, value in (("--flux-tolerance", args.flux_tolerance),
