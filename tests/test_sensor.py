@@ -291,6 +291,8 @@ _QB = np.linspace(0.2, 0.01, _LAM.size)
      "duplicate wavelength 470"),
     ({"wavelength": _LAM, "R": np.r_[_QR[:3], -0.01, _QR[4:]], "G": _QG}, {"wavelength": u.nm},
      "negative QE at 4650 Angstrom"),
+    ({"wavelength": _LAM, "R": _QR * 1e300, "G": _QG}, {"wavelength": u.nm},
+     "'R' reaches 3e\\+299 at 6500 Angstrom; QE is 0-1 or a common relative scale"),
     ({"wavelength": _LAM, "R": _QR}, {"wavelength": u.nm}, "at least two colours"),
     ({"wavelength": _LAM, "R": _QR, "G": np.array(["x"] * _LAM.size)}, {"wavelength": u.nm},
      "'G' is not numeric"),

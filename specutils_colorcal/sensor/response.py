@@ -42,6 +42,11 @@ __all__ = ["SensorResponse", "available_sensors", "resolve_sensor"]
 _BAYER_LETTERS = ("R", "G", "G1", "G2", "B")
 
 
+#: The largest QE value a table may hold: 0-1, or a common relative scale (percent,
+#: relative counts) - not values whose squares overflow.
+QE_SCALE_LIMIT = 1e6
+
+
 class SensorResponse:
     """Quantum efficiency per colour of a sensor, and its colour fractions.
 
@@ -127,6 +132,12 @@ class SensorResponse:
                     f"{label}: column {color!r} has negative QE at {where:g} Angstrom; "
                     "QE must be >= 0"
                 )
+            if arr.size and arr.max() > QE_SCALE_LIMIT:
+                where = lam[np.argmax(arr)]
+                raise SensorFileError(
+                    f"{label}: column {color!r} reaches {arr.max():g} at {where:g} Angstrom; "
+                    "QE is 0-1 or a common relative scale (percent, counts) below "
+                    f"{QE_SCALE_LIMIT:g}: divide the columns by their maximum")
             curves[str(color)] = arr
         unc = None
         if uncertainty is not None:
