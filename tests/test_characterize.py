@@ -258,7 +258,10 @@ def test_continuum_bad_columns_masked(small_frames, neon, kai_sensor, kind):
     bad.data[:, 300:320] = value
     with pytest.warns(ColorCalWarning, match="dropped"):
         res = characterize_sensor(arc.ccd, bad, line_list=neon, line_search=SEARCH_A2)
-    assert res.n_masked == 40  # 20 columns x 2 colour samples
+    if kind == "nan":
+        assert res.n_masked == 40  # 20 columns x 2 colour samples
+    else:  # the saturated block is also a compact bright patch: masked with its margin
+        assert 40 <= res.n_masked <= 100
     sel = _band(res)
     assert np.abs(res.fraction - kai_sensor.color_fraction(res.wavelength))[:, sel].max() < 0.005
 

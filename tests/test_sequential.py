@@ -281,7 +281,7 @@ def test_cli_errors(tmp_path, capsys, filters, truth):
     status = main(["calibrate", paths[0], paths[0], "--filters", fpath,
                    "--reference", "4700,7000"])
     err = capsys.readouterr().err
-    assert status == 2 and "both through filter 'B'" in err
+    assert status == 2 and "given twice" in err  # one exposure twice, refused first
     status = main(["calibrate", *paths, "--reference", "4700,7000"])
     assert status == 2 and "--sensor" in capsys.readouterr().err
 

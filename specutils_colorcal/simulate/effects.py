@@ -199,7 +199,7 @@ def color_shifts(sensor, color_shift, n: int) -> dict:
     >>> from specutils_colorcal import SensorResponse
     >>> from specutils_colorcal.simulate.effects import color_shifts
     >>> s = color_shifts(SensorResponse.builtin("kai11002-like"), {"R": 1 * u.nm}, 5)
-    >>> list(s), s["R"].tolist()
+    >>> list(s), [round(float(v), 9) for v in s["R"]]
     (['R'], [10.0, 2.5, 0.0, 2.5, 10.0])
     """
     terms = [] if sensor.position is None else [sensor.position]
