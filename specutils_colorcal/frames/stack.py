@@ -243,21 +243,29 @@ class _Frames:
 
 
 # ---------------------------------------------------------------------- measuring
-def _straightened(data, centre, reach):
-    """Pair sums ``d[r] + d[r + 1]`` at rows ``rint(centre) + k`` (k = -reach..reach - 1)
-    of every column: (sums, shape (2 reach, columns); the pairs' offsets from ``centre``)."""
-    ny, nx = data.shape
+def _pair_index(shape, centre, reach):
+    """(flat index of each pair's first row, rows off the frame, the pairs' offsets from
+    ``centre``) of `_straightened` for a frame of ``shape``."""
+    ny, nx = shape
     base = np.rint(centre).astype(np.intp)
     k = np.arange(-reach, reach)
     rows = base[None, :] + k[:, None]
     ok = (rows >= 0) & (rows + 1 < ny)
     np.clip(rows, 0, ny - 2, out=rows)
-    index = rows * nx + np.arange(nx)[None, :]
-    flat = np.ascontiguousarray(data).ravel()
-    pairs = flat.take(index) + flat.take(index + nx)
-    if not ok.all():
-        pairs[~ok] = np.nan
-    return pairs, rows + 0.5 - centre[None, :]
+    return rows * nx + np.arange(nx)[None, :], ~ok, rows + 0.5 - centre[None, :]
+
+
+def _straightened(data, centre, reach, index=None):
+    """Pair sums ``d[r] + d[r + 1]`` at rows ``rint(centre) + k`` (k = -reach..reach - 1)
+    of every column: (sums, shape (2 reach, columns); the pairs' offsets from ``centre``).
+    ``index``: `_pair_index` of the same arguments, computed once for many frames."""
+    ny, nx = data.shape
+    flat, off, pos = _pair_index(data.shape, centre, reach) if index is None else index
+    data = np.ascontiguousarray(data).ravel()
+    pairs = data.take(flat) + data.take(flat + nx)
+    if off.any():
+        pairs[off] = np.nan
+    return pairs, pos
 
 
 def _centroid(profile, pos, sigma, *, peak: bool = False):
@@ -289,36 +297,39 @@ def _bin_flux(pairs, pos, sigma, edges):
     ``pos``), all bins at once; the background is the mean beyond 4 sigma (each point a
     mean over the bin's columns)."""
     nan = np.isnan(pairs).any()
-    mean = np.nanmean if nan else np.mean
+    width = np.diff(edges)
     with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows
-        profiles = np.stack([mean(pairs[:, a:b], axis=1)
-                             for a, b in zip(edges[:-1], edges[1:])])
-        offsets = np.stack([pos[:, a:b].mean(axis=1)
-                            for a, b in zip(edges[:-1], edges[1:])])
+        if nan:
+            profiles = np.stack([np.nanmean(pairs[:, a:b], axis=1)
+                                 for a, b in zip(edges[:-1], edges[1:])])
+        else:  # the bins' sums in one pass
+            profiles = (np.add.reduceat(pairs, edges[:-1], axis=1) / width).T
+        offsets = (np.add.reduceat(pos, edges[:-1], axis=1) / width).T
         usable = np.isfinite(profiles)
         outer = usable & (np.abs(offsets) >= 4 * sigma)
         background = (np.sum(np.where(outer, profiles, 0.0), axis=1)
                       / np.count_nonzero(outer, axis=1))
         inner = usable & (np.abs(offsets) <= 3 * sigma)
         excess = np.where(inner, profiles - background[:, None], 0.0)
-        flux = np.sum(excess, axis=1) * np.diff(edges)  # rows in two pairs, half the columns
-        sky = background * np.count_nonzero(inner, axis=1) * np.diff(edges)
+        flux = np.sum(excess, axis=1) * width  # rows in two pairs, half the columns
+        sky = background * np.count_nonzero(inner, axis=1) * width
     bad = (~np.isfinite(background) | (np.count_nonzero(outer, axis=1) < 3)
            | (np.count_nonzero(usable, axis=1) < 6))
     return np.where(bad, np.nan, flux), np.where(bad, np.nan, sky)
 
 
-def _measure(band, centre, sigma, reach, wide, edges, step):
+def _measure(band, centre, sigma, reach, wide, edges, step, index=None):
     """(offset of the frame's trace from ``centre``, flux in each bin of ``edges``) of the
     rows ``band``; offset NaN when no trace is seen. The trace is looked for ``wide`` rows
     about ``centre`` in every ``step``-th column (an even step: columns of one parity, so
     every pair sum holds the same two colours wherever the trace lies), its flux summed
-    ``reach`` rows about it in every other column (times 2)."""
+    ``reach`` rows about it in every other column (times 2); ``index``: the `_pair_index`
+    of that search, the same for every frame."""
     sub, sub_centre = band[:, ::step], centre[::step]
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows
-        pairs, pos = _straightened(sub, sub_centre, wide)
+        pairs, pos = _straightened(sub, sub_centre, wide, index)
         grid = np.nanmean(pairs, axis=1) if np.isnan(pairs).any() else pairs.mean(axis=1)
     offset, _ = _centroid(grid, np.mean(pos, axis=1), sigma, peak=True)
     if not np.isfinite(offset):
@@ -388,9 +399,11 @@ def _measure_all(frames, centre, sigma, max_shift, tick):
     offset, bins = np.full(n, np.nan), np.full((n, _N_BINS), np.nan)
     sky = np.full((n, _N_BINS), np.nan)
     step = 2 * max(1, nx // 512)
+    search = centre[::step] - lo
+    index = _pair_index((hi - lo, search.size), search, wide)
     for k in range(n):
         offset[k], bins[k], sky[k] = _measure(frames.rows(k, lo, hi), centre - lo, sigma,
-                                              reach, wide, edges, step)
+                                              reach, wide, edges, step, index)
         tick()
     return _Measured(offset, np.sum(bins, axis=1), bins, sky), edges
 
