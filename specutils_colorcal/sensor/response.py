@@ -42,8 +42,8 @@ __all__ = ["SensorResponse", "available_sensors", "resolve_sensor"]
 _BAYER_LETTERS = ("R", "G", "G1", "G2", "B")
 
 
-#: The largest QE value a table may hold: 0-1, or a common relative scale (percent,
-#: relative counts) - not values whose squares overflow.
+#: The largest QE value a sensor table (a file) may hold: 0-1, or a common relative
+#: scale (percent, relative counts) - not values whose squares overflow.
 QE_SCALE_LIMIT = 1e6
 
 
@@ -132,12 +132,6 @@ class SensorResponse:
                     f"{label}: column {color!r} has negative QE at {where:g} Angstrom; "
                     "QE must be >= 0"
                 )
-            if arr.size and arr.max() > QE_SCALE_LIMIT:
-                where = lam[np.argmax(arr)]
-                raise SensorFileError(
-                    f"{label}: column {color!r} reaches {arr.max():g} at {where:g} Angstrom; "
-                    "QE is 0-1 or a common relative scale (percent, counts) below "
-                    f"{QE_SCALE_LIMIT:g}: divide the columns by their maximum")
             curves[str(color)] = arr
         unc = None
         if uncertainty is not None:
@@ -484,6 +478,14 @@ class SensorResponse:
                     f"{source}: column {c!r} is zero at every wavelength: that colour "
                     "detects no light, so a fit with it has no meaning; fix the column or "
                     "drop it")
+            peak = np.nanmax(values) if values.size else 0.0
+            if peak > QE_SCALE_LIMIT:
+                where = float(u.Quantity(col)[np.nanargmax(values)].to_value(
+                    u.AA, equivalencies=u.spectral()))
+                raise SensorFileError(
+                    f"{source}: column {c!r} reaches {peak:g} at {where:g} Angstrom; "
+                    "QE is 0-1 or a common relative scale (percent, counts) below "
+                    f"{QE_SCALE_LIMIT:g}: divide the columns by their maximum")
         unc = {c[:-4]: np.asarray(table[c], dtype=float) for c in table.colnames
                if c.endswith("_err") and c[:-4] in qe}
         meta = {k: v for k, v in table.meta.items() if k != "name"}
