@@ -50,33 +50,12 @@ N_COLUMNS, N_ROWS, TRACE_ROWS = 4008, 2672, 64
 
 
 def write_frames(directory: Path, n_frames: int, seed: int = 1) -> tuple[list[str], slice]:
-    """Simulate one noiseless frame and write ``n_frames`` noisy uint16 copies.
+    """Simulate one noiseless full-size frame and write ``n_frames`` noisy uint16 copies.
 
     Each copy gets its own shot and read noise (a Gaussian approximation drawn per
     frame), so every file is a valid, independent calibration input.
     """
-    from specutils_colorcal import SensorResponse
-    from specutils_colorcal.detector import KAI11002
-    from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
-
-    sensor = SensorResponse.builtin("kai11002-like")
-    truth = distorted_solutions(1, N_COLUMNS, seed=seed)[0]
-    sim = simulate_bayer_frame(sensor, truth, KAI11002, n_rows=N_ROWS,
-                               trace_sigma=TRACE_ROWS / 8.0, seed=seed, noise=False)
-    expected = np.asarray(sim.ccd.data, dtype=np.float32)  # ADU
-    gain, read_noise = KAI11002.gain, KAI11002.read_noise
-    sigma = np.sqrt(expected / gain + (read_noise / gain) ** 2).astype(np.float32)
-    header = fits.Header({k: v for k, v in sim.ccd.meta.items()})
-    rng = np.random.default_rng(seed)
-    paths = []
-    for i in range(n_frames):
-        noisy = expected + sigma * rng.standard_normal(expected.shape, dtype=np.float32)
-        data = np.clip(np.rint(noisy), 0, KAI11002.max_adu).astype(np.uint16)
-        header["DATE-OBS"] = f"2026-03-01T{i // 60:02d}:{i % 60:02d}:00"
-        path = directory / f"frame{i:03d}.fits"
-        fits.PrimaryHDU(data, header).writeto(path)
-        paths.append(str(path))
-    return paths, sim.trace_rows
+    return write_small_frames(directory, n_frames, N_COLUMNS, N_ROWS, seed)
 
 
 def _cli_batch(paths, rows, out: Path, mode: list[str]) -> tuple[float, list[str]]:
@@ -140,7 +119,8 @@ def break_even(paths, rows, tmp: Path, counts: list[int], workers: int,
 def write_small_frames(directory: Path, n_frames: int, columns: int, rows: int,
                        seed: int = 1) -> tuple[list[str], slice]:
     """``n_frames`` noisy uint16 frames of ``columns`` x ``rows`` (the trace across the
-    middle rows), each with its own noise, as `write_frames` does."""
+    middle rows, its sigma an eighth of the rows up to 64 - 8 rows for the full-size
+    frames, ``TRACE_ROWS`` / 8), each with its own shot and read noise."""
     from specutils_colorcal import SensorResponse
     from specutils_colorcal.detector import KAI11002
     from specutils_colorcal.simulate import distorted_solutions, simulate_bayer_frame
