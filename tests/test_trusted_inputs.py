@@ -287,3 +287,23 @@ def test_the_batch_command_measures_by_default(tmp_path, kai_sensor, capsys, mon
     code, _, err = _run(capsys, "batch", *frames, *_CAL, "--output-dir", tmp_path / "out")
     assert code == EXIT_OK, err
     assert "colorcal: a frame takes" in err and "the other 1 in this process" in err
+
+
+def test_busy_now_counts_the_processes_running_now():
+    """Two busy processes are seen at once (the 1-minute load average would take a
+    minute to show them, and as long to forget a cluster just shut down)."""
+    import subprocess
+    import sys
+    import time
+
+    from specutils_colorcal.batch.plan import busy_now
+
+    spin = [subprocess.Popen([sys.executable, "-c", "import time\nt = time.time() + 5\n"
+                              "while time.time() < t: pass"]) for _ in range(2)]
+    try:
+        time.sleep(0.3)
+        assert busy_now(samples=7, interval=0.02) >= 2
+    finally:
+        for p in spin:
+            p.kill()
+            p.wait()

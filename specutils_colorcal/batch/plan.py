@@ -14,8 +14,12 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import time
+
+import numpy as np
 
 __all__ = ["SERIAL_BELOW", "CLUSTER_OVERHEAD_S", "PARALLEL_EFFICIENCY", "CLUSTER_MARGIN",
+           "busy_now",
            "ExecutionPlan",
            "plan_execution", "cluster_pays"]
 
@@ -138,8 +142,8 @@ def cluster_pays(frame_seconds: float, remaining: int, *, n_workers: int | None 
     This process would take ``frame_seconds x remaining``. A cluster takes its start-up,
     warm-up and shutdown (``overhead`` seconds) plus that time shared among the workers
     that have a core to run on: ``n_workers`` (default the usable cores), at most the
-    cores not busy with other processes (``cores`` less the 1-minute ``load`` average
-    beyond this process's own), each turning `PARALLEL_EFFICIENCY` of a core into frames.
+    cores not busy with other processes (``cores`` less the ``load`` beyond this
+    process's own), each turning `PARALLEL_EFFICIENCY` of a core into frames.
     The cluster is faster when its estimate is below `CLUSTER_MARGIN` x the serial one.
 
     Parameters
@@ -150,8 +154,8 @@ def cluster_pays(frame_seconds: float, remaining: int, *, n_workers: int | None 
     remaining : int
         Frames still to do.
     n_workers, cores, load : optional
-        Workers of the cluster, usable cores, the 1-minute load average (default: the
-        machine's, ``os.getloadavg``).
+        Workers of the cluster, usable cores, the processes running now, this one
+        included (default: `busy_now`).
     overhead : float
         Start-up, warm-up and shutdown of the cluster in seconds.
 
@@ -175,16 +179,35 @@ def cluster_pays(frame_seconds: float, remaining: int, *, n_workers: int | None 
     """
     cores = _usable_cores() if cores is None else int(cores)
     if load is None:
-        try:
-            load = os.getloadavg()[0]
-        except (AttributeError, OSError):  # pragma: no cover - Windows
-            load = 1.0
+        load = busy_now()
     workers = cores if n_workers is None else int(n_workers)
     free = max(1.0, cores - max(0.0, float(load) - 1.0))
     speedup = max(1.0, min(float(workers), free) * PARALLEL_EFFICIENCY)
     serial = float(frame_seconds) * int(remaining)
     cluster = float(overhead) + serial / speedup
     return cluster < CLUSTER_MARGIN * serial, serial, cluster
+
+
+def busy_now(samples: int = 5, interval: float = 0.05) -> float:
+    """The processes running on the machine now, this one included: the median of a few
+    reads of the kernel's count of runnable tasks (``/proc/loadavg``), which, unlike the
+    1-minute load average, does not still count work that ended a minute ago (a cluster
+    just shut down). Elsewhere the 1-minute load average."""
+    counts = []
+    for k in range(int(samples)):
+        try:
+            with open("/proc/loadavg") as status:
+                counts.append(int(status.read().split()[3].split("/")[0]))
+        except (OSError, IndexError, ValueError):
+            break
+        if k + 1 < samples:
+            time.sleep(interval)
+    if counts:
+        return float(np.median(counts))
+    try:
+        return float(os.getloadavg()[0])
+    except (AttributeError, OSError):  # pragma: no cover - Windows
+        return 1.0
 
 
 def _usable_cores() -> int:
