@@ -36,15 +36,17 @@ __all__ = ["SERIAL_BELOW", "CLUSTER_OVERHEAD_S", "PARALLEL_EFFICIENCY", "CLUSTER
 SERIAL_BELOW = 128
 
 #: Seconds a local cluster of worker processes takes to start, warm up and shut down
-#: (measured with 2 workers on a 2-core machine at a load average of 3: 7.7 s to start
-#: and warm up, 1.3 s to close; docs/benchmarks.rst, "The default mode of batch").
-CLUSTER_OVERHEAD_S = 10.0
+#: on cores that are free (measured with 2 workers on an idle 2-core machine: about 3 s
+#: to start and warm up, 0.8 s to close; 7.7 s and 1.3 s at a load average of 3, where
+#: the busy cores already keep the cluster out; docs/benchmarks.rst, "The default mode
+#: of batch").
+CLUSTER_OVERHEAD_S = 4.0
 
 #: The share of a free core a cluster worker turns into frames: the scheduler and the
 #: client run beside the workers, and each task travels to and from a worker (a worker's
 #: frame took 1.3-2 x as long as in the serial process on a busy 2-core machine; on an
 #: idle one 2 workers did 1.36-1.55 x the serial rate: 0.68-0.77 each, docs/benchmarks.rst).
-PARALLEL_EFFICIENCY = 0.7
+PARALLEL_EFFICIENCY = 0.75
 
 #: A cluster is started only when its estimate is below this share of the serial one: a
 #: small estimated gain is not worth the risk of a slower batch.
@@ -168,7 +170,7 @@ def cluster_pays(frame_seconds: float, remaining: int, *, n_workers: int | None 
     Examples
     --------
     >>> from specutils_colorcal.batch.plan import cluster_pays
-    >>> cluster_pays(0.17, 998, n_workers=2, cores=2, load=1.0)[0]   # 170 s vs 131 s
+    >>> cluster_pays(0.17, 998, n_workers=2, cores=2, load=1.0)[0]   # 170 s vs 117 s
     True
     >>> cluster_pays(0.17, 998, n_workers=2, cores=2, load=3.0)[0]   # others' work
     False
