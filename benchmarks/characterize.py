@@ -33,19 +33,20 @@ camera model that is not the user's unit. Spectrograph A (4000-7000 Angstrom ove
 5000 columns, 32 rows, R ~ 500 = FWHM 18.3 px, or R ~ 3000 = FWHM 3.1 px) takes a
 neon arc (the built-in list; relative intensities from its ``intensity`` column when
 the list has one, else drawn uniformly in 0.3-1), a mercury arc (Hg I vacuum lines
-and intensities below) moved by 0.7 pixel (flexure between frames), and ten
-3200 K halogen exposures at 90 % of the well, all blurred by the same line-spread
+and intensities below) moved by 0.7 pixel (flexure between frames), and twenty
+(``--continuum``) 3200 K halogen exposures at 90 % of the well, all blurred by the same line-spread
 function; ``characterize_sensor(arcs=..., prior=...)``, no reference. Then 10 fresh
 6000 K lamp frames of spectrograph B (the paper's 4700-7000 Angstrom over 4008
 columns, 64 rows, randomly distorted: another dispersion and offset) are calibrated
 with the true curves, the refined ones and the prior alone. Printed per case: λ(x)
 rms error over the constrained span (median over frames; with the true curves: the
 frames' photon noise), the characterisation's own share (refined minus true curves
-on the same frames), the zero-point z-scores' RMS against ``rv_accuracy``, the
+on the same frames) and the share the file's own errors predict, the zero-point
+z-scores' RMS against ``rv_accuracy``, the
 systematic zero-point error (refined minus true, mean over frames) against the
 file's own systematic budget, and the constrained-span warnings calibrate gave.
 
-Run: python benchmarks/characterize.py --lamps [--repeats 3] [--frames 10]
+Run: python benchmarks/characterize.py --lamps [--repeats 3] [--frames 10] [--continuum 20]
 """
 
 from __future__ import annotations
@@ -133,6 +134,8 @@ def main(argv=None):
     ap.add_argument("--budget-frames", type=int, default=5)
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--lamps", action="store_true", help="the lamps-people-own benchmark")
+    ap.add_argument("--continuum", type=int, default=N_CONTINUUM,
+                    help="--lamps: halogen exposures per characterisation")
     ap.add_argument("--repeats", type=int, default=3, help="--lamps: characterisations per "
                     "case (independent noise)")
     args = ap.parse_args(argv)
@@ -209,7 +212,7 @@ MERCURY = Table({"wavelength": [4047.708, 4078.988, 4359.560, 5462.268, 5771.210
                  "intensity": [12902.0, 884.0, 38125.0, 28377.0, 5510.0, 6029.0]},
                 meta={"name": "mercury", "medium": "vacuum"})
 A_PIXELS, A_LO, A_HI = 5000, 4000.0, 7000.0
-N_CONTINUUM = 10
+N_CONTINUUM = 20
 B_REF = [4700.0, 7000.0] * u.AA
 
 
@@ -219,7 +222,7 @@ def _intensities(table, rng):
     return rng.uniform(0.3, 1.0, len(table))
 
 
-def lamp_frames(truth, resolution, lists, seed):
+def lamp_frames(truth, resolution, lists, seed, n_continuum=N_CONTINUUM):
     """Arcs (one per list; the second moved by 0.7 px) and the continua of A."""
     lam = linear_reference(A_PIXELS, A_LO * u.AA, A_HI * u.AA)
     disp = (A_HI - A_LO) / (A_PIXELS - 1)
@@ -235,7 +238,7 @@ def lamp_frames(truth, resolution, lists, seed):
         arcs.append((sim.ccd, table))
     blurred = lsf_blurred_response(truth, sigma * disp * u.AA, temperature=3200 * u.K)
     cont = [simulate_bayer_frame(blurred, lam, KAI11002, n_rows=32, temperature=3200 * u.K,
-                                 fill_fraction=0.9, rng=rng).ccd for _ in range(N_CONTINUUM)]
+                                 fill_fraction=0.9, rng=rng).ccd for _ in range(n_continuum)]
     return lam, fwhm_px, arcs, cont
 
 
@@ -259,16 +262,17 @@ def _rms(values, sel):
     return float(np.sqrt(np.mean(values[sel] ** 2)))
 
 
-def lamps_case(truth, prior, lists, resolution, frames, truths, sols_true, seed):
+def lamps_case(truth, prior, lists, resolution, frames, truths, sols_true, seed,
+               n_continuum=N_CONTINUUM):
     """One characterisation and its calibrations of B: the row's numbers."""
-    lam_a, fwhm_px, arcs, cont = lamp_frames(truth, resolution, lists, seed)
+    lam_a, fwhm_px, arcs, cont = lamp_frames(truth, resolution, lists, seed, n_continuum)
     t0 = time.perf_counter()
     res = characterize_sensor(arcs=arcs, continuum=cont, prior=prior)
     t_char = time.perf_counter() - t0
     lo, hi = res.constrained_range.to_value(u.AA)
     arc_err = float(np.abs(res.arc_solution.wavelength() - lam_a).max().to_value(u.AA))
     sols, notes = _calibrate_b(res.sensor, frames, truths)
-    rms, share, z, dz, sys_ = [], [], [], [], []
+    rms, share, pred, z, dz, sys_ = [], [], [], [], [], []
     for sol, ref, t in zip(sols, sols_true, truths):
         if sol is None or ref is None:
             continue
@@ -277,13 +281,15 @@ def lamps_case(truth, prior, lists, resolution, frames, truths, sols_true, seed)
         lf, l0 = sol.wavelength().to_value(u.AA), ref.wavelength().to_value(u.AA)
         rms.append(_rms(lf - lt, sel))
         share.append(_rms(lf - l0, sel))
+        pred.append(_rms(sol.wavelength_uncertainty(kind="systematic").to_value(u.AA), sel))
         zp = velocity_zero_point(sol.wavelength(), t).to_value(u.m / u.s)
         zp0 = velocity_zero_point(ref.wavelength(), t).to_value(u.m / u.s)
         z.append(zp / sol.rv_accuracy.to_value(u.m / u.s))
         dz.append(zp - zp0)
         sys_.append(sol.budget()["systematic_m_s"])
     return {"res": res, "fwhm": fwhm_px, "t": t_char, "arc_err": arc_err, "span": (lo, hi),
-            "rms": np.median(rms), "share": np.median(share), "z": np.asarray(z),
+            "rms": np.median(rms), "share": np.median(share), "pred": np.median(pred),
+            "z": np.asarray(z),
             "sys_err": float(np.mean(dz)), "sys": float(np.mean(sys_)),
             "failed": sum(s is None for s in sols), "notes": notes,
             "n_used": res.arc_solution.n_lines}
@@ -320,6 +326,7 @@ def lamps_main(args):
     n_all = args.frames * args.repeats
     print("Truth: Canon EOS 5D Mark II (rawtoaces-data); prior: a perturbed copy (2 % gain, "
           "3 % tilt, 5 A shift, +-5 % ripple of 300 A per channel)")
+    print(f"Spectrograph A: {args.continuum} halogen exposures per characterisation")
     print(f"Spectrograph B: {args.frames} fresh 6000 K frames per characterisation, 4700-7000 "
           "A over 4008 px (distorted), 64 rows")
     print(f"  true curves ({n_all} frames): lambda(x) rms (photon noise) median "
@@ -331,20 +338,21 @@ def lamps_main(args):
     cases = [("Ne + Hg", [neon, MERCURY], 500), ("Ne + Hg", [neon, MERCURY], 3000),
              ("Ne", [neon], 500), ("Ne", [neon], 3000)]
     print(f"\n{'lamps':8s} {'R':>5s} {'FWHM':>6s} {'span (A)':>13s} {'lines':>5s} "
-          f"{'arc max':>8s} {'rms':>7s} {'share':>7s} {'z rms':>6s} {'sys err':>8s} "
+          f"{'arc max':>8s} {'rms':>7s} {'share':>7s} {'pred':>6s} {'z rms':>6s} {'sys err':>8s} "
           f"{'budget':>7s} {'t (s)':>6s}  warnings on B")
     for name, lists, resolution in cases:
         zs, sys_z = [], []
         for k in range(args.repeats):
             truths, frames, sols_true = sets[k][:3]
             row = lamps_case(truth, prior, lists, resolution, frames, truths, sols_true,
-                             args.seed + 100 * k + resolution)
+                             args.seed + 100 * k + resolution, args.continuum)
             zs.append(row["z"])
             sys_z.append(row["sys_err"] / row["sys"])
             lo, hi = row["span"]
             print(f"{name:8s} {resolution:5d} {row['fwhm']:5.1f}p {lo:6.0f}-{hi:6.0f} "
                   f"{row['n_used']:5d} {row['arc_err']:7.4f}A {row['rms']:6.3f}A "
-                  f"{row['share']:6.3f}A {np.sqrt(np.mean(row['z'] ** 2)):6.2f} "
+                  f"{row['share']:6.3f}A {row['pred']:5.3f}A "
+                  f"{np.sqrt(np.mean(row['z'] ** 2)):6.2f} "
                   f"{row['sys_err']:7.0f}  {row['sys']:6.0f}  {row['t']:6.1f}  "
                   f"{'; '.join(sorted(row['notes'])) or '-'}"
                   + (f" ({row['failed']} failed)" if row["failed"] else ""))
@@ -353,7 +361,9 @@ def lamps_main(args):
               f" systematic / budget per characterisation: "
               f"{', '.join(f'{v:+.2f}' for v in sys_z)}")
     print("\nrms: lambda(x) - truth over the constrained span, median over frames; share: "
-          "refined minus true curves on the same frames (rms over the span, median); z: "
+          "refined minus true curves on the same frames (rms over the span, median); pred: "
+          "the share the file's own errors predict (rms of the solutions' systematic "
+          "lambda(x) sigma over the span, median); z: "
           "zero point / rv_accuracy; sys err: mean zero-point difference to the true curves "
           "(m/s), budget: the file's systematic (m/s); arc max: |lambda(x) - truth| of the "
           "arc solution on A")

@@ -26,7 +26,11 @@ Where the continuum measures the colours, the data fix the correction; beyond, i
 the prior's, and its posterior uncertainty - the file's ``<colour>_err`` - grows
 towards ``correction_sigma`` of the QE. The arc solution's own wavelength error is
 added where it exceeds its smallest value (outside the lines' span the polynomial
-extrapolates), its smallest value is the file's ``wavelength_scale_err``.
+extrapolates), its smallest value is the file's ``wavelength_scale_err``. The errors'
+long-range part - correlated over far more than the local ``err_correlation_length``
+- is written as explicit smooth modes (``err_smooth_modes``,
+`specutils_colorcal.sensor.smooth_modes`), so a zero point averaged over the whole
+range is not given an error averaged down.
 """
 
 from __future__ import annotations
@@ -40,10 +44,16 @@ from scipy.interpolate import BSpline
 
 from .._utils.validation import as_quantity, positive_float
 from ..sensor import SensorResponse, resolve_sensor
+from ..sensor.smooth_modes import SMOOTH_MODES_KEY, project_smooth
 from ..sensor.uncertainty import ERR_CORRELATION_KEY, SCALE_ERR_KEY
 from .arc import COLORS, sorted_by_wavelength
 from .lines import FWHM_PER_SIGMA
 from .response import CharacterizationResult, ColorSpline, column_table
+
+#: Legendre degree of the smooth error modes a refined file carries (scales of
+#: ~(range / degree) ≈ 140 Å over a 3400 Å table; a calibration's λ(x) sees only
+#: smoother errors than that).
+SMOOTH_DEGREE = 24
 
 __all__ = ["PriorRefinement", "as_prior", "refine_prior", "refined_response",
            "refined_sampler", "from_prior"]
@@ -375,6 +385,9 @@ def refine_prior(samples, arc, prior: PriorRefinement, step, gain, rn, n_exp):
             "measured_range": [f"{lo_d:.2f} Angstrom", f"{hi_d:.2f} Angstrom"],
             SCALE_ERR_KEY: f"{np.sqrt(scale_var):.6g} Angstrom"}
     meta[ERR_CORRELATION_KEY] = f"{_correlation_length(rows, cov, grid, inside):.6g} Angstrom"
+    # the errors' long-range part (shifts, the regularised correction) as explicit modes
+    meta[SMOOTH_MODES_KEY] = project_smooth(rows, cov, grid, np.sqrt(var_ln), COLORS,
+                                            SMOOTH_DEGREE).to_meta()
     extra = {"problem": prob, "params": p, "cov": cov, "splines": splines, "peak": peak,
              "model": model, "chi2": chi2, "fraction_err": frac_err}
     return grid, qe / peak, np.sqrt(qe_err2) / peak, meta, extra

@@ -31,6 +31,7 @@ from .._utils.validation import as_wavelength_angstrom
 from ..exceptions import SensorFileError
 from . import library
 from .position import META_KEY, PositionResponse
+from .smooth_modes import SmoothModes, smooth_modes_from_meta
 from .uncertainty import (ERR_CORRELATION_KEY, SCALE_ERR_KEY, constrained_span,
                           order_filter_cut_on, uncertainty_length)
 
@@ -161,6 +162,7 @@ class SensorResponse:
         if note is not None:
             self.meta["trimmed"] = note
         self._position = _position_term(self.meta, label)
+        self._smooth = smooth_modes_from_meta(self.meta, tuple(self._qe), label)
         #: The file the response was read from (set by `read`), named in error messages.
         self.source: str | None = None
         from scipy.interpolate import PchipInterpolator
@@ -219,6 +221,13 @@ class SensorResponse:
         """Correlation length of the QE errors along λ (Å), or None (independent at
         each tabulated wavelength). From the table meta ``err_correlation_length``."""
         return None if self._corr is None else self._corr * u.AA
+
+    @property
+    def smooth_modes(self) -> SmoothModes | None:
+        """The long-range part of the QE errors as explicit smooth modes
+        (`~specutils_colorcal.sensor.smooth_modes.SmoothModes`, from the meta
+        ``err_smooth_modes`` a refined characterisation writes), or None."""
+        return self._smooth
 
     @property
     def constrained_range(self) -> u.Quantity | None:

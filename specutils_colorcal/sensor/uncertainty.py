@@ -143,6 +143,10 @@ def error_fingerprint(sensor) -> str:
             h.update(np.ascontiguousarray(err).tobytes())
     for value in (sensor.correlation_length, sensor.wavelength_scale_uncertainty):
         h.update(repr(None if value is None else float(value.to_value(u.AA))).encode())
+    smooth = getattr(sensor, "smooth_modes", None)
+    if smooth is not None:  # (files without them keep their fingerprint)
+        h.update(np.ascontiguousarray(smooth.coefficients).tobytes())
+        h.update(repr((smooth.lo, smooth.hi, smooth.degree, smooth.colors)).encode())
     position = getattr(sensor, "position", None)
     if position is not None:  # (files without one keep their fingerprint)
         h.update(repr(sorted(position.to_meta().items())).encode())
@@ -159,7 +163,10 @@ def error_modes(sensor, columns, lo: float, hi: float
     the correlation ``exp(-(λᵢ - λₖ)² / (2 L²))``; without a correlation length
     ``w`` is the identity (independent errors). Each mode is local and has a fixed
     identity (colour, tabulated wavelength), so solutions over different ranges with
-    the same file share the modes they both reach.
+    the same file share the modes they both reach. A file with smooth modes
+    (`~specutils_colorcal.sensor.smooth_modes`, meta ``err_smooth_modes``) adds them
+    after the local ones (identities ``len(sensor.colors) * n_table + k``), and the
+    local modes carry only the variance the smooth ones leave.
 
     Parameters
     ----------
@@ -207,14 +214,22 @@ def error_modes(sensor, columns, lo: float, hi: float
         weights = (w_all[:, centres] / norm[:, None]).T                   # (J, N)
     else:
         weights = (lam[centres][:, None] == grid[None, :]).astype(float)
+    smooth = getattr(sensor, "smooth_modes", None)
     out, ids = [], []
+    glob = np.zeros((0 if smooth is None else smooth.n_modes, len(columns), grid.size))
     for c, column in enumerate(columns):
         sigma = sensor.qe_uncertainty(column)[keep]
+        if smooth is not None:  # the smooth modes explain part of the variance
+            glob[:, c, :] = smooth.relative(grid, column) * sensor.qe_table(column)[keep]
+            sigma = np.sqrt(np.clip(sigma**2 - np.sum(glob[:, c, :] ** 2, axis=0), 0.0, None))
         vectors = weights * sigma[None, :]
         used = np.any(vectors != 0, axis=1)
         block = np.zeros((int(used.sum()), len(columns), grid.size))
         block[:, c, :] = vectors[used]
         out.append(block)
         ids.append(sensor.colors.index(column) * lam.size + centres[used])
+    if smooth is not None:  # identities after every local mode's
+        out.append(glob)
+        ids.append(len(sensor.colors) * lam.size + np.arange(smooth.n_modes))
     modes = np.concatenate(out) if out else np.zeros((0, len(columns), grid.size))
     return grid, modes, np.concatenate(ids).astype(int) if ids else np.zeros(0, int)
