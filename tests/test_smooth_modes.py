@@ -96,3 +96,14 @@ def test_project_smooth_keeps_a_long_range_error_and_drops_a_local_one():
     mean = m.relative(grid, "G").mean(axis=1)
     # the mean's variance: the offset's 1e-4 plus the local errors' averaged down
     assert np.sum(mean**2) == pytest.approx(1e-4 + 4e-4 / n, rel=0.05)
+
+
+def test_sensors_show_summarises_the_modes(tmp_path, capsys):
+    from specutils_colorcal.cli import main
+
+    path = tmp_path / "mine.ecsv"
+    _sensor({"err_smooth_modes": _common_offset()}).write(path)
+    assert main(["sensors", "show", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "err_smooth_modes: 1 smooth error modes (Legendre degree 2, 4000-7000" in out
+    assert "coefficients" not in out

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from ._common import (ANGSTROM, EXIT_OK, MAX_DEGREE, UsageError, check_paths, check_range,
                       file_option, parse_quantity, print_json, progress_bar, write_figure)
+from ..sensor.smooth_modes import SMOOTH_MODES_KEY
 from ._parse import (add_option, bit_depth, fraction, lamp_temperature, name_list,
                      non_negative_number, positive_number, row_count, wavelength_pair)
 
@@ -129,7 +130,7 @@ def _cmd_show(args) -> int:
             "peak_wavelength_angstrom": peaks, "stationary": points,
             "characterised": sensor.characterised,
             "absolute_accuracy": (None if sensor.characterised else ABSOLUTE_ACCURACY_NOTE),
-            "meta": {str(k): str(v) for k, v in sensor.meta.items()}}
+            "meta": {str(k): _meta_text(sensor, k, v) for k, v in sensor.meta.items()}}
     from ..planner.figures import figure_sensor
 
     if args.output is not None:
@@ -146,11 +147,21 @@ def _cmd_show(args) -> int:
     else:
         print(f"  not characterised: {ABSOLUTE_ACCURACY_NOTE}")
     for key, value in sensor.meta.items():
-        print(f"  {key}: {value}")
+        print(f"  {key}: {_meta_text(sensor, key, value)}")
     for out in (args.output, args.plot):
         if out is not None:
             print(f"  wrote {out}")
     return EXIT_OK
+
+
+def _meta_text(sensor, key, value) -> str:
+    """A meta value as ``sensors show`` prints it: the smooth error modes summarised
+    (their coefficients are thousands of numbers)."""
+    modes = sensor.smooth_modes
+    if key == SMOOTH_MODES_KEY and modes is not None:
+        return (f"{modes.n_modes} smooth error modes (Legendre degree {modes.degree}, "
+                f"{modes.lo:g}-{modes.hi:g} {ANGSTROM}, colours {', '.join(modes.colors)})")
+    return str(value)
 
 
 def _write_sensor(sensor, args) -> None:
