@@ -16,11 +16,14 @@ import math
 
 __all__ = ["positive_length", "wavelength_pair", "fraction", "bit_depth", "seed",
            "name_list", "positive_number", "non_negative_number", "positive_velocity",
-           "lamp_temperature", "row_range", "row_count", "add_option",
-           "deprecated_spellings", "MAX_BITS", "MAX_SEED"]
+           "lamp_temperature", "row_range", "row_count", "position_degree", "add_option",
+           "deprecated_spellings", "MAX_BITS", "MAX_SEED", "MAX_POSITION_DEGREE"]
 
 #: Largest ADC bit depth: counts are exact in a float32 FITS image up to 2**24.
 MAX_BITS = 24
+#: Highest power of the position a sensor's position term takes from the command line
+#: (a smooth shift across the chip: two or three pairs constrain a quadratic).
+MAX_POSITION_DEGREE = 4
 #: Largest seed numpy's generators take from the command line (unsigned 32 bit).
 MAX_SEED = 2**32 - 1
 
@@ -208,6 +211,22 @@ def row_count(text: str) -> int:
     if rows.start is None or rows.stop is None:
         raise _Bad(f"{text!r}: give both ends of the range A:B, e.g. 0:16")
     return rows.stop - rows.start
+
+
+def position_degree(text: str) -> int:
+    """The highest power of the position in a sensor's position term, 1 ..
+    `MAX_POSITION_DEGREE`.
+
+    Examples
+    --------
+    >>> position_degree("2")
+    2
+    """
+    value = _integer(text, "a degree", "2")
+    if not 1 <= value <= MAX_POSITION_DEGREE:
+        raise _Bad(f"{value}: give a degree in 1 .. {MAX_POSITION_DEGREE} (the highest "
+                   "power of the position across the chip), e.g. 2")
+    return value
 
 
 class _OldSpelling(argparse.Action):

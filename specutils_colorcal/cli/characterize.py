@@ -3,11 +3,20 @@
 ``colorcal characterize --arc ARC.fits --lines LIST|NAME [--arc ARC2.fits --lines LIST2 ...]
 [--continuum CONT.fits ...] [--prior SENSOR | --lamp-temperature 3200K | --lamp-spectrum
 FILE] [--bias BIAS.fits] [--dark DARK.fits] [--mask MASK.fits] [--reference L0,L1]
-[--rows A:B] --output SENSOR.ecsv [--plot QA.png] [--overwrite] [--json]``
+[--rows A:B] [--position-pair ARC2.fits CONT2.fits ... [--position-lines LIST]
+[--position-degree 2]] --output SENSOR.ecsv [--plot QA.png] [--overwrite] [--json]``
 
 Each ``--arc`` takes the ``--lines`` of the same rank (neon with neon, mercury with
 mercury); all arcs are fitted jointly, one λ(x) and a pixel shift per arc after the
 first.
+
+``--position-pair ARC CONT`` (repeated) adds arc + continuum pairs taken with the
+spectrum elsewhere on the chip (grating tilted, camera moved): the table comes from the
+first ``--arc`` and ``--continuum`` (the reference pair), each further pair's arc is
+solved with ``--position-lines`` (default the first ``--lines``), and the colour
+response's shift with the position, common to the curves
+(`specutils_colorcal.characterize.pairs`), is written into the sensor file with its
+covariance; the table then holds the response at the chip's centre.
 """
 
 from __future__ import annotations
@@ -19,7 +28,7 @@ from ._common import (ANGSTROM, EXIT_OK, MAX_DEGREE, UsageError, check_paths, ch
                       file_option,
                       parse_quantity, parse_reference, parse_rows, print_json, progress_bar,
                       write_figure)
-from ._parse import lamp_temperature, row_range, wavelength_pair
+from ._parse import lamp_temperature, position_degree, row_range, wavelength_pair
 
 __all__ = ["add_parsers", "read_lamp_spectrum"]
 
@@ -109,6 +118,95 @@ def _print_lines(summary) -> None:
                 print(f"    rejected {x['wavelength_angstrom']:.2f} ({why})")
 
 
+def _check_position_options(args) -> None:
+    """The ``--position-*`` options: with pairs, a reference continuum and columns."""
+    if not args.position_pair:
+        if args.position_lines is not None or args.position_degree is not None:
+            raise UsageError("--position-lines/--position-degree describe the position "
+                             "pairs; give --position-pair ARC.fits CONT.fits too")
+        return
+    if not args.continuum:
+        raise UsageError("--position-pair needs the reference pair's continuum: give "
+                         "--continuum (the pair of the first --arc)")
+    if args.dispersion_axis != 1:
+        raise UsageError("--position-pair measures the term along the columns; give frames "
+                         "dispersed along axis 1 (--dispersion-axis 1)")
+
+
+def _position_term(args, result, continuum, calib, bar, done: int):
+    """The sensor of ``result`` with the position term of the ``--position-pair`` pairs
+    (the reference pair: the first ``--arc`` and the ``continuum`` frame read from the
+    first ``--continuum``), and its summary."""
+    import astropy.units as u
+    import numpy as np
+
+    from ..characterize import CHARACTERIZATION_EXTRACTION, LineSearch
+    from ..characterize.pairs import position_from_pairs
+    from ..extract import ExtractionOptions
+
+    pairs = []
+    for arc, cont in args.position_pair:
+        bar.describe(f"reading {os.path.basename(arc)} and {os.path.basename(cont)}")
+        pairs.append((_read_lamp(arc, calib), _read_lamp(cont, calib)))
+        done += 2
+        bar.update_to(done)
+    bar.describe("measuring the position term")
+    rows = parse_rows(args.rows)
+    from ..lamps.linelists import line_list
+
+    lines = args.position_lines if args.position_lines is not None else args.lines[0]
+    if args.medium is not None:
+        lines = line_list(lines, medium=args.medium)
+    reference = (result.arc_solution, continuum)
+    degree = 2 if args.position_degree is None else args.position_degree
+    sensor, arcs, _ = position_from_pairs(
+        result.sensor, reference, pairs, line_list=lines, degree=degree,
+        extraction=CHARACTERIZATION_EXTRACTION.replace(rows=rows, pattern=args.pattern),
+        line_search=LineSearch(fwhm=args.line_fwhm, degree=args.degree),
+        calibration_extraction=ExtractionOptions(rows=rows, pattern=args.pattern))
+    bar.update_to(done + 1)
+    term = sensor.position
+    coef = np.asarray(term.coefficients[term.colors[0]])
+    d = term.degree
+    err = np.sqrt(np.diag(term.covariance)[:d])
+    edges = np.array([[(-1.0) ** j for j in range(1, d + 1)], [1.0] * d])
+    edge_err = np.sqrt(np.einsum("ij,jk,ik->i", edges, term.covariance[:d, :d], edges))
+    centre = arcs[0].wavelength(np.array([0.5 * (arcs[0].n_pixels - 1)]))
+    moved = [float(np.interp(centre.to_value(u.AA)[0], *_monotonic(a))) for a in arcs]
+    summary = {"pairs": len(arcs), "degree": d, "colors": list(term.colors),
+               "centre_pixel": term.centre, "half_width_pixel": term.half_width,
+               "coefficients_angstrom": [float(v) for v in coef],
+               "coefficient_errors_angstrom": [float(v) for v in err],
+               "edge_shift_angstrom": [float(v) for v in edges @ coef],
+               "edge_shift_errors_angstrom": [float(v) for v in edge_err],
+               "pair_offsets_pixel": [round(m - moved[0], 2) for m in moved],
+               "pair_arc_rms_angstrom": [float(a.rms.to_value(u.AA)) for a in arcs]}
+    return sensor, summary
+
+
+def _monotonic(arc):
+    """(λ, x) of an arc solution at every column, λ increasing (for `numpy.interp`)."""
+    import astropy.units as u
+    import numpy as np
+
+    lam = arc.wavelength().to_value(u.AA)
+    x = np.arange(lam.size, dtype=float)
+    order = np.argsort(lam)
+    return lam[order], x[order]
+
+
+def _print_position(summary) -> None:
+    lo, hi = summary["edge_shift_angstrom"]
+    lo_e, hi_e = summary["edge_shift_errors_angstrom"]
+    offsets = ", ".join(f"{v:+.1f}" for v in summary["pair_offsets_pixel"][1:])
+    powers = ", ".join(f"u^{j + 1}: {c:+.3f} ± {e:.3f}" for j, (c, e) in enumerate(
+        zip(summary["coefficients_angstrom"], summary["coefficient_errors_angstrom"])))
+    print(f"  position term from {summary['pairs']} pairs (offsets {offsets} px): shift of "
+          f"the curves {lo:+.3f} ± {lo_e:.3f} {ANGSTROM} at the first column, "
+          f"{hi:+.3f} ± {hi_e:.3f} {ANGSTROM} at the last ({powers} {ANGSTROM}; u = (x - "
+          f"{summary['centre_pixel']:g}) / {summary['half_width_pixel']:g})")
+
+
 def _cmd_characterize(args) -> int:
     import astropy.units as u
 
@@ -127,9 +225,15 @@ def _cmd_characterize(args) -> int:
                                    or args.lamp_spectrum is not None):
         raise UsageError("--prior gives the curves' common shape; leave out "
                          "--lamp-temperature/--lamp-spectrum")
+    _check_position_options(args)
     pairs = _arcs(args)
     check_paths(args, inputs=[*(("--arc", a) for a, _ in pairs),
                               *(("--continuum", c) for c in args.continuum),
+                              *(("--position-pair", f) for pair in args.position_pair
+                                for f in pair),
+                              *(("--position-lines", file_option(part)) for part in
+                                ([] if args.position_lines is None
+                                 else line_list_parts(args.position_lines))),
                               *(("--lines", file_option(part)) for _, lines in pairs
                                 for part in line_list_parts(lines)),
                               ("--prior", file_option(args.prior)),
@@ -139,8 +243,10 @@ def _cmd_characterize(args) -> int:
                 outputs=[("--output", args.output), ("--plot", args.plot)])
     from ..frames.inputs import check_distinct_exposures
 
-    check_distinct_exposures([a for a, _ in pairs], what="arc")
-    check_distinct_exposures(args.continuum, what="continuum frame")
+    check_distinct_exposures([a for a, _ in pairs] + [a for a, _ in args.position_pair],
+                             what="arc")
+    check_distinct_exposures(args.continuum + [c for _, c in args.position_pair],
+                             what="continuum frame")
     check_range(args.degree, "--degree", 1, MAX_DEGREE, what="a polynomial degree")
     temperature = (None if args.lamp_temperature is None
                    else parse_quantity(args.lamp_temperature, u.K, "--lamp-temperature"))
@@ -148,8 +254,10 @@ def _cmd_characterize(args) -> int:
     reference = None if args.reference is None else parse_reference(args.reference)
     calib = dict(pattern=args.pattern, bias=args.bias, dark=args.dark, mask=args.mask)
     # the steps on a terminal: each frame read, the fit, the figure
-    bar = progress_bar(len(pairs) + len(args.continuum) + 1 + (args.plot is not None),
-                       "characterize", quiet=args.json, unit="step")
+    n_position = 2 * len(args.position_pair) + 1 if args.position_pair else 0
+    bar = progress_bar(len(pairs) + len(args.continuum) + 1 + n_position
+                       + (args.plot is not None), "characterize", quiet=args.json, unit="step")
+    position = None
     try:
         arcs, continuum = [], []
         for a, lines in pairs:
@@ -169,15 +277,21 @@ def _cmd_characterize(args) -> int:
                                      lamp=temperature if temperature is not None else spectrum,
                                      extraction=extraction, line_search=search, name=args.name)
         bar.update_to(len(arcs) + len(continuum) + 1)
+        sensor = result.sensor
+        if args.position_pair:
+            sensor, position = _position_term(args, result, continuum[0], calib, bar,
+                                              len(arcs) + len(continuum) + 1)
         bar.describe("drawing the QA figure")
         fig = result.plot_qa() if args.plot is not None else None
     finally:
         bar.close()
     # Write both outputs only once everything has been computed; each atomically.
-    result.sensor.write(args.output, overwrite=args.overwrite)
+    sensor.write(args.output, overwrite=args.overwrite)
     if fig is not None:
         write_figure(fig, args.plot, overwrite=args.overwrite)
     summary = {**result.summary(), "output": args.output, "plot": args.plot}
+    if position is not None:
+        summary["position"] = position
     if args.json:
         print_json(summary)
         return EXIT_OK
@@ -196,6 +310,8 @@ def _cmd_characterize(args) -> int:
     print(f"  response: {lo:.1f}-{hi:.1f} {ANGSTROM}, knot spacing "
           f"{summary['knot_spacing_angstrom']:g} {ANGSTROM} ({summary['smoothing_criterion']}), "
           f"median sigma(F) {summary['median_fraction_uncertainty']:.2e}")
+    if position is not None:
+        _print_position(position)
     print(f"  wrote {args.output}" + (f" and {args.plot}" if args.plot else ""))
     return EXIT_OK
 
@@ -240,6 +356,18 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rows", default=None, type=row_range,
                    help="cross-dispersion range A:B of the trace")
     p.add_argument("--dispersion-axis", type=int, choices=(0, 1), default=1)
+    p.add_argument("--position-pair", nargs=2, action="append", default=[],
+                   metavar=("ARC.fits", "CONT.fits"),
+                   help="an arc + continuum pair taken with the spectrum elsewhere on the "
+                   "chip (grating tilted, camera moved); repeat for more: the colour "
+                   "response's shift with the position is measured against the first "
+                   "--arc and --continuum and written into the sensor file")
+    p.add_argument("--position-lines", default=None, metavar="LIST",
+                   help="line list of the --position-pair arcs (default: the first "
+                   "--lines)")
+    p.add_argument("--position-degree", default=None, type=position_degree, metavar="N",
+                   help="highest power of the position u = (x - centre) / half width in "
+                   "the term (default 2: a linear and a quadratic part)")
     p.add_argument("--pattern", default=None, help="CFA pattern (default: BAYERPAT)")
     p.add_argument("--degree", type=int, default=3, help="arc solution polynomial degree")
     p.add_argument("--name", default=None, help="sensor name written to the file")
