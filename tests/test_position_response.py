@@ -252,3 +252,142 @@ def test_term_measured_from_pairs_at_three_positions():
         assert abs(z_score(solution, lam)) < 0.1
     with pytest.raises(ValueError, match="already has a position term"):
         fit_position_response(sensor, continua, arcs)
+
+
+def test_one_pair_measures_no_part_of_the_term(sensor, truth):
+    """Every wavelength of one pair falls on one column: a table holding the shift of
+    those columns makes the same frames as the shifted curves, whatever the shift (per
+    colour too), so one pair says nothing about it."""
+    from specutils_colorcal.characterize.pairs import position_from_pairs
+
+    term = PositionResponse.quadratic({"R": 9 * u.AA, "G": 5 * u.AA, "B": -3 * u.AA},
+                                      n_pixels=N)
+    grid = np.arange(4100.0, 7300.0, 1.0)
+    x1 = np.interp(grid, truth.value, np.arange(N))
+    table = SensorResponse(grid * u.AA, {c: sensor.evaluate_angstrom(
+        grid - term.shift_angstrom(x1, c), [c])[0][0] for c in sensor.colors}, name="pair")
+    shifted = frame(sensor.with_position(term), truth).ccd.data
+    absorbed = frame(table, truth).ccd.data
+    plain = frame(sensor, truth).ccd.data
+    scale = plain.max()
+    assert np.max(np.abs(shifted - absorbed)) / scale < 2e-4  # the table's interpolation
+    assert np.max(np.abs(shifted - plain)) / scale > 20 * np.max(np.abs(shifted - absorbed)) \
+        / scale
+    with pytest.raises(ValueError, match="two or more pairs"):
+        position_from_pairs(table, (truth, None), [], line_list="neon")
+
+
+def test_paper_method_applies_the_common_part(sensor, truth):
+    def z(response, ccd):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ColorCalWarning)
+            solution = ColorFractionCalibrator(response, REFERENCE,
+                                               fit=FitOptions(method="paper")).fit(ccd)
+        return z_score(solution, truth), solution
+
+    term = PositionResponse.quadratic(5 * u.AA, n_pixels=N)
+    baseline, _ = z(sensor, frame(sensor, truth).ccd)  # the estimator's own bias
+    ccd = frame(sensor, truth, 5 * u.AA).ccd
+    plain, _ = z(sensor, ccd)
+    right, solution = z(sensor.with_position(term), ccd)
+    assert abs(plain - baseline) > 10.0
+    assert abs(right - baseline) < 0.5
+    assert not any("applies only" in w for w in solution.quality["warnings"])
+    per_colour = PositionResponse.quadratic({"R": 7 * u.AA, "G": 5 * u.AA, "B": 3 * u.AA},
+                                            n_pixels=N)
+    _, solution = z(sensor.with_position(per_colour), frame(sensor, truth, {
+        "R": 7 * u.AA, "G": 5 * u.AA, "B": 3 * u.AA}).ccd)
+    assert any("method='paper' applies only the part" in w and "2 Angstrom" in w
+               for w in solution.quality["warnings"])
+
+
+def _with_geometry(sensor, lam):
+    from specutils_colorcal.sensor.position import GEOMETRY_KEY, geometry_meta
+
+    coef = np.polynomial.polynomial.polyfit(np.arange(lam.size) - 0.5 * (lam.size - 1),
+                                            lam.to_value(u.AA), 1)
+    return SensorResponse(sensor.wavelength, {c: sensor.qe_table(c) for c in sensor.colors},
+                          name="characterised here",
+                          meta={GEOMETRY_KEY: geometry_meta(lam.size, 0.5 * (lam.size - 1),
+                                                            coef)})
+
+
+def test_a_frame_moved_along_the_chip_is_told(sensor, truth):
+    from specutils_colorcal.sensor.position import characterized_columns, moved_columns
+
+    step = (truth[1] - truth[0])
+    elsewhere = _with_geometry(sensor, truth + 100 * step)  # it saw λ 100 px to the left
+    here = _with_geometry(sensor, truth)
+    assert moved_columns(elsewhere, truth.value) == pytest.approx(100.0, abs=0.01)
+    assert moved_columns(here, truth.value) == pytest.approx(0.0, abs=0.01)
+    assert moved_columns(sensor, truth.value) is None  # a built-in curve: not known
+    assert np.isnan(characterized_columns(here, [1000.0])[0])
+    assert characterized_columns(here, [1000.0], clip=True)[0] == 0.0
+    ccd = frame(sensor, truth).ccd
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ColorCalWarning)
+        moved = ColorFractionCalibrator(elsewhere, REFERENCE).fit(ccd)
+        same = ColorFractionCalibrator(here, REFERENCE).fit(ccd)
+        term = ColorFractionCalibrator(elsewhere.with_position(
+            PositionResponse.quadratic(1 * u.AA, n_pixels=N)), REFERENCE).fit(ccd)
+    told = [w for w in moved.quality["warnings"] if "up to 100 columns" in w]
+    assert told and "characterize --position-pair" in told[0]
+    for solution in (same, term):
+        assert not any("columns from where" in w for w in solution.quality["warnings"])
+
+
+def test_term_error_cancels_where_the_table_was_measured(sensor):
+    """A table moved to the centre's response with the term's coefficients: their error
+    moves λ(x) only as far as the frame's columns differ from the characterisation's."""
+    cov = np.zeros((6, 6))
+    cov[1, 1] = cov[3, 3] = cov[5, 5] = 3.0
+    p = PositionResponse(499.5, 499.5, {"R": (0, 0), "G": (0, 0), "B": (0, 0)},
+                         covariance=cov)
+    model = initial_model("chebyshev", 3, (0.0, N - 1.0))
+    from astropy.modeling.fitting import LinearLSQFitter
+
+    x = np.arange(N, dtype=float)
+    lam = np.linspace(4700.0, 7000.0, N)
+    model = LinearLSQFitter()(model, x, lam)
+    here = _with_geometry(sensor, lam * u.AA).with_position(p)
+    away = _with_geometry(sensor, (lam + 200 * (lam[1] - lam[0])) * u.AA).with_position(p)
+    from specutils_colorcal.fit.models import design_matrix
+
+    b = design_matrix(model, x)
+    assert np.max(np.abs(b @ position_block(here, model, N))) < 1e-6
+    var_away = np.sum((b @ position_block(away, model, N)) ** 2, axis=1)
+    var_plain = np.sum((b @ position_block(sensor.with_position(p), model, N)) ** 2, axis=1)
+    assert 0.01 < np.max(var_away) < np.max(var_plain)
+
+
+def test_offsets_of_windows_are_checked():
+    from specutils_colorcal.characterize.position import measure_position_response
+
+    lam = np.linspace(5000.0, 6000.0, 100) * u.AA
+
+    class _Solution:
+        n_pixels = 100
+
+    with pytest.raises(ValueError, match="one offset per solution"):
+        measure_position_response([_Solution(), _Solution()], [lam, lam], offsets=[0])
+    with pytest.raises(ValueError, match="lie on the chip"):
+        measure_position_response([_Solution(), _Solution()], [lam, lam], offsets=[0, 5])
+
+
+def test_pairs_that_share_too_little_or_differ_in_shape_are_refused(sensor):
+    from astropy.nddata import CCDData
+
+    from specutils_colorcal.characterize.pairs import pair_arc_solution
+    from specutils_colorcal.characterize.position import fit_position_response
+    from specutils_colorcal.exceptions import FrameError
+
+    narrow = SensorResponse(np.arange(5000.0, 6001.0, 5.0) * u.AA,
+                            {c: sensor.evaluate_angstrom(np.arange(5000.0, 6001.0, 5.0),
+                                                         [c])[0][0] for c in "RGB"})
+    ccd = CCDData(np.ones((8, 400)), unit="adu", meta={"BAYERPAT": "RGGB"})
+    inside = np.linspace(5100.0, 5900.0, 400) * u.AA
+    with pytest.raises(ValueError, match="pair 1 puts 5850.0-6650.0 Angstrom.*too little"):
+        fit_position_response(narrow, [ccd, ccd], [inside, inside + 750 * u.AA])
+    with pytest.raises(FrameError, match="pair #1's arc has shape"):
+        pair_arc_solution(ccd, "neon", CCDData(np.ones((8, 200)), unit="adu"), None,
+                          what="pair #1")

@@ -13,7 +13,8 @@ from astropy.table import Table
 
 from .._utils.warn import collected_messages
 from .._version import __version__
-from .diagnostics import column_line_fraction, line_fraction, quality_warnings
+from .diagnostics import (column_line_fraction, line_fraction, moved_spectrum_warning,
+                          quality_warnings)
 from ..solution import ColorWavelengthSolution
 from ..solution.spectrum import flux_per_pixel
 
@@ -95,6 +96,7 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
         quality["row_balance"] = (float(np.exp(result.log_gain[1])) if prepared.fit_groups
                                   else 1.0)
         estimator = f"forward ({kind}, degree {degree}, {flux_model} flux)"
+        moved_spectrum_warning(calibrator.sensor, result.model, prepared.n_dispersion)
     quality_warnings(quality)
     quality["warnings"] = collected_messages() or []
     flux = sigma = None
@@ -122,6 +124,7 @@ def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,
                "misfit": float(np.sqrt(red_chi2)), "snr": float(prepared.snr),
                "method": "paper", "flux": "per-position", "row_balance": 1.0,
                "line_fraction": column_line_fraction(prepared.samples.counts)}
+    moved_spectrum_warning(calibrator.sensor, cell_fit.model, prepared.n_dispersion)
     quality_warnings(quality)
     quality["warnings"] = collected_messages() or []
     fit = calibrator.fit_options

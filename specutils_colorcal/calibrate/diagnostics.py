@@ -18,11 +18,13 @@ import threading
 from .._utils.warn import warn, warn_now
 from ..exceptions import UncharacterisedSensorWarning
 from ..fit.misfit import CHI2_LIMIT, chi2_limit
+from ..fit.models import model_wavelengths
+from ..sensor.position import GEOMETRY_KEY, MOVED_TOLERANCE, moved_columns
 
 __all__ = ["ABSOLUTE_ACCURACY_NOTE", "warn_uncharacterised",
            "line_fraction", "LINE_FRACTION_LIMIT", "column_line_fraction",
            "quality_warnings", "reference_reversed", "constrained_range_warning",
-           "second_order_reach", "second_order_warning"]
+           "second_order_reach", "second_order_warning", "moved_spectrum_warning"]
 
 #: `line_fraction` above which a lamp is reported as a line source.
 LINE_FRACTION_LIMIT = 0.01
@@ -149,6 +151,37 @@ def column_line_fraction(counts) -> float:
     usable = np.isfinite(counts).all(axis=0)
     parts = [line_fraction(total[p::2][usable[p::2]]) for p in (0, 1)]
     return float(np.nanmean(parts)) if np.any(np.isfinite(parts)) else float("nan")
+
+
+def moved_spectrum_warning(sensor, model, n_pixels: int) -> None:
+    """Warn when a frame's spectrum sits elsewhere on the chip than where ``sensor`` was
+    characterised and the file carries no position term.
+
+    A table from one arc + continuum pair holds each curve as the columns where that
+    pair put each wavelength saw it; behind a fast lens the curves shift across the
+    chip, and a frame with the spectrum moved along it is then biased by the part of the
+    shift common to the curves, which no fit of the frame can see
+    (`specutils_colorcal.sensor.position`). Only a frame with as many columns as the
+    characterisation's is checked (the same chip: another spectrograph or camera is
+    another light path, whose term no file from this one describes); files without the
+    characterisation's geometry (built-in curves) are not.
+    """
+    if sensor.position is not None:
+        return
+    seen = (sensor.meta or {}).get(GEOMETRY_KEY)
+    if not hasattr(seen, "get") or seen.get("n_pixels") != int(n_pixels):
+        return
+    lam = model_wavelengths(model, np.arange(int(n_pixels), dtype=float))
+    moved = moved_columns(sensor, lam)
+    if moved is None or moved <= MOVED_TOLERANCE * int(n_pixels):
+        return
+    warn(f"this frame has its wavelengths up to {moved:.0f} columns from where {sensor.label} "
+         "was characterised (the spectrum moved along the chip) "
+         "and the file has no position term: if the colour response shifts across the "
+         "chip (chief-ray angle behind a fast lens) the solution is biased by the shift's "
+         "common part, which no fit of this frame can see; measure it (colorcal "
+         "characterize --position-pair) or calibrate with the spectrum where it was "
+         "characterised")
 
 
 def quality_warnings(quality: dict) -> None:

@@ -67,6 +67,7 @@ from ..detector import frame_noise_model
 from ..exceptions import CalibrationError, FrameError
 from ..extract import ExtractionOptions, extract_colors
 from ..lamps.linelists import line_list as read_line_list
+from ..sensor.position import GEOMETRY_KEY, geometry_meta
 from .arc import LineSearch, arc_spectrum, solve_arc
 from .bootstrap import colour_solution
 from .joint import identify_arcs
@@ -422,7 +423,9 @@ def characterize_sensor(arc=None, continuum=None, *, arcs=None, line_list=None,
             "arc_frames": len(pairs), "line_list": " + ".join(f.label for f in arc_frames),
             "line_identification": f"from an approximate solution by {how}",
             "lsf_fwhm_pixel": round(float(arc_sol.lsf_fwhm.to_value(u.pix)), 4),
-            "constrained_range": [f"{lo:.2f} Angstrom", f"{hi:.2f} Angstrom"]}
+            "constrained_range": [f"{lo:.2f} Angstrom", f"{hi:.2f} Angstrom"],
+            GEOMETRY_KEY: geometry_meta(arc_sol.n_pixels, arc_sol.ref_pixel,
+                                        arc_sol.model[1].parameters)}
     if len(pairs) > 1:
         meta["frame_shifts_pixel"] = [round(float(v), 4)
                                       for v in arc_sol.frame_shifts.to_value(u.pix)]

@@ -39,9 +39,10 @@ import dataclasses
 import astropy.units as u
 import numpy as np
 
+from ..sensor.position import characterized_columns
 from ..sensor.uncertainty import error_fingerprint, error_modes
 from .forward import ForwardProblem
-from .models import design_matrix, free_parameters
+from .models import design_matrix, free_parameters, model_wavelengths
 from .terms import NuisanceTerm
 
 __all__ = ["SensorErrorModes", "SensorSensitivity", "sensor_sensitivity",
@@ -257,7 +258,14 @@ def sensor_sensitivity(samples, sensor, model, nuisance, terms,
 def position_block(sensor, model, n_pixels: int) -> np.ndarray | None:
     """The sensitivity columns (p x degree) of the error of the sensor's position term:
     its part common to the curves moves λ(x) by ``Σ_j δa_j u(x)^j``; None when the sensor
-    has no position term or no covariance for it."""
+    has no position term or no covariance for it.
+
+    A table moved to the centre's response from a characterisation at known columns
+    (`~specutils_colorcal.sensor.position.GEOMETRY_KEY`:
+    `~specutils_colorcal.characterize.position.sensor_with_position`) moved it by the same
+    coefficients at the columns ``x₁(λ)`` where the characterisation saw λ, so the error
+    there cancels: λ(x) moves by ``Σ_j δa_j (u(x)^j - u(x₁(λ(x)))^j)`` (zero for a frame
+    with the characterisation's λ(x))."""
     position = sensor.position
     if position is None or position.covariance is None:
         return None
@@ -268,7 +276,11 @@ def position_block(sensor, model, n_pixels: int) -> np.ndarray | None:
     factor = vectors * np.sqrt(np.clip(values, 0.0, None))[None, :]  # L Lᵀ = common
     x = np.arange(int(n_pixels), dtype=float)
     b = design_matrix(model, x)
-    moved = position.basis(x).T @ factor  # (n, d): λ(x) change per unit of each column
+    basis = position.basis(x)
+    seen = characterized_columns(sensor, model_wavelengths(model, x), clip=True)
+    if seen is not None:
+        basis = basis - position.basis(seen)
+    moved = basis.T @ factor  # (n, d): λ(x) change per unit of each column
     return np.linalg.lstsq(b, moved, rcond=None)[0]
 
 

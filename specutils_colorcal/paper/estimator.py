@@ -18,13 +18,15 @@ import astropy.units as u
 import numpy as np
 
 from .._utils.validation import as_quantity, as_wavelength_angstrom, positive_int
+from .._utils.warn import warn
 from ..exceptions import CalibrationError
 from ..fit.models import design_matrix, model_wavelengths, with_parameters
 from ..fit.zero_point import C_M_S
 from .precision import color_fraction_sigma
 from .systematics import paper_sensitivity
 
-__all__ = ["PaperEstimate", "paper_estimate", "PaperCellFit", "fit_paper_cells"]
+__all__ = ["PaperEstimate", "paper_estimate", "PaperCellFit", "fit_paper_cells",
+           "common_position_shift", "PAPER_POSITION_TOLERANCE"]
 
 _TABLE_STEP_AA = 0.05
 
@@ -331,7 +333,10 @@ def fit_paper_cells(samples, sensor, model0, reference, *, n_dispersion: int,
     k = len(columns)
     cells = _cells(samples, column_of_channel, n_dispersion, k)
     xc = cells.centre
-    lam_c = model_wavelengths(reference, xc)
+    # the sensor's position term: the inversions in the table's wavelengths (the curves
+    # at the chip's centre), the solution moved back by the shift common to the curves
+    common = common_position_shift(full_sensor, columns, xc)
+    lam_c = model_wavelengths(reference, xc) - common
     est = paper_estimate(sensor, cells.counts, lam_c * u.AA, gain=samples.gain,
                          search_range=search_range)
     lam_k = est.wavelength.to_value(u.AA)
@@ -354,4 +359,44 @@ def fit_paper_cells(samples, sensor, model0, reference, *, n_dispersion: int,
     color_row = np.broadcast_to(np.arange(k)[:, None], lam_k.shape)[ok]
     sensitivity = paper_sensitivity(full_sensor, columns, lam_k[ok], color_row, B, w, ata,
                                     model, n_dispersion)
+    if np.any(common):
+        moved = (lam_k + np.broadcast_to(common, lam_k.shape))[ok]
+        model = with_parameters(model0, _weighted_fit(model0, xs, moved, w)[0])
     return PaperCellFit(model, np.linalg.inv(ata), red_chi2, sensitivity, dof)
+
+
+#: The largest difference (Å) between a curve's position shift and the curves' common
+#: one that ``method="paper"`` leaves out without a warning.
+PAPER_POSITION_TOLERANCE = 0.01
+
+
+def common_position_shift(sensor, columns, x) -> np.ndarray:
+    """The shift (Å) common to the curves ``columns`` of the sensor's position term at
+    the positions ``x`` (zeros without a term), the one part the paper's estimator
+    applies: each colour fraction inverted alone at one location per cell cannot hold a
+    shift per curve. A warning when the curves' shifts differ by more than
+    `PAPER_POSITION_TOLERANCE`.
+
+    Examples
+    --------
+    >>> import astropy.units as u
+    >>> from specutils_colorcal import SensorResponse
+    >>> from specutils_colorcal.sensor.position import PositionResponse
+    >>> s = SensorResponse.builtin("kai11002-like")
+    >>> s = s.with_position(PositionResponse.quadratic(4 * u.AA, n_pixels=11))
+    >>> common_position_shift(s, "RGB", [0.0, 5.0]).tolist()
+    [4.0, 0.0]
+    """
+    x = np.asarray(x, dtype=float)
+    position = sensor.position
+    if position is None:
+        return np.zeros(x.shape)
+    shifts = np.stack([position.shift_angstrom(x, c) for c in columns])
+    common = shifts.mean(axis=0)
+    spread = float(np.max(np.abs(shifts - common))) if shifts.size else 0.0
+    if spread > PAPER_POSITION_TOLERANCE:
+        warn(f"method='paper' applies only the part of {sensor.label}'s position term common "
+             f"to the curves (one location per cell, each colour inverted alone); the "
+             f"curves' own shifts, up to {spread:.3g} Angstrom from it, are left out: use "
+             "method='forward' for the whole term")
+    return common

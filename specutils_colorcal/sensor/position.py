@@ -31,10 +31,18 @@ import numpy as np
 
 from ..exceptions import SensorFileError
 
-__all__ = ["PositionResponse", "META_KEY"]
+__all__ = ["PositionResponse", "META_KEY", "GEOMETRY_KEY", "MOVED_TOLERANCE",
+           "geometry_meta", "characterized_columns", "moved_columns"]
 
 #: The sensor file's meta key holding the position term.
 META_KEY = "position_response"
+#: The sensor file's meta key holding where the characterisation saw each wavelength
+#: (its arc solution: ``n_pixels``, ``ref_pixel``, ``coefficients_angstrom`` of
+#: ``λ(x) = Σ c_i (x - ref_pixel)^i``).
+GEOMETRY_KEY = "characterized_geometry"
+#: A frame whose wavelengths sit more than this fraction of the characterisation's
+#: columns from where it saw them is "moved along the chip" (`moved_columns`).
+MOVED_TOLERANCE = 0.02
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,3 +221,53 @@ def _angstrom(value, name: str) -> float:
     if not np.isfinite(out):
         raise ValueError(f"{name} must be finite, got {value!r}")
     return out
+
+
+# -------------------------------------------------------------------- the geometry
+def geometry_meta(n_pixels: int, ref_pixel: float, coefficients) -> dict:
+    """The plain form of a characterisation's λ(x) stored under `GEOMETRY_KEY`.
+
+    Examples
+    --------
+    >>> geometry_meta(100, 49.5, [5500.0, 2.0])["coefficients_angstrom"]
+    [5500.0, 2.0]
+    """
+    return {"n_pixels": int(n_pixels), "ref_pixel": float(ref_pixel),
+            "coefficients_angstrom": [float(c) for c in coefficients]}
+
+
+def characterized_columns(sensor, wavelength, *, clip: bool = False) -> np.ndarray | None:
+    """The column where the characterisation saw each wavelength (Å; NaN outside its
+    columns, or with ``clip`` the nearest end's), or None when the sensor file does not
+    say (a built-in curve, a file from before 0.2)."""
+    meta = getattr(sensor, "meta", {}) or {}
+    geometry = meta.get(GEOMETRY_KEY)
+    if not isinstance(geometry, Mapping):
+        return None
+    try:
+        n = int(geometry["n_pixels"])
+        coef = np.asarray(geometry["coefficients_angstrom"], dtype=float)
+        x = np.arange(n, dtype=float)
+        lam = np.polynomial.polynomial.polyval(x - float(geometry["ref_pixel"]), coef)
+    except (KeyError, TypeError, ValueError):
+        return None
+    if n < 2 or not np.all(np.isfinite(lam)) or np.any(np.diff(lam) == 0):
+        return None
+    order = np.argsort(lam)
+    outside = None if clip else np.nan
+    return np.interp(np.asarray(wavelength, dtype=float), lam[order], x[order],
+                     left=outside, right=outside)
+
+
+def moved_columns(sensor, wavelength) -> float | None:
+    """How far (columns, the largest) a frame with ``wavelength`` (Å at each of its
+    columns 0, 1, ...) has its wavelengths from where the characterisation saw them;
+    None when the file does not say or they share no wavelength."""
+    lam = np.asarray(wavelength, dtype=float)
+    seen = characterized_columns(sensor, lam)
+    if seen is None:
+        return None
+    inside = np.isfinite(seen)
+    if not np.any(inside):
+        return None
+    return float(np.max(np.abs(np.arange(lam.size)[inside] - seen[inside])))
