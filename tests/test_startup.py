@@ -322,3 +322,44 @@ print(json.dumps([status] + [m for m in {NOT_RUN!r} if m in sys.modules]))
     read = Spectrum.read(tmp_path / "out.fits", format="tabular-fits")
     expected = ColorWavelengthSolution.read(solution).wavelength()
     assert np.allclose(read.spectral_axis.to_value("Angstrom"), expected.to_value("Angstrom"))
+
+
+#: What ``drift`` does not import: the calibrator, the frames and the batch runner
+#: (its parser is built from the modules of ``calibrate`` and ``batch``).
+NOT_IN_DRIFT = NOT_RUN + ("specutils_colorcal.batch.run", "specutils_colorcal.calibrate",
+                          "specutils_colorcal.frames", "specutils_colorcal.extract",
+                          "scipy.interpolate", "scipy.ndimage")
+
+
+def test_drift_run_imports_neither_the_calibrator_nor_the_frames(frame_file, tmp_path):
+    from astropy.io import fits
+
+    from specutils_colorcal.batch import calibrate_files
+
+    frames = []
+    with fits.open(frame_file) as hdul:
+        for hour in (1, 2):
+            header = hdul[0].header.copy()
+            header["DATE-OBS"] = f"2026-01-01T0{hour}:00:00"
+            frames.append(tmp_path / f"f{hour}.fits")
+            data = hdul[0].data.copy()
+            data[0, 0] += hour  # another exposure, not a copy
+            fits.PrimaryHDU(data, header).writeto(frames[-1])
+    calibrate_files(frames, _calibrator(), output_dir=tmp_path / "night", serial=True)
+    out = _run(f"""
+import json, sys
+from specutils_colorcal.cli import main
+status = main(["drift", {str(tmp_path / "night")!r}, "--json"])
+print(json.dumps([status] + [m for m in {NOT_IN_DRIFT!r} if m in sys.modules]))
+""")
+    assert out == [0]
+
+
+def _calibrator():
+    import astropy.units as u
+
+    from specutils_colorcal import ColorFractionCalibrator, ExtractionOptions, SensorResponse
+
+    return ColorFractionCalibrator(SensorResponse.builtin("kai11002-like"),
+                                   [4700.0, 7000.0] * u.AA,
+                                   extraction=ExtractionOptions(rows=slice(40, 104)))

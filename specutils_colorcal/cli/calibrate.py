@@ -8,7 +8,6 @@ from ._common import (ANGSTROM, EXIT_OK, UsageError, add_calibrator_options, cal
                       check_paths, file_option, parse_reference, parse_rows, print_json,
                       write_figure)
 from ._frames import add_frame_options, frame_settings
-from ..frames.inputs import check_distinct_exposures
 from ._parse import wavelength_pair
 
 __all__ = ["add_parsers", "calibrate_inputs", "WCS_KEYS"]
@@ -26,7 +25,7 @@ def _cmd_calibrate(args) -> int:
                          "(monochrome frames through filters in turn)")
     check_paths(args, inputs=calibrate_inputs(args),
                 outputs=[("--output", args.output), ("--plot", args.plot)])
-    check_distinct_exposures(args.frames)
+    _check_distinct(args.frames)
     calibrator = calibrator_from_args(args, args.sensor, reference)
     frames, rows, trace = _read_frames(args, calibrator, frame_settings(args))
     solution = calibrator.fit(frames, rows=rows, trace=trace,
@@ -81,7 +80,7 @@ def _cmd_calibrate_sequential(args, reference) -> int:
                              "mode); drop it")
     check_paths(args, inputs=calibrate_inputs(args),
                 outputs=[("--output", args.output), ("--plot", args.plot)])
-    check_distinct_exposures(args.frames)
+    _check_distinct(args.frames)
     filters = FilterSet.read(args.filters)
     observation = SequentialFilterObservation([read_filter_frame(f) for f in args.frames],
                                               filters=filters)
@@ -383,3 +382,11 @@ def add_parsers(sub) -> None:
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_apply)
+
+
+def _check_distinct(frames) -> None:
+    """The same exposure twice in one fit refused (imported here: the frames package is
+    not needed by ``apply`` or ``drift``, whose parsers are built from this module)."""
+    from ..frames.inputs import check_distinct_exposures
+
+    check_distinct_exposures(frames)
