@@ -251,5 +251,6 @@ def test_characterize_shows_its_steps_on_a_terminal(tmp_path, capsys, monkeypatc
     code, out, err = _run(capsys, *argv, "--output", tmp_path / "b.ecsv")
     assert code == 0, err
     assert "reading arc.fits" in err and "fitting the lines and the response" in err
+    assert "measuring the lines, pass 1" in err  # the bar advances within the fit
     code, out, err = _run(capsys, *argv, "--output", tmp_path / "c.ecsv", "--json")
     assert code == 0 and "fitting" not in err  # --json: quiet

@@ -25,6 +25,7 @@ import warnings
 import astropy.units as u
 import numpy as np
 
+from .._utils.progress import report
 from .._utils.validation import as_quantity, positive_float, positive_int
 from ..exceptions import CalibrationError
 from ..extract import ExtractedColors
@@ -293,7 +294,9 @@ def solve_arc(ex_arc, flux, err, catalog, *, degree, reference, fwhm, noise_fact
     best = None
     pix_tol = 2.0
     search_degree = min(degree, 2)
-    for wav_b, disp_b in tries:
+    stage = "searching the arc's line pattern (specreduce)"
+    for i_try, (wav_b, disp_b) in enumerate(tries):
+        report(stage, i_try, len(tries))
         # specreduce derives the higher-order bounds from log10(mean dispersion), which is
         # NaN for a wavelength decreasing with x: give them explicitly (same formula on |d|).
         scale = np.log10(abs(float(np.mean(disp_b))))
@@ -310,6 +313,7 @@ def solve_arc(ex_arc, flux, err, catalog, *, degree, reference, fwhm, noise_fact
         n_match = int(np.sum(d < pix_tol * disp_abs))
         if best is None or n_match > best[0]:
             best = (n_match, model, disp_abs)
+    report(stage, len(tries), len(tries))
     n_match, model, disp_abs = best
     if n_match < need:
         raise CalibrationError(

@@ -130,7 +130,10 @@ def identify_arcs(frames, initial, *, degree, line_fwhm=None, shift_tol, scale_t
     for iteration in range(6):
         features = []
         for f in frames:
-            features.extend(measure_features(f, pos(f, f.wavelengths), sigma, tol))
+            stage = (f"measuring the lines, pass {iteration + 1}" if n_frames == 1 else
+                     f"measuring the lines of arc #{f.index}, pass {iteration + 1}")
+            features.extend(measure_features(f, pos(f, f.wavelengths), sigma, tol,
+                                             stage=stage))
         good = _measured(features)
         for k in range(n_frames):
             if not any(f.frame == k for f in good):
@@ -172,7 +175,9 @@ def identify_arcs(frames, initial, *, degree, line_fwhm=None, shift_tol, scale_t
         if used == previous and iteration >= 1:
             break
         previous = used
-        tol = max(3.0 * rms_px, 0.75 * sigma, 1.0)
+        # shrinking: a fit gone wrong (an RMS of hundreds of pixels) must not widen the
+        # windows to a scan of the whole frame at every line
+        tol = min(tol, max(3.0 * rms_px, 0.75 * sigma, 1.0))
     for f, k, r in zip(good, keep, resid):
         f.residual = float(r)
         if not k:

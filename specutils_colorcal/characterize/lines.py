@@ -47,6 +47,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.special import ndtr
 
+from .._utils.progress import report
 from ..exceptions import CalibrationError
 
 __all__ = ["ArcFrame", "Feature", "prepare_frame", "measure_lsf", "align", "measure_features",
@@ -444,8 +445,11 @@ def _groups(pos, fwhm, n):
     return groups
 
 
-def measure_features(frame, pos, sigma, tol) -> list[Feature]:
-    """Fit every group of ``frame``'s list at its positions ``pos`` (pixels) ± ``tol``."""
+def measure_features(frame, pos, sigma, tol, *,
+                     stage: str = "measuring the lines") -> list[Feature]:
+    """Fit every group of ``frame``'s list at its positions ``pos`` (pixels) ± ``tol``
+    (each group fitted is reported, `specutils_colorcal._utils.progress.report`, as one
+    of ``stage``)."""
     fwhm = FWHM_PER_SIGMA * sigma
     n = frame.n
     out = []
@@ -454,7 +458,9 @@ def measure_features(frame, pos, sigma, tol) -> list[Feature]:
         out.append(Feature(frame.index, np.array([k]), frame.wavelengths[[k]],
                            status="outside the frame"))
     margin = 3.0 * sigma + tol
-    for g in _groups(pos, fwhm, n):
+    groups = _groups(pos, fwhm, n)
+    for i_group, g in enumerate(groups):
+        report(stage, i_group, len(groups))
         g = np.array(g)
         lo, hi = pos[g].min() - margin, pos[g].max() + margin
         feat = Feature(frame.index, g, frame.wavelengths[g])
@@ -507,4 +513,5 @@ def measure_features(frame, pos, sigma, tol) -> list[Feature]:
             if len(best_tie[0]) == 1 and g.size == 1:
                 feat.amp = coef[3 * best:3 * best + 3].copy()
                 feat.amp_cov = cov_a[3 * best:3 * best + 3, 3 * best:3 * best + 3].copy()
+    report(stage, len(groups), len(groups))
     return out

@@ -363,6 +363,9 @@ class NoProgress:
     def describe(self, text):
         pass
 
+    def stage(self, text, done, total):
+        pass
+
     def close(self):
         pass
 
@@ -381,6 +384,14 @@ class Progress:
     def describe(self, text):
         """Say what the step now running does (the bar's description)."""
         self._bar.set_description_str(text)
+
+    def stage(self, text, done, total):
+        """``done`` of ``total`` of the inner step ``text``: a new step restarts the bar
+        (a listener of `specutils_colorcal._utils.progress.reporting_to`)."""
+        if text != self._bar.desc or total != self._bar.total:
+            self._bar.reset(total=total)
+            self._bar.set_description_str(text)
+        self._bar.update(done - self._bar.n)
 
     def close(self):
         self._bar.close()

@@ -112,6 +112,7 @@ def _print_lines(summary) -> None:
 def _cmd_characterize(args) -> int:
     import astropy.units as u
 
+    from .._utils.progress import reporting_to
     from ..characterize import CHARACTERIZATION_EXTRACTION, LineSearch, characterize_sensor
     from ..lamps.linelists import line_list, line_list_parts
 
@@ -147,9 +148,9 @@ def _cmd_characterize(args) -> int:
     spectrum = None if args.lamp_spectrum is None else read_lamp_spectrum(args.lamp_spectrum)
     reference = None if args.reference is None else parse_reference(args.reference)
     calib = dict(pattern=args.pattern, bias=args.bias, dark=args.dark, mask=args.mask)
-    # the steps on a terminal: each frame read, the fit, the figure
-    bar = progress_bar(len(pairs) + len(args.continuum) + 1 + (args.plot is not None),
-                       "characterize", quiet=args.json, unit="step")
+    # on a terminal: each frame read, then the fit's long steps as they run, the figure
+    bar = progress_bar(len(pairs) + len(args.continuum), "characterize", quiet=args.json,
+                       unit="step")
     try:
         arcs, continuum = [], []
         for a, lines in pairs:
@@ -165,12 +166,15 @@ def _cmd_characterize(args) -> int:
                                                          dispersion_axis=args.dispersion_axis)
         search = LineSearch(fwhm=args.line_fwhm, reference=reference, degree=args.degree)
         bar.describe("fitting the lines and the response")
-        result = characterize_sensor(arcs=arcs, continuum=continuum or None, prior=args.prior,
-                                     lamp=temperature if temperature is not None else spectrum,
-                                     extraction=extraction, line_search=search, name=args.name)
-        bar.update_to(len(arcs) + len(continuum) + 1)
-        bar.describe("drawing the QA figure")
-        fig = result.plot_qa() if args.plot is not None else None
+        with reporting_to(bar.stage):  # the long inner steps: line search, line fits
+            result = characterize_sensor(
+                arcs=arcs, continuum=continuum or None, prior=args.prior,
+                lamp=temperature if temperature is not None else spectrum,
+                extraction=extraction, line_search=search, name=args.name)
+        fig = None
+        if args.plot is not None:
+            bar.stage("drawing the QA figure", 0, 1)
+            fig = result.plot_qa()
     finally:
         bar.close()
     # Write both outputs only once everything has been computed; each atomically.
