@@ -20,12 +20,12 @@ LIMIT_S = 60         # per command: past this it counts as a hang
 
 VALUES = ["", "-1", "0", "1", "3", "nan", "inf", "1e300", "99999999999", "abc", "4700,7000",
           "7000,4700", "0:32", "5:2", "RGGB", "XTRANS", "auto", "neon", "kai11002-like",
-          "--", "-", "é", "10 K", "3200K", "forward", "paper", "smooth", "none"]
+          "--", "-", "é", "10 K", "3200K", "forward", "paper", "smooth", "none", "fits"]
 FLAGS = ["--output", "--plot", "--overwrite", "--json", "--rows", "--reference", "--sensor",
          "--degree", "--pattern", "--flux", "--method", "--search-range", "--dispersion-axis",
          "--mask", "--flat", "--bias", "--dark", "--rejection-threshold", "--threshold",
          "--lines", "--arc", "--continuum", "--n-workers", "--background", "--resume",
-         "--output-dir", "--filters", "--debug-nothing"]
+         "--output-dir", "--filters", "--format", "--debug-nothing"]
 COMMANDS = {
     "calibrate": ["{frame}", "--sensor", "kai11002-like", "--reference", "4700,7000"],
     "apply": ["{solution}", "{spectrum}", "--output", "{new}"],

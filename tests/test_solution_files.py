@@ -145,3 +145,48 @@ def test_read_refuses_a_fits_export_saying_what_it_is(sol, tmp_path, capsys):
     with pytest.raises(SolutionFileError, match="spec.fits is a FITS file, not a solution"):
         ColorWavelengthSolution.read(tmp_path / "spec.fits")
     assert u.Quantity(sol.wavelength()).size == N
+
+
+def test_calibrate_says_at_write_time_that_a_fits_output_is_an_export(
+        tmp_path, small_frame, capsys):
+    """``--output NAME.fits`` writes the FITS export, as ``write`` does, with one warning
+    naming what reads it back (nothing) and both fixes; ``--format fits`` says it is meant."""
+    frame = write_bayer_frame(small_frame.ccd, tmp_path / "night1.fits")
+    argv = ["calibrate", frame, "--sensor", "kai11002-like", "--reference", "4700,7000"]
+    code, out, err = _run(capsys, *argv, "--output", tmp_path / "sol.fits")
+    assert code == 0, err
+    said = [line for line in err.splitlines() if "--output" in line]
+    assert len(said) == 1 and said[0].startswith("colorcal: warning: --output "), err
+    assert "FITS -TAB export" in said[0] and "do not read" in said[0]
+    assert "name it sol.asdf for the solution, or give --format fits" in said[0]
+    assert "wrote " + str(tmp_path / "sol.fits") + " (the FITS -TAB export)" in out
+    with fits.open(tmp_path / "sol.fits") as hdul:
+        assert hdul[0].header["CTYPE1"] == "WAVE-TAB"
+    code, out, err = _run(capsys, *argv, "--output", tmp_path / "meant.fits", "--format",
+                          "fits")
+    assert code == 0 and "--output" not in err, err
+    assert (tmp_path / "meant.fits").read_bytes()[:9] == b"SIMPLE  ="
+    code, out, err = _run(capsys, *argv, "--output", tmp_path / "sol.asdf", "--format", "asdf")
+    assert code == 0 and "--output" not in err, err
+    assert ColorWavelengthSolution.read(tmp_path / "sol.asdf").n_pixels == 1000
+
+
+@pytest.mark.parametrize("output, extra, needle", [
+    ("x.fits", ["--format", "asdf"], "--output {tmp}/x.fits: --format asdf but the suffix "
+     ".fits names the FITS export; name the file x.asdf, or give --format fits"),
+    ("x.asdf", ["--format", "fits"], "--format fits but the suffix .asdf names the ASDF"),
+    ("x.asdf.gz", [], "--output {tmp}/x.asdf.gz: a compressed solution is not written"),
+    (None, ["--format", "fits"], "--format fits is the format of --output; give --output"),
+])
+def test_calibrate_refuses_an_output_format_before_the_fit(tmp_path, small_frame, capsys,
+                                                           monkeypatch, output, extra, needle):
+    import specutils_colorcal.cli.calibrate as cli_calibrate
+
+    frame = write_bayer_frame(small_frame.ccd, tmp_path / "night1.fits")
+    monkeypatch.setattr(cli_calibrate, "calibrator_from_args",
+                        lambda *a: pytest.fail("the fit ran before the output was checked"))
+    argv = ["calibrate", frame, "--sensor", "kai11002-like", "--reference", "4700,7000",
+            *extra] + ([] if output is None else ["--output", tmp_path / output])
+    code, _, err = _run(capsys, *argv)
+    assert code == 2 and needle.format(tmp=tmp_path) in err, err
+    assert os.listdir(tmp_path) == ["night1.fits"]

@@ -25,6 +25,7 @@ def _cmd_calibrate(args) -> int:
                          "(monochrome frames through filters in turn)")
     check_paths(args, inputs=calibrate_inputs(args),
                 outputs=[("--output", args.output), ("--plot", args.plot)])
+    _check_output_format(args)
     _check_distinct(args.frames)
     calibrator = calibrator_from_args(args, args.sensor, reference)
     frames, rows, trace = _read_frames(args, calibrator, frame_settings(args))
@@ -80,6 +81,7 @@ def _cmd_calibrate_sequential(args, reference) -> int:
                              "mode); drop it")
     check_paths(args, inputs=calibrate_inputs(args),
                 outputs=[("--output", args.output), ("--plot", args.plot)])
+    _check_output_format(args)
     _check_distinct(args.frames)
     filters = FilterSet.read(args.filters)
     observation = SequentialFilterObservation([read_filter_frame(f) for f in args.frames],
@@ -91,8 +93,10 @@ def _cmd_calibrate_sequential(args, reference) -> int:
 
 
 def _report_solution(args, solution, reference, u) -> int:
+    from ..solution.files import output_format
+
     if args.output is not None:
-        solution.write(args.output, overwrite=args.overwrite)
+        solution.write(args.output, overwrite=args.overwrite, format=args.format)
     if args.plot is not None:
         write_figure(solution.plot(), args.plot, overwrite=args.overwrite)
     rv = float(solution.rv_precision.to_value(u.m / u.s))
@@ -133,7 +137,8 @@ def _report_solution(args, solution, reference, u) -> int:
     for name, (factor, sigma) in (solution.drift or {}).items():
         print(f"  drift {name:<29} {factor:.5f} +- {sigma:.5f}")
     if args.output is not None:
-        print(f"  wrote {args.output}")
+        fits_export = output_format(args.output, args.format) == "fits"
+        print(f"  wrote {args.output}" + (" (the FITS -TAB export)" if fits_export else ""))
     if args.plot is not None:
         print(f"  wrote {args.plot}")
     return EXIT_OK
@@ -350,6 +355,10 @@ def add_parsers(sub) -> None:
     add_calibrator_options(p)
     add_frame_options(p)
     p.add_argument("--output", default=None, metavar="SOLUTION.asdf")
+    p.add_argument("--format", default=None, choices=("asdf", "fits"),
+                   help="of --output: asdf, the solution (default; every subcommand reads "
+                   "it), or fits, its FITS -TAB export for FITS readers (the default for a "
+                   ".fits name, with a warning unless given)")
     p.add_argument("--plot", default=None, metavar="QA.png")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
@@ -382,6 +391,37 @@ def add_parsers(sub) -> None:
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_apply)
+
+
+def _check_output_format(args) -> None:
+    """The format of ``--output`` (before the fit): a contradiction with ``--format`` is
+    a usage error; a ``.fits`` name without ``--format fits`` writes the FITS export,
+    which no subcommand reads back as a solution: one warning says so and how to choose."""
+    from pathlib import Path
+
+    from .._utils.warn import warn
+    from ..solution.files import SUFFIXES, output_format
+
+    if args.output is None:
+        if args.format is not None:
+            raise UsageError(f"--format {args.format} is the format of --output; give "
+                             "--output too")
+        return
+    try:
+        kind = output_format(args.output, args.format)
+    except ValueError as exc:
+        text = str(exc).replace(f"format={args.format!r}", f"--format {args.format}")
+        for name in SUFFIXES:
+            text = text.replace(f"format={name!r}", f"--format {name}")
+        raise UsageError(f"--output {text.replace(' (or no format)', ' (or no --format)')}") \
+            from None
+    if kind == "fits" and args.format is None:
+        stem = Path(args.output).stem
+        warn(f"--output {args.output}: a .fits name writes the solution's FITS -TAB export "
+             "(wavelengths for FITS readers), which apply and --reference-solution (batch, "
+             "drift) do not read (only the ASDF solution holds the fit); "
+             f"name it {stem}.asdf for the solution, or give --format fits to write the "
+             "export without this warning")
 
 
 def _check_distinct(frames) -> None:
