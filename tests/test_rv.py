@@ -175,6 +175,34 @@ def test_read_template_forms(tmp_path, star):
         read_template(tmp_path / "missing.fits")
 
 
+def test_read_template_without_a_unit_needs_one(tmp_path, star):
+    """A FITS template stating no wavelength unit is refused, as ``colorcal rv`` does
+    (its image WCS read as metres, its table as Angstrom); ``unit=`` gives it."""
+    t = star.template(5400 * u.AA, 6200 * u.AA, 0.5 * u.AA)
+    lam, flux = u.Quantity(t.spectral_axis).to_value(u.AA), t.flux.value
+    Table({"wavelength": lam / 10, "flux": flux}).write(tmp_path / "table.fits")
+    hdu = fits.PrimaryHDU(flux)
+    hdu.header.update(CTYPE1="WAVE", CRVAL1=540.0, CDELT1=0.05, CRPIX1=1)
+    hdu.writeto(tmp_path / "image.fits")
+    for name in ("table.fits", "image.fits"):
+        with pytest.raises(ValueError, match=r"its wavelengths state no unit .*give "
+                           r"read_template\(path, unit='Angstrom'\)"):
+            read_template(tmp_path / name)
+        spec = read_template(tmp_path / name, unit="nm")
+        assert spec.spectral_axis.unit == u.nm
+        np.testing.assert_allclose(spec.spectral_axis.to_value(u.AA), lam, rtol=1e-12)
+        np.testing.assert_allclose(spec.flux.value, flux)
+        with pytest.raises(ValueError, match="not a unit of wavelength"):
+            read_template(tmp_path / name, unit="kg")
+        with pytest.raises(ValueError, match="is not a unit"):
+            read_template(tmp_path / name, unit="parsnip")
+    QTable({"wavelength": lam * u.AA, "flux": flux * u.one}).write(tmp_path / "aa.fits")
+    assert read_template(tmp_path / "aa.fits", unit=u.AA).spectral_axis.unit == u.AA
+    with pytest.raises(ValueError, match="states its wavelengths in Angstrom; unit=nm "
+                       "contradicts it: leave out unit="):
+        read_template(tmp_path / "aa.fits", unit="nm")
+
+
 # ---------------------------------------------------------------------- barycentric
 def test_barycentric_correction_matches_astropy():
     bc = barycentric_correction(HEADER)

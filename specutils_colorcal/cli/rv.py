@@ -50,21 +50,17 @@ def _read_template(args):
     import numpy as np
 
     from ..rv import Template, read_template
+    from ..rv.template import stated_unit
 
-    unit = _template_unit(args.template)
+    unit = stated_unit(args.template)
     if unit is None and args.template_unit is None:
         raise UsageError(f"--template {args.template}: its wavelengths have no unit; give "
                          "--template-unit (Angstrom, nm, ...) or write the unit into the file "
                          "(TUNITn of the wavelength column, CUNIT1 of an image)")
-    spectrum = read_template(args.template)
-    if args.template_unit is not None:
-        if unit and u.Unit(unit) != args.template_unit:
-            raise UsageError(f"--template-unit {args.template_unit}: the template states "
-                             f"{unit}; leave out --template-unit")
-        from specutils import Spectrum
-
-        spectrum = Spectrum(flux=spectrum.flux, spectral_axis=u.Quantity(
-            spectrum.spectral_axis).value * args.template_unit)
+    if args.template_unit is not None and unit and u.Unit(unit) != args.template_unit:
+        raise UsageError(f"--template-unit {args.template_unit}: the template states "
+                         f"{unit}; leave out --template-unit")
+    spectrum = read_template(args.template, unit=args.template_unit)
     flux = np.asarray(u.Quantity(spectrum.flux).value, dtype=float)
     finite = flux[np.isfinite(flux)]
     if finite.size < 10 or np.ptp(finite) <= 0 or np.max(np.abs(finite)) == 0:
@@ -78,26 +74,6 @@ def _read_template(args):
         raise UsageError(f"--template {args.template}: {exc}") from None
     _check_coverage(args, template)
     return template
-
-
-def _template_unit(path):
-    """The wavelength unit a FITS template states (None if none; "" when not a FITS file
-    whose unit this can see, e.g. another format specutils reads with its own)."""
-    from astropy.io import fits
-
-    try:
-        with fits.open(path, memmap=False) as hdul:
-            for hdu in hdul:
-                if isinstance(hdu, fits.BinTableHDU):
-                    for k, name in enumerate(hdu.columns.names, start=1):
-                        if name.lower().startswith(("wave", "lambda", "spectral")):
-                            return hdu.header.get(f"TUNIT{k}") or None
-                    return ""
-                if hdu.header.get("NAXIS") == 1:
-                    return hdu.header.get("CUNIT1") or None
-    except (OSError, ValueError):
-        return ""
-    return ""
 
 
 def _check_coverage(args, template) -> None:

@@ -78,15 +78,53 @@ def _table_columns(path: Path):
     return wave, cols[names.index(wave)].unit or "Angstrom", flux, cols[names.index(flux)].unit
 
 
-def read_template(path: str | os.PathLike):
+def stated_unit(path: str | os.PathLike) -> str | None:
+    """The wavelength unit a FITS template states: its wavelength column's ``TUNITn`` or
+    a 1-D image's ``CUNIT1`` (None when it states none; ``""`` when this cannot tell: not
+    a FITS file, or a format specutils reads with units of its own)."""
+    from astropy.io import fits
+
+    try:
+        with fits.open(path, memmap=False) as hdul:
+            for hdu in hdul:
+                if isinstance(hdu, fits.BinTableHDU):
+                    for k, name in enumerate(hdu.columns.names, start=1):
+                        if name.lower().startswith(("wave", "lambda", "spectral")):
+                            return hdu.header.get(f"TUNIT{k}") or None
+                    return ""
+                if hdu.header.get("NAXIS") == 1:
+                    return hdu.header.get("CUNIT1") or None
+    except (OSError, ValueError):
+        return ""
+    return ""
+
+
+def _spectral_unit(unit) -> u.UnitBase:
+    try:
+        unit = u.Unit(unit)
+    except (TypeError, ValueError):
+        raise ValueError(f"unit={unit!r} is not a unit; give a wavelength unit, e.g. "
+                         "unit='Angstrom' or u.nm") from None
+    if not unit.is_equivalent(u.AA, equivalencies=u.spectral()):
+        raise ValueError(f"unit={unit} is not a unit of wavelength (or frequency, energy); "
+                         "give e.g. unit='Angstrom' or u.nm")
+    return unit
+
+
+def read_template(path: str | os.PathLike, *, unit: str | u.UnitBase | None = None):
     """Read an RV template: any 1-D spectrum specutils reads.
 
     Parameters
     ----------
     path : str or path-like
-        A FITS table (columns ``wavelength`` with a unit - Å if none - and ``flux``),
-        a 1-D FITS image with a spectral WCS (``CTYPE1``, ``CRVAL1``, ``CDELT1``,
+        A FITS table (columns ``wavelength`` with a unit, ``TUNITn``, and ``flux``), a
+        1-D FITS image with a spectral WCS (``CTYPE1``, ``CRVAL1``, ``CDELT1``,
         ``CUNIT1``), or any file specutils' ``Spectrum.read`` identifies.
+    unit : str or `~astropy.units.Unit`, optional
+        The unit of the wavelengths of a file that states none (as ``colorcal rv
+        --template-unit``). A FITS template without a stated unit and without ``unit``
+        is refused (there is no safe guess: an image's WCS would say metres, a table
+        was read as Å); a ``unit`` the file contradicts is refused too.
 
     Returns
     -------
@@ -97,7 +135,9 @@ def read_template(path: str | os.PathLike):
     FileNotFoundError
         No such file.
     ValueError
-        specutils cannot read it as a 1-D spectrum (the message says what it found).
+        specutils cannot read it as a 1-D spectrum (the message says what it found); its
+        wavelengths state no unit and ``unit`` is not given; ``unit`` is not a spectral
+        unit, or not the file's.
 
     Examples
     --------
@@ -109,14 +149,42 @@ def read_template(path: str | os.PathLike):
     ...         "flux": np.ones(11) * u.one}).write(path)
     >>> read_template(path).spectral_axis[:2]
     <SpectralAxis [5000., 5001.] Angstrom>
+    >>> QTable({"wavelength": np.linspace(500, 501, 11),
+    ...         "flux": np.ones(11) * u.one}).write(path, overwrite=True)
+    >>> read_template(path, unit="nm").spectral_axis[:2]
+    <SpectralAxis [500. , 500.1] nm>
     """
     from specutils import Spectrum
 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"template {path} does not exist")
+    unit = None if unit is None else _spectral_unit(unit)
+    stated = stated_unit(path)
+    if stated is None and unit is None:
+        raise ValueError(f"template {path}: its wavelengths state no unit (no TUNITn of the "
+                         "wavelength column, no CUNIT1 of the image); give "
+                         "read_template(path, unit='Angstrom') (or nm, ...) or write the "
+                         "unit into the file")
+    if stated and unit is not None and u.Unit(stated) != unit:
+        raise ValueError(f"template {path} states its wavelengths in {stated}; unit={unit} "
+                         "contradicts it: leave out unit=")
+    spectrum = _read_spectrum(path)
+    if spectrum.flux.ndim != 1:
+        raise ValueError(f"template {path} holds {spectrum.flux.ndim}-D data; an RV "
+                         "template is one 1-D spectrum")
+    if unit is not None and not stated:  # the file's numbers, in the unit given
+        spectrum = Spectrum(flux=spectrum.flux, spectral_axis=u.Quantity(
+            spectrum.spectral_axis).value * unit)
+    return spectrum
+
+
+def _read_spectrum(path: Path):
+    """specutils' reading of ``path``; a FITS table again with its columns named."""
+    from specutils import Spectrum
+
     try:
-        spectrum = Spectrum.read(path)
+        return Spectrum.read(path)
     except Exception as first:  # noqa: BLE001 - specutils raises many types; try the table
         columns = _table_columns(path) if path.suffix.lower() in (".fits", ".fit", ".fts") \
             else None
@@ -127,17 +195,13 @@ def read_template(path: str | os.PathLike):
                              "spectral WCS") from None
         wave, wave_unit, flux, flux_unit = columns
         try:
-            spectrum = Spectrum.read(path, format="tabular-fits",
-                                     column_mapping={wave: ("spectral_axis", wave_unit),
-                                                     flux: ("flux", flux_unit or "")})
+            return Spectrum.read(path, format="tabular-fits",
+                                 column_mapping={wave: ("spectral_axis", wave_unit),
+                                                 flux: ("flux", flux_unit or "")})
         except Exception as exc:  # noqa: BLE001 - as above
             raise ValueError(f"template {path}: its table columns {wave!r} and {flux!r} do "
                              f"not read as a spectrum ({' '.join(str(exc).split())}); write "
                              "plain wavelength and flux columns") from None
-    if spectrum.flux.ndim != 1:
-        raise ValueError(f"template {path} holds {spectrum.flux.ndim}-D data; an RV "
-                         "template is one 1-D spectrum")
-    return spectrum
 
 
 def continuum_fit(wavelength, flux, *, degree: int = 5, good=None, sigma_lower: float = 1.5,
