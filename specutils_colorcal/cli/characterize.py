@@ -133,7 +133,7 @@ def _check_position_options(args) -> None:
                          "dispersed along axis 1 (--dispersion-axis 1)")
 
 
-def _position_term(args, result, continuum, calib, bar, done: int):
+def _position_term(args, result, continuum, calib, bar):
     """The sensor of ``result`` with the position term of the ``--position-pair`` pairs
     (the reference pair: the first ``--arc`` and the ``continuum`` frame read from the
     first ``--continuum``), and its summary."""
@@ -145,12 +145,11 @@ def _position_term(args, result, continuum, calib, bar, done: int):
     from ..extract import ExtractionOptions
 
     pairs = []
-    for arc, cont in args.position_pair:
-        bar.describe(f"reading {os.path.basename(arc)} and {os.path.basename(cont)}")
+    n_steps = len(args.position_pair) + 1
+    for k, (arc, cont) in enumerate(args.position_pair):
+        bar.stage(f"reading {os.path.basename(arc)} and {os.path.basename(cont)}", k, n_steps)
         pairs.append((_read_lamp(arc, calib), _read_lamp(cont, calib)))
-        done += 2
-        bar.update_to(done)
-    bar.describe("measuring the position term")
+    bar.stage("measuring the position term", n_steps - 1, n_steps)
     rows = parse_rows(args.rows)
     from ..lamps.linelists import line_list
 
@@ -164,7 +163,7 @@ def _position_term(args, result, continuum, calib, bar, done: int):
         extraction=CHARACTERIZATION_EXTRACTION.replace(rows=rows, pattern=args.pattern),
         line_search=LineSearch(fwhm=args.line_fwhm, degree=args.degree),
         calibration_extraction=ExtractionOptions(rows=rows, pattern=args.pattern))
-    bar.update_to(done + 1)
+    bar.stage("measuring the position term", n_steps, n_steps)
     term = sensor.position
     coef = np.asarray(term.coefficients[term.colors[0]])
     d = term.degree
@@ -210,6 +209,7 @@ def _print_position(summary) -> None:
 def _cmd_characterize(args) -> int:
     import astropy.units as u
 
+    from .._utils.progress import reporting_to
     from ..characterize import CHARACTERIZATION_EXTRACTION, LineSearch, characterize_sensor
     from ..lamps.linelists import line_list, line_list_parts
 
@@ -253,10 +253,9 @@ def _cmd_characterize(args) -> int:
     spectrum = None if args.lamp_spectrum is None else read_lamp_spectrum(args.lamp_spectrum)
     reference = None if args.reference is None else parse_reference(args.reference)
     calib = dict(pattern=args.pattern, bias=args.bias, dark=args.dark, mask=args.mask)
-    # the steps on a terminal: each frame read, the fit, the figure
-    n_position = 2 * len(args.position_pair) + 1 if args.position_pair else 0
-    bar = progress_bar(len(pairs) + len(args.continuum) + 1 + n_position
-                       + (args.plot is not None), "characterize", quiet=args.json, unit="step")
+    # on a terminal: each frame read, then the fit's long steps as they run, the figure
+    bar = progress_bar(len(pairs) + len(args.continuum), "characterize", quiet=args.json,
+                       unit="step")
     position = None
     try:
         arcs, continuum = [], []
@@ -273,16 +272,18 @@ def _cmd_characterize(args) -> int:
                                                          dispersion_axis=args.dispersion_axis)
         search = LineSearch(fwhm=args.line_fwhm, reference=reference, degree=args.degree)
         bar.describe("fitting the lines and the response")
-        result = characterize_sensor(arcs=arcs, continuum=continuum or None, prior=args.prior,
-                                     lamp=temperature if temperature is not None else spectrum,
-                                     extraction=extraction, line_search=search, name=args.name)
-        bar.update_to(len(arcs) + len(continuum) + 1)
+        with reporting_to(bar.stage):  # the long inner steps: line search, line fits
+            result = characterize_sensor(
+                arcs=arcs, continuum=continuum or None, prior=args.prior,
+                lamp=temperature if temperature is not None else spectrum,
+                extraction=extraction, line_search=search, name=args.name)
         sensor = result.sensor
         if args.position_pair:
-            sensor, position = _position_term(args, result, continuum[0], calib, bar,
-                                              len(arcs) + len(continuum) + 1)
-        bar.describe("drawing the QA figure")
-        fig = result.plot_qa() if args.plot is not None else None
+            sensor, position = _position_term(args, result, continuum[0], calib, bar)
+        fig = None
+        if args.plot is not None:
+            bar.stage("drawing the QA figure", 0, 1)
+            fig = result.plot_qa()
     finally:
         bar.close()
     # Write both outputs only once everything has been computed; each atomically.
