@@ -33,6 +33,15 @@ def pytest_collection_modifyitems(config, items):
         items[:] = [item for item in items if not item.get_closest_marker("slow")]
 
 
+@pytest.fixture(autouse=True)
+def _second_order_warned_afresh(monkeypatch):
+    """The second-order warning, once per process, is given afresh in every test (each
+    test that expects it sees it, whatever ran before)."""
+    from specutils_colorcal.calibrate import diagnostics
+
+    monkeypatch.setattr(diagnostics, "_SECOND_ORDER_WARNED", set())
+
+
 @pytest.fixture(scope="session")
 def kai_sensor():
     """The built-in kai11002-like response."""

@@ -71,21 +71,45 @@ def sim_rows(sim):
 
 
 # ------------------------------------------------------------------ the warning
+def _renamed(sensor, name, **meta):
+    return SensorResponse(sensor.wavelength, {c: sensor.qe(sensor.wavelength, c)
+                                              for c in sensor.colors},
+                          name=name, meta=dict(sensor.meta, **meta))
+
+
 def test_red_set_up_is_warned_once_with_its_range_and_remedy(kai):
+    """Once per process (a sensor of its own name, so that no other test warned of its
+    set-up before): every fit's quality says it, none has it among its warnings."""
+    sensor = _renamed(kai, "kai-second-order-once")
     sim = _frame(kai, 0.0, noise=False)
-    _, said = _fit(ColorFractionCalibrator(kai, RED), sim)
-    assert len(said) == 1
+    cal = ColorFractionCalibrator(sensor, RED)
+    first, said = _fit(cal, sim)
+    again, said_again = _fit(cal, sim)
+    assert len(said) == 1 and said_again == []
     assert "5000.0-9400.0 Angstrom" in said[0] and "3500.0-4700.0 Angstrom" in said[0]
     assert "order-blocking filter" in said[0] and 'nuisances=("order2",)' in said[0]
+    for sol in (first, again):
+        assert sol.quality["second_order_light"] == [7000.0, 9400.0]
+        assert not any("second order" in m for m in sol.quality["warnings"])
     # a reference that stays short of twice the blue limit is not warned about
     assert not second_order_warning(kai, 4700.0, 7000.0)
 
 
+def test_no_blue_set_up_frame_is_told_of_second_order_light(kai):
+    """Clean frames of blue set-ups (4700-7000 Angstrom: below twice either table's blue
+    limit) get neither the warning nor the quality entry."""
+    blue = [4700.0, 7000.0] * u.AA
+    truth = linear_reference(N, 4701.0 * u.AA, 6999.0 * u.AA)
+    for sensor in (kai, SensorResponse.builtin("nikon-d5100")):
+        sim = simulate_bayer_frame(sensor, truth, DETECTOR, n_rows=16, seed=6,
+                                   temperature=3200 * u.K)
+        sol, said = _fit(ColorFractionCalibrator(sensor, blue), sim)
+        assert said == [] and "second_order_light" not in sol.quality
+
+
 def test_declared_filter_or_fitted_order_silences_the_warning(kai):
     sim = _frame(kai, 0.0, noise=False)
-    meta = dict(kai.meta, order_blocking_filter="4750 Angstrom")
-    filtered = SensorResponse(kai.wavelength, {c: kai.qe(kai.wavelength, c) for c in kai.colors},
-                              name="kai-with-filter", meta=meta)
+    filtered = _renamed(kai, "kai-with-filter", order_blocking_filter="4750 Angstrom")
     for cal in (ColorFractionCalibrator(filtered, RED),
                 ColorFractionCalibrator(kai, RED, lamp=ContinuumLamp(order_filter=475 * u.nm)),
                 ColorFractionCalibrator(kai, RED, fit=FitOptions(nuisances=("order2",)))):
@@ -94,7 +118,7 @@ def test_declared_filter_or_fitted_order_silences_the_warning(kai):
     # a filter whose cut-on lets part through still warns, naming what it passes
     with pytest.warns(ColorCalWarning, match=r"cut-on of the order-blocking filter, 4000\.0 "
                       r"Angstrom: at 8000\.0-9400\.0 Angstrom .* 4000\.0-4700\.0"):
-        second_order_warning(kai, 5000.0, 9400.0, cut_on=4000.0)
+        second_order_warning(kai, 5000.0, 9400.0, cut_on=4000.0, once=False)
 
 
 # ------------------------------------------------------------------ the nuisance

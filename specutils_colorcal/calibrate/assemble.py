@@ -13,7 +13,8 @@ from astropy.table import Table
 
 from .._utils.warn import collected_messages
 from .._version import __version__
-from .diagnostics import column_line_fraction, line_fraction, quality_warnings
+from ..fit.models import model_wavelengths
+from .diagnostics import column_line_fraction, line_fraction, quality_warnings, second_order_span
 from ..solution import ColorWavelengthSolution
 from ..solution.spectrum import flux_per_pixel
 
@@ -51,6 +52,17 @@ def samples_table(prepared, result) -> Table:
     if samples.n_segments > 1:
         table["frame"] = samples.segment[valid]
     return table
+
+
+def _second_order(quality, calibrator, ref_model, n_pixels: int) -> None:
+    """``quality["second_order_light"]``: the first-order range (Å) the grating's second
+    order can reach, when it can (the once-per-process warning's information, per fit)."""
+    lam = model_wavelengths(ref_model, np.array([0.0, n_pixels - 1.0]))
+    span = second_order_span(calibrator.sensor, float(np.min(lam)), float(np.max(lam)),
+                             cut_on=calibrator.order_filter_cut_on,
+                             fitted="order2" in calibrator.fit_options.nuisances)
+    if span is not None:
+        quality["second_order_light"] = [round(float(v), 1) for v in span]
 
 
 def _meta(calibrator, prepared, ref_model, source, estimator: str) -> dict:
@@ -95,6 +107,7 @@ def assemble_solution(calibrator, prepared, result, ref_model, source, *,
         quality["row_balance"] = (float(np.exp(result.log_gain[1])) if prepared.fit_groups
                                   else 1.0)
         estimator = f"forward ({kind}, degree {degree}, {flux_model} flux)"
+    _second_order(quality, calibrator, ref_model, prepared.n_dispersion)
     quality_warnings(quality)
     quality["warnings"] = collected_messages() or []
     flux = sigma = None
@@ -122,6 +135,7 @@ def assemble_paper_solution(calibrator, prepared, cell_fit, ref_model,
                "misfit": float(np.sqrt(red_chi2)), "snr": float(prepared.snr),
                "method": "paper", "flux": "per-position", "row_balance": 1.0,
                "line_fraction": column_line_fraction(prepared.samples.counts)}
+    _second_order(quality, calibrator, ref_model, prepared.n_dispersion)
     quality_warnings(quality)
     quality["warnings"] = collected_messages() or []
     fit = calibrator.fit_options

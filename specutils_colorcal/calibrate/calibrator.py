@@ -304,6 +304,12 @@ class ColorFractionCalibrator:
                                n_knots=fit.n_knots)
         return project_onto(model0, x, lam_ref), ref, lam_ref
 
+    @property
+    def order_filter_cut_on(self) -> float:
+        """The cut-on (Å) of the order-blocking filter declared (sensor file or lamp; the
+        redder), 0 without one."""
+        return self._order_filter()
+
     def _order_filter(self) -> float:
         """The cut-on (Å) of the order-blocking filter declared (sensor file or lamp;
         the redder), 0 without one."""

@@ -22,7 +22,7 @@ from ..fit.misfit import CHI2_LIMIT, chi2_limit
 __all__ = ["ABSOLUTE_ACCURACY_NOTE", "warn_uncharacterised",
            "line_fraction", "LINE_FRACTION_LIMIT", "column_line_fraction",
            "quality_warnings", "reference_reversed", "constrained_range_warning",
-           "second_order_reach", "second_order_warning"]
+           "second_order_reach", "second_order_span", "second_order_warning"]
 
 #: `line_fraction` above which a lamp is reported as a line source.
 LINE_FRACTION_LIMIT = 0.01
@@ -265,15 +265,34 @@ def second_order_reach(sensor, hi: float, cut_on: float = 0.0) -> float | None:
     return 2.0 * limit if hi > 2.0 * limit + 1.0 else None
 
 
+def second_order_span(sensor, lo: float, hi: float, *, cut_on: float = 0.0,
+                      fitted: bool = False) -> tuple[float, float] | None:
+    """(first, last): the first-order wavelengths (Å) of the reference ``lo``-``hi``
+    that the grating's second order can reach (light of half of them), or None: when
+    the range stays short of twice the sensor's blue limit, an order-blocking filter of
+    cut-on ``cut_on`` (Å) keeps it off, or the second order is ``fitted``."""
+    lo, hi = min(lo, hi), max(lo, hi)
+    start = second_order_reach(sensor, hi, cut_on)
+    if start is None or fitted:
+        return None
+    return max(lo, start), hi
+
+
+_SECOND_ORDER_WARNED: set = set()
+
+
 def second_order_warning(sensor, lo: float, hi: float, *, cut_on: float = 0.0,
-                         fitted: bool = False) -> bool:
+                         fitted: bool = False, once: bool = True) -> bool:
     """Warn when the reference range ``lo``-``hi`` (Å) reaches twice the sensor's blue
     limit, so that the grating's second order can bring light of λ/2 onto the detector;
-    True when it warned.
+    True when it can (`second_order_span`).
 
-    Silent when an order-blocking filter of cut-on ``cut_on`` (Å; the sensor file's
-    ``order_blocking_filter`` or the lamp's) keeps it off, or when the second order is
-    ``fitted`` (``FitOptions(nuisances=("order2",))``).
+    The warning is about the set-up, not a frame: it is issued once per process for
+    each sensor, range and filter (``once``; every call with ``once=False``), at once,
+    never into a fit's ``quality["warnings"]`` (a solution says it in
+    ``quality["second_order_light"]``). Silent when an order-blocking filter of cut-on
+    ``cut_on`` (Å; the sensor file's ``order_blocking_filter`` or the lamp's) keeps it
+    off, or when the second order is ``fitted`` (``FitOptions(nuisances=("order2",))``).
 
     Examples
     --------
@@ -282,7 +301,7 @@ def second_order_warning(sensor, lo: float, hi: float, *, cut_on: float = 0.0,
     >>> s = SensorResponse.builtin("kai11002-like")
     >>> with warnings.catch_warnings(record=True) as caught:
     ...     warnings.simplefilter("always")
-    ...     second_order_warning(s, 5000.0, 9400.0)
+    ...     second_order_warning(s, 5000.0, 9400.0, once=False)
     True
     >>> print(caught[0].message)  # doctest: +ELLIPSIS
     the reference range 5000.0-9400.0 Angstrom reaches twice the sensor's blue limit, ...
@@ -290,19 +309,27 @@ def second_order_warning(sensor, lo: float, hi: float, *, cut_on: float = 0.0,
     False
     """
     lo, hi = min(lo, hi), max(lo, hi)
-    start = second_order_reach(sensor, hi, cut_on)
-    if start is None or fitted:
+    span = second_order_span(sensor, lo, hi, cut_on=cut_on, fitted=fitted)
+    if span is None:
         return False
+    first = span[0]
+    start = second_order_reach(sensor, hi, cut_on)
     what = (f"the cut-on of the order-blocking filter, {start / 2:.1f} Angstrom"
             if cut_on > float(sensor.wavelength_range[0].to_value("Angstrom"))
             else f"the sensor's blue limit, {start / 2:.1f} Angstrom in {sensor.label}")
-    first = max(lo, start)
-    warn(f"the reference range {lo:.1f}-{hi:.1f} Angstrom reaches twice {what}: at "
-         f"{first:.1f}-{hi:.1f} Angstrom the grating's second order can bring light of "
-         f"{first / 2:.1f}-{hi / 2:.1f} Angstrom onto the detector, which biases the "
-         "solution (about -2 sigma at 1 % second-order efficiency, docs: 'Accuracy and "
-         "systematics'); put an order-blocking filter with a cut-on above "
-         f"{hi / 2:.0f} Angstrom in the light path and declare it (sensor file meta "
-         "order_blocking_filter, or ContinuumLamp(order_filter=...)), or fit it: "
-         "FitOptions(nuisances=(\"order2\",))")
+    message = (
+        f"the reference range {lo:.1f}-{hi:.1f} Angstrom reaches twice {what}: at "
+        f"{first:.1f}-{hi:.1f} Angstrom the grating's second order can bring light of "
+        f"{first / 2:.1f}-{hi / 2:.1f} Angstrom onto the detector, which biases the "
+        "solution (about -2 sigma at 1 % second-order efficiency, docs: 'Accuracy and "
+        "systematics'); put an order-blocking filter with a cut-on above "
+        f"{hi / 2:.0f} Angstrom in the light path and declare it (sensor file meta "
+        "order_blocking_filter, or ContinuumLamp(order_filter=...)), or fit it: "
+        "FitOptions(nuisances=(\"order2\",))")
+    if once:
+        with _WARNED_LOCK:
+            if message in _SECOND_ORDER_WARNED:
+                return True
+            _SECOND_ORDER_WARNED.add(message)
+    warn_now(message)  # (about the set-up: not into the quality of whichever fit is first)
     return True
