@@ -100,6 +100,12 @@ CASES = {
     # (the lamp at 60 % of the well, so that trace and sky stay below it)
     "slitless bright sky (30 %) only": dict(imperfections=Imperfections(
         sky=0.3, sky_gradient=(0.4, 0.6)), fill_fraction=0.6),
+    # a response that compresses smoothly above a knee, the header's SATURATE 5 % above it
+    # and the brightest pixels exposed up to SATURATE (`knee_frame`)
+    "SATURATE 5 % above a non-linear knee": dict(_knee=0.05),
+    "SATURATE 5 % above a non-linear knee (LINLIMIT = SATURATE)": dict(_knee=0.05,
+                                                                       _linear_to_top=True),
+    "SATURATE 10 % above a non-linear knee": dict(_knee=0.10),
 }
 
 
@@ -142,6 +148,31 @@ def simulate(sensor, truth, seed, **kwargs):
                                 temperature=3200 * u.K, **kwargs).ccd
 
 
+def knee_frame(ccd, above, fill_fraction=0.9, detector=KAI11002, linear_to_top=False):
+    """``ccd`` (counts linear in the light) through a response that is linear up to a
+    knee K and compresses smoothly above it, ``K + s tanh((c - K) / s)`` (slope 1 and no
+    kink at K), with ``SATURATE`` written ``above`` (a fraction) over K and the pixels
+    there and above clipped to it: a header's saturation above where the sensor stops
+    being linear. s = 1.2 ``above`` K (2.7 % of the signal lost where it reads
+    SATURATE), and the brightest pixels' linear counts (``fill_fraction`` of the well)
+    are where the response reaches SATURATE, as in a frame exposed to the header's
+    limit. ``linear_to_top``: ``LINLIMIT = SATURATE`` declared (every pixel below
+    SATURATE used, as before the extraction excluded the top 5 %)."""
+    from astropy.nddata import CCDData
+
+    soft = 1.2 * above  # (in units of K)
+    top = 1.0 + soft * np.arctanh(above / soft)  # linear counts reading SATURATE (K = 1)
+    knee = fill_fraction * detector.well_depth / detector.gain / top
+    data = np.asarray(ccd.data, dtype=float)
+    out = np.where(data > knee, knee * (1 + soft * np.tanh((data / knee - 1) / soft)), data)
+    saturate = float(np.floor((1 + above) * knee))
+    meta = ccd.meta.copy()
+    meta["SATURATE"] = saturate
+    if linear_to_top:
+        meta["LINLIMIT"] = saturate
+    return CCDData(np.minimum(np.rint(out), saturate), unit=ccd.unit, meta=meta)
+
+
 def frame_seeds(n_frames, seed, reference=REFERENCE):
     """The true solutions and noise seeds: the same for every case, so that cases differ
     only by what they add (their difference from the clean case is the effect itself)."""
@@ -161,11 +192,14 @@ def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
         sensor, reference = SensorResponse.builtin(setup["sensor"]), setup["reference"]
     truths, seeds = frame_seeds(n_frames, seed, reference)
     fit_sensor = kwargs.pop("_sensor", lambda s: s)(sensor)
+    above, top = kwargs.pop("_knee", None), kwargs.pop("_linear_to_top", False)
+    response = (lambda ccd: ccd) if above is None else \
+        (lambda ccd: knee_frame(ccd, above, linear_to_top=top))
     cal = ColorFractionCalibrator(fit_sensor, reference, **options)
     errors, predicted, warned, chi2_warned, failed, times = [], [], 0, 0, 0, []
     second_warned = 0
     for truth, s in zip(truths, seeds):
-        ccd = simulate(sensor, truth, int(s), **kwargs)
+        ccd = response(simulate(sensor, truth, int(s), **kwargs))
         t0 = time.perf_counter()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ColorCalWarning)

@@ -44,6 +44,8 @@ def frame_keywords(args) -> dict | None:
 def add_frame_options(parser) -> None:
     """``--bias``, ``--dark``, ``--flat``, ``--mask``, ``--linearity-limit`` and the video
     options (`add_video_options`)."""
+    from ._parse import positive_number
+
     add_video_options(parser)
     parser.add_argument("--bias", default=None, metavar="BIAS.fits",
                         help="master bias, subtracted from every frame")
@@ -54,9 +56,11 @@ def add_frame_options(parser) -> None:
     parser.add_argument("--mask", default=None, metavar="MASK.fits",
                         help="bad-pixel mask (FITS image, non-zero = bad; see "
                         "'colorcal badpix')")
-    parser.add_argument("--linearity-limit", default=None, type=float, metavar="ADU",
+    parser.add_argument("--linearity-limit", default=None, type=positive_number,
+                        metavar="ADU",
                         help="counts above which the detector is not linear (LINLIMIT): "
-                        "pixels above it are excluded like saturated ones")
+                        "pixels above it are excluded like saturated ones (default: "
+                        "those whose level is 0.95 of SATURATE or more)")
 
 
 def frame_settings(args) -> dict:

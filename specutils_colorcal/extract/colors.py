@@ -29,7 +29,7 @@ from ..bayer.pattern import cell_labels, validate_pattern
 from ..fit.samples import Samples
 from .options import ExtractionOptions
 from .stages import (adc_clipping, background_record, centring, colour_sums,
-                     compact_sources, find_window, frame_data, narrow_profile,
+                     compact_sources, find_window, frame_data, linear_level, narrow_profile,
                      reject_and_correct, saturation_level, subtract_sidebands, usable_region,
                      window_block)
 
@@ -249,7 +249,10 @@ def extract_colors(ccd, options: ExtractionOptions | None = None, *,
         the dispersion axis.
     saturation : float, optional
         Pixels at or above are excluded; default the lower of ``SATURATE`` and
-        ``LINLIMIT`` (the linearity limit) when present.
+        ``LINLIMIT`` (the linearity limit) when present. Without ``LINLIMIT``, the pixels
+        whose level is at or above 0.95 of it (``stages.LINEAR_FRACTION``: where real
+        sensors stop being linear) are excluded too, counted as saturated; a frame
+        linear to the top declares ``LINLIMIT = SATURATE``.
     gain, read_noise : float, optional
         Noise model of the rejection (e-/count, e-); default ``GAIN``/``RDNOISE``.
     **deprecated
@@ -289,10 +292,11 @@ def extract_colors(ccd, options: ExtractionOptions | None = None, *,
     region, frame_bad, trace_bad = usable_region(data, mask, options, saturation)
     sources, mask = compact_sources(data, frame_bad, trace_bad, mask, region)
     idx, centre, sigma, window = find_window(data, trace_bad, frame_bad, meta, options)
-    block = window_block(data, mask, idx, saturation)
-    clip = adc_clipping(data, frame_bad, region, idx, sigma)
     g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))
     rn = float(read_noise if read_noise is not None else (keyword(meta, "RDNOISE") or 0.0))
+    block = window_block(data, mask, idx, saturation,
+                         linear_level(meta, saturation), gain=g, read_noise=rn)
+    clip = adc_clipping(data, frame_bad, region, idx, sigma)
     back, bg, bg_var, gap, width = subtract_sidebands(
         data, frame_bad, region, block, cell, options, sigma=sigma, window=window, clip=clip,
         gain=g, read_noise=rn)

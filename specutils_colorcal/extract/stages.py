@@ -42,9 +42,16 @@ from .profile import clipping_bias, parity_rows, reject_outliers, slot_fractions
 from .trace import TraceFit, centroid_drift, find_trace_in_rows, profile_width, refine_trace
 from .window import window_rows
 
-__all__ = ["frame_data", "usable_region", "compact_sources", "find_window", "WindowBlock",
-           "window_block", "subtract_sidebands", "reject_and_correct", "centring", "narrow_profile",
-           "colour_sums", "CLIP_FRACTION", "MAX_COMPACT_SOURCES"]
+__all__ = ["frame_data", "saturation_level", "linear_level", "above_linear", "usable_region",
+           "compact_sources", "find_window", "WindowBlock", "window_block",
+           "subtract_sidebands", "reject_and_correct", "centring", "narrow_profile",
+           "colour_sums", "CLIP_FRACTION", "MAX_COMPACT_SOURCES", "LINEAR_FRACTION"]
+
+#: Without a linearity limit declared (``LINLIMIT``), the pixels whose level is at or above
+#: this fraction of the saturation are excluded like saturated ones: real sensors
+#: compress a few per cent below what a header calls saturation (a response with its
+#: knee 5 % below ``SATURATE`` biased the zero point by -1.5 sigma; docs: "Benchmarks").
+LINEAR_FRACTION = 0.95
 
 #: Compact sources masked at most: a star's zero order (and a neighbour's); more are the
 #: emission lines of a line lamp along the trace, which are not masked.
@@ -98,6 +105,32 @@ def saturation_level(meta, saturation):
     limits = [float(v) for v in (keyword(meta, "SATURATE"), keyword(meta, "LINLIMIT"))
               if v is not None]
     return min(limits) if limits else None
+
+
+def linear_level(meta, saturation):
+    """The level from which the response is taken as non-linear: `LINEAR_FRACTION` of
+    the saturation, or None (no saturation known, or a linearity limit declared as
+    ``LINLIMIT``: the saturation level then is that limit, applied to the counts)."""
+    if saturation is None or keyword(meta, "LINLIMIT") is not None:
+        return None
+    return LINEAR_FRACTION * float(saturation)
+
+
+def above_linear(block, finite, linear: float, gain: float, read_noise: float) -> np.ndarray:
+    """The pixels of ``block`` (whole frame rows) where the response is above its linear
+    part: where the level about them - the median of the 9 pixels of their colour along
+    their row, centred on them - is at or above ``linear``, or where their own counts
+    are 5 sigma above it (a sharp feature). Deciding by the level about a pixel rather
+    than by its own counts leaves the pixels kept free of a cut through their noise (a
+    pixel kept because its noise took it below the cut would be biased low)."""
+    from scipy.ndimage import median_filter
+
+    values = np.where(finite, block, 0.0)
+    level = np.empty_like(values)
+    for p in (0, 1):
+        level[:, p::2] = median_filter(values[:, p::2], size=(1, 9), mode="nearest")
+    sigma = np.sqrt(linear / gain + (read_noise / gain) ** 2)
+    return finite & ((level >= linear) | (block >= linear + 5.0 * sigma))
 
 
 # ---------------------------------------------------------------------- 2. usable region
@@ -222,8 +255,11 @@ class WindowBlock:
     excluded: dict
 
 
-def window_block(data, mask, idx, saturation) -> WindowBlock:
-    """The `WindowBlock` of window ``idx``, its unusable pixels counted by reason."""
+def window_block(data, mask, idx, saturation, linear=None, *, gain: float = 1.0,
+                 read_noise: float = 0.0) -> WindowBlock:
+    """The `WindowBlock` of window ``idx``, its unusable pixels counted by reason (those
+    at or above ``saturation``, or above the ``linear`` level: `above_linear`, counted as
+    saturated)."""
     n_disp = data.shape[1]
     if idx.shape[1] == 1:
         grid = idx[:, 0]
@@ -240,6 +276,9 @@ def window_block(data, mask, idx, saturation) -> WindowBlock:
     n_saturated = 0
     if saturation is not None:
         sat = finite & inside & (block >= saturation)
+        if linear is not None and linear < saturation and \
+                np.max(block, where=finite & inside, initial=-np.inf) >= linear:
+            sat |= inside & above_linear(block, finite, linear, gain, read_noise)
         n_saturated = int(sat.sum())
         bad = bad | sat
     n_masked = 0
