@@ -12,7 +12,12 @@ than `DETECTION_SIGMA` times the local robust scatter (per bin) above it, connec
 least `MIN_CELLS` cells and peaking above `PEAK_SIGMA`, are a compact source when they
 are round (RMS sizes along and
 across within a factor `ELONGATION`: a narrow trace crossing the cell rows leaves ridges
-along the dispersion; a cosmic ray or a hot pixel covers one or two cells). Each
+along the dispersion; a cosmic ray or a hot pixel covers one or two cells). A source as
+wide as a good part of a median bin (FWHM above ~6 px) lifts its bins' medians and
+scatter and stays below `PEAK_SIGMA`: each round candidate that does is measured again
+with its neighbourhood (its rows and as many on each side, three times its extent along
+the dispersion) left out of its rows' medians and scatter, which finds zero orders of
+FWHM up to ~10-12 px on the trace. Each
 source's centre and RMS size come from its moments, and `compact_mask` masks a disc
 about it out to where it falls to the noise, plus two pixels. The pixels masked are
 counted as ``masked`` by the extraction and the sources listed in its
@@ -115,55 +120,91 @@ def find_compact_sources(data, bad, *, max_sources: int = 4) -> list[CompactSour
     ...  find_compact_sources(frame, np.zeros(frame.shape, bool))]
     [(21, 60)]
     """
-    from scipy import ndimage
-
     cells = _cells(np.asarray(data, dtype=float), np.asarray(bad, bool))
     if cells.shape[0] < 3 or cells.shape[1] < 2 * _MEDIAN_CELLS or \
             not np.isfinite(cells).any():
         return []
-    base = _smooth_rows(cells)
+    resid, z = _significance(cells, cells)
+    found, faint = _sources(resid, z)
+    if faint:
+        # A source as wide as a good part of a median bin (FWHM above ~6 px) lifts its
+        # bins' median and scatter and stays below the peak threshold: its neighbourhood
+        # is left out of its rows' medians and it is measured again.
+        quiet = cells.copy()
+        for r0, r1, c0, c1 in faint:
+            quiet[r0:r1, c0:c1] = np.nan
+        resid, z = _significance(cells, quiet)
+        found, _ = _sources(resid, z)
+    found.sort(key=lambda s: -s.peak_sigma)
+    return found[:max_sources]
+
+
+def _significance(cells, quiet):
+    """(residual, significance) of ``cells`` about their rows' medians along the
+    dispersion and the local robust scatter, both measured on ``quiet`` (the cells with
+    the neighbourhoods of faint candidates left out, NaN)."""
+    base = _smooth_rows(quiet)
     resid = np.where(np.isfinite(cells) & np.isfinite(base), cells - base, 0.0)
+    quiet_resid = np.where(np.isfinite(quiet) & np.isfinite(base), np.abs(resid), np.nan)
     # the local scatter (the trace's photon noise changes along it)
-    scatter = 1.4826 * _smooth_rows(np.where(np.isfinite(base), np.abs(resid), np.nan))
+    scatter = 1.4826 * _smooth_rows(quiet_resid)
     level = float(np.max(np.abs(base), where=np.isfinite(base), initial=0.0))
     scatter = np.maximum(np.nan_to_num(scatter), 1e-12 + 1e-9 * level)
-    z = resid / scatter
+    return resid, resid / scatter
+
+
+def _sources(resid, z):
+    """(the compact sources of the significance map ``z``, the boxes (row and column
+    ranges, in cells) about the round candidates too faint to count)."""
+    from scipy import ndimage
+
     labels, n = ndimage.label(z > DETECTION_SIGMA)
     if not n:
-        return []
+        return [], []
     sizes = np.bincount(labels.ravel(), minlength=n + 1)
-    found = []
+    found, faint = [], []
     for k in np.flatnonzero(sizes >= MIN_CELLS):
         if k == 0:
             continue
         # its shape from the cells detected (a ridge along a tilted trace is long)
         rows, cols = np.nonzero(labels == k)
-        if z[rows, cols].max() < PEAK_SIGMA:
-            continue  # (noise and the residual of a tilted trace's rows: up to ~20)
         w = resid[rows, cols]
         total = w.sum()
         yc, xc = (w * rows).sum() / total, (w * cols).sum() / total
         vy, vx = (w * (rows - yc) ** 2).sum() / total, (w * (cols - xc) ** 2).sum() / total
         if max(vx, vy) > ELONGATION**2 * max(min(vx, vy), 0.25):
             continue  # a ridge along the trace, not a source
-        # its size from the moments over its neighbourhood (3 cells about it)
-        r0, r1 = max(rows.min() - 3, 0), min(rows.max() + 4, z.shape[0])
-        c0, c1 = max(cols.min() - 3, 0), min(cols.max() + 4, z.shape[1])
-        w = np.clip(resid[r0:r1, c0:c1], 0.0, None)
-        w = np.where(z[r0:r1, c0:c1] > 2.0, w, 0.0)
-        yy, xx = np.mgrid[r0:r1, c0:c1]
-        total = w.sum()
-        yc, xc = (w * yy).sum() / total, (w * xx).sum() / total
-        vy, vx = (w * (yy - yc) ** 2).sum() / total, (w * (xx - xc) ** 2).sum() / total
-        var = 0.5 * (vx + vy)
-        sigma = 2.0 * np.sqrt(max(var - 1.0 / 12.0, 0.05))  # cells -> pixels
-        peak = float(z[r0:r1, c0:c1].max())
-        radius = sigma * np.sqrt(2.0 * np.log(max(peak, 2.0))) + 2.0
-        found.append(CompactSource(row=float(2 * yc + 0.5), column=float(2 * xc + 0.5),
-                                   sigma=float(sigma), radius=float(radius),
-                                   peak_sigma=peak))
-    found.sort(key=lambda s: -s.peak_sigma)
-    return found[:max_sources]
+        if z[rows, cols].max() < PEAK_SIGMA:
+            # (noise and the residual of a tilted trace's rows: up to ~20; or a wide
+            # source whose own light raised the scatter it is measured against)
+            # (its rows and as many again on each side: a source split by the trace's
+            # rows, where the trace's photon noise hides it, is one source)
+            along = max(_MEDIAN_CELLS // 2, 3 * int(cols.max() - cols.min() + 1))
+            across = max(3, int(rows.max() - rows.min() + 1))
+            faint.append((max(int(rows.min()) - across, 0), int(rows.max()) + 1 + across,
+                          max(int(cols.min()) - along, 0), int(cols.max()) + 1 + along))
+            continue
+        found.append(_measured(resid, z, rows, cols))
+    return found, faint
+
+
+def _measured(resid, z, rows, cols) -> CompactSource:
+    """The source of the detected cells ``rows``, ``cols``: its centre and size from the
+    moments over its neighbourhood (3 cells about it), its peak and masking radius."""
+    r0, r1 = max(rows.min() - 3, 0), min(rows.max() + 4, z.shape[0])
+    c0, c1 = max(cols.min() - 3, 0), min(cols.max() + 4, z.shape[1])
+    w = np.clip(resid[r0:r1, c0:c1], 0.0, None)
+    w = np.where(z[r0:r1, c0:c1] > 2.0, w, 0.0)
+    yy, xx = np.mgrid[r0:r1, c0:c1]
+    total = w.sum()
+    yc, xc = (w * yy).sum() / total, (w * xx).sum() / total
+    vy, vx = (w * (yy - yc) ** 2).sum() / total, (w * (xx - xc) ** 2).sum() / total
+    var = 0.5 * (vx + vy)
+    sigma = 2.0 * np.sqrt(max(var - 1.0 / 12.0, 0.05))  # cells -> pixels
+    peak = float(z[r0:r1, c0:c1].max())
+    radius = sigma * np.sqrt(2.0 * np.log(max(peak, 2.0))) + 2.0
+    return CompactSource(row=float(2 * yc + 0.5), column=float(2 * xc + 0.5),
+                         sigma=float(sigma), radius=float(radius), peak_sigma=peak)
 
 
 def compact_mask(shape, sources) -> np.ndarray:
