@@ -427,7 +427,8 @@ def add_calibrator_options(parser, *, estimators: bool = True) -> None:
     """Every option of a `~specutils_colorcal.ColorFractionCalibrator`, each defined here
     once (``calibrate``, ``batch``, ``rv``): the window (``--rows``, ``--trace``,
     ``--trace-width``, ``--dispersion-axis``, ``--pattern``), the rest of the extraction
-    (``--background*``, ``--no-reject``, ``--rejection-threshold``), the fit
+    (``--background*``, ``--no-reject``, ``--rejection-threshold``,
+    ``--compact-sources``), the fit
     (``--degree``, ``--model``, ``--method``, ``--flux``, ``--search-range``,
     ``--nuisance``) and ``--resolution``; `options_from_args` turns them into the
     options objects. Without ``estimators`` (``rv``), ``--method`` and ``--flux`` are
@@ -480,6 +481,10 @@ def add_calibrator_options(parser, *, estimators: bool = True) -> None:
                         help="keep every pixel (no rejection of cosmic rays and hot pixels)")
     parser.add_argument("--rejection-threshold", type=float, default=5.0, metavar="SIGMA",
                         help="outlier rejection threshold in sigma (default 5)")
+    parser.add_argument("--compact-sources", default="auto", choices=("auto", "off", "force"),
+                        help="compact sources on or beside the trace (a slitless frame's "
+                        "zero-order image): found and masked when at most two (auto, "
+                        "default), kept in (off), or every one found masked (force)")
     parser.add_argument("--nuisance", default=None, metavar="LIST",
                         help="sensor nuisances fitted with the solution, comma-separated "
                         "among gain, tilt, shift, crosstalk, crosstalk-slope, position, "
@@ -510,6 +515,15 @@ def trace_options(args, rows):
     if args.trace_width is not None and not 2 <= args.trace_width <= 100000:
         raise UsageError(f"--trace-width {args.trace_width}: give a number of rows >= 2")
     return centre, args.trace_width
+
+
+def _reject(args):
+    """``reject`` of ``--no-reject`` and ``--compact-sources``."""
+    sources = getattr(args, "compact_sources", "auto")
+    if sources == "auto":
+        return not args.no_reject
+    words = () if args.no_reject else ("outliers",)
+    return words + (("all-sources",) if sources == "force" else ())
 
 
 def options_from_args(args):
@@ -549,7 +563,7 @@ def options_from_args(args):
         dispersion_axis=args.dispersion_axis,
         background="none" if fit_background else args.background,
         background_gap=args.background_gap, background_width=args.background_width,
-        reject=not args.no_reject, rejection_threshold=args.rejection_threshold)
+        reject=_reject(args), rejection_threshold=args.rejection_threshold)
     fit = FitOptions(method=args.method, degree=args.degree, model=args.model, flux=args.flux,
                      search_range=search, background_degree=2 if fit_background else None,
                      nuisances=_nuisances(args.nuisance))

@@ -290,7 +290,8 @@ def extract_colors(ccd, options: ExtractionOptions | None = None, *,
     n_disp = data.shape[1]
     saturation = saturation_level(meta, saturation)
     region, frame_bad, trace_bad = usable_region(data, mask, options, saturation)
-    sources, mask = compact_sources(data, frame_bad, trace_bad, mask, region)
+    sources, mask = compact_sources(data, frame_bad, trace_bad, mask, region,
+                                    options.source_masking)
     idx, centre, sigma, window = find_window(data, trace_bad, frame_bad, meta, options)
     g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))
     rn = float(read_noise if read_noise is not None else (keyword(meta, "RDNOISE") or 0.0))

@@ -19,11 +19,13 @@ import numpy as np
 from .._utils.validation import positive_float, positive_int
 from ..bayer.pattern import validate_pattern
 
-__all__ = ["ExtractionOptions", "BACKGROUNDS", "MAX_SIDEBAND_ROWS", "SIDEBAND_SIGMAS",
-           "TRACE_SIGMAS", "DEFAULT_TRACE_WIDTH"]
+__all__ = ["ExtractionOptions", "BACKGROUNDS", "REJECTIONS", "MAX_SIDEBAND_ROWS",
+           "SIDEBAND_SIGMAS", "TRACE_SIGMAS", "DEFAULT_TRACE_WIDTH"]
 
 #: Background modes of the extraction.
 BACKGROUNDS: tuple[str, ...] = ("auto", "sidebands", "none")
+#: What ``reject`` may name: outlying pixels, compact sources (when few), every one.
+REJECTIONS: tuple[str, ...] = ("outliers", "sources", "all-sources")
 #: Rows per sideband at most (the default ``background_width`` takes the room there, up
 #: to this).
 MAX_SIDEBAND_ROWS = 256
@@ -91,6 +93,26 @@ def _check_trace(trace):
                     f"of the column or a specreduce trace), got {type(trace).__name__}")
 
 
+def _check_reject(reject):
+    """True or False as given, else the words of `REJECTIONS` named (a tuple, in their
+    order)."""
+    if isinstance(reject, (bool, np.bool_)):
+        return bool(reject)
+    words = (reject,) if reject in REJECTIONS else reject
+    if not isinstance(words, (tuple, list, set, frozenset)) or \
+            not all(isinstance(w, str) for w in words):
+        raise TypeError(f"reject must be True, False or names among {REJECTIONS} (e.g. "
+                        f"('outliers',)), got {reject!r}")
+    unknown = [w for w in words if w not in REJECTIONS]
+    if unknown:
+        raise ValueError(f"reject names {unknown[0]!r}; give names among {REJECTIONS} "
+                         f"(e.g. ('outliers',): no compact-source mask), or True/False")
+    if "sources" in words and "all-sources" in words:
+        raise ValueError("reject names both 'sources' and 'all-sources'; give one (all-"
+                         "sources: every compact source found masked, however many)")
+    return tuple(w for w in REJECTIONS if w in words)
+
+
 def _same(a, b) -> bool:
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and \
@@ -141,9 +163,16 @@ class ExtractionOptions:
         `MAX_SIDEBAND_ROWS`.
     background_smooth : int
         Knot spacing (columns) of the background's spline along the dispersion.
-    reject : bool
-        Reject outlying pixels (cosmic rays, hot pixels) against the local
-        cross-dispersion profile, per colour row.
+    reject : bool, str or tuple of str
+        What is rejected besides the unusable pixels, among `REJECTIONS`:
+        ``"outliers"`` - outlying pixels (cosmic rays, hot pixels) against the local
+        cross-dispersion profile, per colour row; ``"sources"`` - compact sources (a
+        slitless frame's zero-order image) found and masked, unless more than
+        `~specutils_colorcal.extract.stages.MAX_COMPACT_SOURCES` are found (the
+        emission lines of a line lamp); ``"all-sources"`` - every compact source found
+        masked, however many. True (default) is ``("outliers", "sources")``, False is
+        ``("sources",)`` (no outlier rejection); ``("outliers",)`` keeps the compact
+        sources in, ``()`` rejects nothing.
     rejection_threshold : float
         The rejection threshold in sigma.
     window_drift_limit : float or None
@@ -215,9 +244,7 @@ class ExtractionOptions:
             set_("background_width", positive_int(self.background_width, "background_width",
                                                   minimum=4))
         set_("background_smooth", positive_int(self.background_smooth, "background_smooth"))
-        if not isinstance(self.reject, (bool, np.bool_)):
-            raise TypeError(f"reject must be True or False, got {self.reject!r}")
-        set_("reject", bool(self.reject))
+        set_("reject", _check_reject(self.reject))
         set_("rejection_threshold", positive_float(self.rejection_threshold,
                                                    "rejection_threshold"))
         if self.window_drift_limit is not None:
@@ -255,6 +282,29 @@ class ExtractionOptions:
         """The window fields (``pattern``, ``rows``, ``trace``, ``trace_width``,
         ``dispersion_axis``), as keywords of `with_window`."""
         return {name: getattr(self, name) for name in _WINDOW_FIELDS}
+
+    @property
+    def rejects_outliers(self) -> bool:
+        """Whether outlying pixels are rejected (``reject`` True or naming "outliers")."""
+        return self.reject is True or (not isinstance(self.reject, bool)
+                                       and "outliers" in self.reject)
+
+    @property
+    def source_masking(self) -> str:
+        """How compact sources are masked: ``"auto"`` (when few are found), ``"off"`` or
+        ``"force"`` (every one found), from ``reject``.
+
+        Examples
+        --------
+        >>> from specutils_colorcal.extract import ExtractionOptions
+        >>> [ExtractionOptions(reject=r).source_masking
+        ...  for r in (True, False, ("outliers",), ("outliers", "all-sources"))]
+        ['auto', 'auto', 'off', 'force']
+        """
+        if isinstance(self.reject, bool):
+            return "auto"
+        return "force" if "all-sources" in self.reject else \
+            "auto" if "sources" in self.reject else "off"
 
     # ------------------------------------------------------------------ geometry
     def found_trace_half(self, sigma: float) -> int:

@@ -45,7 +45,8 @@ from .window import window_rows
 __all__ = ["frame_data", "saturation_level", "linear_level", "above_linear", "usable_region",
            "compact_sources", "find_window", "WindowBlock", "window_block",
            "subtract_sidebands", "reject_and_correct", "centring", "narrow_profile",
-           "colour_sums", "CLIP_FRACTION", "MAX_COMPACT_SOURCES", "LINEAR_FRACTION"]
+           "colour_sums", "CLIP_FRACTION", "MAX_COMPACT_SOURCES", "FORCED_COMPACT_SOURCES",
+           "LINEAR_FRACTION"]
 
 #: Without a linearity limit declared (``LINLIMIT``), the pixels whose level is at or above
 #: this fraction of the saturation are excluded like saturated ones: real sensors
@@ -56,6 +57,9 @@ LINEAR_FRACTION = 0.95
 #: Compact sources masked at most: a star's zero order (and a neighbour's); more are the
 #: emission lines of a line lamp along the trace, which are not masked.
 MAX_COMPACT_SOURCES = 2
+#: Compact sources masked at most when asked to mask every one (``reject`` naming
+#: ``"all-sources"``: a crowded slitless field).
+FORCED_COMPACT_SOURCES = 32
 
 #: Fraction of a frame's pixels at the ADC floor above which clipping is handled.
 CLIP_FRACTION = 1e-3
@@ -165,12 +169,19 @@ def usable_region(data, mask, options: ExtractionOptions, saturation):
     return region, frame_bad, trace_bad
 
 
-def compact_sources(data, frame_bad, trace_bad, mask, region):
+def compact_sources(data, frame_bad, trace_bad, mask, region, masking: str = "auto"):
     """(the compact sources found, the mask with them): a zero-order image masked in
-    ``frame_bad`` and ``trace_bad`` (in place) and in the frame's mask (a new array)."""
-    found = find_compact_sources(data[region], frame_bad[region],
-                                 max_sources=MAX_COMPACT_SOURCES + 1)
-    if not found or len(found) > MAX_COMPACT_SOURCES:
+    ``frame_bad`` and ``trace_bad`` (in place) and in the frame's mask (a new array).
+    ``masking`` (`ExtractionOptions.source_masking`): ``"auto"`` - at most
+    `MAX_COMPACT_SOURCES`; ``"force"`` - up to `FORCED_COMPACT_SOURCES`; ``"off"`` -
+    none."""
+    if masking == "off":
+        return (), mask
+    most = FORCED_COMPACT_SOURCES if masking == "force" else MAX_COMPACT_SOURCES
+    found = find_compact_sources(data[region], frame_bad[region], max_sources=most + 1)
+    if masking == "force":
+        found = found[:most]
+    if not found or len(found) > most:
         # (more: the emission lines of a line lamp, the line-source check's business)
         return (), mask
     found = tuple(dataclasses.replace(s, row=s.row + region.start) for s in found)
@@ -356,7 +367,7 @@ def reject_and_correct(block: WindowBlock, bg, bg_var, options: ExtractionOption
     inside, parity = block.inside, block.parity
     work = block.work
     fractions = slot_fractions(work, block.bad, parity, inside=inside)
-    if options.reject:
+    if options.rejects_outliers:
         # a pixel's noise holds the background's photon noise too (and its estimate's)
         noise = np.maximum(bg, 0.0)  # bg_var + max(bg, 0) / g, in one array
         noise /= gain
