@@ -96,6 +96,10 @@ CASES = {
     "slitless with zero order + sky gradient": dict(imperfections=Imperfections(
         sky=0.03, sky_gradient=(0.4, 0.6),
         zero_order=ZeroOrder(3.0, column=250.0, offset=2.0, sigma=2.5))),
+    # the same with a zero order of FWHM 10 px, as bright as the trace's peak, centred on it
+    "slitless with wide zero order + sky gradient": dict(imperfections=Imperfections(
+        sky=0.03, sky_gradient=(0.4, 0.6),
+        zero_order=ZeroOrder(1.0, column=1500.0, offset=0.0, sigma=4.25))),
     "slitless sky only": dict(imperfections=Imperfections(sky=0.03, sky_gradient=(0.4, 0.6))),
     # (the lamp at 60 % of the well, so that trace and sky stay below it)
     "slitless bright sky (30 %) only": dict(imperfections=Imperfections(

@@ -188,3 +188,83 @@ def test_a_line_lamps_emission_lines_are_not_masked(sensor, truth):
     assert len(find_compact_sources(ccd.data, np.zeros(ccd.shape, bool), max_sources=9)) > 2
     ex = extract_colors(ccd)
     assert ex.compact_sources == () and ex.n_excluded["masked"] == 0
+
+
+# ------------------------------------------------------------------ wide zero orders
+@pytest.mark.parametrize("sigma", [2.55, 4.25])  # FWHM 6 and 10 px
+def test_a_wide_zero_order_on_the_trace_is_found_and_masked(sensor, truth, sigma):
+    """A zero order of FWHM 6-10 px centred on the trace (as bright as its peak) lifts
+    the medians and the scatter it is measured against: it was missed, and the fit was
+    off by -1.4 and -3.4 sigma with reduced chi-square 182 and 475. Measured again
+    without its neighbourhood it is found, masked, and the fit is unbiased."""
+    ccd = _sim(sensor, truth, **SKY, zero_order=ZeroOrder(1.0, column=400.0, offset=0.0,
+                                                          sigma=sigma)).ccd
+    (source,) = find_compact_sources(ccd.data, np.zeros(ccd.shape, bool))
+    assert source.column == pytest.approx(400.0, abs=1.0)
+    assert 0.8 * sigma < source.sigma < 1.6 * sigma and source.radius > 3 * source.sigma
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UncharacterisedSensorWarning)
+        sol = _calibrator(sensor).fit(ccd)
+    z = float(velocity_zero_point(sol.wavelength(), truth) / sol.rv_precision)
+    assert abs(z) < 1.0 and sol.quality["reduced_chi2"] < 1.15
+    assert len(sol.quality["masked_sources"]) == 1
+
+
+def test_the_zero_order_mask_can_be_switched_off_or_forced(sensor, truth):
+    """``reject=("outliers",)`` keeps the compact sources in (the extraction of a
+    finder that finds none); naming "all-sources" masks every one found, also the five
+    lines a line lamp's trace holds."""
+    ccd = _sim(sensor, truth, **SKY, **ZERO).ccd
+    kept = extract_colors(ccd, ExtractionOptions(reject=("outliers",)))
+    assert kept.compact_sources == () and kept.n_excluded["masked"] == 0
+    import specutils_colorcal.extract.stages as st
+    finder = st.find_compact_sources
+    try:
+        st.find_compact_sources = lambda data, bad, **kw: []
+        none = extract_colors(ccd)
+    finally:
+        st.find_compact_sources = finder
+    assert np.array_equal(kept.counts, none.counts, equal_nan=True)
+    assert len(extract_colors(ccd).compact_sources) == 1
+
+    def lines(lam):
+        lam = np.asarray(lam, float)
+        return 0.02 + sum(np.exp(-0.5 * ((lam - c) / 8.0) ** 2)
+                          for c in (5000.0, 5400.0, 5800.0, 6200.0, 6600.0))
+
+    lamp = simulate_bayer_frame(sensor, truth, n_rows=N_ROWS, trace_sigma=3.0, seed=2,
+                                lamp_spectrum=lines).ccd
+    assert extract_colors(lamp).compact_sources == ()
+    forced = extract_colors(lamp, ExtractionOptions(reject=("outliers", "all-sources")))
+    assert len(forced.compact_sources) >= 5 and forced.n_excluded["masked"] > 0
+
+
+@pytest.mark.parametrize("reject, error, needle", [
+    (("outliers", "bogus"), ValueError, "reject names 'bogus'"),
+    ("bogus", TypeError, "reject must be True, False or names among"),
+    (("sources", "all-sources"), ValueError, "both 'sources' and 'all-sources'"),
+    (3, TypeError, "reject must be True, False or names among"),
+])
+def test_reject_is_checked(reject, error, needle):
+    with pytest.raises(error, match=needle):
+        ExtractionOptions(reject=reject)
+    assert ExtractionOptions(reject=["all-sources", "outliers"]).reject == (
+        "outliers", "all-sources")
+    assert ExtractionOptions(reject=False).source_masking == "auto"
+    assert not ExtractionOptions(reject=("sources",)).rejects_outliers
+
+
+@pytest.mark.parametrize("argv, reject", [
+    ([], True), (["--no-reject"], False), (["--compact-sources", "off"], ("outliers",)),
+    (["--no-reject", "--compact-sources", "off"], ()),
+    (["--compact-sources", "force"], ("outliers", "all-sources")),
+])
+def test_the_command_line_switches_the_zero_order_mask(argv, reject):
+    import argparse
+
+    from specutils_colorcal.cli._common import add_calibrator_options, options_from_args
+
+    parser = argparse.ArgumentParser()
+    add_calibrator_options(parser)
+    extraction, _ = options_from_args(parser.parse_args(argv))
+    assert extraction.reject == reject
