@@ -218,7 +218,9 @@ def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
         messages = [str(w.message) for w in caught if issubclass(w.category, ColorCalWarning)
                     and not issubclass(w.category, UncharacterisedSensorWarning)]
         warned += bool(messages)
-        second_warned += any("second order" in m for m in messages)
+        # (the second-order warning is given once per process and set-up; every
+        # solution says it in its quality)
+        second_warned += "second_order_light" in sol.quality
         chi2_warned += any("fits the data poorly" in m for m in messages)
         errors.append(velocity_zero_point(sol.wavelength(), truth).to_value(u.m / u.s))
         predicted.append(sol.rv_precision.to_value(u.m / u.s))
@@ -235,7 +237,7 @@ def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
     print(f"  {name:56s} mean {mean:7.0f}  std {std:6.0f}  pred {pred:6.0f}  "
           f"std/pred {std / pred:5.2f}  bias ok: {'yes' if bias_ok else 'NO '}  "
           f"scatter ok: {'yes' if scatter_ok else 'NO '}  warned {warned}/{n} "
-          f"(chi2 {chi2_warned}, 2nd order {second_warned})  failed {failed}  "
+          f"(chi2 {chi2_warned}; 2nd order told {second_warned})  failed {failed}  "
           f"fit {np.median(times):.2f} s{paired}",
           flush=True)
     return errors
