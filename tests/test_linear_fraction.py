@@ -114,8 +114,8 @@ def test_the_pixels_kept_are_not_cut_through_their_noise():
 
 
 def test_a_declared_linearity_limit_replaces_the_fraction(frames):
-    """With LINLIMIT the fraction is not applied: the declared limit is the level, on the
-    counts. A Detector's saturation (its linearity limit included) has the fraction."""
+    """With LINLIMIT (or a Detector's linearity_limit) the fraction is not applied: the
+    declared limit is the level, on the counts."""
     sensor, truth, linear = frames
     ccd = _knee(linear)
     declared = _knee(linear, linlimit=0.99)
@@ -125,9 +125,25 @@ def test_a_declared_linearity_limit_replaces_the_fraction(frames):
     default = extract_colors(ccd)
     assert default.n_excluded["saturated"] > 2 * ex.n_excluded["saturated"]
     det = Detector(well_depth=KAI11002.well_depth, read_noise=KAI11002.read_noise, bits=14,
-                   linearity_limit=ccd.meta["SATURATE"])
+                   linearity_limit=limit)
     _, sol = _zero_point(sensor, truth, ccd, detector=det)
-    assert sol.quality["excluded"]["saturated"] == default.n_excluded["saturated"]
+    assert sol.quality["excluded"]["saturated"] == ex.n_excluded["saturated"]
+
+
+def test_extract_colors_takes_the_fraction(frames):
+    """``extract_colors(linear_fraction=...)``: 1 uses every pixel below the saturation
+    (as LINLIMIT = SATURATE), a lower one excludes more; bad values are named."""
+    _, _, linear = frames
+    ccd = _knee(linear, above=0.10)
+    top = ccd.copy()
+    top.meta["LINLIMIT"] = top.meta["SATURATE"]
+    assert extract_colors(ccd, linear_fraction=1.0).n_excluded == \
+        extract_colors(top).n_excluded
+    assert extract_colors(ccd, linear_fraction=0.9).n_excluded["saturated"] > \
+        extract_colors(ccd).n_excluded["saturated"]
+    for value, error in ((1.5, ValueError), (0.0, ValueError), ("0.9", TypeError)):
+        with pytest.raises(error, match="linear_fraction"):
+            extract_colors(ccd, linear_fraction=value)
 
 
 def test_the_default_fraction():

@@ -265,5 +265,9 @@ sequence of them, or an object with ``forward_data`` \
         raise TypeError("fit() takes a CCDData frame, ExtractedColors or a "
                         f"SequentialFilterObservation, got {type(data).__name__}")
     gain, read_noise, saturation = frame_noise_model(data, calibrator.detector)
-    ex = extract_colors(data, options, saturation=saturation, gain=gain, read_noise=read_noise)
+    # (a detector's declared linearity limit is its saturation level, as LINLIMIT is)
+    declared = getattr(calibrator.detector, "linearity_limit", None) is not None
+    ex = extract_colors(data, options, saturation=saturation,
+                        linear_fraction=1.0 if declared else None, gain=gain,
+                        read_noise=read_noise)
     return _from_extracted(ex, calibrator, gain, read_noise, check=check)

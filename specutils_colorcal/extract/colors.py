@@ -229,8 +229,9 @@ def extraction_options(options, deprecated=None, *, function="extract_colors",
 def extract_colors(ccd, options: ExtractionOptions | None = None, *,
                    pattern: str | None = None, rows=None, trace=None,
                    trace_width: int | None = None, dispersion_axis: int | None = None,
-                   saturation: float | None = None, gain: float | None = None,
-                   read_noise: float | None = None, **deprecated) -> ExtractedColors:
+                   saturation: float | None = None, linear_fraction: float | None = None,
+                   gain: float | None = None, read_noise: float | None = None,
+                   **deprecated) -> ExtractedColors:
     """Sum the colour samples of a raw Bayer frame along the dispersion.
 
     Parameters
@@ -249,10 +250,13 @@ def extract_colors(ccd, options: ExtractionOptions | None = None, *,
         the dispersion axis.
     saturation : float, optional
         Pixels at or above are excluded; default the lower of ``SATURATE`` and
-        ``LINLIMIT`` (the linearity limit) when present. Without ``LINLIMIT``, the pixels
-        whose level is at or above 0.95 of it (``stages.LINEAR_FRACTION``: where real
-        sensors stop being linear) are excluded too, counted as saturated; a frame
-        linear to the top declares ``LINLIMIT = SATURATE``.
+        ``LINLIMIT`` (the linearity limit) when present.
+    linear_fraction : float, optional
+        The pixels whose level (the median of their colour's 9 along the row) is at or
+        above this fraction of the saturation are excluded too, counted as saturated;
+        default 1 with ``LINLIMIT`` (the declared limit is the level), else 0.95
+        (``stages.LINEAR_FRACTION``: where real sensors stop being linear). A frame
+        linear to the top declares ``LINLIMIT = SATURATE`` (or give 1).
     gain, read_noise : float, optional
         Noise model of the rejection (e-/count, e-); default ``GAIN``/``RDNOISE``.
     **deprecated
@@ -296,7 +300,8 @@ def extract_colors(ccd, options: ExtractionOptions | None = None, *,
     g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))
     rn = float(read_noise if read_noise is not None else (keyword(meta, "RDNOISE") or 0.0))
     block = window_block(data, mask, idx, saturation,
-                         linear_level(meta, saturation), gain=g, read_noise=rn)
+                         linear_level(meta, saturation, linear_fraction), gain=g,
+                         read_noise=rn)
     clip = adc_clipping(data, frame_bad, region, idx, sigma)
     back, bg, bg_var, gap, width = subtract_sidebands(
         data, frame_bad, region, block, cell, options, sigma=sigma, window=window, clip=clip,

@@ -30,6 +30,7 @@ import dataclasses
 import numpy as np
 
 from .._utils.header import keyword
+from .._utils.validation import positive_float
 from .._utils.warn import warn
 from ..bayer.pattern import resolve_pattern, validate_pattern
 from ..exceptions import FrameError
@@ -111,13 +112,20 @@ def saturation_level(meta, saturation):
     return min(limits) if limits else None
 
 
-def linear_level(meta, saturation):
-    """The level from which the response is taken as non-linear: `LINEAR_FRACTION` of
-    the saturation, or None (no saturation known, or a linearity limit declared as
-    ``LINLIMIT``: the saturation level then is that limit, applied to the counts)."""
-    if saturation is None or keyword(meta, "LINLIMIT") is not None:
+def linear_level(meta, saturation, linear_fraction: float | None = None):
+    """The level from which the response is taken as non-linear: ``linear_fraction`` of
+    the saturation (default `LINEAR_FRACTION`, or 1 with a linearity limit declared as
+    ``LINLIMIT``: the saturation level then is that limit, applied to the counts); None
+    for a fraction of 1 or no saturation known."""
+    if linear_fraction is None:
+        linear_fraction = 1.0 if keyword(meta, "LINLIMIT") is not None else LINEAR_FRACTION
+    fraction = positive_float(linear_fraction, "linear_fraction")
+    if fraction > 1.0:
+        raise ValueError(f"linear_fraction must be a fraction of the saturation in (0, 1] "
+                         f"(e.g. 0.9), got {linear_fraction!r}")
+    if saturation is None or fraction == 1.0:
         return None
-    return LINEAR_FRACTION * float(saturation)
+    return fraction * float(saturation)
 
 
 def above_linear(block, finite, linear: float, gain: float, read_noise: float) -> np.ndarray:
