@@ -23,7 +23,11 @@ BAYERPAT GRBG, GBRG or BGGR) must be named correctly; the 4-frame stack must hal
 absorption-line star) and must fire on fluorescent and arc lamps ("lamps",
 --lamp-frames); each frame a fit cannot take as it is (a zero order on the trace, a
 narrow tilted trace, a vertical dispersion, no room for sidebands with scattered light,
-strong second-order light) fails with an error naming its cause ("failures").
+strong second-order light) fails with an error naming its cause ("failures"). The
+knee cases pass the clean frames through a response that compresses smoothly above a
+knee 5 % (10 %) below the SATURATE written (`knee_frame`), with and without LINLIMIT =
+SATURATE (every pixel below SATURATE used, the extraction's exclusion from 0.95 of it
+off); the wide zero order has a FWHM of 10 px, centred on the trace.
 
 Run: python benchmarks/robustness.py [--frames 20] [--seed 2026] [--cases a,b,...]
 [--chi2-frames 100] [--lamp-frames 100]  (about 40 minutes on two cores, and 15 more
