@@ -23,7 +23,11 @@ BAYERPAT GRBG, GBRG or BGGR) must be named correctly; the 4-frame stack must hal
 absorption-line star) and must fire on fluorescent and arc lamps ("lamps",
 --lamp-frames); each frame a fit cannot take as it is (a zero order on the trace, a
 narrow tilted trace, a vertical dispersion, no room for sidebands with scattered light,
-strong second-order light) fails with an error naming its cause ("failures").
+strong second-order light) fails with an error naming its cause ("failures"). The
+knee cases pass the clean frames through a response that compresses smoothly above a
+knee 5 % (10 %) below the SATURATE written (`knee_frame`), with and without LINLIMIT =
+SATURATE (every pixel below SATURATE used, the extraction's exclusion from 0.95 of it
+off); the wide zero order has a FWHM of 10 px, centred on the trace.
 
 Run: python benchmarks/robustness.py [--frames 20] [--seed 2026] [--cases a,b,...]
 [--chi2-frames 100] [--lamp-frames 100]  (about 40 minutes on two cores, and 15 more
@@ -96,10 +100,20 @@ CASES = {
     "slitless with zero order + sky gradient": dict(imperfections=Imperfections(
         sky=0.03, sky_gradient=(0.4, 0.6),
         zero_order=ZeroOrder(3.0, column=250.0, offset=2.0, sigma=2.5))),
+    # the same with a zero order of FWHM 10 px, as bright as the trace's peak, centred on it
+    "slitless with wide zero order + sky gradient": dict(imperfections=Imperfections(
+        sky=0.03, sky_gradient=(0.4, 0.6),
+        zero_order=ZeroOrder(1.0, column=1500.0, offset=0.0, sigma=4.25))),
     "slitless sky only": dict(imperfections=Imperfections(sky=0.03, sky_gradient=(0.4, 0.6))),
     # (the lamp at 60 % of the well, so that trace and sky stay below it)
     "slitless bright sky (30 %) only": dict(imperfections=Imperfections(
         sky=0.3, sky_gradient=(0.4, 0.6)), fill_fraction=0.6),
+    # a response that compresses smoothly above a knee, the header's SATURATE 5 % above it
+    # and the brightest pixels exposed up to SATURATE (`knee_frame`)
+    "SATURATE 5 % above a non-linear knee": dict(_knee=0.05),
+    "SATURATE 5 % above a non-linear knee (LINLIMIT = SATURATE)": dict(_knee=0.05,
+                                                                       _linear_to_top=True),
+    "SATURATE 10 % above a non-linear knee": dict(_knee=0.10),
 }
 
 
@@ -142,6 +156,31 @@ def simulate(sensor, truth, seed, **kwargs):
                                 temperature=3200 * u.K, **kwargs).ccd
 
 
+def knee_frame(ccd, above, fill_fraction=0.9, detector=KAI11002, linear_to_top=False):
+    """``ccd`` (counts linear in the light) through a response that is linear up to a
+    knee K and compresses smoothly above it, ``K + s tanh((c - K) / s)`` (slope 1 and no
+    kink at K), with ``SATURATE`` written ``above`` (a fraction) over K and the pixels
+    there and above clipped to it: a header's saturation above where the sensor stops
+    being linear. s = 1.2 ``above`` K (2.7 % of the signal lost where it reads
+    SATURATE), and the brightest pixels' linear counts (``fill_fraction`` of the well)
+    are where the response reaches SATURATE, as in a frame exposed to the header's
+    limit. ``linear_to_top``: ``LINLIMIT = SATURATE`` declared (every pixel below
+    SATURATE used, as before the extraction excluded the top 5 %)."""
+    from astropy.nddata import CCDData
+
+    soft = 1.2 * above  # (in units of K)
+    top = 1.0 + soft * np.arctanh(above / soft)  # linear counts reading SATURATE (K = 1)
+    knee = fill_fraction * detector.well_depth / detector.gain / top
+    data = np.asarray(ccd.data, dtype=float)
+    out = np.where(data > knee, knee * (1 + soft * np.tanh((data / knee - 1) / soft)), data)
+    saturate = float(np.floor((1 + above) * knee))
+    meta = ccd.meta.copy()
+    meta["SATURATE"] = saturate
+    if linear_to_top:
+        meta["LINLIMIT"] = saturate
+    return CCDData(np.minimum(np.rint(out), saturate), unit=ccd.unit, meta=meta)
+
+
 def frame_seeds(n_frames, seed, reference=REFERENCE):
     """The true solutions and noise seeds: the same for every case, so that cases differ
     only by what they add (their difference from the clean case is the effect itself)."""
@@ -161,11 +200,14 @@ def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
         sensor, reference = SensorResponse.builtin(setup["sensor"]), setup["reference"]
     truths, seeds = frame_seeds(n_frames, seed, reference)
     fit_sensor = kwargs.pop("_sensor", lambda s: s)(sensor)
+    above, top = kwargs.pop("_knee", None), kwargs.pop("_linear_to_top", False)
+    response = (lambda ccd: ccd) if above is None else \
+        (lambda ccd: knee_frame(ccd, above, linear_to_top=top))
     cal = ColorFractionCalibrator(fit_sensor, reference, **options)
     errors, predicted, warned, chi2_warned, failed, times = [], [], 0, 0, 0, []
     second_warned = 0
     for truth, s in zip(truths, seeds):
-        ccd = simulate(sensor, truth, int(s), **kwargs)
+        ccd = response(simulate(sensor, truth, int(s), **kwargs))
         t0 = time.perf_counter()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ColorCalWarning)
@@ -180,7 +222,9 @@ def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
         messages = [str(w.message) for w in caught if issubclass(w.category, ColorCalWarning)
                     and not issubclass(w.category, UncharacterisedSensorWarning)]
         warned += bool(messages)
-        second_warned += any("second order" in m for m in messages)
+        # (the second-order warning is given once per process and set-up; every
+        # solution says it in its quality)
+        second_warned += "second_order_light" in sol.quality
         chi2_warned += any("fits the data poorly" in m for m in messages)
         errors.append(velocity_zero_point(sol.wavelength(), truth).to_value(u.m / u.s))
         predicted.append(sol.rv_precision.to_value(u.m / u.s))
@@ -197,7 +241,7 @@ def run_case(sensor, name, kwargs, n_frames, seed, clean=None):
     print(f"  {name:56s} mean {mean:7.0f}  std {std:6.0f}  pred {pred:6.0f}  "
           f"std/pred {std / pred:5.2f}  bias ok: {'yes' if bias_ok else 'NO '}  "
           f"scatter ok: {'yes' if scatter_ok else 'NO '}  warned {warned}/{n} "
-          f"(chi2 {chi2_warned}, 2nd order {second_warned})  failed {failed}  "
+          f"(chi2 {chi2_warned}; 2nd order told {second_warned})  failed {failed}  "
           f"fit {np.median(times):.2f} s{paired}",
           flush=True)
     return errors

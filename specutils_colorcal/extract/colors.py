@@ -29,7 +29,7 @@ from ..bayer.pattern import cell_labels, validate_pattern
 from ..fit.samples import Samples
 from .options import ExtractionOptions
 from .stages import (adc_clipping, background_record, centring, colour_sums,
-                     compact_sources, find_window, frame_data, narrow_profile,
+                     compact_sources, find_window, frame_data, linear_level, narrow_profile,
                      reject_and_correct, saturation_level, subtract_sidebands, usable_region,
                      window_block)
 
@@ -229,8 +229,9 @@ def extraction_options(options, deprecated=None, *, function="extract_colors",
 def extract_colors(ccd, options: ExtractionOptions | None = None, *,
                    pattern: str | None = None, rows=None, trace=None,
                    trace_width: int | None = None, dispersion_axis: int | None = None,
-                   saturation: float | None = None, gain: float | None = None,
-                   read_noise: float | None = None, **deprecated) -> ExtractedColors:
+                   saturation: float | None = None, linear_fraction: float | None = None,
+                   gain: float | None = None, read_noise: float | None = None,
+                   **deprecated) -> ExtractedColors:
     """Sum the colour samples of a raw Bayer frame along the dispersion.
 
     Parameters
@@ -250,6 +251,12 @@ def extract_colors(ccd, options: ExtractionOptions | None = None, *,
     saturation : float, optional
         Pixels at or above are excluded; default the lower of ``SATURATE`` and
         ``LINLIMIT`` (the linearity limit) when present.
+    linear_fraction : float, optional
+        The pixels whose level (the median of their colour's 9 along the row) is at or
+        above this fraction of the saturation are excluded too, counted as saturated;
+        default 1 with ``LINLIMIT`` (the declared limit is the level), else 0.95
+        (``stages.LINEAR_FRACTION``: where real sensors stop being linear). A frame
+        linear to the top declares ``LINLIMIT = SATURATE`` (or give 1).
     gain, read_noise : float, optional
         Noise model of the rejection (e-/count, e-); default ``GAIN``/``RDNOISE``.
     **deprecated
@@ -287,12 +294,15 @@ def extract_colors(ccd, options: ExtractionOptions | None = None, *,
     n_disp = data.shape[1]
     saturation = saturation_level(meta, saturation)
     region, frame_bad, trace_bad = usable_region(data, mask, options, saturation)
-    sources, mask = compact_sources(data, frame_bad, trace_bad, mask, region)
+    sources, mask = compact_sources(data, frame_bad, trace_bad, mask, region,
+                                    options.source_masking)
     idx, centre, sigma, window = find_window(data, trace_bad, frame_bad, meta, options)
-    block = window_block(data, mask, idx, saturation)
-    clip = adc_clipping(data, frame_bad, region, idx, sigma)
     g = float(gain if gain is not None else (keyword(meta, "GAIN") or 1.0))
     rn = float(read_noise if read_noise is not None else (keyword(meta, "RDNOISE") or 0.0))
+    block = window_block(data, mask, idx, saturation,
+                         linear_level(meta, saturation, linear_fraction), gain=g,
+                         read_noise=rn)
+    clip = adc_clipping(data, frame_bad, region, idx, sigma)
     back, bg, bg_var, gap, width = subtract_sidebands(
         data, frame_bad, region, block, cell, options, sigma=sigma, window=window, clip=clip,
         gain=g, read_noise=rn)

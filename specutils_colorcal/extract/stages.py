@@ -30,6 +30,7 @@ import dataclasses
 import numpy as np
 
 from .._utils.header import keyword
+from .._utils.validation import positive_float
 from .._utils.warn import warn
 from ..bayer.pattern import resolve_pattern, validate_pattern
 from ..exceptions import FrameError
@@ -42,13 +43,24 @@ from .profile import clipping_bias, parity_rows, reject_outliers, slot_fractions
 from .trace import TraceFit, centroid_drift, find_trace_in_rows, profile_width, refine_trace
 from .window import window_rows
 
-__all__ = ["frame_data", "usable_region", "compact_sources", "find_window", "WindowBlock",
-           "window_block", "subtract_sidebands", "reject_and_correct", "centring", "narrow_profile",
-           "colour_sums", "CLIP_FRACTION", "MAX_COMPACT_SOURCES"]
+__all__ = ["frame_data", "saturation_level", "linear_level", "above_linear", "usable_region",
+           "compact_sources", "find_window", "WindowBlock", "window_block",
+           "subtract_sidebands", "reject_and_correct", "centring", "narrow_profile",
+           "colour_sums", "CLIP_FRACTION", "MAX_COMPACT_SOURCES", "FORCED_COMPACT_SOURCES",
+           "LINEAR_FRACTION"]
+
+#: Without a linearity limit declared (``LINLIMIT``), the pixels whose level is at or above
+#: this fraction of the saturation are excluded like saturated ones: real sensors
+#: compress a few per cent below what a header calls saturation (a response with its
+#: knee 5 % below ``SATURATE`` biased the zero point by -1.5 sigma; docs: "Benchmarks").
+LINEAR_FRACTION = 0.95
 
 #: Compact sources masked at most: a star's zero order (and a neighbour's); more are the
 #: emission lines of a line lamp along the trace, which are not masked.
 MAX_COMPACT_SOURCES = 2
+#: Compact sources masked at most when asked to mask every one (``reject`` naming
+#: ``"all-sources"``: a crowded slitless field).
+FORCED_COMPACT_SOURCES = 32
 
 #: Fraction of a frame's pixels at the ADC floor above which clipping is handled.
 CLIP_FRACTION = 1e-3
@@ -100,6 +112,39 @@ def saturation_level(meta, saturation):
     return min(limits) if limits else None
 
 
+def linear_level(meta, saturation, linear_fraction: float | None = None):
+    """The level from which the response is taken as non-linear: ``linear_fraction`` of
+    the saturation (default `LINEAR_FRACTION`, or 1 with a linearity limit declared as
+    ``LINLIMIT``: the saturation level then is that limit, applied to the counts); None
+    for a fraction of 1 or no saturation known."""
+    if linear_fraction is None:
+        linear_fraction = 1.0 if keyword(meta, "LINLIMIT") is not None else LINEAR_FRACTION
+    fraction = positive_float(linear_fraction, "linear_fraction")
+    if fraction > 1.0:
+        raise ValueError(f"linear_fraction must be a fraction of the saturation in (0, 1] "
+                         f"(e.g. 0.9), got {linear_fraction!r}")
+    if saturation is None or fraction == 1.0:
+        return None
+    return fraction * float(saturation)
+
+
+def above_linear(block, finite, linear: float, gain: float, read_noise: float) -> np.ndarray:
+    """The pixels of ``block`` (whole frame rows) where the response is above its linear
+    part: where the level about them - the median of the 9 pixels of their colour along
+    their row, centred on them - is at or above ``linear``, or where their own counts
+    are 5 sigma above it (a sharp feature). Deciding by the level about a pixel rather
+    than by its own counts leaves the pixels kept free of a cut through their noise (a
+    pixel kept because its noise took it below the cut would be biased low)."""
+    from scipy.ndimage import median_filter
+
+    values = np.where(finite, block, 0.0)
+    level = np.empty_like(values)
+    for p in (0, 1):
+        level[:, p::2] = median_filter(values[:, p::2], size=(1, 9), mode="nearest")
+    sigma = np.sqrt(linear / gain + (read_noise / gain) ** 2)
+    return finite & ((level >= linear) | (block >= linear + 5.0 * sigma))
+
+
 # ---------------------------------------------------------------------- 2. usable region
 def usable_region(data, mask, options: ExtractionOptions, saturation):
     """(region, bad pixels of the frame, bad pixels for the trace search).
@@ -132,12 +177,19 @@ def usable_region(data, mask, options: ExtractionOptions, saturation):
     return region, frame_bad, trace_bad
 
 
-def compact_sources(data, frame_bad, trace_bad, mask, region):
+def compact_sources(data, frame_bad, trace_bad, mask, region, masking: str = "auto"):
     """(the compact sources found, the mask with them): a zero-order image masked in
-    ``frame_bad`` and ``trace_bad`` (in place) and in the frame's mask (a new array)."""
-    found = find_compact_sources(data[region], frame_bad[region],
-                                 max_sources=MAX_COMPACT_SOURCES + 1)
-    if not found or len(found) > MAX_COMPACT_SOURCES:
+    ``frame_bad`` and ``trace_bad`` (in place) and in the frame's mask (a new array).
+    ``masking`` (`ExtractionOptions.source_masking`): ``"auto"`` - at most
+    `MAX_COMPACT_SOURCES`; ``"force"`` - up to `FORCED_COMPACT_SOURCES`; ``"off"`` -
+    none."""
+    if masking == "off":
+        return (), mask
+    most = FORCED_COMPACT_SOURCES if masking == "force" else MAX_COMPACT_SOURCES
+    found = find_compact_sources(data[region], frame_bad[region], max_sources=most + 1)
+    if masking == "force":
+        found = found[:most]
+    if not found or len(found) > most:
         # (more: the emission lines of a line lamp, the line-source check's business)
         return (), mask
     found = tuple(dataclasses.replace(s, row=s.row + region.start) for s in found)
@@ -222,8 +274,11 @@ class WindowBlock:
     excluded: dict
 
 
-def window_block(data, mask, idx, saturation) -> WindowBlock:
-    """The `WindowBlock` of window ``idx``, its unusable pixels counted by reason."""
+def window_block(data, mask, idx, saturation, linear=None, *, gain: float = 1.0,
+                 read_noise: float = 0.0) -> WindowBlock:
+    """The `WindowBlock` of window ``idx``, its unusable pixels counted by reason (those
+    at or above ``saturation``, or above the ``linear`` level: `above_linear`, counted as
+    saturated)."""
     n_disp = data.shape[1]
     if idx.shape[1] == 1:
         grid = idx[:, 0]
@@ -240,6 +295,9 @@ def window_block(data, mask, idx, saturation) -> WindowBlock:
     n_saturated = 0
     if saturation is not None:
         sat = finite & inside & (block >= saturation)
+        if linear is not None and linear < saturation and \
+                np.max(block, where=finite & inside, initial=-np.inf) >= linear:
+            sat |= inside & above_linear(block, finite, linear, gain, read_noise)
         n_saturated = int(sat.sum())
         bad = bad | sat
     n_masked = 0
@@ -317,7 +375,7 @@ def reject_and_correct(block: WindowBlock, bg, bg_var, options: ExtractionOption
     inside, parity = block.inside, block.parity
     work = block.work
     fractions = slot_fractions(work, block.bad, parity, inside=inside)
-    if options.reject:
+    if options.rejects_outliers:
         # a pixel's noise holds the background's photon noise too (and its estimate's)
         noise = np.maximum(bg, 0.0)  # bg_var + max(bg, 0) / g, in one array
         noise /= gain
