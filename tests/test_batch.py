@@ -489,3 +489,24 @@ def test_plan_execution_follows_the_environment_and_refuses_bad_counts(monkeypat
         plan_execution(-1)
     with pytest.raises(ValueError, match="n_frames must be a count"):
         plan_execution(2.5)
+
+
+@pytest.mark.filterwarnings(*DASK_SHUTDOWN_WARNINGS)
+def test_workers_that_cannot_calibrate_fail_the_batch_at_once(monkeypatch):
+    """A cluster whose workers cannot run a calibration (here: the start-up calibration
+    raises, as a worker that cannot import the package does) is refused with the
+    workers' error, instead of a batch that waits for ever for workers that died."""
+    from distributed import LocalCluster
+
+    import specutils_colorcal.batch.run as run
+    from specutils_colorcal.exceptions import CalibrationError
+
+    def broken():
+        raise SyntaxError("invalid syntax (assemble.py, line 16)")
+
+    monkeypatch.setattr(run, "_warm_up", broken)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster:
+        with pytest.raises(CalibrationError, match=r"workers cannot calibrate a frame: .*"
+                           r"SyntaxError: invalid syntax \(assemble.py.*--serial"):
+            run.Cluster(scheduler=cluster.scheduler_address)

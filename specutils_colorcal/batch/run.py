@@ -28,7 +28,7 @@ import astropy.units as u
 
 from .._utils.files import check_distinct, check_output, directory_lock
 from .._utils.warn import collect_warnings
-from ..exceptions import OutputExistsError, UnsafePathError
+from ..exceptions import CalibrationError, OutputExistsError, UnsafePathError
 from ..calibrate.calibrator import ColorFractionCalibrator
 from ..fit.options import FitOptions
 from .._utils.deprecation import deprecated_keywords
@@ -257,8 +257,17 @@ class Cluster:
             self._owned = [self.client, cluster]
         try:  # import the task's modules on every worker now, not in the first task
             self.client.run(_warm_up)
-        except Exception:  # noqa: BLE001 - a worker that cannot import fails its tasks
-            pass
+        except Exception as exc:  # noqa: BLE001 - any failure: its workers cannot work
+            # A worker that cannot import the package dies, and a batch waiting for
+            # workers would wait for ever: say so now, with the workers' own error.
+            self.close()
+            detail = " ".join(" ".join(str(a) for a in exc.args).split()) or str(exc)
+            raise CalibrationError(
+                "the Dask workers cannot calibrate a frame: their start-up calibration "
+                f"failed with {type(exc).__name__}: {detail[:300]}; "
+                "check that the package imports in the workers' environment, or run "
+                "with --serial (calibrate_files(serial=True)) to see the error here"
+            ) from exc
         self.startup = time.perf_counter() - start
 
     def close(self):
