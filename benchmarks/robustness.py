@@ -27,7 +27,10 @@ strong second-order light) fails with an error naming its cause ("failures"). Th
 knee cases pass the clean frames through a response that compresses smoothly above a
 knee 5 % (10 %) below the SATURATE written (`knee_frame`), with and without LINLIMIT =
 SATURATE (every pixel below SATURATE used, the extraction's exclusion from 0.95 of it
-off); the wide zero order has a FWHM of 10 px, centred on the trace.
+off); the wide zero order has a FWHM of 10 px, centred on the trace. The per-colour
+response cases multiply each CFA colour's pixels by a smooth pattern along the
+dispersion of their own (0.25 % RMS, FWHM 200 px, drawn per frame), uncorrected and with
+``nuisances=("response",)``; "clean (response nuisance)" is that nuisance's cost.
 
 Run: python benchmarks/robustness.py [--frames 20] [--seed 2026] [--cases a,b,...]
 [--chi2-frames 100] [--lamp-frames 100]  (about 40 minutes on two cores, and 15 more
@@ -148,6 +151,15 @@ for _edge in (0.2, 0.5):
         _fit=FitOptions(nuisances=("position",)))
     CASES[f"per-colour {_edge} nm (position term)"] = dict(
         imperfections=_shifts, _sensor=_position_term(_per_colour(_edge)))
+# A smooth pixel response along the dispersion, drawn per CFA colour and per frame
+# (0.25 % RMS, FWHM 200 px: a low-frequency PRNU the flat does not hold), uncorrected and
+# fitted by the "response" nuisance (a log-gain spline per channel, knots every 200 px);
+# and that nuisance's cost on the clean frames.
+_RIPPLE = Imperfections(color_response=0.0025, color_response_scale=200.0)
+CASES["per-colour response 0.25 % on 200 px"] = dict(imperfections=_RIPPLE)
+CASES["per-colour response 0.25 % on 200 px (response nuisance)"] = dict(
+    imperfections=_RIPPLE, _fit=FitOptions(nuisances=("response",)))
+CASES["clean (response nuisance)"] = dict(_fit=FitOptions(nuisances=("response",)))
 WRONG_PATTERNS = ("GRBG", "GBRG", "BGGR")
 
 

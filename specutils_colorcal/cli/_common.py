@@ -498,9 +498,10 @@ def add_calibrator_options(parser, *, estimators: bool = True) -> None:
                         "default), kept in (off), or every one found masked (force)")
     parser.add_argument("--nuisance", default=None, metavar="LIST",
                         help="sensor nuisances fitted with the solution, comma-separated "
-                        "among gain, tilt, shift, crosstalk, crosstalk-slope, position, "
-                        "order2 (each with a prior, marginalised into the errors; order2: "
-                        "second-order light of a 3200 K lamp; default none)")
+                        "among gain, tilt, response, shift, crosstalk, crosstalk-slope, "
+                        "position, order2 (each with a prior, marginalised into the errors; "
+                        "response: a smooth per-colour pixel response along the dispersion; "
+                        "order2: second-order light of a 3200 K lamp; default none)")
     parser.add_argument("--resolution", type=float, default=None, metavar="PIXELS",
                         help="FWHM of the line-spread function in pixels: the sensor curves "
                         "are convolved with it before the fit (default none)")

@@ -15,6 +15,17 @@ so that it is marginalised into the solution's covariance:
     ``R'_c = exp(τ_c t(λ)) R_c`` with t from -1 to 1 over the table: a curve measured
     with a tilt (lamp temperature, detector calibration). Its constant part is the
     gain's (fit both to have both); the common tilt of all channels is the flux's.
+`ChannelResponse` (``"response"``)
+    A log gain per channel that changes smoothly along the dispersion,
+    ``R'_c(x) = exp(g_c(x)) R_c`` with ``g_c`` a cubic B-spline in the column with
+    knots every ~100 pixels (`RESPONSE_KNOT_SPACING`: half the scale of the patterns
+    it is meant for, which knots at that scale leave partly unfitted), the prior 0 ±
+    0.0025 the RMS of ``g_c`` it allows: an unflattened low-frequency pixel response
+    different per colour (a flat that does not hold the colour filters' variation
+    across the chip). The part common to all channels is the
+    flux's (only the prior fixes it); the differences change the colour ratios locally,
+    as a change of λ(x) would, so the term costs precision - the price of not trusting
+    the flat beyond its prior - and it removes the bias such a pattern causes.
 `ChannelShifts` (``"shift"``)
     A wavelength shift per sensor curve, channel c seen at ``λ - ν_c`` (curves
     measured with a monochromator off by ``ν_c``). The shift common to all curves is
@@ -55,18 +66,22 @@ import numpy as np
 from .samples import Samples
 from .terms import NuisanceTerm
 
-__all__ = ["ChannelGains", "ChannelTilts", "ChannelShifts", "Crosstalk", "PositionShifts",
-           "SensorPosition", "SecondOrder", "NUISANCES",
+__all__ = ["ChannelGains", "ChannelTilts", "ChannelResponse", "ChannelShifts", "Crosstalk",
+           "PositionShifts", "SensorPosition", "SecondOrder", "NUISANCES",
            "sensor_terms", "DEFAULT_PRIORS", "check_nuisances", "fitted_nuisances"]
 
 #: Names accepted by ``ColorFractionCalibrator(nuisances=...)`` and ``--nuisance``.
-NUISANCES = ("gain", "tilt", "shift", "crosstalk", "crosstalk-slope", "position", "order2")
+NUISANCES = ("gain", "tilt", "response", "shift", "crosstalk", "crosstalk-slope", "position",
+             "order2")
 #: Default 1-sigma priors: log gain (≈ relative gain), the log gain's change across the
-#: sensor table (end to centre), shift in Å, crosstalk fraction, the position term's
-#: coefficient contrasts in Å (a shift difference between curves at the chip's ends),
-#: second-order efficiency.
-DEFAULT_PRIORS = {"gain": 0.02, "tilt": 0.02, "shift": 0.5, "crosstalk": 0.05,
-                  "position": 5.0, "order2": 0.05}
+#: sensor table (end to centre), the relative pixel response along the dispersion (each
+#: spline coefficient), shift in Å, crosstalk fraction, the position term's coefficient
+#: contrasts in Å (a shift difference between curves at the chip's ends), second-order
+#: efficiency.
+DEFAULT_PRIORS = {"gain": 0.02, "tilt": 0.02, "response": 0.0025, "shift": 0.5,
+                  "crosstalk": 0.05, "position": 5.0, "order2": 0.05}
+#: Knot spacing (pixels) of the ``"response"`` nuisance's spline along the dispersion.
+RESPONSE_KNOT_SPACING = 100.0
 #: Wavelength priors (a Quantity accepted).
 _WAVELENGTH_PRIORS = ("shift", "position")
 
@@ -133,6 +148,79 @@ class ChannelTilts(NuisanceTerm):
         for c in range(self.n_params):
             d[c, c] = out[c] * t
         return out, d, lambda a: factor * a, out * (tau / self.half)
+
+
+class ChannelResponse(NuisanceTerm):
+    """A smooth log gain per channel along the dispersion, RMS prior ``prior_sigma``.
+
+    ``g_c(x) = Σ_j ν_(c,j) B_j(x)``, the cubic B-splines ``B_j`` on uniform knots
+    spanning the columns ``x`` (intervals of about ``knot_spacing`` pixels, at least
+    one); channel c's response is multiplied by ``exp(g_c(x))``. Each coefficient has
+    the prior 0 ± ``prior_sigma / sqrt(mean_x Σ_j B_j(x)²)`` (about 1.45 ``prior_sigma``):
+    the prior's RMS of ``g_c`` over the columns is ``prior_sigma``.
+
+    Parameters
+    ----------
+    channels : sequence of str
+        The samples' channels.
+    x : array-like
+        The samples' columns (their range sets the knots).
+    prior_sigma : float
+        RMS (over the columns) of the relative response the prior allows.
+    knot_spacing : float
+        Target knot spacing (pixels).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> term = ChannelResponse(("R", "G1", "G2", "B"), np.arange(4008.0))
+    >>> term.n_params, term.labels[0], round(float(term.prior_sigma[0]), 5)
+    (172, 'response R b0', 0.00362)
+    """
+
+    name = "response"
+
+    def __init__(self, channels, x, prior_sigma: float = DEFAULT_PRIORS["response"], *,
+                 knot_spacing: float = RESPONSE_KNOT_SPACING) -> None:
+        self.channels = tuple(channels)
+        x = np.asarray(x, dtype=float)
+        if not (np.isfinite(knot_spacing) and knot_spacing > 0):
+            raise ValueError(f"knot_spacing must be finite and > 0, got {knot_spacing!r}")
+        self.lo, self.hi = float(np.min(x)), float(np.max(x))
+        n_int = max(1, int(round((self.hi - self.lo) / float(knot_spacing))))
+        inner = np.linspace(self.lo, max(self.hi, self.lo + 1.0), n_int + 1)
+        self.knots = np.concatenate([[inner[0]] * 3, inner, [inner[-1]] * 3])
+        self.n_basis = n_int + 3
+        self.rms = float(prior_sigma)
+        self._basis = self.basis(x)
+        scale = np.sqrt(np.mean(np.sum(self._basis**2, axis=1)))
+        super().__init__([f"response {c} b{j}" for c in self.channels
+                          for j in range(self.n_basis)], 0.0,
+                         prior_sigma=self.rms / scale)
+
+    def basis(self, x) -> np.ndarray:
+        """The B-splines at the columns ``x`` (clipped to the knots), shape (n, J)."""
+        from scipy.interpolate import BSpline
+
+        x = np.clip(np.asarray(x, dtype=float), self.knots[0], self.knots[-1])
+        return BSpline.design_matrix(x, self.knots, 3).toarray()
+
+    def bind(self, samples: Samples) -> None:
+        self._basis = self.basis(samples.x)
+
+    def log_gain(self, params) -> np.ndarray:
+        """g_c(x) at the bound columns, shape (Ch, n)."""
+        coef = np.asarray(params, dtype=float).reshape(len(self.channels), self.n_basis)
+        return coef @ self._basis.T
+
+    def transform(self, params, response):
+        factor = np.exp(self.log_gain(params))
+        out = factor * response
+        n_ch, n_b = len(self.channels), self.n_basis
+        d = np.zeros((self.n_params,) + response.shape)
+        for c in range(n_ch):
+            d[c * n_b:(c + 1) * n_b, c] = self._basis.T * out[c][None, :]
+        return out, d, lambda a: factor * a
 
 
 class ChannelShifts(NuisanceTerm):
@@ -395,7 +483,7 @@ class SecondOrder(NuisanceTerm):
 def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None, *,
                  position=None, second_order=None) -> tuple:
     """The sensor nuisance terms named in ``nuisances`` for ``samples``, in the order
-    crosstalk (in the pixels), gain and tilt (after), shift and position (of the curves),
+    crosstalk (in the pixels), gain, tilt and response (after), shift and position (of the curves),
     second order.
 
     A sensor's position term (``position``) is applied as it is (`SensorPosition`), or,
@@ -440,6 +528,9 @@ def sensor_terms(samples: Samples, nuisances, priors=None, wavelength_range=None
         terms.append(ChannelGains(samples.channels, sigma["gain"]))
     if "tilt" in names:
         terms.append(ChannelTilts(samples.channels, wavelength_range, sigma["tilt"]))
+    if "response" in names:
+        terms.append(ChannelResponse(samples.channels, samples.x, sigma["response"],
+                                     knot_spacing=RESPONSE_KNOT_SPACING))
     if "shift" in names:
         terms.append(ChannelShifts(samples.colors, sigma["shift"]))
     if "position" in names:
@@ -487,7 +578,8 @@ def check_nuisances(nuisances, priors) -> tuple[tuple[str, ...], dict]:
 
 def fitted_nuisances(result, terms) -> dict:
     """label -> (value, sigma) of the sensor nuisances among ``terms`` in a fit result."""
-    kinds = (ChannelGains, ChannelTilts, ChannelShifts, Crosstalk, PositionShifts, SecondOrder)
+    kinds = (ChannelGains, ChannelTilts, ChannelResponse, ChannelShifts, Crosstalk,
+             PositionShifts, SecondOrder)
     labels = {label for t in terms if isinstance(t, kinds)
               for label in t.labels}
     sigma = result.nuisance_sigma

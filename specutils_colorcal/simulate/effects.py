@@ -22,7 +22,10 @@ frames show and that a calibrator must survive:
   the same lamp, times this efficiency, through the same colour curves (no light where
   λ/2 is below the sensor table, or below the cut-on ``order_filter`` of an
   order-blocking filter);
-
+* ``color_response`` and ``color_response_scale`` - a smooth pixel response along the
+  dispersion, different for each CFA colour (an unflattened low-frequency PRNU: the
+  colour filters' and microlenses' thickness changing across the chip), multiplying
+  the light every pixel collects (`color_response_field`);
 * ``sky`` and ``sky_gradient`` - the sky of a slitless frame: a level (a fraction of
   the brightest pixel) over the whole frame with a linear gradient along and across the
   dispersion, seen through each pixel's colour filter;
@@ -52,7 +55,8 @@ from ..sensor.position import PositionResponse
 
 __all__ = ["Imperfections", "ZeroOrder", "apply_crosstalk", "scattered_light_field",
            "defect_field", "compress", "color_shifts", "second_order_light", "sky_field",
-           "zero_order_field"]
+           "zero_order_field",
+           "color_response_field"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,6 +130,13 @@ class Imperfections:
         across the dispersion (e.g. ``(0.4, 0.6)``: 0.8-1.2 and 0.7-1.3 times the level).
     zero_order : ZeroOrder, optional
         The zero-order image of a slitless frame.
+    color_response : float
+        Relative RMS (e.g. 0.0025) of a smooth response along the dispersion drawn
+        independently for each CFA colour (R, G1, G2, B) and multiplying all the light
+        its pixels collect, before the noise (`color_response_field`), from its own
+        random stream of the frame's (a noise-free frame: one fixed draw); 0: none.
+    color_response_scale : float
+        The pattern's scale (pixels): the FWHM of the Gaussian that smooths it.
 
     Examples
     --------
@@ -151,6 +162,8 @@ class Imperfections:
     sky: float = 0.0
     sky_gradient: tuple = (0.0, 0.0)
     zero_order: ZeroOrder | None = None
+    color_response: float = 0.0
+    color_response_scale: float = 200.0
 
     def __post_init__(self):
         if len(self.sky_gradient) != 2 or max(abs(float(g)) for g in self.sky_gradient) >= 2:
@@ -170,6 +183,10 @@ class Imperfections:
             raise ValueError(f"second_order must be in 0-1, got {self.second_order!r}")
         if self.order_filter is not None:
             positive_float(self.order_filter, "order_filter")
+        if not 0.0 <= float(self.color_response) < 0.2:
+            raise ValueError(f"color_response must be a relative RMS in 0-0.2, got "
+                             f"{self.color_response!r}")
+        positive_float(self.color_response_scale, "color_response_scale")
         for name in ("scattered_light", "nonlinearity", "sky"):
             positive_float(getattr(self, name), name, allow_zero=True)
         if not 0.0 <= float(self.crosstalk) <= 0.1:
@@ -186,7 +203,7 @@ class Imperfections:
         return bool(self.offset or self.scattered_light or self.hot_pixels
                     or self.cosmic_rays or self.crosstalk or self.nonlinearity
                     or self.declare_linearity_limit or self.second_order or self.sky
-                    or self.zero_order is not None)
+                    or self.zero_order is not None or bool(self.color_response))
 
 
 def color_shifts(sensor, color_shift, n: int) -> dict:
@@ -213,6 +230,32 @@ def color_shifts(sensor, color_shift, n: int) -> dict:
     for term in terms:
         for color in term.colors:
             out[color] = out.get(color, 0.0) + term.shift_angstrom(x, color)
+    return out
+
+
+def color_response_field(n: int, letters, rms: float, scale: float, rng) -> dict:
+    """CFA letter -> a smooth response factor at every column ``0 .. n-1``.
+
+    For each letter (in the order given, one draw each) white noise along the
+    dispersion smoothed by a Gaussian of FWHM ``scale`` pixels (reflected at the ends),
+    its mean removed and scaled to the relative RMS ``rms``: the factor is 1 plus it.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from specutils_colorcal.simulate.effects import color_response_field
+    >>> f = color_response_field(4008, "RB", 0.0025, 200.0, np.random.default_rng(1))
+    >>> [round(float(np.std(f[c])), 6) for c in "RB"], bool(np.all(f["R"] != f["B"]))
+    ([0.0025, 0.0025], True)
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    sigma = float(scale) / (2.0 * np.sqrt(2.0 * np.log(2.0)))
+    out = {}
+    for letter in letters:
+        smooth = gaussian_filter1d(rng.standard_normal(int(n)), sigma, mode="reflect")
+        smooth = smooth - smooth.mean()
+        out[letter] = 1.0 + float(rms) * smooth / np.sqrt(np.mean(smooth**2))
     return out
 
 

@@ -21,8 +21,8 @@ from ..lamps.photons import lamp_photons
 from ._common import (frame_meta, make_rng, mosaic, mosaic_geometry, record, trace_profile,
                       trace_slice)
 from ..lamps.photons import source_photons
-from .effects import (Imperfections, apply_crosstalk, color_shifts, compress, defect_field,
-                      scattered_light_field, second_order_light, sky_field,
+from .effects import (Imperfections, apply_crosstalk, color_response_field, color_shifts,
+                      compress, defect_field, scattered_light_field, second_order_light, sky_field,
                       zero_order_field)
 
 __all__ = ["SimulatedFrame", "simulate_bayer_frame", "line_positions", "simulate_arc_frame"]
@@ -110,16 +110,17 @@ def simulate_bayer_frame(sensor, wavelength, detector: Detector | None = None, *
         clip the noise at 0.
     imperfections : `~specutils_colorcal.simulate.Imperfections`, optional
         Residual offset, scattered light, hot pixels, cosmic rays, crosstalk, a
-        non-linear well, colour curves shifted with the column and second-order light
-        (see `specutils_colorcal.simulate.effects`). A sensor with a position term
+        non-linear well, colour curves shifted with the column, second-order light and
+        a per-colour pixel response along the dispersion (see
+        `specutils_colorcal.simulate.effects`). A sensor with a position term
         (`SensorResponse.position <specutils_colorcal.SensorResponse.position>`) shifts
         its curves column by column too.
     rng, seed :
         Randomness (give one).
     noise : bool
         False: expected ADU, no noise, no rounding (imperfections other than the
-        residual offset, scattered light, crosstalk and non-linearity are noise and
-        need it).
+        residual offset, scattered light, crosstalk, non-linearity and the per-colour
+        response, which is then one fixed draw, are noise and need it).
 
     Examples
     --------
@@ -222,8 +223,10 @@ def _imperfect(expected, effects, sensor, lam, photons, pattern, dispersion_axis
     if not effects.any:
         return expected, None
     # One independent stream per effect, so switching one on leaves the others' draws
-    children = gen.bit_generator.seed_seq.spawn(3) if gen is not None else [0, 1, 2]
-    scatter_rng, hot_rng, cosmic_rng = (np.random.default_rng(c) for c in children)
+    # (the first three children of spawn(4) are those spawn(3) gave)
+    children = gen.bit_generator.seed_seq.spawn(4) if gen is not None else [0, 1, 2, 3]
+    scatter_rng, hot_rng, cosmic_rng, response_rng = (np.random.default_rng(c)
+                                                      for c in children)
     if effects.crosstalk:
         expected = apply_crosstalk(expected, effects.crosstalk)
     slitless = bool(effects.sky) or effects.zero_order is not None
@@ -235,6 +238,12 @@ def _imperfect(expected, effects, sensor, lam, photons, pattern, dispersion_axis
         expected = expected + scattered_light_field(
             expected.shape, effects.scattered_light * float(expected.max()),
             tint, scatter_rng)
+    if effects.color_response:  # an unflattened per-colour response: all the light
+        n = lam.size
+        factors = color_response_field(n, ("R", "G1", "G2", "B"), effects.color_response,
+                                       effects.color_response_scale, response_rng)
+        expected = expected * mosaic(factors, np.ones(expected.size // n), pattern,
+                                     dispersion_axis)
     if effects.hot_pixels or effects.cosmic_rays:
         if gen is None:
             raise ValueError("hot pixels and cosmic rays are noise: simulate with noise=True")
