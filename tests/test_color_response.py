@@ -144,3 +144,25 @@ def test_response_options():
         check_nuisances(["response"], {"response": 0.1 * u.AA})
     with pytest.raises(ValueError, match="knot_spacing must be finite and > 0, got 0"):
         ChannelResponse(("R", "B"), np.arange(10.0), knot_spacing=0)
+
+
+def test_cli_takes_the_response_nuisance(tmp_path, nikon, capsys):
+    import json
+
+    from specutils_colorcal.cli import main
+    from specutils_colorcal.frames.io import write_bayer_frame
+
+    sim = simulate_bayer_frame(nikon, TRUTH[:800], BRIGHT, n_rows=16, noise=False)
+    frame = write_bayer_frame(sim.ccd, tmp_path / "f.fits")
+    status = main(["calibrate", str(frame), "--sensor", "nikon-d5100", "--reference",
+                   "4700,5620", "--rows", f"{sim.trace_rows.start}:{sim.trace_rows.stop}",
+                   "--nuisance", "response", "--json"])
+    assert status == 0
+    nuisances = json.loads(capsys.readouterr().out)["nuisances"]
+    assert len(nuisances) == 4 * 11  # 799 px: 8 intervals of ~100 px, 11 splines each
+    assert all(entry["sigma"] > 0 for entry in nuisances.values())
+    status = main(["calibrate", str(frame), "--sensor", "nikon-d5100", "--reference",
+                   "4700,5620", "--rows", f"{sim.trace_rows.start}:{sim.trace_rows.stop}",
+                   "--nuisance", "response"])
+    out = capsys.readouterr().out
+    assert status == 0 and "response (44 coefficients)" in out and "response R b0" not in out

@@ -128,8 +128,13 @@ def _report_solution(args, solution, reference, u) -> int:
               "sensor is uncharacterised)")
     else:
         print(f"  RV accuracy (with the sensor file)  {acc:.1f} m/s")
+    spline = {k: v for k, v in solution.nuisances.items() if k.startswith("response ")}
     for label, (value, sigma) in solution.nuisances.items():
-        print(f"  {label:<35s} {value:.4g} +- {sigma:.2g}")
+        if label not in spline:
+            print(f"  {label:<35s} {value:.4g} +- {sigma:.2g}")
+    if spline:  # one line, not one per spline coefficient (--json has them all)
+        top = max(abs(v) for v, _ in spline.values())
+        print(f"  {f'response ({len(spline)} coefficients)':<35s} max |log gain| {top:.2g}")
     print(f"  zero point vs reference             {zp:.1f} m/s")
     print(f"  reduced chi-square                  {solution.quality.get('reduced_chi2'):.3f}")
     for line in _extraction_lines(solution):
