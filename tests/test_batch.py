@@ -492,6 +492,8 @@ def test_plan_execution_follows_the_environment_and_refuses_bad_counts(monkeypat
 
 
 @pytest.mark.filterwarnings(*DASK_SHUTDOWN_WARNINGS)
+# (an in-process cluster's unbound TCP socket may be collected during this test)
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_workers_that_cannot_calibrate_fail_the_batch_at_once(monkeypatch):
     """A cluster whose workers cannot run a calibration (here: the start-up calibration
     raises, as a worker that cannot import the package does) is refused with the
