@@ -307,3 +307,56 @@ def test_busy_now_counts_the_processes_running_now():
         for p in spin:
             p.kill()
             p.wait()
+
+
+def test_the_default_batch_starts_its_cluster_while_it_measures(tmp_path, kai_sensor,
+                                                                monkeypatch):
+    """From EARLY_CLUSTER_FRAMES frames on free cores the cluster starts (in a thread)
+    while the first frames are timed: used when the cost rule picks it, closed unused
+    when not; the rule is given the load from before the cluster's start. On a busy
+    machine nothing starts early."""
+    import specutils_colorcal.batch.plan as plan
+    import specutils_colorcal.batch.run as run
+
+    frames = _frames(tmp_path / "frames", kai_sensor, 4)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    events = []
+
+    class FakeCluster:
+        startup = 0.0
+        client = object()
+
+        def __init__(self, **kwargs):
+            events.append(("start", kwargs))
+
+        def close(self):
+            events.append(("close",))
+
+    def tasks_here(client, task, jobs, record, failed_row):
+        events.append(("run", len(jobs)))
+        for job in jobs:
+            record(task(*job))
+
+    seen = []
+
+    def pays(seconds, remaining, **kwargs):
+        seen.append(kwargs["load"])
+        return verdict, 10.0, 5.0
+
+    monkeypatch.setattr(run, "Cluster", FakeCluster)
+    monkeypatch.setattr(run, "run_tasks", tasks_here)
+    monkeypatch.setattr(run, "EARLY_CLUSTER_FRAMES", 3)
+    monkeypatch.setattr(plan, "cluster_pays", pays)
+    monkeypatch.setattr(plan, "usable_cores", lambda: 4)
+    for load, verdict, expected in (
+            (1.0, True, [("start", {"n_workers": 2}), ("run", 2), ("close",)]),
+            (1.0, False, [("start", {"n_workers": 2}), ("close",)]),
+            (5.0, True, [("start", {"client": None, "n_workers": 2}), ("run", 2),
+                         ("close",)])):
+        events.clear()
+        monkeypatch.setattr(plan, "busy_now", lambda: load)
+        summary = calibrate_files(frames, _calibrator(kai_sensor), output_dir=tmp_path / "o",
+                                  serial="auto", overwrite=True, n_workers=2)
+        assert list(summary["status"]) == ["ok"] * 4
+        assert events == expected
+        assert seen[-1] == load

@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 __all__ = ["SERIAL_BELOW", "CLUSTER_OVERHEAD_S", "PARALLEL_EFFICIENCY", "CLUSTER_MARGIN",
-           "busy_now",
+           "busy_now", "usable_cores",
            "ExecutionPlan",
            "plan_execution", "cluster_pays"]
 
@@ -210,6 +210,18 @@ def busy_now(samples: int = 5, interval: float = 0.05) -> float:
         return float(os.getloadavg()[0])
     except (AttributeError, OSError):  # pragma: no cover - Windows
         return 1.0
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity; else the machine's count).
+
+    Examples
+    --------
+    >>> from specutils_colorcal.batch.plan import usable_cores
+    >>> usable_cores() >= 1
+    True
+    """
+    return _usable_cores()
 
 
 def _usable_cores() -> int:

@@ -530,14 +530,21 @@ def _run_batch(files, outputs, out, summary_path, *, client, n_workers, serial, 
                           summary_path)
 
     startup = shutdown = 0.0
+    early = None
     try:
         if serial == "auto" and todo:
-            serial, todo = _measure_first(todo, record, settings, n_workers, progress)
+            early, load = _early_cluster(len(todo), n_workers)
+            serial, todo = _measure_first(todo, record, settings, n_workers, progress,
+                                          load=load)
         if serial or not todo:
+            _discard(early)
+            early = None
             for f, o in todo:
                 record(calibrate_frame(f, o, settings))
         else:
-            cluster = Cluster(client=client, n_workers=n_workers)
+            cluster = (Cluster(client=client, n_workers=n_workers) if early is None
+                       else early.result())
+            early = None
             startup = cluster.startup
             try:
                 run_tasks(cluster.client, calibrate_frame,
@@ -548,6 +555,7 @@ def _run_batch(files, outputs, out, summary_path, *, client, n_workers, serial, 
                 cluster.close()
                 shutdown = time.perf_counter() - stop
     except BaseException:  # interrupted: keep a valid summary of what was done
+        _discard(early)
         if done or had_summary:
             write_summary(summary_table(earlier + [done[f] for f in files if f in done]),
                           summary_path)
@@ -566,9 +574,46 @@ def _note(progress, text: str) -> None:
         note(text)
 
 
-def _measure_first(todo, record, settings, n_workers, progress):
+#: Frames from which ``serial="auto"`` starts the local cluster while it times the first
+#: frames here, when the machine has a free core for every worker: so many frames pay
+#: for a cluster on free cores whatever their time, and its start then overlaps the
+#: measuring instead of following it.
+EARLY_CLUSTER_FRAMES = 64
+
+
+def _early_cluster(n_frames: int, n_workers):
+    """(a future of the local `Cluster` started in a thread now, or None; the processes
+    running before it, for `~specutils_colorcal.batch.plan.cluster_pays`, which must not
+    count the cluster's own start as others' work). A cluster only for
+    `EARLY_CLUSTER_FRAMES` frames or more on a machine with a free core per worker."""
+    from .plan import busy_now, usable_cores
+
+    if n_frames < EARLY_CLUSTER_FRAMES:
+        return None, None
+    load = busy_now()
+    workers = _default_workers() if n_workers is None else int(n_workers)
+    if usable_cores() - max(load - 1.0, 0.0) < workers:
+        return None, load
+    import concurrent.futures
+
+    pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="colorcal-cluster")
+    future = pool.submit(Cluster, n_workers=workers)
+    pool.shutdown(wait=False)
+    return future, load
+
+
+def _discard(early) -> None:
+    """Close a cluster started early that the batch does not use."""
+    if early is None:
+        return
+    with contextlib.suppress(Exception):  # noqa: BLE001 - it failed to start: nothing to close
+        early.result().close()
+
+
+def _measure_first(todo, record, settings, n_workers, progress, *, load=None):
     """Run the first frames here and choose where the rest run by their measured cost
-    (`~specutils_colorcal.batch.plan.cluster_pays`): (serial, the frames left)."""
+    (`~specutils_colorcal.batch.plan.cluster_pays`, with ``load`` the processes running
+    before, default now): (serial, the frames left)."""
     from .plan import cluster_pays
 
     if len(todo) <= 2:
@@ -583,7 +628,8 @@ def _measure_first(todo, record, settings, n_workers, progress):
     rest = todo[2:]
     if not rest:
         return True, rest
-    faster, t_serial, t_cluster = cluster_pays(min(times), len(rest), n_workers=n_workers)
+    faster, t_serial, t_cluster = cluster_pays(min(times), len(rest), n_workers=n_workers,
+                                               load=load)
     where = ("a local Dask cluster" if faster
              else "this process (give --n-workers N to start a cluster anyway)")
     _note(progress, f"colorcal: a frame takes {min(times):.2f} s: the other {len(rest)} "
