@@ -76,3 +76,20 @@ def small_frame(kai_sensor, kai_detector, small_truth):
 def rng():
     """A fresh seeded generator for each test."""
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture(scope="session")
+def bayer_samples():
+    """A factory of `Samples` of one Bayer cell row per channel (R, B, G1, G2) over ``n``
+    columns, unit counts: the scaffold of the nuisance terms' Jacobian tests."""
+    from specutils_colorcal.fit.samples import Samples
+
+    def make(n):
+        x = np.arange(n, dtype=float)
+        index = np.array([[0], [3], [1], [2]]) * np.ones((4, n), int)  # R, B, G1, G2 rows
+        return Samples(x=x, counts=np.ones((4, n)), read_var=np.ones((4, n)),
+                       weight=np.full((4, n), 0.7), color_index=index,
+                       group=np.zeros((4, n), int), gain=1.0, colors=("R", "G", "G", "B"),
+                       channels=("R", "G1", "G2", "B"))
+
+    return make

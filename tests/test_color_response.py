@@ -11,7 +11,6 @@ from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.detector import Detector
 from specutils_colorcal.exceptions import ColorCalWarning
 from specutils_colorcal.fit import FitOptions
-from specutils_colorcal.fit.samples import Samples
 from specutils_colorcal.fit.sensor_terms import (ChannelGains, ChannelResponse, ChannelTilts,
                                                  check_nuisances, sensor_terms)
 from specutils_colorcal.fit.terms import SampleModel
@@ -66,17 +65,8 @@ def test_imperfections_refuse_bad_values(field, value):
         Imperfections(**{field: value})
 
 
-def _bayer_samples(n=500):
-    x = np.arange(n, dtype=float)
-    index = np.array([[0], [3], [1], [2]]) * np.ones((4, n), int)  # R, B, G1, G2 rows
-    return Samples(x=x, counts=np.ones((4, n)), read_var=np.ones((4, n)),
-                   weight=np.full((4, n), 0.7), color_index=index,
-                   group=np.zeros((4, n), int), gain=1.0, colors=("R", "G", "G", "B"),
-                   channels=("R", "G1", "G2", "B"))
-
-
-def test_response_jacobian_matches_finite_differences(nikon):
-    samples = _bayer_samples()
+def test_response_jacobian_matches_finite_differences(nikon, bayer_samples):
+    samples = bayer_samples(500)
     lam = np.linspace(5003.7, 6497.1, samples.x.size)
     valid = np.ones((4, samples.x.size), bool)
     rng = np.random.default_rng(3)
@@ -101,8 +91,8 @@ def test_response_jacobian_matches_finite_differences(nikon):
         assert np.abs(shapes.dm - fd_lam).max() < 1e-3 * np.abs(fd_lam).max()
 
 
-def test_prior_is_the_rms_of_the_response():
-    samples = _bayer_samples(2000)
+def test_prior_is_the_rms_of_the_response(bayer_samples):
+    samples = bayer_samples(2000)
     (term,) = sensor_terms(samples, ["response"], {"response": 0.004})
     rng = np.random.default_rng(5)
     draws = [term.log_gain(rng.normal(0, term.prior_sigma)) for _ in range(100)]

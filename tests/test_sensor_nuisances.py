@@ -11,7 +11,6 @@ from specutils_colorcal import ColorFractionCalibrator, SensorResponse
 from specutils_colorcal.cli import main
 from specutils_colorcal.detector import Detector
 from specutils_colorcal.exceptions import ColorCalWarning
-from specutils_colorcal.fit.samples import Samples
 from specutils_colorcal.fit.sensor_terms import (ChannelGains, ChannelShifts, ChannelTilts,
                                                  Crosstalk, check_nuisances)
 from specutils_colorcal.fit.systematics import SensorErrorModes
@@ -31,18 +30,9 @@ def nikon():
     return SensorResponse.builtin("nikon-d5100")
 
 
-def _bayer_samples(n=40):
-    x = np.arange(n, dtype=float)
-    index = np.array([[0], [3], [1], [2]]) * np.ones((4, n), int)  # R, B, G1, G2 rows
-    return Samples(x=x, counts=np.ones((4, n)), read_var=np.ones((4, n)),
-                   weight=np.full((4, n), 0.7), color_index=index,
-                   group=np.zeros((4, n), int), gain=1.0, colors=("R", "G", "G", "B"),
-                   channels=("R", "G1", "G2", "B"))
-
-
-def test_jacobians_match_finite_differences(nikon):
+def test_jacobians_match_finite_differences(nikon, bayer_samples):
     """dm/dν and dm/dλ of every new term (and all together) against central differences."""
-    samples = _bayer_samples()
+    samples = bayer_samples(40)
     lam = np.linspace(5003.7, 6497.1, samples.x.size)  # off the table (and mode) knots
     grid = nikon.wavelength.to_value(u.AA)
     rng = np.random.default_rng(4)
