@@ -93,3 +93,29 @@ def bayer_samples():
                        channels=("R", "G1", "G2", "B"))
 
     return make
+
+
+@pytest.fixture(scope="session")
+def check_jacobians():
+    """A function checking a `SampleModel`'s ``dm_nu`` (each nuisance) and ``dm``
+    (the wavelength) at ``(lam, nu)`` against central differences: ``dm_nu`` within
+    ``rtol`` of each difference's largest value (plus ``floor``; with ``nonzero`` every
+    nuisance must move the model), ``dm`` within 1e-3."""
+
+    def check(model, lam, nu, *, rtol, floor=1e-12, nonzero=False, label=None):
+        shapes = model.shapes(lam, nu)
+        for p in range(model.n_params):
+            h = 1e-6
+            up, down = nu.copy(), nu.copy()
+            up[p] += h
+            down[p] -= h
+            fd = (model.shapes(lam, up).m - model.shapes(lam, down).m) / (2 * h)
+            if nonzero:
+                assert np.abs(fd).max() > 0, (label, p)
+            scale = np.abs(fd).max() + floor
+            assert np.abs(shapes.dm_nu[p] - fd).max() < rtol * scale, (label, p)
+        h = 1e-4
+        fd_lam = (model.shapes(lam + h, nu).m - model.shapes(lam - h, nu).m) / (2 * h)
+        assert np.abs(shapes.dm - fd_lam).max() < 1e-3 * np.abs(fd_lam).max(), label
+
+    return check

@@ -65,7 +65,8 @@ def test_imperfections_refuse_bad_values(field, value):
         Imperfections(**{field: value})
 
 
-def test_response_jacobian_matches_finite_differences(nikon, bayer_samples):
+def test_response_jacobian_matches_finite_differences(nikon, bayer_samples,
+                                                      check_jacobians):
     samples = bayer_samples(500)
     lam = np.linspace(5003.7, 6497.1, samples.x.size)
     valid = np.ones((4, samples.x.size), bool)
@@ -76,19 +77,8 @@ def test_response_jacobian_matches_finite_differences(nikon, bayer_samples):
         samples.channels, (4000.0, 7350.0)), ChannelResponse(samples.channels, samples.x))]
     for terms in cases:
         model = SampleModel(samples, nikon, valid, terms)
-        nu = rng.normal(0, 0.005, model.n_params)
-        shapes = model.shapes(lam, nu)
-        for p in range(model.n_params):
-            h = 1e-6
-            up, down = nu.copy(), nu.copy()
-            up[p] += h
-            down[p] -= h
-            fd = (model.shapes(lam, up).m - model.shapes(lam, down).m) / (2 * h)
-            assert np.abs(fd).max() > 0
-            assert np.abs(shapes.dm_nu[p] - fd).max() < 1e-6 * np.abs(fd).max(), (terms, p)
-        h = 1e-4
-        fd_lam = (model.shapes(lam + h, nu).m - model.shapes(lam - h, nu).m) / (2 * h)
-        assert np.abs(shapes.dm - fd_lam).max() < 1e-3 * np.abs(fd_lam).max()
+        check_jacobians(model, lam, rng.normal(0, 0.005, model.n_params), rtol=1e-6,
+                        floor=0.0, nonzero=True, label=terms)
 
 
 def test_prior_is_the_rms_of_the_response(bayer_samples):

@@ -30,7 +30,7 @@ def nikon():
     return SensorResponse.builtin("nikon-d5100")
 
 
-def test_jacobians_match_finite_differences(nikon, bayer_samples):
+def test_jacobians_match_finite_differences(nikon, bayer_samples, check_jacobians):
     """dm/dν and dm/dλ of every new term (and all together) against central differences."""
     samples = bayer_samples(40)
     lam = np.linspace(5003.7, 6497.1, samples.x.size)  # off the table (and mode) knots
@@ -45,21 +45,10 @@ def test_jacobians_match_finite_differences(nikon, bayer_samples):
              (modes, sloped, ChannelGains(samples.channels), tilt,
               ChannelShifts(samples.colors))]
     for terms in cases:
+        # (the sensor table is PCHIP: its derivative is continuous, so differences agree)
         model = SampleModel(samples, nikon, valid, terms)
-        nu = rng.normal(0, 0.03, model.n_params)
-        shapes = model.shapes(lam, nu)
-        for p in range(model.n_params):
-            h = 1e-6
-            up, down = nu.copy(), nu.copy()
-            up[p] += h
-            down[p] -= h
-            fd = (model.shapes(lam, up).m - model.shapes(lam, down).m) / (2 * h)
-            scale = np.abs(fd).max() + 1e-12
-            assert np.abs(shapes.dm_nu[p] - fd).max() < 1e-5 * scale, (terms, p)
-        h = 1e-4
-        fd_lam = (model.shapes(lam + h, nu).m - model.shapes(lam - h, nu).m) / (2 * h)
-        # the sensor table is PCHIP: its derivative is continuous, so differences agree
-        assert np.abs(shapes.dm - fd_lam).max() < 1e-3 * np.abs(fd_lam).max(), terms
+        check_jacobians(model, lam, rng.normal(0, 0.03, model.n_params), rtol=1e-5,
+                        label=terms)
 
 
 def test_check_nuisances():
