@@ -225,31 +225,40 @@ def test_cluster_pays_compares_measured_time_with_start_up_and_free_cores():
     assert not cluster_pays(1.0, CLUSTER_OVERHEAD_S / 2, n_workers=64, cores=64, load=0)[0]
 
 
-def test_the_default_batch_runs_here_or_on_a_cluster_by_measured_cost(tmp_path, kai_sensor,
-                                                                      monkeypatch):
-    import specutils_colorcal.batch.plan as plan
+def _cluster_here(monkeypatch) -> list:
+    """Replace the batch's `Cluster` and `run_tasks` by fakes that run the tasks in this
+    process; the list they return records ("start", kwargs), ("run", n), ("close",)."""
     import specutils_colorcal.batch.run as run
 
-    frames = _frames(tmp_path / "frames", kai_sensor, 4)
-    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
-    started = []
+    events = []
 
     class FakeCluster:
         startup = 0.0
         client = object()
 
         def __init__(self, **kwargs):
-            started.append(kwargs)
+            events.append(("start", kwargs))
 
         def close(self):
-            pass
+            events.append(("close",))
 
     def tasks_here(client, task, jobs, record, failed_row):
+        events.append(("run", len(jobs)))
         for job in jobs:
             record(task(*job))
 
     monkeypatch.setattr(run, "Cluster", FakeCluster)
     monkeypatch.setattr(run, "run_tasks", tasks_here)
+    return events
+
+
+def test_the_default_batch_runs_here_or_on_a_cluster_by_measured_cost(tmp_path, kai_sensor,
+                                                                      monkeypatch):
+    import specutils_colorcal.batch.plan as plan
+
+    frames = _frames(tmp_path / "frames", kai_sensor, 4)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    events = _cluster_here(monkeypatch)
     notes = []
     progress = type("P", (), {"__call__": lambda self, *a: None,
                               "note": lambda self, text: notes.append(text)})()
@@ -261,11 +270,11 @@ def test_the_default_batch_runs_here_or_on_a_cluster_by_measured_cost(tmp_path, 
 
     monkeypatch.setattr(plan, "cluster_pays", pays)
     for verdict, expected in ((False, []), (True, [{"client": None, "n_workers": None}])):
-        started.clear()
+        events.clear()
         summary = calibrate_files(frames, _calibrator(kai_sensor), output_dir=tmp_path / "o",
                                   serial="auto", overwrite=True, progress=progress)
         assert list(summary["status"]) == ["ok"] * 4
-        assert started == expected
+        assert [e[1] for e in events if e[0] == "start"] == expected
         seconds, remaining = measured[-1]
         assert remaining == 2 and seconds == pytest.approx(min(summary["elapsed"][:2]))
         where = "a local Dask cluster" if verdict else "this process"
@@ -320,31 +329,13 @@ def test_the_default_batch_starts_its_cluster_while_it_measures(tmp_path, kai_se
 
     frames = _frames(tmp_path / "frames", kai_sensor, 4)
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
-    events = []
-
-    class FakeCluster:
-        startup = 0.0
-        client = object()
-
-        def __init__(self, **kwargs):
-            events.append(("start", kwargs))
-
-        def close(self):
-            events.append(("close",))
-
-    def tasks_here(client, task, jobs, record, failed_row):
-        events.append(("run", len(jobs)))
-        for job in jobs:
-            record(task(*job))
-
+    events = _cluster_here(monkeypatch)
     seen = []
 
     def pays(seconds, remaining, **kwargs):
         seen.append(kwargs["load"])
         return verdict, 10.0, 5.0
 
-    monkeypatch.setattr(run, "Cluster", FakeCluster)
-    monkeypatch.setattr(run, "run_tasks", tasks_here)
     monkeypatch.setattr(run, "EARLY_CLUSTER_FRAMES", 3)
     monkeypatch.setattr(plan, "cluster_pays", pays)
     monkeypatch.setattr(plan, "usable_cores", lambda: 4)
